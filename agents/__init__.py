@@ -1,0 +1,1 @@
+"""Agents that act on meso_gym environments (planner, PPO, baselines)."""

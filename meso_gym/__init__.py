@@ -1,0 +1,1 @@
+"""meso_gym: meso-scale peg-in-hole pushing under uncertainty."""

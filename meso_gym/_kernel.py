@@ -1,0 +1,439 @@
+"""Compiled core of the quasi-static complementarity time-stepper (numba).
+
+One call simulates one whole push. Each step moves the probes by their velocity times
+the step, and solves for the part's displacement ``Δq`` and the contact impulses ``p``:
+
+    E Δq = Σ_i (w_n^i p_n^i + w_t^i p_t^i)                         (quasi-static balance)
+    0 ≤ p_n^i  ⊥  g_i + w_n^iᵀ Δq − n_i·Δtip_i + ε p_n^i ≥ 0        (non-penetration)
+    |p_t^i| ≤ μ p_n^i, sticking: ρ_i + ε p_t^i = 0, sliding: p_t^i = −μ p_n^i sign(ρ_i)
+
+with ``ρ_i = w_t^iᵀ Δq − t_i·Δtip_i`` the tangential slip of the part relative to tip
+``i`` over the step, ``n_i`` the contact normal pointing into the part and ``t_i`` its
+left perpendicular. Impulses are scaled by ``1/e_x`` so they are in µm, and ``ε`` is a
+tiny contact compliance (:data:`COMPLIANCE`, relative): it makes statically
+indeterminate contact sets (two sticking tips on one edge) have unique, load-sharing
+forces, and changes the motion by ``ε`` relative (10⁻⁸).
+
+Two solvers for the same LCP:
+
+* ``SOLVER_MODES`` (fast path): each contact is separated, sticking, or sliding one
+  way or the other; with ``k ≤ 3`` contacts that is ``4^k ≤ 64`` linear systems of size
+  ``≤ 2k``. The previous step's modes are tried first (usually right), then all others.
+  This is complete: if no mode set is consistent the LCP has no solution.
+* ``SOLVER_LEMKE`` (reference): the standard ``4k``-variable LCP in
+  ``(p_n, p_t⁺, p_t⁻, σ)`` solved by :func:`meso_gym.lcp.lemke` at every step.
+
+A jam (the rigid model has no solution: the part is wedged between probes whose friction
+cones face each other) shows as no consistent mode, a Lemke ray, or a step whose only
+solution penetrates by more than :data:`JAM_PENETRATION` of the step; the push stops at
+the last valid pose and reports it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from meso_gym.lcp import LCP_SOLVED, lemke
+
+COMPLIANCE = 1e-8
+"""Relative contact compliance ``ε`` (dimensionless, scaled impulses are in µm)."""
+JAM_PENETRATION = 0.05
+"""A step whose solution penetrates by more than this fraction of the probe's travel in
+that step is a jam, not a solution of the rigid model."""
+
+SOLVER_MODES = 0
+SOLVER_LEMKE = 1
+
+MODE_NONE = 0
+"""Tip not touching the part (separated, or absent)."""
+MODE_STICK = 1
+"""Tip in sticking contact."""
+MODE_SLIDE = 2
+"""Tip in sliding contact."""
+
+STATUS_DONE = 0
+STATUS_JAMMED = 1
+
+_MAX_TIPS = 3
+
+
+@numba.njit(cache=True, inline="always")
+def _contact(x, y, th, tx, ty, half_l, half_w):
+    """Closest feature of the rectangle to tip (tx, ty).
+
+    Returns ``(gap_um, nx, ny, rx, ry)``: signed distance (negative inside), the contact
+    normal pointing from the tip into the part, and the contact point on the part
+    relative to its centre, all in world coordinates.
+    """
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = tx - x, ty - y
+    px = c * dx + s * dy
+    py = -s * dx + c * dy
+    cx = min(max(px, -half_l), half_l)
+    cy = min(max(py, -half_w), half_w)
+    ex, ey = px - cx, py - cy
+    d = math.sqrt(ex * ex + ey * ey)
+    if d > 0.0:
+        gap = d
+        olx, oly = ex / d, ey / d
+    else:
+        mx, my = half_l - abs(px), half_w - abs(py)
+        if mx < my:
+            gap = -mx
+            olx, oly = (1.0 if px >= 0.0 else -1.0), 0.0
+            cx = half_l * olx
+        else:
+            gap = -my
+            olx, oly = 0.0, (1.0 if py >= 0.0 else -1.0)
+            cy = half_w * oly
+    # outward normal in world, contact normal into the part is its negative
+    nx = -(c * olx - s * oly)
+    ny = -(s * olx + c * oly)
+    rx = c * cx - s * cy
+    ry = s * cx + c * cy
+    return gap, nx, ny, rx, ry
+
+
+@numba.njit(cache=True)
+def _gauss_solve(A, b, n):
+    """Solve the leading n×n system in place by Gaussian elimination with partial
+    pivoting; returns False when it is singular to working precision."""
+    for col in range(n):
+        piv = col
+        big = abs(A[col, col])
+        for r in range(col + 1, n):
+            if abs(A[r, col]) > big:
+                big = abs(A[r, col])
+                piv = r
+        if big < 1e-14:
+            return False
+        if piv != col:
+            for k in range(n):
+                A[col, k], A[piv, k] = A[piv, k], A[col, k]
+            b[col], b[piv] = b[piv], b[col]
+        for r in range(col + 1, n):
+            f = A[r, col] / A[col, col]
+            if f != 0.0:
+                for k in range(col, n):
+                    A[r, k] -= f * A[col, k]
+                b[r] -= f * b[col]
+    for col in range(n - 1, -1, -1):
+        acc = b[col]
+        for k in range(col + 1, n):
+            acc -= A[col, k] * b[k]
+        b[col] = acc / A[col, col]
+    return True
+
+
+@numba.njit(cache=True)
+def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol):
+    """Solve the contact LCP assuming per-contact ``modes`` (0 separated, 1 stick,
+    2 slide with ρ ≥ 0 so p_t = −μ p_n, 3 slide with ρ ≤ 0 so p_t = +μ p_n).
+
+    ``A`` is the 2k×2k Delassus matrix (scaled, with compliance) acting on
+    ``(p_n, p_t)``. Fills ``pn``, ``pt``; returns whether the result is consistent.
+    """
+    # unknowns: p_n of each non-separated contact, p_t of each sticking one
+    idx = np.empty(2 * _MAX_TIPS, np.int64)  # row/column in A of each unknown
+    nu = 0
+    for i in range(k):
+        if modes[i] != 0:
+            idx[nu] = i
+            nu += 1
+    for i in range(k):
+        if modes[i] == 1:
+            idx[nu] = k + i
+            nu += 1
+    S = np.zeros((2 * _MAX_TIPS, 2 * _MAX_TIPS))
+    rhs = np.zeros(2 * _MAX_TIPS)
+    for a in range(nu):
+        row = idx[a]
+        rhs[a] = -(qn[row] if row < k else qt[row - k])
+        for b in range(nu):
+            col = idx[b]
+            val = A[row, col]
+            if col < k and modes[col] >= 2:  # sliding: p_t = ∓μ p_n rides on p_n's column
+                sgn = -1.0 if modes[col] == 2 else 1.0
+                val += sgn * mu * A[row, k + col]
+            S[a, b] = val
+    if nu > 0 and not _gauss_solve(S, rhs, nu):
+        return False
+    for i in range(k):
+        pn[i] = 0.0
+        pt[i] = 0.0
+    for a in range(nu):
+        row = idx[a]
+        if row < k:
+            pn[row] = rhs[a]
+        else:
+            pt[row - k] = rhs[a]
+    for i in range(k):
+        if modes[i] == 2:
+            pt[i] = -mu * pn[i]
+        elif modes[i] == 3:
+            pt[i] = mu * pn[i]
+    # consistency: forces in the cone, gaps open where separated, slip against friction
+    for i in range(k):
+        gap = qn[i]
+        slip = qt[i]
+        for j in range(k):
+            gap += A[i, j] * pn[j] + A[i, k + j] * pt[j]
+            slip += A[k + i, j] * pn[j] + A[k + i, k + j] * pt[j]
+        m = modes[i]
+        if m == 0:
+            if gap < -tol:
+                return False
+        else:
+            if pn[i] < -tol:
+                return False
+            if m == 1 and abs(pt[i]) > mu * pn[i] + tol:
+                return False
+            if m == 2 and slip < -tol:
+                return False
+            if m == 3 and slip > tol:
+                return False
+    return True
+
+
+@numba.njit(cache=True)
+def _solve_lemke(k, A, qn, qt, mu, pn, pt):
+    """The same step LCP in the standard form ``z = (p_n, p_t⁺, p_t⁻, σ)`` by Lemke."""
+    n = 4 * k
+    M = np.zeros((n, n))
+    q = np.zeros(n)
+    for i in range(k):
+        for j in range(k):
+            M[i, j] = A[i, j]
+            M[i, k + j] = A[i, k + j]
+            M[i, 2 * k + j] = -A[i, k + j]
+            M[k + i, j] = A[k + i, j]
+            M[k + i, k + j] = A[k + i, k + j]
+            M[k + i, 2 * k + j] = -A[k + i, k + j]
+            M[2 * k + i, j] = -A[k + i, j]
+            M[2 * k + i, k + j] = -A[k + i, k + j]
+            M[2 * k + i, 2 * k + j] = A[k + i, k + j]
+        M[k + i, 3 * k + i] = 1.0
+        M[2 * k + i, 3 * k + i] = 1.0
+        M[3 * k + i, i] = mu
+        M[3 * k + i, k + i] = -1.0
+        M[3 * k + i, 2 * k + i] = -1.0
+        q[i] = qn[i]
+        q[k + i] = qt[i]
+        q[2 * k + i] = -qt[i]
+    z, status = lemke(M, q, 50 * n + 50)
+    for i in range(k):
+        pn[i] = z[i]
+        pt[i] = z[k + i] - z[2 * k + i]
+    return status == LCP_SOLVED
+
+
+@numba.njit(cache=True)
+def push_kernel(
+    q0,
+    tips0,
+    tip_present,
+    tip_vel,
+    duration_s,
+    step_um,
+    record_um,
+    mu,
+    inv_rho2,
+    half_l,
+    half_w,
+    solver,
+):
+    """Simulate one push; see the module docstring. Arrays are µm, s, rad.
+
+    :returns: ``(n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal,
+        status, n_steps, max_penetration_um)`` where ``rec_pn``/``rec_pt`` are the normal
+        and tangential contact forces divided by ``e_x`` (µm/s), and ``rec_normal`` the
+        contact normals (into the part) of touching tips.
+    """
+    speed = 0.0
+    for i in range(_MAX_TIPS):
+        if tip_present[i]:
+            speed = max(speed, math.hypot(tip_vel[i, 0], tip_vel[i, 1]))
+    travel = speed * duration_s
+    n_steps = max(1, int(math.ceil(travel / step_um - 1e-9))) if travel > 0.0 else 0
+    h = duration_s / n_steps if n_steps > 0 else 0.0
+    cap = n_steps + 2
+    rec_t = np.zeros(cap)
+    rec_q = np.zeros((cap, 3))
+    rec_qdot = np.zeros((cap, 3))
+    rec_modes = np.zeros((cap, _MAX_TIPS), np.int8)
+    rec_pn = np.zeros((cap, _MAX_TIPS))
+    rec_pt = np.zeros((cap, _MAX_TIPS))
+    rec_normal = np.zeros((cap, _MAX_TIPS, 2))
+
+    q = q0.copy()
+    rec_q[0] = q
+    n_rec = 1
+    status = STATUS_DONE
+    max_pen = 0.0
+    if n_steps == 0:
+        return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
+                rec_pt[:1], rec_normal[:1], status, 0, max_pen)
+
+    inc_tip = np.empty(_MAX_TIPS, np.int64)
+    Wn = np.zeros((_MAX_TIPS, 3))
+    Wt = np.zeros((_MAX_TIPS, 3))
+    nrm = np.zeros((_MAX_TIPS, 2))
+    qn = np.zeros(_MAX_TIPS)
+    qt = np.zeros(_MAX_TIPS)
+    A = np.zeros((2 * _MAX_TIPS, 2 * _MAX_TIPS))
+    pn = np.zeros(_MAX_TIPS)
+    pt = np.zeros(_MAX_TIPS)
+    modes = np.zeros(_MAX_TIPS, np.int64)
+    prev_tip_mode = np.zeros(_MAX_TIPS, np.int64)  # last LCP mode (0..3) of each tip
+    step_modes = np.zeros(_MAX_TIPS, np.int8)
+    last_modes = np.zeros(_MAX_TIPS, np.int8)
+    step_dt = speed * h
+    reach = 4.0 * step_dt + 1.0  # tips farther than this cannot touch within a step
+    tol = 1e-10 + 1e-9 * step_dt
+    since_record = 0.0
+    steps_done = n_steps
+
+    for step in range(n_steps):
+        t0 = step * h
+        # contacts: tips near the part
+        k = 0
+        for i in range(_MAX_TIPS):
+            if not tip_present[i]:
+                continue
+            tx = tips0[i, 0] + tip_vel[i, 0] * t0
+            ty = tips0[i, 1] + tip_vel[i, 1] * t0
+            gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tx, ty, half_l, half_w)
+            if gap < reach:
+                inc_tip[k] = i
+                Wn[k, 0], Wn[k, 1], Wn[k, 2] = nx, ny, rx * ny - ry * nx
+                tgx, tgy = -ny, nx
+                Wt[k, 0], Wt[k, 1], Wt[k, 2] = tgx, tgy, rx * tgy - ry * tgx
+                nrm[k, 0], nrm[k, 1] = nx, ny
+                dtx, dty = tip_vel[i, 0] * h, tip_vel[i, 1] * h
+                qn[k] = gap - (nx * dtx + ny * dty)
+                qt[k] = -(tgx * dtx + tgy * dty)
+                k += 1
+        # Delassus matrix of the scaled impulses (µm) with compliance
+        for a in range(k):
+            for b in range(k):
+                A[a, b] = Wn[a, 0] * Wn[b, 0] + Wn[a, 1] * Wn[b, 1] + inv_rho2 * Wn[a, 2] * Wn[b, 2]
+                A[a, k + b] = Wn[a, 0] * Wt[b, 0] + Wn[a, 1] * Wt[b, 1] + inv_rho2 * Wn[a, 2] * Wt[b, 2]
+                A[k + a, b] = Wt[a, 0] * Wn[b, 0] + Wt[a, 1] * Wn[b, 1] + inv_rho2 * Wt[a, 2] * Wn[b, 2]
+                A[k + a, k + b] = Wt[a, 0] * Wt[b, 0] + Wt[a, 1] * Wt[b, 1] + inv_rho2 * Wt[a, 2] * Wt[b, 2]
+            A[a, a] += COMPLIANCE
+            A[k + a, k + a] += COMPLIANCE
+
+        ok = True
+        if k > 0:
+            if solver == SOLVER_LEMKE:
+                ok = _solve_lemke(k, A, qn, qt, mu, pn, pt)
+            else:
+                for a in range(k):
+                    modes[a] = prev_tip_mode[inc_tip[a]]
+                ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol)
+                if not ok:
+                    guess0 = modes[0] + 4 * modes[1] + 16 * modes[2]
+                    total = 4 ** k
+                    for code in range(total):
+                        c = code
+                        g = 0
+                        for a in range(k):
+                            modes[a] = c % 4
+                            g += modes[a] * 4 ** a
+                            c //= 4
+                        if g == guess0 % total:
+                            continue
+                        if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol):
+                            ok = True
+                            break
+        if not ok:
+            status = STATUS_JAMMED
+            steps_done = step
+            break
+
+        # the step's displacement and the modes it implies
+        dq0 = 0.0
+        dq1 = 0.0
+        dq2 = 0.0
+        for a in range(k):
+            dq0 += Wn[a, 0] * pn[a] + Wt[a, 0] * pt[a]
+            dq1 += Wn[a, 1] * pn[a] + Wt[a, 1] * pt[a]
+            dq2 += (Wn[a, 2] * pn[a] + Wt[a, 2] * pt[a]) * inv_rho2
+        for i in range(_MAX_TIPS):
+            step_modes[i] = MODE_NONE
+        pen = 0.0
+        for a in range(k):
+            i = inc_tip[a]
+            gap_new = qn[a]
+            slip = qt[a]
+            for b in range(k):
+                gap_new += A[a, b] * pn[b] + A[a, k + b] * pt[b]
+                slip += A[k + a, b] * pn[b] + A[k + a, k + b] * pt[b]
+            pen = max(pen, -gap_new)
+            if pn[a] <= tol:
+                prev_tip_mode[i] = 0
+            elif abs(slip) <= 1e3 * tol:
+                prev_tip_mode[i] = 1
+                step_modes[i] = MODE_STICK
+            else:
+                prev_tip_mode[i] = 2 if slip > 0.0 else 3
+                step_modes[i] = MODE_SLIDE
+        if pen > JAM_PENETRATION * step_dt:
+            status = STATUS_JAMMED
+            steps_done = step
+            break
+        for i in range(_MAX_TIPS):
+            if step_modes[i] == MODE_NONE:
+                prev_tip_mode[i] = 0
+        q[0] += dq0
+        q[1] += dq1
+        q[2] += dq2
+        # true (nonlinear) penetration after the step, for the report
+        t1 = t0 + h
+        for i in range(_MAX_TIPS):
+            if tip_present[i]:
+                gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t1,
+                                           tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                max_pen = max(max_pen, -gap)
+
+        since_record += step_dt
+        changed = step == 0
+        for i in range(_MAX_TIPS):
+            if step_modes[i] != last_modes[i]:
+                changed = True
+            last_modes[i] = step_modes[i]
+        if step == 0:
+            # record 0 (t = 0) carries the first step's modes, forces and velocity
+            for a in range(k):
+                i = inc_tip[a]
+                rec_pn[0, i] = pn[a] / h
+                rec_pt[0, i] = pt[a] / h
+                rec_normal[0, i, 0] = nrm[a, 0]
+                rec_normal[0, i, 1] = nrm[a, 1]
+            rec_modes[0] = step_modes
+            rec_qdot[0, 0], rec_qdot[0, 1], rec_qdot[0, 2] = dq0 / h, dq1 / h, dq2 / h
+        if changed or since_record >= record_um - 1e-9 or step == n_steps - 1:
+            r = n_rec
+            rec_t[r] = t1
+            rec_q[r] = q
+            rec_qdot[r, 0], rec_qdot[r, 1], rec_qdot[r, 2] = dq0 / h, dq1 / h, dq2 / h
+            rec_modes[r] = step_modes
+            for a in range(k):
+                i = inc_tip[a]
+                rec_pn[r, i] = pn[a] / h
+                rec_pt[r, i] = pt[a] / h
+                rec_normal[r, i, 0] = nrm[a, 0]
+                rec_normal[r, i, 1] = nrm[a, 1]
+            n_rec += 1
+            since_record = 0.0
+    if status == STATUS_JAMMED and rec_t[n_rec - 1] < steps_done * h:
+        # close the record at the jam: the last valid pose, the modes that led there
+        rec_t[n_rec] = steps_done * h
+        rec_q[n_rec] = q
+        rec_modes[n_rec] = last_modes
+        n_rec += 1
+    return (n_rec, rec_t[:n_rec], rec_q[:n_rec], rec_qdot[:n_rec], rec_modes[:n_rec],
+            rec_pn[:n_rec], rec_pt[:n_rec], rec_normal[:n_rec], status, steps_done, max_pen)

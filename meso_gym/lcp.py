@@ -1,0 +1,155 @@
+"""Linear complementarity problems: Lemke's method and brute-force enumeration.
+
+An LCP(M, q) asks for ``z ≥ 0`` with ``w = M z + q ≥ 0`` and ``zᵀw = 0``.
+
+We write Lemke's complementary pivoting ourselves: the problems here have at most 12
+unknowns and are solved hundreds of times a push inside a compiled loop, where a call
+into a general library (Siconos, or the unmaintained pure-Python ``lemkelcp``) costs far
+more than the pivoting itself. It uses the lexicographic ratio test, so degenerate
+problems (ties, zeros in ``q``, singular ``M``) cannot cycle, and it reports ray
+termination: for a copositive-plus ``M`` that proves no solution exists.
+
+:func:`enumerate_lcp` tries all ``2ⁿ`` complementary bases; it is the independent check
+the tests compare Lemke against.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numba
+import numpy as np
+
+LCP_SOLVED = 0
+"""Lemke found a solution."""
+LCP_RAY = 1
+"""Lemke ended on a secondary ray: no solution (proved for copositive-plus ``M``)."""
+LCP_MAX_ITER = 2
+"""Lemke ran out of pivots (never seen with the lexicographic rule; kept as a guard)."""
+
+
+@numba.njit(cache=True)
+def lemke(M: np.ndarray, q: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray, int]:
+    """Solve LCP(M, q) by Lemke's method with the lexicographic ratio test.
+
+    :returns: ``(z, status)`` with status :data:`LCP_SOLVED`, :data:`LCP_RAY` or
+        :data:`LCP_MAX_ITER`; ``z`` is meaningful only when solved.
+    """
+    n = q.shape[0]
+    z = np.zeros(n)
+    if n == 0:
+        return z, LCP_SOLVED
+    if np.min(q) >= 0.0:
+        return z, LCP_SOLVED
+    # Tableau [I | -M | -e | q]; columns: w_i -> i, z_i -> n+i, z0 -> 2n, rhs -> 2n+1.
+    ncol = 2 * n + 2
+    T = np.zeros((n, ncol))
+    for i in range(n):
+        T[i, i] = 1.0
+        for j in range(n):
+            T[i, n + j] = -M[i, j]
+        T[i, 2 * n] = -1.0
+        T[i, 2 * n + 1] = q[i]
+    basis = np.arange(n)
+    scale = 1.0 + np.max(np.abs(q))
+    tol = 1e-12 * scale
+
+    # z0 enters; the row with the most negative q leaves (lexicographic on ties).
+    r = 0
+    for i in range(1, n):
+        if T[i, 2 * n + 1] < T[r, 2 * n + 1] - tol:
+            r = i
+        elif abs(T[i, 2 * n + 1] - T[r, 2 * n + 1]) <= tol:
+            # tie: lexicographically smallest row of B^-1 (= -T[:, :n] here, B = -e column)
+            for k in range(n):
+                a, b = -T[i, k], -T[r, k]
+                if a < b - 1e-15:
+                    r = i
+                    break
+                if a > b + 1e-15:
+                    break
+    entering = 2 * n
+    for it in range(max_iter + 1):
+        if it > 0:
+            # lexicographic minimum ratio test on column `entering`
+            r = -1
+            for i in range(n):
+                if T[i, entering] > 1e-11:
+                    if r < 0:
+                        r = i
+                        continue
+                    ci, cr = T[i, entering], T[r, entering]
+                    ri, rr = T[i, 2 * n + 1] / ci, T[r, 2 * n + 1] / cr
+                    if ri < rr - tol:
+                        r = i
+                    elif abs(ri - rr) <= tol:
+                        if basis[i] == 2 * n:  # z0 leaving ends the run: prefer it
+                            r = i
+                        elif basis[r] != 2 * n:
+                            for k in range(n):
+                                a, b = T[i, k] / ci, T[r, k] / cr
+                                if a < b - 1e-15:
+                                    r = i
+                                    break
+                                if a > b + 1e-15:
+                                    break
+            if r < 0:
+                return z, LCP_RAY
+        # pivot on (r, entering)
+        piv = T[r, entering]
+        for k in range(ncol):
+            T[r, k] /= piv
+        for i in range(n):
+            if i != r:
+                f = T[i, entering]
+                if f != 0.0:
+                    for k in range(ncol):
+                        T[i, k] -= f * T[r, k]
+        leaving = basis[r]
+        basis[r] = entering
+        if leaving == 2 * n:
+            for i in range(n):
+                if basis[i] >= n and basis[i] < 2 * n:
+                    z[basis[i] - n] = max(T[i, 2 * n + 1], 0.0)
+            return z, LCP_SOLVED
+        entering = leaving + n if leaving < n else leaving - n
+    return z, LCP_MAX_ITER
+
+
+def is_lcp_solution(M: np.ndarray, q: np.ndarray, z: np.ndarray, tol: float = 1e-8) -> bool:
+    """Whether ``z`` solves LCP(M, q) to a tolerance relative to the data's scale."""
+    w = M @ z + q
+    scale = 1.0 + np.max(np.abs(q)) + np.max(np.abs(M)) * np.max(np.abs(z), initial=0.0)
+    return bool(
+        np.all(z >= -tol * scale)
+        and np.all(w >= -tol * scale)
+        and np.all(np.abs(z * w) <= tol * scale * scale)
+    )
+
+
+def enumerate_lcp(M: np.ndarray, q: np.ndarray, tol: float = 1e-9) -> list[np.ndarray]:
+    """All solutions of LCP(M, q) found on complementary bases, by brute force (n ≤ 14).
+
+    For each subset ``S`` of indices with ``z_S`` basic, solve ``M_SS z_S = −q_S`` (least
+    squares where ``M_SS`` is singular, keeping only exact solutions) and keep the
+    feasible ones. Every solution at a vertex of the solution set is found; for a
+    P-matrix there is exactly one.
+    """
+    M = np.asarray(M, dtype=float)
+    q = np.asarray(q, dtype=float)
+    n = q.shape[0]
+    if n > 14:
+        raise ValueError(f"enumerate_lcp is brute force; n={n} is too large")
+    solutions: list[np.ndarray] = []
+    for size in range(n + 1):
+        for subset in itertools.combinations(range(n), size):
+            idx = list(subset)
+            z = np.zeros(n)
+            if idx:
+                sub = M[np.ix_(idx, idx)]
+                sol, *_ = np.linalg.lstsq(sub, -q[idx], rcond=None)
+                z[idx] = sol
+            if is_lcp_solution(M, q, z, tol):
+                if not any(np.allclose(z, s, atol=1e-7 * (1 + np.abs(s).max())) for s in solutions):
+                    solutions.append(z)
+    return solutions

@@ -1,0 +1,244 @@
+"""One push of the probes against the part: the pure simulator core.
+
+:func:`simulate_push` is the single entry point that the environment, the planner and
+system identification call. It validates its input, runs the compiled time-stepper of
+:mod:`meso_gym._kernel` and returns a :class:`PushResult`, a small record of the whole
+trajectory that later code reads without re-simulating.
+
+Probe arrangements (``arrangement``):
+
+``"dtp"``
+    The dual-tip probe pushes; ``pusher_um`` is its top tip, the bottom tip is
+    ``d4`` below it on a line tilted by ``β`` (:func:`meso_gym.model.dtp_tips`).
+``"stp"``
+    The single-tip probe pushes; ``pusher_um`` is its tip (the paper's system
+    identification and its STP-versus-DTP comparison push with it).
+``"dtp+stp"``
+    The DTP pushes while the STP, at ``stp_um``, is held still (the robust rotation).
+
+Tip slots in the result are always ``0`` = DTP top tip (or the pushing STP),
+``1`` = DTP bottom tip, ``2`` = the still STP.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from meso_gym import _kernel
+from meso_gym.model import ModelParams, dtp_tips
+
+ARRANGEMENTS = ("dtp", "stp", "dtp+stp")
+"""Probe arrangements :func:`simulate_push` knows."""
+SOLVERS = {"modes": _kernel.SOLVER_MODES, "lemke": _kernel.SOLVER_LEMKE}
+"""Step solvers: the fast contact-mode solver and the reference Lemke solver."""
+
+DEFAULT_STEP_UM = 2.0
+"""Default probe travel per time step (µm); halving it moves a 1000 µm push's final
+pose by well under 1 µm and 0.05° (``scripts/benchmark_push.py`` measures it)."""
+DEFAULT_RECORD_UM = 25.0
+"""Default probe travel between stored samples (µm); mode changes are always stored."""
+
+MODE_NAMES = {_kernel.MODE_NONE: "none", _kernel.MODE_STICK: "stick", _kernel.MODE_SLIDE: "slide"}
+TIP_NAMES = ("dtp_top", "dtp_bottom", "stp")
+
+
+@dataclass(frozen=True)
+class Jam:
+    """Where a push stopped because the rigid model has no solution.
+
+    :param time_s: time into the push (s).
+    :param pose: part pose ``(x µm, y µm, θ rad)`` at the jam.
+    :param tips_um: tip positions (µm), shape (3, 2), NaN for absent tips.
+    """
+
+    time_s: float
+    pose: np.ndarray
+    tips_um: np.ndarray
+
+
+@dataclass(frozen=True)
+class PushResult:
+    """The trajectory of one push, sampled at every mode change and every
+    ``record_um`` of probe travel (and at the start and the end).
+
+    :param times_s: sample times (s), shape (n,).
+    :param poses: part poses ``(x µm, y µm, θ rad)``, shape (n, 3); θ is continuous.
+    :param velocities: part velocity over the step ending at each sample
+        ``(µm/s, µm/s, rad/s)``, shape (n, 3); sample 0 holds the first step's.
+    :param modes: contact mode of each tip slot, shape (n, 3), codes in
+        :data:`MODE_NAMES` (0 none, 1 stick, 2 slide).
+    :param normal_force_uN: normal contact force ``λ_n`` on the part (µN), shape (n, 3).
+    :param tangential_force_uN: tangential force ``λ_t`` (µN) along ``t = (−n_y, n_x)``.
+    :param normals: contact normal (into the part) of each touching tip, shape (n, 3, 2).
+    :param tips0_um: tip positions at t = 0 (µm), shape (3, 2), NaN where absent.
+    :param tip_velocity_um_s: tip velocities (µm/s), shape (3, 2).
+    :param jam: where the push jammed, or ``None`` if it ran to its end.
+    :param n_steps: time steps taken.
+    :param max_penetration_um: deepest tip penetration seen after any step (µm).
+    """
+
+    times_s: np.ndarray
+    poses: np.ndarray
+    velocities: np.ndarray
+    modes: np.ndarray
+    normal_force_uN: np.ndarray
+    tangential_force_uN: np.ndarray
+    normals: np.ndarray
+    tips0_um: np.ndarray
+    tip_velocity_um_s: np.ndarray
+    params: ModelParams
+    arrangement: str
+    jam: Jam | None = None
+    n_steps: int = 0
+    max_penetration_um: float = 0.0
+    step_um: float = DEFAULT_STEP_UM
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def jammed(self) -> bool:
+        """Whether the push stopped early on a jam."""
+        return self.jam is not None
+
+    @property
+    def final_pose(self) -> np.ndarray:
+        """The part's pose at the end of the push (or at the jam)."""
+        return self.poses[-1]
+
+    @property
+    def duration_s(self) -> float:
+        """Time actually pushed (s): the requested duration, or less after a jam."""
+        return float(self.times_s[-1])
+
+    @property
+    def tip_positions_um(self) -> np.ndarray:
+        """Tip positions at each sample (µm), shape (n, 3, 2), NaN where absent."""
+        return self.tips0_um[None] + self.times_s[:, None, None] * self.tip_velocity_um_s[None]
+
+    @property
+    def modes_seen(self) -> set[str]:
+        """Names of the contact modes that occurred (``"stick"``, ``"slide"``, ...)."""
+        return {MODE_NAMES[int(m)] for m in np.unique(self.modes)}
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the trajectory arrays (bytes)."""
+        arrays = (self.times_s, self.poses, self.velocities, self.modes, self.normal_force_uN,
+                  self.tangential_force_uN, self.normals, self.tips0_um, self.tip_velocity_um_s)
+        return int(sum(a.nbytes for a in arrays))
+
+    def contact_force_vectors_uN(self) -> np.ndarray:
+        """World-frame force of each tip on the part (µN), shape (n, 3, 2)."""
+        n = self.normals
+        t = np.stack([-n[..., 1], n[..., 0]], axis=-1)
+        return self.normal_force_uN[..., None] * n + self.tangential_force_uN[..., None] * t
+
+
+def _as_point(value, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (2,):
+        raise ValueError(f"{name} must be an (x, y) point in µm, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def simulate_push(
+    pose,
+    params: ModelParams,
+    pusher_um,
+    *,
+    speed_um_s: float,
+    duration_s: float,
+    arrangement: str = "dtp",
+    stp_um=None,
+    direction=(-1.0, 0.0),
+    step_um: float = DEFAULT_STEP_UM,
+    record_um: float = DEFAULT_RECORD_UM,
+    solver: str = "modes",
+) -> PushResult:
+    """Push the part from ``pose`` and return the whole trajectory.
+
+    :param pose: initial part pose ``(x µm, y µm, θ rad)``.
+    :param params: the model's parameters.
+    :param pusher_um: start of the pushing probe: the DTP's top tip, or the STP's tip.
+    :param speed_um_s: probe speed ``|v_p|`` (µm/s), > 0.
+    :param duration_s: push duration ``p_t`` (s), ≥ 0.
+    :param arrangement: one of :data:`ARRANGEMENTS`.
+    :param stp_um: the still STP's tip for ``"dtp+stp"``.
+    :param direction: unit push direction in the world; the paper pushes along −x.
+    :param step_um: probe travel per time step (µm).
+    :param record_um: probe travel between stored samples (µm).
+    :param solver: ``"modes"`` (fast) or ``"lemke"`` (reference).
+    :raises ValueError: on non-finite or out-of-range input, an unknown arrangement or
+        solver, or a tip that starts inside the part.
+    """
+    q0 = np.asarray(pose, dtype=float)
+    if q0.shape != (3,) or not np.all(np.isfinite(q0)):
+        raise ValueError(f"pose must be a finite (x µm, y µm, θ rad) triple, got {pose!r}")
+    if not isinstance(params, ModelParams):
+        raise TypeError(f"params must be a ModelParams, got {type(params).__name__}")
+    if arrangement not in ARRANGEMENTS:
+        raise ValueError(f"unknown probe arrangement {arrangement!r}; expected one of {ARRANGEMENTS}")
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}; expected one of {tuple(SOLVERS)}")
+    for name, value in (("speed_um_s", speed_um_s), ("duration_s", duration_s),
+                        ("step_um", step_um), ("record_um", record_um)):
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+    if speed_um_s <= 0.0:
+        raise ValueError(f"speed_um_s must be > 0, got {speed_um_s}")
+    if duration_s < 0.0:
+        raise ValueError(f"duration_s must be >= 0, got {duration_s}")
+    if step_um <= 0.0 or record_um <= 0.0:
+        raise ValueError(f"step_um and record_um must be > 0, got {step_um}, {record_um}")
+    heading = np.asarray(direction, dtype=float)
+    if heading.shape != (2,) or not np.all(np.isfinite(heading)) or np.linalg.norm(heading) == 0:
+        raise ValueError(f"direction must be a non-zero (x, y) vector, got {direction!r}")
+    heading = heading / np.linalg.norm(heading)
+    pusher = _as_point(pusher_um, "pusher_um")
+
+    tips0 = np.full((3, 2), np.nan)
+    present = np.zeros(3, dtype=np.bool_)
+    velocity = np.zeros((3, 2))
+    if arrangement == "stp":
+        tips0[0] = pusher
+        present[0] = True
+    else:
+        tips0[:2] = dtp_tips(pusher, params)
+        present[:2] = True
+    velocity[present] = speed_um_s * heading
+    if arrangement == "dtp+stp":
+        if stp_um is None:
+            raise ValueError("arrangement 'dtp+stp' needs stp_um, the still probe's tip")
+        tips0[2] = _as_point(stp_um, "stp_um")
+        present[2] = True
+    elif stp_um is not None:
+        raise ValueError(f"stp_um is only used with arrangement 'dtp+stp', not {arrangement!r}")
+
+    half_l, half_w = 0.5 * params.length, 0.5 * params.width
+    for slot in np.flatnonzero(present):
+        gap = _kernel._contact(q0[0], q0[1], q0[2], tips0[slot, 0], tips0[slot, 1], half_l, half_w)[0]
+        if gap < -1e-6:
+            raise ValueError(
+                f"tip {TIP_NAMES[slot]} at {tips0[slot].tolist()} µm starts {-gap:.3g} µm inside the part"
+            )
+
+    out = _kernel.push_kernel(
+        q0, np.nan_to_num(tips0), present, velocity, float(duration_s), float(step_um),
+        float(record_um), float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w,
+        SOLVERS[solver],
+    )
+    n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen = out
+    jam = None
+    if status == _kernel.STATUS_JAMMED:
+        jam = Jam(time_s=float(t[-1]), pose=q[-1].copy(),
+                  tips_um=tips0 + t[-1] * velocity)
+    return PushResult(
+        times_s=t, poses=q, velocities=qdot, modes=modes,
+        normal_force_uN=pn * params.e_x, tangential_force_uN=pt * params.e_x, normals=normals,
+        tips0_um=tips0, tip_velocity_um_s=velocity, params=params, arrangement=arrangement,
+        jam=jam, n_steps=int(n_steps), max_penetration_um=float(max_pen), step_um=float(step_um),
+    )
