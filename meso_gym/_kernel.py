@@ -129,9 +129,13 @@ def _gauss_solve(A, b, n):
 
 
 @numba.njit(cache=True)
-def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol):
+def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, max_pen):
     """Solve the contact LCP assuming per-contact ``modes`` (0 separated, 1 stick,
     2 slide with ρ ≥ 0 so p_t = −μ p_n, 3 slide with ρ ≤ 0 so p_t = +μ p_n).
+
+    A solution whose forces are so large that the compliance lets a tip sink deeper
+    than ``max_pen`` (µm) is no solution of the rigid model and is rejected, so that the
+    search goes on to the other mode sets before declaring a jam.
 
     ``A`` is the 2k×2k Delassus matrix (scaled, with compliance) acting on
     ``(p_n, p_t)``. Fills ``pn``, ``pt``; returns whether the result is consistent.
@@ -187,7 +191,7 @@ def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol):
             if gap < -tol:
                 return False
         else:
-            if pn[i] < -tol:
+            if pn[i] < -tol or COMPLIANCE * pn[i] > max_pen:
                 return False
             if m == 1 and abs(pt[i]) > mu * pn[i] + tol:
                 return False
@@ -293,6 +297,7 @@ def push_kernel(
     step_dt = speed * h
     reach = 4.0 * step_dt + 1.0  # tips farther than this cannot touch within a step
     tol = 1e-10 + 1e-9 * step_dt
+    jam_pen = JAM_PENETRATION * step_dt
     since_record = 0.0
     steps_done = n_steps
 
@@ -333,7 +338,7 @@ def push_kernel(
             else:
                 for a in range(k):
                     modes[a] = prev_tip_mode[inc_tip[a]]
-                ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol)
+                ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen)
                 if not ok:
                     guess0 = modes[0] + 4 * modes[1] + 16 * modes[2]
                     total = 4 ** k
@@ -346,7 +351,7 @@ def push_kernel(
                             c //= 4
                         if g == guess0 % total:
                             continue
-                        if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol):
+                        if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen):
                             ok = True
                             break
         if not ok:
@@ -372,7 +377,8 @@ def push_kernel(
             for b in range(k):
                 gap_new += A[a, b] * pn[b] + A[a, k + b] * pt[b]
                 slip += A[k + a, b] * pn[b] + A[k + a, k + b] * pt[b]
-            pen = max(pen, -gap_new)
+            # geometric gap: the compliance term is part of the solved constraint row
+            pen = max(pen, COMPLIANCE * pn[a] - gap_new)
             if pn[a] <= tol:
                 prev_tip_mode[i] = 0
             elif abs(slip) <= 1e3 * tol:
@@ -381,7 +387,7 @@ def push_kernel(
             else:
                 prev_tip_mode[i] = 2 if slip > 0.0 else 3
                 step_modes[i] = MODE_SLIDE
-        if pen > JAM_PENETRATION * step_dt:
+        if pen > jam_pen:
             status = STATUS_JAMMED
             steps_done = step
             break

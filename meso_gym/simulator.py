@@ -242,3 +242,61 @@ def simulate_push(
         tips0_um=tips0, tip_velocity_um_s=velocity, params=params, arrangement=arrangement,
         jam=jam, n_steps=int(n_steps), max_penetration_um=float(max_pen), step_um=float(step_um),
     )
+
+
+def step_lcp(pose, params: ModelParams, tips_um, tip_steps_um, compliance: float = 0.0):
+    """The LCP of one time step in its standard form, built in plain numpy.
+
+    This is the textbook construction (``z = (p_n, p_t⁺, p_t⁻, σ)`` per contact, impulses
+    scaled by ``1/e_x``, in µm), written independently of the compiled stepper so that
+    tests can check the stepper's steps against it with a second solver.
+
+    :param pose: part pose ``(x µm, y µm, θ rad)``.
+    :param tips_um: tip positions (µm), shape (k, 2); all are treated as contacts.
+    :param tip_steps_um: each tip's displacement over the step (µm), shape (k, 2).
+    :param compliance: relative compliance added to the Delassus diagonal.
+    :returns: ``(M, q, W)`` with ``W`` (3, 2k) the wrenches of ``(p_n, p_t)`` so that the
+        part's displacement is ``diag(1, 1, e_x/e_θ) @ W @ (p_n, p_t)``.
+    """
+    x, y, th = (float(v) for v in pose)
+    tips = np.atleast_2d(np.asarray(tips_um, dtype=float))
+    steps = np.atleast_2d(np.asarray(tip_steps_um, dtype=float))
+    k = tips.shape[0]
+    rot = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    half = np.array([0.5 * params.length, 0.5 * params.width])
+    wn, wt, gaps, dn, dt = [], [], [], [], []
+    for tip, step in zip(tips, steps, strict=True):
+        local = rot.T @ (tip - np.array([x, y]))
+        closest = np.clip(local, -half, half)
+        if np.any(local != closest):
+            gap = float(np.linalg.norm(local - closest))
+            outward = (local - closest) / gap
+        else:  # inside: nearest face
+            margins = half - np.abs(local)
+            axis = int(np.argmin(margins))
+            gap = -float(margins[axis])
+            outward = np.zeros(2)
+            outward[axis] = 1.0 if local[axis] >= 0 else -1.0
+            closest = local.copy()
+            closest[axis] = half[axis] * outward[axis]
+        n = -(rot @ outward)
+        t = np.array([-n[1], n[0]])
+        r = rot @ closest
+        wn.append([n[0], n[1], r[0] * n[1] - r[1] * n[0]])
+        wt.append([t[0], t[1], r[0] * t[1] - r[1] * t[0]])
+        gaps.append(gap)
+        dn.append(n @ step)
+        dt.append(t @ step)
+    W = np.array(wn + wt).T  # (3, 2k)
+    inv_e = np.diag([1.0, 1.0, params.e_x / params.e_theta_um2])
+    G = W.T @ inv_e @ W + compliance * np.eye(2 * k)
+    Gnn, Gnt, Gtn, Gtt = G[:k, :k], G[:k, k:], G[k:, :k], G[k:, k:]
+    eye, zero = np.eye(k), np.zeros((k, k))
+    M = np.block([
+        [Gnn, Gnt, -Gnt, zero],
+        [Gtn, Gtt, -Gtt, eye],
+        [-Gtn, -Gtt, Gtt, eye],
+        [params.mu * eye, -eye, -eye, zero],
+    ])
+    q = np.concatenate([np.array(gaps) - np.array(dn), -np.array(dt), np.array(dt), np.zeros(k)])
+    return M, q, W
