@@ -21,7 +21,11 @@ Two solvers for the same LCP:
   ``≤ 2k``. The previous step's modes are tried first (usually right), then all others.
   This is complete: if no mode set is consistent the LCP has no solution.
 * ``SOLVER_LEMKE`` (reference): the standard ``4k``-variable LCP in
-  ``(p_n, p_t⁺, p_t⁻, σ)`` solved by :func:`meso_gym.lcp.lemke` at every step.
+  ``(p_n, p_t⁺, p_t⁻, σ)`` solved by :func:`meso_gym.lcp.lemke` at every step. The
+  frictional LCP matrix is copositive but not copositive-plus, so Lemke can end on a
+  ray where a solution exists (seen with a separated contact whose tip slides past);
+  such steps fall back to the complete mode search and are counted
+  (``lemke_fallback_steps``), so a test can tell pure-Lemke runs from the rest.
 
 A jam (the rigid model has no solution: the part is wedged between probes whose friction
 cones face each other) shows as no consistent mode, a Lemke ray, or a step whose only
@@ -95,6 +99,12 @@ def _contact(x, y, th, tx, ty, half_l, half_w):
     rx = c * cx - s * cy
     ry = s * cx + c * cy
     return gap, nx, ny, rx, ry
+
+
+@numba.njit(cache=True, inline="always")
+def _wdot(U, a, V, b, inv_rho2):
+    """Wrench product ``U[a]ᵀ diag(1, 1, e_x/e_θ) V[b]`` (the scaled Delassus entry)."""
+    return U[a, 0] * V[b, 0] + U[a, 1] * V[b, 1] + inv_rho2 * U[a, 2] * V[b, 2]
 
 
 @numba.njit(cache=True)
@@ -252,7 +262,7 @@ def push_kernel(
     """Simulate one push; see the module docstring. Arrays are µm, s, rad.
 
     :returns: ``(n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal,
-        status, n_steps, max_penetration_um)`` where ``rec_pn``/``rec_pt`` are the normal
+        status, n_steps, max_penetration_um, lemke_fallbacks)`` where ``rec_pn``/``rec_pt`` are the normal
         and tangential contact forces divided by ``e_x`` (µm/s), and ``rec_normal`` the
         contact normals (into the part) of touching tips.
     """
@@ -279,7 +289,7 @@ def push_kernel(
     max_pen = 0.0
     if n_steps == 0:
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                rec_pt[:1], rec_normal[:1], status, 0, max_pen)
+                rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0)
 
     inc_tip = np.empty(_MAX_TIPS, np.int64)
     Wn = np.zeros((_MAX_TIPS, 3))
@@ -300,73 +310,103 @@ def push_kernel(
     jam_pen = JAM_PENETRATION * step_dt
     since_record = 0.0
     steps_done = n_steps
+    lemke_fallbacks = 0
 
     for step in range(n_steps):
         t0 = step * h
-        # contacts: tips near the part
-        k = 0
-        for i in range(_MAX_TIPS):
-            if not tip_present[i]:
-                continue
-            tx = tips0[i, 0] + tip_vel[i, 0] * t0
-            ty = tips0[i, 1] + tip_vel[i, 1] * t0
-            gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tx, ty, half_l, half_w)
-            if gap < reach:
-                inc_tip[k] = i
-                Wn[k, 0], Wn[k, 1], Wn[k, 2] = nx, ny, rx * ny - ry * nx
-                tgx, tgy = -ny, nx
-                Wt[k, 0], Wt[k, 1], Wt[k, 2] = tgx, tgy, rx * tgy - ry * tgx
-                nrm[k, 0], nrm[k, 1] = nx, ny
-                dtx, dty = tip_vel[i, 0] * h, tip_vel[i, 1] * h
-                qn[k] = gap - (nx * dtx + ny * dty)
-                qt[k] = -(tgx * dtx + tgy * dty)
-                k += 1
-        # Delassus matrix of the scaled impulses (µm) with compliance
-        for a in range(k):
-            for b in range(k):
-                A[a, b] = Wn[a, 0] * Wn[b, 0] + Wn[a, 1] * Wn[b, 1] + inv_rho2 * Wn[a, 2] * Wn[b, 2]
-                A[a, k + b] = Wn[a, 0] * Wt[b, 0] + Wn[a, 1] * Wt[b, 1] + inv_rho2 * Wn[a, 2] * Wt[b, 2]
-                A[k + a, b] = Wt[a, 0] * Wn[b, 0] + Wt[a, 1] * Wn[b, 1] + inv_rho2 * Wt[a, 2] * Wn[b, 2]
-                A[k + a, k + b] = Wt[a, 0] * Wt[b, 0] + Wt[a, 1] * Wt[b, 1] + inv_rho2 * Wt[a, 2] * Wt[b, 2]
-            A[a, a] += COMPLIANCE
-            A[k + a, k + a] += COMPLIANCE
-
+        t1 = t0 + h
         ok = True
-        if k > 0:
-            if solver == SOLVER_LEMKE:
-                ok = _solve_lemke(k, A, qn, qt, mu, pn, pt)
-            else:
-                for a in range(k):
-                    modes[a] = prev_tip_mode[inc_tip[a]]
-                ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen)
-                if not ok:
-                    guess0 = modes[0] + 4 * modes[1] + 16 * modes[2]
-                    total = 4 ** k
-                    for code in range(total):
-                        c = code
-                        g = 0
+        for attempt in range(2):
+            # contacts: tips near the part (all tips if the first try let a far one in)
+            k = 0
+            for i in range(_MAX_TIPS):
+                if not tip_present[i]:
+                    continue
+                tx = tips0[i, 0] + tip_vel[i, 0] * t0
+                ty = tips0[i, 1] + tip_vel[i, 1] * t0
+                gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tx, ty, half_l, half_w)
+                if gap < reach or attempt == 1:
+                    inc_tip[k] = i
+                    Wn[k, 0], Wn[k, 1], Wn[k, 2] = nx, ny, rx * ny - ry * nx
+                    tgx, tgy = -ny, nx
+                    Wt[k, 0], Wt[k, 1], Wt[k, 2] = tgx, tgy, rx * tgy - ry * tgx
+                    nrm[k, 0], nrm[k, 1] = nx, ny
+                    dtx, dty = tip_vel[i, 0] * h, tip_vel[i, 1] * h
+                    qn[k] = gap - (nx * dtx + ny * dty)
+                    qt[k] = -(tgx * dtx + tgy * dty)
+                    k += 1
+            # Delassus matrix of the scaled impulses (µm) with compliance
+            for a in range(k):
+                for b in range(k):
+                    A[a, b] = _wdot(Wn, a, Wn, b, inv_rho2)
+                    A[a, k + b] = _wdot(Wn, a, Wt, b, inv_rho2)
+                    A[k + a, b] = _wdot(Wt, a, Wn, b, inv_rho2)
+                    A[k + a, k + b] = _wdot(Wt, a, Wt, b, inv_rho2)
+                A[a, a] += COMPLIANCE
+                A[k + a, k + a] += COMPLIANCE
+
+            ok = k == 0
+            if k > 0:
+                if solver == SOLVER_LEMKE:
+                    ok = _solve_lemke(k, A, qn, qt, mu, pn, pt)
+                    if ok:
                         for a in range(k):
-                            modes[a] = c % 4
-                            g += modes[a] * 4 ** a
-                            c //= 4
-                        if g == guess0 % total:
-                            continue
-                        if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen):
-                            ok = True
-                            break
+                            if COMPLIANCE * pn[a] > jam_pen:
+                                ok = False  # a compliant solution through a jam
+                    if not ok:
+                        lemke_fallbacks += 1
+                if not ok:
+                    for a in range(k):
+                        modes[a] = prev_tip_mode[inc_tip[a]]
+                    ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen)
+                    if not ok:
+                        guess0 = modes[0] + 4 * modes[1] + 16 * modes[2]
+                        total = 4 ** k
+                        for code in range(total):
+                            c = code
+                            g = 0
+                            for a in range(k):
+                                modes[a] = c % 4
+                                g += modes[a] * 4 ** a
+                                c //= 4
+                            if g == guess0 % total:
+                                continue
+                            if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen):
+                                ok = True
+                                break
+            if not ok:
+                break
+
+            # the step's displacement and the modes it implies
+            dq0 = 0.0
+            dq1 = 0.0
+            dq2 = 0.0
+            for a in range(k):
+                dq0 += Wn[a, 0] * pn[a] + Wt[a, 0] * pt[a]
+                dq1 += Wn[a, 1] * pn[a] + Wt[a, 1] * pt[a]
+                dq2 += (Wn[a, 2] * pn[a] + Wt[a, 2] * pt[a]) * inv_rho2
+            if attempt == 1:
+                break
+            redo = False
+            for i in range(_MAX_TIPS):
+                if not tip_present[i]:
+                    continue
+                included = False
+                for a2 in range(k):
+                    if inc_tip[a2] == i:
+                        included = True
+                if not included:
+                    gap, _, _, _, _ = _contact(q[0] + dq0, q[1] + dq1, q[2] + dq2,
+                                               tips0[i, 0] + tip_vel[i, 0] * t1,
+                                               tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                    if gap < 0.0:
+                        redo = True
+            if not redo:
+                break
         if not ok:
             status = STATUS_JAMMED
             steps_done = step
             break
-
-        # the step's displacement and the modes it implies
-        dq0 = 0.0
-        dq1 = 0.0
-        dq2 = 0.0
-        for a in range(k):
-            dq0 += Wn[a, 0] * pn[a] + Wt[a, 0] * pt[a]
-            dq1 += Wn[a, 1] * pn[a] + Wt[a, 1] * pt[a]
-            dq2 += (Wn[a, 2] * pn[a] + Wt[a, 2] * pt[a]) * inv_rho2
         for i in range(_MAX_TIPS):
             step_modes[i] = MODE_NONE
         pen = 0.0
@@ -398,7 +438,6 @@ def push_kernel(
         q[1] += dq1
         q[2] += dq2
         # true (nonlinear) penetration after the step, for the report
-        t1 = t0 + h
         for i in range(_MAX_TIPS):
             if tip_present[i]:
                 gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t1,
@@ -442,4 +481,5 @@ def push_kernel(
         rec_modes[n_rec] = last_modes
         n_rec += 1
     return (n_rec, rec_t[:n_rec], rec_q[:n_rec], rec_qdot[:n_rec], rec_modes[:n_rec],
-            rec_pn[:n_rec], rec_pt[:n_rec], rec_normal[:n_rec], status, steps_done, max_pen)
+            rec_pn[:n_rec], rec_pt[:n_rec], rec_normal[:n_rec], status, steps_done, max_pen,
+            lemke_fallbacks)

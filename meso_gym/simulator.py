@@ -23,7 +23,7 @@ Tip slots in the result are always ``0`` = DTP top tip (or the pushing STP),
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -78,6 +78,9 @@ class PushResult:
     :param jam: where the push jammed, or ``None`` if it ran to its end.
     :param n_steps: time steps taken.
     :param max_penetration_um: deepest tip penetration seen after any step (µm).
+    :param step_um: probe travel per time step (µm).
+    :param lemke_fallback_steps: with ``solver="lemke"``, steps where Lemke ended on a ray
+        and the complete mode search answered instead (0 for a pure-Lemke run).
     """
 
     times_s: np.ndarray
@@ -95,7 +98,7 @@ class PushResult:
     n_steps: int = 0
     max_penetration_um: float = 0.0
     step_um: float = DEFAULT_STEP_UM
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    lemke_fallback_steps: int = 0
 
     @property
     def jammed(self) -> bool:
@@ -231,7 +234,7 @@ def simulate_push(
         float(record_um), float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w,
         SOLVERS[solver],
     )
-    n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen = out
+    n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen, fallbacks = out
     jam = None
     if status == _kernel.STATUS_JAMMED:
         jam = Jam(time_s=float(t[-1]), pose=q[-1].copy(),
@@ -241,6 +244,7 @@ def simulate_push(
         normal_force_uN=pn * params.e_x, tangential_force_uN=pt * params.e_x, normals=normals,
         tips0_um=tips0, tip_velocity_um_s=velocity, params=params, arrangement=arrangement,
         jam=jam, n_steps=int(n_steps), max_penetration_um=float(max_pen), step_um=float(step_um),
+        lemke_fallback_steps=int(fallbacks),
     )
 
 

@@ -284,6 +284,7 @@ def test_fast_solver_matches_reference_lemke_stepper(name):
     kw = _scenarios()[name]
     a = simulate_push(**kw, speed_um_s=140.0, duration_s=1000.0 / 140.0)
     b = simulate_push(**kw, speed_um_s=140.0, duration_s=1000.0 / 140.0, solver="lemke")
+    assert b.lemke_fallback_steps == 0  # Lemke alone answered every step
     np.testing.assert_allclose(a.poses, b.poses, atol=1e-6)
     np.testing.assert_array_equal(a.modes, b.modes)
 
@@ -337,3 +338,34 @@ def test_bad_input_raises_clear_errors(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         simulate_push(**args)
+
+
+def test_random_pushes_never_penetrate_and_both_solvers_agree():
+    """Random poses, tip placements (edges, corners, the STP anywhere near) and lengths:
+    every push ends (done or jammed) with no tip more than 0.05 µm inside the part (the
+    first-order stepper's linearisation error; it does not accumulate), and the reference
+    Lemke stepper gives the same trajectory (on some steps of most random pushes Lemke
+    ends on a ray where a solution exists, and the complete mode search answers)."""
+    rng = np.random.default_rng(11)
+    p = ModelParams(mu=0.33)
+    outcomes = {"done": 0, "jammed": 0}
+    pure_lemke = 0
+    for trial in range(150):
+        pose = np.array([0.0, 0.0, rng.uniform(0.0, 2 * PI)])
+        top = np.array([rng.uniform(900.0, 1100.0), rng.uniform(-900.0, 900.0)])
+        stp = np.array([rng.uniform(-1100.0, -300.0), rng.uniform(-900.0, 900.0)])
+        kw = dict(speed_um_s=140.0, duration_s=rng.uniform(500.0, 2500.0) / 140.0, record_um=50.0)
+        try:
+            r = simulate_push(pose, p, top, arrangement="dtp+stp", stp_um=stp, **kw)
+        except ValueError as err:
+            assert "inside the part" in str(err)
+            continue
+        assert r.max_penetration_um < 0.05, trial
+        outcomes["jammed" if r.jammed else "done"] += 1
+        if trial % 5 == 0:
+            b = simulate_push(pose, p, top, arrangement="dtp+stp", stp_um=stp, solver="lemke", **kw)
+            assert b.jammed == r.jammed
+            np.testing.assert_allclose(b.final_pose, r.final_pose, atol=1e-5)
+            pure_lemke += b.lemke_fallback_steps == 0
+    assert outcomes["done"] > 50
+    assert pure_lemke >= 8  # 11 of the 30 compared pushes need no fallback at all
