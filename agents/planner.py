@@ -1,0 +1,47 @@
+"""The paper's planner as an agent with stable-baselines3's ``predict`` interface.
+
+It sees only the observation (the scaled sensed pose) and the uncertainty set's bounds
+and nominal parameters, never the true state; it decides one push per observation by
+re-planning from the sensed pose (:class:`meso_gym.planning.planner.Planner`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from meso_gym.envs.peg_in_hole import OBS_POSITION_SCALE_UM
+from meso_gym.planning.planner import Decision, Planner
+from meso_gym.uncertainty import load_uncertainty_set
+
+
+def sensed_pose_from_observation(obs) -> np.ndarray:
+    """``(x µm, y µm, θ rad)`` from ``[x/sx, y/sy, cos 2θ, sin 2θ, pushes_left]``, θ in [0, π)."""
+    o = np.asarray(obs, dtype=float)
+    theta = 0.5 * math.atan2(o[3], o[2]) % math.pi
+    return np.array([o[0] * OBS_POSITION_SCALE_UM[0], o[1] * OBS_POSITION_SCALE_UM[1], theta])
+
+
+class PlannerAgent:
+    """``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``.
+
+    :param uncertainty: the uncertainty set (name, path or object) the planner is built for.
+    """
+
+    def __init__(self, uncertainty="paper"):
+        self.uncertainty = load_uncertainty_set(uncertainty)
+        self.planner = Planner(self.uncertainty)
+        self.last_decision: Decision | None = None
+
+    def decide(self, obs) -> Decision:
+        """The planner's decision (command, step name, note) for one observation."""
+        self.last_decision = self.planner.decide(sensed_pose_from_observation(obs))
+        return self.last_decision
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """One native action per observation (a list of them for a batch), and ``state``."""
+        obs = np.asarray(observation)
+        if obs.ndim == 2:
+            return [self.decide(o).command.as_action() for o in obs], state
+        return self.decide(obs).command.as_action(), state

@@ -1,0 +1,234 @@
+"""The higher-level robust primitives of section IV-E, as environment push commands.
+
+Every primitive is a :class:`~meso_gym.envs.peg_in_hole.PushCommand` computed from a
+*sensed* pose and the *nominal* parameters only; the probes are placed exactly as the
+environment places them (:func:`~meso_gym.envs.peg_in_hole.probe_commands`), so a
+nominal prediction here is the environment's push without noise.
+
+* :func:`t2_command` — the to-two-contact push (Lemma 3) on the long edge (near
+  ``θ = π/2``) or the short edge (near ``θ = π``): x translation (step 4) and the
+  alignment half of the y translation;
+* :func:`tilt_command` — the one-point sticking rotation by ``φ`` (Lemma 1), the first
+  half of the y translation (Fig. 7);
+* :func:`rotation_command` — the STP/DTP rotation from ``π/2`` towards ``π``
+  (eq. 6–7), with the DTP's bottom tip at the upper right and the STP at the lower left,
+  both ``offset_um`` above the centred set-up of the paper.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from meso_gym.envs.peg_in_hole import PROBE_STANDOFF_UM, SPEEDS_UM_S, PushCommand, probe_commands
+from meso_gym.model import ModelParams
+from meso_gym.planning import properties as props
+from meso_gym.simulator import PushResult, simulate_push
+
+FAST, MEDIUM, SLOW = 0, 1, 2
+"""Indices into :data:`~meso_gym.envs.peg_in_hole.SPEEDS_UM_S`."""
+MAX_PUSH_UM = 2000.0
+
+
+@dataclass(frozen=True)
+class Case:
+    """One realisation of the uncertainty for one push.
+
+    :param sensing: sensed minus true pose ``(µm, µm, rad)``.
+    :param dtp_error_um: DTP placement error (µm).
+    :param stp_error_um: STP placement error (µm).
+    :param params: the true parameters.
+    :param overshoot_um: extra travel past the command (µm).
+    """
+
+    sensing: np.ndarray
+    dtp_error_um: np.ndarray
+    stp_error_um: np.ndarray
+    params: ModelParams
+    overshoot_um: float = 0.0
+
+
+def nominal_case(params: ModelParams) -> Case:
+    """No error at all, the given parameters."""
+    zero = np.zeros(2)
+    return Case(np.zeros(3), zero, zero, params)
+
+
+def extreme_cases(uset, *, full: bool = False) -> list[Case]:
+    """The maximal-uncertainty cases (corners of the boxes) of an uncertainty set.
+
+    ``full=False`` pairs every parameter corner with the 8 sensing corners, the probe
+    errors along the same signs as the position errors (those that add up); ``full=True``
+    also crosses in all DTP and STP placement corners (many more cases).
+    """
+    s_p, s_t, c = uset.sensing_position_um, uset.sensing_angle_rad, uset.actuation_um
+    signs3 = [np.array(v, float) for v in np.ndindex(2, 2, 2)]
+    signs3 = [2 * v - 1 for v in signs3]
+    signs2 = [2 * np.array(v, float) - 1 for v in np.ndindex(2, 2)]
+    cases = []
+    for params in uset.param_corners():
+        for sg in signs3:
+            sensing = sg * np.array([s_p, s_p, s_t])
+            if full:
+                for a in signs2:
+                    for b in signs2:
+                        cases.append(Case(sensing, c * a, c * b, params))
+            else:
+                cases.append(Case(sensing, -c * sg[:2], c * sg[:2], params))
+    return cases
+
+
+def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
+            record_um: float = 25.0) -> PushResult:
+    """The push the environment makes: placed from the sensed pose with the nominal model,
+    displaced by the case's placement errors, run with the case's true parameters."""
+    true_pose = np.asarray(true_pose, float)
+    sensed = true_pose + case.sensing
+    top, stp = probe_commands(sensed, command, nominal, PROBE_STANDOFF_UM)
+    top = top + case.dtp_error_um
+    if stp is not None:
+        stp = stp + case.stp_error_um
+    speed = SPEEDS_UM_S[command.speed_index]
+    travel = command.push_um + case.overshoot_um
+    return simulate_push(true_pose, case.params, top, speed_um_s=speed,
+                         duration_s=travel / speed,
+                         arrangement="dtp+stp" if stp is not None else "dtp", stp_um=stp,
+                         record_um=record_um)
+
+
+def predict(sensed_pose, command: PushCommand, nominal: ModelParams, **kw) -> PushResult:
+    """The nominal prediction of a command from the sensed pose."""
+    return execute(sensed_pose, command, nominal_case(nominal), nominal, **kw)
+
+
+def make_command(dtp_height_um: float, push_um: float, speed_index: int = FAST,
+                 stp_height_um: float | None = None) -> PushCommand:
+    """A validated push command (push length clipped to the environment's range)."""
+    return PushCommand(speed_index=int(speed_index), dtp_height_um=float(dtp_height_um),
+                       push_um=float(min(max(push_um, 0.0), MAX_PUSH_UM)),
+                       use_stp=stp_height_um is not None,
+                       stp_height_um=0.0 if stp_height_um is None else float(stp_height_um))
+
+
+# ---- geometry of the pushed edge ----------------------------------------------------------
+
+def pushed_edge(theta_rad: float) -> str:
+    """Which edge of the part faces +x: ``"long"`` near π/2 (mod π), else ``"short"``."""
+    t = math.fmod(theta_rad, math.pi) % math.pi
+    return "long" if abs(t - 0.5 * math.pi) < 0.25 * math.pi else "short"
+
+
+def edge_tilt(theta_rad: float) -> float:
+    """Tilt ``δ`` of the +x-facing edge from the DTP's axis (its edge angle is π/2 + δ)."""
+    t = math.fmod(theta_rad, math.pi) % math.pi  # [0, π)
+    if pushed_edge(theta_rad) == "long":
+        return t - 0.5 * math.pi
+    return t - math.pi if t > 0.5 * math.pi else t  # short edge: edge angle = θ − π/2
+
+
+def edge_geometry(params: ModelParams, edge: str) -> tuple[float, float]:
+    """``(lever h, half edge length)`` of the long or short edge (µm)."""
+    if edge == "long":
+        return params.d1, 0.5 * params.length
+    return 0.5 * params.length, params.d1
+
+
+# ---- the primitives -----------------------------------------------------------------------
+
+def t2_lead(delta_rad: float, beta_rad: float) -> str:
+    """The tip that meets a tilted edge first: top if ``δ < β`` else bottom."""
+    return "top" if delta_rad < beta_rad else "bottom"
+
+
+def t2_command(sensed_pose, lead_offset_um: float, nominal: ModelParams, *,
+               extra_um: float = 30.0, speed_index: int = FAST, target_x_um=None,
+               lead: str | None = None) -> PushCommand:
+    """The t2 push: the leading tip meets the +x edge at world-y offset ``lead_offset_um``
+    from the sensed centre; the push lasts until two-point contact plus ``extra_um``
+    (nominal prediction), or, with ``target_x_um``, until the predicted final centre x
+    is there (x translation, step 4)."""
+    delta = edge_tilt(sensed_pose[2])
+    lead = lead or t2_lead(delta, nominal.beta)
+    top_offset = lead_offset_um if lead == "top" else lead_offset_um + nominal.d4 * math.cos(
+        nominal.beta)
+    probe = make_command(top_offset, MAX_PUSH_UM, speed_index)
+    res = predict(sensed_pose, probe, nominal, record_um=5.0)
+    both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
+    travel_two = res.times_s[both[0]] * SPEEDS_UM_S[speed_index] if both.size else 400.0
+    push = travel_two + extra_um
+    if target_x_um is not None:
+        cmd = make_command(top_offset, push, speed_index)
+        for _ in range(3):  # final x moves 1:1 with the push once in two-point contact
+            x_end = predict(sensed_pose, cmd, nominal).final_pose[0]
+            push = cmd.push_um + (x_end - target_x_um)
+            cmd = make_command(top_offset, push, speed_index)
+        return cmd
+    return make_command(top_offset, push, speed_index)
+
+
+def tilt_command(sensed_pose, phi_rad: float, nominal: ModelParams, *,
+                 pivot_offset_um: float = 300.0, speed_index: int = FAST) -> PushCommand:
+    """One-point sticking rotation by ``φ`` (signed, CCW > 0) of a part near π/2.
+
+    Clockwise (``φ < 0``): the top tip pushes ``pivot_offset_um`` below the centre, the
+    bottom tip ``d4`` lower is below the part's end. Counter-clockwise: the bottom tip
+    pushes ``pivot_offset_um`` above the centre and the top tip clears the part's top.
+    The travel comes from the closed-form sticking path (Lemma 1).
+    """
+    theta0 = 0.5 * math.pi + edge_tilt(sensed_pose[2])
+    if phi_rad < 0:
+        height = -pivot_offset_um
+        mirrored = math.pi - theta0
+        travel = props.sticking_travel_to(mirrored, mirrored - phi_rad, pivot_offset_um, nominal)
+    else:
+        height = pivot_offset_um + nominal.d4 * math.cos(nominal.beta)
+        travel = props.sticking_travel_to(theta0, theta0 + phi_rad, pivot_offset_um, nominal)
+    return make_command(height, PROBE_STANDOFF_UM + travel, speed_index)
+
+
+def rotation_separation(uset) -> float:
+    """The tips' vertical separation for the rotation: the corrected existence bound
+    ``d_w √(1 + μ_max²)`` plus both probes' placement errors and 2 µm (eq. 6 corrected)."""
+    mu_max = uset.param_bounds.get("mu", (uset.nominal.mu, uset.nominal.mu))[1]
+    bound = props.existence_separation(uset.nominal.replace(mu=mu_max))
+    return bound + 2.0 * uset.actuation_um + 2.0
+
+
+ROTATION_OFFSET_RANGE_UM = (-100.0, 145.0)
+"""Offsets of the rotation set-up that keep the DTP's top tip above the part's rising
+top corner (low end) and within the environment's height range of ±1200 µm (high end,
+with ``d_v ≈ 902`` and ``d4 = 600``) (µm)."""
+
+
+def rotation_command(offset_um: float, dv_um: float, nominal: ModelParams,
+                     push_um: float = 1900.0, speed_index: int = FAST) -> PushCommand:
+    """The robust rotation (Fig. 5 left), ``offset_um`` above the paper's centred set-up:
+    STP at ``offset − d_v/2``, DTP bottom tip at ``offset + d_v/2``."""
+    top = offset_um + 0.5 * dv_um + nominal.d4 * math.cos(nominal.beta)
+    return make_command(top, push_um, speed_index, stp_height_um=offset_um - 0.5 * dv_um)
+
+
+def y_shift_estimate(l_ab_um: float, phi_rad: float) -> float:
+    """The y translation's nominal net displacement ``l_AB (1 − cos φ)`` (IV-E, item 2)."""
+    return l_ab_um * (1.0 - math.cos(phi_rad))
+
+
+def y_error_bound(l_ab_um: float, phi_rad: float, s_p: float, c_p: float, s_theta: float):
+    """The paper's step-1 error bound ``d_v^u = max{d_e1, d_e2}`` (IV-E, step 1)."""
+    nominal = y_shift_estimate(l_ab_um, phi_rad)
+    d1 = abs(nominal - (l_ab_um - 2 * s_p - 2 * c_p) * (1 - math.cos(phi_rad - 2 * s_theta)))
+    d2 = abs(nominal - (l_ab_um + 2 * s_p + 2 * c_p) * (1 - math.cos(phi_rad + 2 * s_theta)))
+    return max(d1, d2)
+
+
+def step4_bounds(params: ModelParams, beta_max: float, c_p: float, d3_um=None):
+    """Step 4's tolerance conditions (IV-E): ``r_max (cos(γ_max − β_max) − cos γ_max) +
+    2 c_p`` (x) and ``r_max sin β_max + 2 c_p`` (y), ``γ_max = atan(d1/d3)``,
+    ``r_max = √(d1² + d3²)``; returns ``(x_bound, y_bound)`` in µm."""
+    d3 = 0.5 * params.length if d3_um is None else d3_um
+    gamma = math.atan2(params.d1, d3)
+    r = math.hypot(params.d1, d3)
+    return (r * (math.cos(gamma - beta_max) - math.cos(gamma)) + 2 * c_p,
+            r * math.sin(beta_max) + 2 * c_p)

@@ -1,0 +1,485 @@
+"""Properties of motions (paper, section IV-B) and their sufficient conditions.
+
+Two kinds of function live here:
+
+* **properties of a trajectory** (the paper's characteristic functions ``Φ``): they read
+  a simulated :class:`~meso_gym.simulator.PushResult` and answer yes or no;
+* **sufficient conditions** for each property, functions of the state, the input and the
+  parameters only (eq. 1–8, Lemmas 1–3), which never simulate.
+
+The conditions are claims that ``tests/test_planning_properties.py`` checks against the
+simulator. Where the printed condition is wrong or garbled the function implements the
+corrected one and says so (``results/paper/corrections.md`` lists every correction;
+:data:`CORRECTIONS` holds their text).
+
+Edge frame. Every one-contact formula is written for a contact at part-frame point
+``(d2, −h)`` on an edge at distance ``h`` (the *lever*) from the centre, with the
+edge's frame at orientation ``θ``: for the long edge ``h = d1 = W/2`` and ``θ`` is the
+part's angle (the paper's eq. 1); for the short edge that faces +x when the part is
+near ``θ = π`` (the x translation, step 4), ``h = L/2`` and the edge frame's angle is
+``θ − π/2`` (see :func:`edge_frame_angle`). At edge angle ``π/2`` the edge faces +x
+and ``d2`` is the contact's world-y offset from the centre. The probe moves along −x
+(``v_p < 0``). Damping enters only as ``g = e_θ/e_x`` (µm², see :mod:`meso_gym.model`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from meso_gym.model import ModelParams
+from meso_gym.simulator import PushResult
+
+MODE_NONE, MODE_STICK, MODE_SLIDE = 0, 1, 2
+TOP, BOTTOM, STILL = 0, 1, 2
+
+
+def _g(params: ModelParams) -> float:
+    """``e_θ / e_x`` in µm² (the only damping number that changes the motion)."""
+    return params.e_theta_um2 / params.e_x
+
+
+def _abmn(d2: float, params: ModelParams, lever_um: float | None):
+    h = params.d1 if lever_um is None else float(lever_um)
+    g = _g(params)
+    n_ = b_ = h * d2
+    m_ = g + h * h
+    a_ = g + d2 * d2
+    return h, g, a_, b_, m_, n_
+
+
+def edge_frame_angle(theta_rad: float, edge: str = "long") -> float:
+    """Angle of the edge frame used by the one-contact formulas.
+
+    ``"long"``: the long edge at part-frame ``y = −d1`` (faces +x at ``θ = π/2``);
+    ``"short"``: the short edge at part-frame ``x = −L/2`` (faces +x at ``θ = π``).
+    """
+    if edge == "long":
+        return float(theta_rad)
+    if edge == "short":
+        return float(theta_rad) - 0.5 * math.pi
+    raise ValueError(f"edge must be 'long' or 'short', got {edge!r}")
+
+
+def edge_lever(params: ModelParams, edge: str = "long") -> float:
+    """Distance ``h`` from the centre to the pushed edge (µm): ``d1`` or ``d3 = L/2``."""
+    if edge == "long":
+        return params.d1
+    if edge == "short":
+        return 0.5 * params.length
+    raise ValueError(f"edge must be 'long' or 'short', got {edge!r}")
+
+
+# --------------------------------------------------------------------------------------
+# Eq. (1): one-point contact, sticking
+# --------------------------------------------------------------------------------------
+
+
+def one_point_sticking_rates(theta_rad, d2_um, params: ModelParams, speed_um_s=1.0,
+                             lever_um=None):
+    """Closed forms of eq. (1) for one sticking contact at ``(d2, −h)``, ``v_p = −speed``.
+
+    :returns: ``(omega_rad_s, lambda_n_uN, lambda_t_uN)``: ``ω = e_x v_p (h cos θ −
+        d2 sin θ)/f_d``, ``λ_n = −e_x v_p (h d2 e_x cos θ + (e_θ + h² e_x) sin θ)/f_d``
+        and ``λ_t = −e_x v_p ((e_θ + d2² e_x) cos θ + h d2 e_x sin θ)/f_d`` (``f_d = e_θ +
+        (h² + d2²) e_x``, all divided through by ``e_x``). ``λ_t`` is along
+        ``t = (−n_y, n_x)`` as in the simulator; only the ratio is printed in the paper.
+    """
+    h, g, a_, b_, m_, n_ = _abmn(d2_um, params, lever_um)
+    c, s = np.cos(theta_rad), np.sin(theta_rad)
+    vp = -float(speed_um_s)
+    f_d = g + h * h + d2_um * d2_um
+    omega = vp * (h * c - d2_um * s) / f_d
+    lam_n = -params.e_x * vp * (n_ * c + m_ * s) / f_d
+    lam_t = -params.e_x * vp * (a_ * c + b_ * s) / f_d
+    return omega, lam_n, lam_t
+
+
+def sticking_ratio(theta_rad, d2_um, params: ModelParams, lever_um=None):
+    """``λ_n/λ_t`` of eq. (1): ``(N cos θ + M sin θ)/(A cos θ + B sin θ)`` with
+    ``N = B = h d2 e_x``, ``M = e_θ + h² e_x``, ``A = e_θ + d2² e_x``."""
+    _, _, a_, b_, m_, n_ = _abmn(d2_um, params, lever_um)
+    c, s = np.cos(theta_rad), np.sin(theta_rad)
+    return (n_ * c + m_ * s) / (a_ * c + b_ * s)
+
+
+def eq1_holds(theta_rad: float, d2_um: float, params: ModelParams, lever_um=None) -> bool:
+    """Eq. (1) at one instant: sticking (``|λ_n/λ_t| > 1/μ``), ``λ_n > 0`` and ``ω > 0``."""
+    omega, lam_n, lam_t = one_point_sticking_rates(theta_rad, d2_um, params, 1.0, lever_um)
+    return bool(lam_n > 0 and omega > 0 and params.mu * lam_n > abs(lam_t))
+
+
+def sticking_interval(d2_um: float, params: ModelParams, lever_um=None) -> tuple[float, float]:
+    """The interval of edge angles ``θ`` in which one-point contact at ``d2`` sticks with
+    ``λ_n > 0`` and the part turns counter-clockwise (corrected Lemma 1).
+
+    Sticking with ``λ_n > 0`` is ``μ λ_n > |λ_t|``, i.e. two sinusoids positive:
+    ``k₋(θ) = (μN − A) cos θ + (μM − B) sin θ > 0`` and ``k₊(θ) = (μN + A) cos θ +
+    (μM + B) sin θ > 0``; each is positive on a half-turn, so the sticking set is one
+    interval. Its upper end, where ``λ_t/λ_n = −μ``, is ``θ* = π − atan((A + μN)/(B +
+    μM))``. Counter-clockwise turning (``ω > 0``) is ``d2 sin θ − h cos θ > 0``, i.e.
+    ``θ ∈ (atan2(h, d2), atan2(h, d2) + π)``.
+
+    :returns: ``(low, high)`` in radians, ``low ≥ high`` when empty.
+    """
+    h, _, a_, b_, m_, n_ = _abmn(d2_um, params, lever_um)
+    mu = params.mu
+    centres = (math.atan2(mu * m_ - b_, mu * n_ - a_), math.atan2(mu * m_ + b_, mu * n_ + a_))
+    ccw_low = math.atan2(h, d2_um)
+    # put each half-turn around the CCW interval's middle, then intersect
+    mid = ccw_low + 0.5 * math.pi
+    lows, highs = [ccw_low], [ccw_low + math.pi]
+    for c in centres:
+        c = c + 2 * math.pi * round((mid - c) / (2 * math.pi))
+        lows.append(c - 0.5 * math.pi)
+        highs.append(c + 0.5 * math.pi)
+    return max(lows), min(highs)
+
+
+def sticking_loss_angle(d2_um: float, params: ModelParams, lever_um=None) -> float:
+    """``θ*``: the edge angle at which CCW one-point sticking turns into sliding (rad)."""
+    return sticking_interval(d2_um, params, lever_um)[1]
+
+
+def eq1_pole_angle(d2_um: float, params: ModelParams, lever_um=None) -> float:
+    """Where ``A cos θ + B sin θ = 0`` (``λ_t = 0``): ``π − atan(A/B)`` for ``d2 > 0``.
+
+    The ratio of eq. (1) jumps from +∞ to −∞ here, which is where the paper's proof of
+    Lemma 1 ("λ_n/λ_t keeps increasing") stops being an argument for sticking.
+    """
+    _, _, a_, b_, _, _ = _abmn(d2_um, params, lever_um)
+    return math.atan2(-a_, b_) % math.pi
+
+
+def sticking_path_theta(theta0_rad, d2_um, travel_um, params: ModelParams, lever_um=None):
+    """Closed-form orientation after ``travel_um`` of probe travel in one-point sticking.
+
+    With the contact fixed on the part, eq. (1) gives ``dθ/ds = (d2 sin θ − h cos θ)/f_d``
+    (``s`` the probe's travel) ``= ρ sin(θ − α)/f_d`` with ``ρ = √(h² + d2²)``,
+    ``α = atan2(h, d2)``, whose solution is ``tan((θ − α)/2) = tan((θ₀ − α)/2) e^{ρ s/f_d}``.
+    """
+    h, g, *_ = _abmn(d2_um, params, lever_um)
+    rho = math.hypot(h, d2_um)
+    alpha = math.atan2(h, d2_um)
+    f_d = g + h * h + d2_um * d2_um
+    half = np.tan(0.5 * (np.asarray(theta0_rad) - alpha)) * np.exp(rho * np.asarray(travel_um) / f_d)
+    return alpha + 2.0 * np.arctan(half)
+
+
+def sticking_travel_to(theta0_rad: float, theta1_rad: float, d2_um: float,
+                       params: ModelParams, lever_um=None) -> float:
+    """Probe travel (µm) that turns the part from ``θ₀`` to ``θ₁`` in one-point sticking."""
+    h, g, *_ = _abmn(d2_um, params, lever_um)
+    rho = math.hypot(h, d2_um)
+    alpha = math.atan2(h, d2_um)
+    f_d = g + h * h + d2_um * d2_um
+    t0 = math.tan(0.5 * (theta0_rad - alpha))
+    t1 = math.tan(0.5 * (theta1_rad - alpha))
+    return f_d / rho * math.log(t1 / t0)
+
+
+def lemma1_paper_bound(d2_um: float, params: ModelParams) -> float:
+    """Lemma 1's bound (2) as printed: ``max{atan(d1/d2), atan(d1 d2 e_x/(e_θ + d1² e_x))}``.
+
+    Kept to show it is not the bound: for the paper's own start ``θ = π/2`` it is below
+    ``π/2`` (the part starts past it), so it cannot be where sticking ends.
+    """
+    h, _, _, _, m_, n_ = _abmn(d2_um, params, None)
+    return max(math.atan2(h, d2_um), math.atan2(n_, m_))
+
+
+def lemma1_holds(theta0_rad: float, d2_um: float, travel_um: float, params: ModelParams,
+                 lever_um=None) -> bool:
+    """Corrected Lemma 1: one-point sticking with CCW rotation over the whole push.
+
+    For ``d2 < 0`` the same holds mirrored (clockwise rotation). Sufficient (and, in
+    the model, necessary): the start lies inside
+    :func:`sticking_interval` and the closed-form sticking path after ``travel_um`` of
+    travel past first contact stays below its upper end ``θ*``.
+    """
+    if d2_um < 0:  # mirror y → −y: θ → π − θ, d2 → −d2, clockwise becomes CCW
+        return lemma1_holds(math.pi - theta0_rad, -d2_um, travel_um, params, lever_um)
+    low, high = sticking_interval(d2_um, params, lever_um)
+    if not low < theta0_rad < high:
+        return False
+    return bool(sticking_path_theta(theta0_rad, d2_um, travel_um, params, lever_um) < high)
+
+
+# --------------------------------------------------------------------------------------
+# Eq. (5), Lemma 2: two-point sticking
+# --------------------------------------------------------------------------------------
+
+
+def two_point_normal_forces(d2_top_um: float, params: ModelParams, speed_um_s: float = 1.0,
+                            lever_um=None) -> tuple[float, float]:
+    """Normal forces (µN) of the two DTP tips in two-point sticking (eq. 5, re-derived).
+
+    The part moves with the probe, so the total force is ``e_x v_p`` along x; in the edge
+    frame (edge tilted by ``β``, top tip at ``d2``, bottom tip at ``d2 − d4``) the moment
+    balance ``Σ (d2ᵢ λ_nᵢ − h λ_tᵢ) = 0`` fixes the normal split (only the tangential split
+    is indeterminate): ``λ¹_n = e_x v_p (h sin β + (d2 − d4) cos β)/d4`` (top) and
+    ``λ²_n = −e_x v_p (h sin β + d2 cos β)/d4`` (bottom). The paper prints an extra
+    factor ``cos β`` and ``d2 cos β − d4`` for ``(d2 − d4) cos β`` in ``λ¹_n``.
+    """
+    h = params.d1 if lever_um is None else float(lever_um)
+    vp = -float(speed_um_s)
+    sb, cb = math.sin(params.beta), math.cos(params.beta)
+    top = params.e_x * vp * (h * sb + (d2_top_um - params.d4) * cb) / params.d4
+    bottom = -params.e_x * vp * (h * sb + d2_top_um * cb) / params.d4
+    return top, bottom
+
+
+def eq5_holds(params: ModelParams) -> bool:
+    """Eq. (5)'s friction part: two-point contact sticks iff ``|tan β| < μ``."""
+    return abs(math.tan(params.beta)) < params.mu
+
+
+def lemma2_holds(d2_top_um: float, params: ModelParams, lever_um=None,
+                 half_edge_um: float | None = None) -> bool:
+    """Lemma 2 with eq. (5) in full: two-point sticking persists for the whole push.
+
+    ``|tan β| < μ`` and both normal forces positive, i.e. ``−h tan β < d2 < d4 − h tan β``
+    (the centre's line of action falls between the tips), and both tips on the edge.
+    """
+    h = params.d1 if lever_um is None else float(lever_um)
+    half = 0.5 * params.length if half_edge_um is None else half_edge_um
+    top, bottom = two_point_normal_forces(d2_top_um, params, 1.0, h)
+    on_edge = d2_top_um <= half and d2_top_um - params.d4 * math.cos(params.beta) >= -half
+    return bool(eq5_holds(params) and top > 0 and bottom > 0 and on_edge)
+
+
+# --------------------------------------------------------------------------------------
+# Eq. (8), Lemma 3: the to-two-contact motion t2
+# --------------------------------------------------------------------------------------
+
+
+def lemma3_paper_holds(d2_um: float, params: ModelParams, lever_um=None) -> bool:
+    """Eq. (8) as printed: ``|tan β| < min{μ, d2/d1, d1 d2 e_x/(e_θ + d2² e_x)}``.
+
+    (The printed second inequality ``β + θ < π/2`` is dropped: it is garbled.)
+    """
+    h, _, a_, b_, _, _ = _abmn(d2_um, params, lever_um)
+    return bool(abs(math.tan(params.beta)) < min(params.mu, d2_um / h, b_ / a_))
+
+
+def lemma3_holds(delta_rad: float, d2_um: float, params: ModelParams, lever_um=None,
+                 half_edge_um: float | None = None, lead: str = "top") -> bool:
+    """Corrected Lemma 3: a t2 motion (top tip first, CCW one-point sticking, then
+    two-point sticking) from an edge tilted by ``δ`` from the DTP's axis (edge angle
+    ``π/2 + δ``), top tip meeting the edge at offset ``d2``.
+
+    Sufficient conditions, each derived in ``results/paper/corrections.md``:
+
+    1. ``δ < β``: the top tip meets the edge first;
+    2. eq. (5): ``|tan β| < μ`` and ``−h tan β < d2 < d4 − h tan β`` (Lemma 2);
+    3. the start turns CCW in sticking and sticking lasts until the edge reaches the tip
+       line: ``[π/2 + δ, π/2 + β]`` inside :func:`sticking_interval`. The paper's
+       ``|tan β| < d1 d2 e_x/(e_θ + d2² e_x)`` puts ``π/2 + β`` before the pole of eq.
+       (1) and is sufficient but conservative; its ``|tan β| < d2/d1`` is the CCW
+       condition, which concerns the start's tilt ``δ`` (``tan(−δ) < d2/h``), not ``β``.
+
+    With ``lead="bottom"`` it is the mirror image (bottom tip first, clockwise,
+    ``d2`` the bottom tip's offset): the y → −y mirror swaps the tips and flips ``β``.
+    """
+    if lead == "bottom":
+        return lemma3_holds(-delta_rad, -d2_um, params.replace(beta=-params.beta), lever_um,
+                            half_edge_um, "top")
+    if lead != "top":
+        raise ValueError(f"lead must be 'top' or 'bottom', got {lead!r}")
+    if not delta_rad < params.beta:
+        return False
+    if not lemma2_holds(d2_um, params, lever_um, half_edge_um):
+        return False
+    low, high = sticking_interval(d2_um, params, lever_um)
+    return bool(low < 0.5 * math.pi + delta_rad and 0.5 * math.pi + params.beta < high)
+
+
+# --------------------------------------------------------------------------------------
+# Eq. (6)-(7): the rotation between the STP and the DTP
+# --------------------------------------------------------------------------------------
+
+
+def eq6_separation(sensing_um: float, actuation_um: float, params: ModelParams) -> float:
+    """Eq. (6) as printed: ``d_v ≥ d_w + 2 s + 2 c`` (µm), ``d_w = W``."""
+    return params.width + 2.0 * sensing_um + 2.0 * actuation_um
+
+
+def existence_separation(params: ModelParams) -> float:
+    """Corrected existence bound for the rotation: ``d_v ≥ d_w √(1 + μ²)`` (µm).
+
+    The tips sit on opposite long edges, a normal distance ``d_w`` apart, so their
+    along-edge separation is ``√(|Δ|² − d_w²)`` for a tip-to-tip vector ``Δ``. The two
+    friction cones face each other (the cone is not pointed and the rigid model jams)
+    when that separation is below ``μ d_w``. ``|Δ| ≥ d_v`` with equality when the moving
+    DTP passes over the still STP, so the motion is jam-free for every ``Δ`` iff
+    ``d_v² − d_w² ≥ μ² d_w²``. The paper's remark ``d_v ≥ μ d_w`` checks the start only.
+    """
+    return params.width * math.sqrt(1.0 + params.mu ** 2)
+
+
+def eq7_theta_t(dv_um: float, params: ModelParams) -> float:
+    """``θ_t = asin(d_v/√(d_w² + d_l²)) − atan(d_w/d_l)`` (rad), eq. (7) reconstructed.
+
+    In the model this is a *lower* bound on the final distance to horizontal: the part
+    can span the tips only while the diagonal's vertical extent ``D sin(α + φ)`` is at
+    least ``d_v``, and it escapes as soon as the pair of contact points cannot (see
+    :func:`rotation_exit_angle`, which is the exact angle).
+    """
+    diag = math.hypot(params.width, params.length)
+    return math.asin(min(1.0, dv_um / diag)) - math.atan2(params.width, params.length)
+
+
+def rotation_exit_angle(dv_um: float, still_offset_um: float, params: ModelParams) -> float:
+    """Final distance to horizontal (rad) when the DTP slips off its edge's end while the
+    still STP touches the other long edge at part-frame offset ``still_offset_um``.
+
+    The pair spans a vertical ``(L/2 − s) sin α + W cos α``; the part escapes when it
+    falls to ``d_v``: ``α = asin(d_v/ρ) − ψ``, ``ρ = √((L/2 − s)² + W²)``,
+    ``ψ = atan(W/(L/2 − s))``. With ``s = −L/2`` (both at corners) it is eq. (7)'s ``θ_t``.
+    """
+    arm = 0.5 * params.length - still_offset_um
+    rho = math.hypot(arm, params.width)
+    return math.asin(min(1.0, dv_um / rho)) - math.atan2(params.width, arm)
+
+
+# --------------------------------------------------------------------------------------
+# Properties of trajectories (the characteristic functions Φ)
+# --------------------------------------------------------------------------------------
+
+
+def _contact_rows(result: PushResult) -> np.ndarray:
+    return np.flatnonzero(np.any(result.modes != MODE_NONE, axis=1))
+
+
+def is_one_point_sticking_ccw(result: PushResult, slot: int = TOP, direction: int = 1) -> bool:
+    """``Φ``: from first contact to the end only tip ``slot`` touches, it always sticks,
+    and the part turns counter-clockwise (``direction=+1``) or clockwise (``-1``)."""
+    if result.jammed:
+        return False
+    rows = _contact_rows(result)
+    if rows.size == 0:
+        return False
+    modes = result.modes[rows[0]:]
+    others = np.delete(modes, slot, axis=1)
+    if np.any(modes[:, slot] != MODE_STICK) or np.any(others != MODE_NONE):
+        return False
+    dtheta = np.diff(result.poses[rows[0]:, 2])
+    return bool(np.all(direction * dtheta >= -1e-12) and direction * dtheta.sum() > 0)
+
+
+def is_two_point_sticking(result: PushResult, *, from_first_contact: bool = True,
+                          tol_rad: float = 1e-6) -> bool:
+    """``Φ``: both DTP tips stick from the first (two-point) contact to the end and the
+    orientation does not change (Lemma 2)."""
+    if result.jammed:
+        return False
+    rows = _contact_rows(result)
+    if rows.size == 0:
+        return False
+    start = rows[0] if from_first_contact else rows[-1]
+    modes = result.modes[start:]
+    ok = np.all(modes[:, :2] == MODE_STICK) and np.all(modes[:, 2] == MODE_NONE)
+    return bool(ok and np.ptp(result.poses[start:, 2]) < tol_rad)
+
+
+def is_t2(result: PushResult, direction: int = 1, tol_rad: float = 1e-6) -> bool:
+    """``Φ`` of the to-two-contact motion: one-point sticking with a rotation in
+    ``direction`` (top tip for CCW, bottom tip for CW), then two-point sticking to the
+    end of the push with constant orientation, never sliding, never jamming."""
+    if result.jammed:
+        return False
+    rows = _contact_rows(result)
+    if rows.size == 0:
+        return False
+    modes = result.modes[rows[0]:]
+    both = np.all(modes[:, :2] == MODE_STICK, axis=1)
+    if not both[-1] or np.any(modes == MODE_SLIDE) or np.any(modes[:, 2] != MODE_NONE):
+        return False
+    k = int(np.argmax(both))  # first two-point sample
+    if not np.all(both[k:]):
+        return False
+    lead = TOP if direction > 0 else BOTTOM
+    lag = BOTTOM if direction > 0 else TOP
+    first = modes[:k]
+    if np.any(first[:, lead] != MODE_STICK) or np.any(first[:, lag] != MODE_NONE):
+        return False
+    theta = result.poses[rows[0]:, 2]
+    if k > 0 and direction * (theta[k] - theta[0]) < 0:
+        return False
+    return bool(np.ptp(theta[k:]) < tol_rad)
+
+
+def horizontal_deviation(theta_rad) -> np.ndarray:
+    """Distance (rad) from ``θ`` to the nearest of 0 and π (the part is π-symmetric)."""
+    t = np.mod(np.asarray(theta_rad, dtype=float), math.pi)
+    return np.minimum(t, math.pi - t)
+
+
+def final_orientation_near_horizontal(result: PushResult, tol_rad: float) -> bool:
+    """``Φ`` of IV-B.3: no jam, and the final orientation within ``tol_rad`` of 0 or π."""
+    return bool(not result.jammed and horizontal_deviation(result.final_pose[2]) <= tol_rad)
+
+
+CORRECTIONS = {
+    "lemma1": (
+        "Lemma 1, eq. (2)-(3). The derivative (3) of λn/λt is positive wherever it exists, "
+        "but λn/λt has a pole where A cos θ + B sin θ = 0, i.e. at θ = π − atan(A/B) "
+        "(A = e_θ + d2² e_x, B = d1 d2 e_x), where λt changes sign. Past the pole the "
+        "ratio is negative and its magnitude decreases, so 'the ratio keeps increasing' "
+        "does not keep |λn/λt| above 1/μ. Writing sticking with λn > 0 as μ λn > |λt| "
+        "gives two sinusoids in θ that must be positive, (μN − A) cos θ + (μM − B) sin θ "
+        "and (μN + A) cos θ + (μM + B) sin θ, and sticking is lost at "
+        "θ* = π − atan((A + μN)/(B + μM)). The corrected Lemma 1: if the motion starts "
+        "with sticking contact and CCW rotation (d2 > 0, θ0 > atan(d1/d2)), it keeps "
+        "both until θ reaches θ*; the travel to reach any θ follows from the closed-form "
+        "path tan((θ − α)/2) = tan((θ0 − α)/2) exp(ρ s / f_d), ρ = √(d1² + d2²), "
+        "α = atan2(d1, d2). The printed bound (2), max{atan(d1/d2), atan(d1 d2 e_x/"
+        "(e_θ + d1² e_x))}, lies below π/2 for every d2 > 0, so it is garbled: it cannot "
+        "be the end of a motion that starts at θ = π/2."
+    ),
+    "eq5": (
+        "Eq. (5). With both tips sticking the part translates with the probe, so the total "
+        "contact force is e_x v_p along x; its angle to the edge normal is β, hence "
+        "sticking iff |tan β| < μ (as printed). The moment balance Σ(d2_i λn_i − d1 λt_i) = "
+        "0 fixes the normal split (the tangential split is statically indeterminate): "
+        "λn¹ = e_x v_p (d1 sin β + (d2 − d4) cos β)/d4 for the top tip at d2 and "
+        "λn² = −e_x v_p (d1 sin β + d2 cos β)/d4 for the bottom tip at d2 − d4. The "
+        "printed forms carry an extra factor cos β and 'd2 cos β − d4' for "
+        "'(d2 − d4) cos β'. Both positive means −d1 tan β < d2 < d4 − d1 tan β: the "
+        "tips must straddle the centre, a condition Lemma 2 needs and does not state."
+    ),
+    "lemma3": (
+        "Lemma 3, eq. (8). Of the printed |tan β| < min{μ, d2/d1, d1 d2 e_x/(e_θ + d2² e_x)}: "
+        "μ is eq. (5); d1 d2 e_x/(e_θ + d2² e_x) = B/A puts the two-point orientation "
+        "π/2 + β before the pole of eq. (1), which is sufficient for sticking to last but "
+        "conservative (sticking lasts to θ* past the pole); d2/d1 is the condition for CCW "
+        "rotation at the start, d2 cos δ + d1 sin δ > 0 for an edge tilted by δ, and it "
+        "concerns the start's tilt, not β (with β ≥ 0 and d2 > 0 it always holds). The "
+        "garbled 'β + θ < π/2' is read as the top tip meeting the edge first, δ < β. "
+        "Missing from the printed lemma: the tips must straddle the centre (eq. 5's "
+        "normal forces) or the part turns on past two-point contact."
+    ),
+    "eq6": (
+        "Eq. (6) remark. 'The pointed-cone assumption requires d_v ≥ d_w tan φ' is checked "
+        "at the start only. The tips are on opposite long edges, a normal distance d_w "
+        "apart; their friction cones face each other (no solution, a jam) when their "
+        "along-edge separation √(|Δ|² − d_w²) is below μ d_w, and |Δ| falls to d_v when "
+        "the DTP passes over the still STP. So the whole rotation is jam-free only if "
+        "d_v ≥ d_w √(1 + μ²); for μ = 0.36 that is 1.063 d_w = 889.6 µm, more than the "
+        "printed d_w + 2s + 2c = 857 µm."
+    ),
+    "eq7": (
+        "Eq. (7). θ_t = asin(d_v/√(d_w² + d_l²)) − atan(d_w/d_l) is the angle at which the "
+        "diagonal's vertical extent equals d_v: the part can span the tips only above it, "
+        "so it is a lower bound on the final distance to horizontal, not an upper one. "
+        "The part escapes when its pair of contact points no longer spans d_v; with the "
+        "DTP at its edge's end and the STP at offset s on the other edge that is "
+        "α = asin(d_v/ρ) − atan(W/(L/2 − s)), ρ = √((L/2 − s)² + W²), which equals θ_t "
+        "only if the STP also reaches the far corner. In the model it does not (it "
+        "sticks or slides little), so the rotation ends several degrees from π, and the "
+        "final t2 push on the short edge (step 4) must absorb it: the planner checks "
+        "that angle against the short-edge Lemma 3 instead of θ_t."
+    ),
+}
+"""Each correction to the paper's printed conditions, as prose (no measured numbers)."""

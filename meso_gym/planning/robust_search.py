@@ -1,0 +1,119 @@
+"""Robust motion search (paper, section IV-C), general over a property and an input box.
+
+The search grids the input box at a sampling dispersion that starts at half the box's
+width in each dimension and halves while no input is admissible under the nominal
+state and parameters; it stops once the dispersion reaches the control uncertainty. An
+admissible input is *robust* when its motion keeps the property under every maximal
+perturbation (the extremes of the sensing, control and parameter errors). The search
+returns the first robust input (grid points nearest the box's preferred point first),
+or says that none exists under that uncertainty.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """Outcome of :func:`robust_search`.
+
+    :param input: the robust input found, or ``None``.
+    :param dispersion: the dispersion at which it was found (or the last one tried).
+    :param n_tested: property evaluations made (nominal and perturbed).
+    :param admissible_nominal: inputs admissible under the nominal case at the last level.
+    :param reason: why no input was returned (empty when one was).
+    """
+
+    input: np.ndarray | None
+    dispersion: np.ndarray
+    n_tested: int
+    admissible_nominal: int = 0
+    reason: str = ""
+    history: list = field(default_factory=list)
+
+    @property
+    def found(self) -> bool:
+        return self.input is not None
+
+
+def grid(low, high, dispersion) -> np.ndarray:
+    """All inputs on the grid of spacing ``dispersion`` centred in the box, shape (n, m)."""
+    axes = []
+    for lo, hi, d in zip(low, high, dispersion, strict=True):
+        if hi <= lo or d <= 0:
+            axes.append(np.array([0.5 * (lo + hi)]))
+            continue
+        k = int(np.floor((hi - lo) / d + 1e-9))
+        centre = 0.5 * (lo + hi)
+        offsets = (np.arange(k + 1) - 0.5 * k) * d
+        axes.append(centre + offsets)
+    return np.array(list(itertools.product(*axes)), dtype=float)
+
+
+def robust_search(
+    admissible: Callable[[np.ndarray, object], bool],
+    low: Sequence[float],
+    high: Sequence[float],
+    control_uncertainty: Sequence[float],
+    perturbations: Sequence[object],
+    *,
+    nominal: object = None,
+    preferred: Sequence[float] | None = None,
+    max_levels: int = 20,
+) -> SearchResult:
+    """The paper's sampling search for a robust input.
+
+    :param admissible: ``admissible(u, case)`` is the property of the motion from input
+        ``u`` under ``case`` (the nominal case or one perturbation).
+    :param low, high: the input box.
+    :param control_uncertainty: the control error bound per input dimension; the search
+        stops when the dispersion reaches it (a finer grid could not be executed).
+    :param perturbations: the maximal-uncertainty cases an input must also pass.
+    :param nominal: the nominal case.
+    :param preferred: grid points are tried nearest this first (default: box centre).
+    """
+    low_a, high_a = np.asarray(low, float), np.asarray(high, float)
+    floor = np.maximum(np.asarray(control_uncertainty, float), 1e-12)
+    dispersion = 0.5 * (high_a - low_a)
+    pref = 0.5 * (low_a + high_a) if preferred is None else np.asarray(preferred, float)
+    scale = np.where(high_a > low_a, high_a - low_a, 1.0)
+    n_tested = 0
+    seen: set[tuple] = set()
+    history = []
+    admissible_count = 0
+    for _ in range(max_levels):
+        dispersion = np.maximum(dispersion, floor)
+        points = grid(low_a, high_a, dispersion)
+        order = np.argsort(np.linalg.norm((points - pref) / scale, axis=1), kind="stable")
+        admissible_count = 0
+        for u in points[order]:
+            key = tuple(np.round(u, 9))
+            if key in seen:
+                continue
+            seen.add(key)
+            n_tested += 1
+            if not admissible(u, nominal):
+                continue
+            admissible_count += 1
+            robust = True
+            for case in perturbations:
+                n_tested += 1
+                if not admissible(u, case):
+                    robust = False
+                    break
+            if robust:
+                history.append((dispersion.copy(), admissible_count))
+                return SearchResult(u, dispersion, n_tested, admissible_count, "", history)
+        history.append((dispersion.copy(), admissible_count))
+        if np.all(dispersion <= floor):
+            break
+        dispersion = 0.5 * dispersion
+    reason = ("no input is admissible even under the nominal case" if not any(
+        h[1] for h in history) else "admissible inputs exist, but none keeps the property "
+        "under the maximal uncertainties")
+    return SearchResult(None, dispersion, n_tested, admissible_count, reason, history)
