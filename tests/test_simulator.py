@@ -369,3 +369,33 @@ def test_random_pushes_never_penetrate_and_both_solvers_agree():
             pure_lemke += b.lemke_fallback_steps == 0
     assert outcomes["done"] > 50
     assert pure_lemke >= 8  # 11 of the 30 compared pushes need no fallback at all
+
+
+def test_one_point_sticking_path_matches_an_ode_solution():
+    """In one-point sticking the contact point rides with the tip, so the whole path
+    follows from dθ/ds = e_x (d2 sin θ − d1 cos θ)/f_d per µm of travel s (eq. 1 with
+    v_p = −1) and centre = tip − R(θ)(d2, −d1): integrate it with scipy's DOP853. The
+    stepper is first order, so its error shrinks in proportion to the step."""
+    from scipy.integrate import solve_ivp
+
+    p = ModelParams(mu=0.33)
+    d2 = 250.0
+    fd = p.e_theta_um2 + (p.d1**2 + d2**2) * p.e_x
+    errors = []
+    for step in (2.0, 0.5):
+        r = one_point_push(PI / 2, d2, p, travel_um=1200.0, record_um=10.0, step_um=step)
+        travel = r.times_s * 140.0
+        end = np.flatnonzero(r.modes[:, 0] == 1)[-1]
+        assert np.all(r.modes[1:end + 1, 0] == 1) and travel[end] > 800.0
+        sol = solve_ivp(lambda s, th: p.e_x * (d2 * np.sin(th) - p.d1 * np.cos(th)) / fd,
+                        (0.0, travel[end]), [PI / 2], method="DOP853", rtol=1e-11, atol=1e-12,
+                        dense_output=True)
+        theta = sol.sol(travel[: end + 1])[0]
+        tips = r.tip_positions_um[: end + 1, 0]
+        centres = np.array([tip - rotation(th) @ np.array([d2, -p.d1])
+                            for tip, th in zip(tips, theta, strict=True)])
+        errors.append((np.max(np.abs(r.poses[: end + 1, 2] - theta)),
+                       np.max(np.linalg.norm(r.poses[: end + 1, :2] - centres, axis=1))))
+    (th_coarse, xy_coarse), (th_fine, xy_fine) = errors
+    assert th_coarse < math.radians(0.05) and xy_coarse < 1.0
+    assert th_fine < 0.3 * th_coarse and xy_fine < 0.3 * xy_coarse
