@@ -1,0 +1,25 @@
+"""Gymnasium environments of meso_gym (see :mod:`meso_gym.envs.peg_in_hole`).
+
+Importing this package is cheap; the environment classes load the simulator on first use.
+"""
+
+from __future__ import annotations
+
+ENV_ID = "meso_gym/PegInHole-v0"
+"""The id that ``import meso_gym`` registers."""
+DEFAULT_MAX_PUSHES = 10
+"""Default episode length (pushes); also the registered ``max_episode_steps``."""
+
+__all__ = ["DEFAULT_MAX_PUSHES", "ENV_ID", "PegInHoleEnv", "PegInHoleVecEnv", "PegInHoleVectorEnv"]
+
+
+def __getattr__(name: str):
+    if name == "PegInHoleEnv":
+        from meso_gym.envs.peg_in_hole import PegInHoleEnv
+
+        return PegInHoleEnv
+    if name in ("PegInHoleVectorEnv", "PegInHoleVecEnv"):
+        from meso_gym.envs import vector
+
+        return getattr(vector, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,302 @@
+"""The three sources of uncertainty (paper, section II-A; SPEC section 2), as named sets.
+
+An :class:`UncertaintySet` bounds
+
+* **sensing**: the sensed pose is within ``±sensing_position_um`` in x and y and
+  ``±sensing_angle_rad`` in θ of the true one; drawn anew for every observation;
+* **actuation**: each probe's real placement is within ``±actuation_um`` in x and y of
+  the command (one draw per probe per push: the DTP's two tips move as one rigid body),
+  and the probe stops up to ``stop_latency_s`` late (the 30 Hz camera loop, see
+  :meth:`UncertaintySet.sample_stop_overshoot_um`);
+* **parameters**: each :class:`~meso_gym.model.ModelParams` field named in
+  ``param_bounds`` is drawn in its ``(low, high)`` range once per episode; the others
+  are exactly ``nominal``.
+
+Draws are uniform in their box, or, with ``worst_case=True``, at a random corner of it
+(every coordinate at one of its two bounds), for the planner's robustness checks.
+Every draw consumes the same amount of the generator whatever the bounds, so two sets
+fed the same seed use common random numbers.
+
+The sets live in ``configs/uncertainty/*.yaml``; :func:`load_uncertainty_set` is the one
+loader. The file format (angles in degrees there, radians here)::
+
+    name: paper
+    description: free text
+    worst_case: false
+    sensing:   {position_um: 5.0, angle_deg: 0.3}
+    actuation: {position_um: 5.0, stop_latency_frames: 1.0}   # frames of the 30 Hz camera
+    nominal:   {mu: 0.33, e_x: 160.89, e_theta: 60.64, beta_deg: 0.2, d4: 600.0}
+    bounds:    {mu: [0.30, 0.36], beta_deg: [0.0, 0.4], ...}  # [low, high]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from meso_gym.model import ModelParams
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "uncertainty"
+"""Where the named sets live (the repository's ``configs/uncertainty``)."""
+UNCERTAINTY_SET_NAMES = ("nominal", "paper", "2x", "4x")
+"""The sets shipped in :data:`CONFIG_DIR`."""
+CAMERA_RATE_HZ = 30.0
+"""Frame rate of the microscope camera that closes the probe's stopping loop (Hz)."""
+
+PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(ModelParams))
+"""The :class:`ModelParams` fields a set can vary, in draw order."""
+_FILE_PARAM_KEYS = {("beta_deg" if name == "beta" else name): name for name in PARAM_FIELDS}
+"""Parameter names in a set file (β in degrees there) → ModelParams field."""
+_TOP_KEYS = {"name", "description", "worst_case", "sensing", "actuation", "nominal", "bounds"}
+_SENSING_KEYS = {"position_um", "angle_deg"}
+_ACTUATION_KEYS = {"position_um", "stop_latency_frames"}
+
+
+def _check_bound(value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{what} must be a finite number, got {value!r}")
+    if value < 0.0:
+        raise ValueError(f"{what} must be >= 0 (it is a ± half-width), got {value}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class UncertaintySet:
+    """Bounds on sensing, actuation and parameter errors; validated on creation.
+
+    :param name: the set's name (``"paper"``, ...).
+    :param sensing_position_um: ± bound on the sensed x and y (µm).
+    :param sensing_angle_rad: ± bound on the sensed θ (rad).
+    :param actuation_um: ± bound on each probe tip's placement, x and y (µm).
+    :param nominal: the nominal parameters.
+    :param param_bounds: ``(low, high)`` per :class:`ModelParams` field that varies, in
+        the field's own units (``beta`` in rad).
+    :param worst_case: draw at the corners of every box instead of uniformly inside.
+    :param stop_latency_s: the probe stops up to this long after the commanded travel
+        is reached (s); one 30 Hz camera frame in the paper set.
+    :param description: free text.
+    """
+
+    name: str
+    sensing_position_um: float
+    sensing_angle_rad: float
+    actuation_um: float
+    nominal: ModelParams = field(default_factory=ModelParams)
+    param_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    worst_case: bool = False
+    stop_latency_s: float = 0.0
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"uncertainty set name must be a non-empty string, got {self.name!r}")
+        for attr in ("sensing_position_um", "sensing_angle_rad", "actuation_um", "stop_latency_s"):
+            object.__setattr__(self, attr, _check_bound(getattr(self, attr), f"{self.name}: {attr}"))
+        if not isinstance(self.nominal, ModelParams):
+            raise ValueError(f"{self.name}: nominal must be a ModelParams, got {self.nominal!r}")
+        if not isinstance(self.worst_case, bool):
+            raise ValueError(f"{self.name}: worst_case must be true or false, got {self.worst_case!r}")
+        bounds: dict[str, tuple[float, float]] = {}
+        for key, pair in dict(self.param_bounds).items():
+            if key not in PARAM_FIELDS:
+                raise ValueError(
+                    f"{self.name}: unknown parameter {key!r} in param_bounds; "
+                    f"valid parameters are {PARAM_FIELDS}"
+                )
+            try:
+                low, high = (float(v) for v in pair)
+            except (TypeError, ValueError):
+                raise ValueError(f"{self.name}: bounds of {key!r} must be a (low, high) pair, "
+                                 f"got {pair!r}") from None
+            if not (math.isfinite(low) and math.isfinite(high)):
+                raise ValueError(f"{self.name}: bounds of {key!r} must be finite, got {pair!r}")
+            if low > high:
+                raise ValueError(f"{self.name}: bounds of {key!r} have low {low} > high {high}")
+            nominal_value = getattr(self.nominal, key)
+            # 1e-12 relative slack: scaled() and the YAML decimals round differently
+            slack = 1e-12 * max(1.0, abs(nominal_value))
+            if not low - slack <= nominal_value <= high + slack:
+                raise ValueError(f"{self.name}: nominal {key} = {nominal_value} lies outside its "
+                                 f"bounds [{low}, {high}]")
+            for value in (low, high):
+                try:
+                    self.nominal.replace(**{key: value})
+                except ValueError as err:
+                    raise ValueError(f"{self.name}: bound {value} of {key!r} is not a valid "
+                                     f"parameter value: {err}") from None
+            bounds[key] = (low, high)
+        object.__setattr__(self, "param_bounds", bounds)
+
+    # ---- draws -------------------------------------------------------------------------
+    def _unit_draws(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` numbers in [-1, 1]: uniform, or ±1 for the worst case."""
+        if self.worst_case:
+            return 2.0 * rng.integers(0, 2, size=n).astype(float) - 1.0
+        return rng.uniform(-1.0, 1.0, size=n)
+
+    def sample_params(self, rng: np.random.Generator) -> ModelParams:
+        """One episode's parameters: each bounded field uniform in its range (or at one
+        of its ends for the worst case), the others nominal."""
+        unit = 0.5 * (self._unit_draws(rng, len(PARAM_FIELDS)) + 1.0)  # in [0, 1]
+        changes = {}
+        for key, u in zip(PARAM_FIELDS, unit, strict=True):
+            if key in self.param_bounds:
+                low, high = self.param_bounds[key]
+                changes[key] = float(low + u * (high - low))
+        return self.nominal.replace(**changes)
+
+    def sample_sensing_error(self, rng: np.random.Generator) -> np.ndarray:
+        """One observation's sensing error ``(dx µm, dy µm, dθ rad)``, shape (3,)."""
+        scale = np.array([self.sensing_position_um, self.sensing_position_um,
+                          self.sensing_angle_rad])
+        return scale * self._unit_draws(rng, 3)
+
+    def sample_actuation_error(self, rng: np.random.Generator) -> np.ndarray:
+        """One probe's placement error ``(dx µm, dy µm)`` for one push, shape (2,)."""
+        return self.actuation_um * self._unit_draws(rng, 2)
+
+    def sample_stop_overshoot_um(self, rng: np.random.Generator, speed_um_s: float) -> float:
+        """Extra probe travel past the commanded length (µm), ``U(0, speed·stop_latency_s)``.
+
+        The probe is stopped by the vision loop, which sees the probe only once per camera
+        frame, so it stops up to ``stop_latency_s`` late: at most 4.7 µm at 140 µm/s and
+        0.25 µm at 7.4 µm/s for one 30 Hz frame. Worst case: 0 or the maximum.
+        """
+        u = 0.5 * (self._unit_draws(rng, 1)[0] + 1.0)
+        return float(u * speed_um_s * self.stop_latency_s)
+
+    # ---- derived sets ------------------------------------------------------------------
+    def param_corners(self) -> list[ModelParams]:
+        """All ``2^k`` corners of the parameter box (k bounded fields with low < high),
+        in :data:`PARAM_FIELDS` order, low before high; ``[nominal]`` if none vary."""
+        varying = [k for k in PARAM_FIELDS if k in self.param_bounds
+                   and self.param_bounds[k][0] < self.param_bounds[k][1]]
+        corners = []
+        for values in itertools.product(*(self.param_bounds[k] for k in varying)):
+            corners.append(self.nominal.replace(**dict(zip(varying, values, strict=True))))
+        return corners
+
+    def scaled(self, factor: float, name: str | None = None) -> UncertaintySet:
+        """Every half-width ×``factor`` around the nominal (``mu`` kept ≥ 0)."""
+        if not math.isfinite(factor) or factor < 0.0:
+            raise ValueError(f"scale factor must be finite and >= 0, got {factor}")
+        bounds = {}
+        for key, (low, high) in self.param_bounds.items():
+            centre = getattr(self.nominal, key)
+            new_low = centre - factor * (centre - low)
+            new_high = centre + factor * (high - centre)
+            if key == "mu":
+                new_low = max(new_low, 0.0)
+            bounds[key] = (new_low, new_high)
+        return dataclasses.replace(
+            self, name=name or f"{self.name}x{factor:g}",
+            sensing_position_um=factor * self.sensing_position_um,
+            sensing_angle_rad=factor * self.sensing_angle_rad,
+            actuation_um=factor * self.actuation_um,
+            stop_latency_s=factor * self.stop_latency_s,
+            param_bounds=bounds,
+        )
+
+    def as_worst_case(self, worst_case: bool = True) -> UncertaintySet:
+        """The same bounds with corner draws (``name`` gets a ``-worst`` suffix)."""
+        name = self.name.removesuffix("-worst") + ("-worst" if worst_case else "")
+        return dataclasses.replace(self, name=name, worst_case=worst_case)
+
+
+def _reject_unknown(mapping: Mapping, allowed: set[str], where: str) -> None:
+    unknown = sorted(set(mapping) - allowed)
+    if unknown:
+        raise ValueError(f"unknown key(s) {unknown} in {where}; valid keys are {sorted(allowed)}")
+
+
+def _section(data: Mapping, key: str, where: str) -> Mapping:
+    value = data.get(key, {})
+    if value is None:
+        value = {}
+    if not isinstance(value, Mapping):
+        raise ValueError(f"'{key}' in {where} must be a mapping, got {value!r}")
+    return value
+
+
+def uncertainty_set_from_dict(data: Mapping, where: str = "uncertainty set") -> UncertaintySet:
+    """Build and validate a set from the file format of the module docstring."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where} must be a mapping of keys, got {type(data).__name__}")
+    _reject_unknown(data, _TOP_KEYS, where)
+    if "name" not in data:
+        raise ValueError(f"{where} has no 'name'")
+    sensing = _section(data, "sensing", where)
+    actuation = _section(data, "actuation", where)
+    _reject_unknown(sensing, _SENSING_KEYS, f"{where}: sensing")
+    _reject_unknown(actuation, _ACTUATION_KEYS, f"{where}: actuation")
+    nominal_raw = _section(data, "nominal", where)
+    bounds_raw = _section(data, "bounds", where)
+    for section_name, section in (("nominal", nominal_raw), ("bounds", bounds_raw)):
+        unknown = sorted(set(section) - set(_FILE_PARAM_KEYS))
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown} in {where}: {section_name}; "
+                             f"valid parameters are {sorted(_FILE_PARAM_KEYS)}")
+
+    def to_field(key: str, value: float) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{where}: {key} must be a number, got {value!r}")
+        return math.radians(value) if key == "beta_deg" else float(value)
+
+    try:
+        nominal = ModelParams(**{_FILE_PARAM_KEYS[k]: to_field(k, v) for k, v in nominal_raw.items()})
+    except ValueError as err:
+        raise ValueError(f"{where}: invalid nominal parameters: {err}") from None
+    bounds = {}
+    for key, pair in bounds_raw.items():
+        if not isinstance(pair, list | tuple) or len(pair) != 2:
+            raise ValueError(f"{where}: bounds of {key!r} must be [low, high], got {pair!r}")
+        bounds[_FILE_PARAM_KEYS[key]] = tuple(to_field(key, v) for v in pair)
+    angle_deg = _check_bound(sensing.get("angle_deg", 0.0), f"{where}: sensing.angle_deg")
+    frames = _check_bound(actuation.get("stop_latency_frames", 0.0),
+                          f"{where}: actuation.stop_latency_frames")
+    return UncertaintySet(
+        name=str(data["name"]),
+        sensing_position_um=sensing.get("position_um", 0.0),
+        sensing_angle_rad=math.radians(angle_deg),
+        actuation_um=actuation.get("position_um", 0.0),
+        nominal=nominal,
+        param_bounds=bounds,
+        worst_case=data.get("worst_case", False),
+        stop_latency_s=frames / CAMERA_RATE_HZ,
+        description=str(data.get("description", "") or ""),
+    )
+
+
+def load_uncertainty_set(name_or_path: str | Path | UncertaintySet) -> UncertaintySet:
+    """The set called ``name_or_path`` (one of :data:`UNCERTAINTY_SET_NAMES`), or the one
+    in the YAML file at that path, validated; an :class:`UncertaintySet` is returned as is.
+
+    :raises ValueError: on an unknown name, a missing file, or an invalid set (unknown
+        key, negative bound, low > high, nominal outside its range, unknown parameter).
+    """
+    if isinstance(name_or_path, UncertaintySet):
+        return name_or_path
+    if isinstance(name_or_path, str) and name_or_path in UNCERTAINTY_SET_NAMES:
+        path = CONFIG_DIR / f"{name_or_path}.yaml"
+    elif isinstance(name_or_path, str | Path) and (
+        Path(name_or_path).suffix in (".yaml", ".yml") or Path(name_or_path).is_file()
+    ):
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise ValueError(f"uncertainty set file {str(path)!r} does not exist")
+    else:
+        raise ValueError(f"unknown uncertainty set {name_or_path!r}; expected one of "
+                         f"{UNCERTAINTY_SET_NAMES} or a path to a YAML set file")
+    with open(path, encoding="utf-8") as handle:
+        try:
+            data = yaml.safe_load(handle)
+        except yaml.YAMLError as err:
+            raise ValueError(f"uncertainty set file {str(path)!r} is not valid YAML: {err}") from None
+    return uncertainty_set_from_dict(data, where=f"uncertainty set file {path.name!r}")
