@@ -1,0 +1,85 @@
+"""Evaluate the planner agent through the environment: success rate with a Wilson 95 % interval.
+
+Run: ``.venv/bin/python scripts/evaluate_planner.py [--episodes 500]``; writes
+``results/planner_eval.json`` and ``results/planner_eval.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import gymnasium as gym
+from tqdm import tqdm
+
+import meso_gym  # noqa: F401  (registers the env)
+from agents.planner import PlannerAgent
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def evaluate(uncertainty: str, init: str, episodes: int, seed0: int) -> dict:
+    env = gym.make("meso_gym/PegInHole-v0", uncertainty=uncertainty, init=init)
+    agent = PlannerAgent(uncertainty)
+    successes, pushes, steps_seen = 0, [], Counter()
+    for ep in tqdm(range(episodes), desc=f"{uncertainty}/{init}"):
+        obs, info = env.reset(seed=seed0 + ep)
+        n = 0
+        while True:
+            action, _ = agent.predict(obs, deterministic=True)
+            steps_seen[agent.last_decision.step] += 1
+            obs, _, term, trunc, info = env.step(action)
+            n += 1
+            if term or trunc:
+                break
+        successes += int(info["is_success"])
+        pushes.append(n)
+    low, high = wilson(successes, episodes)
+    return {"uncertainty": uncertainty, "init": init, "episodes": episodes,
+            "seeds": [seed0, seed0 + episodes - 1], "successes": successes,
+            "success_rate": successes / episodes, "wilson95": [low, high],
+            "mean_pushes": sum(pushes) / len(pushes), "primitive_counts": dict(steps_seen)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--episodes", type=int, default=500)
+    ap.add_argument("--uncertainty", default="paper")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="results")
+    args = ap.parse_args()
+    t0 = time.time()
+    rows = [evaluate(args.uncertainty, init, args.episodes, args.seed) for init in ("paper", "wide")]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"command": " ".join([Path(sys.executable).name, *sys.argv]),
+            "wall_s": round(time.time() - t0, 1), "results": rows}
+    (out / "planner_eval.json").write_text(json.dumps(meta, indent=2) + "\n")
+    lines = ["# Planner agent through the environment", "",
+             f"Command: `{meta['command']}`", "",
+             "| uncertainty | init | episodes | successes | rate | Wilson 95 % | mean pushes |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['uncertainty']} | {r['init']} | {r['episodes']} | {r['successes']} | "
+                     f"{r['success_rate']:.3f} | [{r['wilson95'][0]:.3f}, {r['wilson95'][1]:.3f}] | "
+                     f"{r['mean_pushes']:.2f} |")
+    (out / "planner_eval.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

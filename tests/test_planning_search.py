@@ -1,0 +1,57 @@
+"""Robust search (IV-C) and the planner agent through the environment."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+
+import meso_gym  # noqa: F401
+from agents.planner import PlannerAgent, sensed_pose_from_observation
+from meso_gym.planning.planner import Planner
+from meso_gym.planning.robust_search import grid, robust_search
+from meso_gym.uncertainty import load_uncertainty_set
+
+
+def test_grid_and_search_on_a_known_set():
+    pts = grid([0.0], [8.0], [4.0])
+    assert np.allclose(pts[:, 0], [0.0, 4.0, 8.0])
+    # property: |u - 3| + |case| < 1 ; robust iff the margins fit
+    ok = lambda u, c: abs(u[0] - 3.0) + (0.0 if c is None else c) < 1.0  # noqa: E731
+    found = robust_search(ok, [0.0], [8.0], [0.25], [0.5, -0.5], nominal=None)
+    assert found.found and abs(found.input[0] - 3.0) + 0.5 < 1.0
+    none = robust_search(lambda u, c: abs(u[0] - 3.0) + (0 if c is None else abs(c)) < 1.0,
+                         [0.0], [8.0], [0.25], [1.5])
+    assert not none.found and "none keeps" in none.reason
+
+
+def test_robust_t2_offset_exists_for_paper_and_not_for_a_wide_set():
+    paper = Planner(load_uncertainty_set("paper"))
+    offset, lead = paper.robust_t2_offset(math.pi - math.radians(5.0), "short")
+    assert offset is not None and lead == "top"
+    wide = Planner(load_uncertainty_set("paper").scaled(8.0))
+    assert wide.robust_t2_offset(math.pi - math.radians(5.0), "short")[0] is None
+
+
+def test_check_task_reports_failing_conditions():
+    _, failed = Planner(load_uncertainty_set("paper")).check_task()
+    assert failed == []
+    _, failed = Planner(load_uncertainty_set("paper").scaled(8.0)).check_task()
+    assert failed
+
+
+def test_agent_solves_the_paper_task():
+    env = gym.make("meso_gym/PegInHole-v0", uncertainty="paper", init="paper")
+    agent = PlannerAgent("paper")
+    wins = 0
+    for seed in range(20):
+        obs, info = env.reset(seed=seed)
+        assert np.allclose(sensed_pose_from_observation(obs)[:2], info["sensed_pose"][:2], atol=1e-3)
+        for _ in range(10):
+            action, _ = agent.predict(obs, deterministic=True)
+            obs, _, term, trunc, info = env.step(action)
+            if term or trunc:
+                break
+        wins += int(info["is_success"])
+    assert wins == 20
