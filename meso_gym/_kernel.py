@@ -44,9 +44,10 @@ from meso_gym.lcp import LCP_SOLVED, lemke
 
 COMPLIANCE = 1e-8
 """Relative contact compliance ``ε`` (dimensionless, scaled impulses are in µm)."""
-JAM_PENETRATION = 0.05
-"""A step whose solution penetrates by more than this fraction of the probe's travel in
-that step is a jam, not a solution of the rigid model."""
+JAM_PENETRATION = 1e-4
+"""A step whose contact forces are so large that the compliance alone lets a tip sink
+deeper than this fraction of the probe's travel in that step (0.2 nm for 2 µm steps;
+ordinary pushes sink ~1e-8 of it) is a jam, not a solution of the rigid model."""
 
 SOLVER_MODES = 0
 SOLVER_LEMKE = 1
@@ -273,7 +274,7 @@ def push_kernel(
     travel = speed * duration_s
     n_steps = max(1, int(math.ceil(travel / step_um - 1e-9))) if travel > 0.0 else 0
     h = duration_s / n_steps if n_steps > 0 else 0.0
-    cap = n_steps + 2
+    cap = 2 * n_steps + 10  # every step may be stored, plus contact-onset sub-steps
     rec_t = np.zeros(cap)
     rec_q = np.zeros((cap, 3))
     rec_qdot = np.zeros((cap, 3))
@@ -309,12 +310,28 @@ def push_kernel(
     tol = 1e-10 + 1e-9 * step_dt
     jam_pen = JAM_PENETRATION * step_dt
     since_record = 0.0
-    steps_done = n_steps
     lemke_fallbacks = 0
+    end_s = duration_s * (1.0 - 1e-12)
+    t0 = 0.0
+    step = 0
+    onset_splits = 0
 
-    for step in range(n_steps):
-        t0 = step * h
-        t1 = t0 + h
+    while t0 < end_s:
+        hs = min(h, duration_s - t0)
+        if onset_splits < n_steps:
+            # a moving tip about to touch: end the step at the instant it lands, so that
+            # friction acts only from contact on (no drag over the free part of a step)
+            for i in range(_MAX_TIPS):
+                if not tip_present[i] or prev_tip_mode[i] != 0:
+                    continue
+                gap, nx, ny, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
+                                             tips0[i, 1] + tip_vel[i, 1] * t0, half_l, half_w)
+                approach = (nx * tip_vel[i, 0] + ny * tip_vel[i, 1]) * hs
+                if gap > 1e-6 * step_dt and approach > gap and gap / approach * hs > 0.01 * h:
+                    hs = gap / approach * hs
+            if hs < min(h, duration_s - t0):
+                onset_splits += 1
+        t1 = t0 + hs
         ok = True
         for attempt in range(2):
             # contacts: tips near the part (all tips if the first try let a far one in)
@@ -331,7 +348,7 @@ def push_kernel(
                     tgx, tgy = -ny, nx
                     Wt[k, 0], Wt[k, 1], Wt[k, 2] = tgx, tgy, rx * tgy - ry * tgx
                     nrm[k, 0], nrm[k, 1] = nx, ny
-                    dtx, dty = tip_vel[i, 0] * h, tip_vel[i, 1] * h
+                    dtx, dty = tip_vel[i, 0] * hs, tip_vel[i, 1] * hs
                     qn[k] = gap - (nx * dtx + ny * dty)
                     qt[k] = -(tgx * dtx + tgy * dty)
                     k += 1
@@ -405,7 +422,6 @@ def push_kernel(
                 break
         if not ok:
             status = STATUS_JAMMED
-            steps_done = step
             break
         for i in range(_MAX_TIPS):
             step_modes[i] = MODE_NONE
@@ -429,7 +445,6 @@ def push_kernel(
                 step_modes[i] = MODE_SLIDE
         if pen > jam_pen:
             status = STATUS_JAMMED
-            steps_done = step
             break
         for i in range(_MAX_TIPS):
             if step_modes[i] == MODE_NONE:
@@ -444,7 +459,7 @@ def push_kernel(
                                            tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
                 max_pen = max(max_pen, -gap)
 
-        since_record += step_dt
+        since_record += speed * hs
         changed = step == 0
         for i in range(_MAX_TIPS):
             if step_modes[i] != last_modes[i]:
@@ -454,29 +469,32 @@ def push_kernel(
             # record 0 (t = 0) carries the first step's modes, forces and velocity
             for a in range(k):
                 i = inc_tip[a]
-                rec_pn[0, i] = pn[a] / h
-                rec_pt[0, i] = pt[a] / h
+                rec_pn[0, i] = pn[a] / hs
+                rec_pt[0, i] = pt[a] / hs
                 rec_normal[0, i, 0] = nrm[a, 0]
                 rec_normal[0, i, 1] = nrm[a, 1]
             rec_modes[0] = step_modes
-            rec_qdot[0, 0], rec_qdot[0, 1], rec_qdot[0, 2] = dq0 / h, dq1 / h, dq2 / h
-        if changed or since_record >= record_um - 1e-9 or step == n_steps - 1:
+            rec_qdot[0, 0], rec_qdot[0, 1], rec_qdot[0, 2] = dq0 / hs, dq1 / hs, dq2 / hs
+        if changed or since_record >= record_um - 1e-9 or t1 >= end_s:
             r = n_rec
             rec_t[r] = t1
             rec_q[r] = q
-            rec_qdot[r, 0], rec_qdot[r, 1], rec_qdot[r, 2] = dq0 / h, dq1 / h, dq2 / h
+            rec_qdot[r, 0], rec_qdot[r, 1], rec_qdot[r, 2] = dq0 / hs, dq1 / hs, dq2 / hs
             rec_modes[r] = step_modes
             for a in range(k):
                 i = inc_tip[a]
-                rec_pn[r, i] = pn[a] / h
-                rec_pt[r, i] = pt[a] / h
+                rec_pn[r, i] = pn[a] / hs
+                rec_pt[r, i] = pt[a] / hs
                 rec_normal[r, i, 0] = nrm[a, 0]
                 rec_normal[r, i, 1] = nrm[a, 1]
             n_rec += 1
             since_record = 0.0
-    if status == STATUS_JAMMED and rec_t[n_rec - 1] < steps_done * h:
+        t0 = t1
+        step += 1
+    steps_done = step
+    if status == STATUS_JAMMED and rec_t[n_rec - 1] < t0:
         # close the record at the jam: the last valid pose, the modes that led there
-        rec_t[n_rec] = steps_done * h
+        rec_t[n_rec] = t0
         rec_q[n_rec] = q
         rec_modes[n_rec] = last_modes
         n_rec += 1

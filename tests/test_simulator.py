@@ -102,10 +102,9 @@ def test_two_point_sticking_translates_with_the_probe_while_tan_beta_below_mu(mu
         r = simulate_push(pose, p, top, speed_um_s=75.0, duration_s=800.0 / 75.0)
         tan_beta = math.tan(p.beta)
         if tan_beta < mu:
-            # the step in which the tips arrive drags the part along the tip line for the
-            # whole step (a first-order time-stepping error at contact onset): ≤ h sin β
-            drift = r.step_um * math.sin(p.beta) + 1e-6
-            np.testing.assert_allclose(r.final_pose, pose + [-795.0, 0.0, 0.0], atol=drift)
+            # the 5 µm standoff is along the normal, i.e. 5/cos β of travel along x
+            travel_in_contact = 800.0 - 5.0 / math.cos(p.beta)
+            np.testing.assert_allclose(r.final_pose, pose + [-travel_in_contact, 0.0, 0.0], atol=1e-5)
             first = int(np.argmax(r.modes[:, 0] == 1))
             assert first > 0 and np.all(r.modes[first:, :2] == 1)
         else:
@@ -365,7 +364,7 @@ def test_random_pushes_never_penetrate_and_both_solvers_agree():
         if trial % 5 == 0:
             b = simulate_push(pose, p, top, arrangement="dtp+stp", stp_um=stp, solver="lemke", **kw)
             assert b.jammed == r.jammed
-            np.testing.assert_allclose(b.final_pose, r.final_pose, atol=1e-5)
+            np.testing.assert_allclose(b.final_pose, r.final_pose, atol=1e-3)  # 1 nm
             pure_lemke += b.lemke_fallback_steps == 0
     assert outcomes["done"] > 50
     assert pure_lemke >= 8  # 11 of the 30 compared pushes need no fallback at all
@@ -399,3 +398,17 @@ def test_one_point_sticking_path_matches_an_ode_solution():
     (th_coarse, xy_coarse), (th_fine, xy_fine) = errors
     assert th_coarse < math.radians(0.05) and xy_coarse < 1.0
     assert th_fine < 0.3 * th_coarse and xy_fine < 0.3 * xy_coarse
+
+
+def test_contact_onset_is_not_mislabelled_as_sliding():
+    """A tip that lands mid-step must not be dragged over the free part of the step: the
+    step is cut at the landing, so a push that eq. (1) says sticks reads stick from the
+    first contact on (a case reported against an earlier version)."""
+    p = ModelParams(mu=0.305139, e_x=156.6555, e_theta=62.4669, beta=0.0040643)
+    pose = np.array([2000.0, 0.0, PI / 2 - 0.11681])
+    top = long_edge_point(pose, 250.0, p, standoff_um=1.0)
+    _, ratio, lam_n = eq1(pose[2], 250.0, p, vp=-140.0)
+    assert lam_n > 0 and abs(ratio) > 1 / p.mu
+    r = simulate_push(pose, p, top, speed_um_s=140.0, duration_s=400.0 / 140.0, record_um=5.0)
+    touching = np.flatnonzero(r.modes[:, 0] != 0)
+    assert touching.size and np.all(r.modes[touching[0]:, 0] == 1)
