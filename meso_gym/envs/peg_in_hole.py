@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from meso_gym.envs import DEFAULT_MAX_PUSHES
-from meso_gym.model import ModelParams, dtp_tips
+from meso_gym.model import ModelParams
 from meso_gym.simulator import (
     DEFAULT_RECORD_UM,
     DEFAULT_STEP_UM,
@@ -354,18 +354,19 @@ def probe_commands(sensed_pose, command: PushCommand, model: ModelParams, stando
     :returns: ``(dtp_top_um, stp_um or None)``, each shape (2,).
     """
     length, width = model.length, model.width
-    top_y = sensed_pose[1] + command.dtp_height_um
-    tips = dtp_tips(np.array([0.0, top_y]), model)  # x offsets relative to the top tip
+    top_y = float(sensed_pose[1] + command.dtp_height_um)
+    # the tips relative to the top one, as in meso_gym.model.dtp_tips
+    bottom_dx, bottom_dy = model.d4 * math.sin(model.beta), -model.d4 * math.cos(model.beta)
     xs = []
-    for tip in tips:
-        span = x_extent_at_height(sensed_pose, tip[1], length, width)
+    for dx, dy in ((0.0, 0.0), (bottom_dx, bottom_dy)):
+        span = x_extent_at_height(sensed_pose, top_y + dy, length, width)
         if span is not None:
-            xs.append(span[1] + standoff_um - tip[0])
+            xs.append(span[1] + standoff_um - dx)
     if xs:
         top_x = max(xs)
     else:
         top_x = sensed_pose[0] + half_x_extent_um(sensed_pose[2], length, width) + standoff_um \
-            - min(0.0, float(tips[1, 0]))
+            - min(0.0, bottom_dx)
     stp = None
     if command.use_stp:
         stp_y = sensed_pose[1] + command.stp_height_um
@@ -382,6 +383,7 @@ def _back_off(true_pose, points: np.ndarray, params: ModelParams, direction: flo
     """Shift (µm, along ``direction`` = +1 or −1 in x) that moves all ``points`` out of
     the true part: the probe is lowered at its command and slid in along x until clear."""
     total = 0.0
+    points = [(float(p[0]), float(p[1])) for p in points]
     for _ in range(4):
         shift = 0.0
         for point in points:
@@ -465,12 +467,13 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
     travel_um = command.push_um + unc.sample_stop_overshoot_um(rng, speed)
 
     dtp_top = dtp_command + dtp_error
-    dtp_shift = _back_off(state.true_pose, dtp_tips(dtp_top, params), params, +1.0)
+    bottom = (dtp_top[0] + params.d4 * math.sin(params.beta), dtp_top[1] - params.d4 * math.cos(params.beta))
+    dtp_shift = _back_off(state.true_pose, (dtp_top, bottom), params, +1.0)
     dtp_top = dtp_top + np.array([dtp_shift, 0.0])
     stp, stp_shift = None, 0.0
     if stp_command is not None:
         stp = stp_command + stp_error
-        stp_shift = _back_off(state.true_pose, stp[None], params, -1.0)
+        stp_shift = _back_off(state.true_pose, (stp,), params, -1.0)
         stp = stp - np.array([stp_shift, 0.0])
 
     result = simulate_push(
