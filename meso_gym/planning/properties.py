@@ -32,8 +32,6 @@ from meso_gym.model import ModelParams
 from meso_gym.simulator import PushResult
 
 MODE_NONE, MODE_STICK, MODE_SLIDE = 0, 1, 2
-ONSET_STEPS = 2.5
-"""Time steps after first contact that the trajectory properties ignore (contact onset)."""
 TOP, BOTTOM, STILL = 0, 1, 2
 
 
@@ -351,16 +349,9 @@ def rotation_exit_angle(dv_um: float, still_offset_um: float, params: ModelParam
 
 
 def _contact_rows(result: PushResult) -> np.ndarray:
-    """Samples from first contact on, less the step in which contact is made: the tip
-    closes the gap part way through that step, so the step's relative tangential motion
-    is not zero and it reads as sliding whatever the friction."""
-    rows = np.flatnonzero(np.any(result.modes != MODE_NONE, axis=1))
-    if rows.size <= 1:
-        return rows
-    speed = float(np.max(np.linalg.norm(np.nan_to_num(result.tip_velocity_um_s), axis=1)))
-    onset = result.times_s[rows[0]] + ONSET_STEPS * result.step_um / max(speed, 1e-12)
-    later = rows[result.times_s[rows] > onset]
-    return later if later.size else rows[-1:]
+    """Samples from first contact on. The stepper cuts the step at a tip's landing, so
+    the first contact sample already carries the contact's true mode (no onset skip)."""
+    return np.flatnonzero(np.any(result.modes != MODE_NONE, axis=1))
 
 
 def is_one_point_sticking_ccw(result: PushResult, slot: int = TOP, direction: int = 1) -> bool:
