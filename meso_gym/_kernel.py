@@ -27,6 +27,13 @@ Two solvers for the same LCP:
   such steps fall back to the complete mode search and are counted
   (``lemke_fallback_steps``), so a test can tell pure-Lemke runs from the rest.
 
+Step control: the base step is ``step_um`` of probe travel. While no tip is within
+reach the part cannot move, so the moving tips fly to where one could first touch in a
+single step; a pushing tip that lands mid-step ends the step at its landing; during
+two-point sticking (rigid translation, exact for any step) the step doubles up to
+``record_um``, and falls back to the base step when another tip comes near; and a step
+that would jam is halved down to ``step_um/64`` to locate the jam.
+
 A jam (the rigid model has no solution: the part is wedged between probes whose friction
 cones face each other) shows as no consistent mode, a Lemke ray, or a step whose only
 solution penetrates by more than :data:`JAM_PENETRATION` of the step; the push stops at
@@ -61,6 +68,9 @@ MODE_SLIDE = 2
 
 STATUS_DONE = 0
 STATUS_JAMMED = 1
+STATUS_BAD_START = 2
+"""A tip starts inside the part (deeper than :data:`START_TOLERANCE_UM`); nothing ran."""
+START_TOLERANCE_UM = 1e-6
 
 _MAX_TIPS = 3
 
@@ -288,6 +298,12 @@ def push_kernel(
     n_rec = 1
     status = STATUS_DONE
     max_pen = 0.0
+    for i in range(_MAX_TIPS):
+        if tip_present[i]:
+            gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0], tips0[i, 1], half_l, half_w)
+            if gap < -START_TOLERANCE_UM:
+                return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
+                        rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0)
     if n_steps == 0:
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
                 rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0)
@@ -307,6 +323,9 @@ def push_kernel(
     last_modes = np.zeros(_MAX_TIPS, np.int8)
     step_dt = speed * h
     reach = 4.0 * step_dt + 1.0  # tips farther than this cannot touch within a step
+    max_grow = max(1, int(record_um / step_um))  # grown steps never outstride the record
+    grow = 1
+    hs_cap = math.inf  # shortened while closing in on a jam
     tol = 1e-10 + 1e-9 * step_dt
     jam_pen = JAM_PENETRATION * step_dt
     since_record = 0.0
@@ -317,8 +336,33 @@ def push_kernel(
     onset_splits = 0
 
     while t0 < end_s:
-        hs = min(h, duration_s - t0)
-        if onset_splits < n_steps:
+        # pure translation (two-point sticking) is exact for any step: let it grow
+        hs = min(h * grow, duration_s - t0, hs_cap)
+        reach = 4.0 * speed * hs + 1.0
+        # no tip within reach: the part is still, so carry the moving tips in one step
+        # to where one could first come within reach (or to the end of the push)
+        free = True
+        newcomer = False  # a tip not yet touching comes within reach
+        nearest_moving = math.inf
+        for i in range(_MAX_TIPS):
+            if tip_present[i]:
+                gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
+                                           tips0[i, 1] + tip_vel[i, 1] * t0, half_l, half_w)
+                if gap < reach:
+                    free = False
+                    newcomer = newcomer or prev_tip_mode[i] == 0
+                if tip_vel[i, 0] != 0.0 or tip_vel[i, 1] != 0.0:
+                    nearest_moving = min(nearest_moving, gap)
+        if grow > 1 and newcomer:  # back to the base step before a new contact
+            grow = 1
+            hs = min(h, duration_s - t0, hs_cap)
+            reach = 4.0 * speed * hs + 1.0
+        if free:
+            if nearest_moving == math.inf:
+                hs = duration_s - t0
+            else:
+                hs = max(hs, min(duration_s - t0, (nearest_moving - reach) / speed))
+        elif onset_splits < n_steps:
             # a moving tip about to touch: end the step at the instant it lands, so that
             # friction acts only from contact on (no drag over the free part of a step)
             for i in range(_MAX_TIPS):
@@ -329,7 +373,7 @@ def push_kernel(
                 approach = (nx * tip_vel[i, 0] + ny * tip_vel[i, 1]) * hs
                 if gap > 1e-6 * step_dt and approach > gap and gap / approach * hs > 0.01 * h:
                     hs = gap / approach * hs
-            if hs < min(h, duration_s - t0):
+            if hs < min(h * grow, duration_s - t0, hs_cap):
                 onset_splits += 1
         t1 = t0 + hs
         ok = True
@@ -421,6 +465,10 @@ def push_kernel(
             if not redo:
                 break
         if not ok:
+            if hs > h / 64.0:  # close in on the jam: the push stops within h/64 of it
+                hs_cap = 0.5 * hs
+                grow = 1
+                continue
             status = STATUS_JAMMED
             break
         for i in range(_MAX_TIPS):
@@ -444,8 +492,13 @@ def push_kernel(
                 prev_tip_mode[i] = 2 if slip > 0.0 else 3
                 step_modes[i] = MODE_SLIDE
         if pen > jam_pen:
+            if hs > h / 64.0:
+                hs_cap = 0.5 * hs
+                grow = 1
+                continue
             status = STATUS_JAMMED
             break
+        hs_cap = math.inf
         for i in range(_MAX_TIPS):
             if step_modes[i] == MODE_NONE:
                 prev_tip_mode[i] = 0
@@ -465,6 +518,16 @@ def push_kernel(
             if step_modes[i] != last_modes[i]:
                 changed = True
             last_modes[i] = step_modes[i]
+        n_stick = 0
+        for i in range(_MAX_TIPS):
+            if step_modes[i] == MODE_STICK:
+                n_stick += 1
+            elif step_modes[i] == MODE_SLIDE:
+                n_stick = -_MAX_TIPS
+        if n_stick >= 2 and not changed and abs(dq2) <= 1e-12 * speed * hs:
+            grow = min(2 * grow, max_grow)  # two-point sticking: the part translates rigidly
+        elif k > 0:
+            grow = 1
         if step == 0:
             # record 0 (t = 0) carries the first step's modes, forces and velocity
             for a in range(k):

@@ -178,8 +178,8 @@ def simulate_push(
     :raises ValueError: on non-finite or out-of-range input, an unknown arrangement or
         solver, or a tip that starts inside the part.
     """
-    q0 = np.asarray(pose, dtype=float)
-    if q0.shape != (3,) or not np.all(np.isfinite(q0)):
+    q0 = np.array(pose, dtype=float)
+    if q0.shape != (3,) or not (math.isfinite(q0[0]) and math.isfinite(q0[1]) and math.isfinite(q0[2])):
         raise ValueError(f"pose must be a finite (x µm, y µm, θ rad) triple, got {pose!r}")
     if not isinstance(params, ModelParams):
         raise TypeError(f"params must be a ModelParams, got {type(params).__name__}")
@@ -197,43 +197,42 @@ def simulate_push(
         raise ValueError(f"duration_s must be >= 0, got {duration_s}")
     if step_um <= 0.0 or record_um <= 0.0:
         raise ValueError(f"step_um and record_um must be > 0, got {step_um}, {record_um}")
-    heading = np.asarray(direction, dtype=float)
-    if heading.shape != (2,) or not np.all(np.isfinite(heading)) or np.linalg.norm(heading) == 0:
+    hx, hy = (float(v) for v in direction)
+    norm = math.hypot(hx, hy)
+    if not math.isfinite(norm) or norm == 0.0:
         raise ValueError(f"direction must be a non-zero (x, y) vector, got {direction!r}")
-    heading = heading / np.linalg.norm(heading)
     pusher = _as_point(pusher_um, "pusher_um")
 
-    tips0 = np.full((3, 2), np.nan)
+    tips = np.zeros((3, 2))  # the kernel's copy: zeros where a tip is absent
     present = np.zeros(3, dtype=np.bool_)
     velocity = np.zeros((3, 2))
     if arrangement == "stp":
-        tips0[0] = pusher
+        tips[0] = pusher
         present[0] = True
     else:
-        tips0[:2] = dtp_tips(pusher, params)
+        tips[:2] = dtp_tips(pusher, params)
         present[:2] = True
-    velocity[present] = speed_um_s * heading
+    velocity[present] = (speed_um_s * hx / norm, speed_um_s * hy / norm)
     if arrangement == "dtp+stp":
         if stp_um is None:
             raise ValueError("arrangement 'dtp+stp' needs stp_um, the still probe's tip")
-        tips0[2] = _as_point(stp_um, "stp_um")
+        tips[2] = _as_point(stp_um, "stp_um")
         present[2] = True
     elif stp_um is not None:
         raise ValueError(f"stp_um is only used with arrangement 'dtp+stp', not {arrangement!r}")
 
     half_l, half_w = 0.5 * params.length, 0.5 * params.width
-    for slot in np.flatnonzero(present):
-        gap = _kernel._contact(q0[0], q0[1], q0[2], tips0[slot, 0], tips0[slot, 1], half_l, half_w)[0]
-        if gap < -1e-6:
-            raise ValueError(
-                f"tip {TIP_NAMES[slot]} at {tips0[slot].tolist()} µm starts {-gap:.3g} µm inside the part"
-            )
-
     out = _kernel.push_kernel(
-        q0, np.nan_to_num(tips0), present, velocity, float(duration_s), float(step_um),
-        float(record_um), float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w,
-        SOLVERS[solver],
+        q0, tips, present, velocity, float(duration_s), float(step_um), float(record_um),
+        float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w, SOLVERS[solver],
     )
+    if out[8] == _kernel.STATUS_BAD_START:
+        for slot in np.flatnonzero(present):
+            gap = _kernel._contact(q0[0], q0[1], q0[2], tips[slot, 0], tips[slot, 1], half_l, half_w)[0]
+            if gap < -_kernel.START_TOLERANCE_UM:
+                raise ValueError(f"tip {TIP_NAMES[slot]} at {tips[slot].tolist()} µm starts "
+                                 f"{-gap:.3g} µm inside the part")
+    tips0 = np.where(present[:, None], tips, np.nan)
     n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen, fallbacks = out
     jam = None
     if status == _kernel.STATUS_JAMMED:

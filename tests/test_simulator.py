@@ -412,3 +412,31 @@ def test_contact_onset_is_not_mislabelled_as_sliding():
     r = simulate_push(pose, p, top, speed_um_s=140.0, duration_s=400.0 / 140.0, record_um=5.0)
     touching = np.flatnonzero(r.modes[:, 0] != 0)
     assert touching.size and np.all(r.modes[touching[0]:, 0] == 1)
+
+
+def test_free_flight_and_grown_steps_do_not_change_the_motion():
+    """Steps are skipped while no tip can reach the part and grow during two-point
+    sticking (exact rigid translation): the motion equals the base-step one."""
+    p = ModelParams()
+    pose = np.array([0.0, 0.0, PI / 2 + p.beta])
+    near = long_edge_point(pose, 300.0, p, standoff_um=0.5)
+    far = near + np.array([600.0, 0.0])
+    a = simulate_push(pose, p, far, speed_um_s=140.0, duration_s=1600.0 / 140.0)
+    b = simulate_push(pose, p, near, speed_um_s=140.0, duration_s=1000.0 / 140.0, record_um=2.0)
+    np.testing.assert_allclose(a.final_pose, b.final_pose, atol=1e-6)
+    assert a.n_steps < 150 < b.n_steps  # 1600 µm of travel, base step 2 µm
+    assert np.all(np.diff(a.times_s) * 140.0 <= 25.0 + 600.0)  # one free flight, then ≤ record_um
+
+
+def test_jam_is_located_to_a_fraction_of_a_step():
+    """The DTP's top tip and the STP on one horizontal line squeeze the part: it jams
+    the moment it touches the STP, 20 µm of travel after contact."""
+    p = ModelParams(beta=0.0)
+    pose = np.array([0.0, 0.0, PI / 2])
+    top = np.array([p.width / 2 + 10.0, 0.0])
+    stp = np.array([-p.width / 2 - 20.0, 0.0])
+    r = simulate_push(pose, p, top, speed_um_s=140.0, duration_s=200.0 / 140.0,
+                      arrangement="dtp+stp", stp_um=stp)
+    assert r.jammed
+    assert r.jam.pose[0] == pytest.approx(-20.0, abs=r.step_um / 32)
+    assert r.jam.time_s * 140.0 == pytest.approx(30.0, abs=r.step_um / 32)
