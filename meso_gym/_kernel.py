@@ -150,7 +150,7 @@ def _gauss_solve(A, b, n):
 
 
 @numba.njit(cache=True)
-def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, max_pen):
+def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, max_pen, idx, S, rhs):
     """Solve the contact LCP assuming per-contact ``modes`` (0 separated, 1 stick,
     2 slide with ρ ≥ 0 so p_t = −μ p_n, 3 slide with ρ ≤ 0 so p_t = +μ p_n).
 
@@ -161,8 +161,8 @@ def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, max_pen):
     ``A`` is the 2k×2k Delassus matrix (scaled, with compliance) acting on
     ``(p_n, p_t)``. Fills ``pn``, ``pt``; returns whether the result is consistent.
     """
-    # unknowns: p_n of each non-separated contact, p_t of each sticking one
-    idx = np.empty(2 * _MAX_TIPS, np.int64)  # row/column in A of each unknown
+    # unknowns: p_n of each non-separated contact, p_t of each sticking one;
+    # idx, S, rhs are work arrays: row/column in A of each unknown, the system, its rhs
     nu = 0
     for i in range(k):
         if modes[i] != 0:
@@ -172,8 +172,6 @@ def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, max_pen):
         if modes[i] == 1:
             idx[nu] = k + i
             nu += 1
-    S = np.zeros((2 * _MAX_TIPS, 2 * _MAX_TIPS))
-    rhs = np.zeros(2 * _MAX_TIPS)
     for a in range(nu):
         row = idx[a]
         rhs[a] = -(qn[row] if row < k else qt[row - k])
@@ -318,6 +316,11 @@ def push_kernel(
     pn = np.zeros(_MAX_TIPS)
     pt = np.zeros(_MAX_TIPS)
     modes = np.zeros(_MAX_TIPS, np.int64)
+    geo = np.zeros((_MAX_TIPS, 5))  # per tip at the step's start: gap, normal, arm
+    geo_valid = False
+    work_idx = np.empty(2 * _MAX_TIPS, np.int64)
+    work_S = np.zeros((2 * _MAX_TIPS, 2 * _MAX_TIPS))
+    work_rhs = np.zeros(2 * _MAX_TIPS)
     prev_tip_mode = np.zeros(_MAX_TIPS, np.int64)  # last LCP mode (0..3) of each tip
     step_modes = np.zeros(_MAX_TIPS, np.int8)
     last_modes = np.zeros(_MAX_TIPS, np.int8)
@@ -346,8 +349,11 @@ def push_kernel(
         nearest_moving = math.inf
         for i in range(_MAX_TIPS):
             if tip_present[i]:
-                gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
-                                           tips0[i, 1] + tip_vel[i, 1] * t0, half_l, half_w)
+                if not geo_valid:  # each tip's contact geometry at the step's start
+                    gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
+                                                   tips0[i, 1] + tip_vel[i, 1] * t0, half_l, half_w)
+                    geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
+                gap = geo[i, 0]
                 if gap < reach:
                     free = False
                     newcomer = newcomer or prev_tip_mode[i] == 0
@@ -368,8 +374,7 @@ def push_kernel(
             for i in range(_MAX_TIPS):
                 if not tip_present[i] or prev_tip_mode[i] != 0:
                     continue
-                gap, nx, ny, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
-                                             tips0[i, 1] + tip_vel[i, 1] * t0, half_l, half_w)
+                gap, nx, ny = geo[i, 0], geo[i, 1], geo[i, 2]
                 approach = (nx * tip_vel[i, 0] + ny * tip_vel[i, 1]) * hs
                 if gap > 1e-6 * step_dt and approach > gap and gap / approach * hs > 0.01 * h:
                     hs = gap / approach * hs
@@ -383,9 +388,7 @@ def push_kernel(
             for i in range(_MAX_TIPS):
                 if not tip_present[i]:
                     continue
-                tx = tips0[i, 0] + tip_vel[i, 0] * t0
-                ty = tips0[i, 1] + tip_vel[i, 1] * t0
-                gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tx, ty, half_l, half_w)
+                gap, nx, ny, rx, ry = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
                 if gap < reach or attempt == 1:
                     inc_tip[k] = i
                     Wn[k, 0], Wn[k, 1], Wn[k, 2] = nx, ny, rx * ny - ry * nx
@@ -419,7 +422,8 @@ def push_kernel(
                 if not ok:
                     for a in range(k):
                         modes[a] = prev_tip_mode[inc_tip[a]]
-                    ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen)
+                    ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen,
+                                                 work_idx, work_S, work_rhs)
                     if not ok:
                         guess0 = modes[0] + 4 * modes[1] + 16 * modes[2]
                         total = 4 ** k
@@ -432,7 +436,8 @@ def push_kernel(
                                 c //= 4
                             if g == guess0 % total:
                                 continue
-                            if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen):
+                            if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen,
+                                                 work_idx, work_S, work_rhs):
                                 ok = True
                                 break
             if not ok:
@@ -505,12 +510,15 @@ def push_kernel(
         q[0] += dq0
         q[1] += dq1
         q[2] += dq2
-        # true (nonlinear) penetration after the step, for the report
+        # the geometry at the new pose: the true (nonlinear) penetration for the report,
+        # and the next step's start
         for i in range(_MAX_TIPS):
             if tip_present[i]:
-                gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t1,
-                                           tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t1,
+                                               tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
                 max_pen = max(max_pen, -gap)
+        geo_valid = True
 
         since_record += speed * hs
         changed = step == 0
