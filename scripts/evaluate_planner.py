@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from collections import Counter
@@ -19,17 +18,7 @@ from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
-
-
-def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+from agents.stats import wilson
 
 
 def evaluate(uncertainty: str, init: str, episodes: int, seed0: int) -> dict:
