@@ -43,8 +43,12 @@ import yaml
 
 from meso_gym.model import ModelParams
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "uncertainty"
-"""Where the named sets live (the repository's ``configs/uncertainty``)."""
+_PACKAGE_DIR = Path(__file__).resolve().parent
+CONFIG_DIR = next((d for d in (_PACKAGE_DIR.parent / "configs" / "uncertainty",   # the repository
+                               _PACKAGE_DIR / "configs" / "uncertainty")         # an installed wheel
+                   if d.is_dir()), _PACKAGE_DIR.parent / "configs" / "uncertainty")
+"""Where the named sets live: the repository's ``configs/uncertainty`` (shipped in the
+wheel as ``meso_gym/configs/uncertainty``)."""
 UNCERTAINTY_SET_NAMES = ("nominal", "paper", "2x", "4x")
 """The sets shipped in :data:`CONFIG_DIR`."""
 CAMERA_RATE_HZ = 30.0
