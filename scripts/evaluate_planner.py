@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections import Counter
@@ -19,12 +20,29 @@ from tqdm import tqdm
 import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
 from agents.stats import wilson
+from meso_gym.envs.peg_in_hole import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, INIT_REGIONS
+
+
+def failure_cause(info) -> str:
+    """Why an episode failed, from its final true pose: left the view, or which tolerance
+    (|y|, |x|, orientation; the first that fails, in that order) it missed."""
+    x, y, theta = info["true_pose"]
+    dev = abs(((theta + 0.5 * math.pi) % math.pi) - 0.5 * math.pi)
+    if not info["in_view"]:
+        return "left the view"
+    if math.hypot(x, y) > GOAL_POSITION_TOL_UM and abs(y) > abs(x):
+        return "y off"
+    if math.hypot(x, y) > GOAL_POSITION_TOL_UM:
+        return "x off (overshoot)" if x < 0 else "x off (short)"
+    if dev > GOAL_ANGLE_TOL_RAD:
+        return "orientation off"
+    return "other"
 
 
 def evaluate(uncertainty: str, init: str, episodes: int, seed0: int) -> dict:
     env = gym.make("meso_gym/PegInHole-v0", uncertainty=uncertainty, init=init)
     agent = PlannerAgent(uncertainty)
-    successes, pushes, steps_seen = 0, [], Counter()
+    successes, pushes, steps_seen, failures = 0, [], Counter(), Counter()
     for ep in tqdm(range(episodes), desc=f"{uncertainty}/{init}"):
         obs, info = env.reset(seed=seed0 + ep)
         n = 0
@@ -37,11 +55,14 @@ def evaluate(uncertainty: str, init: str, episodes: int, seed0: int) -> dict:
                 break
         successes += int(info["is_success"])
         pushes.append(n)
+        if not info["is_success"]:
+            failures[failure_cause(info)] += 1
     low, high = wilson(successes, episodes)
     return {"uncertainty": uncertainty, "init": init, "episodes": episodes,
             "seeds": [seed0, seed0 + episodes - 1], "successes": successes,
             "success_rate": successes / episodes, "wilson95": [low, high],
-            "mean_pushes": sum(pushes) / len(pushes), "primitive_counts": dict(steps_seen)}
+            "mean_pushes": sum(pushes) / len(pushes), "primitive_counts": dict(steps_seen),
+            "init_box": [list(b) for b in INIT_REGIONS[init]], "failures": dict(failures)}
 
 
 def main() -> None:
@@ -66,6 +87,13 @@ def main() -> None:
         lines.append(f"| {r['uncertainty']} | {r['init']} | {r['episodes']} | {r['successes']} | "
                      f"{r['success_rate']:.3f} | [{r['wilson95'][0]:.3f}, {r['wilson95'][1]:.3f}] | "
                      f"{r['mean_pushes']:.2f} |")
+    lines += ["", "Initial regions (uniform boxes of the true pose, `init=` of the env):", ""]
+    for r in rows:
+        lo, hi = r["init_box"]
+        lines.append(f"* `{r['init']}`: x in [{lo[0]:.1f}, {hi[0]:.1f}] um, y in [{lo[1]:.1f}, "
+                     f"{hi[1]:.1f}] um, theta in [{math.degrees(lo[2]):.1f}, "
+                     f"{math.degrees(hi[2]):.1f}] deg; failures by cause: "
+                     + (", ".join(f"{k} {v}" for k, v in sorted(r["failures"].items())) or "none"))
     (out / "planner_eval.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
