@@ -80,11 +80,10 @@ def test_dtp_two_point_push_closed_forms():
 
 def test_dtp_constants_smaller_than_stp():
     """The paper's IV-D finding: over the nominal set-ups the DTP's final-pose constants
-    are smaller than the STP's for the initial pose, d2 and E. (For μ they are equal
-    within 1 % when a non-robust DTP set-up slides, and 0 against the STP's on the
-    set-ups where the corrected Lemma 3 holds: see results/paper/lipschitz.md.)"""
+    are smaller than the STP's for every input; on the set-ups where the corrected
+    Lemma 3 holds the DTP's μ constant is 0 (see results/paper/lipschitz.md)."""
     table = lip.lipschitz_table(PARAMS, refinements=2)
-    for name in ("x", "y", "theta", "d2", "e_x", "e_theta"):
+    for name in lip.INPUTS:
         assert table.dtp_smaller(name, "final"), name
     robust = [s for s in lip.nominal_setups() if lip.dtp_t2_robust(s, PARAMS)]
     assert robust
