@@ -363,6 +363,7 @@ def push_kernel(
             grow = 1
             hs = min(h, duration_s - t0, hs_cap)
             reach = 4.0 * speed * hs + 1.0
+        landing = False  # this step ends where a tip lands: store that instant
         if free:
             if nearest_moving == math.inf:
                 hs = duration_s - t0
@@ -380,6 +381,7 @@ def push_kernel(
                     hs = gap / approach * hs
             if hs < min(h * grow, duration_s - t0, hs_cap):
                 onset_splits += 1
+                landing = True
         t1 = t0 + hs
         ok = True
         for attempt in range(2):
@@ -546,7 +548,7 @@ def push_kernel(
                 rec_normal[0, i, 1] = nrm[a, 1]
             rec_modes[0] = step_modes
             rec_qdot[0, 0], rec_qdot[0, 1], rec_qdot[0, 2] = dq0 / hs, dq1 / hs, dq2 / hs
-        if changed or since_record >= record_um - 1e-9 or t1 >= end_s:
+        if changed or landing or since_record >= record_um - 1e-9 or t1 >= end_s:
             r = n_rec
             rec_t[r] = t1
             rec_q[r] = q

@@ -440,3 +440,14 @@ def test_jam_is_located_to_a_fraction_of_a_step():
     assert r.jammed
     assert r.jam.pose[0] == pytest.approx(-20.0, abs=r.step_um / 32)
     assert r.jam.time_s * 140.0 == pytest.approx(30.0, abs=r.step_um / 32)
+
+
+def test_the_landing_instant_is_stored():
+    """A tip's landing is a sample, so interpolating the stored path is exact up to it."""
+    p = ModelParams()
+    pose = np.array([0.0, 0.0, PI / 2])
+    tip = long_edge_point(pose, 200.0, p, standoff_um=37.3)
+    r = simulate_push(pose, p, tip, speed_um_s=140.0, duration_s=300.0 / 140.0, arrangement="stp")
+    landing = int(np.flatnonzero(r.modes[:, 0] != 0)[0]) - 1
+    assert r.times_s[landing] * 140.0 == pytest.approx(37.3, abs=1e-9)
+    np.testing.assert_array_equal(r.poses[landing], pose)
