@@ -61,8 +61,10 @@ class Jam:
 
 @dataclass(frozen=True)
 class PushResult:
-    """The trajectory of one push, sampled at every mode change and every
-    ``record_um`` of probe travel (and at the start and the end).
+    """The trajectory of one push, sampled at the start, at every contact-mode change,
+    at the instant each tip lands, at least every ``record_um`` of probe travel while a
+    tip is near the part (a flight with no tip in reach is one sample: the part is still
+    and the tips move in straight lines), and at the end.
 
     :param times_s: sample times (s), shape (n,).
     :param poses: part poses ``(x µm, y µm, θ rad)``, shape (n, 3); θ is continuous.
