@@ -58,6 +58,7 @@ class Planner:
         self.nominal = uset.nominal
         self.dv_um = prim.rotation_separation(uset)
         self._beta_bounds = uset.param_bounds.get("beta", (self.nominal.beta, self.nominal.beta))
+        self._rotations = prim.rotation_candidates(self.dv_um, self.nominal)
 
     # ---- robust t2 offsets via the corrected Lemma 3 ------------------------------------
     def robust_t2_offset(self, sensed_theta: float, edge: str, preferred: float | None = None):
@@ -92,10 +93,116 @@ class Planner:
         theta = math.fmod(sensed[2], math.pi) % math.pi
         if abs(theta - 0.5 * math.pi) < 0.25 * math.pi:
             delta = theta - 0.5 * math.pi
+            if abs(delta - self.nominal.beta) <= self.align_tol_rad:
+                # the paper's own rotation (towards π, centred set-up plus the offset) first
+                offset, _ = self.rotation_offset(sensed)
+                rot = prim.rotation_command(offset, self.dv_um, self.nominal)
+                miss = self.miss_um(self.predict_plan(sensed, [rot, None]))
+                if miss <= self.paper_rotation_accept_um:
+                    return Decision(rot, "rotation (eq. 6-7)",
+                                    f"offset {offset:.1f} µm, predicted miss {miss:.1f} µm")
+            found = self.search(sensed)
+            if found is not None:
+                return found
             if abs(delta - self.nominal.beta) > self.align_tol_rad:
                 return self._align(sensed)
             return self._rotate_or_shift(sensed)
         return self._x_translation(sensed)
+
+    # ---- the look-ahead search (beyond the paper) ---------------------------------------
+    paper_rotation_accept_um = 0.5 * GOAL_POSITION_TOL_UM
+    """The paper's rotation is taken when its nominal plan ends this close to the goal (µm)."""
+    search_good_um = 20.0
+    """A rotation whose nominal plan ends this close to the goal is taken without trying
+    a push before it (µm)."""
+    search_accept_um = 0.8 * GOAL_POSITION_TOL_UM
+    """The search returns a plan only if its nominal miss is below this (µm)."""
+
+    def predict_plan(self, pose, commands_or_none) -> np.ndarray | None:
+        """The nominal end pose of ``commands`` (``None`` entries: the x translation,
+        planned from the pose reached), or None when a push jams."""
+        pose = np.asarray(pose, float).copy()
+        for cmd in commands_or_none:
+            if cmd is None:
+                cmd = self._x_translation(pose).command
+            res = prim.predict(pose, cmd, self.nominal)
+            if res.jammed:
+                return None
+            pose = res.final_pose.copy()
+        return pose
+
+    @staticmethod
+    def miss_um(pose) -> float:
+        """Distance of a pose from the goal (µm), plus 1000 when its orientation is off by
+        more than 3° (modulo π)."""
+        if pose is None:
+            return math.inf
+        t = math.fmod(pose[2], math.pi) % math.pi
+        off = min(t, math.pi - t) > math.radians(3.0)
+        return math.hypot(pose[0], pose[1]) + 1000.0 * off
+
+    def best_rotation(self, sensed):
+        """The rotation set-up (:func:`~meso_gym.planning.primitives.rotation_candidates`)
+        whose nominal plan (the rotation, then the x translation) ends nearest the goal:
+        ``(miss µm, direction, command)`` or None when none ends near horizontal."""
+        best = None
+        for direction, _, _, cmd in self._rotations:
+            res = prim.predict(sensed, cmd, self.nominal)
+            if res.jammed:
+                continue
+            after = res.final_pose.copy()
+            t = math.fmod(after[2], math.pi) % math.pi
+            if min(t, math.pi - t) > math.radians(12.0):
+                continue
+            miss = self.miss_um(self.predict_plan(after, [None]))
+            if best is None or miss < best[0]:
+                best = (miss, direction, cmd)
+        return best
+
+    def pre_rotation_pushes(self, sensed) -> list[Decision]:
+        """Pushes tried before the rotation when no rotation alone reaches the goal: the
+        aligning t2 (Lemma 3) and one-point sticking tilts towards ``θ = π/2`` (Lemma 1)
+        by half and all of the sensed tilt, and y-shifting tilts of ±8° (Fig. 7's first
+        half)."""
+        delta = prim.edge_tilt(sensed[2]) - self.nominal.beta
+        out = [self._align(sensed)]
+        for phi in (-0.5 * delta, -delta, math.radians(8.0), -math.radians(8.0)):
+            if abs(phi) > math.radians(2.0):
+                out.append(Decision(prim.tilt_command(sensed, phi, self.nominal),
+                                    "tilt (Lemma 1) before the rotation",
+                                    f"phi {math.degrees(phi):.1f} deg"))
+        return out
+
+    def search(self, sensed) -> Decision | None:
+        """One push of the best nominal plan from the sensed pose (beyond the paper): a
+        rotation of either direction with free heights, then the x translation, or one
+        of :meth:`pre_rotation_pushes` before such a rotation. Returns None when no plan
+        ends within :attr:`search_accept_um` of the goal."""
+        best = self.best_rotation(sensed)
+        if best is not None and best[0] <= self.search_good_um:
+            return self._rotation_decision(best)
+        choice = None if best is None else (best[0], self._rotation_decision(best))
+        for pre in self.pre_rotation_pushes(sensed):
+            res = prim.predict(sensed, pre.command, self.nominal)
+            if res.jammed:
+                continue
+            after = res.final_pose.copy()
+            if prim.pushed_edge(after[2]) != "long":
+                continue
+            nxt = self.best_rotation(after)
+            if nxt is not None and (choice is None or nxt[0] < choice[0]):
+                choice = (nxt[0], Decision(pre.command, pre.step,
+                                           f"{pre.note}; then {nxt[1]} rotation, predicted miss "
+                                           f"{nxt[0]:.1f} um"))
+        if choice is None or choice[0] > self.search_accept_um:
+            return None
+        return choice[1]
+
+    @staticmethod
+    def _rotation_decision(best) -> Decision:
+        miss, direction, cmd = best
+        return Decision(cmd, f"rotation ({direction}, searched set-up)",
+                        f"predicted miss {miss:.1f} um")
 
     def _align(self, sensed) -> Decision:
         offset, lead = self.robust_t2_offset(sensed[2], "long")
