@@ -16,6 +16,21 @@ uncertainty set's bounds and the nominal parameters:
 3. near horizontal: the x translation to the goal, a t2 push on the short edge whose
    length puts the predicted centre at ``x = 0`` (step 4).
 
+Beyond the paper, a look-ahead search (:meth:`Planner.search`) replaces steps 1–2
+wherever the paper's rotation does not reach the goal (large y errors, tilted starts):
+from the sensed pose it simulates, on the nominal model, every rotation set-up of
+:func:`~meso_gym.planning.primitives.rotation_candidates` (clockwise towards ``θ = 0`` as
+well as counter-clockwise towards ``π``, STP and DTP heights free) followed by the x
+translation, and, when none ends within :attr:`Planner.search_good_um`, each of
+:meth:`Planner.pre_rotation_pushes` (the aligning t2, Lemma 1 tilts) followed by the best
+such plan; it makes the first push of the plan that ends nearest the goal, and plans
+again from the next sensed pose. A rotation's y shift ranges over about ±350 µm
+(clockwise and counter-clockwise mirror each other), which is what makes the wide
+initial region reachable. The search plans on the nominal model; its nominally best
+set-ups are re-checked at every parameter corner of the set (:meth:`Planner.best_rotation`); sensing
+and placement errors are left to the closed loop, and the robustness is measured by
+``scripts/evaluate_planner.py``.
+
 :meth:`Planner.check_task` evaluates the paper's error-bound conditions of IV-E for a
 task and says which fails.
 """
@@ -59,6 +74,7 @@ class Planner:
         self.dv_um = prim.rotation_separation(uset)
         self._beta_bounds = uset.param_bounds.get("beta", (self.nominal.beta, self.nominal.beta))
         self._rotations = prim.rotation_candidates(self.dv_um, self.nominal)
+        self._corners = uset.param_corners()
 
     # ---- robust t2 offsets via the corrected Lemma 3 ------------------------------------
     def robust_t2_offset(self, sensed_theta: float, edge: str, preferred: float | None = None):
@@ -116,16 +132,18 @@ class Planner:
     """A rotation whose nominal plan ends this close to the goal is taken without trying
     a push before it (µm)."""
     search_accept_um = 0.8 * GOAL_POSITION_TOL_UM
-    """The search returns a plan only if its nominal miss is below this (µm)."""
+    """Rotations whose nominal miss is below this (µm) are re-checked at the corners."""
 
-    def predict_plan(self, pose, commands_or_none) -> np.ndarray | None:
-        """The nominal end pose of ``commands`` (``None`` entries: the x translation,
-        planned from the pose reached), or None when a push jams."""
+    def predict_plan(self, pose, commands_or_none, params=None) -> np.ndarray | None:
+        """The end pose of ``commands`` (``None`` entries: the x translation, planned from
+        the pose reached), each planned with the nominal model and run with ``params``
+        (default nominal) and no other error; None when a push jams."""
         pose = np.asarray(pose, float).copy()
+        case = prim.nominal_case(self.nominal if params is None else params)
         for cmd in commands_or_none:
             if cmd is None:
                 cmd = self._x_translation(pose).command
-            res = prim.predict(pose, cmd, self.nominal)
+            res = prim.execute(pose, cmd, case, self.nominal)
             if res.jammed:
                 return None
             pose = res.final_pose.copy()
@@ -141,11 +159,17 @@ class Planner:
         off = min(t, math.pi - t) > math.radians(3.0)
         return math.hypot(pose[0], pose[1]) + 1000.0 * off
 
+    robust_top_k = 4
+    """How many of the nominally best rotations :meth:`best_rotation` re-checks at every
+    parameter corner."""
+
     def best_rotation(self, sensed):
         """The rotation set-up (:func:`~meso_gym.planning.primitives.rotation_candidates`)
-        whose nominal plan (the rotation, then the x translation) ends nearest the goal:
-        ``(miss µm, direction, command)`` or None when none ends near horizontal."""
-        best = None
+        whose plan (the rotation, then the x translation) ends nearest the goal in the
+        worst case over the parameter corners of the set, among the
+        :attr:`robust_top_k` nominally best: ``(worst miss µm, direction, command)``, or
+        None when none ends near horizontal."""
+        ranked = []
         for direction, _, _, cmd in self._rotations:
             res = prim.predict(sensed, cmd, self.nominal)
             if res.jammed:
@@ -154,9 +178,18 @@ class Planner:
             t = math.fmod(after[2], math.pi) % math.pi
             if min(t, math.pi - t) > math.radians(12.0):
                 continue
-            miss = self.miss_um(self.predict_plan(after, [None]))
-            if best is None or miss < best[0]:
-                best = (miss, direction, cmd)
+            ranked.append((self.miss_um(self.predict_plan(after, [None])), direction, cmd))
+        ranked.sort(key=lambda r: r[0])
+        best = None
+        for miss, direction, cmd in ranked[:self.robust_top_k]:
+            if miss > self.search_accept_um:
+                break
+            worst = max([miss] + [self.miss_um(self.predict_plan(sensed, [cmd, None], p))
+                                  for p in self._corners])
+            if best is None or worst < best[0]:
+                best = (worst, direction, cmd)
+        if best is None and ranked:
+            best = ranked[0]
         return best
 
     def pre_rotation_pushes(self, sensed) -> list[Decision]:
@@ -176,8 +209,9 @@ class Planner:
     def search(self, sensed) -> Decision | None:
         """One push of the best nominal plan from the sensed pose (beyond the paper): a
         rotation of either direction with free heights, then the x translation, or one
-        of :meth:`pre_rotation_pushes` before such a rotation. Returns None when no plan
-        ends within :attr:`search_accept_um` of the goal."""
+        of :meth:`pre_rotation_pushes` before such a rotation (the best plan even when
+        it misses: a start can be out of reach). Returns None when no plan ends near
+        horizontal."""
         best = self.best_rotation(sensed)
         if best is not None and best[0] <= self.search_good_um:
             return self._rotation_decision(best)
@@ -194,9 +228,7 @@ class Planner:
                 choice = (nxt[0], Decision(pre.command, pre.step,
                                            f"{pre.note}; then {nxt[1]} rotation, predicted miss "
                                            f"{nxt[0]:.1f} um"))
-        if choice is None or choice[0] > self.search_accept_um:
-            return None
-        return choice[1]
+        return None if choice is None else choice[1]
 
     @staticmethod
     def _rotation_decision(best) -> Decision:

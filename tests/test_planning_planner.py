@@ -1,0 +1,80 @@
+"""The planner's look-ahead search and its two-direction rotation (beyond the paper)."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import meso_gym  # noqa: F401  (registers the env)
+from agents.planner import PlannerAgent
+from meso_gym.planning import primitives as prim
+from meso_gym.planning.planner import Planner
+from meso_gym.uncertainty import load_uncertainty_set
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(load_uncertainty_set("paper"))
+
+
+@pytest.mark.parametrize("pusher, stp, y0, tilt_deg", [(200.0, -750.0, 40.0, 0.0),
+                                                      (450.0, -500.0, -60.0, 8.0)])
+def test_cw_rotation_is_the_mirror_image_of_ccw(planner, pusher, stp, y0, tilt_deg):
+    # with an aligned DTP (β = 0) the clockwise set-up is the y-mirror of the ccw one:
+    # (x, y, θ) -> (x, −y, π − θ) maps one trajectory onto the other
+    nominal = planner.nominal.replace(beta=0.0)
+    start = np.array([1800.0, y0, 0.5 * math.pi + math.radians(tilt_deg)])
+    mirror = np.array([start[0], -start[1], math.pi - start[2]])
+    ccw = prim.predict(start, prim.pair_rotation_command("ccw", pusher, stp, nominal), nominal)
+    cw = prim.predict(mirror, prim.pair_rotation_command("cw", -pusher, -stp, nominal), nominal)
+    a, b = ccw.final_pose, cw.final_pose
+    assert abs(a[2] - start[2]) > math.radians(60.0)  # it did rotate
+    assert a[0] == pytest.approx(b[0], abs=1.0)
+    assert a[1] == pytest.approx(-b[1], abs=1.0)
+    assert math.sin(2 * a[2]) == pytest.approx(-math.sin(2 * b[2]), abs=1e-3)
+
+
+def test_rotation_candidates_respect_the_ranges(planner):
+    cands = prim.rotation_candidates(planner.dv_um, planner.nominal)
+    assert {c[0] for c in cands} == {"ccw", "cw"}
+    for direction, pusher, stp, cmd in cands:
+        assert abs(pusher - stp) >= planner.dv_um - 1e-9
+        assert abs(cmd.dtp_height_um) <= 1200.0 and abs(cmd.stp_height_um) <= 1200.0
+        assert cmd.use_stp and (stp < 0 < cmd.dtp_height_um if direction == "ccw"
+                                else cmd.dtp_height_um < 0 < stp)
+
+
+@pytest.mark.parametrize("pose", [(1400.0, 330.0, 90.0), (1600.0, -330.0, 72.0),
+                                  (2100.0, 250.0, 110.0)])
+def test_the_plan_the_search_predicts_is_what_the_env_does(planner, pose):
+    # an independent path: the noise-free env's transition against the planner's prediction
+    start = np.array([pose[0], pose[1], math.radians(pose[2])])
+    first = planner.search(start)
+    assert first is not None and first.step.startswith("rotation")
+    plan_end = planner.predict_plan(start, [first.command, None])
+    env = gym.make("meso_gym/PegInHole-v0", uncertainty="nominal")
+    env.reset(seed=0, options={"pose": tuple(start)})
+    env.step(first.command.as_action())
+    sensed = env.unwrapped.state.sensed_pose
+    _, _, _, _, info = env.step(planner.decide(sensed).command.as_action())
+    assert np.allclose(info["true_pose"][:2], plan_end[:2], atol=2.0)
+    assert math.hypot(*plan_end[:2]) < planner.search_accept_um
+
+
+@pytest.mark.parametrize("pose", [(1300.0, 350.0, 90.0), (1500.0, -350.0, 70.0),
+                                  (2100.0, 300.0, 65.0), (1800.0, -380.0, 118.0)])
+def test_agent_solves_wide_starts_out_of_the_paper_rotation_reach(pose):
+    # |y0| beyond the paper rotation's y reach, tilted up to 30°: solved under the paper's noise
+    agent = PlannerAgent("paper")
+    env = gym.make("meso_gym/PegInHole-v0", uncertainty="paper")
+    start = (pose[0], pose[1], math.radians(pose[2]))
+    for seed in range(2):
+        obs, info = env.reset(seed=seed, options={"pose": start})
+        while True:
+            obs, _, term, trunc, info = env.step(agent.predict(obs)[0])
+            if term or trunc:
+                break
+        assert info["is_success"], (pose, seed, info["true_pose"])
