@@ -39,12 +39,39 @@ def failure_cause(info) -> str:
     return "other"
 
 
+BINS = {"x0_um": (1200.0, 1450.0, 1700.0, 1950.0, 2200.0),
+        "abs_y0_um": (0.0, 100.0, 200.0, 300.0, 400.0),
+        "abs_tilt0_deg": (0.0, 10.0, 20.0, 30.0)}
+"""Bin edges of the initial true pose for the success-by-region table."""
+
+
+def start_features(pose) -> dict:
+    """The binned features of an initial true pose: x, |y| and |θ − 90°|."""
+    x, y, theta = pose
+    return {"x0_um": x, "abs_y0_um": abs(y), "abs_tilt0_deg": abs(math.degrees(theta) - 90.0)}
+
+
+def by_bins(starts: list, outcomes: list) -> dict:
+    """Successes and episodes per bin of each feature of :data:`BINS`."""
+    table = {}
+    for key, edges in BINS.items():
+        rows = []
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            inside = [ok for f, ok in zip(starts, outcomes, strict=True)
+                      if lo <= start_features(f)[key] <= hi]
+            rows.append({"low": lo, "high": hi, "episodes": len(inside), "successes": sum(inside)})
+        table[key] = rows
+    return table
+
+
 def evaluate(uncertainty: str, init: str, episodes: int, seed0: int) -> dict:
     env = gym.make("meso_gym/PegInHole-v0", uncertainty=uncertainty, init=init)
     agent = PlannerAgent(uncertainty)
     successes, pushes, steps_seen, failures = 0, [], Counter(), Counter()
+    starts, outcomes, failed = [], [], []
     for ep in tqdm(range(episodes), desc=f"{uncertainty}/{init}"):
         obs, info = env.reset(seed=seed0 + ep)
+        start = [float(v) for v in env.unwrapped.state.true_pose]
         n = 0
         while True:
             action, _ = agent.predict(obs, deterministic=True)
@@ -55,14 +82,19 @@ def evaluate(uncertainty: str, init: str, episodes: int, seed0: int) -> dict:
                 break
         successes += int(info["is_success"])
         pushes.append(n)
+        starts.append(start)
+        outcomes.append(bool(info["is_success"]))
         if not info["is_success"]:
             failures[failure_cause(info)] += 1
+            failed.append({"seed": seed0 + ep, "start": start, "cause": failure_cause(info),
+                           "end": [float(v) for v in info["true_pose"]], "pushes": n})
     low, high = wilson(successes, episodes)
     return {"uncertainty": uncertainty, "init": init, "episodes": episodes,
             "seeds": [seed0, seed0 + episodes - 1], "successes": successes,
             "success_rate": successes / episodes, "wilson95": [low, high],
             "mean_pushes": sum(pushes) / len(pushes), "primitive_counts": dict(steps_seen),
-            "init_box": [list(b) for b in INIT_REGIONS[init]], "failures": dict(failures)}
+            "init_box": [list(b) for b in INIT_REGIONS[init]], "failures": dict(failures),
+            "by_start": by_bins(starts, outcomes), "failed_episodes": failed}
 
 
 def main() -> None:
@@ -94,6 +126,22 @@ def main() -> None:
                      f"{hi[1]:.1f}] um, theta in [{math.degrees(lo[2]):.1f}, "
                      f"{math.degrees(hi[2]):.1f}] deg; failures by cause: "
                      + (", ".join(f"{k} {v}" for k, v in sorted(r["failures"].items())) or "none"))
+    names = {"x0_um": "x0 (um)", "abs_y0_um": "abs(y0) (um)", "abs_tilt0_deg": "abs(theta0 - 90) (deg)"}
+    for r in rows:
+        if r["init"] != "wide":
+            continue
+        lines += ["", f"Success by initial true pose, `{r['init']}` (each feature binned alone):", "",
+                  "| feature | bin | episodes | successes | rate |", "|---|---|---|---|---|"]
+        for key, bins in r["by_start"].items():
+            for b in bins:
+                rate = b["successes"] / b["episodes"] if b["episodes"] else math.nan
+                lines.append(f"| {names[key]} | [{b['low']:.0f}, {b['high']:.0f}] | {b['episodes']} "
+                             f"| {b['successes']} | {rate:.3f} |")
+        if r["failed_episodes"]:
+            lines += ["", "Failed episodes (seed: initial true pose x um, y um, theta deg -> cause):", ""]
+            lines += [f"* {f['seed']}: ({f['start'][0]:.0f}, {f['start'][1]:.0f}, "
+                      f"{math.degrees(f['start'][2]):.1f}) -> {f['cause']}"
+                      for f in r["failed_episodes"]]
     (out / "planner_eval.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
