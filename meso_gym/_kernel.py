@@ -318,6 +318,7 @@ def push_kernel(
     modes = np.zeros(_MAX_TIPS, np.int64)
     geo = np.zeros((_MAX_TIPS, 5))  # per tip at the step's start: gap, normal, arm
     geo_valid = False
+    vq = np.zeros(3)  # the part's velocity over the last step (µm/s, rad/s)
     work_idx = np.empty(2 * _MAX_TIPS, np.int64)
     work_S = np.zeros((2 * _MAX_TIPS, 2 * _MAX_TIPS))
     work_rhs = np.zeros(2 * _MAX_TIPS)
@@ -375,8 +376,11 @@ def push_kernel(
             for i in range(_MAX_TIPS):
                 if not tip_present[i] or prev_tip_mode[i] != 0:
                     continue
-                gap, nx, ny = geo[i, 0], geo[i, 1], geo[i, 2]
-                approach = (nx * tip_vel[i, 0] + ny * tip_vel[i, 1]) * hs
+                gap, nx, ny, rx, ry = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
+                # closing speed: the tip's, less the part's at that point over the last step
+                vx = tip_vel[i, 0] - (vq[0] - vq[2] * ry)
+                vy = tip_vel[i, 1] - (vq[1] + vq[2] * rx)
+                approach = (nx * vx + ny * vy) * hs
                 if gap > 1e-6 * step_dt and approach > gap and gap / approach * hs > 0.01 * h:
                     hs = gap / approach * hs
             if hs < min(h * grow, duration_s - t0, hs_cap):
@@ -512,6 +516,7 @@ def push_kernel(
         q[0] += dq0
         q[1] += dq1
         q[2] += dq2
+        vq[0], vq[1], vq[2] = dq0 / hs, dq1 / hs, dq2 / hs
         # the geometry at the new pose: the true (nonlinear) penetration for the report,
         # and the next step's start
         for i in range(_MAX_TIPS):
