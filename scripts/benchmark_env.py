@@ -45,6 +45,9 @@ class Args:
     """PPO rollout length (samples per update), SB3's default"""
     seed: int = 0
     """seed of the envs and actions"""
+    rounds: int = 5
+    """alternating rounds of the single-env and PPO-update timings (medians are reported:
+    the two share a 2-core machine, and one round alone varies by ±15 %)"""
     out: str = "results/benchmark_env.json"
     """where the results go"""
 
@@ -97,32 +100,42 @@ def time_sb3_vecenv(args: Args) -> float:
     return n * args.num_envs / (time.perf_counter() - start)
 
 
-def time_ppo(args: Args) -> dict[str, float]:
-    """Seconds per sample of PPO's rollout collection and of its update (SB3 defaults:
-    10 epochs, minibatch 64, MlpPolicy, CPU)."""
+def make_ppo(args: Args):
+    """A PPO model (SB3 defaults: 10 epochs, minibatch 64, MlpPolicy, CPU) after one
+    collection + update, and the seconds per sample of the collection."""
     env = DummyVecEnv([lambda: FlatBoxAction(gym.make(ENV_ID, uncertainty=args.uncertainty))])
     model = PPO("MlpPolicy", env, n_steps=args.ppo_n_steps, seed=args.seed, device="cpu")
     start = time.perf_counter()
-    model.learn(total_timesteps=args.ppo_n_steps)  # one collection + one update
+    model.learn(total_timesteps=args.ppo_n_steps)
     learn_s = time.perf_counter() - start
+    return model, (learn_s - time_ppo_update(model, args)) / args.ppo_n_steps
+
+
+def time_ppo_update(model, args: Args) -> float:
+    """Seconds of one PPO update on the model's rollout buffer (``ppo_n_steps`` samples)."""
     start = time.perf_counter()
-    model.train()  # the update alone, on the same rollout buffer
-    train_s = time.perf_counter() - start
-    return {"update_s_per_sample": train_s / args.ppo_n_steps,
-            "collect_s_per_sample": (learn_s - train_s) / args.ppo_n_steps}
+    model.train()
+    return time.perf_counter() - start
 
 
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(max(os.cpu_count() or 1, 1))
-    single = time_single(args)
+    model, collect_s = make_ppo(args)
+    singles, updates = [], []
+    for _ in tqdm(range(args.rounds), desc="rounds (single env, PPO update)", leave=False):
+        singles.append(time_single(args))
+        updates.append(time_ppo_update(model, args) / args.ppo_n_steps)
+    single = float(np.median(singles))
+    ppo = {"update_s_per_sample": float(np.median(updates)), "collect_s_per_sample": collect_s}
     vector = time_vector(args)
     sb3_vec = time_sb3_vecenv(args)
-    ppo = time_ppo(args)
     results = {
         "command": "python " + shlex.join(sys.argv),
         "args": asdict(args),
         "single_env_steps_per_s": single,
+        "single_env_steps_per_s_rounds": singles,
+        "ppo_update_s_per_sample_rounds": updates,
         "gymnasium_vector_env_steps_per_s": vector,
         "sb3_vecenv_steps_per_s": sb3_vec,
         "single_env_s_per_step": 1.0 / single,
