@@ -429,7 +429,7 @@ def push_kernel(
                     for a in range(k):
                         modes[a] = prev_tip_mode[inc_tip[a]]
                     ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen,
-                                                 work_idx, work_S, work_rhs)
+                                    work_idx, work_S, work_rhs)
                     if not ok:
                         guess0 = modes[0] + 4 * modes[1] + 16 * modes[2]
                         total = 4 ** k
@@ -443,7 +443,7 @@ def push_kernel(
                             if g == guess0 % total:
                                 continue
                             if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen,
-                                                 work_idx, work_S, work_rhs):
+                                          work_idx, work_S, work_rhs):
                                 ok = True
                                 break
             if not ok:
@@ -553,7 +553,8 @@ def push_kernel(
                 rec_normal[0, i, 1] = nrm[a, 1]
             rec_modes[0] = step_modes
             rec_qdot[0, 0], rec_qdot[0, 1], rec_qdot[0, 2] = dq0 / hs, dq1 / hs, dq2 / hs
-        if changed or landing or since_record >= record_um - 1e-9 or t1 >= end_s:
+        store = changed or landing or since_record >= record_um - 1e-9
+        if (store and n_rec < cap - 2) or t1 >= end_s:  # two slots kept for the end
             r = n_rec
             rec_t[r] = t1
             rec_q[r] = q
