@@ -126,22 +126,24 @@ def world_from_part(pose: np.ndarray, point_local_um: np.ndarray) -> np.ndarray:
     return np.asarray(pose[:2], dtype=float) + rotation(pose[2]) @ np.asarray(point_local_um)
 
 
-def dtp_tips(top_um: np.ndarray, params: ModelParams) -> np.ndarray:
-    """The DTP's (top, bottom) tip positions (µm), shape (2, 2), from its top tip.
+def dtp_bottom_offset_um(params: ModelParams) -> tuple[float, float]:
+    """The DTP's bottom tip relative to its top tip, ``d4 (sin β, −cos β)`` (µm).
 
-    The tip line is tilted by ``β`` from +y: ``top = bottom + d4 (−sin β, cos β)``, so a
-    positive ``β`` puts the top tip ahead when pushing towards −x.
+    The tip line is tilted by ``β`` from +y, so a positive ``β`` puts the top tip ahead
+    when pushing towards −x.
     """
+    return params.d4 * math.sin(params.beta), -params.d4 * math.cos(params.beta)
+
+
+def dtp_tips(top_um: np.ndarray, params: ModelParams) -> np.ndarray:
+    """The DTP's (top, bottom) tip positions (µm), shape (2, 2), from its top tip."""
     top = np.asarray(top_um, dtype=float)
-    bottom = top + params.d4 * np.array([math.sin(params.beta), -math.cos(params.beta)])
-    return np.stack([top, bottom])
+    return np.stack([top, top + dtp_bottom_offset_um(params)])
 
 
 def dtp_top_from_bottom(bottom_um: np.ndarray, params: ModelParams) -> np.ndarray:
     """The DTP's top tip position (µm) that puts its bottom tip at ``bottom_um``."""
-    return np.asarray(bottom_um, dtype=float) + params.d4 * np.array(
-        [-math.sin(params.beta), math.cos(params.beta)]
-    )
+    return np.asarray(bottom_um, dtype=float) - dtp_bottom_offset_um(params)
 
 
 def long_edge_point(pose: np.ndarray, d2_um: float, params: ModelParams, standoff_um: float = 0.0):

@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from meso_gym.envs import DEFAULT_MAX_PUSHES
-from meso_gym.model import ModelParams
+from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.simulator import (
     DEFAULT_RECORD_UM,
     DEFAULT_STEP_UM,
@@ -355,8 +355,7 @@ def probe_commands(sensed_pose, command: PushCommand, model: ModelParams, stando
     """
     length, width = model.length, model.width
     top_y = float(sensed_pose[1] + command.dtp_height_um)
-    # the tips relative to the top one, as in meso_gym.model.dtp_tips
-    bottom_dx, bottom_dy = model.d4 * math.sin(model.beta), -model.d4 * math.cos(model.beta)
+    bottom_dx, bottom_dy = dtp_bottom_offset_um(model)
     xs = []
     for dx, dy in ((0.0, 0.0), (bottom_dx, bottom_dy)):
         span = x_extent_at_height(sensed_pose, top_y + dy, length, width)
@@ -467,7 +466,8 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
     travel_um = command.push_um + unc.sample_stop_overshoot_um(rng, speed)
 
     dtp_top = dtp_command + dtp_error
-    bottom = (dtp_top[0] + params.d4 * math.sin(params.beta), dtp_top[1] - params.d4 * math.cos(params.beta))
+    bottom_dx, bottom_dy = dtp_bottom_offset_um(params)
+    bottom = (dtp_top[0] + bottom_dx, dtp_top[1] + bottom_dy)
     dtp_shift = _back_off(state.true_pose, (dtp_top, bottom), params, +1.0)
     dtp_top = dtp_top + np.array([dtp_shift, 0.0])
     stp, stp_shift = None, 0.0

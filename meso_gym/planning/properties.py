@@ -348,19 +348,21 @@ def rotation_exit_angle(dv_um: float, still_offset_um: float, params: ModelParam
 # --------------------------------------------------------------------------------------
 
 
-def _contact_rows(result: PushResult) -> np.ndarray:
-    """Samples from first contact on. The stepper cuts the step at a tip's landing, so
-    the first contact sample already carries the contact's true mode (no onset skip)."""
-    return np.flatnonzero(np.any(result.modes != MODE_NONE, axis=1))
+def _contact_rows(result: PushResult) -> np.ndarray | None:
+    """Indices of the samples with a tip touching, or ``None`` for a push that jammed or
+    never touched (no property holds then). The stepper cuts the step at a tip's landing,
+    so the first contact sample already carries the contact's true mode."""
+    if result.jammed:
+        return None
+    rows = np.flatnonzero(np.any(result.modes != MODE_NONE, axis=1))
+    return rows if rows.size else None
 
 
 def is_one_point_sticking_ccw(result: PushResult, slot: int = TOP, direction: int = 1) -> bool:
     """``Φ``: from first contact to the end only tip ``slot`` touches, it always sticks,
     and the part turns counter-clockwise (``direction=+1``) or clockwise (``-1``)."""
-    if result.jammed:
-        return False
     rows = _contact_rows(result)
-    if rows.size == 0:
+    if rows is None:
         return False
     modes = result.modes[rows[0]:]
     others = np.delete(modes, slot, axis=1)
@@ -374,10 +376,8 @@ def is_two_point_sticking(result: PushResult, *, from_first_contact: bool = True
                           tol_rad: float = 1e-6) -> bool:
     """``Φ``: both DTP tips stick from the first (two-point) contact to the end and the
     orientation does not change (Lemma 2)."""
-    if result.jammed:
-        return False
     rows = _contact_rows(result)
-    if rows.size == 0:
+    if rows is None:
         return False
     start = rows[0] if from_first_contact else rows[-1]
     modes = result.modes[start:]
@@ -389,10 +389,8 @@ def is_t2(result: PushResult, direction: int = 1, tol_rad: float = 1e-6) -> bool
     """``Φ`` of the to-two-contact motion: one-point sticking with a rotation in
     ``direction`` (top tip for CCW, bottom tip for CW), then two-point sticking to the
     end of the push with constant orientation, never sliding, never jamming."""
-    if result.jammed:
-        return False
     rows = _contact_rows(result)
-    if rows.size == 0:
+    if rows is None:
         return False
     modes = result.modes[rows[0]:]
     both = np.all(modes[:, :2] == MODE_STICK, axis=1)
