@@ -543,17 +543,8 @@ def push_kernel(
             grow = min(2 * grow, max_grow)  # two-point sticking: the part translates rigidly
         elif k > 0:
             grow = 1
-        if step == 0:
-            # record 0 (t = 0) carries the first step's modes, forces and velocity
-            for a in range(k):
-                i = inc_tip[a]
-                rec_pn[0, i] = pn[a] / hs
-                rec_pt[0, i] = pt[a] / hs
-                rec_normal[0, i, 0] = nrm[a, 0]
-                rec_normal[0, i, 1] = nrm[a, 1]
-            rec_modes[0] = step_modes
-            rec_qdot[0, 0], rec_qdot[0, 1], rec_qdot[0, 2] = dq0 / hs, dq1 / hs, dq2 / hs
-        store = changed or landing or since_record >= record_um - 1e-9
+        # store before the next step would carry the record past record_um of travel
+        store = changed or landing or since_record + speed * h * grow > record_um + 1e-9
         if (store and n_rec < cap - 2) or t1 >= end_s:  # two slots kept for the end
             r = n_rec
             rec_t[r] = t1
@@ -568,6 +559,14 @@ def push_kernel(
                 rec_normal[r, i, 1] = nrm[a, 1]
             n_rec += 1
             since_record = 0.0
+        if step == 0:
+            # record 0 (t = 0) carries the first step's modes, forces and velocity,
+            # stored just above as record 1 (step 0 is always stored)
+            rec_qdot[0] = rec_qdot[1]
+            rec_modes[0] = rec_modes[1]
+            rec_pn[0] = rec_pn[1]
+            rec_pt[0] = rec_pt[1]
+            rec_normal[0] = rec_normal[1]
         t0 = t1
         step += 1
     steps_done = step

@@ -425,7 +425,8 @@ def test_free_flight_and_grown_steps_do_not_change_the_motion():
     b = simulate_push(pose, p, near, speed_um_s=140.0, duration_s=1000.0 / 140.0, record_um=2.0)
     np.testing.assert_allclose(a.final_pose, b.final_pose, atol=1e-6)
     assert a.n_steps < 150 < b.n_steps  # 1600 µm of travel, base step 2 µm
-    assert np.all(np.diff(a.times_s) * 140.0 <= 25.0 + 600.0)  # one free flight, then ≤ record_um
+    gaps_um = np.diff(a.times_s) * 140.0
+    assert np.sum(gaps_um > 25.0 + 1e-9) == 1 and gaps_um[0] > 500.0  # the flight, then ≤ record_um
 
 
 def test_jam_is_located_to_a_fraction_of_a_step():
