@@ -61,6 +61,10 @@ class Planner:
     """The paper's robust-primitive planner (see the module docstring).
 
     :param uset: the uncertainty set (only its bounds and nominal parameters are used).
+    :param robust: ``False`` plans on the nominal model alone (the non-robust baseline):
+        t2 offsets checked at the nominal parameters and sensed tilt only, rotations
+        ranked by their nominal miss with no parameter-corner check, and the rotation
+        separation from the nominal μ without the placement-error margins.
     """
 
     align_tol_rad = math.radians(1.5)
@@ -68,13 +72,15 @@ class Planner:
     x_reserve_um = 600.0
     y_move_x_cost_um = 550.0
 
-    def __init__(self, uset):
+    def __init__(self, uset, robust: bool = True):
         self.uset = uset
+        self.robust = robust
         self.nominal = uset.nominal
-        self.dv_um = prim.rotation_separation(uset)
+        self.dv_um = (prim.rotation_separation(uset) if robust
+                      else props.existence_separation(self.nominal) + 2.0)
         self._beta_bounds = uset.param_bounds.get("beta", (self.nominal.beta, self.nominal.beta))
         self._rotations = prim.rotation_candidates(self.dv_um, self.nominal)
-        self._corners = uset.param_corners()
+        self._corners = uset.param_corners() if robust else []
 
     # ---- robust t2 offsets via the corrected Lemma 3 ------------------------------------
     def robust_t2_offset(self, sensed_theta: float, edge: str, preferred: float | None = None):
@@ -92,7 +98,8 @@ class Planner:
         if high <= low:
             return None, lead
         s_t = self.uset.sensing_angle_rad
-        cases = [(p, d) for p in self.uset.param_corners() for d in (delta_s - s_t, delta_s + s_t)]
+        cases = ([(p, d) for p in self.uset.param_corners() for d in (delta_s - s_t, delta_s + s_t)]
+                 if self.robust else [])
 
         def ok(u, case):
             params, delta = case if case is not None else (self.nominal, delta_s)
