@@ -1,0 +1,37 @@
+"""A floor for the benchmark: uniform samples of the environment's native action space."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from meso_gym.envs.peg_in_hole import action_space
+
+
+class RandomAgent:
+    """``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``
+    with a uniform sample of the native ``Dict`` action space, whatever the observation.
+
+    Reproducible: the draws come from a generator seeded with ``seed``, and
+    :meth:`reset` re-seeds it per episode from ``(seed, episode seed)``, so an episode's
+    actions do not depend on which episodes the agent played before it (the benchmark
+    calls it at every reset, so chunks of episodes run in any order give the same rows).
+
+    :param seed: the agent's own seed.
+    """
+
+    def __init__(self, seed: int = 0):
+        self.seed = int(seed)
+        self.action_space = action_space()
+        self.action_space.seed(self.seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Re-seed the draws for an episode played on env seed ``seed``."""
+        words = [self.seed] if seed is None else [self.seed, int(seed)]
+        self.action_space.seed(int(np.random.SeedSequence(words).generate_state(1)[0]))
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """One sampled native action per observation (a list of them for a batch), and ``state``."""
+        obs = np.asarray(observation)
+        if obs.ndim == 2:
+            return [self.action_space.sample() for _ in obs], state
+        return self.action_space.sample(), state
