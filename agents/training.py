@@ -1,0 +1,701 @@
+"""PPO training from RL Zoo-shaped configs: validation, the run folder, resume, evaluation.
+
+A config is a YAML file in the shape of RL Zoo's ``hyperparams/ppo.yml``: one block
+keyed by the environment id with ``n_envs``, ``n_timesteps``, ``policy``, ``normalize``,
+``env_wrapper``, ``env_kwargs``, ``policy_kwargs``, ``seed`` and PPO's own keyword
+arguments, so a zoo user reads it at a glance (and ``python -m rl_zoo3.train`` can read
+the block). Beside it, blocks that only our scripts read:
+
+.. code-block:: yaml
+
+    meso_gym/PegInHole-v1:
+      seed: 0
+      n_envs: 8
+      n_timesteps: 1000000
+      policy: MlpPolicy
+      normalize: {norm_obs: true, norm_reward: false}
+      env_wrapper: [{meso_gym.action_frames.GoalFrameAction: {}}]
+      env_kwargs: {uncertainty: paper, init: paper}
+      policy_kwargs: {net_arch: [64, 64]}
+      learning_rate: 3.0e-4          # or "lin_3e-4", a linear schedule to 0
+      n_steps: 256
+      batch_size: 256
+    evaluation: {episodes: 100, seed_start: 900000000, freq: 50000}
+    checkpoint: {freq: 50000}
+
+:func:`train` writes a run folder::
+
+    config.yaml          the config as run (seed filled in)
+    tb/                  tensorboard events: rollout/*, train/*, eval/* (success_rate, ...)
+    evaluations.jsonl    one line per periodic evaluation
+    checkpoints/         the latest checkpoint (model, normalizer, state) for --resume
+    model.zip            final model;  vecnormalize.pkl   its observation normalizer
+    best_model.zip       best by eval/success_rate;  best_vecnormalize.pkl
+    summary.json         final and best evaluation, timesteps, wall time
+    curve.png            the learning curve, rendered from the event files
+
+Evaluation runs ``episodes`` single-env episodes on the fixed seeds
+``seed_start + i`` with the deterministic policy and the normalizer frozen; those seeds
+are far from the training seeds (``seed + i`` per sub-env) and from the benchmark's.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import inspect
+import json
+import math
+import os
+import pickle
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
+
+import meso_gym  # noqa: F401  (registers the env ids)
+from meso_gym.envs.peg_in_hole import angle_error_pi_rad
+
+ENV_BLOCK_KEYS = {"seed", "n_envs", "n_timesteps", "policy", "normalize", "env_wrapper", "env_kwargs",
+                  "policy_kwargs"}
+"""Keys of the env-id block besides PPO's own keyword arguments."""
+PPO_KEYS = {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
+            "clip_range_vf", "normalize_advantage", "ent_coef", "vf_coef", "max_grad_norm", "use_sde",
+            "sde_sample_freq", "target_kl", "stats_window_size"}
+"""PPO keyword arguments a config may set."""
+TOP_LEVEL_KEYS = {"evaluation", "checkpoint", "torch_threads"}
+"""Top-level keys besides the env-id block."""
+EVALUATION_DEFAULTS = {"episodes": 100, "seed_start": 900_000_000, "freq": 50_000}
+CHECKPOINT_DEFAULTS = {"freq": 50_000}
+NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A validated training config.
+
+    :param env_id: the environment id the block is keyed by.
+    :param hyperparams: the env-id block (a plain dict, as in the file).
+    :param evaluation: ``episodes``, ``seed_start``, ``freq`` (timesteps).
+    :param checkpoint: ``freq`` (timesteps).
+    :param torch_threads: torch threads of the learner (one per run; run seeds in parallel).
+    :param raw: the whole config as a plain dict (what :func:`train` writes back).
+    """
+
+    env_id: str
+    hyperparams: dict
+    evaluation: dict
+    checkpoint: dict
+    torch_threads: int
+    raw: dict
+
+    @property
+    def seed(self) -> int:
+        return int(self.hyperparams.get("seed", 0))
+
+    @property
+    def n_envs(self) -> int:
+        return int(self.hyperparams.get("n_envs", 8))
+
+    @property
+    def n_timesteps(self) -> int:
+        return int(float(self.hyperparams["n_timesteps"]))
+
+    @property
+    def env_kwargs(self) -> dict:
+        return dict(self.hyperparams.get("env_kwargs") or {})
+
+
+def _fail(key: str, message: str) -> None:
+    raise ValueError(f"config key {key!r}: {message}")
+
+
+def _positive_int(block: Mapping, key: str, where: str, default=None) -> int:
+    value = block.get(key, default)
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        _fail(f"{where}{key}", f"must be a positive integer, got {value!r}")
+    return value
+
+
+def parse_schedule(key: str, value):
+    """A float, or ``"lin_<v>"`` (RL Zoo's linear schedule from ``v`` to 0) as a callable."""
+    if isinstance(value, str) and value.startswith("lin_"):
+        try:
+            start = float(value[4:])
+        except ValueError:
+            _fail(key, f"a schedule must be 'lin_<number>', got {value!r}")
+        if not math.isfinite(start) or start <= 0:
+            _fail(key, f"a schedule must start at a positive number, got {value!r}")
+        return _LinearSchedule(start)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        _fail(key, f"must be a finite number or 'lin_<number>', got {value!r}")
+    return float(value)
+
+
+class _LinearSchedule:
+    """``progress_remaining × start`` (picklable, so models save)."""
+
+    def __init__(self, start: float):
+        self.start = start
+
+    def __call__(self, progress_remaining: float) -> float:
+        return progress_remaining * self.start
+
+
+def _import_object(path: str, key: str):
+    module, _, name = path.rpartition(".")
+    if not module:
+        _fail(key, f"{path!r} is not an import path 'package.module.Name'")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        _fail(key, f"cannot import {path!r}: {exc}")
+
+
+def wrapper_specs(value, key: str = "env_wrapper") -> list[tuple[str, dict]]:
+    """``env_wrapper`` as ``[(import path, kwargs)]``: a string, a ``{path: kwargs}``
+    mapping, or a list of either (RL Zoo's forms)."""
+    if value is None:
+        return []
+    items = value if isinstance(value, list) else [value]
+    specs = []
+    for item in items:
+        if isinstance(item, str):
+            specs.append((item, {}))
+        elif isinstance(item, Mapping) and len(item) == 1:
+            (path, kwargs), = item.items()
+            if kwargs is None:
+                kwargs = {}
+            if not isinstance(path, str) or not isinstance(kwargs, Mapping):
+                _fail(key, f"each wrapper is 'path' or {{path: {{kwargs}}}}, got {item!r}")
+            specs.append((path, dict(kwargs)))
+        else:
+            _fail(key, f"each wrapper is 'path' or {{path: {{kwargs}}}}, got {item!r}")
+    return specs
+
+
+def policy_kwargs_from(value) -> dict:
+    """``policy_kwargs`` with ``activation_fn`` given by name (``tanh``, ``relu``, ...)."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        _fail("policy_kwargs", f"must be a mapping, got {value!r}")
+    out = dict(value)
+    allowed = {"net_arch", "activation_fn", "ortho_init", "log_std_init", "squash_output",
+               "share_features_extractor", "full_std"}
+    unknown = sorted(set(out) - allowed)
+    if unknown:
+        _fail(f"policy_kwargs.{unknown[0]}", f"unknown policy argument; valid are {sorted(allowed)}")
+    if "activation_fn" in out:
+        name = out["activation_fn"]
+        if name not in ACTIVATIONS:
+            _fail("policy_kwargs.activation_fn", f"must be one of {sorted(ACTIVATIONS)}, got {name!r}")
+        import torch.nn as nn
+
+        out["activation_fn"] = getattr(nn, ACTIVATIONS[name])
+    arch = out.get("net_arch")
+    if arch is not None:
+        layers = [arch] if not isinstance(arch, Mapping) else list(arch.values())
+        for layer in layers:
+            if not isinstance(layer, list) or not all(isinstance(n, int) and n > 0 for n in layer):
+                _fail("policy_kwargs.net_arch", f"must be a list of positive layer sizes (or "
+                      f"{{pi: [...], vf: [...]}}), got {arch!r}")
+    return out
+
+
+def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfig:
+    """Read and validate a training config (see the module docstring).
+
+    :param source: a YAML path, the YAML's mapping, or a :class:`TrainConfig`.
+    :raises ValueError: naming the bad key.
+    """
+    if isinstance(source, TrainConfig):
+        return source
+    if isinstance(source, str | os.PathLike):
+        path = Path(source)
+        if not path.is_file():
+            raise ValueError(f"config file {str(path)!r} does not exist")
+        try:
+            raw = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise ValueError(f"config file {str(path)!r} is not valid YAML: {exc}") from None
+    elif isinstance(source, Mapping):
+        raw = copy.deepcopy(dict(source))
+    else:
+        raise ValueError(f"a config is a YAML path or a mapping, got {type(source).__name__}")
+    if not isinstance(raw, Mapping):
+        raise ValueError(f"a config must be a mapping with one environment-id block, got {raw!r}")
+    raw = dict(raw)
+    env_ids = [k for k in raw if k not in TOP_LEVEL_KEYS]
+    if len(env_ids) != 1:
+        raise ValueError(f"a config needs exactly one environment-id block besides {sorted(TOP_LEVEL_KEYS)}, "
+                         f"got {env_ids}")
+    env_id = env_ids[0]
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as exc:
+        _fail(env_id, f"not a registered environment id ({exc})")
+    block = raw[env_id]
+    if not isinstance(block, Mapping):
+        _fail(env_id, f"must be a mapping of hyperparameters, got {block!r}")
+    block = dict(block)
+    unknown = sorted(set(block) - ENV_BLOCK_KEYS - PPO_KEYS)
+    if unknown:
+        _fail(f"{env_id}.{unknown[0]}", f"unknown key; valid keys are {sorted(ENV_BLOCK_KEYS | PPO_KEYS)}")
+    if "n_timesteps" not in block:
+        _fail(f"{env_id}.n_timesteps", "is required")
+    where = f"{env_id}."
+    block["n_timesteps"] = _positive_int(block, "n_timesteps", where)
+    _positive_int(block, "n_envs", where, 8)
+    seed = block.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        _fail(f"{where}seed", f"must be a non-negative integer, got {seed!r}")
+    if block.get("policy", "MlpPolicy") != "MlpPolicy":
+        _fail(f"{where}policy", f"only 'MlpPolicy' fits this env's Box observation, got {block['policy']!r}")
+    normalize = block.get("normalize", False)
+    if isinstance(normalize, Mapping):
+        bad = sorted(set(normalize) - NORMALIZE_KEYS)
+        if bad:
+            _fail(f"{where}normalize.{bad[0]}", f"unknown VecNormalize argument; valid are {sorted(NORMALIZE_KEYS)}")
+    elif not isinstance(normalize, bool):
+        _fail(f"{where}normalize", f"must be true/false or a mapping of VecNormalize arguments, got {normalize!r}")
+    env_kwargs = block.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, Mapping):
+        _fail(f"{where}env_kwargs", f"must be a mapping, got {env_kwargs!r}")
+    for path, kwargs in wrapper_specs(block.get("env_wrapper"), f"{where}env_wrapper"):
+        cls = _import_object(path, f"{where}env_wrapper")
+        if not (isinstance(cls, type) and issubclass(cls, gym.Wrapper)):
+            _fail(f"{where}env_wrapper", f"{path!r} is not a gymnasium Wrapper class")
+    policy_kwargs_from(block.get("policy_kwargs"))
+    for key in ("learning_rate", "clip_range"):
+        if key in block:
+            parse_schedule(f"{where}{key}", block[key])
+    for key in ("n_steps", "batch_size", "n_epochs"):
+        if key in block:
+            _positive_int(block, key, where)
+    for key in ("gamma", "gae_lambda"):
+        if key in block and not (isinstance(block[key], int | float) and 0.0 < block[key] <= 1.0):
+            _fail(f"{where}{key}", f"must be in (0, 1], got {block[key]!r}")
+    for key in ("ent_coef", "vf_coef", "max_grad_norm"):
+        if key in block and not (isinstance(block[key], int | float) and not isinstance(block[key], bool)
+                                 and math.isfinite(block[key]) and block[key] >= 0.0):
+            _fail(f"{where}{key}", f"must be a non-negative number, got {block[key]!r}")
+    n_steps, n_envs = int(block.get("n_steps", 2048)), int(block.get("n_envs", 8))
+    batch = int(block.get("batch_size", 64))
+    if batch > n_steps * n_envs:
+        _fail(f"{where}batch_size", f"{batch} exceeds the rollout size n_steps × n_envs = {n_steps * n_envs}")
+    # make the env once: the env validates its own keyword arguments
+    try:
+        make_env(env_id, env_kwargs, block.get("env_wrapper")).close()
+    except (TypeError, ValueError) as exc:
+        _fail(f"{where}env_kwargs", str(exc))
+
+    evaluation = {**EVALUATION_DEFAULTS, **(raw.get("evaluation") or {})}
+    bad = sorted(set(evaluation) - set(EVALUATION_DEFAULTS))
+    if bad:
+        _fail(f"evaluation.{bad[0]}", f"unknown key; valid are {sorted(EVALUATION_DEFAULTS)}")
+    for key in EVALUATION_DEFAULTS:
+        if key == "seed_start":
+            if isinstance(evaluation[key], bool) or not isinstance(evaluation[key], int) or evaluation[key] < 0:
+                _fail(f"evaluation.{key}", f"must be a non-negative integer, got {evaluation[key]!r}")
+        else:
+            _positive_int(evaluation, key, "evaluation.")
+    checkpoint = {**CHECKPOINT_DEFAULTS, **(raw.get("checkpoint") or {})}
+    bad = sorted(set(checkpoint) - set(CHECKPOINT_DEFAULTS))
+    if bad:
+        _fail(f"checkpoint.{bad[0]}", f"unknown key; valid are {sorted(CHECKPOINT_DEFAULTS)}")
+    _positive_int(checkpoint, "freq", "checkpoint.")
+    threads = _positive_int(raw, "torch_threads", "", 1)
+    raw[env_id] = block
+    return TrainConfig(env_id=env_id, hyperparams=block, evaluation=evaluation, checkpoint=checkpoint,
+                       torch_threads=threads, raw=raw)
+
+
+# ---- environments ---------------------------------------------------------------------------
+def make_env(env_id: str, env_kwargs: Mapping | None = None, env_wrapper=None) -> gym.Env:
+    """One env: ``gym.make(env_id, **env_kwargs)`` wrapped by ``env_wrapper`` in order."""
+    env = gym.make(env_id, **dict(env_kwargs or {}))
+    for path, kwargs in wrapper_specs(env_wrapper):
+        env = _import_object(path, "env_wrapper")(env, **kwargs)
+    return env
+
+
+def make_vec_env(config: TrainConfig, seed: int):
+    """``n_envs`` envs in a ``DummyVecEnv`` (seeded ``seed + i``) with ``VecMonitor``, and
+    ``VecNormalize`` when the config asks for it."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
+
+    hp = config.hyperparams
+
+    def factory():
+        return make_env(config.env_id, config.env_kwargs, hp.get("env_wrapper"))
+
+    venv = VecMonitor(DummyVecEnv([factory] * config.n_envs), info_keywords=("is_success",))
+    venv.seed(seed)
+    normalize = hp.get("normalize", False)
+    if normalize:
+        kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
+        kwargs.setdefault("gamma", hp.get("gamma", 0.99))
+        venv = VecNormalize(venv, **kwargs)
+    return venv
+
+
+# ---- evaluation ------------------------------------------------------------------------------
+def evaluate_policy_episodes(predict: Callable[[np.ndarray], np.ndarray], env: gym.Env, seeds) -> dict:
+    """Run one episode per seed with ``predict(obs) -> action``; success, return, length,
+    jams, field-of-view exits and final errors (µm, degrees)."""
+    rows = []
+    for seed in seeds:
+        obs, info = env.reset(seed=int(seed))
+        ret, length, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(predict(obs))
+            ret += float(reward)
+            length += 1
+            done = terminated or truncated
+        pose = info["true_pose"]
+        rows.append({"seed": int(seed), "success": bool(info["is_success"]), "return": ret,
+                     "pushes": length, "jams": int(info["jams"]), "fov_exit": not info["in_view"],
+                     "position_error_um": float(math.hypot(pose[0], pose[1])),
+                     "angle_error_deg": math.degrees(angle_error_pi_rad(float(pose[2])))})
+    n = len(rows)
+    return {"episodes": n,
+            "success_rate": sum(r["success"] for r in rows) / n,
+            "mean_return": float(np.mean([r["return"] for r in rows])),
+            "mean_length": float(np.mean([r["pushes"] for r in rows])),
+            "jams_per_episode": float(np.mean([r["jams"] for r in rows])),
+            "fov_exit_rate": sum(r["fov_exit"] for r in rows) / n,
+            "median_position_error_um": float(np.median([r["position_error_um"] for r in rows])),
+            "median_angle_error_deg": float(np.median([r["angle_error_deg"] for r in rows])),
+            "rows": rows}
+
+
+def _policy_predict(model, obs_normalizer):
+    def predict(obs):
+        o = obs_normalizer(np.asarray(obs)[None]) if obs_normalizer is not None else np.asarray(obs)[None]
+        action, _ = model.predict(o, deterministic=True)
+        return action[0]
+    return predict
+
+
+# ---- the run ---------------------------------------------------------------------------------
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _save_model(model, venv, model_path: Path, norm_path: Path) -> None:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    tmp = model_path.with_name(model_path.stem + ".tmp.zip")
+    model.save(tmp)
+    os.replace(tmp, model_path)
+    if isinstance(venv, VecNormalize):
+        _atomic_write(norm_path, pickle.dumps(_normalizer_state(venv)))
+
+
+def _normalizer_state(venv) -> dict:
+    """The part of a ``VecNormalize`` that evaluation and resume need (picklable, no envs)."""
+    return {"obs_rms": copy.deepcopy(venv.obs_rms), "ret_rms": copy.deepcopy(venv.ret_rms),
+            "clip_obs": venv.clip_obs, "clip_reward": venv.clip_reward, "epsilon": venv.epsilon,
+            "norm_obs": venv.norm_obs, "norm_reward": venv.norm_reward, "gamma": venv.gamma}
+
+
+def load_normalizer(path: str | os.PathLike) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The observation normalizer saved beside a model (None when the file is absent)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    state = pickle.loads(path.read_bytes())
+    if not state["norm_obs"]:
+        return None
+    rms, clip, eps = state["obs_rms"], state["clip_obs"], state["epsilon"]
+
+    def normalize(obs: np.ndarray) -> np.ndarray:
+        return np.clip((obs - rms.mean) / np.sqrt(rms.var + eps), -clip, clip).astype(np.float32)
+    return normalize
+
+
+class _RunCallback(BaseCallback):
+    """Hooks :class:`_Run` into SB3's training loop."""
+
+    def __init__(self, run: _Run):
+        super().__init__()
+        self.run = run
+
+    def _on_training_start(self) -> None:
+        self.run.on_start(self.model)
+
+    def _on_rollout_start(self) -> None:
+        self.run.on_update_done(self.model)
+
+    def _on_step(self) -> bool:
+        self.run.on_step(self.locals)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.run.on_rollout_end(self.logger)
+
+
+class _Run:
+    def __init__(self, config: TrainConfig, out: Path, seed: int, total: int, on_eval, progress: bool,
+                 state: dict):
+        self.config, self.out, self.seed, self.total = config, out, seed, total
+        self.on_eval, self.progress = on_eval, progress
+        self.state = state  # next_eval, next_checkpoint, best_success_rate, best_return, evaluations
+        self.eval_env = make_env(config.env_id, config.env_kwargs, config.hyperparams.get("env_wrapper"))
+        ev = config.evaluation
+        self.eval_seeds = [ev["seed_start"] + i for i in range(ev["episodes"])]
+        self.bar = None
+        self.jams = self.pushes = self.exits = self.episodes = 0
+        self.venv = None
+
+    def on_start(self, model) -> None:
+        if self.progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, initial=model.num_timesteps, unit="step", desc="PPO",
+                            dynamic_ncols=True)
+
+    def on_step(self, loc: Mapping) -> None:
+        infos = loc["infos"]
+        for info, done in zip(infos, loc["dones"], strict=True):
+            self.pushes += 1
+            self.jams += int(bool(info.get("jammed", False)))
+            if done:
+                self.episodes += 1
+                self.exits += int(not info.get("in_view", True))
+        if self.bar is not None:
+            self.bar.update(len(infos))
+
+    def on_rollout_end(self, logger) -> None:
+        if self.pushes:
+            logger.record("rollout/jam_rate", self.jams / self.pushes)
+        if self.episodes:
+            logger.record("rollout/fov_exit_rate", self.exits / self.episodes)
+        self.jams = self.pushes = self.exits = self.episodes = 0
+
+    def on_update_done(self, model) -> None:
+        """After each update (at the next rollout's start): evaluate, then checkpoint, when due."""
+        t = model.num_timesteps
+        if t >= self.state["next_eval"]:
+            self.evaluate(model)
+            self.state["next_eval"] = t + self.config.evaluation["freq"]
+        if t >= self.state["next_checkpoint"]:
+            self.state["next_checkpoint"] = t + self.config.checkpoint["freq"]
+            self.checkpoint(model)
+        self._report()
+
+    def evaluate(self, model) -> dict:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        venv = model.get_env()
+        normalizer = None
+        if isinstance(venv, VecNormalize) and venv.norm_obs:
+            normalizer = venv.normalize_obs
+        metrics = evaluate_policy_episodes(_policy_predict(model, normalizer), self.eval_env, self.eval_seeds)
+        rows = metrics.pop("rows")
+        t = int(model.num_timesteps)
+        for key, value in metrics.items():
+            model.logger.record(f"eval/{key}", value)
+        model.logger.dump(t)
+        entry = {"timesteps": t, "wall_s": self.state["wall_s"] + time.time() - self.state["t0"], **metrics}
+        self.state["evaluations"].append(entry)
+        with open(self.out / "evaluations.jsonl", "a") as fh:
+            fh.write(json.dumps(entry) + "\n")
+        key = (metrics["success_rate"], metrics["mean_return"])
+        if key > (self.state["best_success_rate"], self.state["best_return"]):
+            self.state["best_success_rate"], self.state["best_return"] = key
+            self.state["best_timesteps"] = t
+            _save_model(model, venv, self.out / "best_model.zip", self.out / "best_vecnormalize.pkl")
+            (self.out / "best_episodes.json").write_text(json.dumps(rows))
+        self._last_metrics = metrics
+        if self.on_eval is not None:
+            self.on_eval(t, {"success_rate": metrics["success_rate"], "mean_return": metrics["mean_return"],
+                             "mean_length": metrics["mean_length"]})
+        return metrics
+
+    def checkpoint(self, model) -> None:
+        ck = self.out / "checkpoints"
+        ck.mkdir(exist_ok=True)
+        _save_model(model, model.get_env(), ck / "model.zip", ck / "vecnormalize.pkl")
+        state = {**self.state, "num_timesteps": int(model.num_timesteps),
+                 "wall_s": self.state["wall_s"] + time.time() - self.state["t0"]}
+        state.pop("t0")
+        _atomic_write(ck / "state.json", json.dumps(state).encode())
+
+    def _report(self) -> None:
+        if self.bar is not None and self.state["evaluations"]:
+            last = self.state["evaluations"][-1]
+            self.bar.set_postfix(success=f"{last['success_rate']:.2f}",
+                                 best=f"{self.state['best_success_rate']:.2f}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        self.eval_env.close()
+
+
+def _ppo_kwargs(config: TrainConfig) -> dict:
+    hp = config.hyperparams
+    kwargs = {k: hp[k] for k in PPO_KEYS if k in hp}
+    for key in ("learning_rate", "clip_range"):
+        if key in kwargs:
+            kwargs[key] = parse_schedule(key, kwargs[key])
+    kwargs["policy_kwargs"] = policy_kwargs_from(hp.get("policy_kwargs"))
+    return kwargs
+
+
+def train(config, *, out_dir: str | os.PathLike, seed: int | None = None, resume: bool = False,
+          n_timesteps: int | None = None, on_eval: Callable[[int, dict], None] | None = None,
+          progress: bool = True) -> dict:
+    """Train PPO from a config into ``out_dir`` (see the module docstring).
+
+    :param config: a YAML path, mapping or :class:`TrainConfig`.
+    :param out_dir: the run folder (created; must be empty unless ``resume``).
+    :param seed: the training seed (default: the config's ``seed``).
+    :param resume: continue from ``out_dir/checkpoints`` to the same total steps.
+    :param n_timesteps: override the config's ``n_timesteps`` (sweeps' budgets).
+    :param on_eval: called as ``on_eval(timesteps, metrics)`` after each evaluation; an
+        exception it raises stops training and propagates.
+    :param progress: show a tqdm bar.
+    :returns: the summary written to ``summary.json``.
+    """
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+
+    cfg = load_config(config)
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        cfg.hyperparams["seed"] = seed
+    if n_timesteps is not None:
+        if isinstance(n_timesteps, bool) or not isinstance(n_timesteps, int) or n_timesteps < 1:
+            raise ValueError(f"n_timesteps must be a positive integer, got {n_timesteps!r}")
+        cfg.hyperparams["n_timesteps"] = n_timesteps
+    seed, total = cfg.seed, cfg.n_timesteps
+    out = Path(out_dir)
+    ck = out / "checkpoints"
+    if resume:
+        if not (ck / "state.json").is_file():
+            raise FileNotFoundError(f"nothing to resume in {str(out)!r}: no checkpoints/state.json "
+                                    "(start it without --resume)")
+        saved = load_config(yaml.safe_load((out / "config.yaml").read_text()))
+        if n_timesteps is None:
+            total = saved.n_timesteps
+        saved.hyperparams["n_timesteps"] = total
+        cfg, seed = saved, saved.seed
+    elif out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"run folder {str(out)!r} is not empty; pass resume=True (--resume) to "
+                              "continue it, or choose another folder")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg.raw, sort_keys=False))
+    torch.set_num_threads(cfg.torch_threads)
+
+    venv = make_vec_env(cfg, seed)
+    if resume:
+        state = json.loads((ck / "state.json").read_text())
+        model = PPO.load(ck / "model.zip", env=venv, device="cpu")
+        if (ck / "vecnormalize.pkl").is_file():
+            saved_norm = pickle.loads((ck / "vecnormalize.pkl").read_bytes())
+            venv.obs_rms, venv.ret_rms = saved_norm["obs_rms"], saved_norm["ret_rms"]
+        # new episodes after the restart: seed the sub-envs apart from the first run's
+        venv.seed(seed + 1_000_003 * (1 + state["num_timesteps"]))
+        model.set_random_seed(seed + state["num_timesteps"])
+    else:
+        state = {"next_eval": 0, "next_checkpoint": cfg.checkpoint["freq"], "best_success_rate": -1.0,
+                 "best_return": -math.inf, "best_timesteps": 0, "evaluations": [], "wall_s": 0.0,
+                 "num_timesteps": 0}
+        model = PPO(cfg.hyperparams.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", verbose=0,
+                    **_ppo_kwargs(cfg))
+    state["t0"] = time.time()
+    model.set_logger(configure(str(out / "tb"), ["tensorboard"]))
+    run = _Run(cfg, out, seed, total, on_eval, progress, state)
+    try:
+        remaining = total - model.num_timesteps
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=_RunCallback(run), reset_num_timesteps=False,
+                        progress_bar=False)
+        if not state["evaluations"] or state["evaluations"][-1]["timesteps"] != model.num_timesteps:
+            run.evaluate(model)
+        run.checkpoint(model)
+    finally:
+        run.close()
+    _save_model(model, venv, out / "model.zip", out / "vecnormalize.pkl")
+    venv.close()
+    final = state["evaluations"][-1]
+    summary = {"config": cfg.raw, "seed": seed, "timesteps": int(model.num_timesteps), "n_timesteps": total,
+               "wall_s": state["wall_s"] + time.time() - state["t0"],
+               "success_rate": final["success_rate"], "mean_return": final["mean_return"],
+               "final": final, "best_success_rate": state["best_success_rate"],
+               "best_timesteps": state["best_timesteps"], "evaluation": cfg.evaluation,
+               "out_dir": str(out)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    plot_learning_curve(out)
+    return summary
+
+
+# ---- the learning curve from the event files -------------------------------------------------
+def read_scalars(tb_dir: str | os.PathLike) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar in the tensorboard event files under ``tb_dir``: ``{tag: [(step, value)]}``."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    scalars: dict[str, dict[int, float]] = {}
+    for events in sorted(Path(tb_dir).rglob("events.out.tfevents.*")):
+        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            for ev in acc.Scalars(tag):
+                scalars.setdefault(tag, {})[int(ev.step)] = float(ev.value)
+    return {tag: sorted(values.items()) for tag, values in scalars.items()}
+
+
+def plot_learning_curve(run_dir: str | os.PathLike) -> Path:
+    """``curve.png``: eval success rate, episode return (train and eval) and length against steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    s = read_scalars(run_dir / "tb")
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    panels = [("success rate", [("eval/success_rate", "eval (held-out seeds)"),
+                                ("rollout/success_rate", "training episodes")]),
+              ("episode return", [("eval/mean_return", "eval"), ("rollout/ep_rew_mean", "training")]),
+              ("pushes per episode", [("eval/mean_length", "eval"), ("rollout/ep_len_mean", "training")])]
+    for ax, (title, series) in zip(axes, panels, strict=True):
+        for tag, label in series:
+            if tag in s:
+                steps, values = zip(*s[tag], strict=True)
+                ax.plot(steps, values, label=label, marker="o" if tag.startswith("eval") else None,
+                        markersize=3)
+        ax.set_title(title)
+        ax.set_xlabel("timesteps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_ylim(-0.03, 1.03)
+    fig.suptitle(f"{run_dir}", fontsize=9)
+    fig.tight_layout()
+    path = run_dir / "curve.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def ppo_signature_keys() -> set[str]:
+    """PPO's constructor keywords (used by the tests to check :data:`PPO_KEYS`)."""
+    from stable_baselines3 import PPO
+
+    return set(inspect.signature(PPO.__init__).parameters)

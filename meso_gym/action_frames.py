@@ -1,0 +1,155 @@
+"""Actions expressed in the goal's frame, from the sensed pose: a parametrization for learners.
+
+The native push length ``push_um`` is the probe's travel from its start, which sits
+``standoff_um`` beyond the *sensed* part. To put the part at the slot a policy must
+therefore output a travel that is a precise function of the sensed position (for the
+final x translation ``push_um ≈ x̂ + standoff``, to within the 76 µm goal radius over a
+2000 µm range). :class:`GoalFrameCodec` asks for the same push as **the x (µm) where
+the part's centre would end if the push translated it rigidly from first contact**:
+
+``push_um = clip(x̂ + standoff_um − x_target_um, 0, 2000)``, ``x_target_um = a[2] × target_scale_um``
+
+so ``a[2] = 0`` means "push the part to the slot's x", whatever the start. Nothing else
+changes: the heights stay relative to the sensed centre (as in the native action), and
+the codec reads only the observation the policy is given (``x̂ = obs[0] × 1685 µm``),
+never the true state. It is a reparametrization of the same action set, computed from
+the observation as the planner computes its pushes, and it is what the shipped PPO
+configs use (``configs/ppo``); the registered env is unchanged.
+
+Layout of the ``Box(-1, 1, (5,))`` action, in :attr:`GoalFrameCodec.keys` order:
+
+* ``a[0]`` → ``speed``: as :class:`meso_gym.wrappers.FlatBoxCodec` ([−1, −⅓) → 140.0,
+  [−⅓, ⅓) → 75.0, [⅓, 1] → 7.4 µm/s);
+* ``a[1]`` → ``dtp_height_um`` = ``a[1] × 1200`` (µm above the sensed centre);
+* ``a[2]`` → ``push_um`` through ``x_target_um`` above (µm);
+* ``a[3]`` → ``stp``: 1 when ``a[3] > 0``;
+* ``a[4]`` → ``stp_height_um`` = ``a[4] × 1200`` (µm above the sensed centre).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from meso_gym.envs.peg_in_hole import (
+    DTP_HEIGHT_RANGE_UM,
+    OBS_POSITION_SCALE_UM,
+    PROBE_STANDOFF_UM,
+    PUSH_RANGE_UM,
+    SPEEDS_UM_S,
+    STP_HEIGHT_RANGE_UM,
+    parse_action,
+)
+
+
+def _linear(u: float, bounds: tuple[float, float]) -> float:
+    return bounds[0] + 0.5 * (u + 1.0) * (bounds[1] - bounds[0])
+
+
+def _unlinear(value: float, bounds: tuple[float, float]) -> float:
+    return 2.0 * (value - bounds[0]) / (bounds[1] - bounds[0]) - 1.0
+
+
+class GoalFrameCodec:
+    """``Box(-1, 1, (5,))`` float32 ↔ native action, the push given as a target x (see module).
+
+    :param target_scale_um: ``x_target_um`` at ``a[2] = ±1`` (µm); the default 1000 µm
+        makes the goal radius (76 µm) 0.076 of the action's unit.
+    :param standoff_um: the env's probe standoff (µm); must equal the env's ``standoff_um``.
+    """
+
+    keys = ("speed", "dtp_height_um", "push_um", "stp", "stp_height_um")
+    """Native action keys in the order of the flat action's components."""
+    needs_observation = True
+    """:meth:`decode` needs the current native observation."""
+
+    def __init__(self, target_scale_um: float = 1000.0, standoff_um: float = PROBE_STANDOFF_UM):
+        for name, value in (("target_scale_um", target_scale_um), ("standoff_um", standoff_um)):
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        if target_scale_um <= 0.0:
+            raise ValueError(f"target_scale_um must be positive, got {target_scale_um}")
+        if standoff_um < 0.0:
+            raise ValueError(f"standoff_um must be non-negative, got {standoff_um}")
+        self.target_scale_um = float(target_scale_um)
+        self.standoff_um = float(standoff_um)
+        self.space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+
+    @staticmethod
+    def sensed_x_um(observation) -> float:
+        """The sensed x (µm) that the observation encodes (``obs[0] × 1685 µm``)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape != (5,) or not np.all(np.isfinite(obs)):
+            raise ValueError(f"the observation must be a finite array of shape (5,), got {observation!r}")
+        return float(obs[0]) * OBS_POSITION_SCALE_UM[0]
+
+    def push_um(self, u: float, observation) -> float:
+        """The native push (µm) for the flat component ``u = a[2]`` at this observation."""
+        travel = self.sensed_x_um(observation) + self.standoff_um - u * self.target_scale_um
+        return min(max(travel, PUSH_RANGE_UM[0]), PUSH_RANGE_UM[1])
+
+    def decode(self, action, observation=None) -> dict[str, Any]:
+        """The native action for a flat one at ``observation``.
+
+        :raises ValueError: if ``action`` is not in :attr:`space` or no valid observation is given.
+        """
+        if observation is None:
+            raise ValueError("GoalFrameCodec.decode needs the current observation (the push is "
+                             "relative to the sensed x)")
+        arr = np.asarray(action, dtype=np.float64)
+        if arr.shape != (5,):
+            raise ValueError(f"a flat action must have shape (5,), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"a flat action must be finite, got {arr.tolist()}")
+        if np.any(np.abs(arr) > 1.0):
+            raise ValueError(f"a flat action must lie in [-1, 1], got {arr.tolist()}")
+        speed = min(int(math.floor(1.5 * (arr[0] + 1.0))), len(SPEEDS_UM_S) - 1)
+        return {"dtp_height_um": np.array(_linear(arr[1], DTP_HEIGHT_RANGE_UM), dtype=np.float32),
+                "push_um": np.array(self.push_um(float(arr[2]), observation), dtype=np.float32),
+                "speed": speed, "stp": int(arr[3] > 0.0),
+                "stp_height_um": np.array(_linear(arr[4], STP_HEIGHT_RANGE_UM), dtype=np.float32)}
+
+    def encode(self, native, observation) -> np.ndarray:
+        """A flat action that decodes to ``native`` at ``observation`` (a push clipped at
+        the range's ends encodes to the nearest in-range target)."""
+        c = parse_action(native)
+        u = (self.sensed_x_um(observation) + self.standoff_um - c.push_um) / self.target_scale_um
+        return np.array([-2.0 / 3.0 + 2.0 / 3.0 * c.speed_index,
+                         _unlinear(c.dtp_height_um, DTP_HEIGHT_RANGE_UM),
+                         min(max(u, -1.0), 1.0), 0.5 if c.use_stp else -0.5,
+                         _unlinear(c.stp_height_um, STP_HEIGHT_RANGE_UM)], dtype=np.float32)
+
+
+class GoalFrameAction(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """The env with a :class:`GoalFrameCodec` action: ``Box(-1, 1, (5,))``, the push as a target x.
+
+    It keeps the last observation it returned (from ``reset`` or ``step``) and decodes
+    each action against it.
+
+    :param env: a ``meso_gym/PegInHole`` env (its ``standoff_um`` is read from its config).
+    :param target_scale_um: see :class:`GoalFrameCodec`.
+    """
+
+    def __init__(self, env: gym.Env, target_scale_um: float = 1000.0):
+        gym.utils.RecordConstructorArgs.__init__(self, target_scale_um=target_scale_um)
+        gym.Wrapper.__init__(self, env)
+        standoff = float(getattr(env.unwrapped, "config").standoff_um)
+        self.codec = GoalFrameCodec(target_scale_um=target_scale_um, standoff_um=standoff)
+        self.action_space = self.codec.space
+        self._last_obs: np.ndarray | None = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._last_obs = np.asarray(obs)
+        return obs, info
+
+    def step(self, action):
+        if self._last_obs is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        obs, reward, terminated, truncated, info = self.env.step(self.codec.decode(action, self._last_obs))
+        self._last_obs = np.asarray(obs)
+        return obs, reward, terminated, truncated, info
