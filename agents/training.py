@@ -488,15 +488,23 @@ class _Run:
     def on_update_done(self, model) -> None:
         """After each update (at the next rollout's start): evaluate, then checkpoint, when due."""
         t = model.num_timesteps
+        metrics = None
         if t >= self.state["next_eval"]:
-            self.evaluate(model)
+            metrics = self.evaluate(model, notify=False)
             self.state["next_eval"] = t + self.config.evaluation["freq"]
         if t >= self.state["next_checkpoint"]:
             self.state["next_checkpoint"] = t + self.config.checkpoint["freq"]
             self.checkpoint(model)
         self._report()
+        if metrics is not None:  # after the checkpoint, so a stop here loses nothing
+            self.notify(t, metrics)
 
-    def evaluate(self, model) -> dict:
+    def notify(self, t: int, metrics: dict) -> None:
+        if self.on_eval is not None:
+            self.on_eval(t, {"success_rate": metrics["success_rate"], "mean_return": metrics["mean_return"],
+                             "mean_length": metrics["mean_length"]})
+
+    def evaluate(self, model, notify: bool = True) -> dict:
         from stable_baselines3.common.vec_env import VecNormalize
 
         venv = model.get_env()
@@ -519,10 +527,8 @@ class _Run:
             self.state["best_timesteps"] = t
             _save_model(model, venv, self.out / "best_model.zip", self.out / "best_vecnormalize.pkl")
             (self.out / "best_episodes.json").write_text(json.dumps(rows))
-        self._last_metrics = metrics
-        if self.on_eval is not None:
-            self.on_eval(t, {"success_rate": metrics["success_rate"], "mean_return": metrics["mean_return"],
-                             "mean_length": metrics["mean_length"]})
+        if notify:
+            self.notify(t, metrics)
         return metrics
 
     def checkpoint(self, model) -> None:
