@@ -49,7 +49,10 @@ class PPOAgent:
         from agents.training import load_config, load_normalizer, make_env
 
         run_dir = Path(run_dir)
-        names = {"best": ("best_model.zip", "best_vecnormalize.pkl"), "final": ("model.zip", "vecnormalize.pkl")}
+        names = {
+            "best": ("best_model.zip", "best_vecnormalize.pkl"),
+            "final": ("model.zip", "vecnormalize.pkl"),
+        }
         if which not in names:
             raise ValueError(f"which must be 'best' or 'final', got {which!r}")
         model_name, norm_name = names[which]
@@ -61,8 +64,10 @@ class PPOAgent:
         self.codec = _codec_of(env)
         env.close()
         if self.codec is None:
-            raise ValueError(f"the config in {str(run_dir)!r} has no action wrapper with a codec; PPOAgent "
-                             "needs one to return native actions")
+            raise ValueError(
+                f"the config in {str(run_dir)!r} has no action wrapper with a codec; PPOAgent "
+                "needs one to return native actions"
+            )
         self.model = PPO.load(run_dir / model_name, device="cpu")
         self.normalize = load_normalizer(run_dir / norm_name)
 
@@ -71,8 +76,11 @@ class PPOAgent:
         if self.normalize is not None:
             o = self.normalize(o)
         flat, _ = self.model.predict(o, deterministic=deterministic)
-        flat = np.clip(flat[0], self.codec.space.low, self.codec.space.high) \
-            if hasattr(self.codec.space, "low") else flat[0]
+        flat = (
+            np.clip(flat[0], self.codec.space.low, self.codec.space.high)
+            if hasattr(self.codec.space, "low")
+            else flat[0]
+        )
         if getattr(self.codec, "needs_observation", False):
             return self.codec.decode(flat, obs)
         return self.codec.decode(flat)
@@ -99,7 +107,9 @@ def committed_seeds(train_set: str, models_dir: str | os.PathLike = MODELS_DIR) 
     return sorted(seeds)
 
 
-def load_ppo_agent(train_set: str, seed: int | None = None, models_dir: str | os.PathLike = MODELS_DIR) -> PPOAgent:
+def load_ppo_agent(
+    train_set: str, seed: int | None = None, models_dir: str | os.PathLike = MODELS_DIR
+) -> PPOAgent:
     """The committed PPO policy trained on ``train_set``: seed ``seed``, or the best seed
     (``best.json``) when ``seed`` is None.
 
@@ -108,12 +118,16 @@ def load_ppo_agent(train_set: str, seed: int | None = None, models_dir: str | os
     folder = Path(models_dir) / train_set
     seeds = committed_seeds(train_set, models_dir)
     if not seeds:
-        raise FileNotFoundError(f"no PPO model trained on {train_set!r} is committed (looked in "
-                                f"{str(folder)!r}); train one with scripts/train.py configs/ppo/{train_set}.yaml")
+        raise FileNotFoundError(
+            f"no PPO model trained on {train_set!r} is committed (looked in "
+            f"{str(folder)!r}); train one with scripts/train.py configs/ppo/{train_set}.yaml"
+        )
     if seed is None:
         best = folder / "best.json"
         if not best.is_file():
-            raise FileNotFoundError(f"{str(best)!r} is missing: run scripts/select_models.py to pick the best seed")
+            raise FileNotFoundError(
+                f"{str(best)!r} is missing: run scripts/select_models.py to pick the best seed"
+            )
         seed = int(json.loads(best.read_text())["seed"])
     if seed not in seeds:
         raise FileNotFoundError(f"no committed PPO run {train_set!r} seed {seed}; committed seeds: {seeds}")

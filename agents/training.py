@@ -52,7 +52,6 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -62,12 +61,35 @@ from stable_baselines3.common.callbacks import BaseCallback
 import meso_gym  # noqa: F401  (registers the env ids)
 from meso_gym.envs.peg_in_hole import angle_error_pi_rad
 
-ENV_BLOCK_KEYS = {"seed", "n_envs", "n_timesteps", "policy", "normalize", "env_wrapper", "env_kwargs",
-                  "policy_kwargs"}
+ENV_BLOCK_KEYS = {
+    "seed",
+    "n_envs",
+    "n_timesteps",
+    "policy",
+    "normalize",
+    "env_wrapper",
+    "env_kwargs",
+    "policy_kwargs",
+}
 """Keys of the env-id block besides PPO's own keyword arguments."""
-PPO_KEYS = {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
-            "clip_range_vf", "normalize_advantage", "ent_coef", "vf_coef", "max_grad_norm", "use_sde",
-            "sde_sample_freq", "target_kl", "stats_window_size"}
+PPO_KEYS = {
+    "learning_rate",
+    "n_steps",
+    "batch_size",
+    "n_epochs",
+    "gamma",
+    "gae_lambda",
+    "clip_range",
+    "clip_range_vf",
+    "normalize_advantage",
+    "ent_coef",
+    "vf_coef",
+    "max_grad_norm",
+    "use_sde",
+    "sde_sample_freq",
+    "target_kl",
+    "stats_window_size",
+}
 """PPO keyword arguments a config may set."""
 TOP_LEVEL_KEYS = {"evaluation", "checkpoint", "torch_threads"}
 """Top-level keys besides the env-id block."""
@@ -172,7 +194,7 @@ def wrapper_specs(value, key: str = "env_wrapper") -> list[tuple[str, dict]]:
         if isinstance(item, str):
             specs.append((item, {}))
         elif isinstance(item, Mapping) and len(item) == 1:
-            (path, kwargs), = item.items()
+            ((path, kwargs),) = item.items()
             if kwargs is None:
                 kwargs = {}
             if not isinstance(path, str) or not isinstance(kwargs, Mapping):
@@ -190,8 +212,15 @@ def policy_kwargs_from(value) -> dict:
     if not isinstance(value, Mapping):
         _fail("policy_kwargs", f"must be a mapping, got {value!r}")
     out = dict(value)
-    allowed = {"net_arch", "activation_fn", "ortho_init", "log_std_init", "squash_output",
-               "share_features_extractor", "full_std"}
+    allowed = {
+        "net_arch",
+        "activation_fn",
+        "ortho_init",
+        "log_std_init",
+        "squash_output",
+        "share_features_extractor",
+        "full_std",
+    }
     unknown = sorted(set(out) - allowed)
     if unknown:
         _fail(f"policy_kwargs.{unknown[0]}", f"unknown policy argument; valid are {sorted(allowed)}")
@@ -207,8 +236,10 @@ def policy_kwargs_from(value) -> dict:
         layers = [arch] if not isinstance(arch, Mapping) else list(arch.values())
         for layer in layers:
             if not isinstance(layer, list) or not all(isinstance(n, int) and n > 0 for n in layer):
-                _fail("policy_kwargs.net_arch", f"must be a list of positive layer sizes (or "
-                      f"{{pi: [...], vf: [...]}}), got {arch!r}")
+                _fail(
+                    "policy_kwargs.net_arch",
+                    f"must be a list of positive layer sizes (or {{pi: [...], vf: [...]}}), got {arch!r}",
+                )
     return out
 
 
@@ -237,8 +268,9 @@ def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfi
     raw = dict(raw)
     env_ids = [k for k in raw if k not in TOP_LEVEL_KEYS]
     if len(env_ids) != 1:
-        raise ValueError(f"a config needs exactly one environment-id block besides {sorted(TOP_LEVEL_KEYS)}, "
-                         f"got {env_ids}")
+        raise ValueError(
+            f"a config needs exactly one environment-id block besides {sorted(TOP_LEVEL_KEYS)}, got {env_ids}"
+        )
     env_id = env_ids[0]
     try:
         gym.spec(env_id)
@@ -265,13 +297,19 @@ def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfi
     if isinstance(normalize, Mapping):
         bad = sorted(set(normalize) - NORMALIZE_KEYS)
         if bad:
-            _fail(f"{where}normalize.{bad[0]}", f"unknown VecNormalize argument; valid are {sorted(NORMALIZE_KEYS)}")
+            _fail(
+                f"{where}normalize.{bad[0]}",
+                f"unknown VecNormalize argument; valid are {sorted(NORMALIZE_KEYS)}",
+            )
     elif not isinstance(normalize, bool):
-        _fail(f"{where}normalize", f"must be true/false or a mapping of VecNormalize arguments, got {normalize!r}")
+        _fail(
+            f"{where}normalize",
+            f"must be true/false or a mapping of VecNormalize arguments, got {normalize!r}",
+        )
     env_kwargs = block.get("env_kwargs") or {}
     if not isinstance(env_kwargs, Mapping):
         _fail(f"{where}env_kwargs", f"must be a mapping, got {env_kwargs!r}")
-    for path, kwargs in wrapper_specs(block.get("env_wrapper"), f"{where}env_wrapper"):
+    for path, _kwargs in wrapper_specs(block.get("env_wrapper"), f"{where}env_wrapper"):
         cls = _import_object(path, f"{where}env_wrapper")
         if not (isinstance(cls, type) and issubclass(cls, gym.Wrapper)):
             _fail(f"{where}env_wrapper", f"{path!r} is not a gymnasium Wrapper class")
@@ -286,8 +324,12 @@ def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfi
         if key in block and not (isinstance(block[key], int | float) and 0.0 < block[key] <= 1.0):
             _fail(f"{where}{key}", f"must be in (0, 1], got {block[key]!r}")
     for key in ("ent_coef", "vf_coef", "max_grad_norm"):
-        if key in block and not (isinstance(block[key], int | float) and not isinstance(block[key], bool)
-                                 and math.isfinite(block[key]) and block[key] >= 0.0):
+        if key in block and not (
+            isinstance(block[key], int | float)
+            and not isinstance(block[key], bool)
+            and math.isfinite(block[key])
+            and block[key] >= 0.0
+        ):
             _fail(f"{where}{key}", f"must be a non-negative number, got {block[key]!r}")
     n_steps, n_envs = int(block.get("n_steps", 2048)), int(block.get("n_envs", 8))
     batch = int(block.get("batch_size", 64))
@@ -305,7 +347,11 @@ def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfi
         _fail(f"evaluation.{bad[0]}", f"unknown key; valid are {sorted(EVALUATION_DEFAULTS)}")
     for key in EVALUATION_DEFAULTS:
         if key == "seed_start":
-            if isinstance(evaluation[key], bool) or not isinstance(evaluation[key], int) or evaluation[key] < 0:
+            if (
+                isinstance(evaluation[key], bool)
+                or not isinstance(evaluation[key], int)
+                or evaluation[key] < 0
+            ):
                 _fail(f"evaluation.{key}", f"must be a non-negative integer, got {evaluation[key]!r}")
         else:
             _positive_int(evaluation, key, "evaluation.")
@@ -316,8 +362,14 @@ def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfi
     _positive_int(checkpoint, "freq", "checkpoint.")
     threads = _positive_int(raw, "torch_threads", "", 1)
     raw[env_id] = block
-    return TrainConfig(env_id=env_id, hyperparams=block, evaluation=evaluation, checkpoint=checkpoint,
-                       torch_threads=threads, raw=raw)
+    return TrainConfig(
+        env_id=env_id,
+        hyperparams=block,
+        evaluation=evaluation,
+        checkpoint=checkpoint,
+        torch_threads=threads,
+        raw=raw,
+    )
 
 
 # ---- environments ---------------------------------------------------------------------------
@@ -363,20 +415,30 @@ def evaluate_policy_episodes(predict: Callable[[np.ndarray], np.ndarray], env: g
             length += 1
             done = terminated or truncated
         pose = info["true_pose"]
-        rows.append({"seed": int(seed), "success": bool(info["is_success"]), "return": ret,
-                     "pushes": length, "jams": int(info["jams"]), "fov_exit": not info["in_view"],
-                     "position_error_um": float(math.hypot(pose[0], pose[1])),
-                     "angle_error_deg": math.degrees(angle_error_pi_rad(float(pose[2])))})
+        rows.append(
+            {
+                "seed": int(seed),
+                "success": bool(info["is_success"]),
+                "return": ret,
+                "pushes": length,
+                "jams": int(info["jams"]),
+                "fov_exit": not info["in_view"],
+                "position_error_um": float(math.hypot(pose[0], pose[1])),
+                "angle_error_deg": math.degrees(angle_error_pi_rad(float(pose[2]))),
+            }
+        )
     n = len(rows)
-    return {"episodes": n,
-            "success_rate": sum(r["success"] for r in rows) / n,
-            "mean_return": float(np.mean([r["return"] for r in rows])),
-            "mean_length": float(np.mean([r["pushes"] for r in rows])),
-            "jams_per_episode": float(np.mean([r["jams"] for r in rows])),
-            "fov_exit_rate": sum(r["fov_exit"] for r in rows) / n,
-            "median_position_error_um": float(np.median([r["position_error_um"] for r in rows])),
-            "median_angle_error_deg": float(np.median([r["angle_error_deg"] for r in rows])),
-            "rows": rows}
+    return {
+        "episodes": n,
+        "success_rate": sum(r["success"] for r in rows) / n,
+        "mean_return": float(np.mean([r["return"] for r in rows])),
+        "mean_length": float(np.mean([r["pushes"] for r in rows])),
+        "jams_per_episode": float(np.mean([r["jams"] for r in rows])),
+        "fov_exit_rate": sum(r["fov_exit"] for r in rows) / n,
+        "median_position_error_um": float(np.median([r["position_error_um"] for r in rows])),
+        "median_angle_error_deg": float(np.median([r["angle_error_deg"] for r in rows])),
+        "rows": rows,
+    }
 
 
 def _policy_predict(model, obs_normalizer):
@@ -384,6 +446,7 @@ def _policy_predict(model, obs_normalizer):
         o = obs_normalizer(np.asarray(obs)[None]) if obs_normalizer is not None else np.asarray(obs)[None]
         action, _ = model.predict(o, deterministic=True)
         return action[0]
+
     return predict
 
 
@@ -406,9 +469,16 @@ def _save_model(model, venv, model_path: Path, norm_path: Path) -> None:
 
 def _normalizer_state(venv) -> dict:
     """The part of a ``VecNormalize`` that evaluation and resume need (picklable, no envs)."""
-    return {"obs_rms": copy.deepcopy(venv.obs_rms), "ret_rms": copy.deepcopy(venv.ret_rms),
-            "clip_obs": venv.clip_obs, "clip_reward": venv.clip_reward, "epsilon": venv.epsilon,
-            "norm_obs": venv.norm_obs, "norm_reward": venv.norm_reward, "gamma": venv.gamma}
+    return {
+        "obs_rms": copy.deepcopy(venv.obs_rms),
+        "ret_rms": copy.deepcopy(venv.ret_rms),
+        "clip_obs": venv.clip_obs,
+        "clip_reward": venv.clip_reward,
+        "epsilon": venv.epsilon,
+        "norm_obs": venv.norm_obs,
+        "norm_reward": venv.norm_reward,
+        "gamma": venv.gamma,
+    }
 
 
 def load_normalizer(path: str | os.PathLike) -> Callable[[np.ndarray], np.ndarray] | None:
@@ -423,6 +493,7 @@ def load_normalizer(path: str | os.PathLike) -> Callable[[np.ndarray], np.ndarra
 
     def normalize(obs: np.ndarray) -> np.ndarray:
         return np.clip((obs - rms.mean) / np.sqrt(rms.var + eps), -clip, clip).astype(np.float32)
+
     return normalize
 
 
@@ -448,8 +519,9 @@ class _RunCallback(BaseCallback):
 
 
 class _Run:
-    def __init__(self, config: TrainConfig, out: Path, seed: int, total: int, on_eval, progress: bool,
-                 state: dict):
+    def __init__(
+        self, config: TrainConfig, out: Path, seed: int, total: int, on_eval, progress: bool, state: dict
+    ):
         self.config, self.out, self.seed, self.total = config, out, seed, total
         self.on_eval, self.progress = on_eval, progress
         self.state = state  # next_eval, next_checkpoint, best_success_rate, best_return, evaluations
@@ -464,8 +536,9 @@ class _Run:
         if self.progress:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=self.total, initial=model.num_timesteps, unit="step", desc="PPO",
-                            dynamic_ncols=True)
+            self.bar = tqdm(
+                total=self.total, initial=model.num_timesteps, unit="step", desc="PPO", dynamic_ncols=True
+            )
 
     def on_step(self, loc: Mapping) -> None:
         infos = loc["infos"]
@@ -501,8 +574,14 @@ class _Run:
 
     def notify(self, t: int, metrics: dict) -> None:
         if self.on_eval is not None:
-            self.on_eval(t, {"success_rate": metrics["success_rate"], "mean_return": metrics["mean_return"],
-                             "mean_length": metrics["mean_length"]})
+            self.on_eval(
+                t,
+                {
+                    "success_rate": metrics["success_rate"],
+                    "mean_return": metrics["mean_return"],
+                    "mean_length": metrics["mean_length"],
+                },
+            )
 
     def evaluate(self, model, notify: bool = True) -> dict:
         from stable_baselines3.common.vec_env import VecNormalize
@@ -535,16 +614,20 @@ class _Run:
         ck = self.out / "checkpoints"
         ck.mkdir(exist_ok=True)
         _save_model(model, model.get_env(), ck / "model.zip", ck / "vecnormalize.pkl")
-        state = {**self.state, "num_timesteps": int(model.num_timesteps),
-                 "wall_s": self.state["wall_s"] + time.time() - self.state["t0"]}
+        state = {
+            **self.state,
+            "num_timesteps": int(model.num_timesteps),
+            "wall_s": self.state["wall_s"] + time.time() - self.state["t0"],
+        }
         state.pop("t0")
         _atomic_write(ck / "state.json", json.dumps(state).encode())
 
     def _report(self) -> None:
         if self.bar is not None and self.state["evaluations"]:
             last = self.state["evaluations"][-1]
-            self.bar.set_postfix(success=f"{last['success_rate']:.2f}",
-                                 best=f"{self.state['best_success_rate']:.2f}")
+            self.bar.set_postfix(
+                success=f"{last['success_rate']:.2f}", best=f"{self.state['best_success_rate']:.2f}"
+            )
 
     def close(self) -> None:
         if self.bar is not None:
@@ -562,9 +645,16 @@ def _ppo_kwargs(config: TrainConfig) -> dict:
     return kwargs
 
 
-def train(config, *, out_dir: str | os.PathLike, seed: int | None = None, resume: bool = False,
-          n_timesteps: int | None = None, on_eval: Callable[[int, dict], None] | None = None,
-          progress: bool = True) -> dict:
+def train(
+    config,
+    *,
+    out_dir: str | os.PathLike,
+    seed: int | None = None,
+    resume: bool = False,
+    n_timesteps: int | None = None,
+    on_eval: Callable[[int, dict], None] | None = None,
+    progress: bool = True,
+) -> dict:
     """Train PPO from a config into ``out_dir`` (see the module docstring).
 
     :param config: a YAML path, mapping or :class:`TrainConfig`.
@@ -595,16 +685,19 @@ def train(config, *, out_dir: str | os.PathLike, seed: int | None = None, resume
     ck = out / "checkpoints"
     if resume:
         if not (ck / "state.json").is_file():
-            raise FileNotFoundError(f"nothing to resume in {str(out)!r}: no checkpoints/state.json "
-                                    "(start it without --resume)")
+            raise FileNotFoundError(
+                f"nothing to resume in {str(out)!r}: no checkpoints/state.json (start it without --resume)"
+            )
         saved = load_config(yaml.safe_load((out / "config.yaml").read_text()))
         if n_timesteps is None:
             total = saved.n_timesteps
         saved.hyperparams["n_timesteps"] = total
         cfg, seed = saved, saved.seed
     elif out.exists() and any(out.iterdir()):
-        raise FileExistsError(f"run folder {str(out)!r} is not empty; pass resume=True (--resume) to "
-                              "continue it, or choose another folder")
+        raise FileExistsError(
+            f"run folder {str(out)!r} is not empty; pass resume=True (--resume) to "
+            "continue it, or choose another folder"
+        )
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.raw, sort_keys=False))
     torch.set_num_threads(cfg.torch_threads)
@@ -620,19 +713,36 @@ def train(config, *, out_dir: str | os.PathLike, seed: int | None = None, resume
         venv.seed(seed + 1_000_003 * (1 + state["num_timesteps"]))
         model.set_random_seed(seed + state["num_timesteps"])
     else:
-        state = {"next_eval": 0, "next_checkpoint": cfg.checkpoint["freq"], "best_success_rate": -1.0,
-                 "best_return": -math.inf, "best_timesteps": 0, "evaluations": [], "wall_s": 0.0,
-                 "num_timesteps": 0}
-        model = PPO(cfg.hyperparams.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", verbose=0,
-                    **_ppo_kwargs(cfg))
+        state = {
+            "next_eval": 0,
+            "next_checkpoint": cfg.checkpoint["freq"],
+            "best_success_rate": -1.0,
+            "best_return": -math.inf,
+            "best_timesteps": 0,
+            "evaluations": [],
+            "wall_s": 0.0,
+            "num_timesteps": 0,
+        }
+        model = PPO(
+            cfg.hyperparams.get("policy", "MlpPolicy"),
+            venv,
+            seed=seed,
+            device="cpu",
+            verbose=0,
+            **_ppo_kwargs(cfg),
+        )
     state["t0"] = time.time()
     model.set_logger(configure(str(out / "tb"), ["tensorboard"]))
     run = _Run(cfg, out, seed, total, on_eval, progress, state)
     try:
         remaining = total - model.num_timesteps
         if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=_RunCallback(run), reset_num_timesteps=False,
-                        progress_bar=False)
+            model.learn(
+                total_timesteps=remaining,
+                callback=_RunCallback(run),
+                reset_num_timesteps=False,
+                progress_bar=False,
+            )
         if not state["evaluations"] or state["evaluations"][-1]["timesteps"] != model.num_timesteps:
             run.evaluate(model)
         run.checkpoint(model)
@@ -641,12 +751,20 @@ def train(config, *, out_dir: str | os.PathLike, seed: int | None = None, resume
     _save_model(model, venv, out / "model.zip", out / "vecnormalize.pkl")
     venv.close()
     final = state["evaluations"][-1]
-    summary = {"config": cfg.raw, "seed": seed, "timesteps": int(model.num_timesteps), "n_timesteps": total,
-               "wall_s": state["wall_s"] + time.time() - state["t0"],
-               "success_rate": final["success_rate"], "mean_return": final["mean_return"],
-               "final": final, "best_success_rate": state["best_success_rate"],
-               "best_timesteps": state["best_timesteps"], "evaluation": cfg.evaluation,
-               "out_dir": str(out)}
+    summary = {
+        "config": cfg.raw,
+        "seed": seed,
+        "timesteps": int(model.num_timesteps),
+        "n_timesteps": total,
+        "wall_s": state["wall_s"] + time.time() - state["t0"],
+        "success_rate": final["success_rate"],
+        "mean_return": final["mean_return"],
+        "final": final,
+        "best_success_rate": state["best_success_rate"],
+        "best_timesteps": state["best_timesteps"],
+        "evaluation": cfg.evaluation,
+        "out_dir": str(out),
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     plot_learning_curve(out)
     return summary
@@ -677,16 +795,21 @@ def plot_learning_curve(run_dir: str | os.PathLike) -> Path:
     run_dir = Path(run_dir)
     s = read_scalars(run_dir / "tb")
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    panels = [("success rate", [("eval/success_rate", "eval (held-out seeds)"),
-                                ("rollout/success_rate", "training episodes")]),
-              ("episode return", [("eval/mean_return", "eval"), ("rollout/ep_rew_mean", "training")]),
-              ("pushes per episode", [("eval/mean_length", "eval"), ("rollout/ep_len_mean", "training")])]
+    panels = [
+        (
+            "success rate",
+            [("eval/success_rate", "eval (held-out seeds)"), ("rollout/success_rate", "training episodes")],
+        ),
+        ("episode return", [("eval/mean_return", "eval"), ("rollout/ep_rew_mean", "training")]),
+        ("pushes per episode", [("eval/mean_length", "eval"), ("rollout/ep_len_mean", "training")]),
+    ]
     for ax, (title, series) in zip(axes, panels, strict=True):
         for tag, label in series:
             if tag in s:
                 steps, values = zip(*s[tag], strict=True)
-                ax.plot(steps, values, label=label, marker="o" if tag.startswith("eval") else None,
-                        markersize=3)
+                ax.plot(
+                    steps, values, label=label, marker="o" if tag.startswith("eval") else None, markersize=3
+                )
         ax.set_title(title)
         ax.set_xlabel("timesteps")
         ax.grid(alpha=0.3)

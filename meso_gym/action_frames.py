@@ -98,8 +98,9 @@ class GoalFrameCodec:
         :raises ValueError: if ``action`` is not in :attr:`space` or no valid observation is given.
         """
         if observation is None:
-            raise ValueError("GoalFrameCodec.decode needs the current observation (the push is "
-                             "relative to the sensed x)")
+            raise ValueError(
+                "GoalFrameCodec.decode needs the current observation (the push is relative to the sensed x)"
+            )
         arr = np.asarray(action, dtype=np.float64)
         if arr.shape != (5,):
             raise ValueError(f"a flat action must have shape (5,), got {arr.shape}")
@@ -108,20 +109,29 @@ class GoalFrameCodec:
         if np.any(np.abs(arr) > 1.0):
             raise ValueError(f"a flat action must lie in [-1, 1], got {arr.tolist()}")
         speed = min(int(math.floor(1.5 * (arr[0] + 1.0))), len(SPEEDS_UM_S) - 1)
-        return {"dtp_height_um": np.array(_linear(arr[1], DTP_HEIGHT_RANGE_UM), dtype=np.float32),
-                "push_um": np.array(self.push_um(float(arr[2]), observation), dtype=np.float32),
-                "speed": speed, "stp": int(arr[3] > 0.0),
-                "stp_height_um": np.array(_linear(arr[4], STP_HEIGHT_RANGE_UM), dtype=np.float32)}
+        return {
+            "dtp_height_um": np.array(_linear(arr[1], DTP_HEIGHT_RANGE_UM), dtype=np.float32),
+            "push_um": np.array(self.push_um(float(arr[2]), observation), dtype=np.float32),
+            "speed": speed,
+            "stp": int(arr[3] > 0.0),
+            "stp_height_um": np.array(_linear(arr[4], STP_HEIGHT_RANGE_UM), dtype=np.float32),
+        }
 
     def encode(self, native, observation) -> np.ndarray:
         """A flat action that decodes to ``native`` at ``observation`` (a push clipped at
         the range's ends encodes to the nearest in-range target)."""
         c = parse_action(native)
         u = (self.sensed_x_um(observation) + self.standoff_um - c.push_um) / self.target_scale_um
-        return np.array([-2.0 / 3.0 + 2.0 / 3.0 * c.speed_index,
-                         _unlinear(c.dtp_height_um, DTP_HEIGHT_RANGE_UM),
-                         min(max(u, -1.0), 1.0), 0.5 if c.use_stp else -0.5,
-                         _unlinear(c.stp_height_um, STP_HEIGHT_RANGE_UM)], dtype=np.float32)
+        return np.array(
+            [
+                -2.0 / 3.0 + 2.0 / 3.0 * c.speed_index,
+                _unlinear(c.dtp_height_um, DTP_HEIGHT_RANGE_UM),
+                min(max(u, -1.0), 1.0),
+                0.5 if c.use_stp else -0.5,
+                _unlinear(c.stp_height_um, STP_HEIGHT_RANGE_UM),
+            ],
+            dtype=np.float32,
+        )
 
 
 class GoalFrameAction(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -137,7 +147,7 @@ class GoalFrameAction(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env, target_scale_um: float = 1000.0):
         gym.utils.RecordConstructorArgs.__init__(self, target_scale_um=target_scale_um)
         gym.Wrapper.__init__(self, env)
-        standoff = float(getattr(env.unwrapped, "config").standoff_um)
+        standoff = float(env.unwrapped.config.standoff_um)
         self.codec = GoalFrameCodec(target_scale_um=target_scale_um, standoff_um=standoff)
         self.action_space = self.codec.space
         self._last_obs: np.ndarray | None = None

@@ -37,7 +37,9 @@ class Args:
 
 
 def parse_args(argv=None) -> Args:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("config")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--out", default=None)
@@ -57,17 +59,39 @@ def main(argv=None) -> int:
     seed = config.seed if args.seed is None else args.seed
     out = Path(args.out) if args.out else Path("runs/ppo") / Path(args.config).stem / f"seed{seed}"
     try:
-        summary = train(config, out_dir=out, seed=args.seed, resume=args.resume,
-                        n_timesteps=args.n_timesteps, progress=not args.no_progress)
+        summary = train(
+            config,
+            out_dir=out,
+            seed=args.seed,
+            resume=args.resume,
+            n_timesteps=args.n_timesteps,
+            progress=not args.no_progress,
+        )
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"\ninterrupted; continue with: python scripts/train.py {args.config} --out {out} --resume",
-              file=sys.stderr)
+        print(
+            f"\ninterrupted; continue with: python scripts/train.py {args.config} --out {out} --resume",
+            file=sys.stderr,
+        )
         return 130
-    print(json.dumps({k: summary[k] for k in ("out_dir", "timesteps", "wall_s", "success_rate",
-                                              "mean_return", "best_success_rate")}, indent=2))
+    print(
+        json.dumps(
+            {
+                k: summary[k]
+                for k in (
+                    "out_dir",
+                    "timesteps",
+                    "wall_s",
+                    "success_rate",
+                    "mean_return",
+                    "best_success_rate",
+                )
+            },
+            indent=2,
+        )
+    )
     return 0
 
 

@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 import meso_gym  # noqa: F401
-from agents.ppo_agent import PPOAgent, committed_seeds, load_ppo_agent
+from agents.ppo_agent import PPOAgent, load_ppo_agent
 from agents.training import PPO_KEYS, load_config, ppo_signature_keys, read_scalars, train
 from meso_gym.action_frames import GoalFrameAction, GoalFrameCodec
 from meso_gym.envs import ENV_ID
@@ -42,21 +42,24 @@ def test_ppo_keys_are_ppo_arguments():
     assert PPO_KEYS <= ppo_signature_keys()
 
 
-@pytest.mark.parametrize("edit, key", [
-    (lambda raw, b: b.update(learning_rat=1e-3), "learning_rat"),
-    (lambda raw, b: b.update(n_steps=0), "n_steps"),
-    (lambda raw, b: b.update(batch_size=10_000), "batch_size"),
-    (lambda raw, b: b.update(gamma=1.5), "gamma"),
-    (lambda raw, b: b.update(learning_rate="fast"), "learning_rate"),
-    (lambda raw, b: b.update(env_wrapper=["meso_gym.nowhere.Wrapper"]), "env_wrapper"),
-    (lambda raw, b: b.update(env_kwargs={"uncertainty": "8x"}), "env_kwargs"),
-    (lambda raw, b: b.update(policy_kwargs={"net_arch": [64, "x"]}), "net_arch"),
-    (lambda raw, b: b.update(policy_kwargs={"activation_fn": "sigmoid"}), "activation_fn"),
-    (lambda raw, b: b.update(normalize={"norm_ob": True}), "norm_ob"),
-    (lambda raw, b: b.pop("n_timesteps"), "n_timesteps"),
-    (lambda raw, b: raw.update(evaluation={"episode": 3}), "evaluation.episode"),
-    (lambda raw, b: raw.update(checkpoint={"freq": -1}), "checkpoint.freq"),
-])
+@pytest.mark.parametrize(
+    "edit, key",
+    [
+        (lambda raw, b: b.update(learning_rat=1e-3), "learning_rat"),
+        (lambda raw, b: b.update(n_steps=0), "n_steps"),
+        (lambda raw, b: b.update(batch_size=10_000), "batch_size"),
+        (lambda raw, b: b.update(gamma=1.5), "gamma"),
+        (lambda raw, b: b.update(learning_rate="fast"), "learning_rate"),
+        (lambda raw, b: b.update(env_wrapper=["meso_gym.nowhere.Wrapper"]), "env_wrapper"),
+        (lambda raw, b: b.update(env_kwargs={"uncertainty": "8x"}), "env_kwargs"),
+        (lambda raw, b: b.update(policy_kwargs={"net_arch": [64, "x"]}), "net_arch"),
+        (lambda raw, b: b.update(policy_kwargs={"activation_fn": "sigmoid"}), "activation_fn"),
+        (lambda raw, b: b.update(normalize={"norm_ob": True}), "norm_ob"),
+        (lambda raw, b: b.pop("n_timesteps"), "n_timesteps"),
+        (lambda raw, b: raw.update(evaluation={"episode": 3}), "evaluation.episode"),
+        (lambda raw, b: raw.update(checkpoint={"freq": -1}), "checkpoint.freq"),
+    ],
+)
 def test_a_bad_config_names_its_key(edit, key):
     raw = smoke_raw()
     edit(raw, env_block(raw))
@@ -122,13 +125,27 @@ def test_goal_frame_zero_target_puts_a_horizontal_part_at_the_slot():
 def test_training_run_writes_its_folder_and_a_loadable_agent(tmp_path):
     out = tmp_path / "run"
     summary = train(SMOKE, out_dir=out, progress=False)
-    for name in ("config.yaml", "model.zip", "vecnormalize.pkl", "best_model.zip", "best_vecnormalize.pkl",
-                 "summary.json", "curve.png", "evaluations.jsonl", "checkpoints/state.json"):
+    for name in (
+        "config.yaml",
+        "model.zip",
+        "vecnormalize.pkl",
+        "best_model.zip",
+        "best_vecnormalize.pkl",
+        "summary.json",
+        "curve.png",
+        "evaluations.jsonl",
+        "checkpoints/state.json",
+    ):
         assert (out / name).is_file(), name
     assert summary["timesteps"] == 2048
     scalars = read_scalars(out / "tb")
-    for tag in ("eval/success_rate", "eval/mean_return", "eval/mean_length", "rollout/ep_rew_mean",
-                "rollout/jam_rate"):
+    for tag in (
+        "eval/success_rate",
+        "eval/mean_return",
+        "eval/mean_length",
+        "rollout/ep_rew_mean",
+        "rollout/jam_rate",
+    ):
         assert tag in scalars, tag
     evals = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
     assert [e["timesteps"] for e in evals] == [0, 1024, 2048]
@@ -160,7 +177,9 @@ def test_resume_after_an_interruption_reaches_the_same_steps(tmp_path):
         train(SMOKE, out_dir=out, progress=False, on_eval=stop_at_1024)
     state = json.loads((out / "checkpoints" / "state.json").read_text())
     assert state["num_timesteps"] == 1024
-    count_at_checkpoint = pickle.loads((out / "checkpoints" / "vecnormalize.pkl").read_bytes())["obs_rms"].count
+    count_at_checkpoint = pickle.loads((out / "checkpoints" / "vecnormalize.pkl").read_bytes())[
+        "obs_rms"
+    ].count
     with pytest.raises(FileExistsError):
         train(SMOKE, out_dir=out, progress=False)
     summary = train(SMOKE, out_dir=out, resume=True, progress=False)
