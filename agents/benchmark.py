@@ -1,0 +1,674 @@
+"""The benchmark: agents against each other on common seeds, cell by cell.
+
+A **cell** is one agent (an :func:`agents.load_agent` spec) on one test uncertainty set
+and one initial region, over episodes ``seed_start + i`` for ``i < episodes``. Every
+agent of a cell plays the same seeds, so the episode's parameters, sensing, placement
+and initial-pose draws (all from the env's seeded generator) are the same for all of
+them, and outcomes can be paired (:func:`mcnemar_exact`).
+
+* :func:`run_episode` plays one episode and returns its row (:data:`EPISODE_FIELDS`);
+  an exception of the agent (or of the env on the agent's action) ends the episode as a
+  failure with its traceback in ``error``, it does not stop the run.
+* :func:`run_cells` runs the cells not yet stored under ``DIR/cells/`` (one CSV per
+  cell, written when the cell is complete), in worker processes by chunks of episodes,
+  with a progress bar; a rerun skips the stored cells.
+* :func:`summarize`, :func:`pairwise_mcnemar`, :func:`train_test_matrix`,
+  :func:`write_outputs`: the statistics, ``summary.json``, ``episodes.csv``,
+  ``report.md`` and the plots.
+
+Timing columns (``decision_ms``, ``episode_s``) are measured and vary between runs;
+everything else in a row is a function of the agent, the cell and the seed.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import json
+import math
+import multiprocessing
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from scipy.stats import binomtest
+from tqdm import tqdm
+
+import meso_gym  # noqa: F401  (registers the env)
+from agents.registry import load_agent, parse_spec
+from agents.stats import wilson
+from meso_gym.envs import ENV_ID
+from meso_gym.envs.peg_in_hole import (
+    GOAL_ANGLE_TOL_RAD,
+    GOAL_POSITION_TOL_UM,
+    INIT_REGIONS,
+    angle_error_pi_rad,
+)
+from meso_gym.uncertainty import PARAM_FIELDS, UNCERTAINTY_SET_NAMES
+
+EPISODE_FIELDS = (
+    "agent", "test_set", "init", "seed", "success", "outcome", "pushes", "elapsed_s", "jams",
+    "x0_um", "y0_um", "theta0_deg", *(f"param_{k}" for k in PARAM_FIELDS),
+    "final_x_um", "final_y_um", "final_theta_deg", "position_error_um", "angle_error_deg",
+    "decisions", "decision_ms", "episode_s", "error",
+)
+"""Columns of an episode row. ``outcome``: ``success``, ``fov_exit`` (the part left the
+field of view), ``out_of_pushes`` (truncated) or ``agent_error``; ``jams``: jammed
+pushes; ``param_*``: the episode's true parameters (``info["params"]``); ``x0_um`` …:
+the initial true pose; ``decision_ms``: each ``predict`` call's wall time, ``;``-joined."""
+TIMING_FIELDS = ("decision_ms", "episode_s")
+"""Measured columns, which differ between two runs of the same cell."""
+OUTCOMES = ("success", "fov_exit", "out_of_pushes", "agent_error")
+_INT_FIELDS = {"seed", "success", "pushes", "jams", "decisions"}
+_STR_FIELDS = {"agent", "test_set", "init", "outcome", "decision_ms", "error"}
+
+
+# ---- validation -------------------------------------------------------------------------
+def check_test_sets(names: Iterable[str]) -> list[str]:
+    """The test set names, each one of :data:`UNCERTAINTY_SET_NAMES`, else a ``ValueError``."""
+    names = list(names)
+    for name in names:
+        if name not in UNCERTAINTY_SET_NAMES:
+            raise ValueError(f"unknown test set {name!r}; valid are {', '.join(UNCERTAINTY_SET_NAMES)}")
+    if not names:
+        raise ValueError(f"no test set given; valid are {', '.join(UNCERTAINTY_SET_NAMES)}")
+    return names
+
+
+def check_inits(names: Iterable[str]) -> list[str]:
+    """The initial regions, each a key of :data:`INIT_REGIONS`, else a ``ValueError``."""
+    names = list(names)
+    for name in names:
+        if name not in INIT_REGIONS:
+            raise ValueError(f"unknown init {name!r}; valid are {', '.join(INIT_REGIONS)}")
+    if not names:
+        raise ValueError(f"no init given; valid are {', '.join(INIT_REGIONS)}")
+    return names
+
+
+# ---- one episode --------------------------------------------------------------------------
+def make_env(test_set: str, init: str) -> gym.Env:
+    """The benchmark's env for a cell (no trajectories recorded in ``info``)."""
+    return gym.make(ENV_ID, uncertainty=test_set, init=init, record_trajectory=False)
+
+
+def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str = "",
+                init: str = "") -> dict:
+    """Play one episode on ``env.reset(seed=seed)`` and return its row (:data:`EPISODE_FIELDS`).
+
+    The agent is re-seeded first when it has ``reset(seed)`` (:class:`agents.random_agent.
+    RandomAgent`), so its draws depend only on the seed. Each ``predict`` is timed.
+    """
+    t_episode = time.perf_counter()
+    if hasattr(agent, "reset"):
+        agent.reset(seed)
+    obs, info = env.reset(seed=seed)
+    x0, y0, theta0 = (float(v) for v in env.unwrapped.state.true_pose)
+    params = dict(info["params"])
+    decision_ms: list[float] = []
+    state, error, first = None, "", True
+    terminated = truncated = False
+    while not (terminated or truncated):
+        t0 = time.perf_counter()
+        try:
+            action, state = agent.predict(obs, state=state, episode_start=np.array([first]),
+                                          deterministic=True)
+        except Exception:  # noqa: BLE001  (the agent's failure is the episode's outcome)
+            error = "agent.predict: " + traceback.format_exc()
+            break
+        finally:
+            decision_ms.append(1000.0 * (time.perf_counter() - t0))
+        first = False
+        try:
+            obs, _, terminated, truncated, info = env.step(action)
+        except Exception:  # noqa: BLE001  (an invalid action is the agent's failure)
+            error = "env.step(agent's action): " + traceback.format_exc()
+            break
+    x, y, theta = (float(v) for v in env.unwrapped.state.true_pose)
+    success = not error and bool(info["is_success"])
+    if error:
+        outcome = "agent_error"
+    elif success:
+        outcome = "success"
+    elif not info["in_view"]:
+        outcome = "fov_exit"
+    else:
+        outcome = "out_of_pushes"
+    row = {"agent": spec, "test_set": test_set, "init": init, "seed": int(seed),
+           "success": int(success), "outcome": outcome, "pushes": int(env.unwrapped.state.pushes),
+           "elapsed_s": float(env.unwrapped.state.elapsed_s), "jams": int(env.unwrapped.state.jams),
+           "x0_um": x0, "y0_um": y0, "theta0_deg": math.degrees(theta0),
+           **{f"param_{k}": float(params[k]) for k in PARAM_FIELDS},
+           "final_x_um": x, "final_y_um": y, "final_theta_deg": math.degrees(theta),
+           "position_error_um": math.hypot(x, y),
+           "angle_error_deg": math.degrees(angle_error_pi_rad(theta)),
+           "decisions": len(decision_ms), "decision_ms": ";".join(f"{t:.3f}" for t in decision_ms),
+           "episode_s": time.perf_counter() - t_episode, "error": error}
+    return row
+
+
+# ---- cells ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Cell:
+    """One agent on one test set and initial region, episodes ``seed_start … + episodes − 1``."""
+
+    agent: str
+    test_set: str
+    init: str
+    episodes: int
+    seed_start: int
+
+    @property
+    def seeds(self) -> range:
+        return range(self.seed_start, self.seed_start + self.episodes)
+
+    @property
+    def filename(self) -> str:
+        """The cell's file under ``DIR/cells/``."""
+        return (f"{self.agent.replace(':', '-')}__{self.test_set}__{self.init}"
+                f"__s{self.seed_start}_n{self.episodes}.csv")
+
+
+def make_cells(agents: Sequence[str], test_sets: Sequence[str], inits: Sequence[str],
+               episodes: int, seed_start: int) -> list[Cell]:
+    """Every agent × test set × init, in that order (specs and names checked)."""
+    for spec in agents:
+        parse_spec(spec)
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if seed_start < 0:
+        raise ValueError(f"seed_start must be >= 0, got {seed_start}")
+    test_sets, inits = check_test_sets(test_sets), check_inits(inits)
+    return [Cell(a, t, i, episodes, seed_start) for a in agents for t in test_sets for i in inits]
+
+
+_WORKER_AGENTS: dict[str, object] = {}
+_WORKER_ENVS: dict[tuple[str, str], gym.Env] = {}
+
+
+def _worker_init() -> None:
+    # one thread per worker process: the workers are the parallelism
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        os.environ[var] = "1"
+
+
+def warm_up(agent, env: gym.Env) -> None:
+    """One untimed decision and push, so that loading compiled code (numba's cache, torch)
+    is not counted in the first episode's decision time. Agents keep no hidden state
+    between decisions (the benchmark's agents return it as ``state``), and every episode
+    starts with ``env.reset(seed=...)``, so this changes no row."""
+    obs, _ = env.reset(seed=0)
+    try:
+        action, _ = agent.predict(obs, deterministic=True)
+        env.step(action)
+    except Exception:  # noqa: BLE001  (an agent that fails fails again, recorded, in its episode)
+        pass
+
+
+def run_chunk(spec: str, test_set: str, init: str, seeds: Sequence[int]) -> list[dict]:
+    """Rows of the episodes ``seeds`` of one cell; agents and envs are cached per process."""
+    agent = _WORKER_AGENTS.get(spec)
+    env = _WORKER_ENVS.get((test_set, init))
+    if agent is None or env is None:
+        if agent is None:
+            agent = _WORKER_AGENTS[spec] = load_agent(spec)
+        if env is None:
+            env = _WORKER_ENVS[(test_set, init)] = make_env(test_set, init)
+        warm_up(agent, env)
+    return [run_episode(agent, env, s, spec=spec, test_set=test_set, init=init) for s in seeds]
+
+
+def read_cell(path: Path) -> list[dict]:
+    """The rows of a stored cell file, typed as :func:`run_episode` returns them."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        for key, value in row.items():
+            if key in _INT_FIELDS:
+                row[key] = int(value)
+            elif key not in _STR_FIELDS:
+                row[key] = float(value)
+    return rows
+
+
+def write_rows(path: Path, rows: Sequence[dict]) -> None:
+    """Write rows as CSV atomically (a temporary file renamed), so no partial file remains."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    os.replace(tmp, path)
+
+
+def stored_rows(cell: Cell, cells_dir: Path) -> list[dict] | None:
+    """The stored rows of ``cell``, or None when it is not stored (or its file does not
+    hold exactly the cell's seeds, which then runs again)."""
+    path = cells_dir / cell.filename
+    if not path.exists():
+        return None
+    rows = read_cell(path)
+    if ([r["seed"] for r in rows] != list(cell.seeds)
+            or any((r["agent"], r["test_set"], r["init"]) != (cell.agent, cell.test_set, cell.init)
+                   for r in rows)):
+        return None
+    return rows
+
+
+def chunk_seeds(seeds: Sequence[int], size: int) -> list[list[int]]:
+    """``seeds`` in consecutive chunks of at most ``size``."""
+    seeds = list(seeds)
+    return [seeds[i:i + size] for i in range(0, len(seeds), size)]
+
+
+def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_size: int | None = None,
+              progress: bool = True, log: Callable[[str], None] = print) -> dict[Cell, list[dict]]:
+    """Rows of every cell: stored cells are read back, the others run and stored.
+
+    :param workers: worker processes (``spawn``ed, so torch-based agents are safe); 1 runs
+        in this process.
+    :param chunk_size: episodes per task (default: about four tasks per worker and cell,
+        at most 25 episodes).
+    """
+    cells_dir = Path(cells_dir)
+    results: dict[Cell, list[dict]] = {}
+    pending = []
+    for cell in cells:
+        rows = stored_rows(cell, cells_dir)
+        if rows is None:
+            pending.append(cell)
+        else:
+            results[cell] = rows
+    if results:
+        log(f"{len(results)} of {len(cells)} cells already stored in {cells_dir}, skipped")
+    if not pending:
+        return {cell: results[cell] for cell in cells}
+    total = sum(c.episodes for c in pending)
+    bar = tqdm(total=total, desc=f"benchmark: {len(pending)} cells", unit="ep", disable=not progress,
+               smoothing=0.05)
+    chunks: dict[Cell, list[list[int]]] = {}
+    for cell in pending:
+        size = chunk_size or max(1, min(25, math.ceil(cell.episodes / (4 * max(workers, 1)))))
+        chunks[cell] = chunk_seeds(cell.seeds, size)
+    done: dict[Cell, list[dict]] = {cell: [] for cell in pending}
+
+    def finish(cell: Cell, rows: list[dict]) -> None:
+        done[cell].extend(rows)
+        bar.update(len(rows))
+        if len(done[cell]) == cell.episodes:
+            write_rows(cells_dir / cell.filename, sorted(done[cell], key=lambda r: r["seed"]))
+            results[cell] = read_cell(cells_dir / cell.filename)  # as a resumed run reads it
+
+    try:
+        if workers <= 1:
+            for cell in pending:
+                for seeds in chunks[cell]:
+                    finish(cell, run_chunk(cell.agent, cell.test_set, cell.init, seeds))
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                        initializer=_worker_init) as pool:
+                futures = {pool.submit(run_chunk, cell.agent, cell.test_set, cell.init, seeds): cell
+                           for cell in pending for seeds in chunks[cell]}
+                for future in cf.as_completed(futures):
+                    finish(futures[future], future.result())
+    finally:
+        bar.close()
+    return {cell: results[cell] for cell in cells}
+
+
+# ---- statistics ----------------------------------------------------------------------------
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value of ``b`` and ``c`` discordant pairs
+    (``binomtest(b, b + c, 0.5)``); 1 when there are none."""
+    if b + c == 0:
+        return 1.0
+    return float(binomtest(b, b + c, 0.5).pvalue)
+
+
+def _stats(values: Sequence[float]) -> dict:
+    if not len(values):
+        return {"median": None, "mean": None, "p90": None, "max": None}
+    a = np.asarray(values, float)
+    return {"median": float(np.median(a)), "mean": float(a.mean()),
+            "p90": float(np.quantile(a, 0.9)), "max": float(a.max())}
+
+
+def _mean(values) -> float | None:
+    return float(np.mean(values)) if len(values) else None
+
+
+def _median(values) -> float | None:
+    return float(np.median(values)) if len(values) else None
+
+
+def summarize(cell: Cell, rows: Sequence[dict]) -> dict:
+    """The cell's statistics: success rate with its Wilson 95 % interval, pushes and
+    elapsed time of the successes, jams, field-of-view exits, errors, final errors and
+    decision times."""
+    n = len(rows)
+    k = sum(r["success"] for r in rows)
+    wins = [r for r in rows if r["success"]]
+    decisions = [float(t) for r in rows for t in r["decision_ms"].split(";") if t]
+    return {
+        "agent": cell.agent, "test_set": cell.test_set, "init": cell.init, "episodes": n,
+        "seed_start": cell.seed_start, "successes": k, "rate": k / n, "ci95": list(wilson(k, n)),
+        "mean_pushes": _mean([r["pushes"] for r in wins]),
+        "median_pushes": _median([r["pushes"] for r in wins]),
+        "mean_elapsed_s": _mean([r["elapsed_s"] for r in wins]),
+        "median_elapsed_s": _median([r["elapsed_s"] for r in wins]),
+        "jams": sum(r["jams"] for r in rows),
+        "jammed_episodes": sum(r["jams"] > 0 for r in rows),
+        "fov_exits": sum(r["outcome"] == "fov_exit" for r in rows),
+        "out_of_pushes": sum(r["outcome"] == "out_of_pushes" for r in rows),
+        "agent_errors": sum(r["outcome"] == "agent_error" for r in rows),
+        "position_error_um": _stats([r["position_error_um"] for r in rows]),
+        "angle_error_deg": _stats([r["angle_error_deg"] for r in rows]),
+        "decisions": len(decisions),
+        "decision_ms": _stats(decisions),
+    }
+
+
+def pairwise_mcnemar(results: dict[Cell, list[dict]]) -> list[dict]:
+    """Exact McNemar tests on the paired outcomes of each ``planner:*`` agent against each
+    other agent of the same test set and init (common seeds): ``a_only`` episodes the
+    planner solved and the other did not, ``b_only`` the reverse."""
+    by_key: dict[tuple[str, str], dict[str, list[dict]]] = {}
+    for cell, rows in results.items():
+        by_key.setdefault((cell.test_set, cell.init), {})[cell.agent] = rows
+    tests = []
+    for (test_set, init), agents in by_key.items():
+        for a, rows_a in agents.items():
+            if not a.startswith("planner:"):
+                continue
+            for b, rows_b in agents.items():
+                if b == a or (b.startswith("planner:") and b < a):
+                    continue
+                pairs = dict((r["seed"], r["success"]) for r in rows_b)
+                common = [(r["success"], pairs[r["seed"]]) for r in rows_a if r["seed"] in pairs]
+                a_only = sum(1 for x, y in common if x and not y)
+                b_only = sum(1 for x, y in common if y and not x)
+                tests.append({"test_set": test_set, "init": init, "a": a, "b": b,
+                              "pairs": len(common), "both": sum(1 for x, y in common if x and y),
+                              "a_only": a_only, "b_only": b_only,
+                              "neither": sum(1 for x, y in common if not x and not y),
+                              "p_value": mcnemar_exact(a_only, b_only)})
+    return tests
+
+
+def train_test_matrix(summary: Sequence[dict], kind: str) -> dict:
+    """``{init: {agent: {test_set: {"rate", "ci95", "episodes"}}}}`` for the agents of
+    ``kind`` (``"ppo"`` or ``"planner"``): success by the set an agent was trained or
+    built for (its spec) against the set it is tested on."""
+    out: dict = {}
+    for s in summary:
+        if parse_spec(s["agent"])[0] != kind:
+            continue
+        out.setdefault(s["init"], {}).setdefault(s["agent"], {})[s["test_set"]] = {
+            "rate": s["rate"], "ci95": s["ci95"], "episodes": s["episodes"]}
+    return out
+
+
+def _agent_order(agent: str) -> tuple:
+    kind, uset, seed = parse_spec(agent)
+    kinds = ("planner", "ppo", "nominal-planner", "random")
+    return (kinds.index(kind), UNCERTAINTY_SET_NAMES.index(uset) if uset else -1,
+            -1 if seed is None else seed)
+
+
+# ---- outputs -------------------------------------------------------------------------------
+def _fmt(v, spec: str = ".2f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def cell_table(summary: Sequence[dict]) -> list[str]:
+    """The markdown table of every cell (what the script prints)."""
+    lines = ["| agent | test set | init | episodes | successes | rate | Wilson 95 % | pushes (mean / "
+             "median, successes) | elapsed s (median, successes) | jams | FOV exits | out of pushes "
+             "| agent errors | decision ms (median / max) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in summary:
+        lines.append(
+            f"| {s['agent']} | {s['test_set']} | {s['init']} | {s['episodes']} | {s['successes']} | "
+            f"{s['rate']:.3f} | [{s['ci95'][0]:.3f}, {s['ci95'][1]:.3f}] | "
+            f"{_fmt(s['mean_pushes'])} / {_fmt(s['median_pushes'], '.1f')} | "
+            f"{_fmt(s['median_elapsed_s'], '.1f')} | {s['jams']} | {s['fov_exits']} | "
+            f"{s['out_of_pushes']} | {s['agent_errors']} | "
+            f"{_fmt(s['decision_ms']['median'], '.1f')} / {_fmt(s['decision_ms']['max'], '.0f')} |")
+    return lines
+
+
+def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], matrices: dict,
+                 results: dict[Cell, list[dict]], plots: Sequence[str]) -> list[str]:
+    """The markdown report."""
+    lines = ["# Benchmark: the planner against PPO and baselines", "",
+             f"Command: `{meta['command']}`", "",
+             f"Wall time {meta['wall_s']:.0f} s with {meta['workers']} worker process(es); "
+             f"{len(summary)} cells, episode `i` of every agent in a cell on seed "
+             f"`seed_start + i` (common seeds: the same parameter, sensing, placement and "
+             f"initial-pose draws for every agent). Success: the true centre within "
+             f"{GOAL_POSITION_TOL_UM:.0f} µm and the orientation within "
+             f"{math.degrees(GOAL_ANGLE_TOL_RAD):.0f}° of the slot, in at most the env's push limit.",
+             ""]
+    if meta.get("notes"):
+        lines += [f"* {n}" for n in meta["notes"]] + [""]
+    lines += ["## Success by cell", "",
+              "Rates with Wilson 95 % intervals; pushes and elapsed time over the successes; "
+              "`jams`: jammed pushes; decision time: wall time of each `predict` call, measured "
+              "in the workers (contended on a shared machine).", "", *cell_table(summary), ""]
+    lines += [f"![{p}]({p})" for p in plots if p == "rates.png"] + [""]
+    if tests:
+        lines += ["## Paired comparisons (exact McNemar)", "",
+                  "On the common seeds of a cell: `a only` episodes solved by the planner `a` "
+                  "and not by `b`, `b only` the reverse; two-sided exact McNemar test "
+                  "(`binomtest(a_only, a_only + b_only, 0.5)`).", "",
+                  "| test set | init | a | b | pairs | both | a only | b only | neither | p |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for t in tests:
+            lines.append(f"| {t['test_set']} | {t['init']} | {t['a']} | {t['b']} | {t['pairs']} | "
+                         f"{t['both']} | {t['a_only']} | {t['b_only']} | {t['neither']} | "
+                         f"{t['p_value']:.3g} |")
+        lines.append("")
+    for kind, title in (("ppo", "PPO by training set"),
+                        ("planner", "the planner by the set it is built for")):
+        m = matrices.get(kind) or {}
+        if not m:
+            continue
+        lines += [f"## Train × test: {title}", ""]
+        for init, rows in m.items():
+            tests_seen = [t for t in UNCERTAINTY_SET_NAMES if any(t in r for r in rows.values())]
+            lines += [f"`init={init}`, success rate (rows: agent, columns: test set):", "",
+                      "| agent | " + " | ".join(tests_seen) + " |",
+                      "|---|" + "---|" * len(tests_seen)]
+            for agent in sorted(rows, key=_agent_order):
+                lines.append(f"| {agent} | " + " | ".join(
+                    f"{rows[agent][t]['rate']:.3f}" if t in rows[agent] else "-" for t in tests_seen) + " |")
+            lines.append("")
+        if "train_test.png" in plots:
+            lines += ["![train_test.png](train_test.png)", ""]
+    lines += ["## Final errors", "",
+              "Distance of the final true centre from the slot and orientation error (mod π), "
+              "over all episodes of the cell.", "",
+              "| agent | test set | init | position µm (median / p90) | angle ° (median / p90) |",
+              "|---|---|---|---|---|"]
+    for s in summary:
+        p, a = s["position_error_um"], s["angle_error_deg"]
+        lines.append(f"| {s['agent']} | {s['test_set']} | {s['init']} | {_fmt(p['median'], '.1f')} / "
+                     f"{_fmt(p['p90'], '.1f')} | {_fmt(a['median'], '.2f')} / {_fmt(a['p90'], '.2f')} |")
+    lines += [""] + [f"![{p}]({p})" for p in plots if p == "final_errors.png"] + [""]
+    errors = [(c, r) for c, rows in results.items() for r in rows if r["outcome"] == "agent_error"]
+    if errors:
+        lines += ["## Agent errors", "",
+                  "Episodes ended by an exception of the agent (counted as failures); the last "
+                  "line of each traceback, with the seeds (full tracebacks in `episodes.csv`):", ""]
+        grouped: dict[tuple[str, str], list[str]] = {}
+        for c, r in errors:
+            last = r["error"].strip().splitlines()[-1]
+            grouped.setdefault((c.agent, last), []).append(f"{c.test_set}/{c.init}/{r['seed']}")
+        for (agent, last), where in grouped.items():
+            shown = ", ".join(where[:12]) + (f" and {len(where) - 12} more" if len(where) > 12 else "")
+            lines.append(f"* `{agent}`: `{last}` ({len(where)}: {shown})")
+        lines.append("")
+    return lines
+
+
+def _plot_rates(summary: Sequence[dict], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    inits = list(dict.fromkeys(s["init"] for s in summary))
+    tests = [t for t in UNCERTAINTY_SET_NAMES if any(s["test_set"] == t for s in summary)]
+    agents = sorted(dict.fromkeys(s["agent"] for s in summary), key=_agent_order)
+    fig, axes = plt.subplots(1, len(inits), figsize=(max(4.5, 1.3 * len(tests) + 0.35 * len(agents))
+                                                     * len(inits), 4.2), squeeze=False, sharey=True)
+    colors = plt.get_cmap("tab10")
+    width = 0.8 / len(agents)
+    for ax, init in zip(axes[0], inits, strict=True):
+        for j, agent in enumerate(agents):
+            xs, ys, lo, hi = [], [], [], []
+            for i, t in enumerate(tests):
+                s = next((s for s in summary if (s["agent"], s["test_set"], s["init"]) == (agent, t, init)),
+                         None)
+                if s is None:
+                    continue
+                xs.append(i - 0.4 + width * (j + 0.5))
+                ys.append(100 * s["rate"])
+                lo.append(max(0.0, 100 * (s["rate"] - s["ci95"][0])))  # ≥ 0 up to rounding
+                hi.append(max(0.0, 100 * (s["ci95"][1] - s["rate"])))
+            ax.bar(xs, ys, width * 0.9, color=colors(j % 10), alpha=0.75, label=agent)
+            for x, y, h in zip(xs, ys, hi, strict=True):
+                ax.text(x, min(y + h + 1.5, 101), f"{y:.0f}", ha="center", va="bottom", fontsize=7)
+            ax.errorbar(xs, ys, yerr=[lo, hi], fmt="none", ecolor="black", capsize=3, lw=1)
+        ax.set_xticks(range(len(tests)), [f"test: {t}" for t in tests])
+        ax.set_ylim(0, 108)
+        ax.set_title(f"init = {init}")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("success rate (%), Wilson 95 % interval")
+    axes[0][-1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, title="agent")
+    n = {s["episodes"] for s in summary}
+    fig.suptitle(f"Success rate per agent and test set ({'/'.join(map(str, sorted(n)))} episodes per cell)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_matrices(matrices: dict, path: Path) -> bool:
+    import matplotlib.pyplot as plt
+
+    panels = [(kind, init, rows) for kind in ("ppo", "planner")
+              for init, rows in (matrices.get(kind) or {}).items()]
+    if not panels:
+        return False
+    cols = len({init for _, init, _ in panels})
+    kinds = list(dict.fromkeys(k for k, _, _ in panels))
+    fig, axes = plt.subplots(len(kinds), cols, figsize=(4.6 * cols, 1.6 + 0.55 * max(
+        len(rows) for _, _, rows in panels) * len(kinds)), squeeze=False)
+    inits = list(dict.fromkeys(init for _, init, _ in panels))
+    for ax in axes.flat:
+        ax.set_visible(False)
+    for kind, init, rows in panels:
+        ax = axes[kinds.index(kind)][inits.index(init)]
+        ax.set_visible(True)
+        agents = sorted(rows, key=_agent_order)
+        tests = [t for t in UNCERTAINTY_SET_NAMES if any(t in r for r in rows.values())]
+        grid = np.full((len(agents), len(tests)), np.nan)
+        for i, a in enumerate(agents):
+            for j, t in enumerate(tests):
+                if t in rows[a]:
+                    grid[i, j] = 100 * rows[a][t]["rate"]
+        ax.imshow(grid, vmin=0, vmax=100, cmap="viridis", aspect="auto")
+        for i in range(len(agents)):
+            for j in range(len(tests)):
+                if np.isfinite(grid[i, j]):
+                    ax.text(j, i, f"{grid[i, j]:.0f}%", ha="center", va="center",
+                            color="white" if grid[i, j] < 60 else "black", fontsize=9)
+        ax.set_xticks(range(len(tests)), tests)
+        ax.set_yticks(range(len(agents)), agents)
+        ax.set_xlabel("test set")
+        ax.set_title(f"{'PPO: trained on' if kind == 'ppo' else 'planner: built for'} (rows), init = {init}",
+                     fontsize=9)
+    fig.suptitle("Train × test success rate")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def _plot_final_errors(results: dict[Cell, list[dict]], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    cells = list(results)
+    inits = list(dict.fromkeys(c.init for c in cells))
+    tests = [t for t in UNCERTAINTY_SET_NAMES if any(c.test_set == t for c in cells)]
+    agents = sorted(dict.fromkeys(c.agent for c in cells), key=_agent_order)
+    fig, axes = plt.subplots(len(tests), len(inits), figsize=(5.2 * len(inits) + 1.5, 4.0 * len(tests)),
+                             squeeze=False, sharex=True, sharey=True)
+    colors = plt.get_cmap("tab10")
+    for cell, rows in results.items():
+        ax = axes[tests.index(cell.test_set)][inits.index(cell.init)]
+        j = agents.index(cell.agent)
+        pos = np.maximum([r["position_error_um"] for r in rows], 0.1)
+        ang = np.maximum([r["angle_error_deg"] for r in rows], 0.01)
+        ax.scatter(pos, ang, s=7, alpha=0.45, color=colors(j % 10), label=cell.agent, lw=0)
+    for (i, t), (k, init) in ((a, b) for a in enumerate(tests) for b in enumerate(inits)):
+        ax = axes[i][k]
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.axvline(GOAL_POSITION_TOL_UM, color="grey", ls="--", lw=1)
+        ax.axhline(math.degrees(GOAL_ANGLE_TOL_RAD), color="grey", ls="--", lw=1)
+        ax.set_title(f"test: {t}, init = {init}", fontsize=9)
+        ax.grid(alpha=0.2, which="both")
+        if i == len(tests) - 1:
+            ax.set_xlabel("final position error (µm)")
+        if k == 0:
+            ax.set_ylabel("final angle error mod π (°)")
+    handles = {}
+    for ax in axes.flat:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    order = [a for a in agents if a in handles]
+    axes[0][-1].legend([handles[a] for a in order], order, loc="upper left", bbox_to_anchor=(1.02, 1.0),
+                       fontsize=8, markerscale=2.5, title="agent")
+    fig.suptitle("Final errors (dashed: the success tolerances 76 µm and 5°; success is the "
+                 "lower-left box)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(out: Path, results: dict[Cell, list[dict]], meta: dict, plots: bool = True) -> dict:
+    """Write ``summary.json``, ``episodes.csv``, ``report.md`` and (``plots``) ``rates.png``,
+    ``train_test.png``, ``final_errors.png`` into ``out``; returns the summary object."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = [summarize(cell, rows) for cell, rows in results.items()]
+    tests = pairwise_mcnemar(results)
+    matrices = {kind: train_test_matrix(summary, kind) for kind in ("ppo", "planner")}
+    written = []
+    if plots:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        _plot_rates(summary, out / "rates.png")
+        written.append("rates.png")
+        if _plot_matrices(matrices, out / "train_test.png"):
+            written.append("train_test.png")
+        _plot_final_errors(results, out / "final_errors.png")
+        written.append("final_errors.png")
+    doc = {**meta, "cells": summary, "mcnemar": tests, "train_test": matrices, "plots": written}
+    (out / "summary.json").write_text(json.dumps(doc, indent=1) + "\n")
+    with open(out / "episodes.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
+        writer.writeheader()
+        for rows in results.values():
+            for row in rows:
+                writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    (out / "report.md").write_text("\n".join(report_lines(meta, summary, tests, matrices, results,
+                                                          written)) + "\n")
+    return doc

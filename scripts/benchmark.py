@@ -1,0 +1,139 @@
+"""The benchmark: the paper's planner against PPO and baselines, success rates side by side.
+
+Every agent (an ``agents.load_agent`` spec) plays every test set and initial region on
+common seeds (episode ``i`` of each agent uses seed ``seed_start + i``); the script
+writes ``summary.json`` (one entry per cell), ``episodes.csv``, ``report.md`` and plots
+into ``--out`` and prints the table. Finished cells are kept under ``OUT/cells/`` and a
+rerun skips them (``--fresh`` runs them again).
+
+Run:
+
+* ``.venv/bin/python scripts/benchmark.py``: the small default (the README's main
+  command): the committed models on the ``paper`` set, both inits, 300 episodes per cell;
+* ``.venv/bin/python scripts/benchmark.py --full``: every planner, every committed PPO
+  model and the baselines on every set and init, 1,000 episodes per cell, into
+  ``results/benchmark_full/``;
+* or choose: ``--agents planner:paper,ppo:paper --test-sets paper,2x --init wide
+  --episodes 500 --seed-start 0 --workers 2 --out DIR``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from agents.benchmark import cell_table, check_inits, check_test_sets, make_cells, run_cells, write_outputs
+from agents.registry import load_agent, parse_spec
+from meso_gym.envs import ENV_ID
+from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
+
+DEFAULT_AGENTS = ("planner:paper", "ppo:paper", "nominal-planner", "random")
+"""The default run's agents; ``ppo:paper`` is left out, with a note, while no PPO model is committed."""
+DEFAULT_EPISODES = 300
+"""Episodes per cell of the default run: Wilson 95 % intervals of at most ±5.6 points
+(±3.4 at a 90 % rate)."""
+FULL_EPISODES = 1000
+
+
+def committed_ppo(sets) -> tuple[list[str], list[str]]:
+    """``ppo:<set>`` for each set with a committed model, and a note for each without."""
+    found, notes = [], []
+    for name in sets:
+        try:
+            load_agent(f"ppo:{name}")
+        except FileNotFoundError as exc:
+            notes.append(f"ppo:{name} not run: {exc}")
+        else:
+            found.append(f"ppo:{name}")
+    return found, notes
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--agents", help="comma-separated agent specs: planner:<set>, nominal-planner, "
+                    "ppo:<set>, ppo:<set>:seed<k>, random (default: " + ",".join(DEFAULT_AGENTS)
+                    + ", ppo:paper only if a model is committed)")
+    ap.add_argument("--test-sets", help="comma-separated test sets, of " + ", ".join(UNCERTAINTY_SET_NAMES)
+                    + " (default: paper; --full: all)")
+    ap.add_argument("--init", help="comma-separated initial regions, paper and/or wide (default: both)")
+    ap.add_argument("--episodes", type=int, help=f"episodes per cell (default {DEFAULT_EPISODES}; "
+                    f"--full: {FULL_EPISODES})")
+    ap.add_argument("--seed-start", type=int, default=0, help="seed of episode 0 (default 0)")
+    ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 8),
+                    help="worker processes (default: the CPU count, at most 8; 1: no subprocess)")
+    ap.add_argument("--chunk-size", type=int, help="episodes per worker task (default: automatic)")
+    ap.add_argument("--out", help="output folder (default results/benchmark; --full: results/benchmark_full)")
+    ap.add_argument("--full", action="store_true", help="the full run: every planner, every committed "
+                    f"PPO model, nominal-planner and random, on every set and init, {FULL_EPISODES} episodes")
+    ap.add_argument("--fresh", action="store_true", help="run every cell again, ignoring stored ones")
+    ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    notes: list[str] = []
+    try:
+        test_sets = check_test_sets(args.test_sets.split(",") if args.test_sets else
+                                    (UNCERTAINTY_SET_NAMES if args.full else ["paper"]))
+        inits = check_inits(args.init.split(",") if args.init else ["paper", "wide"])
+        if args.agents:
+            agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+            for spec in agents:
+                parse_spec(spec)
+        elif args.full:
+            ppo, notes = committed_ppo(UNCERTAINTY_SET_NAMES)
+            agents = [f"planner:{s}" for s in UNCERTAINTY_SET_NAMES] + ppo + ["nominal-planner", "random"]
+        else:
+            ppo, notes = committed_ppo(["paper"])
+            agents = [a for a in DEFAULT_AGENTS if not a.startswith("ppo:")]
+            agents[1:1] = ppo
+    except ValueError as exc:
+        ap.error(str(exc))
+    if args.agents:
+        for spec in agents:  # an explicit agent that cannot load is an error, before any work
+            try:
+                load_agent(spec)
+            except FileNotFoundError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    episodes = args.episodes or (FULL_EPISODES if args.full else DEFAULT_EPISODES)
+    out = Path(args.out or ("results/benchmark_full" if args.full else "results/benchmark"))
+    try:
+        cells = make_cells(agents, test_sets, inits, episodes, args.seed_start)
+    except ValueError as exc:
+        ap.error(str(exc))
+    if args.workers < 1:
+        ap.error(f"--workers must be >= 1, got {args.workers}")
+    cells_dir = out / "cells"
+    if args.fresh:
+        for cell in cells:
+            (cells_dir / cell.filename).unlink(missing_ok=True)
+    print(f"{len(agents)} agents ({', '.join(agents)}) x test sets {', '.join(test_sets)} x init "
+          f"{', '.join(inits)}: {len(cells)} cells of {episodes} episodes from seed {args.seed_start}, "
+          f"{args.workers} worker(s)", file=sys.stderr)
+    results = run_cells(cells, cells_dir, workers=args.workers, chunk_size=args.chunk_size,
+                        log=lambda m: print(m, file=sys.stderr))
+    command = " ".join([Path(sys.executable).name, "scripts/benchmark.py",
+                        *(sys.argv[1:] if argv is None else argv)])
+    meta = {"command": command, "env_id": ENV_ID, "wall_s": round(time.time() - t0, 1),
+            "workers": args.workers, "agents": agents, "test_sets": test_sets, "inits": inits,
+            "episodes": episodes, "seed_start": args.seed_start, "notes": notes}
+    doc = write_outputs(out, results, meta, plots=not args.no_plots)
+    print("\n".join(cell_table(doc["cells"])))
+    if doc["mcnemar"]:
+        print("\nexact McNemar, planner (a) against each other agent (b) on common seeds:")
+        for t in doc["mcnemar"]:
+            print(f"  {t['test_set']}/{t['init']}: {t['a']} vs {t['b']}: a only {t['a_only']}, "
+                  f"b only {t['b_only']}, p = {t['p_value']:.3g}")
+    for note in notes:
+        print(f"note: {note}")
+    print(f"\nwrote {out}/summary.json, episodes.csv, report.md"
+          + ("" if args.no_plots else ", " + ", ".join(doc["plots"])) + f" in {time.time() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
