@@ -1,0 +1,1156 @@
+"""Training config sweeps on Optuna: config, search space, objective, storage, report.
+
+A sweep config (``configs/sweeps/<name>.yaml``) names a base training config
+(``configs/ppo/<set>.yaml``, read by :func:`agents.training.load_config`) and what to vary
+in its env-id block, addressed by dotted paths (``learning_rate``,
+``env_kwargs.success_reward``, ``policy_kwargs.net_arch``):
+
+.. code-block:: yaml
+
+    base: configs/ppo/paper.yaml   # relative to the repository root (or to this file)
+    study: ppo-paper               # default study name (default: the file's stem)
+    n_trials: 40                   # the study's total, over all workers
+    n_timesteps: 300000            # budget of each training run
+    train_seeds: [0, 1]            # training runs per trial; the objective is their mean
+    evaluation: {episodes: 100}    # overrides of the base's held-out evaluation block
+    objective: {return_weight: 1.0e-3, return_scale: 10.0}
+    sampler: {type: tpe, seed: 0, n_startup_trials: 8}      # tpe | random | grid
+    pruner: {type: median, n_startup_trials: 4, n_warmup_steps: 100000}  # median | percentile | none
+    heartbeat: {interval_s: 60, grace_s: 180, max_retry: 3}  # RDB storages only
+    output_dir: runs/sweeps        # trials write <output_dir>/<study>/trial_<n>/seed<k>/
+    search_space:
+      learning_rate: {type: float, low: 1.0e-4, high: 1.0e-3, log: true}
+      n_epochs: {type: int, low: 5, high: 20}
+      policy_kwargs.net_arch: {type: categorical, choices: [[64, 64], [256, 256]]}
+
+or, instead of ``search_space``, a grid (every combination once, Optuna's
+``GridSampler``; ``sampler.type`` is then ``grid``)::
+
+    grid:
+      env_kwargs.uncertainty: [nominal, paper, 2x]
+      seed: [0, 1, 2]              # a grid over the training seed replaces train_seeds
+
+**The objective** of a trial (maximized) is
+
+    success_rate + return_weight · tanh(mean_return / return_scale)
+
+where ``success_rate`` and ``mean_return`` are the means over the trial's training seeds
+of the final evaluation that :func:`agents.training.train` runs on the config's fixed
+held-out evaluation seeds (``seed_start + i``, ``i < episodes``). The return term only
+breaks ties: its whole range, ``2 · return_weight``, must stay below one evaluation
+episode's worth of success rate, ``1 / (episodes · len(train_seeds))`` (checked on load).
+
+**Pruning** sees ``eval/success_rate`` of every periodic evaluation, reported at step
+``k · 2 · n_timesteps + t`` for the k-th training seed at ``t`` timesteps, so that trials
+are compared at the same seed and the same number of steps.
+
+**The cap** (``n_trials``) counts the study's trials that are complete, pruned, running
+or waiting (Optuna's ``MaxTrialsCallback`` with those states): trials under way count, so
+several workers together do not overshoot it. A trial that starts when the trials
+numbered before it already fill the cap stops its worker without training (it is marked
+FAIL with ``over_cap`` set); that happens only when workers ask within milliseconds.
+
+**Dead workers**: on an RDB storage (PostgreSQL) every running trial beats a heartbeat;
+a trial whose heartbeat is older than ``grace_s`` is marked FAIL and a copy with the same
+parameters is queued (Optuna's ``RetryHeartbeatStaleTrialCallback``), which the next
+worker to ask runs. A worker that reaches the cap keeps watching the trials still
+running elsewhere until they finish or are retried, so the last worker standing also runs
+the retries. Optuna's journal file storage (the one-machine default) has no heartbeat:
+there a trial of a killed worker stays RUNNING. Ctrl-C marks the trial in progress FAIL and
+queues its retry at once, so running the same command again continues the study.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import socket
+import time
+import warnings
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+import yaml
+from optuna.trial import TrialState
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_OUTPUT_DIR = "runs/sweeps"
+"""Where trials write their run folders, and the default journal file's folder."""
+JOURNAL_NAME = "optuna.journal"
+"""The default storage: ``<output_dir>/<study>/optuna.journal`` (Optuna's JournalStorage)."""
+COUNTED_STATES = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
+"""Trial states that count toward a study's cap: done, or under way."""
+
+TOP_KEYS = {
+    "base",
+    "study",
+    "n_trials",
+    "n_timesteps",
+    "train_seeds",
+    "evaluation",
+    "objective",
+    "sampler",
+    "pruner",
+    "heartbeat",
+    "output_dir",
+    "search_space",
+    "grid",
+}
+SAMPLERS = {"tpe": {"seed", "n_startup_trials", "multivariate"}, "random": {"seed"}, "grid": {"seed"}}
+PRUNERS = {
+    "median": {"n_startup_trials", "n_warmup_steps"},
+    "percentile": {"percentile", "n_startup_trials", "n_warmup_steps"},
+    "none": set(),
+}
+DISTRIBUTIONS = {
+    "float": {"low", "high", "log", "step"},
+    "int": {"low", "high", "log", "step"},
+    "categorical": {"choices"},
+}
+OBJECTIVE_DEFAULTS = {"return_weight": 1.0e-3, "return_scale": 10.0}
+HEARTBEAT_DEFAULTS = {"interval_s": 60, "grace_s": 180, "max_retry": 3}
+
+
+class StorageError(RuntimeError):
+    """A storage URL that cannot be opened (unreachable server, bad URL, missing driver)."""
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) stopped a worker; ``requeued`` is the trial queued again, if any."""
+
+    def __init__(self, requeued: int | None):
+        super().__init__(requeued)
+        self.requeued = requeued
+
+
+class _OverCap(Exception):
+    """A trial asked after the study's cap was filled by trials numbered before it."""
+
+
+def _fail(key: str, message: str) -> None:
+    raise ValueError(f"sweep config key {key!r}: {message}")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_keys(block, allowed: set, where: str) -> None:
+    if not isinstance(block, Mapping):
+        _fail(where, f"must be a mapping, got {block!r}")
+    unknown = sorted(set(block) - allowed)
+    if unknown:
+        _fail(f"{where}.{unknown[0]}", f"unknown key; valid keys are {sorted(allowed)}")
+
+
+# ---- the search space ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Param:
+    """One searched key: an Optuna distribution over the value at a dotted path.
+
+    Categorical choices that Optuna cannot store (lists, mappings) are stored as their
+    JSON text and decoded by :meth:`decode`.
+    """
+
+    name: str
+    kind: str
+    low: float | int | None = None
+    high: float | int | None = None
+    log: bool = False
+    step: float | int | None = None
+    choices: tuple = ()
+    encoded: bool = False
+
+    def suggest(self, trial: optuna.Trial) -> Any:
+        """The trial's value of this key, decoded."""
+        if self.kind == "float":
+            return trial.suggest_float(self.name, self.low, self.high, log=self.log, step=self.step)
+        if self.kind == "int":
+            return trial.suggest_int(self.name, self.low, self.high, log=self.log, step=self.step or 1)
+        return self.decode(trial.suggest_categorical(self.name, list(self.choices)))
+
+    def decode(self, stored: Any) -> Any:
+        """A stored parameter value as the config value."""
+        return json.loads(stored) if self.encoded else stored
+
+    def corners(self) -> list:
+        """Decoded values that span the range (to validate configs on load)."""
+        if self.kind == "categorical":
+            return [self.decode(c) for c in self.choices]
+        return [self.low, self.high]
+
+    def to_dict(self) -> dict:
+        if self.kind == "categorical":
+            return {"type": self.kind, "choices": [self.decode(c) for c in self.choices]}
+        out = {"type": self.kind, "low": self.low, "high": self.high, "log": self.log}
+        if self.step is not None:
+            out["step"] = self.step
+        return out
+
+
+def _store(values: Sequence, where: str) -> tuple[tuple, bool]:
+    """Choices as Optuna stores them: as they are when all are None/bool/int/float/str,
+    else all as JSON text."""
+    plain = all(v is None or isinstance(v, bool | int | float | str) for v in values)
+    stored = tuple(values) if plain else tuple(json.dumps(v) for v in values)
+    if len(set(stored)) != len(stored):
+        _fail(where, f"has repeated values {list(values)!r}")
+    return stored, not plain
+
+
+def parse_param(name: str, spec) -> Param:
+    """One ``search_space`` entry (``{type: float|int|categorical, ...}``) as a :class:`Param`."""
+    where = f"search_space.{name}"
+    if not isinstance(spec, Mapping) or "type" not in spec:
+        _fail(where, f"must be a mapping with a 'type' ({sorted(DISTRIBUTIONS)}), got {spec!r}")
+    kind = spec["type"]
+    if kind not in DISTRIBUTIONS:
+        _fail(f"{where}.type", f"must be one of {sorted(DISTRIBUTIONS)}, got {kind!r}")
+    _check_keys(spec, DISTRIBUTIONS[kind] | {"type"}, where)
+    if kind == "categorical":
+        choices = spec.get("choices")
+        if not isinstance(choices, list) or not choices:
+            _fail(f"{where}.choices", f"must be a non-empty list, got {choices!r}")
+        stored, encoded = _store(choices, f"{where}.choices")
+        return Param(name, kind, choices=stored, encoded=encoded)
+    for key in ("low", "high"):
+        if key not in spec:
+            _fail(f"{where}.{key}", "is required")
+        ok = _is_int(spec[key]) if kind == "int" else _is_number(spec[key])
+        if not ok:
+            _fail(
+                f"{where}.{key}",
+                f"must be {'an integer' if kind == 'int' else 'a finite number'}, got {spec[key]!r}",
+            )
+    low, high = spec["low"], spec["high"]
+    if kind == "float":
+        low, high = float(low), float(high)
+    if not low < high:
+        _fail(f"{where}.high", f"must exceed low ({low!r}), got {high!r}")
+    log = spec.get("log", False)
+    if not isinstance(log, bool):
+        _fail(f"{where}.log", f"must be true or false, got {log!r}")
+    if log and low <= 0:
+        _fail(f"{where}.low", f"must be positive on a log scale, got {low!r}")
+    step = spec.get("step")
+    if step is not None:
+        ok = _is_int(step) if kind == "int" else _is_number(step)
+        if not ok or step <= 0:
+            _fail(
+                f"{where}.step",
+                f"must be a positive {'integer' if kind == 'int' else 'number'}, got {step!r}",
+            )
+        if log:
+            _fail(f"{where}.step", "cannot be combined with log: true")
+    return Param(name, kind, low=low, high=high, log=log, step=step)
+
+
+def set_dotted(block: dict, path: str, value) -> None:
+    """Set ``block[a][b]... = value`` for ``path = "a.b..."``, creating mappings on the way."""
+    *heads, last = path.split(".")
+    node = block
+    for i, head in enumerate(heads):
+        child = node.get(head)
+        if child is None:
+            child = node[head] = {}
+        elif not isinstance(child, dict):
+            raise ValueError(
+                f"search key {path!r}: {'.'.join(heads[: i + 1])!r} holds {child!r}, not a mapping"
+            )
+        node = child
+    node[last] = copy.deepcopy(value)
+
+
+def apply_params(base_raw: Mapping, env_id: str, values: Mapping[str, Any]) -> dict:
+    """The base config (plain dict) with ``values`` set at their dotted paths in its
+    env-id block."""
+    raw = copy.deepcopy(dict(base_raw))
+    block = raw[env_id] = dict(raw[env_id])
+    for path, value in values.items():
+        set_dotted(block, path, value)
+    return raw
+
+
+# ---- the sweep config ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SweepConfig:
+    """A validated sweep config (see the module docstring).
+
+    :param base_raw: the base training config as a plain dict, with the sweep's
+        ``evaluation`` overrides merged in (what each trial trains, before its params).
+    :param base_eval_raw: the base's own ``evaluation`` block (what the best config keeps).
+    """
+
+    name: str
+    base: str
+    env_id: str
+    base_raw: dict
+    base_eval_raw: dict | None
+    n_trials: int
+    n_timesteps: int
+    train_seeds: tuple[int, ...] | None
+    episodes: int
+    return_weight: float
+    return_scale: float
+    sampler: dict
+    pruner: dict
+    heartbeat: dict
+    output_dir: str
+    params: tuple[Param, ...] = field(default_factory=tuple)
+    grid: dict | None = None
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        """The training seeds of a trial (one, sampled, when the seed itself is searched)."""
+        return self.train_seeds if self.train_seeds is not None else ()
+
+    def to_dict(self) -> dict:
+        """A JSON-able record of everything that defines the study (stored with it)."""
+        return {
+            "name": self.name,
+            "base": self.base,
+            "env_id": self.env_id,
+            "base_raw": self.base_raw,
+            "base_eval_raw": self.base_eval_raw,
+            "n_timesteps": self.n_timesteps,
+            "train_seeds": list(self.train_seeds) if self.train_seeds is not None else None,
+            "episodes": self.episodes,
+            "return_weight": self.return_weight,
+            "return_scale": self.return_scale,
+            "sampler": self.sampler,
+            "pruner": self.pruner,
+            "params": [{"name": p.name, **p.to_dict()} for p in self.params],
+            "grid": self.grid,
+        }
+
+    def objective_value(self, success_rate: float, mean_return: float) -> float:
+        """The objective of a trial from its mean success rate and mean return."""
+        return float(success_rate + self.return_weight * math.tanh(mean_return / self.return_scale))
+
+
+def _resolve(path: str, relative_to: Path | None) -> Path:
+    p = Path(path)
+    if p.is_absolute():
+        return p
+    for root in (Path.cwd(), REPO_ROOT, relative_to):
+        if root is not None and (root / p).is_file():
+            return root / p
+    return p
+
+
+def load_sweep_config(source: str | os.PathLike | Mapping) -> SweepConfig:
+    """Read and validate a sweep config: a YAML path or its mapping.
+
+    Every key is checked, the base config is loaded with :func:`agents.training.load_config`,
+    and the base is validated with each searched key at the ends of its range.
+
+    :raises ValueError: naming the bad key.
+    """
+    from agents.training import load_config
+
+    here = None
+    if isinstance(source, str | os.PathLike):
+        path = Path(source)
+        if not path.is_file():
+            raise ValueError(f"sweep config {str(path)!r} does not exist")
+        try:
+            raw = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise ValueError(f"sweep config {str(path)!r} is not valid YAML: {exc}") from None
+        here, default_name = path.resolve().parent, path.stem
+    elif isinstance(source, Mapping):
+        raw, default_name = copy.deepcopy(dict(source)), None
+    else:
+        raise ValueError(f"a sweep config is a YAML path or a mapping, got {type(source).__name__}")
+    if not isinstance(raw, Mapping):
+        raise ValueError(f"a sweep config must be a mapping, got {raw!r}")
+    _check_keys(raw, TOP_KEYS, "sweep")
+
+    if not isinstance(raw.get("base"), str):
+        _fail("base", f"must be the path of a training config (configs/ppo/...), got {raw.get('base')!r}")
+    base_path = _resolve(raw["base"], here)
+    if not base_path.is_file():
+        _fail("base", f"no training config at {raw['base']!r}")
+    try:
+        base = load_config(base_path)
+    except ValueError as exc:
+        _fail("base", f"{raw['base']}: {exc}")
+    name = raw.get("study", default_name)
+    if not isinstance(name, str) or not name or any(c in name for c in "/\\ ") or name.startswith("."):
+        _fail("study", f"must be a plain name (no slashes or spaces), got {name!r}")
+
+    evaluation = raw.get("evaluation") or {}
+    if not isinstance(evaluation, Mapping):
+        _fail(
+            "evaluation", f"must be a mapping of overrides of the base's evaluation block, got {evaluation!r}"
+        )
+    base_raw = copy.deepcopy(base.raw)
+    base_eval_raw = copy.deepcopy(base.raw.get("evaluation"))
+    if evaluation:
+        base_raw["evaluation"] = {**(base_raw.get("evaluation") or {}), **evaluation}
+        try:
+            trained = load_config(base_raw)
+        except ValueError as exc:
+            _fail("evaluation", str(exc))
+    else:
+        trained = base
+    episodes = int(trained.evaluation["episodes"])
+
+    params: list[Param] = []
+    grid = None
+    if ("search_space" in raw) == ("grid" in raw):
+        _fail(
+            "search_space", "give exactly one of 'search_space' (distributions) and 'grid' (lists of values)"
+        )
+    if "search_space" in raw:
+        space = raw["search_space"]
+        if not isinstance(space, Mapping) or not space:
+            _fail("search_space", f"must be a non-empty mapping of dotted key: distribution, got {space!r}")
+        params = [parse_param(str(k), v) for k, v in space.items()]
+    else:
+        grid_raw = raw["grid"]
+        if not isinstance(grid_raw, Mapping) or not grid_raw:
+            _fail("grid", f"must be a non-empty mapping of dotted key: list of values, got {grid_raw!r}")
+        grid = {}
+        for key, values in grid_raw.items():
+            if not isinstance(values, list) or not values:
+                _fail(f"grid.{key}", f"must be a non-empty list of values, got {values!r}")
+            stored, encoded = _store(values, f"grid.{key}")
+            params.append(Param(str(key), "categorical", choices=stored, encoded=encoded))
+            grid[str(key)] = list(values)
+    seed_searched = any(p.name == "seed" for p in params)
+    for p in params:
+        if not p.name or any(not part for part in p.name.split(".")):
+            _fail(f"search_space.{p.name}", "is not a dotted key path")
+        if p.name == "n_timesteps":
+            _fail(f"search_space.{p.name}", "the budget is the sweep's n_timesteps, not a searched key")
+
+    if "train_seeds" in raw:
+        seeds = raw["train_seeds"]
+        if seed_searched:
+            _fail(
+                "train_seeds",
+                "cannot be combined with a searched 'seed' (each trial trains the sampled seed)",
+            )
+        if (
+            not isinstance(seeds, list)
+            or not seeds
+            or not all(_is_int(s) and s >= 0 for s in seeds)
+            or len(set(seeds)) != len(seeds)
+        ):
+            _fail("train_seeds", f"must be a non-empty list of distinct non-negative integers, got {seeds!r}")
+        train_seeds = tuple(int(s) for s in seeds)
+    else:
+        train_seeds = None if seed_searched else (base.seed,)
+    n_runs = 1 if train_seeds is None else len(train_seeds)
+
+    n_timesteps = raw.get("n_timesteps", base.n_timesteps)
+    if not _is_int(n_timesteps) or n_timesteps < 1:
+        _fail("n_timesteps", f"must be a positive integer, got {n_timesteps!r}")
+
+    objective = raw.get("objective") or {}
+    _check_keys(objective, set(OBJECTIVE_DEFAULTS), "objective")
+    objective = {**OBJECTIVE_DEFAULTS, **objective}
+    if not _is_number(objective["return_weight"]) or objective["return_weight"] < 0:
+        _fail("objective.return_weight", f"must be a non-negative number, got {objective['return_weight']!r}")
+    if not _is_number(objective["return_scale"]) or objective["return_scale"] <= 0:
+        _fail("objective.return_scale", f"must be a positive number, got {objective['return_scale']!r}")
+    resolution = 1.0 / (episodes * n_runs)
+    if 2 * objective["return_weight"] >= resolution:
+        _fail(
+            "objective.return_weight",
+            f"{objective['return_weight']!r} lets the return outweigh one evaluation episode: "
+            f"2 × return_weight must be below 1 / (episodes × training seeds) = "
+            f"1 / ({episodes} × {n_runs}) = {resolution:.3g}",
+        )
+
+    sampler = dict(raw.get("sampler") or {"type": "grid" if grid is not None else "tpe"})
+    stype = sampler.get("type")
+    if stype not in SAMPLERS:
+        _fail("sampler.type", f"must be one of {sorted(SAMPLERS)}, got {stype!r}")
+    _check_keys(sampler, SAMPLERS[stype] | {"type"}, "sampler")
+    if (stype == "grid") != (grid is not None):
+        _fail("sampler.type", "'grid' goes with a 'grid' block, and a 'grid' block with sampler type 'grid'")
+    if sampler.get("seed") is not None and (not _is_int(sampler["seed"]) or sampler["seed"] < 0):
+        _fail("sampler.seed", f"must be a non-negative integer or null, got {sampler['seed']!r}")
+    if "n_startup_trials" in sampler and (
+        not _is_int(sampler["n_startup_trials"]) or sampler["n_startup_trials"] < 0
+    ):
+        _fail(
+            "sampler.n_startup_trials", f"must be a non-negative integer, got {sampler['n_startup_trials']!r}"
+        )
+    if "multivariate" in sampler and not isinstance(sampler["multivariate"], bool):
+        _fail("sampler.multivariate", f"must be true or false, got {sampler['multivariate']!r}")
+
+    pruner = dict(raw.get("pruner") or {"type": "none"})
+    ptype = pruner.get("type")
+    if ptype not in PRUNERS:
+        _fail("pruner.type", f"must be one of {sorted(PRUNERS)}, got {ptype!r}")
+    _check_keys(pruner, PRUNERS[ptype] | {"type"}, "pruner")
+    for key in ("n_startup_trials", "n_warmup_steps"):
+        if key in pruner and (not _is_int(pruner[key]) or pruner[key] < 0):
+            _fail(f"pruner.{key}", f"must be a non-negative integer, got {pruner[key]!r}")
+    if ptype == "percentile" and not (
+        _is_number(pruner.get("percentile")) and 0 < pruner["percentile"] < 100
+    ):
+        _fail("pruner.percentile", f"must be a number in (0, 100), got {pruner.get('percentile')!r}")
+
+    heartbeat = raw.get("heartbeat") or {}
+    _check_keys(heartbeat, set(HEARTBEAT_DEFAULTS), "heartbeat")
+    heartbeat = {**HEARTBEAT_DEFAULTS, **heartbeat}
+    for key in ("interval_s", "grace_s"):
+        if not _is_int(heartbeat[key]) or heartbeat[key] < 1:
+            _fail(f"heartbeat.{key}", f"must be a positive integer (seconds), got {heartbeat[key]!r}")
+    if heartbeat["grace_s"] <= heartbeat["interval_s"]:
+        _fail(
+            "heartbeat.grace_s",
+            f"must exceed interval_s ({heartbeat['interval_s']}), got {heartbeat['grace_s']}",
+        )
+    if heartbeat["max_retry"] is not None and (
+        not _is_int(heartbeat["max_retry"]) or heartbeat["max_retry"] < 0
+    ):
+        _fail(
+            "heartbeat.max_retry", f"must be a non-negative integer or null, got {heartbeat['max_retry']!r}"
+        )
+
+    grid_size = math.prod(len(v) for v in grid.values()) if grid is not None else None
+    n_trials = raw.get("n_trials", grid_size)
+    if n_trials is None:
+        _fail("n_trials", "is required (the study's total number of trials)")
+    if not _is_int(n_trials) or n_trials < 1:
+        _fail("n_trials", f"must be a positive integer, got {n_trials!r}")
+    if grid_size is not None and n_trials > grid_size:
+        _fail("n_trials", f"{n_trials} exceeds the grid's {grid_size} combinations")
+
+    output_dir = raw.get("output_dir", DEFAULT_OUTPUT_DIR)
+    if not isinstance(output_dir, str) or not output_dir:
+        _fail("output_dir", f"must be a folder path, got {output_dir!r}")
+
+    # every searched key at each end of its range must make a valid training config
+    for p in params:
+        for value in p.corners():
+            try:
+                load_config(apply_params(base_raw, base.env_id, {p.name: value}))
+            except ValueError as exc:
+                key = "grid" if grid is not None else "search_space"
+                _fail(f"{key}.{p.name}", f"the value {value!r} makes an invalid training config: {exc}")
+
+    return SweepConfig(
+        name=name,
+        base=str(raw["base"]),
+        env_id=base.env_id,
+        base_raw=base_raw,
+        base_eval_raw=base_eval_raw,
+        n_trials=int(n_trials),
+        n_timesteps=int(n_timesteps),
+        train_seeds=train_seeds,
+        episodes=episodes,
+        return_weight=float(objective["return_weight"]),
+        return_scale=float(objective["return_scale"]),
+        sampler=sampler,
+        pruner=pruner,
+        heartbeat=heartbeat,
+        output_dir=output_dir,
+        params=tuple(params),
+        grid=grid,
+    )
+
+
+# ---- samplers and pruners --------------------------------------------------------------------
+def worker_id() -> str:
+    """``host:pid`` of this process (recorded on each trial it runs)."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def make_sampler(config: SweepConfig) -> optuna.samplers.BaseSampler:
+    """The config's sampler. A given seed is mixed with this worker's ``host:pid`` so that
+    workers of one study draw different points (same seeds would repeat each other's)."""
+    s = config.sampler
+    seed = s.get("seed")
+    if seed is not None:
+        seed = int(np.random.SeedSequence([int(seed), zlib.crc32(worker_id().encode())]).generate_state(1)[0])
+    if s["type"] == "grid":
+        grid = {p.name: list(p.choices) for p in config.params}
+        return optuna.samplers.GridSampler(grid, seed=seed)
+    if s["type"] == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.samplers.TPESampler(
+            seed=seed,
+            n_startup_trials=s.get("n_startup_trials", 10),
+            multivariate=s.get("multivariate", False),
+        )
+
+
+def make_pruner(config: SweepConfig) -> optuna.pruners.BasePruner:
+    """The config's pruner (on the intermediate ``eval/success_rate``)."""
+    p = config.pruner
+    if p["type"] == "none":
+        return optuna.pruners.NopPruner()
+    kwargs = {"n_startup_trials": p.get("n_startup_trials", 5), "n_warmup_steps": p.get("n_warmup_steps", 0)}
+    if p["type"] == "percentile":
+        return optuna.pruners.PercentilePruner(p["percentile"], **kwargs)
+    return optuna.pruners.MedianPruner(**kwargs)
+
+
+# ---- storage -----------------------------------------------------------------------------------
+def default_storage(study: str, output_dir: str = DEFAULT_OUTPUT_DIR) -> str:
+    """The one-machine default: a journal file under the study's output folder."""
+    return str(Path(output_dir) / study / JOURNAL_NAME)
+
+
+def is_rdb_url(url: str) -> bool:
+    """Whether ``url`` names an SQLAlchemy database (``dialect[+driver]://...``), not a file."""
+    return "://" in url
+
+
+def _safe_url(url: str) -> str:
+    try:
+        from sqlalchemy.engine import make_url
+
+        return make_url(url).render_as_string(hide_password=True)
+    except Exception:
+        return url.split("@")[-1] if "@" in url else url
+
+
+def normalize_url(url: str) -> str:
+    """``postgresql://`` gets the psycopg (3) driver, the one this project installs."""
+    if url.startswith("postgresql://") or url.startswith("postgres://"):
+        return "postgresql+psycopg://" + url.split("://", 1)[1]
+    return url
+
+
+def open_storage(url: str, heartbeat: Mapping | None = None) -> optuna.storages.BaseStorage:
+    """An Optuna storage for ``url``.
+
+    :param url: an SQLAlchemy URL (``postgresql+psycopg://user@host:port/db``: an
+        ``RDBStorage``), or a file path: Optuna's ``JournalStorage`` on a journal file, safe
+        for several processes on one machine.
+    :param heartbeat: ``interval_s``, ``grace_s``, ``max_retry`` for an RDB storage's
+        heartbeat and retry of stale trials (workers pass it; reports do not).
+    :raises StorageError: when the storage cannot be opened, with the reason.
+    """
+    if not is_rdb_url(url):
+        path = Path(url)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
+        except OSError as exc:
+            raise StorageError(f"cannot open the journal file {url!r}: {exc}") from None
+    url = normalize_url(url)
+    if url.startswith("sqlite"):
+        warnings.warn(
+            "SQLite is not safe under concurrent writers ('database is locked'); use the default "
+            "journal file on one machine and PostgreSQL across machines",
+            stacklevel=2,
+        )
+    engine_kwargs: dict[str, Any] = {"pool_pre_ping": True}
+    if url.startswith("postgresql"):
+        engine_kwargs["connect_args"] = {"connect_timeout": 10}
+    kwargs: dict[str, Any] = {}
+    if heartbeat is not None:
+        kwargs = {
+            "heartbeat_interval": int(heartbeat["interval_s"]),
+            "grace_period": int(heartbeat["grace_s"]),
+            "heartbeat_stale_trial_callback": optuna.storages.RetryHeartbeatStaleTrialCallback(
+                max_retry=heartbeat["max_retry"]
+            ),
+        }
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, **kwargs)
+    except ModuleNotFoundError as exc:
+        raise StorageError(
+            f"cannot open storage {_safe_url(url)}: its database driver is not installed "
+            f"({exc.name}); for PostgreSQL use postgresql+psycopg://"
+        ) from None
+    except Exception as exc:
+        reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+        raise StorageError(f"cannot open storage {_safe_url(url)}: {type(exc).__name__}: {reason}") from None
+
+
+def _retry_callback(heartbeat: Mapping) -> optuna.storages.RetryHeartbeatStaleTrialCallback:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=heartbeat["max_retry"])
+
+
+def _diff_keys(a, b, prefix="") -> list[str]:
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        out = []
+        for k in sorted(set(a) | set(b), key=str):
+            out += _diff_keys(a.get(k), b.get(k), f"{prefix}{k}.")
+        return out
+    return [] if a == b else [prefix.rstrip(".")]
+
+
+def create_study(config: SweepConfig, storage, name: str | None = None) -> optuna.Study:
+    """Create the study (once), recording the sweep config in its user attributes.
+
+    :raises ValueError: when a study of that name exists already with another config.
+    """
+    name = name or config.name
+    study = optuna.create_study(
+        study_name=name,
+        storage=storage,
+        direction="maximize",
+        sampler=make_sampler(config),
+        pruner=make_pruner(config),
+        load_if_exists=True,
+    )
+    return _check_study(study, config)
+
+
+def load_study(
+    config: SweepConfig, storage, name: str | None = None, *, create: bool = False
+) -> optuna.Study:
+    """Load the study a worker joins; ``create`` creates it when missing (the one-machine default).
+
+    :raises ValueError: when it does not exist (and ``create`` is false), optimizes the other
+        direction, or was created from another sweep config.
+    """
+    name = name or config.name
+    if create:
+        return create_study(config, storage, name)
+    try:
+        study = optuna.load_study(
+            study_name=name, storage=storage, sampler=make_sampler(config), pruner=make_pruner(config)
+        )
+    except KeyError:
+        raise ValueError(
+            f"study {name!r} does not exist in this storage; create it once with "
+            f"`scripts/sweep.py CONFIG --storage URL --study {name} --create` "
+            f"(or `optuna create-study --direction maximize`)"
+        ) from None
+    return _check_study(study, config)
+
+
+def _check_study(study: optuna.Study, config: SweepConfig) -> optuna.Study:
+    if study.direction != optuna.study.StudyDirection.MAXIMIZE:
+        raise ValueError(f"study {study.study_name!r} minimizes; a sweep maximizes its objective")
+    mine = json.loads(json.dumps(config.to_dict()))
+    stored = study.user_attrs.get("sweep")
+    if stored is None:
+        study.set_user_attr("sweep", mine)
+    else:
+        diff = [k for k in _diff_keys(stored, mine) if k != "name"]
+        if diff:
+            raise ValueError(
+                f"study {study.study_name!r} was created from another sweep config (it differs at "
+                f"{', '.join(diff[:5])}); run the same config, or choose another --study name"
+            )
+    return study
+
+
+# ---- the objective ---------------------------------------------------------------------------
+def _frozen(study: optuna.Study, number: int, trials: list | None = None) -> optuna.trial.FrozenTrial:
+    """The study's trial of that number."""
+    for t in trials if trials is not None else study.get_trials(deepcopy=False):
+        if t.number == number:
+            return t
+    raise KeyError(f"study {study.study_name!r} has no trial {number}")
+
+
+TrainFn = Callable[..., dict]
+
+
+class TrialObjective:
+    """The objective of one worker: trains each of a trial's seeds and returns the
+    objective (see the module docstring).
+
+    :param train_fn: :func:`agents.training.train` (or a function with its signature).
+    """
+
+    def __init__(
+        self,
+        config: SweepConfig,
+        n_trials: int,
+        study_dir: Path,
+        train_fn: TrainFn | None = None,
+        progress: bool = False,
+        log: Callable[[str], None] = print,
+    ):
+        self.config, self.n_trials, self.study_dir = config, n_trials, Path(study_dir)
+        self.train_fn = train_fn
+        self.progress, self.log = progress, log
+        self.current: int | None = None
+        self.worker = worker_id()
+
+    def _check_cap(self, trial: optuna.Trial) -> None:
+        trials = trial.study.get_trials(deepcopy=False)
+        if "failed_trial" in _frozen(trial.study, trial.number, trials).system_attrs:
+            return  # a retry takes the place of its failed trial, which no longer counts
+        ahead = sum(t.number < trial.number and t.state in COUNTED_STATES for t in trials)
+        if ahead >= self.n_trials:
+            trial.set_user_attr("over_cap", True)
+            trial.study.stop()
+            raise _OverCap(f"the study's {self.n_trials} trials are done or under way")
+
+    def __call__(self, trial: optuna.Trial) -> float:
+        self.current = trial.number
+        self._check_cap(trial)
+        cfg = self.config
+        values = {p.name: p.suggest(trial) for p in cfg.params}
+        seeds = cfg.seeds or (int(values["seed"]),)
+        raw = apply_params(cfg.base_raw, cfg.env_id, values)
+        trial_dir = self.study_dir / f"trial_{trial.number}"
+        trial.set_user_attr("worker", self.worker)
+        trial.set_user_attr("out_dir", str(trial_dir))
+        retried = _frozen(trial.study, trial.number).system_attrs.get("failed_trial")
+        if retried is not None:
+            trial.set_user_attr("retry_of", int(retried))
+        train = self.train_fn
+        if train is None:
+            from agents.training import train
+        stride = 2 * cfg.n_timesteps
+        runs = []
+        for k, seed in enumerate(seeds):
+
+            def on_eval(timesteps: int, metrics: dict, k=k) -> None:
+                trial.report(float(metrics["success_rate"]), k * stride + min(int(timesteps), stride - 1))
+                if trial.should_prune():
+                    trial.set_user_attr("pruned_at", {"seed": seeds[k], "timesteps": int(timesteps)})
+                    raise optuna.TrialPruned(
+                        f"eval/success_rate {metrics['success_rate']:.3f} at "
+                        f"{timesteps} steps of seed {seeds[k]}"
+                    )
+
+            summary = train(
+                raw,
+                out_dir=trial_dir / f"seed{seed}",
+                seed=int(seed),
+                n_timesteps=cfg.n_timesteps,
+                on_eval=on_eval,
+                progress=self.progress,
+            )
+            runs.append(
+                {
+                    "seed": int(seed),
+                    "success_rate": float(summary["success_rate"]),
+                    "mean_return": float(summary["mean_return"]),
+                    "timesteps": int(summary["timesteps"]),
+                    "wall_s": float(summary["wall_s"]),
+                }
+            )
+            trial.set_user_attr("runs", runs)
+        success = float(np.mean([r["success_rate"] for r in runs]))
+        ret = float(np.mean([r["mean_return"] for r in runs]))
+        trial.set_user_attr("success_rate", success)
+        trial.set_user_attr("mean_return", ret)
+        return cfg.objective_value(success, ret)
+
+
+class _ProgressCallback:
+    """A tqdm bar over the study's finished trials (all workers'), with the best value."""
+
+    def __init__(self, study: optuna.Study, total: int, enabled: bool):
+        from tqdm import tqdm
+
+        self.bar = tqdm(
+            total=total,
+            desc=f"sweep {study.study_name}",
+            unit="trial",
+            disable=not enabled,
+            dynamic_ncols=True,
+        )
+        self.update(study)
+
+    def update(self, study: optuna.Study) -> None:
+        finished = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED))
+        self.bar.n = min(len(finished), self.bar.total)
+        done = [t for t in finished if t.state == TrialState.COMPLETE]
+        if done:
+            best = max(done, key=lambda t: t.value)
+            self.bar.set_postfix(best=f"{best.value:.3f} (#{best.number})", refresh=False)
+        self.bar.refresh()
+
+    def __call__(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        if trial.state == TrialState.COMPLETE:
+            line = (
+                f"trial {trial.number}: objective {trial.value:.4f}, success "
+                f"{trial.user_attrs.get('success_rate', float('nan')):.3f}, params {trial.params}"
+            )
+        else:
+            line = f"trial {trial.number}: {trial.state.name.lower()}"
+        self.bar.write(line)
+        self.update(study)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def run_worker(
+    config: SweepConfig,
+    storage_url: str,
+    *,
+    study_name: str | None = None,
+    n_trials: int | None = None,
+    create: bool = False,
+    train_fn: TrainFn | None = None,
+    progress: bool = True,
+    poll_s: float | None = None,
+) -> optuna.Study:
+    """Run trials of the study until it has ``n_trials`` (default: the config's) trials
+    done or under way; on a storage with a heartbeat, then wait for the other workers'
+    running trials and run any retries they leave.
+
+    :param create: create the study when missing (the default journal storage does this).
+    :raises SweepInterrupted: on Ctrl-C, after queueing a retry of the interrupted trial.
+    """
+    name = study_name or config.name
+    cap = int(n_trials if n_trials is not None else config.n_trials)
+    if cap < 1:
+        raise ValueError(f"n_trials must be a positive integer, got {cap!r}")
+    storage = open_storage(storage_url, config.heartbeat)
+    study = load_study(config, storage, name, create=create)
+    study_dir = Path(config.output_dir) / name
+    objective = TrialObjective(config, cap, study_dir, train_fn=train_fn, log=print)
+    bar = _ProgressCallback(study, cap, progress)
+    callbacks = [optuna.study.MaxTrialsCallback(cap, states=COUNTED_STATES), bar]
+    heartbeat = is_rdb_url(storage_url)  # workers open RDB storages with a heartbeat
+    poll = poll_s if poll_s is not None else (config.heartbeat["interval_s"] if heartbeat else 1.0)
+    try:
+        while True:
+            counted = study.get_trials(deepcopy=False, states=COUNTED_STATES)
+            waiting = [t for t in counted if t.state == TrialState.WAITING]
+            if len(counted) < cap or waiting:
+                study.optimize(objective, callbacks=callbacks, catch=(_OverCap,), gc_after_trial=True)
+            if not heartbeat:
+                break
+            # the cap is reached: watch the trials still running until they end or go stale
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                optuna.storages.fail_stale_trials(study)
+            if not study.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)):
+                break
+            if not study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+                time.sleep(poll)
+    except KeyboardInterrupt:
+        requeued = None
+        if objective.current is not None:
+            frozen = _frozen(study, objective.current)
+            if frozen.state == TrialState.FAIL and not frozen.user_attrs.get("over_cap"):
+                _retry_callback(config.heartbeat)(study, copy.deepcopy(frozen))
+                requeued = frozen.number
+        raise SweepInterrupted(requeued) from None
+    finally:
+        bar.close()
+    return study
+
+
+# ---- reporting -------------------------------------------------------------------------------
+def _params_of(sweep: Mapping) -> dict[str, Param]:
+    out = {}
+    for spec in sweep["params"]:
+        spec = dict(spec)
+        name = spec.pop("name")
+        if spec["type"] == "categorical":
+            stored, encoded = _store(spec["choices"], name)
+            out[name] = Param(name, "categorical", choices=stored, encoded=encoded)
+        else:
+            out[name] = Param(
+                name, spec["type"], low=spec["low"], high=spec["high"], log=spec["log"], step=spec.get("step")
+            )
+    return out
+
+
+def _markdown_table(rows: list[dict], columns: list[str]) -> str:
+    def cell(v):
+        if isinstance(v, float):
+            return "" if math.isnan(v) else f"{v:.4g}"
+        return "" if v is None else str(v).replace("|", "\\|")
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(cell(r.get(c)) for c in columns) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def trial_rows(study: optuna.Study) -> tuple[list[dict], list[str]]:
+    """One row per trial: number, state, objective, success rate, return, params, timing."""
+    sweep = study.user_attrs.get("sweep") or {"params": []}
+    params = _params_of(sweep)
+    rows = []
+    for t in study.get_trials(deepcopy=False):
+        row = {
+            "number": t.number,
+            "state": t.state.name,
+            "objective": t.value,
+            "success_rate": t.user_attrs.get("success_rate"),
+            "mean_return": t.user_attrs.get("mean_return"),
+        }
+        for name, p in params.items():
+            row[name] = (
+                json.dumps(p.decode(t.params[name])) if name in t.params and p.encoded else t.params.get(name)
+            )
+        runs = t.user_attrs.get("runs") or []
+        row["seeds_success"] = " ".join(f"{r['seed']}:{r['success_rate']:.3f}" for r in runs)
+        row["retry_of"] = t.user_attrs.get("retry_of")
+        row["pruned_at"] = json.dumps(t.user_attrs["pruned_at"]) if "pruned_at" in t.user_attrs else None
+        row["duration_s"] = t.duration.total_seconds() if t.duration is not None else None
+        row["worker"] = t.user_attrs.get("worker")
+        rows.append(row)
+    columns = [
+        "number",
+        "state",
+        "objective",
+        "success_rate",
+        "mean_return",
+        *params,
+        "seeds_success",
+        "retry_of",
+        "pruned_at",
+        "duration_s",
+        "worker",
+    ]
+    return rows, columns
+
+
+def best_config(study: optuna.Study) -> tuple[dict, optuna.trial.FrozenTrial]:
+    """The base training config with the best trial's values, its own evaluation block and
+    full ``n_timesteps`` (a ready ``configs/ppo`` file), and the best trial."""
+    sweep = study.user_attrs["sweep"]
+    params = _params_of(sweep)
+    best = study.best_trial
+    values = {name: p.decode(best.params[name]) for name, p in params.items() if name in best.params}
+    raw = apply_params(sweep["base_raw"], sweep["env_id"], values)
+    if sweep.get("base_eval_raw") is None:
+        raw.pop("evaluation", None)
+    else:
+        raw["evaluation"] = copy.deepcopy(sweep["base_eval_raw"])
+    return raw, best
+
+
+def _varying_params(study: optuna.Study, complete: list) -> list[str]:
+    names = sorted({k for t in complete for k in t.params})
+    return [n for n in names if len({json.dumps(t.params.get(n)) for t in complete}) > 1]
+
+
+def write_report(
+    study_name: str,
+    storage_url: str,
+    out_root: str | os.PathLike = "results/sweeps",
+    command: str | None = None,
+) -> Path:
+    """Write ``<out_root>/<study>/``: ``trials.csv``, ``trials.md``, ``best_config.yaml``,
+    ``optimization_history.png``, ``param_importances.png`` and ``README.md``.
+
+    :raises ValueError: when the storage has no such study.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+    from optuna.visualization import matplotlib as ovm
+
+    storage = open_storage(storage_url)
+    try:
+        study = optuna.load_study(study_name=study_name, storage=storage)
+    except KeyError:
+        names = optuna.get_all_study_names(storage)
+        raise ValueError(f"no study {study_name!r} in {_safe_url(storage_url)}; it holds {names}") from None
+    out = Path(out_root) / study_name
+    out.mkdir(parents=True, exist_ok=True)
+    command = command or f"scripts/sweep.py --report {study_name} --storage {_safe_url(storage_url)}"
+    header = f"Written by `{command}`."
+
+    rows, columns = trial_rows(study)
+    pd.DataFrame(rows, columns=columns).to_csv(out / "trials.csv", index=False)
+    (out / "trials.md").write_text(
+        f"# Trials of study `{study_name}`\n\n{header}\n\n" + _markdown_table(rows, columns)
+    )
+    states = {s.name: sum(r["state"] == s.name for r in rows) for s in TrialState}
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    sweep = study.user_attrs.get("sweep")
+    lines = [
+        f"# Sweep `{study_name}`",
+        "",
+        header,
+        "",
+        "Trials by state: " + ", ".join(f"{k} {v}" for k, v in states.items() if v) + ".",
+        "",
+    ]
+    if sweep is not None:
+        seeds = sweep["train_seeds"]
+        lines += [
+            f"Base config `{sweep['base']}` ({sweep['env_id']}), {sweep['n_timesteps']} timesteps per run, "
+            f"training seeds {seeds if seeds is not None else 'searched'}, {sweep['episodes']} held-out "
+            f"evaluation episodes per run. Objective: success_rate + {sweep['return_weight']:g} · "
+            f"tanh(mean_return / {sweep['return_scale']:g}), means over the training seeds.",
+            "",
+        ]
+
+    for path in (out / "best_config.yaml", out / "optimization_history.png", out / "param_importances.png"):
+        path.unlink(missing_ok=True)
+    if complete and sweep is not None:
+        raw, best = best_config(study)
+        from agents.training import load_config
+
+        load_config(raw)  # the best config is a valid training config
+        text = (
+            f"# Best trial {best.number} of sweep {study_name!r}: objective {best.value:.4f}, mean success "
+            f"{best.user_attrs.get('success_rate', float('nan')):.3f} over training seeds "
+            f"{[r['seed'] for r in best.user_attrs.get('runs', [])]} at {sweep['n_timesteps']} timesteps.\n"
+            f"# Written by `{command}`; n_timesteps is the base config's full budget.\n"
+        )
+        (out / "best_config.yaml").write_text(text + yaml.safe_dump(raw, sort_keys=False))
+        lines += [
+            f"Best trial: {best.number}, objective {best.value:.4f}, success rate "
+            f"{best.user_attrs.get('success_rate', float('nan')):.3f}, mean return "
+            f"{best.user_attrs.get('mean_return', float('nan')):.3f}; config `best_config.yaml`.",
+            "",
+        ]
+    else:
+        lines += ["No complete trial yet: no best config.", ""]
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        if complete:
+            ax = ovm.plot_optimization_history(study)
+            ax.figure.set_size_inches(7, 4)
+            ax.figure.tight_layout()
+            ax.figure.savefig(out / "optimization_history.png", dpi=120)
+            plt.close(ax.figure)
+            lines += ["Optimization history: `optimization_history.png`.", ""]
+        varying = _varying_params(study, complete)
+        if len(complete) >= 2 and varying:
+            importances = optuna.importance.get_param_importances(study, params=varying)
+            ax = ovm.plot_param_importances(study, params=varying)
+            ax.figure.set_size_inches(7, 4)
+            ax.figure.tight_layout()
+            ax.figure.savefig(out / "param_importances.png", dpi=120)
+            plt.close(ax.figure)
+            lines += [
+                f"Parameter importances (Optuna's fANOVA over {len(complete)} complete trials; "
+                "`param_importances.png`):",
+                "",
+                _markdown_table(
+                    [{"param": k, "importance": v} for k, v in importances.items()], ["param", "importance"]
+                ),
+            ]
+        else:
+            lines += [
+                f"No parameter importances: they need at least 2 complete trials whose parameters vary "
+                f"({len(complete)} complete, varying: {varying or 'none'}).",
+                "",
+            ]
+    lines += [
+        "Files: `trials.csv` and `trials.md` (every trial), `best_config.yaml` (a ready `configs/ppo` "
+        "file), the plots above.",
+        "",
+    ]
+    (out / "README.md").write_text("\n".join(lines))
+    return out
