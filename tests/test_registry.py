@@ -1,0 +1,104 @@
+"""agents.load_agent: the specs, their agents, and clear errors for bad ones."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+import meso_gym  # noqa: F401
+from agents.planner import PlannerAgent
+from agents.random_agent import RandomAgent
+from agents.registry import SPEC_FORMS, NominalPlannerAgent, load_agent, parse_spec
+from meso_gym.envs import ENV_ID
+from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
+
+
+def test_load_agent_is_reexported():
+    assert agents.load_agent is load_agent
+
+
+@pytest.mark.parametrize("spec, cls, uset", [
+    ("random", RandomAgent, None),
+    ("nominal-planner", NominalPlannerAgent, "paper"),
+    *[pytest.param(f"planner:{s}", PlannerAgent, s, marks=[pytest.mark.xfail(
+        strict=True, reason="planner:2x sets the DTP's top tip above the env's 1200 µm for the "
+        "rotation at d_v = 920 µm (ROTATION_OFFSET_RANGE_UM assumes d_v ≈ 902)")] if s == "2x" else [])
+      for s in UNCERTAINTY_SET_NAMES],
+])
+def test_specs_give_agents_with_native_actions(spec, cls, uset):
+    agent = load_agent(spec)
+    assert type(agent) is cls
+    if uset is not None:
+        assert agent.uncertainty.name == uset
+    env = gym.make(ENV_ID, uncertainty="paper", init="paper")
+    obs, _ = env.reset(seed=3)
+    action, state = agent.predict(obs, state=None, episode_start=np.array([True]), deterministic=True)
+    assert state is None
+    assert env.action_space.contains(
+        {k: (np.asarray(v, np.float32) if k.endswith("_um") else v) for k, v in action.items()})
+    env.step(action)
+
+
+@pytest.mark.parametrize("spec, parsed", [
+    ("planner:2x", ("planner", "2x", None)), ("ppo:paper", ("ppo", "paper", None)),
+    ("ppo:4x:seed3", ("ppo", "4x", 3)), ("random", ("random", None, None)),
+    ("nominal-planner", ("nominal-planner", None, None)), (" planner:paper ", ("planner", "paper", None)),
+])
+def test_parse_spec(spec, parsed):
+    assert parse_spec(spec) == parsed
+
+
+@pytest.mark.parametrize("spec", ["", "planner", "planner:5x", "planner:paper:seed1", "ppo", "ppo:8x",
+                                  "ppo:paper:3", "ppo:paper:seed", "ppo:paper:seed-1",
+                                  "ppo:paper:seed1:x", "random:1", "nominal-planner:paper", "sac:paper"])
+def test_bad_specs_name_the_spec_and_the_valid_forms(spec):
+    with pytest.raises(ValueError) as err:
+        load_agent(spec)
+    message = str(err.value)
+    assert repr(spec) in message
+    assert all(form in message for form in SPEC_FORMS)
+    assert all(name in message for name in UNCERTAINTY_SET_NAMES)
+
+
+def test_ppo_without_a_committed_model_is_a_clear_error():
+    # no training seed 987654 is ever committed
+    with pytest.raises(FileNotFoundError, match="'ppo:paper:seed987654'"):
+        load_agent("ppo:paper:seed987654")
+
+
+def test_random_agent_is_reproducible_per_episode_seed():
+    def actions(agent, seed, n=4):
+        agent.reset(seed)
+        out = []
+        for _ in range(n):
+            a, _ = agent.predict(np.zeros(5, np.float32))
+            out.append(tuple(float(np.asarray(a[k])) for k in sorted(a)))
+        return out
+
+    a, b = load_agent("random"), load_agent("random")
+    first = actions(a, 7)
+    actions(a, 8)                        # another episode in between changes nothing
+    assert actions(a, 7) == first == actions(b, 7)
+    assert actions(b, 8) != first
+    batch, _ = a.predict(np.zeros((3, 5), np.float32))
+    assert len(batch) == 3
+
+
+def test_nominal_planner_never_looks_at_the_parameter_corners(monkeypatch):
+    robust, nominal = load_agent("planner:paper"), load_agent("nominal-planner")
+    assert robust.planner.robust and not nominal.planner.robust
+    assert nominal.planner.dv_um < robust.planner.dv_um   # no placement-error margin
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the nominal planner checked a parameter corner")
+
+    monkeypatch.setattr(type(nominal.uncertainty), "param_corners", forbidden)
+    env = gym.make(ENV_ID, uncertainty="paper", init="wide")
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        action, _ = nominal.predict(obs)
+        env.step(action)
+    with pytest.raises(AssertionError, match="corner"):  # while the robust planner does
+        robust.predict(obs)
