@@ -616,7 +616,7 @@ def is_rdb_url(url: str) -> bool:
     return "://" in url
 
 
-def _safe_url(url: str) -> str:
+def safe_url(url: str) -> str:
     try:
         from sqlalchemy.engine import make_url
 
@@ -674,12 +674,12 @@ def open_storage(url: str, heartbeat: Mapping | None = None) -> optuna.storages.
             return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, **kwargs)
     except ModuleNotFoundError as exc:
         raise StorageError(
-            f"cannot open storage {_safe_url(url)}: its database driver is not installed "
+            f"cannot open storage {safe_url(url)}: its database driver is not installed "
             f"({exc.name}); for PostgreSQL use postgresql+psycopg://"
         ) from None
     except Exception as exc:
         reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
-        raise StorageError(f"cannot open storage {_safe_url(url)}: {type(exc).__name__}: {reason}") from None
+        raise StorageError(f"cannot open storage {safe_url(url)}: {type(exc).__name__}: {reason}") from None
 
 
 def _retry_callback(heartbeat: Mapping) -> optuna.storages.RetryHeartbeatStaleTrialCallback:
@@ -1061,10 +1061,10 @@ def write_report(
         study = optuna.load_study(study_name=study_name, storage=storage)
     except KeyError:
         names = optuna.get_all_study_names(storage)
-        raise ValueError(f"no study {study_name!r} in {_safe_url(storage_url)}; it holds {names}") from None
+        raise ValueError(f"no study {study_name!r} in {safe_url(storage_url)}; it holds {names}") from None
     out = Path(out_root) / study_name
     out.mkdir(parents=True, exist_ok=True)
-    command = command or f"scripts/sweep.py --report {study_name} --storage {_safe_url(storage_url)}"
+    command = command or f"scripts/sweep.py --report {study_name} --storage {safe_url(storage_url)}"
     header = f"Written by `{command}`."
 
     rows, columns = trial_rows(study)
