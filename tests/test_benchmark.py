@@ -1,0 +1,250 @@
+"""The benchmark: common seeds, statistics against scipy, resume, workers, errors, outputs."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+
+import agents.benchmark as bm
+from agents.registry import load_agent
+from agents.stats import wilson
+from meso_gym.uncertainty import PARAM_FIELDS
+
+SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
+REQUIRED_CELL_KEYS = {"agent", "test_set", "init", "episodes", "seed_start", "successes", "rate", "ci95",
+                      "mean_pushes", "jams", "fov_exits"}
+
+
+@pytest.fixture(scope="module")
+def script():
+    """scripts/benchmark.py as a module."""
+    spec = importlib.util.spec_from_file_location("benchmark_script", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class Recorder:
+    """Wraps an agent and keeps the first observation of each episode."""
+
+    def __init__(self, agent):
+        self.agent, self.first_obs = agent, []
+
+    def reset(self, seed):
+        if hasattr(self.agent, "reset"):
+            self.agent.reset(seed)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
+            self.first_obs.append(np.array(obs))
+        return self.agent.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def _without_timing(rows):
+    return [{k: v for k, v in r.items() if k not in bm.TIMING_FIELDS} for r in rows]
+
+
+@pytest.mark.parametrize("init", ["paper", "wide"])
+def test_common_seeds_are_common(init):
+    planner, rand = Recorder(load_agent("planner:paper")), Recorder(load_agent("random"))
+    env_a, env_b = bm.make_env("2x", init), bm.make_env("2x", init)  # as two workers would
+    params_a, params_b = [], []
+    for seed in (5, 6):
+        for agent, env, params in ((planner, env_a, params_a), (rand, env_b, params_b)):
+            row = bm.run_episode(agent, env, seed, spec="x", test_set="2x", init=init)
+            params.append({k: row[f"param_{k}"] for k in PARAM_FIELDS}
+                          | {k: row[k] for k in ("x0_um", "y0_um", "theta0_deg")})
+    for o_a, o_b in zip(planner.first_obs, rand.first_obs, strict=True):
+        np.testing.assert_array_equal(o_a, o_b)
+    assert params_a == params_b
+    # and they are draws: another seed gives another start and other parameters
+    assert not np.array_equal(planner.first_obs[0], planner.first_obs[1])
+    assert params_a[0]["mu"] != params_a[1]["mu"] and params_a[0]["x0_um"] != params_a[1]["x0_um"]
+    # the row's parameters are the env's info["params"]
+    _, info = env_a.reset(seed=6)
+    assert {k: params_a[1][k] for k in PARAM_FIELDS} == info["params"]
+
+
+@pytest.mark.parametrize("k, n", [(0, 10), (1, 10), (5, 10), (10, 10), (287, 300), (999, 1000), (3, 7)])
+def test_wilson_matches_scipy(k, n):
+    ci = binomtest(k, n).proportion_ci(method="wilson")
+    np.testing.assert_allclose(wilson(k, n), (ci.low, ci.high), atol=1e-7)
+
+
+@pytest.mark.parametrize("b, c", [(0, 1), (1, 0), (3, 0), (5, 9), (12, 12), (40, 17), (0, 25)])
+def test_mcnemar_matches_scipy_and_the_binomial_sum(b, c):
+    n = b + c
+    exact = min(1.0, 2.0 * sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2 ** n)
+    assert bm.mcnemar_exact(b, c) == pytest.approx(binomtest(b, n, 0.5).pvalue, abs=1e-12)
+    assert bm.mcnemar_exact(b, c) == pytest.approx(exact, rel=1e-9)
+    assert bm.mcnemar_exact(0, 0) == 1.0
+
+
+def _row(seed, success, pushes=2, jams=0, outcome=None, agent="a"):
+    return {"agent": agent, "seed": seed, "success": int(success), "pushes": pushes,
+            "elapsed_s": 10.0 * pushes, "jams": jams,
+            "outcome": outcome or ("success" if success else "out_of_pushes"),
+            "position_error_um": 10.0, "angle_error_deg": 1.0, "decision_ms": "1.0;3.0"}
+
+
+def test_summary_and_pairs_on_known_rows():
+    cell_a = bm.Cell("planner:paper", "paper", "wide", 5, 10)
+    cell_b = bm.Cell("random", "paper", "wide", 5, 10)
+    rows_a = [_row(10, 1, 2), _row(11, 1, 4), _row(12, 0, jams=2), _row(13, 1, 3),
+              _row(14, 0, outcome="fov_exit")]
+    rows_b = [_row(10, 0), _row(11, 1, 2), _row(12, 1, 2), _row(13, 0, jams=1), _row(14, 0)]
+    s = bm.summarize(cell_a, rows_a)
+    assert REQUIRED_CELL_KEYS <= set(s)
+    assert (s["episodes"], s["seed_start"], s["successes"], s["rate"]) == (5, 10, 3, 0.6)
+    assert s["ci95"] == list(wilson(3, 5))
+    assert s["mean_pushes"] == 3.0 and s["median_pushes"] == 3.0     # of the successes
+    assert (s["jams"], s["jammed_episodes"], s["fov_exits"], s["out_of_pushes"]) == (2, 1, 1, 1)
+    assert s["decisions"] == 10 and s["decision_ms"]["median"] == 2.0
+    (t,) = bm.pairwise_mcnemar({cell_a: rows_a, cell_b: rows_b})
+    assert (t["a"], t["b"], t["pairs"], t["both"], t["a_only"], t["b_only"], t["neither"]) == (
+        "planner:paper", "random", 5, 1, 2, 1, 1)
+    assert t["p_value"] == pytest.approx(binomtest(2, 3, 0.5).pvalue)
+    matrix = bm.train_test_matrix([s, bm.summarize(cell_b, rows_b)], "planner")
+    assert matrix == {"wide": {"planner:paper": {"paper": {"rate": 0.6, "ci95": s["ci95"], "episodes": 5}}}}
+
+
+def test_agent_exceptions_are_failed_episodes_with_their_traceback():
+    class Fails:
+        calls = 0
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            self.calls += 1
+            if self.calls == 2:
+                raise ZeroDivisionError("planner divided by zero")
+            return load_agent("random").predict(obs)
+
+    class BadAction:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            action = {"speed": 0, "dtp_height_um": np.nan, "push_um": 10.0, "stp": 0, "stp_height_um": 0.0}
+            return action, None
+
+    env = bm.make_env("paper", "paper")
+    row = bm.run_episode(Fails(), env, 0)
+    assert (row["outcome"], row["success"], row["decisions"]) == ("agent_error", 0, 2)
+    assert "Traceback" in row["error"] and "ZeroDivisionError: planner divided by zero" in row["error"]
+    assert row["pushes"] == 1
+    row = bm.run_episode(BadAction(), env, 0)
+    assert row["outcome"] == "agent_error" and row["error"].startswith("env.step")
+    assert "must be finite" in row["error"]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"test_sets": ["paper", "5x"]}, "unknown test set '5x'; valid are nominal, paper, 2x, 4x"),
+    ({"inits": ["narrow"]}, "unknown init 'narrow'; valid are paper, wide"),
+    ({"agents": ["planner:paper", "ppo"]}, "bad agent spec 'ppo'"),
+    ({"episodes": 0}, "episodes must be >= 1"),
+    ({"test_sets": []}, "no test set given"),
+])
+def test_bad_cells_are_clear_errors(kwargs, message):
+    args = {"agents": ["random"], "test_sets": ["paper"], "inits": ["paper"], "episodes": 3, "seed_start": 0}
+    with pytest.raises(ValueError, match=message):
+        bm.make_cells(**(args | kwargs))
+
+
+def _grid():
+    return bm.make_cells(["random", "planner:paper"], ["nominal", "paper"], ["paper"], 4, 20)
+
+
+def _outputs(out, results):
+    doc = bm.write_outputs(out, results, {"command": "test", "wall_s": 0.0, "workers": 1}, plots=False)
+    for cell in doc["cells"]:
+        cell.pop("decision_ms")
+    with open(out / "episodes.csv", newline="") as f:
+        episodes = [{k: v for k, v in r.items() if k not in bm.TIMING_FIELDS} for r in csv.DictReader(f)]
+    return doc, episodes
+
+
+def test_a_resumed_run_equals_a_fresh_one(tmp_path, monkeypatch):
+    cells = _grid()
+    fresh = bm.run_cells(cells, tmp_path / "fresh" / "cells", progress=False)
+
+    real_chunk, calls = bm.run_chunk, []
+
+    def interrupted(spec, test_set, init, seeds):
+        if (spec, test_set) == ("planner:paper", "nominal"):
+            raise KeyboardInterrupt
+        calls.append((spec, test_set))
+        return real_chunk(spec, test_set, init, seeds)
+
+    monkeypatch.setattr(bm, "run_chunk", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        bm.run_cells(cells, tmp_path / "resumed" / "cells", progress=False, chunk_size=2)
+    stored = sorted(p.name for p in (tmp_path / "resumed" / "cells").iterdir())
+    assert stored == sorted(c.filename for c in cells if c.agent == "random")  # complete cells only
+
+    calls.clear()
+    monkeypatch.setattr(bm, "run_chunk", lambda *a: (calls.append(a[:2]), real_chunk(*a))[1])
+    resumed = bm.run_cells(cells, tmp_path / "resumed" / "cells", progress=False, log=lambda m: None)
+    assert set(calls) == {("planner:paper", "nominal"), ("planner:paper", "paper")}   # stored cells skipped
+    assert list(resumed) == cells
+    for cell in cells:
+        assert _without_timing(resumed[cell]) == _without_timing(fresh[cell])
+    assert _outputs(tmp_path / "fresh", fresh) == _outputs(tmp_path / "resumed", resumed)
+
+
+def test_workers_give_the_rows_of_a_serial_run(tmp_path):
+    cells = bm.make_cells(["random"], ["paper"], ["paper", "wide"], 6, 3)
+    serial = bm.run_cells(cells, tmp_path / "serial", progress=False)
+    parallel = bm.run_cells(cells, tmp_path / "parallel", workers=2, chunk_size=2, progress=False)
+    for cell in cells:
+        assert [r["seed"] for r in parallel[cell]] == list(cell.seeds)
+        assert _without_timing(parallel[cell]) == _without_timing(serial[cell])
+
+
+def test_a_cell_file_with_other_seeds_runs_again(tmp_path):
+    (cell,) = bm.make_cells(["random"], ["paper"], ["paper"], 3, 0)
+    rows = bm.run_cells([cell], tmp_path, progress=False)[cell]
+    bm.write_rows(tmp_path / cell.filename, rows[:2])       # a damaged file
+    assert bm.stored_rows(cell, tmp_path) is None
+    again = bm.run_cells([cell], tmp_path, progress=False)[cell]
+    assert _without_timing(again) == _without_timing(rows)
+
+
+def test_script_writes_the_outputs(script, tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert script.main(["--agents", "planner:paper,random", "--episodes", "3", "--init", "paper",
+                                   "--workers", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| planner:paper | paper | paper | 3 |" in printed
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["command"].endswith("scripts/benchmark.py --agents planner:paper,random --episodes 3 "
+                                   f"--init paper --workers 1 --out {out}")
+    assert [(c["agent"], c["init"]) for c in doc["cells"]] == [("planner:paper", "paper"),
+                                                               ("random", "paper")]
+    assert all(REQUIRED_CELL_KEYS <= set(c) for c in doc["cells"])
+    assert {p.name for p in out.iterdir()} >= {"summary.json", "episodes.csv", "report.md", "rates.png",
+                                               "train_test.png", "final_errors.png", "cells"}
+    assert "exact McNemar" in (out / "report.md").read_text()
+    with open(out / "episodes.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == 6
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--test-sets", "paper,8x"], "unknown test set '8x'"),
+    (["--init", "far"], "unknown init 'far'"),
+    (["--agents", "planner:3x"], "bad agent spec 'planner:3x'"),
+])
+def test_script_rejects_bad_names(script, argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_:
+        script.main([*argv, "--out", str(tmp_path)])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_script_explicit_ppo_without_a_model_is_an_error(script, capsys, tmp_path):
+    assert script.main(["--agents", "ppo:paper:seed987654", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "error: agent 'ppo:paper:seed987654'" in err
+    assert not (tmp_path / "summary.json").exists()
