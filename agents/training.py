@@ -761,6 +761,7 @@ def train(
         "mean_return": final["mean_return"],
         "final": final,
         "best_success_rate": state["best_success_rate"],
+        "best_mean_return": state["best_return"],
         "best_timesteps": state["best_timesteps"],
         "evaluation": cfg.evaluation,
         "out_dir": str(out),

@@ -1,0 +1,184 @@
+"""Evaluate every committed PPO run on fresh seeds and pick each set's best seed.
+
+    python scripts/evaluate_ppo.py                       # all sets, 1,000 episodes per cell
+    python scripts/evaluate_ppo.py --sets paper --episodes 200
+
+For each training set with runs in ``models/ppo/<set>/seed<k>/``:
+
+* **selection** (``models/ppo/<set>/best.json``): the seed whose *training-time*
+  held-out evaluation (``summary.json``: ``best_success_rate`` on the config's evaluation
+  seeds, mean return as the tie-break) is best. The test episodes below play no part in
+  it, so the reported test rate of the selected seed is not cherry-picked;
+* **test**: every seed on its own training set, ``init="paper"`` and ``init="wide"``,
+  ``--episodes`` episodes on seeds ``--seed-start + i`` (apart from training, seeds
+  ``0…``, and from the training evaluation, ``9e8…``), through the benchmark's episode
+  runner (:mod:`agents.benchmark`): success rates with Wilson 95 % intervals, and the
+  median over seeds beside the best.
+
+Writes ``results/ppo/evaluation.json`` and ``results/ppo/README.md`` (with each run's
+timesteps, wall time and the command that trained it). Cells are stored under
+``results/ppo/evaluation_cells/`` and a rerun skips those already done.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from agents.benchmark import make_cells, run_cells, summarize
+from agents.ppo_agent import MODELS_DIR, committed_seeds
+from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
+
+OUT = Path("results/ppo")
+SEED_START = 800_000_000
+
+
+def select_best(train_set: str, models_dir: Path = MODELS_DIR) -> dict:
+    """The seed with the best training-time evaluation; writes ``best.json``."""
+    ranked = []
+    for seed in committed_seeds(train_set, models_dir):
+        summary = json.loads((models_dir / train_set / f"seed{seed}" / "summary.json").read_text())
+        ranked.append((summary["best_success_rate"], summary["best_mean_return"], -seed, seed))
+    if not ranked:
+        raise FileNotFoundError(f"no committed runs for {train_set!r} in {models_dir / train_set}")
+    rate, ret, _, seed = max(ranked)
+    choice = {
+        "seed": seed,
+        "training_eval_success_rate": rate,
+        "training_eval_mean_return": ret,
+        "rule": "best training-time held-out evaluation (summary.json best_success_rate, then mean "
+        "return); the test seeds of scripts/evaluate_ppo.py are not used",
+        "candidates": sorted(s for *_, s in ranked),
+    }
+    (models_dir / train_set / "best.json").write_text(json.dumps(choice, indent=2) + "\n")
+    return choice
+
+
+def run_info(train_set: str, seed: int, models_dir: Path = MODELS_DIR) -> dict:
+    folder = models_dir / train_set / f"seed{seed}"
+    summary = json.loads((folder / "summary.json").read_text())
+    return {
+        "seed": seed,
+        "timesteps": summary["timesteps"],
+        "wall_s": summary["wall_s"],
+        "training_eval_best": summary["best_success_rate"],
+        "best_at": summary["best_timesteps"],
+        "command": f"python scripts/train.py configs/ppo/{train_set}.yaml --seed {seed} "
+        f"--out models/ppo/{train_set}/seed{seed}",
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--sets", default=",".join(UNCERTAINTY_SET_NAMES))
+    parser.add_argument("--inits", default="paper,wide")
+    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--seed-start", type=int, default=SEED_START)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args(argv)
+    sets = [s for s in args.sets.split(",") if s]
+    unknown = [s for s in sets if s not in UNCERTAINTY_SET_NAMES]
+    if unknown:
+        print(f"error: unknown set(s) {unknown}; valid: {list(UNCERTAINTY_SET_NAMES)}", file=sys.stderr)
+        return 2
+    sets = [s for s in sets if committed_seeds(s)]
+    if not sets:
+        print("error: no committed PPO runs under models/ppo/", file=sys.stderr)
+        return 2
+    inits = [i for i in args.inits.split(",") if i]
+    args.out.mkdir(parents=True, exist_ok=True)
+    report = {"episodes": args.episodes, "seed_start": args.seed_start, "sets": {}}
+    for train_set in sets:
+        best = select_best(train_set)
+        specs = [f"ppo:{train_set}:seed{s}" for s in committed_seeds(train_set)]
+        cells = make_cells(specs, [train_set], inits, args.episodes, args.seed_start)
+        results = run_cells(cells, args.out / "evaluation_cells", workers=args.workers)
+        runs = []
+        for seed in committed_seeds(train_set):
+            row = run_info(train_set, seed)
+            for cell, rows in results.items():
+                if cell.agent == f"ppo:{train_set}:seed{seed}":
+                    s = summarize(cell, rows)
+                    row[cell.init] = {
+                        k: s[k]
+                        for k in (
+                            "successes",
+                            "episodes",
+                            "rate",
+                            "ci95",
+                            "mean_pushes",
+                            "jams",
+                            "fov_exits",
+                            "agent_errors",
+                        )
+                    }
+            runs.append(row)
+        medians = {init: float(np.median([r[init]["rate"] for r in runs])) for init in inits}
+        report["sets"][train_set] = {"best": best, "runs": runs, "median_rate_over_seeds": medians}
+    command = "python scripts/evaluate_ppo.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    report["command"] = command.strip()
+    (args.out / "evaluation.json").write_text(json.dumps(report, indent=1) + "\n")
+    write_readme(report, inits, args.out / "README.md")
+    print((args.out / "README.md").read_text())
+    return 0
+
+
+def _rate(cell: dict | None) -> str:
+    if not cell:
+        return "–"
+    lo, hi = cell["ci95"]
+    return (
+        f"{cell['successes']}/{cell['episodes']} = {100 * cell['rate']:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]"
+    )
+
+
+def write_readme(report: dict, inits: list[str], path: Path) -> None:
+    lines = [
+        "# PPO on meso_gym: trained runs and their evaluation",
+        "",
+        f"Written by `{report['command']}`. Each run was trained by the command in its row (the "
+        "config in `configs/ppo/`, the run folder in `models/ppo/<set>/seed<k>/`: `config.yaml`, "
+        "`best_model.zip` + `best_vecnormalize.pkl` (what `load_agent('ppo:<set>[:seed<k>]')` loads), "
+        "`model.zip` (final), `summary.json`, `evaluations.jsonl`, `curve.png`, `tb/` events). "
+        f"Test: {report['episodes']} episodes per cell on seeds {report['seed_start']}+i of the "
+        "run's own uncertainty set, success rate with its Wilson 95% interval. The seed marked ★ is "
+        "`ppo:<set>`, chosen by the training-time evaluation only (`best.json`).",
+        "",
+    ]
+    head = (
+        "| set | seed | timesteps | wall (min) | training eval (best) | "
+        + " | ".join(f"test, init={i}" for i in inits)
+        + " |"
+    )
+    lines += [head, "|" + "---|" * (5 + len(inits))]
+    for train_set, s in report["sets"].items():
+        for r in s["runs"]:
+            star = " ★" if r["seed"] == s["best"]["seed"] else ""
+            lines.append(
+                f"| {train_set} | {r['seed']}{star} | {r['timesteps']:,} | {r['wall_s'] / 60:.1f} | "
+                f"{100 * r['training_eval_best']:.0f}% at {r['best_at']:,} | "
+                + " | ".join(_rate(r.get(i)) for i in inits)
+                + " |"
+            )
+        lines.append(
+            f"| {train_set} | median over {len(s['runs'])} seeds | | | | "
+            + " | ".join(f"{100 * s['median_rate_over_seeds'][i]:.1f}%" for i in inits)
+            + " |"
+        )
+    lines += ["", "## Commands", ""]
+    for s in report["sets"].values():
+        for r in s["runs"]:
+            lines.append(f"    {r['command']}")
+    lines.append("")
+    path.write_text("\n".join(lines))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
