@@ -672,10 +672,10 @@ def open_storage(url: str, heartbeat: Mapping | None = None) -> optuna.storages.
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, **kwargs)
-    except ModuleNotFoundError as exc:
+    except ImportError:
         raise StorageError(
             f"cannot open storage {safe_url(url)}: its database driver is not installed "
-            f"({exc.name}); for PostgreSQL use postgresql+psycopg://"
+            "(for PostgreSQL use postgresql+psycopg://, psycopg 3 is a dependency)"
         ) from None
     except Exception as exc:
         reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
@@ -925,12 +925,13 @@ def run_worker(
     try:
         while True:
             counted = study.get_trials(deepcopy=False, states=COUNTED_STATES)
-            waiting = [t for t in counted if t.state == TrialState.WAITING]
-            if len(counted) < cap or waiting:
+            if len(counted) < cap or any(t.state == TrialState.WAITING for t in counted):
+                # MaxTrialsCallback counts waiting trials too: come back for each of them
                 study.optimize(objective, callbacks=callbacks, catch=(_OverCap,), gc_after_trial=True)
+                continue
             if not heartbeat:
                 break
-            # the cap is reached: watch the trials still running until they end or go stale
+            # the cap is reached: watch the trials still running elsewhere until they end or go stale
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                 optuna.storages.fail_stale_trials(study)

@@ -1,0 +1,441 @@
+"""Sweeps on Optuna (agents/sweeps.py, scripts/sweep.py).
+
+The workers' tests run real training (``configs/ppo/smoke.yaml``, a few seconds per run)
+in separate processes: on the default journal file, and on a real PostgreSQL server
+(tests/postgres.py) where one worker is killed mid-trial. The logic of pruning, seeds,
+grids and Ctrl-C is tested in-process with a stand-in for ``train`` that reports chosen
+success rates.
+
+"Every trial exactly once COMPLETE", as checked here: the study's trial numbers are
+0..N-1, each once; every trial is COMPLETE except trials that a worker's death left
+behind, which are FAIL; each FAIL trial has exactly one retry (a trial whose
+``failed_trial`` system attribute names it) and that retry is COMPLETE; and the COMPLETE
+trials, each identified by its original number (the retried one's for a retry), are
+distinct and as many as the study's cap.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import optuna
+import pytest
+import yaml
+from optuna.trial import TrialState
+
+from agents import sweeps
+from agents.training import load_config
+
+REPO = Path(__file__).resolve().parents[1]
+SMOKE_BASE = REPO / "configs" / "ppo" / "smoke.yaml"
+SCRIPT = REPO / "scripts" / "sweep.py"
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+
+def sweep_dict(tmp_path: Path, **changes) -> dict:
+    """The smoke sweep, with absolute paths into ``tmp_path``, and ``changes`` applied."""
+    raw = yaml.safe_load((REPO / "configs" / "sweeps" / "smoke.yaml").read_text())
+    raw["base"] = str(SMOKE_BASE)
+    raw["output_dir"] = str(tmp_path / "runs")
+    for key, value in changes.items():
+        if value is None:
+            raw.pop(key, None)
+        else:
+            raw[key] = value
+    return raw
+
+
+def write_sweep(tmp_path: Path, **changes) -> Path:
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(sweep_dict(tmp_path, **changes)))
+    return path
+
+
+class StandIn:
+    """A stand-in for :func:`agents.training.train`: reports ``rate(hyperparams, seed)`` at
+    each of three evaluations and returns it; records its calls."""
+
+    def __init__(self, rate, interrupt_on_call: int | None = None):
+        self.rate, self.interrupt_on_call = rate, interrupt_on_call
+        self.calls: list[dict] = []
+
+    def __call__(self, config, *, out_dir, seed, n_timesteps, on_eval, progress):
+        cfg = load_config(config)
+        self.calls.append({"hp": cfg.hyperparams, "seed": seed, "out_dir": Path(out_dir)})
+        if self.interrupt_on_call is not None and len(self.calls) == self.interrupt_on_call:
+            raise KeyboardInterrupt
+        Path(out_dir).mkdir(parents=True)
+        rate = self.rate(cfg.hyperparams, seed)
+        for t in (0, n_timesteps // 2, n_timesteps):
+            on_eval(t, {"success_rate": rate, "mean_return": 10.0 * rate, "mean_length": 5.0})
+        return {
+            "success_rate": rate,
+            "mean_return": 10.0 * rate,
+            "timesteps": n_timesteps,
+            "wall_s": 0.0,
+            "out_dir": str(out_dir),
+        }
+
+
+def check_exactly_once(study: optuna.Study, n_trials: int) -> dict[int, optuna.trial.FrozenTrial]:
+    """Assert the module docstring's "every trial exactly once COMPLETE"; returns the
+    COMPLETE trial of each original number."""
+    trials = study.get_trials(deepcopy=False)
+    assert sorted(t.number for t in trials) == list(range(len(trials)))
+    retries = {}
+    for t in trials:
+        origin = t.system_attrs.get("failed_trial")
+        if origin is not None:
+            retries.setdefault(origin, []).append(t)
+    done = {}
+    for t in trials:
+        assert t.state in (TrialState.COMPLETE, TrialState.FAIL), (t.number, t.state)
+        if t.state == TrialState.FAIL:
+            assert [r.state for r in retries.get(t.number, [])] == [TrialState.COMPLETE], t.number
+            continue
+        origin = t.system_attrs.get("failed_trial", t.number)
+        assert origin not in done, f"trial {origin} completed twice"
+        done[origin] = t
+    assert len(done) == n_trials
+    return done
+
+
+# ---- config --------------------------------------------------------------------------------------
+def test_smoke_config_loads():
+    config = sweeps.load_sweep_config(REPO / "configs" / "sweeps" / "smoke.yaml")
+    assert config.name == "smoke" and config.n_trials == 4 and config.train_seeds == (0,)
+    assert config.env_id == load_config(SMOKE_BASE).env_id
+    arch = next(p for p in config.params if p.name == "policy_kwargs.net_arch")
+    assert arch.encoded and [arch.decode(c) for c in arch.choices] == [[16, 16], [32, 32]]
+    assert config.base_raw["evaluation"]["episodes"] == 5
+
+
+def test_paper_config_loads():
+    paper = REPO / "configs" / "sweeps" / "paper.yaml"
+    config = sweeps.load_sweep_config(paper)
+    assert len(config.train_seeds) >= 2
+    assert config.base_raw[config.env_id]["env_kwargs"]["uncertainty"] == "paper"
+
+
+BAD = [
+    ({"colour": 1}, "sweep.colour"),
+    ({"base": "configs/ppo/nope.yaml"}, "base"),
+    ({"n_trials": 0}, "n_trials"),
+    ({"train_seeds": [0, 0]}, "train_seeds"),
+    ({"sampler": {"type": "annealing"}}, "sampler.type"),
+    ({"sampler": {"type": "random", "n_startup_trials": 3}}, "sampler.n_startup_trials"),
+    ({"pruner": {"type": "median", "patience": 2}}, "pruner.patience"),
+    ({"heartbeat": {"interval_s": 5, "grace_s": 5}}, "heartbeat.grace_s"),
+    ({"objective": {"return_weight": 0.5}}, "objective.return_weight"),
+    ({"evaluation": {"episodes": 0}}, "evaluation"),
+    ({"search_space": {"gamma": {"type": "float", "low": 0.99, "high": 0.9}}}, "search_space.gamma.high"),
+    (
+        {"search_space": {"learning_rate": {"type": "float", "low": 0.0, "high": 1e-3, "log": True}}},
+        "search_space.learning_rate.low",
+    ),
+    ({"search_space": {"n_epochs": {"type": "int", "low": 1.5, "high": 4}}}, "search_space.n_epochs.low"),
+    ({"search_space": {"gamma": {"type": "normal", "low": 0.9, "high": 0.99}}}, "search_space.gamma.type"),
+    ({"search_space": {"gamma": {"type": "categorical", "choices": []}}}, "search_space.gamma.choices"),
+    ({"search_space": {"gamma": {"type": "float", "low": 0.9, "high": 1.5}}}, "search_space.gamma"),
+    ({"search_space": {"colour": {"type": "int", "low": 1, "high": 3}}}, "search_space.colour"),
+    ({"search_space": {"n_timesteps": {"type": "int", "low": 1, "high": 3}}}, "search_space.n_timesteps"),
+    ({"grid": {"gamma": [0.9, 0.95]}}, "search_space"),
+    ({"search_space": None, "grid": {"gamma": [0.9, 0.9]}, "sampler": {"type": "grid"}}, "grid.gamma"),
+    ({"search_space": None, "grid": {"seed": [0, 1]}, "sampler": {"type": "grid"}}, "train_seeds"),
+    ({"search_space": None, "grid": {"gamma": [0.9]}}, "sampler.type"),
+]
+
+
+@pytest.mark.parametrize(("changes", "key"), BAD, ids=[k for _, k in BAD])
+def test_malformed_config_names_the_key(tmp_path, changes, key):
+    with pytest.raises(ValueError, match=f"sweep config key '{key}'"):
+        sweeps.load_sweep_config(sweep_dict(tmp_path, **changes))
+
+
+def test_malformed_config_cli(tmp_path):
+    path = write_sweep(tmp_path, n_trials=-3)
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), str(path)], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert done.returncode == 2
+    assert "sweep config key 'n_trials'" in done.stderr
+
+
+def test_objective_success_first_return_breaks_ties(tmp_path):
+    config = sweeps.load_sweep_config(sweep_dict(tmp_path))
+    one_episode = 1.0 / (config.episodes * len(config.train_seeds))
+    assert config.objective_value(one_episode, -1e9) > config.objective_value(0.0, 1e9)
+    assert config.objective_value(0.4, 5.0) > config.objective_value(0.4, 4.0)
+    assert config.objective_value(0.4, 0.0) == pytest.approx(0.4)
+
+
+def test_apply_params_sets_dotted_paths(tmp_path):
+    config = sweeps.load_sweep_config(sweep_dict(tmp_path))
+    raw = sweeps.apply_params(
+        config.base_raw,
+        config.env_id,
+        {"env_kwargs.success_reward": 3.0, "policy_kwargs.net_arch": [8], "gamma": 0.9},
+    )
+    block = raw[config.env_id]
+    assert block["env_kwargs"]["success_reward"] == 3.0 and block["env_kwargs"]["uncertainty"] == "paper"
+    assert block["policy_kwargs"]["net_arch"] == [8] and block["gamma"] == 0.9
+    assert config.base_raw[config.env_id]["gamma"] == 0.95  # the base is not changed
+    with pytest.raises(ValueError, match="gamma"):
+        sweeps.apply_params(config.base_raw, config.env_id, {"gamma.x": 1})
+
+
+# ---- the objective, pruning, grid, Ctrl-C (stand-in train) -------------------------------------------
+def test_trial_averages_its_training_seeds(tmp_path):
+    config = sweeps.load_sweep_config(
+        sweep_dict(
+            tmp_path, train_seeds=[0, 1], n_trials=2, objective={"return_weight": 1e-3, "return_scale": 10.0}
+        )
+    )
+    stand_in = StandIn(lambda hp, seed: 0.2 + 0.4 * seed)
+    study = sweeps.run_worker(config, str(tmp_path / "j.log"), create=True, train_fn=stand_in, progress=False)
+    done = check_exactly_once(study, 2)
+    for t in done.values():
+        assert t.user_attrs["success_rate"] == pytest.approx(0.4)
+        assert t.value == pytest.approx(config.objective_value(0.4, 4.0))
+        assert [r["seed"] for r in t.user_attrs["runs"]] == [0, 1]
+    assert [c["out_dir"] for c in stand_in.calls] == [
+        tmp_path / "runs" / "smoke" / f"trial_{n}" / f"seed{s}" for n in (0, 1) for s in (0, 1)
+    ]
+    # each trial trained its own sampled values
+    for call, t in zip(stand_in.calls[::2], done.values(), strict=True):
+        assert call["hp"]["learning_rate"] == t.params["learning_rate"]
+        assert call["hp"]["policy_kwargs"]["net_arch"] == json.loads(t.params["policy_kwargs.net_arch"])
+    # pruning sees each seed's evaluations at their own steps: k * 2 * n_timesteps + t
+    n = config.n_timesteps
+    assert sorted(done[0].intermediate_values) == [0, n // 2, n, 2 * n, 2 * n + n // 2, 3 * n]
+
+
+def test_median_pruner_stops_a_poor_trial(tmp_path):
+    config = sweeps.load_sweep_config(
+        sweep_dict(
+            tmp_path,
+            n_trials=4,
+            search_space={"learning_rate": {"type": "float", "low": 1e-4, "high": 1e-3}},
+            pruner={"type": "median", "n_startup_trials": 2, "n_warmup_steps": 0},
+        )
+    )
+    storage = str(tmp_path / "j.log")
+    study = sweeps.create_study(config, sweeps.open_storage(storage))
+    for lr in (5e-4, 6e-4, 1e-4, 9e-4):
+        study.enqueue_trial({"learning_rate": lr})
+    stand_in = StandIn(lambda hp, seed: hp["learning_rate"] * 1000 / 10)  # 0.05 .. 0.09
+    study = sweeps.run_worker(config, storage, train_fn=stand_in, progress=False, create=True)
+    states = [t.state for t in study.get_trials()]
+    assert states == [TrialState.COMPLETE, TrialState.COMPLETE, TrialState.PRUNED, TrialState.COMPLETE]
+    pruned = study.trials[2]
+    assert pruned.user_attrs["pruned_at"] == {"seed": 0, "timesteps": 0}
+    assert len(stand_in.calls) == 4
+
+
+def test_grid_runs_each_combination_once(tmp_path):
+    grid = {"env_kwargs.uncertainty": ["nominal", "paper"], "seed": [0, 1]}
+    config = sweeps.load_sweep_config(
+        sweep_dict(
+            tmp_path,
+            search_space=None,
+            grid=grid,
+            train_seeds=None,
+            sampler={"type": "grid", "seed": 3},
+            n_trials=None,
+            pruner={"type": "none"},
+        )
+    )
+    assert config.n_trials == 4 and config.train_seeds is None
+    stand_in = StandIn(lambda hp, seed: 0.1 * seed)
+    study = sweeps.run_worker(config, str(tmp_path / "j.log"), create=True, train_fn=stand_in, progress=False)
+    check_exactly_once(study, 4)
+    trained = sorted((c["hp"]["env_kwargs"]["uncertainty"], c["seed"]) for c in stand_in.calls)
+    assert trained == [("nominal", 0), ("nominal", 1), ("paper", 0), ("paper", 1)]
+    assert sorted((t.params["env_kwargs.uncertainty"], t.params["seed"]) for t in study.trials) == trained
+
+
+def test_ctrl_c_requeues_the_trial_and_the_same_command_continues(tmp_path):
+    config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=3))
+    storage = str(tmp_path / "j.log")
+    with pytest.raises(sweeps.SweepInterrupted) as info:
+        sweeps.run_worker(
+            config,
+            storage,
+            create=True,
+            train_fn=StandIn(lambda hp, s: 0.5, interrupt_on_call=2),
+            progress=False,
+        )
+    assert info.value.requeued == 1
+    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    assert [t.state for t in study.trials] == [TrialState.COMPLETE, TrialState.FAIL, TrialState.WAITING]
+    assert study.trials[2].params == study.trials[1].params
+    study = sweeps.run_worker(
+        config, storage, create=True, train_fn=StandIn(lambda hp, s: 0.5), progress=False
+    )
+    done = check_exactly_once(study, 3)
+    assert done[1].number == 2 and done[1].user_attrs["retry_of"] == 1
+    # a finished study runs nothing more
+    again = StandIn(lambda hp, s: 0.5)
+    sweeps.run_worker(config, storage, create=True, train_fn=again, progress=False)
+    assert again.calls == []
+
+
+def test_study_from_another_config_is_refused(tmp_path):
+    storage = str(tmp_path / "j.log")
+    sweeps.create_study(sweeps.load_sweep_config(sweep_dict(tmp_path)), sweeps.open_storage(storage))
+    other = sweeps.load_sweep_config(sweep_dict(tmp_path, n_timesteps=1024))
+    with pytest.raises(ValueError, match="another sweep config.*n_timesteps"):
+        sweeps.create_study(other, sweeps.open_storage(storage))
+
+
+def test_report_with_one_trial_has_no_importances(tmp_path):
+    config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=1))
+    storage = str(tmp_path / "j.log")
+    sweeps.run_worker(config, storage, create=True, train_fn=StandIn(lambda hp, s: 0.25), progress=False)
+    out = sweeps.write_report("smoke", storage, tmp_path / "results", command="test")
+    assert "No parameter importances" in (out / "README.md").read_text()
+    assert not (out / "param_importances.png").exists() and (out / "optimization_history.png").is_file()
+    best = load_config(yaml.safe_load((out / "best_config.yaml").read_text()))
+    assert best.evaluation["episodes"] == 5 and best.n_timesteps == load_config(SMOKE_BASE).n_timesteps
+
+
+# ---- storage -----------------------------------------------------------------------------------------
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_unreachable_storage_is_a_clear_error(tmp_path):
+    url = f"postgresql+psycopg://sweeper:secret@127.0.0.1:{_closed_port()}/optuna"
+    with pytest.raises(sweeps.StorageError, match="cannot open storage") as info:
+        sweeps.open_storage(url)
+    assert "secret" not in str(info.value)
+    with pytest.raises(sweeps.StorageError, match="driver is not installed"):
+        sweeps.open_storage("mysql+mysqldb://u@127.0.0.1/db")
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), str(write_sweep(tmp_path)), "--storage", url],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert done.returncode == 2
+    assert "error: cannot open storage" in done.stderr and "secret" not in done.stderr
+
+
+def test_rdb_worker_needs_the_study_created(tmp_path, postgres_url):
+    path = write_sweep(tmp_path)
+    run = [sys.executable, str(SCRIPT), str(path), "--storage", postgres_url, "--no-progress"]
+    done = subprocess.run(run, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 2 and "does not exist" in done.stderr and "--create" in done.stderr
+    done = subprocess.run(run + ["--create"], capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(postgres_url))
+    assert study.user_attrs["sweep"]["n_timesteps"] == 2048 and study.trials == []
+
+
+# ---- workers (real training) ---------------------------------------------------------------------------
+def _worker(path: Path, storage: str, cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, str(SCRIPT), str(path), "--storage", storage, "--no-progress"],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def _finish(proc: subprocess.Popen, timeout: float = 240) -> str:
+    out, _ = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, out
+    return out
+
+
+def test_two_workers_on_the_local_journal(tmp_path):
+    path = write_sweep(tmp_path, n_trials=4)
+    storage = str(tmp_path / "runs" / "smoke" / "optuna.journal")
+    workers = [_worker(path, storage, tmp_path) for _ in range(2)]
+    for w in workers:
+        _finish(w)
+    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    done = check_exactly_once(study, 4)
+    assert len(study.trials) == 4
+    for n, t in done.items():
+        run_dir = tmp_path / "runs" / "smoke" / f"trial_{n}" / "seed0"
+        assert (
+            json.loads((run_dir / "summary.json").read_text())["success_rate"] == t.user_attrs["success_rate"]
+        )
+        assert list((run_dir / "tb").rglob("events.out.tfevents.*"))
+    done_report = subprocess.run(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--report",
+            "smoke",
+            "--storage",
+            storage,
+            "--out",
+            str(tmp_path / "results"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert done_report.returncode == 0, done_report.stderr
+    out = tmp_path / "results" / "smoke"
+    best = max(done.values(), key=lambda t: t.value)
+    config = load_config(yaml.safe_load((out / "best_config.yaml").read_text()))
+    assert config.hyperparams["learning_rate"] == best.params["learning_rate"]
+    assert config.hyperparams["policy_kwargs"]["net_arch"] == json.loads(
+        best.params["policy_kwargs.net_arch"]
+    )
+    assert "--report smoke" in (out / "best_config.yaml").read_text().splitlines()[1]
+    assert len((out / "trials.csv").read_text().strip().splitlines()) == 1 + 4
+    assert (out / "optimization_history.png").is_file() and (out / "param_importances.png").is_file()
+
+
+def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
+    path = write_sweep(tmp_path, n_trials=4, heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 3})
+    subprocess.run(
+        [sys.executable, str(SCRIPT), str(path), "--storage", postgres_url, "--create"],
+        check=True,
+        capture_output=True,
+        cwd=tmp_path,
+    )
+    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(postgres_url))
+    survivor, victim = _worker(path, postgres_url, tmp_path), _worker(path, postgres_url, tmp_path)
+    killed = None
+    deadline = time.monotonic() + 120
+    while killed is None:
+        assert time.monotonic() < deadline and victim.poll() is None, "the victim never ran a trial"
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            out_dir = t.user_attrs.get("out_dir")
+            # mid-trial: the victim's training has evaluated at least once
+            if (
+                t.user_attrs.get("worker", "").endswith(f":{victim.pid}")
+                and out_dir
+                and (Path(out_dir) / "seed0" / "evaluations.jsonl").is_file()
+            ):
+                os.kill(victim.pid, signal.SIGKILL)
+                killed = t.number
+                break
+        time.sleep(0.1)
+    victim.wait(timeout=30)
+    assert victim.returncode == -signal.SIGKILL
+    _finish(survivor)
+    done = check_exactly_once(study, 4)
+    trials = study.get_trials(deepcopy=False)
+    assert [t.number for t in trials if t.state == TrialState.FAIL] == [killed]
+    retry = done[killed]
+    assert retry.number != killed and retry.user_attrs["retry_of"] == killed
+    assert retry.params == trials[killed].params
+    assert retry.user_attrs["worker"].endswith(f":{survivor.pid}")
