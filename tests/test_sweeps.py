@@ -344,6 +344,10 @@ def test_rdb_worker_needs_the_study_created(tmp_path, postgres_url):
 
 
 # ---- workers (real training) ---------------------------------------------------------------------------
+FAST = {"n_timesteps": 1024, "evaluation": {"episodes": 3, "freq": 512}}
+"""A smaller budget for the workers' tests (each trial one training run of about a second)."""
+
+
 def _worker(path: Path, storage: str, cwd: Path) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, str(SCRIPT), str(path), "--storage", storage, "--no-progress"],
@@ -361,7 +365,7 @@ def _finish(proc: subprocess.Popen, timeout: float = 240) -> str:
 
 
 def test_two_workers_on_the_local_journal(tmp_path):
-    path = write_sweep(tmp_path, n_trials=4)
+    path = write_sweep(tmp_path, n_trials=4, **FAST)
     storage = str(tmp_path / "runs" / "smoke" / "optuna.journal")
     workers = [_worker(path, storage, tmp_path) for _ in range(2)]
     for w in workers:
@@ -404,7 +408,9 @@ def test_two_workers_on_the_local_journal(tmp_path):
 
 
 def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
-    path = write_sweep(tmp_path, n_trials=4, heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 3})
+    path = write_sweep(
+        tmp_path, n_trials=4, heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 3}, **FAST
+    )
     subprocess.run(
         [sys.executable, str(SCRIPT), str(path), "--storage", postgres_url, "--create"],
         check=True,
@@ -419,11 +425,12 @@ def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
         assert time.monotonic() < deadline and victim.poll() is None, "the victim never ran a trial"
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             out_dir = t.user_attrs.get("out_dir")
-            # mid-trial: the victim's training has evaluated at least once
+            # mid-trial: the victim's training has evaluated at least once and not finished
+            run_dir = Path(out_dir or "/nonexistent") / "seed0"
             if (
                 t.user_attrs.get("worker", "").endswith(f":{victim.pid}")
-                and out_dir
-                and (Path(out_dir) / "seed0" / "evaluations.jsonl").is_file()
+                and (run_dir / "evaluations.jsonl").is_file()
+                and not (run_dir / "summary.json").exists()
             ):
                 os.kill(victim.pid, signal.SIGKILL)
                 killed = t.number
