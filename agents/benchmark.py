@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
+import gzip
 import json
 import math
 import multiprocessing
@@ -49,23 +50,23 @@ from meso_gym.envs.peg_in_hole import (
     INIT_REGIONS,
     angle_error_pi_rad,
 )
-from meso_gym.uncertainty import PARAM_FIELDS, UNCERTAINTY_SET_NAMES
+from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 EPISODE_FIELDS = (
     "agent", "test_set", "init", "seed", "success", "outcome", "pushes", "elapsed_s", "jams",
-    "x0_um", "y0_um", "theta0_deg", *(f"param_{k}" for k in PARAM_FIELDS),
+    "x0_um", "y0_um", "theta0_deg", "params",
     "final_x_um", "final_y_um", "final_theta_deg", "position_error_um", "angle_error_deg",
     "decisions", "decision_ms", "episode_s", "error",
 )
 """Columns of an episode row. ``outcome``: ``success``, ``fov_exit`` (the part left the
 field of view), ``out_of_pushes`` (truncated) or ``agent_error``; ``jams``: jammed
-pushes; ``param_*``: the episode's true parameters (``info["params"]``); ``x0_um`` …:
+pushes; ``params``: the episode's true parameters (``info["params"]`` as JSON); ``x0_um`` …:
 the initial true pose; ``decision_ms``: each ``predict`` call's wall time, ``;``-joined."""
 TIMING_FIELDS = ("decision_ms", "episode_s")
 """Measured columns, which differ between two runs of the same cell."""
 OUTCOMES = ("success", "fov_exit", "out_of_pushes", "agent_error")
 _INT_FIELDS = {"seed", "success", "pushes", "jams", "decisions"}
-_STR_FIELDS = {"agent", "test_set", "init", "outcome", "decision_ms", "error"}
+_STR_FIELDS = {"agent", "test_set", "init", "outcome", "params", "decision_ms", "error"}
 
 
 # ---- validation -------------------------------------------------------------------------
@@ -143,7 +144,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
            "success": int(success), "outcome": outcome, "pushes": int(env.unwrapped.state.pushes),
            "elapsed_s": float(env.unwrapped.state.elapsed_s), "jams": int(env.unwrapped.state.jams),
            "x0_um": x0, "y0_um": y0, "theta0_deg": math.degrees(theta0),
-           **{f"param_{k}": float(params[k]) for k in PARAM_FIELDS},
+           "params": json.dumps({k: float(v) for k, v in params.items()}, sort_keys=True),
            "final_x_um": x, "final_y_um": y, "final_theta_deg": math.degrees(theta),
            "position_error_um": math.hypot(x, y),
            "angle_error_deg": math.degrees(angle_error_pi_rad(theta)),
@@ -236,15 +237,22 @@ def read_cell(path: Path) -> list[dict]:
     return rows
 
 
+def _csv_row(row: dict) -> dict:
+    # 7 significant digits: 0.01 µm at the field of view's edge, 1e-7 of a parameter
+    return {k: (format(v, ".7g") if isinstance(v, float) else v) for k, v in row.items()}
+
+
 def write_rows(path: Path, rows: Sequence[dict]) -> None:
-    """Write rows as CSV atomically (a temporary file renamed), so no partial file remains."""
+    """Write rows as CSV atomically (a temporary file renamed), so no partial file remains;
+    ``.gz`` paths are gzip-compressed."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(tmp, "wt", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+            writer.writerow(_csv_row(row))
     os.replace(tmp, path)
 
 
@@ -543,7 +551,8 @@ def _plot_rates(summary: Sequence[dict], path: Path) -> None:
                 hi.append(max(0.0, 100 * (s["ci95"][1] - s["rate"])))
             ax.bar(xs, ys, width * 0.9, color=colors(j % 10), alpha=0.75, label=agent)
             for x, y, h in zip(xs, ys, hi, strict=True):
-                ax.text(x, min(y + h + 1.5, 101), f"{y:.0f}", ha="center", va="bottom", fontsize=7)
+                label = f"{y:.0f}" if y in (0.0, 100.0) or abs(y - round(y)) < 1e-9 else f"{y:.1f}"
+                ax.text(x, min(y + h + 1.5, 101), label, ha="center", va="bottom", fontsize=7)
             ax.errorbar(xs, ys, yerr=[lo, hi], fmt="none", ecolor="black", capsize=3, lw=1)
         ax.set_xticks(range(len(tests)), [f"test: {t}" for t in tests])
         ax.set_ylim(0, 108)
@@ -642,9 +651,11 @@ def _plot_final_errors(results: dict[Cell, list[dict]], path: Path) -> None:
     plt.close(fig)
 
 
-def write_outputs(out: Path, results: dict[Cell, list[dict]], meta: dict, plots: bool = True) -> dict:
-    """Write ``summary.json``, ``episodes.csv``, ``report.md`` and (``plots``) ``rates.png``,
-    ``train_test.png``, ``final_errors.png`` into ``out``; returns the summary object."""
+def write_outputs(out: Path, results: dict[Cell, list[dict]], meta: dict, plots: bool = True,
+                  gzip_episodes: bool = False) -> dict:
+    """Write ``summary.json``, ``episodes.csv`` (``episodes.csv.gz`` with ``gzip_episodes``),
+    ``report.md`` and (``plots``) ``rates.png``, ``train_test.png``, ``final_errors.png``
+    into ``out``; returns the summary object."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = [summarize(cell, rows) for cell, rows in results.items()]
@@ -663,12 +674,9 @@ def write_outputs(out: Path, results: dict[Cell, list[dict]], meta: dict, plots:
         written.append("final_errors.png")
     doc = {**meta, "cells": summary, "mcnemar": tests, "train_test": matrices, "plots": written}
     (out / "summary.json").write_text(json.dumps(doc, indent=1) + "\n")
-    with open(out / "episodes.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
-        writer.writeheader()
-        for rows in results.values():
-            for row in rows:
-                writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    episodes = out / ("episodes.csv.gz" if gzip_episodes else "episodes.csv")
+    write_rows(episodes, [row for rows in results.values() for row in rows])
+    (out / ("episodes.csv" if gzip_episodes else "episodes.csv.gz")).unlink(missing_ok=True)
     (out / "report.md").write_text("\n".join(report_lines(meta, summary, tests, matrices, results,
                                                           written)) + "\n")
     return doc

@@ -70,6 +70,8 @@ def main(argv=None) -> int:
                     f"PPO model, nominal-planner and random, on every set and init, {FULL_EPISODES} episodes")
     ap.add_argument("--fresh", action="store_true", help="run every cell again, ignoring stored ones")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    ap.add_argument("--gzip-episodes", action="store_true", help="write episodes.csv.gz instead of "
+                    "episodes.csv (--full does)")
     args = ap.parse_args(argv)
     t0 = time.time()
     notes: list[str] = []
@@ -121,7 +123,8 @@ def main(argv=None) -> int:
     meta = {"command": command, "env_id": ENV_ID, "wall_s": round(time.time() - t0, 1),
             "workers": args.workers, "agents": agents, "test_sets": test_sets, "inits": inits,
             "episodes": episodes, "seed_start": args.seed_start, "notes": notes}
-    doc = write_outputs(out, results, meta, plots=not args.no_plots)
+    doc = write_outputs(out, results, meta, plots=not args.no_plots,
+                        gzip_episodes=args.gzip_episodes or args.full)
     print("\n".join(cell_table(doc["cells"])))
     if doc["mcnemar"]:
         print("\nexact McNemar, planner (a) against each other agent (b) on common seeds:")
@@ -130,7 +133,8 @@ def main(argv=None) -> int:
                   f"b only {t['b_only']}, p = {t['p_value']:.3g}")
     for note in notes:
         print(f"note: {note}")
-    print(f"\nwrote {out}/summary.json, episodes.csv, report.md"
+    episodes_file = "episodes.csv.gz" if args.gzip_episodes or args.full else "episodes.csv"
+    print(f"\nwrote {out}/summary.json, {episodes_file}, report.md"
           + ("" if args.no_plots else ", " + ", ".join(doc["plots"])) + f" in {time.time() - t0:.0f} s")
     return 0
 

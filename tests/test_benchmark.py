@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import gzip
 import importlib.util
 import json
 import math
@@ -15,7 +16,6 @@ from scipy.stats import binomtest
 import agents.benchmark as bm
 from agents.registry import load_agent
 from agents.stats import wilson
-from meso_gym.uncertainty import PARAM_FIELDS
 
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
 REQUIRED_CELL_KEYS = {"agent", "test_set", "init", "episodes", "seed_start", "successes", "rate", "ci95",
@@ -59,8 +59,7 @@ def test_common_seeds_are_common(init):
     for seed in (5, 6):
         for agent, env, params in ((planner, env_a, params_a), (rand, env_b, params_b)):
             row = bm.run_episode(agent, env, seed, spec="x", test_set="2x", init=init)
-            params.append({k: row[f"param_{k}"] for k in PARAM_FIELDS}
-                          | {k: row[k] for k in ("x0_um", "y0_um", "theta0_deg")})
+            params.append(json.loads(row["params"]) | {k: row[k] for k in ("x0_um", "y0_um", "theta0_deg")})
     for o_a, o_b in zip(planner.first_obs, rand.first_obs, strict=True):
         np.testing.assert_array_equal(o_a, o_b)
     assert params_a == params_b
@@ -69,7 +68,7 @@ def test_common_seeds_are_common(init):
     assert params_a[0]["mu"] != params_a[1]["mu"] and params_a[0]["x0_um"] != params_a[1]["x0_um"]
     # the row's parameters are the env's info["params"]
     _, info = env_a.reset(seed=6)
-    assert {k: params_a[1][k] for k in PARAM_FIELDS} == info["params"]
+    assert {k: params_a[1][k] for k in info["params"]} == info["params"]
 
 
 @pytest.mark.parametrize("k, n", [(0, 10), (1, 10), (5, 10), (10, 10), (287, 300), (999, 1000), (3, 7)])
@@ -228,7 +227,15 @@ def test_script_writes_the_outputs(script, tmp_path, capsys):
                                                "train_test.png", "final_errors.png", "cells"}
     assert "exact McNemar" in (out / "report.md").read_text()
     with open(out / "episodes.csv", newline="") as f:
-        assert len(list(csv.DictReader(f))) == 6
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 6
+    # a rerun reads the stored cells back; here it writes the episodes gzip-compressed
+    assert script.main(["--agents", "planner:paper,random", "--episodes", "3", "--init", "paper",
+                        "--workers", "1", "--out", str(out), "--gzip-episodes", "--no-plots"]) == 0
+    assert "2 of 2 cells already stored" in capsys.readouterr().err
+    assert not (out / "episodes.csv").exists()
+    with gzip.open(out / "episodes.csv.gz", "rt", newline="") as f:
+        assert list(csv.DictReader(f)) == rows
 
 
 @pytest.mark.parametrize("argv, message", [
