@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="results/sweeps", help="report folder root (with --report)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)  # one line per trial comes from the sweep
+    # one line per trial comes from the sweep; a failed trial raises (Ctrl-C: a clean stop, no traceback)
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
     command = "scripts/sweep.py " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
     )
@@ -105,6 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     except sweeps.SweepInterrupted as exc:
         again = f"; trial {exc.requeued} is queued again" if exc.requeued is not None else ""
         print(f"\nstopped{again}. Run the same command to continue.", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("\nstopped.", file=sys.stderr)
         return 130
     except (ValueError, sweeps.StorageError) as exc:
         print(f"error: {exc}", file=sys.stderr)

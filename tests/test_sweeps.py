@@ -407,6 +407,44 @@ def test_two_workers_on_the_local_journal(tmp_path):
     assert (out / "optimization_history.png").is_file() and (out / "param_importances.png").is_file()
 
 
+def _wait_mid_trial(study: optuna.Study, proc: subprocess.Popen, timeout: float = 120) -> int:
+    """The number of a trial that ``proc`` runs, once its training evaluated at least once
+    and has not finished."""
+    deadline = time.monotonic() + timeout
+    while True:
+        assert time.monotonic() < deadline and proc.poll() is None, "the worker never ran a trial"
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            run_dir = Path(t.user_attrs.get("out_dir") or "/nonexistent") / "seed0"
+            if (
+                t.user_attrs.get("worker", "").endswith(f":{proc.pid}")
+                and (run_dir / "evaluations.jsonl").is_file()
+                and not (run_dir / "summary.json").exists()
+            ):
+                return t.number
+        time.sleep(0.1)
+
+
+def test_ctrl_c_stops_a_worker_cleanly(tmp_path):
+    path = write_sweep(tmp_path, n_trials=2, **FAST)
+    storage = str(tmp_path / "j.log")
+    worker = _worker(path, storage, tmp_path)
+    deadline = time.monotonic() + 60
+    while not Path(storage).exists():
+        assert time.monotonic() < deadline and worker.poll() is None
+        time.sleep(0.1)
+    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    number = _wait_mid_trial(study, worker)
+    worker.send_signal(signal.SIGINT)
+    out, _ = worker.communicate(timeout=60)
+    assert worker.returncode == 130, out
+    assert f"trial {number} is queued again" in out and "Traceback" not in out
+    states = {t.number: t.state for t in study.get_trials(deepcopy=False)}
+    assert states[number] == TrialState.FAIL
+    assert [t.system_attrs.get("failed_trial") for t in study.trials if t.state == TrialState.WAITING] == [
+        number
+    ]
+
+
 def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
     path = write_sweep(
         tmp_path, n_trials=4, heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 3}, **FAST
@@ -419,23 +457,8 @@ def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
     )
     study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(postgres_url))
     survivor, victim = _worker(path, postgres_url, tmp_path), _worker(path, postgres_url, tmp_path)
-    killed = None
-    deadline = time.monotonic() + 120
-    while killed is None:
-        assert time.monotonic() < deadline and victim.poll() is None, "the victim never ran a trial"
-        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-            out_dir = t.user_attrs.get("out_dir")
-            # mid-trial: the victim's training has evaluated at least once and not finished
-            run_dir = Path(out_dir or "/nonexistent") / "seed0"
-            if (
-                t.user_attrs.get("worker", "").endswith(f":{victim.pid}")
-                and (run_dir / "evaluations.jsonl").is_file()
-                and not (run_dir / "summary.json").exists()
-            ):
-                os.kill(victim.pid, signal.SIGKILL)
-                killed = t.number
-                break
-        time.sleep(0.1)
+    killed = _wait_mid_trial(study, victim)
+    os.kill(victim.pid, signal.SIGKILL)
     victim.wait(timeout=30)
     assert victim.returncode == -signal.SIGKILL
     _finish(survivor)
