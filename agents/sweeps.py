@@ -809,6 +809,7 @@ class TrialObjective:
         trial_dir = self.study_dir / f"trial_{trial.number}"
         trial.set_user_attr("worker", self.worker)
         trial.set_user_attr("out_dir", str(trial_dir))
+        trial.set_user_attr("runs", [])  # a retry starts afresh (it inherits its failed trial's attributes)
         retried = _frozen(trial.study, trial.number).system_attrs.get("failed_trial")
         if retried is not None:
             trial.set_user_attr("retry_of", int(retried))
