@@ -1,7 +1,7 @@
 # PPO as a new user would first run it (issue 8's reproduction): the flat Box codec over
 # the native ranges, SB3's defaults otherwise, no normalization. Kept to diagnose why it
 # fails (results/ppo/diagnosis.md); not a baseline of the benchmark.
-meso_gym/PegInHole-v0:
+meso_gym/PegInHole-v1:
   seed: 0
   n_envs: 8
   n_timesteps: 500000

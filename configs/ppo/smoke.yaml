@@ -1,5 +1,5 @@
 # A few-second PPO run for the tests (tests/test_training.py) and the sweep smoke config.
-meso_gym/PegInHole-v0:
+meso_gym/PegInHole-v1:
   seed: 0
   n_envs: 2
   n_timesteps: 2048

@@ -1,0 +1,109 @@
+"""Train the committed PPO runs: every (set, seed), a few runs at a time, resumable.
+
+    python scripts/train_all.py --jobs 2                       # what models/ppo/ holds
+    python scripts/train_all.py --runs paper:0-4,2x:0-2 --jobs 2
+
+Each run is ``scripts/train.py configs/ppo/<set>.yaml --seed k --out models/ppo/<set>/seed<k>``
+in its own process (one torch thread each, so ``--jobs`` runs use ``--jobs`` cores). A run
+with a ``summary.json`` is skipped, one with a checkpoint is continued with ``--resume``,
+so an interrupted campaign restarts where it stopped. Each run's output goes to its
+``models/ppo/<set>/seed<k>.log``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+DEFAULT_RUNS = "paper:0-1,nominal:0,2x:0,4x:0,paper:2-4,nominal:1-2,2x:1-2,4x:1-2"
+"""The committed campaign, most needed first: 5 seeds of ``paper``, 3 of each other set."""
+MODELS = Path("models/ppo")
+
+
+def parse_runs(text: str) -> list[tuple[str, int]]:
+    """``"paper:0-4,2x:1"`` → ``[("paper", 0), ..., ("2x", 1)]``."""
+    runs = []
+    for item in filter(None, text.split(",")):
+        m = re.fullmatch(r"([\w-]+):(\d+)(?:-(\d+))?", item.strip())
+        if not m:
+            raise ValueError(f"bad run {item!r}; expected <set>:<seed> or <set>:<first>-<last>")
+        first, last = int(m.group(2)), int(m.group(3) or m.group(2))
+        if not Path(f"configs/ppo/{m.group(1)}.yaml").is_file():
+            raise ValueError(f"no config configs/ppo/{m.group(1)}.yaml for run {item!r}")
+        runs += [(m.group(1), s) for s in range(first, last + 1)]
+    return runs
+
+
+def command(train_set: str, seed: int) -> list[str] | None:
+    out = MODELS / train_set / f"seed{seed}"
+    if (out / "summary.json").is_file():
+        return None
+    cmd = [
+        sys.executable,
+        "scripts/train.py",
+        f"configs/ppo/{train_set}.yaml",
+        "--seed",
+        str(seed),
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    if (out / "checkpoints" / "state.json").is_file():
+        cmd.append("--resume")
+    return cmd
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--runs", default=DEFAULT_RUNS)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args(argv)
+    try:
+        runs = parse_runs(args.runs)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    todo = [(s, k, c) for s, k in runs if (c := command(s, k)) is not None]
+    print(f"{len(runs) - len(todo)} of {len(runs)} runs already finished; {len(todo)} to train")
+    running: list[tuple[str, int, subprocess.Popen]] = []
+    failed = []
+    bar = tqdm(total=len(todo), unit="run")
+    try:
+        while todo or running:
+            while todo and len(running) < args.jobs:
+                train_set, seed, cmd = todo.pop(0)
+                (MODELS / train_set).mkdir(parents=True, exist_ok=True)
+                log = open(MODELS / train_set / f"seed{seed}.log", "a")  # noqa: SIM115
+                running.append((train_set, seed, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)))
+            time.sleep(5)
+            for item in list(running):
+                train_set, seed, proc = item
+                if proc.poll() is not None:
+                    running.remove(item)
+                    bar.update(1)
+                    if proc.returncode != 0:
+                        failed.append(f"{train_set}:{seed} (exit {proc.returncode})")
+                    bar.set_postfix(last=f"{train_set}:{seed}", failed=len(failed))
+    except KeyboardInterrupt:
+        for *_, proc in running:
+            proc.terminate()
+        print("\ninterrupted; rerun the same command to continue (runs resume from their checkpoints)")
+        return 130
+    finally:
+        bar.close()
+    if failed:
+        print("failed: " + ", ".join(failed) + " (see models/ppo/<set>/seed<k>.log)", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
