@@ -1137,7 +1137,9 @@ def write_report(
             plt.close(ax.figure)
             lines += [
                 f"Parameter importances (Optuna's fANOVA over {len(complete)} complete trials; "
-                "`param_importances.png`):",
+                "`param_importances.png`"
+                + ("; with this few trials only a rough guide" if len(complete) < 10 else "")
+                + "):",
                 "",
                 _markdown_table(
                     [{"param": k, "importance": v} for k, v in importances.items()], ["param", "importance"]

@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
             progress=not args.no_progress,
         )
         report = f"scripts/sweep.py --report {name}" + (
-            f" --storage {sweeps.safe_url(storage)}" if args.storage else ""
+            f" --storage {sweeps.safe_url(storage)}" if storage != sweeps.default_storage(name) else ""
         )
         done = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
         if done:
