@@ -15,7 +15,7 @@ in its env-id block, addressed by dotted paths (``learning_rate``,
     evaluation: {episodes: 100}    # overrides of the base's held-out evaluation block
     objective: {return_weight: 1.0e-3, return_scale: 10.0}
     sampler: {type: tpe, seed: 0, n_startup_trials: 8}      # tpe | random | grid
-    pruner: {type: median, n_startup_trials: 4, n_warmup_steps: 100000}  # median | percentile | none
+    pruner: {type: median, n_startup_trials: 4, n_warmup_evals: 2}  # median | percentile | none
     heartbeat: {interval_s: 60, grace_s: 180, max_retry: 3}  # RDB storages only
     output_dir: runs/sweeps        # trials write <output_dir>/<study>/trial_<n>/seed<k>/
     search_space:
@@ -41,8 +41,13 @@ breaks ties: its whole range, ``2 · return_weight``, must stay below one evalua
 episode's worth of success rate, ``1 / (episodes · len(train_seeds))`` (checked on load).
 
 **Pruning** sees ``eval/success_rate`` of every periodic evaluation, reported at step
-``k · 2 · n_timesteps + t`` for the k-th training seed at ``t`` timesteps, so that trials
-are compared at the same seed and the same number of steps.
+``k · S + i`` for the i-th evaluation (from 0) of the k-th training seed, where
+``S = n_timesteps // evaluation.freq + 3`` bounds the evaluations of one run. Trials are
+so compared evaluation by evaluation of the same seed: evaluations fall on rollout ends
+(``n_steps · n_envs``), so their timesteps differ between trials whose rollouts differ.
+``n_warmup_evals`` (Optuna's ``n_warmup_steps``) counts evaluations of the first seed.
+Optuna's median pruner stops a trial whose best value so far is below the median of
+the complete trials' values at the same step.
 
 **The cap** (``n_trials``) counts the study's trials that are complete, pruned, running
 or waiting (Optuna's ``MaxTrialsCallback`` with those states): trials under way count, so
@@ -105,8 +110,8 @@ TOP_KEYS = {
 }
 SAMPLERS = {"tpe": {"seed", "n_startup_trials", "multivariate"}, "random": {"seed"}, "grid": {"seed"}}
 PRUNERS = {
-    "median": {"n_startup_trials", "n_warmup_steps"},
-    "percentile": {"percentile", "n_startup_trials", "n_warmup_steps"},
+    "median": {"n_startup_trials", "n_warmup_evals"},
+    "percentile": {"percentile", "n_startup_trials", "n_warmup_evals"},
     "none": set(),
 }
 DISTRIBUTIONS = {
@@ -301,6 +306,7 @@ class SweepConfig:
     n_timesteps: int
     train_seeds: tuple[int, ...] | None
     episodes: int
+    eval_freq: int
     return_weight: float
     return_scale: float
     sampler: dict
@@ -309,6 +315,11 @@ class SweepConfig:
     output_dir: str
     params: tuple[Param, ...] = field(default_factory=tuple)
     grid: dict | None = None
+
+    @property
+    def evals_per_run(self) -> int:
+        """A bound on the evaluations of one run (at 0, every ``freq`` after, the last)."""
+        return self.n_timesteps // self.eval_freq + 3
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -326,6 +337,7 @@ class SweepConfig:
             "n_timesteps": self.n_timesteps,
             "train_seeds": list(self.train_seeds) if self.train_seeds is not None else None,
             "episodes": self.episodes,
+            "eval_freq": self.eval_freq,
             "return_weight": self.return_weight,
             "return_scale": self.return_scale,
             "sampler": self.sampler,
@@ -406,6 +418,7 @@ def load_sweep_config(source: str | os.PathLike | Mapping) -> SweepConfig:
     else:
         trained = base
     episodes = int(trained.evaluation["episodes"])
+    eval_freq = int(trained.evaluation["freq"])
 
     params: list[Param] = []
     grid = None
@@ -498,7 +511,7 @@ def load_sweep_config(source: str | os.PathLike | Mapping) -> SweepConfig:
     if ptype not in PRUNERS:
         _fail("pruner.type", f"must be one of {sorted(PRUNERS)}, got {ptype!r}")
     _check_keys(pruner, PRUNERS[ptype] | {"type"}, "pruner")
-    for key in ("n_startup_trials", "n_warmup_steps"):
+    for key in ("n_startup_trials", "n_warmup_evals"):
         if key in pruner and (not _is_int(pruner[key]) or pruner[key] < 0):
             _fail(f"pruner.{key}", f"must be a non-negative integer, got {pruner[key]!r}")
     if ptype == "percentile" and not (
@@ -556,6 +569,7 @@ def load_sweep_config(source: str | os.PathLike | Mapping) -> SweepConfig:
         n_timesteps=int(n_timesteps),
         train_seeds=train_seeds,
         episodes=episodes,
+        eval_freq=eval_freq,
         return_weight=float(objective["return_weight"]),
         return_scale=float(objective["return_scale"]),
         sampler=sampler,
@@ -599,7 +613,7 @@ def make_pruner(config: SweepConfig) -> optuna.pruners.BasePruner:
     p = config.pruner
     if p["type"] == "none":
         return optuna.pruners.NopPruner()
-    kwargs = {"n_startup_trials": p.get("n_startup_trials", 5), "n_warmup_steps": p.get("n_warmup_steps", 0)}
+    kwargs = {"n_startup_trials": p.get("n_startup_trials", 5), "n_warmup_steps": p.get("n_warmup_evals", 0)}
     if p["type"] == "percentile":
         return optuna.pruners.PercentilePruner(p["percentile"], **kwargs)
     return optuna.pruners.MedianPruner(**kwargs)
@@ -816,12 +830,14 @@ class TrialObjective:
         train = self.train_fn
         if train is None:
             from agents.training import train
-        stride = 2 * cfg.n_timesteps
+        stride = cfg.evals_per_run
         runs = []
         for k, seed in enumerate(seeds):
+            evals = [0]  # evaluations so far of this seed's run
 
-            def on_eval(timesteps: int, metrics: dict, k=k) -> None:
-                trial.report(float(metrics["success_rate"]), k * stride + min(int(timesteps), stride - 1))
+            def on_eval(timesteps: int, metrics: dict, k=k, evals=evals) -> None:
+                trial.report(float(metrics["success_rate"]), k * stride + min(evals[0], stride - 1))
+                evals[0] += 1
                 if trial.should_prune():
                     trial.set_user_attr("pruned_at", {"seed": seeds[k], "timesteps": int(timesteps)})
                     raise optuna.TrialPruned(

@@ -212,9 +212,10 @@ def test_trial_averages_its_training_seeds(tmp_path):
     for call, t in zip(stand_in.calls[::2], done.values(), strict=True):
         assert call["hp"]["learning_rate"] == t.params["learning_rate"]
         assert call["hp"]["policy_kwargs"]["net_arch"] == json.loads(t.params["policy_kwargs.net_arch"])
-    # pruning sees each seed's evaluations at their own steps: k * 2 * n_timesteps + t
-    n = config.n_timesteps
-    assert sorted(done[0].intermediate_values) == [0, n // 2, n, 2 * n, 2 * n + n // 2, 3 * n]
+    # pruning sees the i-th evaluation of the k-th seed at step k * S + i
+    S = config.evals_per_run
+    assert S == 2048 // 1024 + 3
+    assert sorted(done[0].intermediate_values) == [0, 1, 2, S, S + 1, S + 2]
 
 
 def test_median_pruner_stops_a_poor_trial(tmp_path):
@@ -223,7 +224,7 @@ def test_median_pruner_stops_a_poor_trial(tmp_path):
             tmp_path,
             n_trials=4,
             search_space={"learning_rate": {"type": "float", "low": 1e-4, "high": 1e-3}},
-            pruner={"type": "median", "n_startup_trials": 2, "n_warmup_steps": 0},
+            pruner={"type": "median", "n_startup_trials": 2, "n_warmup_evals": 0},
         )
     )
     storage = str(tmp_path / "j.log")

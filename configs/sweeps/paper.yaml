@@ -18,7 +18,7 @@ train_seeds: [0, 1]
 evaluation: {episodes: 100, freq: 50000}
 objective: {return_weight: 1.0e-3, return_scale: 10.0}
 sampler: {type: tpe, seed: 0, n_startup_trials: 8, multivariate: true}
-pruner: {type: median, n_startup_trials: 5, n_warmup_steps: 100000}
+pruner: {type: median, n_startup_trials: 5, n_warmup_evals: 2}
 heartbeat: {interval_s: 60, grace_s: 300, max_retry: 2}
 search_space:
   learning_rate: {type: float, low: 5.0e-5, high: 2.0e-3, log: true}

@@ -8,7 +8,7 @@ train_seeds: [0]
 evaluation: {episodes: 5, freq: 1024}
 objective: {return_weight: 1.0e-3, return_scale: 10.0}
 sampler: {type: random, seed: 0}
-pruner: {type: median, n_startup_trials: 2, n_warmup_steps: 0}
+pruner: {type: median, n_startup_trials: 2, n_warmup_evals: 0}
 heartbeat: {interval_s: 60, grace_s: 180, max_retry: 3}
 search_space:
   learning_rate: {type: float, low: 1.0e-4, high: 1.0e-3, log: true}
