@@ -56,13 +56,14 @@ EPISODE_FIELDS = (
     "agent", "test_set", "init", "seed", "success", "outcome", "pushes", "elapsed_s", "jams",
     "x0_um", "y0_um", "theta0_deg", "params",
     "final_x_um", "final_y_um", "final_theta_deg", "position_error_um", "angle_error_deg",
-    "decisions", "decision_ms", "episode_s", "error",
+    "decisions", "decision_ms", "episode_s", "episode_cpu_s", "error",
 )
 """Columns of an episode row. ``outcome``: ``success``, ``fov_exit`` (the part left the
 field of view), ``out_of_pushes`` (truncated) or ``agent_error``; ``jams``: jammed
 pushes; ``params``: the episode's true parameters (``info["params"]`` as JSON); ``x0_um`` …:
-the initial true pose; ``decision_ms``: each ``predict`` call's wall time, ``;``-joined."""
-TIMING_FIELDS = ("decision_ms", "episode_s")
+the initial true pose; ``decision_ms``: each ``predict`` call's wall time, ``;``-joined;
+``episode_s``, ``episode_cpu_s``: the episode's wall and CPU time (the worker's process)."""
+TIMING_FIELDS = ("decision_ms", "episode_s", "episode_cpu_s")
 """Measured columns, which differ between two runs of the same cell."""
 OUTCOMES = ("success", "fov_exit", "out_of_pushes", "agent_error")
 _INT_FIELDS = {"seed", "success", "pushes", "jams", "decisions"}
@@ -105,7 +106,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
     The agent is re-seeded first when it has ``reset(seed)`` (:class:`agents.random_agent.
     RandomAgent`), so its draws depend only on the seed. Each ``predict`` is timed.
     """
-    t_episode = time.perf_counter()
+    t_episode, cpu_episode = time.perf_counter(), time.process_time()
     if hasattr(agent, "reset"):
         agent.reset(seed)
     obs, info = env.reset(seed=seed)
@@ -149,7 +150,8 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
            "position_error_um": math.hypot(x, y),
            "angle_error_deg": math.degrees(angle_error_pi_rad(theta)),
            "decisions": len(decision_ms), "decision_ms": ";".join(f"{t:.3f}" for t in decision_ms),
-           "episode_s": time.perf_counter() - t_episode, "error": error}
+           "episode_s": time.perf_counter() - t_episode,
+           "episode_cpu_s": time.process_time() - cpu_episode, "error": error}
     return row
 
 
@@ -381,6 +383,8 @@ def summarize(cell: Cell, rows: Sequence[dict]) -> dict:
         "angle_error_deg": _stats([r["angle_error_deg"] for r in rows]),
         "decisions": len(decisions),
         "decision_ms": _stats(decisions),
+        "episode_s": _stats([r["episode_s"] for r in rows]),
+        "episode_cpu_s": _stats([r["episode_cpu_s"] for r in rows]),
     }
 
 
@@ -465,6 +469,11 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
              f"{GOAL_POSITION_TOL_UM:.0f} µm and the orientation within "
              f"{math.degrees(GOAL_ANGLE_TOL_RAD):.0f}° of the slot, in at most the env's push limit.",
              ""]
+    n_episodes = sum(s["episodes"] for s in summary)
+    cpu_s = sum(s["episode_cpu_s"]["mean"] * s["episodes"] for s in summary)
+    lines += [f"CPU time of the episodes {cpu_s:.0f} s ({1000 * cpu_s / max(1, n_episodes):.0f} ms "
+              f"per episode; by cell in `summary.json`, `episode_cpu_s`, and wall time `episode_s`).",
+              ""]
     if meta.get("notes"):
         lines += [f"* {n}" for n in meta["notes"]] + [""]
     lines += ["## Success by cell", "",

@@ -126,9 +126,11 @@ def main(argv=None) -> int:
     doc = write_outputs(out, results, meta, plots=not args.no_plots,
                         gzip_episodes=args.gzip_episodes or args.full)
     print("\n".join(cell_table(doc["cells"])))
-    if doc["mcnemar"]:
-        print("\nexact McNemar, planner (a) against each other agent (b) on common seeds:")
-        for t in doc["mcnemar"]:
+    shown = [t for t in doc["mcnemar"] if t["b"].startswith("ppo:") or t["b"] == "nominal-planner"]
+    if shown:
+        print("\nexact McNemar on common seeds, each planner (a) against PPO and the nominal planner (b); "
+              "every pair in report.md:")
+        for t in shown:
             print(f"  {t['test_set']}/{t['init']}: {t['a']} vs {t['b']}: a only {t['a_only']}, "
                   f"b only {t['b_only']}, p = {t['p_value']:.3g}")
     for note in notes:

@@ -90,7 +90,8 @@ def _row(seed, success, pushes=2, jams=0, outcome=None, agent="a"):
     return {"agent": agent, "seed": seed, "success": int(success), "pushes": pushes,
             "elapsed_s": 10.0 * pushes, "jams": jams,
             "outcome": outcome or ("success" if success else "out_of_pushes"),
-            "position_error_um": 10.0, "angle_error_deg": 1.0, "decision_ms": "1.0;3.0"}
+            "position_error_um": 10.0, "angle_error_deg": 1.0, "decision_ms": "1.0;3.0",
+            "episode_s": 0.5, "episode_cpu_s": 0.4}
 
 
 def test_summary_and_pairs_on_known_rows():
@@ -159,7 +160,8 @@ def _grid():
 def _outputs(out, results):
     doc = bm.write_outputs(out, results, {"command": "test", "wall_s": 0.0, "workers": 1}, plots=False)
     for cell in doc["cells"]:
-        cell.pop("decision_ms")
+        for key in bm.TIMING_FIELDS:
+            cell.pop(key)
     with open(out / "episodes.csv", newline="") as f:
         episodes = [{k: v for k, v in r.items() if k not in bm.TIMING_FIELDS} for r in csv.DictReader(f)]
     return doc, episodes
