@@ -1,9 +1,10 @@
 # Tune PPO on the `paper` uncertainty set (base configs/ppo/paper.yaml: its wide start,
 # goal-frame actions), issue 9 part 3, for the PPO issue's targets. Each trial trains 2
 # seeds for 400k steps and is scored on 100 held-out evaluation episodes per seed; poor
-# trials are pruned from 100k steps on. At
-# ~900 steps/s per core (results/benchmark_env.json: collect + update) a run is ~7-8
-# core-minutes, a trial ~15, the study at most ~8 core-hours (less with pruning).
+# trials are pruned from the third evaluation (100k steps) on. A short check here (2
+# trials x 2 seeds x 16k steps, 20 episodes) ran at ~1,500 steps/s per worker process,
+# evaluation included: a 400k run is ~5-8 core-minutes, a trial ~10-15, the study at
+# most ~5-8 core-hours (less with pruning).
 # env_kwargs.success_reward is searched too, so returns (the tie-break) differ in scale
 # between trials; success rates do not.
 #   .venv/bin/python scripts/sweep.py configs/sweeps/paper.yaml --storage URL --create
