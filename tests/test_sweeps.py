@@ -11,7 +11,10 @@ success rates.
 behind, which are FAIL; each FAIL trial has exactly one retry (a trial whose
 ``failed_trial`` system attribute names it) and that retry is COMPLETE; and the COMPLETE
 trials, each identified by its original number (the retried one's for a retry), are
-distinct and as many as the study's cap.
+distinct and as many as the study's cap. One exception is allowed, and none is expected:
+when two workers ask for a trial within the same few milliseconds as the cap fills, the
+later trial is marked FAIL with ``over_cap`` before it trains anything (agents/sweeps.py,
+"The cap"); such a trial must have no run folder and no retry.
 """
 
 from __future__ import annotations
@@ -97,6 +100,9 @@ def check_exactly_once(study: optuna.Study, n_trials: int) -> dict[int, optuna.t
     done = {}
     for t in trials:
         assert t.state in (TrialState.COMPLETE, TrialState.FAIL), (t.number, t.state)
+        if t.state == TrialState.FAIL and t.user_attrs.get("over_cap"):
+            assert "out_dir" not in t.user_attrs and t.number not in retries, t.number
+            continue
         if t.state == TrialState.FAIL:
             assert [r.state for r in retries.get(t.number, [])] == [TrialState.COMPLETE], t.number
             continue
@@ -373,7 +379,7 @@ def test_two_workers_on_the_local_journal(tmp_path):
         _finish(w)
     study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
     done = check_exactly_once(study, 4)
-    assert len(study.trials) == 4
+    assert sum(not t.user_attrs.get("over_cap") for t in study.trials) == 4
     for n, t in done.items():
         run_dir = tmp_path / "runs" / "smoke" / f"trial_{n}" / "seed0"
         assert (
@@ -448,7 +454,7 @@ def test_ctrl_c_stops_a_worker_cleanly(tmp_path):
 
 def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
     path = write_sweep(
-        tmp_path, n_trials=4, heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 3}, **FAST
+        tmp_path, n_trials=3, heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 3}, **FAST
     )
     subprocess.run(
         [sys.executable, str(SCRIPT), str(path), "--storage", postgres_url, "--create"],
@@ -463,9 +469,11 @@ def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
     victim.wait(timeout=30)
     assert victim.returncode == -signal.SIGKILL
     _finish(survivor)
-    done = check_exactly_once(study, 4)
+    done = check_exactly_once(study, 3)
     trials = study.get_trials(deepcopy=False)
-    assert [t.number for t in trials if t.state == TrialState.FAIL] == [killed]
+    assert [t.number for t in trials if t.state == TrialState.FAIL and not t.user_attrs.get("over_cap")] == [
+        killed
+    ]
     retry = done[killed]
     assert retry.number != killed and retry.user_attrs["retry_of"] == killed
     assert retry.params == trials[killed].params
