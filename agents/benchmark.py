@@ -94,6 +94,11 @@ def check_inits(names: Iterable[str]) -> list[str]:
 
 
 # ---- one episode --------------------------------------------------------------------------
+def _traceback() -> str:
+    """The current exception's traceback without the lines of ``^`` markers."""
+    return "\n".join(line for line in traceback.format_exc().splitlines() if line.strip(" ^~"))
+
+
 def make_env(test_set: str, init: str) -> gym.Env:
     """The benchmark's env for a cell (no trajectories recorded in ``info``)."""
     return gym.make(ENV_ID, uncertainty=test_set, init=init, record_trajectory=False)
@@ -121,7 +126,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
             action, state = agent.predict(obs, state=state, episode_start=np.array([first]),
                                           deterministic=True)
         except Exception:  # noqa: BLE001  (the agent's failure is the episode's outcome)
-            error = "agent.predict: " + traceback.format_exc()
+            error = "agent.predict: " + _traceback()
             break
         finally:
             decision_ms.append(1000.0 * (time.perf_counter() - t0))
@@ -129,7 +134,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
         try:
             obs, _, terminated, truncated, info = env.step(action)
         except Exception:  # noqa: BLE001  (an invalid action is the agent's failure)
-            error = "env.step(agent's action): " + traceback.format_exc()
+            error = "env.step(agent's action): " + _traceback()
             break
     x, y, theta = (float(v) for v in env.unwrapped.state.true_pose)
     success = not error and bool(info["is_success"])
@@ -145,7 +150,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
            "success": int(success), "outcome": outcome, "pushes": int(env.unwrapped.state.pushes),
            "elapsed_s": float(env.unwrapped.state.elapsed_s), "jams": int(env.unwrapped.state.jams),
            "x0_um": x0, "y0_um": y0, "theta0_deg": math.degrees(theta0),
-           "params": json.dumps({k: float(v) for k, v in params.items()}, sort_keys=True),
+           "params": json.dumps({k: float(format(v, ".7g")) for k, v in params.items()}, sort_keys=True),
            "final_x_um": x, "final_y_um": y, "final_theta_deg": math.degrees(theta),
            "position_error_um": math.hypot(x, y),
            "angle_error_deg": math.degrees(angle_error_pi_rad(theta)),

@@ -68,7 +68,7 @@ def test_common_seeds_are_common(init):
     assert params_a[0]["mu"] != params_a[1]["mu"] and params_a[0]["x0_um"] != params_a[1]["x0_um"]
     # the row's parameters are the env's info["params"]
     _, info = env_a.reset(seed=6)
-    assert {k: params_a[1][k] for k in info["params"]} == info["params"]
+    assert {k: params_a[1][k] for k in info["params"]} == pytest.approx(info["params"], rel=1e-6)
 
 
 @pytest.mark.parametrize("k, n", [(0, 10), (1, 10), (5, 10), (10, 10), (287, 300), (999, 1000), (3, 7)])
