@@ -59,7 +59,7 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
 import meso_gym  # noqa: F401  (registers the env ids)
-from meso_gym.envs.peg_in_hole import angle_error_pi_rad
+from meso_gym.task import angle_error_pi_rad
 
 ENV_BLOCK_KEYS = {
     "seed",

@@ -35,7 +35,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from meso_gym.envs.peg_in_hole import (
+from meso_gym.task import (
+    ACTION_KEYS,
     DTP_HEIGHT_RANGE_UM,
     OBS_POSITION_SCALE_UM,
     PROBE_STANDOFF_UM,
@@ -44,6 +45,7 @@ from meso_gym.envs.peg_in_hole import (
     STP_HEIGHT_RANGE_UM,
     parse_action,
 )
+from meso_gym.wrappers import CodecAction
 
 
 def _linear(u: float, bounds: tuple[float, float]) -> float:
@@ -62,7 +64,7 @@ class GoalFrameCodec:
     :param standoff_um: the env's probe standoff (µm); must equal the env's ``standoff_um``.
     """
 
-    keys = ("speed", "dtp_height_um", "push_um", "stp", "stp_height_um")
+    keys = ACTION_KEYS
     """Native action keys in the order of the flat action's components."""
     needs_observation = True
     """:meth:`decode` needs the current native observation."""
@@ -117,9 +119,11 @@ class GoalFrameCodec:
             "stp_height_um": np.array(_linear(arr[4], STP_HEIGHT_RANGE_UM), dtype=np.float32),
         }
 
-    def encode(self, native, observation) -> np.ndarray:
+    def encode(self, native, observation=None) -> np.ndarray:
         """A flat action that decodes to ``native`` at ``observation`` (a push clipped at
         the range's ends encodes to the nearest in-range target)."""
+        if observation is None:
+            raise ValueError("GoalFrameCodec.encode needs the current observation")
         c = parse_action(native)
         u = (self.sensed_x_um(observation) + self.standoff_um - c.push_um) / self.target_scale_um
         return np.array(
@@ -134,11 +138,11 @@ class GoalFrameCodec:
         )
 
 
-class GoalFrameAction(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class GoalFrameAction(CodecAction, gym.utils.RecordConstructorArgs):
     """The env with a :class:`GoalFrameCodec` action: ``Box(-1, 1, (5,))``, the push as a target x.
 
-    It keeps the last observation it returned (from ``reset`` or ``step``) and decodes
-    each action against it.
+    It decodes each action against the last observation the env returned
+    (:class:`meso_gym.wrappers.CodecAction`).
 
     :param env: a ``meso_gym/PegInHole`` env (its ``standoff_um`` is read from its config).
     :param target_scale_um: see :class:`GoalFrameCodec`.
@@ -146,20 +150,5 @@ class GoalFrameAction(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def __init__(self, env: gym.Env, target_scale_um: float = 1000.0):
         gym.utils.RecordConstructorArgs.__init__(self, target_scale_um=target_scale_um)
-        gym.Wrapper.__init__(self, env)
         standoff = float(env.unwrapped.config.standoff_um)
-        self.codec = GoalFrameCodec(target_scale_um=target_scale_um, standoff_um=standoff)
-        self.action_space = self.codec.space
-        self._last_obs: np.ndarray | None = None
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self._last_obs = np.asarray(obs)
-        return obs, info
-
-    def step(self, action):
-        if self._last_obs is None:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        obs, reward, terminated, truncated, info = self.env.step(self.codec.decode(action, self._last_obs))
-        self._last_obs = np.asarray(obs)
-        return obs, reward, terminated, truncated, info
+        CodecAction.__init__(self, env, GoalFrameCodec(target_scale_um=target_scale_um, standoff_um=standoff))

@@ -34,7 +34,7 @@ from agents.ppo_agent import PPOAgent
 from agents.training import read_scalars
 from meso_gym.action_frames import GoalFrameAction
 from meso_gym.envs import ENV_ID
-from meso_gym.envs.peg_in_hole import PUSH_RANGE_UM, angle_error_pi_rad
+from meso_gym.task import PUSH_RANGE_UM, angle_error_pi_rad
 from meso_gym.wrappers import FlatBoxAction
 
 OUT = Path("results/ppo")

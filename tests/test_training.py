@@ -17,7 +17,7 @@ from agents.ppo_agent import PPOAgent, load_ppo_agent
 from agents.training import PPO_KEYS, load_config, ppo_signature_keys, read_scalars, train
 from meso_gym.action_frames import GoalFrameAction, GoalFrameCodec
 from meso_gym.envs import ENV_ID
-from meso_gym.envs.peg_in_hole import OBS_POSITION_SCALE_UM
+from meso_gym.task import OBS_POSITION_SCALE_UM
 
 ROOT = Path(__file__).resolve().parent.parent
 SMOKE = ROOT / "configs" / "ppo" / "smoke.yaml"
@@ -201,3 +201,27 @@ def test_load_ppo_agent_errors(tmp_path):
         PPOAgent(tmp_path, which="worst")
     with pytest.raises(FileNotFoundError, match="not a finished training run"):
         PPOAgent(tmp_path)
+
+
+def test_goal_frame_vec_env_matches_the_wrapped_single_env():
+    """The SB3 VecEnv decodes a goal-frame action against each sub-env's own observation,
+    as the wrapper does on a single env."""
+    from meso_gym.envs.vector import PegInHoleVecEnv
+
+    kwargs = {"uncertainty": "paper", "init": "wide", "max_pushes": 3}
+    vec = PegInHoleVecEnv(num_envs=2, action_format=GoalFrameCodec(), **kwargs)
+    vec.seed(5)
+    vobs = vec.reset()
+    singles = [GoalFrameAction(gym.make(ENV_ID, **kwargs)) for _ in range(2)]
+    obs = [env.reset(seed=5 + i)[0] for i, env in enumerate(singles)]
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        assert np.array_equal(vobs, np.stack(obs))
+        actions = rng.uniform(-1, 1, (2, 5)).astype(np.float32)
+        vobs, vrew, vdone, _ = vec.step(actions)
+        for i, env in enumerate(singles):
+            o, r, term, trunc, _ = env.step(actions[i])
+            assert r == pytest.approx(vrew[i], abs=1e-6) and (term or trunc) == vdone[i]
+            obs[i] = env.reset(seed=None)[0] if (term or trunc) else o
+        if vdone.any():
+            break
