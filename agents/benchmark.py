@@ -423,13 +423,36 @@ def pairwise_mcnemar(results: dict[Cell, list[dict]]) -> list[dict]:
 def train_test_matrix(summary: Sequence[dict], kind: str) -> dict:
     """``{init: {agent: {test_set: {"rate", "ci95", "episodes"}}}}`` for the agents of
     ``kind`` (``"ppo"`` or ``"planner"``): success by the set an agent was trained or
-    built for (its spec) against the set it is tested on."""
+    built for (its spec) against the set it is tested on. PPO rows are the ``ppo:<set>``
+    agents (the selected seeds), or the per-seed agents where no such agent ran."""
     out: dict = {}
+    plain = any(parse_spec(s["agent"])[0] == kind and parse_spec(s["agent"])[2] is None for s in summary)
     for s in summary:
-        if parse_spec(s["agent"])[0] != kind:
+        spec_kind, _, seed = parse_spec(s["agent"])
+        if spec_kind != kind or (plain and seed is not None):
             continue
         out.setdefault(s["init"], {}).setdefault(s["agent"], {})[s["test_set"]] = {
             "rate": s["rate"], "ci95": s["ci95"], "episodes": s["episodes"]}
+    return out
+
+
+def seed_spread(summary: Sequence[dict]) -> list[dict]:
+    """Success of PPO across its training seeds: for each training set, test set and init
+    with at least two ``ppo:<set>:seed<k>`` cells, the rate of each seed, their median
+    and range (training seeds are samples too)."""
+    groups: dict[tuple[str, str, str], dict[int, float]] = {}
+    for s in summary:
+        kind, train, seed = parse_spec(s["agent"])
+        if kind == "ppo" and seed is not None:
+            groups.setdefault((train, s["test_set"], s["init"]), {})[seed] = s["rate"]
+    out = []
+    for (train, test_set, init), rates in groups.items():
+        if len(rates) < 2:
+            continue
+        values = np.array([rates[k] for k in sorted(rates)])
+        out.append({"train_set": train, "test_set": test_set, "init": init, "seeds": sorted(rates),
+                    "rates": values.tolist(), "median": float(np.median(values)),
+                    "min": float(values.min()), "max": float(values.max())})
     return out
 
 
@@ -515,6 +538,19 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
             lines.append("")
         if "train_test.png" in plots:
             lines += ["![train_test.png](train_test.png)", ""]
+    spread = seed_spread(summary)
+    if spread:
+        lines += ["## PPO across training seeds", "",
+                  "Success of each committed training seed (`ppo:<set>:seed<k>`), with the "
+                  "median and range over seeds.", "",
+                  "| trained on | test set | init | seeds | rates | median | range |",
+                  "|---|---|---|---|---|---|---|"]
+        for g in spread:
+            lines.append(f"| {g['train_set']} | {g['test_set']} | {g['init']} | "
+                         f"{', '.join(map(str, g['seeds']))} | "
+                         f"{', '.join(f'{r:.3f}' for r in g['rates'])} | {g['median']:.3f} | "
+                         f"[{g['min']:.3f}, {g['max']:.3f}] |")
+        lines.append("")
     lines += ["## Final errors", "",
               "Distance of the final true centre from the slot and orientation error (mod π), "
               "over all episodes of the cell.", "",
@@ -686,7 +722,8 @@ def write_outputs(out: Path, results: dict[Cell, list[dict]], meta: dict, plots:
             written.append("train_test.png")
         _plot_final_errors(results, out / "final_errors.png")
         written.append("final_errors.png")
-    doc = {**meta, "cells": summary, "mcnemar": tests, "train_test": matrices, "plots": written}
+    doc = {**meta, "cells": summary, "mcnemar": tests, "train_test": matrices,
+           "ppo_seed_spread": seed_spread(summary), "plots": written}
     (out / "summary.json").write_text(json.dumps(doc, indent=1) + "\n")
     episodes = out / ("episodes.csv.gz" if gzip_episodes else "episodes.csv")
     write_rows(episodes, [row for rows in results.values() for row in rows])

@@ -11,8 +11,8 @@ Run:
 * ``.venv/bin/python scripts/benchmark.py``: the small default (the README's main
   command): the committed models on the ``paper`` set, both inits, 300 episodes per cell;
 * ``.venv/bin/python scripts/benchmark.py --full``: every planner, every committed PPO
-  model and the baselines on every set and init, 1,000 episodes per cell, into
-  ``results/benchmark_full/``;
+  model (its selected seed and each training seed) and the baselines on every set and
+  init, 1,000 episodes per cell, into ``results/benchmark_full/``;
 * or choose: ``--agents planner:paper,ppo:paper --test-sets paper,2x --init wide
   --episodes 500 --seed-start 0 --workers 2 --out DIR``.
 """
@@ -38,16 +38,21 @@ DEFAULT_EPISODES = 300
 FULL_EPISODES = 1000
 
 
-def committed_ppo(sets) -> tuple[list[str], list[str]]:
-    """``ppo:<set>`` for each set with a committed model, and a note for each without."""
+def committed_ppo(sets, every_seed: bool = False) -> tuple[list[str], list[str]]:
+    """``ppo:<set>`` for each set with a committed model (and with ``every_seed``,
+    ``ppo:<set>:seed<k>`` for each committed training seed), and a note for each set without."""
     found, notes = [], []
     for name in sets:
         try:
             load_agent(f"ppo:{name}")
         except FileNotFoundError as exc:
             notes.append(f"ppo:{name} not run: {exc}")
-        else:
-            found.append(f"ppo:{name}")
+            continue
+        found.append(f"ppo:{name}")
+        if every_seed:
+            from agents.ppo_agent import committed_seeds
+
+            found += [f"ppo:{name}:seed{k}" for k in committed_seeds(name)]
     return found, notes
 
 
@@ -67,7 +72,8 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-size", type=int, help="episodes per worker task (default: automatic)")
     ap.add_argument("--out", help="output folder (default results/benchmark; --full: results/benchmark_full)")
     ap.add_argument("--full", action="store_true", help="the full run: every planner, every committed "
-                    f"PPO model, nominal-planner and random, on every set and init, {FULL_EPISODES} episodes")
+                    "PPO model (the selected seed and each training seed), nominal-planner and random, "
+                    f"on every set and init, {FULL_EPISODES} episodes")
     ap.add_argument("--fresh", action="store_true", help="run every cell again, ignoring stored ones")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--gzip-episodes", action="store_true", help="write episodes.csv.gz instead of "
@@ -84,7 +90,7 @@ def main(argv=None) -> int:
             for spec in agents:
                 parse_spec(spec)
         elif args.full:
-            ppo, notes = committed_ppo(UNCERTAINTY_SET_NAMES)
+            ppo, notes = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=True)
             agents = [f"planner:{s}" for s in UNCERTAINTY_SET_NAMES] + ppo + ["nominal-planner", "random"]
         else:
             ppo, notes = committed_ppo(["paper"])

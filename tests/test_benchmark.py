@@ -115,6 +115,25 @@ def test_summary_and_pairs_on_known_rows():
     assert matrix == {"wide": {"planner:paper": {"paper": {"rate": 0.6, "ci95": s["ci95"], "episodes": 5}}}}
 
 
+def test_ppo_matrix_and_seed_spread():
+    def cell(agent, test_set, k, n=10):
+        return {"agent": agent, "test_set": test_set, "init": "paper", "rate": k / n,
+                "ci95": list(wilson(k, n)), "episodes": n}
+
+    summary = [cell("ppo:paper:seed0", "paper", 2), cell("ppo:paper:seed1", "paper", 6),
+               cell("ppo:paper:seed2", "paper", 5), cell("ppo:2x:seed0", "paper", 1),
+               cell("ppo:paper:seed0", "2x", 1)]
+    (g,) = bm.seed_spread(summary)          # only groups of two seeds or more
+    assert (g["train_set"], g["test_set"], g["seeds"]) == ("paper", "paper", [0, 1, 2])
+    assert (g["rates"], g["median"], g["min"], g["max"]) == ([0.2, 0.6, 0.5], 0.5, 0.2, 0.6)
+    # per-seed rows while no selected-seed agent ran, the selected seeds alone once one did
+    assert set(bm.train_test_matrix(summary, "ppo")["paper"]) == {"ppo:paper:seed0", "ppo:paper:seed1",
+                                                                  "ppo:paper:seed2", "ppo:2x:seed0"}
+    matrix = bm.train_test_matrix([*summary, cell("ppo:paper", "paper", 6)], "ppo")
+    assert matrix == {"paper": {"ppo:paper": {"paper": {"rate": 0.6, "ci95": list(wilson(6, 10)),
+                                                        "episodes": 10}}}}
+
+
 def test_agent_exceptions_are_failed_episodes_with_their_traceback():
     class Fails:
         calls = 0
