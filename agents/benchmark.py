@@ -490,8 +490,10 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
     """The markdown report."""
     lines = ["# Benchmark: the planner against PPO and baselines", "",
              f"Command: `{meta['command']}`", "",
-             f"Wall time {meta['wall_s']:.0f} s with {meta['workers']} worker process(es); "
-             f"{len(summary)} cells, episode `i` of every agent in a cell on seed "
+             f"Wall time {meta['wall_s']:.0f} s with {meta['workers']} worker process(es)"
+             + (f" ({meta['cells_resumed']} of the cells read back from an earlier run's store, "
+                f"`cells/`)" if meta.get("cells_resumed") else "")
+             + f"; {len(summary)} cells, episode `i` of every agent in a cell on seed "
              f"`seed_start + i` (common seeds: the same parameter, sensing, placement and "
              f"initial-pose draws for every agent). Success: the true centre within "
              f"{GOAL_POSITION_TOL_UM:.0f} µm and the orientation within "

@@ -25,7 +25,15 @@ import sys
 import time
 from pathlib import Path
 
-from agents.benchmark import cell_table, check_inits, check_test_sets, make_cells, run_cells, write_outputs
+from agents.benchmark import (
+    cell_table,
+    check_inits,
+    check_test_sets,
+    make_cells,
+    run_cells,
+    stored_rows,
+    write_outputs,
+)
 from agents.registry import load_agent, parse_spec
 from meso_gym.envs import ENV_ID
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
@@ -122,12 +130,14 @@ def main(argv=None) -> int:
     print(f"{len(agents)} agents ({', '.join(agents)}) x test sets {', '.join(test_sets)} x init "
           f"{', '.join(inits)}: {len(cells)} cells of {episodes} episodes from seed {args.seed_start}, "
           f"{args.workers} worker(s)", file=sys.stderr)
+    resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
     results = run_cells(cells, cells_dir, workers=args.workers, chunk_size=args.chunk_size,
                         log=lambda m: print(m, file=sys.stderr))
     command = " ".join([Path(sys.executable).name, "scripts/benchmark.py",
                         *(sys.argv[1:] if argv is None else argv)])
     meta = {"command": command, "env_id": ENV_ID, "wall_s": round(time.time() - t0, 1),
-            "workers": args.workers, "agents": agents, "test_sets": test_sets, "inits": inits,
+            "workers": args.workers, "cells_run": len(cells) - resumed, "cells_resumed": resumed,
+            "agents": agents, "test_sets": test_sets, "inits": inits,
             "episodes": episodes, "seed_start": args.seed_start, "notes": notes}
     doc = write_outputs(out, results, meta, plots=not args.no_plots,
                         gzip_episodes=args.gzip_episodes or args.full)
