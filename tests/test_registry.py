@@ -102,3 +102,14 @@ def test_nominal_planner_never_looks_at_the_parameter_corners(monkeypatch):
         env.step(action)
     with pytest.raises(AssertionError, match="corner"):  # while the robust planner does
         robust.predict(obs)
+
+
+def test_ppo_specs_dispatch_to_load_ppo_agent(monkeypatch):
+    import agents.ppo_agent
+
+    calls = []
+    monkeypatch.setattr(agents.ppo_agent, "load_ppo_agent",
+                        lambda train_set, seed: calls.append((train_set, seed)))
+    load_agent("ppo:paper")
+    load_agent("ppo:2x:seed3")
+    assert calls == [("paper", None), ("2x", 3)]
