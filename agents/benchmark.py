@@ -115,7 +115,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
     if hasattr(agent, "reset"):
         agent.reset(seed)
     obs, info = env.reset(seed=seed)
-    x0, y0, theta0 = (float(v) for v in env.unwrapped.state.true_pose)
+    x0, y0, theta0 = (float(v) for v in info["true_pose"])
     params = dict(info["params"])
     decision_ms: list[float] = []
     state, error, first = None, "", True
@@ -136,7 +136,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
         except Exception:  # noqa: BLE001  (an invalid action is the agent's failure)
             error = "env.step(agent's action): " + _traceback()
             break
-    x, y, theta = (float(v) for v in env.unwrapped.state.true_pose)
+    x, y, theta = (float(v) for v in info["true_pose"])  # the last state the env reached
     success = not error and bool(info["is_success"])
     if error:
         outcome = "agent_error"
@@ -147,8 +147,8 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
     else:
         outcome = "out_of_pushes"
     row = {"agent": spec, "test_set": test_set, "init": init, "seed": int(seed),
-           "success": int(success), "outcome": outcome, "pushes": int(env.unwrapped.state.pushes),
-           "elapsed_s": float(env.unwrapped.state.elapsed_s), "jams": int(env.unwrapped.state.jams),
+           "success": int(success), "outcome": outcome, "pushes": int(info["pushes"]),
+           "elapsed_s": float(info["elapsed_s"]), "jams": int(info["jams"]),
            "x0_um": x0, "y0_um": y0, "theta0_deg": math.degrees(theta0),
            "params": json.dumps({k: float(format(v, ".7g")) for k, v in params.items()}, sort_keys=True),
            "final_x_um": x, "final_y_um": y, "final_theta_deg": math.degrees(theta),
