@@ -29,6 +29,7 @@ import json
 import math
 import multiprocessing
 import os
+import signal
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -203,6 +204,9 @@ def _worker_init() -> None:
     # one thread per worker process: the workers are the parallelism
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
         os.environ[var] = "1"
+    # Ctrl-C reaches the whole process group: the main process handles it (stores nothing
+    # partial, stops the workers)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def warm_up(agent, env: gym.Env) -> None:
@@ -332,8 +336,17 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
                                         initializer=_worker_init) as pool:
                 futures = {pool.submit(run_chunk, cell.agent, cell.test_set, cell.init, seeds): cell
                            for cell in pending for seeds in chunks[cell]}
-                for future in cf.as_completed(futures):
-                    finish(futures[future], future.result())
+                try:
+                    for future in cf.as_completed(futures):
+                        finish(futures[future], future.result())
+                except BaseException:  # Ctrl-C or a worker's crash: drop the queued chunks
+                    # and stop the running ones (no public API for it before Python 3.14's
+                    # terminate_workers); their cells are not stored
+                    processes = list((getattr(pool, "_processes", None) or {}).values())
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    for process in processes:
+                        process.terminate()
+                    raise
     finally:
         bar.close()
     return {cell: results[cell] for cell in cells}

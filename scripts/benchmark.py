@@ -131,8 +131,14 @@ def main(argv=None) -> int:
           f"{', '.join(inits)}: {len(cells)} cells of {episodes} episodes from seed {args.seed_start}, "
           f"{args.workers} worker(s)", file=sys.stderr)
     resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
-    results = run_cells(cells, cells_dir, workers=args.workers, chunk_size=args.chunk_size,
-                        log=lambda m: print(m, file=sys.stderr))
+    try:
+        results = run_cells(cells, cells_dir, workers=args.workers, chunk_size=args.chunk_size,
+                            log=lambda m: print(m, file=sys.stderr))
+    except KeyboardInterrupt:
+        stored = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
+        print(f"\ninterrupted: {stored} of {len(cells)} cells are stored in {cells_dir}; run the same "
+              "command again to go on", file=sys.stderr)
+        return 130
     command = " ".join([Path(sys.executable).name, "scripts/benchmark.py",
                         *(sys.argv[1:] if argv is None else argv)])
     meta = {"command": command, "env_id": ENV_ID, "wall_s": round(time.time() - t0, 1),
