@@ -263,11 +263,14 @@ def write_markdown(result: dict, path: Path, command: str) -> None:
             f"{r['median_nearest_um']:.0f} | {r['median_angle_at_nearest_deg']:.1f} |"
         )
     w = result["window"]
+    total_succ = sum(r["successes"] for r in result["random"].values())
+    total_eps = sum(r["episodes"] for r in result["random"].values())
     lines += [
         "",
-        "Random exploration never reaches the goal: success needs a rotation set-up (STP on, "
-        "the DTP high and the STP low or the mirror) followed by an x push of the right length, "
-        "and random pushes do either only by luck, the second almost never.",
+        f"Random exploration reaches the goal in {total_succ} of {total_eps} episodes. Success needs a "
+        "rotation set-up (STP on, the DTP high and the STP low, or the mirror) followed by an x push "
+        "of the right length; random pushes come within 76 µm or within 5° now and then, but almost "
+        "never both at once.",
         "",
         "## 2. How narrow the final push is",
         "",
@@ -308,6 +311,24 @@ def write_markdown(result: dict, path: Path, command: str) -> None:
                 "held-out success during training: " + ", ".join(f"{s // 1000}k: {v:.2f}" for s, v in c),
             ]
         lines.append("")
+    naive = next((b for name, b in result["policies"].items() if name.startswith("naive")), None)
+    if naive is not None:
+        f, later = naive["first_push"], naive["later_pushes"]
+        lines += [
+            "## Reading",
+            "",
+            f"The naive policy's first push jams in {100 * f['jam_rate']:.0f}% of episodes and its later "
+            f"pushes are short (median {later.get('median_push_um', float('nan')):.0f} µm): it collects the "
+            "shaping reward of turning the part part-way but leaves it "
+            f"{naive['median_position_error_um']:.0f} µm from the slot (median), at "
+            f"{naive['median_angle_error_deg']:.0f}°. The reward for success is never seen (random "
+            f"exploration: {total_succ} in {total_eps}), and the last push must fall in a "
+            f"{w['median_window_um']:.0f} µm window whose place moves with the sensed x, so PPO has no "
+            "gradient towards it. Expressing the push as a target x in the goal's frame "
+            "(`GoalFrameAction`, docs/ppo.md) makes that window a constant region of the action space; "
+            "the rest of the task (when and how to rotate) PPO then learns by itself.",
+            "",
+        ]
     lines += ["![curves and final errors](diagnosis_curves.png)", ""]
     path.write_text("\n".join(lines))
 
