@@ -224,10 +224,17 @@ def simulate_push(
         raise ValueError(f"stp_um is only used with arrangement 'dtp+stp', not {arrangement!r}")
 
     half_l, half_w = 0.5 * params.length, 0.5 * params.width
-    out = _kernel.push_kernel(
-        q0, tips, present, velocity, float(duration_s), float(step_um), float(record_um),
-        float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w, SOLVERS[solver],
-    )
+    try:
+        out = _kernel.push_kernel(
+            q0, tips, present, velocity, float(duration_s), float(step_um), float(record_um),
+            float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w, SOLVERS[solver],
+        )
+    except SystemError as exc:
+        # A signal handler that raised (Ctrl-C, a SIGTERM turned into KeyboardInterrupt) while
+        # the compiled kernel ran surfaces as numba's SystemError: hand the interrupt on as it was.
+        if isinstance(exc.__context__, KeyboardInterrupt):
+            raise exc.__context__ from None
+        raise
     if out[8] == _kernel.STATUS_BAD_START:
         for slot in np.flatnonzero(present):
             gap = _kernel._contact(q0[0], q0[1], q0[2], tips[slot, 0], tips[slot, 1], half_l, half_w)[0]

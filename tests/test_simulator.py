@@ -452,3 +452,32 @@ def test_the_landing_instant_is_stored():
     landing = int(np.flatnonzero(r.modes[:, 0] != 0)[0]) - 1
     assert r.times_s[landing] * 140.0 == pytest.approx(37.3, abs=1e-9)
     np.testing.assert_array_equal(r.poses[landing], pose)
+
+
+
+def test_an_interrupt_during_a_push_stays_a_keyboard_interrupt(monkeypatch):
+    """A signal handler that raises KeyboardInterrupt (Ctrl-C, or the sweep's SIGTERM
+    handler) while numba's dispatcher runs the kernel comes out of the dispatcher as
+    ``SystemError: ... returned a result with an exception set`` (seen killing a sweep
+    worker); simulate_push hands on the KeyboardInterrupt itself, so workers stop cleanly."""
+    from meso_gym import _kernel
+    from meso_gym.model import ModelParams, long_edge_point
+
+    def interrupted_kernel(*args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError("CPUDispatcher(push_kernel) returned a result with an exception set")  # noqa: B904
+
+    def failing_kernel(*args):
+        raise SystemError("some other failure")
+
+    params = ModelParams()
+    pose = (2060.4, -9.2, math.pi / 2)
+    tip = long_edge_point(pose, 300.0, params)
+    monkeypatch.setattr(_kernel, "push_kernel", interrupted_kernel)
+    with pytest.raises(KeyboardInterrupt):
+        simulate_push(pose, params, tip, speed_um_s=140.0, duration_s=1.0, arrangement="stp")
+    monkeypatch.setattr(_kernel, "push_kernel", failing_kernel)
+    with pytest.raises(SystemError, match="some other failure"):
+        simulate_push(pose, params, tip, speed_um_s=140.0, duration_s=1.0, arrangement="stp")
