@@ -225,3 +225,17 @@ def test_goal_frame_vec_env_matches_the_wrapped_single_env():
             obs[i] = env.reset(seed=None)[0] if (term or trunc) else o
         if vdone.any():
             break
+
+
+def test_committed_paper_policy_loads_and_acts_inside_the_action_space():
+    from agents import load_agent
+
+    env = gym.make(ENV_ID, uncertainty="paper", init="wide")
+    for spec in ("ppo:paper", "ppo:paper:seed0"):
+        agent = load_agent(spec)
+        for seed in range(3):
+            obs, _ = env.reset(seed=seed)
+            action, _ = agent.predict(obs, deterministic=True)
+            assert env.action_space.contains(action), (spec, action)
+    best = json.loads((ROOT / "models" / "ppo" / "paper" / "best.json").read_text())
+    assert load_ppo_agent("paper").run_dir.name == f"seed{best['seed']}"
