@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from meso_gym.envs.peg_in_hole import OBS_POSITION_SCALE_UM
 from meso_gym.planning.planner import Decision, Planner
+from meso_gym.task import OBS_POSITION_SCALE_UM
 from meso_gym.uncertainty import load_uncertainty_set
 
 

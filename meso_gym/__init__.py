@@ -1,12 +1,15 @@
-"""meso_gym: meso-scale peg-in-hole pushing under uncertainty."""
+"""meso_gym: meso-scale peg-in-hole pushing under uncertainty.
+
+``import meso_gym`` registers :data:`meso_gym.envs.ENV_ID` (``meso_gym/PegInHole-v1``),
+without a ``TimeLimit``: the env ends its episodes itself after ``max_pushes`` pushes.
+"""
 
 from gymnasium.envs.registration import register
 
-from meso_gym.envs import DEFAULT_MAX_PUSHES, ENV_ID
+from meso_gym.envs import ENV_ID
 
 register(
     id=ENV_ID,
     entry_point="meso_gym.envs.peg_in_hole:PegInHoleEnv",
     vector_entry_point="meso_gym.envs.vector:PegInHoleVectorEnv",
-    max_episode_steps=DEFAULT_MAX_PUSHES,
 )

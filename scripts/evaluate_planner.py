@@ -65,7 +65,7 @@ def by_bins(starts: list, outcomes: list) -> dict:
 
 
 def evaluate(uncertainty: str, init: str, episodes: int, seed0: int) -> dict:
-    env = gym.make("meso_gym/PegInHole-v0", uncertainty=uncertainty, init=init)
+    env = gym.make("meso_gym/PegInHole-v1", uncertainty=uncertainty, init=init)
     agent = PlannerAgent(uncertainty)
     successes, pushes, steps_seen, failures = 0, [], Counter(), Counter()
     starts, outcomes, failed = [], [], []

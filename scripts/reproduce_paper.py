@@ -224,7 +224,7 @@ def write_tables(tab, verdict, out: Path) -> None:
 
 # ---- Fig. 10: the planning task -----------------------------------------------------------
 def fig10(runs: int, seed: int, out: Path) -> dict:
-    env = gym.make("meso_gym/PegInHole-v0", uncertainty="nominal")
+    env = gym.make("meso_gym/PegInHole-v1", uncertainty="nominal")
     agent = PlannerAgent("paper")
     obs, info = env.reset(seed=seed, options={"pose": PAPER_START_POSE})
     t, poses, steps = [0.0], [np.array(PAPER_START_POSE)], []
@@ -240,7 +240,7 @@ def fig10(runs: int, seed: int, out: Path) -> dict:
             break
     nominal_success = bool(info["is_success"])
     poses = np.array(poses)
-    env = gym.make("meso_gym/PegInHole-v0", uncertainty="paper")
+    env = gym.make("meso_gym/PegInHole-v1", uncertainty="paper")
     ok = 0
     for k in tqdm(range(runs), desc="Fig. 10 noisy runs", leave=False):
         obs, info = env.reset(seed=seed + k, options={"pose": PAPER_START_POSE})

@@ -18,13 +18,14 @@ from meso_gym.envs.peg_in_hole import (
     PUSH_OVERHEAD_S,
     SPEEDS_UM_S,
     PegInHoleEnv,
+    display_available,
     x_extent_at_height,
 )
 from meso_gym.model import ModelParams
 from meso_gym.simulator import simulate_push
 from meso_gym.uncertainty import load_uncertainty_set
 
-RENDER_MODES = [None, *PegInHoleEnv.metadata["render_modes"]]
+RENDER_MODES = [None, "rgb_array", *(["human"] if display_available() else [])]
 
 
 def act(speed=0, height=200.0, push=1000.0, stp=0, stp_height=0.0):
@@ -32,17 +33,20 @@ def act(speed=0, height=200.0, push=1000.0, stp=0, stp_height=0.0):
             "stp": stp, "stp_height_um": np.float32(stp_height)}
 
 
-def test_registered_with_entry_points_and_limit():
+def test_registered_with_entry_points_and_no_time_limit():
     spec = gym.spec(ENV_ID)
+    assert ENV_ID == "meso_gym/PegInHole-v1"
     assert spec.entry_point == "meso_gym.envs.peg_in_hole:PegInHoleEnv"
     assert spec.vector_entry_point == "meso_gym.envs.vector:PegInHoleVectorEnv"
-    assert spec.max_episode_steps == 10
+    assert spec.max_episode_steps is None  # the env truncates itself at max_pushes
     env = gym.make(ENV_ID, uncertainty="2x", init="wide", max_pushes=5, max_episode_steps=5)
     assert env.unwrapped.uncertainty.name == "2x" and env.unwrapped.config.max_pushes == 5
 
 
 @pytest.mark.parametrize("render_mode", RENDER_MODES)
-def test_gymnasium_check_env_without_warnings(render_mode):
+def test_gymnasium_check_env_without_warnings(render_mode, monkeypatch):
+    # check_env makes the env in every listed render mode; "human" needs a display
+    monkeypatch.setitem(PegInHoleEnv.metadata, "render_modes", [m for m in RENDER_MODES if m])
     env = gym.make(ENV_ID, render_mode=render_mode).unwrapped
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -92,8 +96,9 @@ def test_noise_free_push_equals_the_simulator():
 def test_noise_free_push_with_the_still_stp_equals_the_simulator():
     env = gym.make(ENV_ID, uncertainty="nominal")
     pose = np.array([1500.0, 30.0, 0.5 * math.pi])
-    params = {"mu": 0.31, "beta": 0.001, "d4": 550.0}
-    _, info = env.reset(seed=1, options={"pose": pose, "params": params})
+    params = {"mu": 0.31, "beta_deg": math.degrees(0.001), "d4": 550.0}
+    with pytest.warns(UserWarning, match="outside the uncertainty set's bounds"):
+        _, info = env.reset(seed=1, options={"pose": pose, "params": params})
     assert info["params"]["mu"] == 0.31 and info["params"]["d4"] == 550.0
     _, _, _, _, info = env.step(act(speed=2, height=700.0, push=300.0, stp=1, stp_height=-700.0))
     true_params = ModelParams(mu=0.31, beta=0.001, d4=550.0)
@@ -148,9 +153,11 @@ def test_speed_sets_time_and_stopping_overshoot(speed_index):
     env.reset(seed=speed_index)
     overshoot, times = [], []
     for _ in range(60):
-        _, _, _, _, info = env.step(act(speed=speed_index, height=2000.0 / 2, push=100.0))
+        _, _, terminated, truncated, info = env.step(act(speed=speed_index, height=2000.0 / 2, push=100.0))
         overshoot.append(info["travel_um"] - 100.0)
         times.append(info["push_time_s"])
+        if terminated or truncated:  # the part left the view: start again
+            env.reset()
     overshoot = np.array(overshoot)
     assert overshoot.min() >= 0.0 and overshoot.max() <= speed / 30.0 + 1e-9
     assert overshoot.max() > 0.8 * speed / 30.0
@@ -185,7 +192,7 @@ def test_observation_encodes_the_sensed_pose():
     (dict(act(), speed=1.5), r"speed.*integer"),
     ({k: v for k, v in act().items() if k != "stp"}, r"exactly the keys"),
     (np.zeros(5, dtype=np.float32), r"must be a dict"),
-    (dict(act(), push_um=np.zeros(3)), r"one number"),
+    (dict(act(), push_um=np.zeros(3)), r"one real number"),
 ])
 def test_bad_action_raises_and_env_stays_usable(bad, message):
     env = gym.make(ENV_ID, uncertainty="nominal")
@@ -310,7 +317,262 @@ def test_render_rgb_array_draws_the_scene():
 
 
 def test_human_render_without_display_is_a_clear_error():
-    if "human" in PegInHoleEnv.metadata["render_modes"]:
+    if display_available():
         pytest.skip("a display is available here")
-    with pytest.raises(ValueError, match="needs one"):
+    with pytest.raises(ValueError, match="needs a display"):
         PegInHoleEnv(render_mode="human")
+
+
+# ---- issue 7: the environment's rough edges ----------------------------------------------
+def _run_to_the_end(env, action, limit=100):
+    """Step ``action`` until the episode ends; the observations and the end flags."""
+    observations = [env.reset(seed=0)[0]]
+    for _ in range(limit):
+        obs, _, terminated, truncated, _ = env.step(action)
+        observations.append(obs)
+        if terminated or truncated:
+            return observations, terminated, truncated
+    raise AssertionError("the episode did not end")
+
+
+@pytest.mark.parametrize("make_kwargs,length", [
+    ({}, 10),
+    ({"max_pushes": 20}, 20),
+    ({"max_pushes": 4}, 4),
+    ({"max_pushes": 5, "max_episode_steps": 5}, 5),
+    ({"max_pushes": 5, "max_episode_steps": 50}, 5),  # a longer TimeLimit never binds
+    ({"max_episode_steps": -1}, 10),
+])
+def test_max_pushes_sets_the_length_of_gym_make_and_obs4_is_true(make_kwargs, length):
+    env = gym.make(ENV_ID, uncertainty="paper", **make_kwargs)
+    observations, terminated, truncated = _run_to_the_end(env, act(push=0.0))
+    assert len(observations) == length + 1 and truncated and not terminated
+    max_pushes = make_kwargs.get("max_pushes", 10)
+    assert [float(o[4]) for o in observations] == pytest.approx(
+        [1.0 - k / max_pushes for k in range(length + 1)], abs=1e-7)
+    assert observations[-1][4] == 0.0
+
+
+def test_gym_make_adds_no_time_limit():
+    env = gym.make(ENV_ID)
+    wrappers = []
+    while isinstance(env, gym.Wrapper):
+        wrappers.append(type(env).__name__)
+        env = env.env
+    assert "TimeLimit" not in wrappers and isinstance(env, PegInHoleEnv)
+
+
+@pytest.mark.parametrize("how", ["success", "left the view", "truncated"])
+def test_step_after_the_end_raises_until_reset(how):
+    env = gym.make(ENV_ID, uncertainty="nominal", max_pushes=2)
+    if how == "success":
+        env.reset(seed=0, options={"pose": (100.0, 0.0, 0.0)})
+        steps = [act(speed=2, height=0.0, push=70.0)]
+    elif how == "left the view":
+        env.reset(seed=0, options={"pose": (-700.0, 0.0, 0.5 * math.pi)})
+        steps = [act(speed=0, height=300.0, push=300.0)]
+    else:
+        env.reset(seed=0)
+        steps = [act(push=0.0)] * 2
+    for action in steps:
+        _, reward, terminated, truncated, _ = env.step(action)
+    assert terminated or truncated
+    ended = env.unwrapped.state
+    for _ in range(2):  # each further step is refused, and pays nothing
+        with pytest.raises(gym.error.ResetNeeded, match=r"episode has ended.*call reset\(\)"):
+            env.step(steps[-1])
+        assert env.unwrapped.state is ended
+    env.reset(seed=1)
+    assert env.step(act(push=0.0))[4]["pushes"] == 1
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    ({"progress_position_um": 0}, r"progress_position_um must be > 0"),
+    ({"progress_angle_rad": -1.0}, r"progress_angle_rad must be > 0"),
+    ({"time_cost_per_s": "x"}, r"time_cost_per_s must be a finite number"),
+    ({"push_cost": -0.1}, r"push_cost must be >= 0"),
+    ({"success_reward": float("nan")}, r"success_reward must be a finite number"),
+    ({"failure_reward": float("-inf")}, r"failure_reward must be a finite number"),
+    ({"record_trajectory": "no"}, r"record_trajectory must be True or False"),
+    ({"record_trajectory": 0}, r"record_trajectory must be True or False"),
+    ({"standoff_um": True}, r"standoff_um must be a finite number"),
+    ({"push_overhead_s": None}, r"push_overhead_s must be a finite number"),
+    ({"step_um": 0.0}, r"step_um must be > 0"),
+    ({"record_um": "25"}, r"record_um must be a finite number"),
+    ({"max_pushes": 2.5}, r"max_pushes must be a positive integer"),
+    ({"max_pushes": True}, r"max_pushes must be a positive integer"),
+    ({"max_pushes": 0}, r"max_pushes must be a positive integer"),
+    ({"init": {"low": ("a", 0, 0), "high": (1, 0, 0)}}, r"init_low must be a finite"),
+    ({"init": {"low": (0, 0, 0), "high": None}}, r"init_high must be a finite"),
+])
+def test_every_setting_is_checked_when_the_env_is_made(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make(ENV_ID, **kwargs)
+    with pytest.raises(ValueError, match=message):
+        PegInHoleEnv(**kwargs)
+
+
+def test_valid_settings_are_kept_as_plain_numbers():
+    env = PegInHoleEnv(push_cost=np.float32(0.5), max_pushes=np.int64(3), record_trajectory=np.True_,
+                       success_reward=5)
+    config = env.config
+    assert type(config.push_cost) is float and config.push_cost == 0.5
+    assert type(config.max_pushes) is int and config.max_pushes == 3
+    assert config.record_trajectory is True and type(config.success_reward) is float
+    with pytest.raises(TypeError, match=r"unknown environment argument\(s\) \['push_costs'\]"):
+        PegInHoleEnv(push_costs=1.0)
+
+
+@pytest.mark.parametrize("params,message", [
+    ({"mu": None}, r"options\['params'\]\['mu'\] must be a finite number"),
+    ({"mu": "0.3"}, r"options\['params'\]\['mu'\] must be a finite number"),
+    ({"d4": float("nan")}, r"options\['params'\]\['d4'\] must be a finite number"),
+    ({"beta": 0.2}, r"unknown parameter\(s\) \['beta'\].*degrees, as 'beta_deg'"),
+    ({"e_x": -1.0}, r"e_x must be > 0"),
+    ([("mu", 0.3)], r"must be a mapping"),
+])
+def test_bad_reset_params_raise_value_error(params, message):
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        env.reset(options={"params": params})
+
+
+def test_reset_params_use_the_names_and_units_of_the_set_files():
+    import yaml
+
+    from meso_gym.uncertainty import CONFIG_DIR
+
+    env = gym.make(ENV_ID, uncertainty="paper")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # inside the set's bounds: no warning
+        _, info = env.reset(seed=0, options={"params": {"beta_deg": 0.3, "mu": 0.31}})
+    assert env.unwrapped.state.params.beta == pytest.approx(math.radians(0.3), abs=1e-15)
+    assert info["params"]["beta_deg"] == pytest.approx(0.3) and info["params"]["mu"] == 0.31
+    # info["params"] names = the YAML's names, in the YAML's units
+    names = yaml.safe_load((CONFIG_DIR / "paper.yaml").read_text())["nominal"]
+    assert set(names) <= set(info["params"]) and "beta" not in info["params"]
+    _, info = env.reset(seed=0)
+    low, high = env.unwrapped.uncertainty.param_bounds["beta"]
+    assert math.radians(0.0) <= math.radians(info["params"]["beta_deg"]) <= high
+    assert info["params"]["beta_deg"] == pytest.approx(math.degrees(env.unwrapped.state.params.beta))
+    # a ModelParams is taken as it is (its own fields, β in rad)
+    _, info = env.reset(seed=0, options={"params": ModelParams(mu=0.31, beta=math.radians(0.1))})
+    assert info["params"]["beta_deg"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("uncertainty,params,outside", [
+    ("paper", {"beta_deg": 11.5}, True),   # 0.2 rad taken for degrees would be 11.5°
+    ("paper", {"mu": 0.5}, True),
+    ("paper", {"d4": 550.0}, True),         # not varied by the set: only its nominal value
+    ("paper", {"d4": 600.0, "mu": 0.30}, False),
+    ("nominal", {"mu": 0.33}, False),
+    ("nominal", {"mu": 0.31}, True),
+])
+def test_params_outside_the_sets_bounds_warn(uncertainty, params, outside):
+    env = gym.make(ENV_ID, uncertainty=uncertainty)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.reset(seed=0, options={"params": params})
+    messages = [str(w.message) for w in caught if "uncertainty set's bounds" in str(w.message)]
+    assert len(messages) == int(outside)
+    if outside:
+        assert next(iter(params)) in messages[0]
+
+
+def test_human_render_headless_is_the_envs_own_error(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    assert "human" in PegInHoleEnv.metadata["render_modes"]
+    # gym.make must not swap in gymnasium's HumanRendering (which asks for pygame)
+    with pytest.raises(ValueError, match=r"render_mode='human' needs a display"):
+        gym.make(ENV_ID, render_mode="human")
+
+
+def test_info_does_not_alias_the_envs_state():
+    env = gym.make(ENV_ID, render_mode="rgb_array")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(act(speed=0, height=200.0, push=800.0))
+    before = env.render()
+    traj = info["trajectory"]
+    for array in (traj.poses, traj.times_s, traj.tip_positions_um, traj.modes):
+        with pytest.raises(ValueError, match="read-only"):
+            array[...] = 0
+        with pytest.raises(ValueError):
+            array.flags.writeable = True
+    info["true_pose"][:] = 0.0
+    info["sensed_pose"][:] = 0.0
+    info["backoff_um"][:] = 99.0
+    assert np.array_equal(env.render(), before)
+    assert env.unwrapped.state.true_pose[0] != 0.0
+    copied = np.array(traj.poses)
+    copied[:] = 0.0  # a copy of one's own is writeable
+    assert np.array_equal(env.render(), before)
+
+
+def test_reset_pose_is_copied_not_shared():
+    env = gym.make(ENV_ID, uncertainty="nominal")
+    pose = np.array(PAPER_START_POSE)
+    env.reset(seed=0, options={"pose": pose})
+    pose[0] = 0.0
+    assert env.unwrapped.state.true_pose[0] == PAPER_START_POSE[0]
+    assert pose.flags.writeable
+
+
+@pytest.mark.parametrize("key,value,accepted", [
+    ("push_um", 100.0, True), ("push_um", 100, True), ("push_um", np.float32(100.0), True),
+    ("push_um", np.float64(100.0), True), ("push_um", np.array(100.0), True),
+    ("push_um", np.array(100, dtype=np.int64), True), ("push_um", np.int32(5), True),
+    ("push_um", "100", False), ("push_um", np.array([100.0]), False), ("push_um", [100.0], False),
+    ("push_um", True, False), ("push_um", None, False), ("push_um", np.nan, False),
+    ("push_um", 2000.0, True), ("push_um", 2000.001, False), ("push_um", -0.001, False),
+    ("push_um", np.array("100"), False), ("push_um", 100 + 0j, False),
+    ("speed", 2, True), ("speed", np.int64(1), True), ("speed", np.array(1), True),
+    ("speed", 1.0, False), ("speed", np.array([1]), False), ("speed", True, False),
+    ("speed", "1", False), ("speed", 3, False), ("speed", -1, False),
+    ("stp", 1, True), ("stp", np.uint8(0), True), ("stp", np.bool_(True), False), ("stp", 2, False),
+    ("stp_height_um", -1200, True), ("dtp_height_um", 1200.5, False),
+])
+def test_step_accepts_exactly_what_the_action_space_contains(key, value, accepted):
+    env = gym.make(ENV_ID, uncertainty="nominal")
+    env.reset(seed=0, options={"pose": PAPER_START_POSE})
+    action = dict(act(push=0.0), **{key: value})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # and contains() does not warn about casting
+        contained = env.action_space.contains(action)
+        assert env.action_space[key].contains(value) == contained
+    assert contained == accepted
+    if accepted:
+        assert env.step(action)[4]["pushes"] == 1
+    else:
+        with pytest.raises(ValueError, match=key):
+            env.step(action)
+
+
+def test_the_action_keys_have_one_canonical_order():
+    from gymnasium.spaces.utils import flatten, flatten_space
+
+    from meso_gym.task import ACTION_KEYS
+
+    space = gym.make(ENV_ID).action_space
+    assert ACTION_KEYS == ("speed", "dtp_height_um", "push_um", "stp", "stp_height_um")
+    assert tuple(space.keys()) == ACTION_KEYS == tuple(space.sample())
+    # flatten follows it: speed one-hot (3), dtp_height_um, push_um, stp one-hot (2), stp_height_um
+    assert flatten_space(space).shape == (8,)
+    flat = flatten(space, {"speed": 1, "dtp_height_um": np.float32(-5.0), "push_um": np.float32(7.0),
+                           "stp": 1, "stp_height_um": np.float32(9.0)})
+    assert flat.tolist() == [0, 1, 0, -5.0, 7.0, 0, 1, 9.0]
+
+
+def test_reset_step_render_have_their_own_documentation():
+    for method, words in ((PegInHoleEnv.reset, ["beta_deg", "ValueError", "pose"]),
+                          (PegInHoleEnv.step, ["ValueError", "nothing is clipped", "ResetNeeded"]),
+                          (PegInHoleEnv.render, ["rgb_array", "uint8", "human"])):
+        doc = method.__doc__ or ""
+        assert doc != getattr(gym.Env, method.__name__).__doc__
+        for word in words:
+            assert word in doc, (method.__name__, word)
+    doc = PegInHoleEnv.__doc__
+    assert "**nothing is clipped**" in doc and "θ continuous, *not* wrapped" in doc
+    assert "## Version History" in doc and "* v1:" in doc and "* v0:" in doc

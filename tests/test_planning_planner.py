@@ -55,7 +55,7 @@ def test_the_plan_the_search_predicts_is_what_the_env_does(planner, pose):
     first = planner.search(start)
     assert first is not None and first.step.startswith("rotation")
     plan_end = planner.predict_plan(start, [first.command, None])
-    env = gym.make("meso_gym/PegInHole-v0", uncertainty="nominal")
+    env = gym.make("meso_gym/PegInHole-v1", uncertainty="nominal")
     env.reset(seed=0, options={"pose": tuple(start)})
     env.step(first.command.as_action())
     sensed = env.unwrapped.state.sensed_pose
@@ -69,7 +69,7 @@ def test_the_plan_the_search_predicts_is_what_the_env_does(planner, pose):
 def test_agent_solves_wide_starts_out_of_the_paper_rotation_reach(pose):
     # |y0| beyond the paper rotation's y reach, tilted up to 30°: solved under the paper's noise
     agent = PlannerAgent("paper")
-    env = gym.make("meso_gym/PegInHole-v0", uncertainty="paper")
+    env = gym.make("meso_gym/PegInHole-v1", uncertainty="paper")
     start = (pose[0], pose[1], math.radians(pose[2]))
     for seed in range(2):
         obs, info = env.reset(seed=seed, options={"pose": start})

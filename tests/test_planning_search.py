@@ -42,7 +42,7 @@ def test_check_task_reports_failing_conditions():
 
 
 def test_agent_solves_the_paper_task():
-    env = gym.make("meso_gym/PegInHole-v0", uncertainty="paper", init="paper")
+    env = gym.make("meso_gym/PegInHole-v1", uncertainty="paper", init="paper")
     agent = PlannerAgent("paper")
     wins = 0
     for seed in range(20):

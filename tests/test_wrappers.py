@@ -9,15 +9,18 @@ import numpy as np
 import pytest
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from stable_baselines3.common.logger import configure
 
 import meso_gym  # noqa: F401
 from meso_gym.envs import ENV_ID
 from meso_gym.envs.peg_in_hole import parse_action
 from meso_gym.wrappers import (
+    CodecAction,
     FlatBoxAction,
     FlatBoxCodec,
     MultiDiscreteAction,
     MultiDiscreteCodec,
+    make_codec,
 )
 
 WRAPPERS = [FlatBoxAction, MultiDiscreteAction]
@@ -105,11 +108,89 @@ def test_wrapped_step_equals_native_step():
             break
 
 
-@pytest.mark.parametrize("wrapper", WRAPPERS)
-def test_ppo_smoke_training(wrapper):
+def _smoke_train(wrapper, log_dir):
     env = wrapper(gym.make(ENV_ID, uncertainty="paper"))
     model = PPO("MlpPolicy", env, n_steps=250, batch_size=125, n_epochs=2, seed=0, device="cpu")
+    model.set_logger(configure(str(log_dir), ["csv"]))
     model.learn(total_timesteps=2000)
+    return env, model
+
+
+@pytest.mark.parametrize("wrapper", WRAPPERS)
+def test_ppo_smoke_training(wrapper, tmp_path, monkeypatch):
+    import tempfile
+
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))  # where SB3 puts SB3-* by default
+    env, model = _smoke_train(wrapper, tmp_path / "logs")
     assert model.num_timesteps >= 2000
+    # its logs are under pytest's tmp_path, not in the system's temporary folder
+    assert list(temp.glob("SB3-*")) == [] and (tmp_path / "logs" / "progress.csv").is_file()
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action)
+
+
+# ---- issue 7: the codecs' order and the observation they may use ---------------------------
+@pytest.mark.parametrize("codec", [FlatBoxCodec(), MultiDiscreteCodec()])
+def test_codecs_show_their_order_and_follow_the_canonical_one(codec):
+    from meso_gym.task import ACTION_KEYS
+
+    assert codec.keys == ACTION_KEYS == tuple(gym.make(ENV_ID).action_space.keys())
+    assert codec.needs_observation is False
+    native = {"speed": 2, "dtp_height_um": np.float32(-1200.0), "push_um": np.float32(2000.0),
+              "stp": 1, "stp_height_um": np.float32(1200.0)}
+    flat = codec.encode(native)
+    # component i of the flat action is key i (each key at a different extreme shows it)
+    if isinstance(codec, FlatBoxCodec):
+        assert flat.tolist() == pytest.approx([2 / 3, -1.0, 1.0, 0.5, 1.0])
+    else:
+        nvec = codec.space.nvec.tolist()
+        assert flat.tolist() == [2, 0, nvec[2] - 1, 1, nvec[4] - 1]
+    assert list(codec.decode(flat)) == list(ACTION_KEYS)
+
+
+@pytest.mark.parametrize("codec", [FlatBoxCodec(), MultiDiscreteCodec()])
+def test_plain_codecs_accept_and_ignore_the_observation(codec):
+    obs = np.array([0.5, 0.1, -1.0, 0.0, 1.0], dtype=np.float32)
+    for _ in range(10):
+        action = codec.space.sample()
+        a, b = codec.decode(action), codec.decode(action, obs)
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+        assert np.array_equal(codec.encode(a, obs), codec.encode(a))
+
+
+class _RecordingCodec(FlatBoxCodec):
+    needs_observation = True
+
+    def __init__(self):
+        super().__init__()
+        self.seen = []
+
+    def decode(self, action, observation=None):
+        if observation is None:
+            raise ValueError("needs the observation")
+        self.seen.append(np.array(observation))
+        return super().decode(action)
+
+
+def test_codec_action_passes_the_last_observation_to_a_codec_that_needs_it():
+    codec = _RecordingCodec()
+    env = CodecAction(gym.make(ENV_ID), codec)
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros(5, dtype=np.float32))
+    obs, _ = env.reset(seed=0)
+    assert np.array_equal(env.last_observation, obs)
+    for _ in range(3):
+        action = np.zeros(5, dtype=np.float32)
+        action[2] = -0.9
+        next_obs, _, terminated, truncated, _ = env.step(action)
+        assert np.array_equal(codec.seen[-1], obs) and codec.seen[-1].dtype == np.float32
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+    # the flat wrappers are CodecActions too; their codecs never get the observation
+    assert isinstance(FlatBoxAction(gym.make(ENV_ID)), CodecAction)
+    assert make_codec(codec) is codec
+    with pytest.raises(ValueError, match="unknown action format"):
+        make_codec(object())

@@ -5,10 +5,12 @@ Importing this package is cheap; the environment classes load the simulator on f
 
 from __future__ import annotations
 
-ENV_ID = "meso_gym/PegInHole-v0"
-"""The id that ``import meso_gym`` registers."""
+ENV_ID = "meso_gym/PegInHole-v1"
+"""The id that ``import meso_gym`` registers (see the env's Version History; v0 is no
+longer registered)."""
 DEFAULT_MAX_PUSHES = 10
-"""Default episode length (pushes); also the registered ``max_episode_steps``."""
+"""Default episode length (pushes), ``max_pushes``; the env truncates itself there (the
+id is registered without a ``TimeLimit``)."""
 
 __all__ = ["DEFAULT_MAX_PUSHES", "ENV_ID", "PegInHoleEnv", "PegInHoleVecEnv", "PegInHoleVectorEnv"]
 

@@ -4,9 +4,12 @@ The core is a frozen configuration (:class:`PegInHoleConfig`), a frozen state
 (:class:`PegInHoleState`) and pure functions of them, :func:`initial`,
 :func:`transition`, :func:`observation`, :func:`terminal`, :func:`truncated`,
 :func:`reward` and :func:`step_info`; randomness comes only from the generator passed
-in. :class:`PegInHoleEnv` and the vector envs of :mod:`meso_gym.envs.vector` are thin
-adapters over it, so a vector env agrees with single envs step for step, and the
-planner can run the same transition.
+in. :class:`PegInHoleEnv` is a thin adapter over it, and the vector envs of
+:mod:`meso_gym.envs.vector` step ``PegInHoleEnv`` instances, so a vector env agrees
+with single envs step for step.
+
+The task's own definitions (goal, field of view, controls, probe placement) live in
+:mod:`meso_gym.task`; they are re-exported here under their old names.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from meso_gym.envs import DEFAULT_MAX_PUSHES
+from meso_gym.envs import DEFAULT_MAX_PUSHES, ENV_ID
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.simulator import (
     DEFAULT_RECORD_UM,
@@ -30,73 +34,87 @@ from meso_gym.simulator import (
     PushResult,
     simulate_push,
 )
+from meso_gym.task import (  # noqa: F401  (re-exported: importable from here as before)
+    ACTION_KEYS,
+    BACKOFF_MARGIN_UM,
+    DTP_HEIGHT_RANGE_UM,
+    FOV_X_UM,
+    FOV_Y_UM,
+    GOAL_ANGLE_TOL_RAD,
+    GOAL_POSE,
+    GOAL_POSITION_TOL_UM,
+    INIT_REGIONS,
+    OBS_POSITION_LIMIT,
+    OBS_POSITION_SCALE_UM,
+    PAPER_START_POSE,
+    PROBE_STANDOFF_UM,
+    PUSH_OVERHEAD_S,
+    PUSH_RANGE_UM,
+    SPEEDS_UM_S,
+    STP_HEIGHT_RANGE_UM,
+    PushCommand,
+    angle_error_pi_rad,
+    back_off_um,
+    encode_observation,
+    half_x_extent_um,
+    in_view,
+    integer_scalar,
+    is_success,
+    parse_action,
+    point_in_part,
+    probe_commands,
+    real_scalar,
+    wrap_angle_pi,
+    x_extent_at_height,
+)
 from meso_gym.uncertainty import PARAM_FIELDS, UncertaintySet, load_uncertainty_set
 
-SPEEDS_UM_S = (140.0, 75.0, 7.4)
-"""The probe's three speeds (µm/s), indexed by the ``speed`` action."""
-FOV_X_UM = (-850.0, 2520.0)
-"""The microscope's field of view in x (µm, 3370 µm wide): holds the whole part both
-at the goal (x ∈ [−808, 808]) and at the paper's start (x ∈ [1642, 2479])."""
-FOV_Y_UM = (-1260.0, 1260.0)
-"""The field of view in y (µm, 2520 µm high), centred on the slot."""
-GOAL_POSE = (0.0, 0.0, 0.0)
-"""The slot's pose (µm, µm, rad); the part's orientation counts modulo π."""
-GOAL_POSITION_TOL_UM = 76.0
-"""Success: the part's centre within this distance of the goal (µm)."""
-GOAL_ANGLE_TOL_RAD = math.radians(5.0)
-"""Success: the part's orientation within this angle of the goal's, modulo π (rad)."""
-PAPER_START_POSE = (2060.4, -9.2, 0.5 * math.pi)
-"""The paper's initial pose, Fig. 10 (µm, µm, rad)."""
-INIT_REGIONS = {
-    "paper": ((2040.4, -29.2, 0.5 * math.pi - math.radians(1.0)),
-              (2080.4, 10.8, 0.5 * math.pi + math.radians(1.0))),
-    "wide": ((1200.0, -400.0, 0.5 * math.pi - math.radians(30.0)),
-             (2200.0, 400.0, 0.5 * math.pi + math.radians(30.0))),
-}
-"""Initial-state boxes ``(low, high)`` of ``(x µm, y µm, θ rad)``, drawn uniformly:
-``"paper"`` is the paper's start ±20 µm and ±1°; ``"wide"`` is x ∈ [1200, 2200],
-y ∈ [−400, 400], θ ∈ π/2 ± 30°."""
-DTP_HEIGHT_RANGE_UM = (-1200.0, 1200.0)
-"""Range of the DTP top tip's height above the sensed centre (µm)."""
-STP_HEIGHT_RANGE_UM = (-1200.0, 1200.0)
-"""Range of the still STP tip's height above the sensed centre (µm)."""
-PUSH_RANGE_UM = (0.0, 2000.0)
-"""Range of the commanded probe travel per push (µm)."""
-PROBE_STANDOFF_UM = 20.0
-"""Gap (µm) along x between each probe's start and the sensed part (see placement)."""
-BACKOFF_MARGIN_UM = 0.1
-"""Gap (µm) left after a probe that would land inside the true part is backed off."""
-PUSH_OVERHEAD_S = 3.0
-"""Time per push besides the travel (s): lifting, moving and lowering the probes and
-grabbing the image. An assumption of ours (the paper gives no number)."""
-OBS_POSITION_SCALE_UM = (0.5 * (FOV_X_UM[1] - FOV_X_UM[0]), 0.5 * (FOV_Y_UM[1] - FOV_Y_UM[0]))
-"""Observation scale of x and y (µm): the field of view's half width and half height."""
-OBS_POSITION_LIMIT = 2.0
-"""Scaled positions are clipped to ± this (reached only after leaving the view)."""
-ACTION_KEYS = ("dtp_height_um", "push_um", "speed", "stp", "stp_height_um")
-"""Keys of the native action (the order of :class:`gymnasium.spaces.Dict`)."""
+_inside = point_in_part
+"""Old name of :func:`meso_gym.task.point_in_part`."""
+_back_off = back_off_um
+"""Old name of :func:`meso_gym.task.back_off_um`."""
+
+PARAM_KEYS = {("beta_deg" if name == "beta" else name): name for name in PARAM_FIELDS}
+"""The model parameters' names in ``reset(options={"params": ...})`` and
+``info["params"]`` → :class:`~meso_gym.model.ModelParams` field: the names of the
+uncertainty set files, so β is ``beta_deg``, in degrees; the others keep their field's
+name and unit."""
 
 
-# ---- configuration, state, command -------------------------------------------------------
+def _to_key_units(name: str, value: float) -> float:
+    """A ModelParams field's value in the unit of its :data:`PARAM_KEYS` name."""
+    return math.degrees(value) if name == "beta" else float(value)
+
+
+def _from_key_units(key: str, value: float) -> float:
+    """A :data:`PARAM_KEYS` value in its ModelParams field's unit."""
+    return math.radians(value) if key == "beta_deg" else float(value)
+
+
+# ---- configuration, state ------------------------------------------------------------------
 @dataclass(frozen=True)
 class PegInHoleConfig:
-    """Everything that defines one environment (fixed for its lifetime).
+    """Everything that defines one environment (fixed for its lifetime), validated on creation.
 
     :param uncertainty: the uncertainty set (see :mod:`meso_gym.uncertainty`).
     :param init_low: low corner of the initial-state box ``(x µm, y µm, θ rad)``.
     :param init_high: high corner of the initial-state box.
     :param max_pushes: episode length (pushes) after which the episode is truncated.
-    :param standoff_um: probe start gap from the sensed part along x (µm).
-    :param push_overhead_s: time per push besides the travel (s).
-    :param step_um: simulator step, probe travel per time step (µm).
-    :param record_um: simulator recording interval of probe travel (µm).
-    :param record_trajectory: put the push's trajectory in ``info``.
-    :param progress_position_um: position distance worth one unit of reward (µm).
-    :param progress_angle_rad: angle distance worth one unit of reward (rad).
-    :param push_cost: reward cost of each push.
-    :param time_cost_per_s: reward cost of each second of elapsed time (1/s).
+    :param standoff_um: probe start gap from the sensed part along x (µm), ≥ 0.
+    :param push_overhead_s: time per push besides the travel (s), ≥ 0.
+    :param step_um: simulator step, probe travel per time step (µm), > 0.
+    :param record_um: simulator recording interval of probe travel (µm), > 0.
+    :param record_trajectory: put the push's trajectory in ``info`` (a bool).
+    :param progress_position_um: position distance worth one unit of reward (µm), > 0.
+    :param progress_angle_rad: angle distance worth one unit of reward (rad), > 0.
+    :param push_cost: reward cost of each push, ≥ 0.
+    :param time_cost_per_s: reward cost of each second of elapsed time (1/s), ≥ 0.
     :param success_reward: reward added on success.
-    :param failure_reward: reward added on leaving the field of view (negative).
+    :param failure_reward: reward added on leaving the field of view (negative by default).
+
+    Every number must be finite (a Python or NumPy number, not a bool or a string).
+
+    :raises ValueError: naming the field at fault.
     """
 
     uncertainty: UncertaintySet
@@ -115,25 +133,49 @@ class PegInHoleConfig:
     success_reward: float = 10.0
     failure_reward: float = -10.0
 
+    _NUMBERS = {  # field: (lowest value, whether the lowest is allowed); None: any finite
+        "standoff_um": (0.0, True), "push_overhead_s": (0.0, True), "step_um": (0.0, False),
+        "record_um": (0.0, False), "progress_position_um": (0.0, False),
+        "progress_angle_rad": (0.0, False), "push_cost": (0.0, True), "time_cost_per_s": (0.0, True),
+        "success_reward": None, "failure_reward": None,
+    }
+
     def __post_init__(self) -> None:
-        if isinstance(self.max_pushes, bool) or not isinstance(self.max_pushes, int | np.integer) \
-                or self.max_pushes < 1:
+        if not isinstance(self.uncertainty, UncertaintySet):
+            raise ValueError(f"uncertainty must be an UncertaintySet, got {self.uncertainty!r}")
+        if integer_scalar(self.max_pushes) is None or self.max_pushes < 1:
             raise ValueError(f"max_pushes must be a positive integer, got {self.max_pushes!r}")
-        low, high = np.asarray(self.init_low, float), np.asarray(self.init_high, float)
-        if low.shape != (3,) or high.shape != (3,) or not np.all(np.isfinite([low, high])):
-            raise ValueError("init low/high must be finite (x µm, y µm, θ rad) triples, "
-                             f"got {self.init_low!r}, {self.init_high!r}")
+        object.__setattr__(self, "max_pushes", int(self.max_pushes))
+        corners = []
+        for name in ("init_low", "init_high"):
+            value = getattr(self, name)
+            try:
+                triple = tuple(real_scalar(v) for v in value)
+            except TypeError:
+                triple = ()
+            if len(triple) != 3 or any(v is None or not math.isfinite(v) for v in triple):
+                raise ValueError(f"{name} must be a finite (x µm, y µm, θ rad) triple, got {value!r}")
+            object.__setattr__(self, name, triple)
+            corners.append(np.array(triple))
+        low, high = corners
         if np.any(low > high):
             raise ValueError(f"init low {low.tolist()} exceeds high {high.tolist()}")
         for corner in _box_corners(low, high):
             if not in_view(corner):
                 raise ValueError(f"the initial-state box reaches {corner[:2].tolist()} µm, outside "
                                  f"the field of view x ∈ {FOV_X_UM}, y ∈ {FOV_Y_UM}")
-        for name in ("standoff_um", "push_overhead_s", "step_um", "record_um"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or value < 0.0 or (name in ("step_um", "record_um")
-                                                           and value == 0.0):
-                raise ValueError(f"{name} must be finite and positive, got {value}")
+        if not isinstance(self.record_trajectory, bool | np.bool_):
+            raise ValueError(f"record_trajectory must be True or False, got {self.record_trajectory!r}")
+        object.__setattr__(self, "record_trajectory", bool(self.record_trajectory))
+        for name, rule in self._NUMBERS.items():
+            raw = getattr(self, name)
+            value = real_scalar(raw)
+            if value is None or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {raw!r}")
+            if rule is not None and (value < rule[0] or (value == rule[0] and not rule[1])):
+                relation = ">=" if rule[1] else ">"
+                raise ValueError(f"{name} must be {relation} {rule[0]:g}, got {value}")
+            object.__setattr__(self, name, value)
 
 
 def _box_corners(low: np.ndarray, high: np.ndarray) -> list[np.ndarray]:
@@ -152,7 +194,14 @@ def make_config(uncertainty: str | UncertaintySet = "paper",
         ``"low"`` and ``"high"`` triples ``(x µm, y µm, θ rad)``.
     :param max_pushes: episode length in pushes.
     :param overrides: other :class:`PegInHoleConfig` fields.
+    :raises ValueError: on a bad value; ``TypeError`` on an unknown argument name.
     """
+    known = set(PegInHoleConfig.__dataclass_fields__) - {"uncertainty", "init_low", "init_high",
+                                                        "max_pushes"}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        valid = ["uncertainty", "init", "max_pushes", "render_mode", *sorted(known)]
+        raise TypeError(f"unknown environment argument(s) {unknown}; valid ones are {valid}")
     unc = load_uncertainty_set(uncertainty)
     if isinstance(init, str):
         if init not in INIT_REGIONS:
@@ -162,55 +211,36 @@ def make_config(uncertainty: str | UncertaintySet = "paper",
     elif isinstance(init, Mapping):
         if set(init) != {"low", "high"}:
             raise ValueError(f"an init mapping needs exactly the keys 'low' and 'high', got {sorted(init)}")
-        low = tuple(float(v) for v in init["low"])
-        high = tuple(float(v) for v in init["high"])
+        low, high = init["low"], init["high"]
     else:
         raise ValueError(f"init must be a name or a mapping, got {init!r}")
-    known = set(PegInHoleConfig.__dataclass_fields__) - {"uncertainty", "init_low", "init_high",
-                                                        "max_pushes"}
-    unknown = sorted(set(overrides) - known)
-    if unknown:
-        valid = ["uncertainty", "init", "max_pushes", "render_mode", *sorted(known)]
-        raise TypeError(f"unknown environment argument(s) {unknown}; valid ones are {valid}")
     return PegInHoleConfig(uncertainty=unc, init_low=low, init_high=high, max_pushes=max_pushes,
                            **overrides)
 
 
-@dataclass(frozen=True)
-class PushCommand:
-    """One validated native action.
+def _freeze(array: np.ndarray) -> np.ndarray:
+    """``array`` itself, made read-only."""
+    array.flags.writeable = False
+    return array
 
-    :param speed_index: index into :data:`SPEEDS_UM_S`.
-    :param dtp_height_um: the DTP top tip's y minus the sensed centre's y (µm).
-    :param push_um: commanded probe travel (µm).
-    :param use_stp: whether the STP is placed and held still during the push.
-    :param stp_height_um: the STP tip's y minus the sensed centre's y (µm).
-    """
 
-    speed_index: int
-    dtp_height_um: float
-    push_um: float
-    use_stp: bool
-    stp_height_um: float
-
-    @property
-    def speed_um_s(self) -> float:
-        """The probe speed (µm/s)."""
-        return SPEEDS_UM_S[self.speed_index]
-
-    def as_action(self) -> dict[str, Any]:
-        """The native ``Dict`` action that parses to this command."""
-        return {"dtp_height_um": np.array(self.dtp_height_um, dtype=np.float32),
-                "push_um": np.array(self.push_um, dtype=np.float32),
-                "speed": int(self.speed_index), "stp": int(self.use_stp),
-                "stp_height_um": np.array(self.stp_height_um, dtype=np.float32)}
+def _readonly_copy(array: np.ndarray) -> np.ndarray:
+    """A read-only view of a read-only copy of ``array``: its writeable flag cannot be
+    set again, and it shares nothing with ``array``."""
+    view = _freeze(np.array(array, copy=True)).view()
+    view.flags.writeable = False
+    return view
 
 
 class PushTrajectory:
     """The trajectory of one push, as put in ``info["trajectory"]`` (compared by value).
 
+    Its arrays are read-only copies of the env's own record of the push: writing into
+    them raises (it could not change what :meth:`PegInHoleEnv.render` draws anyway);
+    ``np.array(traj.poses)`` gives a writeable array of your own.
+
     :param times_s: sample times from the start of the push (s), shape (n,).
-    :param poses: true part poses ``(x µm, y µm, θ rad)``, shape (n, 3).
+    :param poses: true part poses ``(x µm, y µm, θ rad)``, shape (n, 3), θ continuous.
     :param tip_positions_um: tips (DTP top, DTP bottom, STP), shape (n, 3, 2), NaN absent.
     :param modes: contact mode codes (0 none, 1 stick, 2 slide), shape (n, 3).
     """
@@ -218,10 +248,10 @@ class PushTrajectory:
     __slots__ = ("times_s", "poses", "tip_positions_um", "modes")
 
     def __init__(self, result: PushResult):
-        self.times_s = result.times_s
-        self.poses = result.poses
-        self.tip_positions_um = result.tip_positions_um
-        self.modes = result.modes
+        self.times_s = _readonly_copy(result.times_s)
+        self.poses = _readonly_copy(result.poses)
+        self.tip_positions_um = _readonly_copy(result.tip_positions_um)
+        self.modes = _readonly_copy(result.modes)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, PushTrajectory):
@@ -237,7 +267,7 @@ class PushTrajectory:
 
 @dataclass(frozen=True)
 class PushRecord:
-    """What one push did, for ``info`` and rendering.
+    """What one push did, for ``info`` and rendering (its arrays are read-only).
 
     :param result: the simulator's trajectory.
     :param command: the action.
@@ -260,12 +290,21 @@ class PushRecord:
     backoff_um: tuple[float, float]
     push_time_s: float
 
+    def __post_init__(self) -> None:
+        for array in (self.result.times_s, self.result.poses, self.result.modes,
+                      self.result.tips0_um, self.result.tip_velocity_um_s, self.dtp_top_command_um,
+                      self.dtp_top_um, self.stp_command_um, self.stp_um):
+            if array is not None:
+                _freeze(array)
+
 
 @dataclass(frozen=True)
 class PegInHoleState:
-    """The environment's state (the true world plus what the policy was shown).
+    """The environment's state (the true world plus what the policy was shown); its
+    arrays are read-only.
 
-    :param true_pose: true part pose ``(x µm, y µm, θ rad)``, θ continuous.
+    :param true_pose: true part pose ``(x µm, y µm, θ rad)``, θ continuous (not wrapped:
+        it is where the simulator's integration took it, any real number).
     :param sensed_pose: the pose the last observation encodes, θ in [0, π).
     :param params: this episode's true model parameters.
     :param pushes: pushes done this episode.
@@ -282,119 +321,9 @@ class PegInHoleState:
     jams: int = 0
     last_push: PushRecord | None = field(default=None, compare=False)
 
-
-# ---- geometry helpers ---------------------------------------------------------------------
-def wrap_angle_pi(theta_rad: float) -> float:
-    """θ modulo π, in [0, π) (the part is symmetric under θ → θ + π)."""
-    value = math.fmod(theta_rad, math.pi)
-    if value < 0.0:
-        value += math.pi
-    return 0.0 if value >= math.pi else value
-
-
-def angle_error_pi_rad(theta_rad: float, goal_rad: float = 0.0) -> float:
-    """Distance of θ from the goal orientation modulo π, in [0, π/2] (rad)."""
-    d = wrap_angle_pi(theta_rad - goal_rad)
-    return min(d, math.pi - d)
-
-
-def in_view(pose) -> bool:
-    """Whether the part's centre lies in the field of view (:data:`FOV_X_UM`, :data:`FOV_Y_UM`)."""
-    return bool(FOV_X_UM[0] <= pose[0] <= FOV_X_UM[1] and FOV_Y_UM[0] <= pose[1] <= FOV_Y_UM[1])
-
-
-def is_success(pose) -> bool:
-    """Whether the pose is within 76 µm and 5° (modulo π) of the goal."""
-    return bool(math.hypot(pose[0] - GOAL_POSE[0], pose[1] - GOAL_POSE[1]) <= GOAL_POSITION_TOL_UM
-                and angle_error_pi_rad(pose[2], GOAL_POSE[2]) <= GOAL_ANGLE_TOL_RAD)
-
-
-def x_extent_at_height(pose, y_um: float, length_um: float, width_um: float):
-    """Where the horizontal line at ``y_um`` crosses the part: ``(x_min, x_max)`` (µm) or None."""
-    x, y, theta = float(pose[0]), float(pose[1]), float(pose[2])
-    c, s = math.cos(theta), math.sin(theta)
-    a, b = 0.5 * length_um, 0.5 * width_um
-    corners = [(x + c * u - s * v, y + s * u + c * v) for u, v in ((a, b), (-a, b), (-a, -b), (a, -b))]
-    xs = []
-    for i in range(4):
-        (px, py), (qx, qy) = corners[i], corners[(i + 1) % 4]
-        if (py - y_um) * (qy - y_um) > 0.0:
-            continue
-        if py == qy:
-            xs.extend((px, qx))
-        else:
-            xs.append(px + (y_um - py) * (qx - px) / (qy - py))
-    if not xs:
-        return None
-    return min(xs), max(xs)
-
-
-def half_x_extent_um(theta_rad: float, length_um: float, width_um: float) -> float:
-    """Half the part's extent along x at orientation θ (µm)."""
-    return 0.5 * (length_um * abs(math.cos(theta_rad)) + width_um * abs(math.sin(theta_rad)))
-
-
-def _inside(pose, point, length_um: float, width_um: float) -> bool:
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    dx, dy = point[0] - pose[0], point[1] - pose[1]
-    return abs(c * dx + s * dy) < 0.5 * length_um and abs(-s * dx + c * dy) < 0.5 * width_um
-
-
-def probe_commands(sensed_pose, command: PushCommand, model: ModelParams, standoff_um: float):
-    """Where the controller places the probes, from the sensed pose (µm).
-
-    The DTP's tips lie on its tilted line (``model``'s ``d4`` and ``β``, the controller's
-    nominal model), the top tip at height ``sensed_y + dtp_height_um``. Its x is the
-    smallest that leaves every tip whose horizontal line crosses the sensed part
-    ``standoff_um`` to the +x side of it; if neither line crosses the part, the top tip
-    starts ``standoff_um`` beyond the part's half x-extent, ``sensed_x + h_x + standoff``.
-    The STP tip, at height ``sensed_y + stp_height_um``, starts ``standoff_um`` to the −x
-    side of the part on its line (or at ``sensed_x − h_x − standoff``).
-
-    :returns: ``(dtp_top_um, stp_um or None)``, each shape (2,).
-    """
-    length, width = model.length, model.width
-    top_y = float(sensed_pose[1] + command.dtp_height_um)
-    bottom_dx, bottom_dy = dtp_bottom_offset_um(model)
-    xs = []
-    for dx, dy in ((0.0, 0.0), (bottom_dx, bottom_dy)):
-        span = x_extent_at_height(sensed_pose, top_y + dy, length, width)
-        if span is not None:
-            xs.append(span[1] + standoff_um - dx)
-    if xs:
-        top_x = max(xs)
-    else:
-        top_x = sensed_pose[0] + half_x_extent_um(sensed_pose[2], length, width) + standoff_um \
-            - min(0.0, bottom_dx)
-    stp = None
-    if command.use_stp:
-        stp_y = sensed_pose[1] + command.stp_height_um
-        span = x_extent_at_height(sensed_pose, stp_y, length, width)
-        if span is not None:
-            stp_x = span[0] - standoff_um
-        else:
-            stp_x = sensed_pose[0] - half_x_extent_um(sensed_pose[2], length, width) - standoff_um
-        stp = np.array([stp_x, stp_y])
-    return np.array([top_x, top_y]), stp
-
-
-def _back_off(true_pose, points: np.ndarray, params: ModelParams, direction: float) -> float:
-    """Shift (µm, along ``direction`` = +1 or −1 in x) that moves all ``points`` out of
-    the true part: the probe is lowered at its command and slid in along x until clear."""
-    total = 0.0
-    points = [(float(p[0]), float(p[1])) for p in points]
-    for _ in range(4):
-        shift = 0.0
-        for point in points:
-            moved = (point[0] + direction * total, point[1])
-            if _inside(true_pose, moved, params.length, params.width):
-                span = x_extent_at_height(true_pose, moved[1], params.length, params.width)
-                edge = span[1] if direction > 0 else span[0]
-                shift = max(shift, direction * (edge - moved[0]) + BACKOFF_MARGIN_UM)
-        if shift == 0.0:
-            return total
-        total += shift
-    return total
+    def __post_init__(self) -> None:
+        _freeze(self.true_pose)
+        _freeze(self.sensed_pose)
 
 
 # ---- the functional core ------------------------------------------------------------------
@@ -407,42 +336,96 @@ def sense(config: PegInHoleConfig, true_pose, rng: np.random.Generator) -> np.nd
 
 
 def check_pose(pose) -> np.ndarray:
-    """A validated initial pose ``(x µm, y µm, θ rad)`` with its centre in the field of view."""
-    arr = np.asarray(pose, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+    """A validated initial pose ``(x µm, y µm, θ rad)`` with its centre in the field of
+    view, as a new array (never the caller's)."""
+    try:
+        values = [real_scalar(v) for v in pose]
+    except TypeError:
+        values = []
+    if len(values) != 3 or any(v is None or not math.isfinite(v) for v in values):
         raise ValueError(f"pose must be a finite (x µm, y µm, θ rad) triple, got {pose!r}")
+    arr = np.array(values, dtype=float)
     if not in_view(arr):
         raise ValueError(f"pose {arr.tolist()} is outside the field of view x ∈ {FOV_X_UM} µm, "
                          f"y ∈ {FOV_Y_UM} µm")
     return arr
 
 
-def check_params(params) -> dict[str, float]:
-    """Validated parameter overrides (a mapping of ModelParams fields, or a ModelParams)."""
+def check_params(params, uncertainty: UncertaintySet | None = None) -> dict[str, float]:
+    """Validated parameter overrides as :class:`ModelParams` fields (β in rad).
+
+    :param params: a mapping of :data:`PARAM_KEYS` names (β as ``beta_deg``, in degrees)
+        to numbers, or a :class:`ModelParams` (its own fields and units, β in rad).
+    :param uncertainty: when given, a ``UserWarning`` names each value outside the set's
+        bounds (a field the set does not vary is bounded by its nominal value).
+    :raises ValueError: on an unknown name, a value that is not a finite number, or an
+        invalid parameter (``mu < 0``, ...).
+    """
     if isinstance(params, ModelParams):
-        return {name: getattr(params, name) for name in PARAM_FIELDS}
-    if not isinstance(params, Mapping):
+        fields = {name: float(getattr(params, name)) for name in PARAM_FIELDS}
+        given = {key: _to_key_units(name, fields[name]) for key, name in PARAM_KEYS.items()}
+    elif isinstance(params, Mapping):
+        unknown = sorted(set(params) - set(PARAM_KEYS))
+        if unknown:
+            hint = (" (β is given in degrees, as 'beta_deg', like in the uncertainty set files)"
+                    if "beta" in unknown else "")
+            raise ValueError(f"unknown parameter(s) {unknown} in options['params']; valid "
+                             f"parameters are {tuple(PARAM_KEYS)}{hint}")
+        given = {}
+        for key, raw in params.items():
+            value = real_scalar(raw)
+            if value is None or not math.isfinite(value):
+                raise ValueError(f"options['params'][{key!r}] must be a finite number, got {raw!r}")
+            given[key] = value
+        fields = {PARAM_KEYS[key]: _from_key_units(key, value) for key, value in given.items()}
+    else:
         raise ValueError(f"options['params'] must be a mapping or a ModelParams, got {params!r}")
-    unknown = sorted(set(params) - set(PARAM_FIELDS))
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {unknown} in options['params']; valid "
-                         f"parameters are {PARAM_FIELDS}")
-    out = {k: float(v) for k, v in params.items()}
-    ModelParams().replace(**out)  # raises ValueError on an invalid value
-    return out
+    try:
+        ModelParams().replace(**fields)
+    except ValueError as err:
+        raise ValueError(f"invalid options['params']: {err}") from None
+    if uncertainty is not None:
+        _warn_outside_bounds(given, fields, uncertainty)
+    return fields
+
+
+def _warn_outside_bounds(given: Mapping[str, float], fields: Mapping[str, float],
+                         uncertainty: UncertaintySet) -> None:
+    outside = []
+    for key, value in given.items():
+        name = PARAM_KEYS[key]
+        nominal = getattr(uncertainty.nominal, name)
+        low, high = uncertainty.param_bounds.get(name, (nominal, nominal))
+        slack = 1e-9 * max(1.0, abs(low), abs(high))
+        if not low - slack <= fields[name] <= high + slack:
+            lo, hi = _to_key_units(name, low), _to_key_units(name, high)
+            outside.append(f"{key} = {value:g} (set {uncertainty.name!r}: [{lo:g}, {hi:g}])")
+    if outside:
+        warnings.warn(f"reset params outside the uncertainty set's bounds: {', '.join(outside)}; "
+                      "the episode runs with them, but no agent or planner built for this set "
+                      "expects them", UserWarning, stacklevel=5)
 
 
 def initial(config: PegInHoleConfig, rng: np.random.Generator, *, pose=None,
-            params: Mapping | None = None) -> PegInHoleState:
+            params: ModelParams | Mapping[str, float] | None = None) -> PegInHoleState:
     """A new episode: parameters drawn from the set, a pose from the initial box, one
-    sensed pose. ``pose`` and ``params`` (validated, see :func:`check_pose` and
-    :func:`check_params`) replace the draws; the draws are still made, so the noise that
-    follows does not depend on them."""
+    sensed pose. ``pose`` (see :func:`check_pose`) and ``params`` (a
+    :class:`ModelParams`, or :class:`ModelParams` field overrides as
+    :func:`check_params` returns them, β in rad) replace the draws; the draws are still
+    made, so the noise that follows does not depend on them."""
     drawn_params = config.uncertainty.sample_params(rng)
     low, high = np.asarray(config.init_low), np.asarray(config.init_high)
     drawn_pose = low + rng.random(3) * (high - low)
     true_pose = drawn_pose if pose is None else check_pose(pose)
-    model = drawn_params if params is None else drawn_params.replace(**check_params(params))
+    if params is None:
+        model = drawn_params
+    elif isinstance(params, ModelParams):
+        model = params
+    else:
+        try:
+            model = drawn_params.replace(**params)
+        except TypeError as err:
+            raise ValueError(str(err)) from None
     return PegInHoleState(true_pose=true_pose, sensed_pose=sense(config, true_pose, rng),
                           params=model)
 
@@ -454,7 +437,8 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
     stopping overshoot, then sense the result.
 
     Draws, in order: the DTP's placement error, the STP's (always, used or not), the
-    stopping overshoot, the next sensing error.
+    stopping overshoot, the next sensing error. It pushes whatever the state; the env
+    refuses to step an ended episode (:func:`episode_over`).
     """
     unc = config.uncertainty
     params = state.params
@@ -468,12 +452,12 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
     dtp_top = dtp_command + dtp_error
     bottom_dx, bottom_dy = dtp_bottom_offset_um(params)
     bottom = (dtp_top[0] + bottom_dx, dtp_top[1] + bottom_dy)
-    dtp_shift = _back_off(state.true_pose, (dtp_top, bottom), params, +1.0)
+    dtp_shift = back_off_um(state.true_pose, (dtp_top, bottom), params, +1.0)
     dtp_top = dtp_top + np.array([dtp_shift, 0.0])
     stp, stp_shift = None, 0.0
     if stp_command is not None:
         stp = stp_command + stp_error
-        stp_shift = _back_off(state.true_pose, (stp,), params, -1.0)
+        stp_shift = back_off_um(state.true_pose, (stp,), params, -1.0)
         stp = stp - np.array([stp_shift, 0.0])
 
     result = simulate_push(
@@ -496,12 +480,8 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
 def observation(config: PegInHoleConfig, state: PegInHoleState) -> np.ndarray:
     """``[x/1685, y/1260, cos 2θ, sin 2θ, pushes_left/max_pushes]`` of the sensed pose,
     float32; positions clipped to ±2."""
-    x, y, theta = state.sensed_pose
-    sx, sy = OBS_POSITION_SCALE_UM
-    lim = OBS_POSITION_LIMIT
     left = max(config.max_pushes - state.pushes, 0) / config.max_pushes
-    return np.array([min(max(x / sx, -lim), lim), min(max(y / sy, -lim), lim),
-                     math.cos(2.0 * theta), math.sin(2.0 * theta), left], dtype=np.float32)
+    return encode_observation(state.sensed_pose, left)
 
 
 def terminal(config: PegInHoleConfig, state: PegInHoleState) -> bool:
@@ -512,6 +492,15 @@ def terminal(config: PegInHoleConfig, state: PegInHoleState) -> bool:
 def truncated(config: PegInHoleConfig, state: PegInHoleState) -> bool:
     """Whether the push limit is reached."""
     return state.pushes >= config.max_pushes
+
+
+def episode_over(config: PegInHoleConfig, state: PegInHoleState) -> str | None:
+    """``"terminated"``, ``"truncated"`` or None: whether ``state`` ends its episode."""
+    if terminal(config, state):
+        return "terminated"
+    if truncated(config, state):
+        return "truncated"
+    return None
 
 
 def potential(config: PegInHoleConfig, pose) -> float:
@@ -543,7 +532,8 @@ def step_info(config: PegInHoleConfig, state: PegInHoleState) -> dict[str, Any]:
         "elapsed_s": float(state.elapsed_s),
         "pushes": int(state.pushes),
         "jams": int(state.jams),
-        "params": {name: float(getattr(state.params, name)) for name in PARAM_FIELDS},
+        "params": {key: _to_key_units(name, getattr(state.params, name))
+                   for key, name in PARAM_KEYS.items()},
     }
     push = state.last_push
     if push is not None:
@@ -557,59 +547,53 @@ def step_info(config: PegInHoleConfig, state: PegInHoleState) -> dict[str, Any]:
     return info
 
 
-def parse_action(action: Any) -> PushCommand:
-    """Validate a native action (see the env's Action Space) into a :class:`PushCommand`.
+# ---- spaces ----------------------------------------------------------------------------------
+class RealScalar(spaces.Box):
+    """A bounded real number: a float32 ``Box`` of shape ``()`` whose :meth:`contains`
+    accepts exactly what the env's ``step`` does (:func:`meso_gym.task.real_scalar`:
+    a Python or NumPy number or a 0-d array, finite and in range; not a bool, a string
+    or a shape-(1,) array)."""
 
-    :raises ValueError: naming the key at fault for a missing or extra key, a value of the
-        wrong shape or type, NaN, or a value outside its range.
-    """
-    if not isinstance(action, Mapping):
-        raise ValueError(f"the action must be a dict with keys {ACTION_KEYS}, got {type(action).__name__}")
-    if set(action) != set(ACTION_KEYS):
-        raise ValueError(f"the action must have exactly the keys {ACTION_KEYS}, got {sorted(action)}")
+    def __init__(self, bounds: tuple[float, float], seed=None):
+        super().__init__(np.float32(bounds[0]), np.float32(bounds[1]), shape=(), dtype=np.float32,
+                         seed=seed)
 
-    def integer(key: str, n: int) -> int:
-        arr = np.asarray(action[key])
-        if arr.size != 1 or not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == np.bool_):
-            raise ValueError(f"action[{key!r}] must be an integer in [0, {n - 1}], got {action[key]!r}")
-        value = int(arr.reshape(()))
-        if not 0 <= value < n:
-            raise ValueError(f"action[{key!r}] must be an integer in [0, {n - 1}], got {value}")
-        return value
+    def contains(self, x: Any) -> bool:
+        value = real_scalar(x)
+        return bool(value is not None and math.isfinite(value)
+                    and float(self.low) <= value <= float(self.high))
 
-    def real(key: str, bounds: tuple[float, float]) -> float:
+
+class IntegerChoice(spaces.Discrete):
+    """``Discrete(n)`` whose :meth:`contains` accepts exactly what the env's ``step``
+    does (:func:`meso_gym.task.integer_scalar`: a Python int, a NumPy integer or a 0-d
+    integer array; not a bool or a float)."""
+
+    def contains(self, x: Any) -> bool:
+        value = integer_scalar(x)
+        return bool(value is not None and int(self.start) <= value < int(self.start) + int(self.n))
+
+
+class NativeActionSpace(spaces.Dict):
+    """The native ``Dict`` action, its keys in the canonical order :data:`ACTION_KEYS`;
+    :meth:`contains` is true exactly when :func:`parse_action` accepts the action."""
+
+    def contains(self, x: Any) -> bool:
         try:
-            arr = np.asarray(action[key], dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"action[{key!r}] must be a number, got {action[key]!r}") from None
-        if arr.size != 1:
-            raise ValueError(f"action[{key!r}] must hold one number, got shape {arr.shape}")
-        value = float(arr.reshape(()))
-        if not math.isfinite(value):
-            raise ValueError(f"action[{key!r}] must be finite, got {value}")
-        if not bounds[0] <= value <= bounds[1]:
-            raise ValueError(f"action[{key!r}] = {value} is outside its range [{bounds[0]}, {bounds[1]}]")
-        return value
-
-    return PushCommand(speed_index=integer("speed", len(SPEEDS_UM_S)),
-                       dtp_height_um=real("dtp_height_um", DTP_HEIGHT_RANGE_UM),
-                       push_um=real("push_um", PUSH_RANGE_UM),
-                       use_stp=bool(integer("stp", 2)),
-                       stp_height_um=real("stp_height_um", STP_HEIGHT_RANGE_UM))
+            parse_action(x)
+        except ValueError:
+            return False
+        return True
 
 
-def action_space() -> spaces.Dict:
+def action_space() -> NativeActionSpace:
     """The native action space (see the env's Action Space)."""
-    def box(bounds):
-        return spaces.Box(np.float32(bounds[0]), np.float32(bounds[1]), shape=(), dtype=np.float32)
-
-    return spaces.Dict({
-        "speed": spaces.Discrete(len(SPEEDS_UM_S)),
-        "dtp_height_um": box(DTP_HEIGHT_RANGE_UM),
-        "push_um": box(PUSH_RANGE_UM),
-        "stp": spaces.Discrete(2),
-        "stp_height_um": box(STP_HEIGHT_RANGE_UM),
-    })
+    subspaces = {"speed": IntegerChoice(len(SPEEDS_UM_S)),
+                 "dtp_height_um": RealScalar(DTP_HEIGHT_RANGE_UM),
+                 "push_um": RealScalar(PUSH_RANGE_UM),
+                 "stp": IntegerChoice(2),
+                 "stp_height_um": RealScalar(STP_HEIGHT_RANGE_UM)}
+    return NativeActionSpace([(key, subspaces[key]) for key in ACTION_KEYS], sort_keys=False)
 
 
 def observation_space() -> spaces.Box:
@@ -619,6 +603,7 @@ def observation_space() -> spaces.Box:
                       high=np.array([lim, lim, 1.0, 1.0, 1.0], dtype=np.float32), dtype=np.float32)
 
 
+# ---- adapters' helpers ---------------------------------------------------------------------
 def display_available() -> bool:
     """Whether a window can be opened for ``render_mode="human"``."""
     if sys.platform in ("darwin", "win32"):
@@ -626,8 +611,11 @@ def display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def parse_reset_options(options: Mapping | None) -> tuple[Any, Any]:
-    """Validated ``(pose, params)`` from reset options (each None when not given)."""
+def parse_reset_options(options: Mapping | None,
+                        uncertainty: UncertaintySet | None = None) -> tuple[Any, Any]:
+    """Validated ``(pose, params)`` from reset options (each None when not given);
+    ``params`` as :class:`ModelParams` fields (see :func:`check_params`, which warns
+    about values outside ``uncertainty``'s bounds)."""
     if options is None:
         return None, None
     if not isinstance(options, Mapping):
@@ -638,7 +626,26 @@ def parse_reset_options(options: Mapping | None) -> tuple[Any, Any]:
     pose = options.get("pose")
     params = options.get("params")
     return (None if pose is None else check_pose(pose),
-            None if params is None else check_params(params))
+            None if params is None else check_params(params, uncertainty))
+
+
+def render_state(config: PegInHoleConfig, state: PegInHoleState, **kwargs: Any) -> np.ndarray:
+    """:func:`meso_gym.rendering.render_frame` of ``state``, from its plain data."""
+    from meso_gym import rendering
+
+    push = state.last_push
+    return rendering.render_frame(
+        true_pose=state.true_pose, sensed_pose=state.sensed_pose,
+        part_size_um=(state.params.length, state.params.width),
+        centre_path_um=None if push is None else push.result.poses[:, :2],
+        tip_paths_um=None if push is None else push.result.tip_positions_um,
+        pushes=state.pushes, max_pushes=config.max_pushes, elapsed_s=state.elapsed_s,
+        label=f"set '{config.uncertainty.name}'",
+        jammed=push is not None and push.result.jammed,
+        push_speed_um_s=None if push is None else push.command.speed_um_s,
+        push_travel_um=None if push is None else push.travel_um,
+        sensing_bounds=(config.uncertainty.sensing_position_um, config.uncertainty.sensing_angle_rad),
+        **kwargs)
 
 
 # ---- the Gymnasium adapter ----------------------------------------------------------------
@@ -653,14 +660,17 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     :func:`meso_gym.simulator.simulate_push`. Three bounded sources of uncertainty are
     drawn from a named set (:mod:`meso_gym.uncertainty`, ``configs/uncertainty``): the
     model parameters per episode, the sensing error per observation, the probes'
-    placement error (and stopping overshoot) per push.
+    placement error (and stopping overshoot) per push. The task's definitions (goal,
+    field of view, controls, probe placement) are in :mod:`meso_gym.task`.
 
     Units: µm, s, rad. Poses are ``(x, y, θ)``, θ the angle of the long axis from x.
 
     ## Action Space
 
-    A ``Dict`` that keeps the paper's controls, each a scalar in physical units (a
-    one-element array or a Python number is accepted too):
+    A ``Dict`` that keeps the paper's controls, each a scalar in physical units. Its
+    keys, in the **canonical order** (:data:`meso_gym.task.ACTION_KEYS`; the order of
+    the ``Dict``, of ``gymnasium.spaces.flatten`` and of every codec's flat action,
+    ``codec.keys``):
 
     | key | space | meaning |
     |-----|-------|---------|
@@ -669,6 +679,13 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     | `push_um` | `Box(0, 2000, ())` | commanded probe travel (µm); duration = travel / speed |
     | `stp` | `Discrete(2)` | 1: place the STP and hold it still during the push |
     | `stp_height_um` | `Box(-1200, 1200, ())` | y of the STP tip minus the sensed y (µm) |
+
+    ``step`` accepts exactly what ``action_space.contains`` accepts: a ``dict`` with
+    these keys in any order; ``speed`` and ``stp`` integers (a Python int, a NumPy
+    integer or a 0-d integer array); the others real numbers (a Python int or float, a
+    NumPy number or a 0-d array), finite and in range. Anything else (a string, a bool,
+    a shape-(1,) array, a value out of range) raises ``ValueError`` naming the key:
+    **nothing is clipped**, and a refused action leaves the env as it was.
 
     The DTP always pushes along −x; its bottom tip is ``d4`` (600 µm) below the top one
     on a line tilted by ``β``. **Where the probes start** (from the *sensed* pose and the
@@ -688,7 +705,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     frame)``, up to 4.7 µm at 140 µm/s and 0.25 µm at 7.4 µm/s (the set's
     ``stop_latency_s``; none under ``nominal``). Fast is quicker, slow more precise.
 
-    Wrappers for stable-baselines3: :class:`meso_gym.wrappers.FlatBoxAction` (a
+    Flat actions for stable-baselines3: :class:`meso_gym.wrappers.FlatBoxAction` (a
     ``Box(-1, 1, (5,))``) and :class:`meso_gym.wrappers.MultiDiscreteAction`.
 
     ## Observation Space
@@ -705,6 +722,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
 
     The doubled angle encodes the orientation modulo π. The field of view
     (x ∈ [−850, 2520] µm, y ∈ [−1260, 1260] µm) maps into [−0.5, 1.5] × [−1, 1].
+    ``obs[4]`` is exactly 0 on the last push of an episode that runs to its length.
 
     ## Rewards
 
@@ -719,31 +737,52 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     ``init="paper"``: uniform in the paper's start ``(2060.4, −9.2, π/2)`` ±20 µm in x
     and y and ±1° in θ. ``init="wide"``: x ∈ [1200, 2200], y ∈ [−400, 400],
     θ ∈ π/2 ± 30°. Or a mapping ``{"low": (x, y, θ), "high": (x, y, θ)}``.
-    ``reset(options={"pose": (x, y, θ), "params": {"mu": 0.3, ...}})`` sets the true
-    pose and any :class:`~meso_gym.model.ModelParams` field exactly (a pose outside the
-    field of view is a ``ValueError``); with ``uncertainty="nominal"`` a push is then
-    exact and noise-free.
+
+    ``reset(options={"pose": (x, y, θ), "params": {"mu": 0.3, "beta_deg": 0.1}})`` sets
+    the true pose (θ in rad; a pose outside the field of view is a ``ValueError``) and
+    any model parameter exactly. The parameters go by the names and units of the
+    uncertainty set files (:data:`PARAM_KEYS`: ``mu``, ``e_x``, ``e_theta``,
+    ``beta_deg`` **in degrees**, ``d4``, ``length``, ``width``), the same as in
+    ``info["params"]``; ``beta`` is refused. A :class:`~meso_gym.model.ModelParams` is
+    accepted too (its own fields, β in rad). A value outside the episode's uncertainty
+    bounds (outside the set's range, or different from its nominal value for a
+    parameter the set does not vary) is used as given, with a ``UserWarning``: agents and
+    the planner built for the set never meet it. With ``uncertainty="nominal"`` a push
+    is then exact and noise-free.
 
     ## Episode End
 
     * **Terminated, success**: the true centre within 76 µm of the origin and the true
       orientation within 5° of 0 modulo π (``info["is_success"]``).
     * **Terminated, failure**: the true centre leaves the field of view.
-    * **Truncated**: ``max_pushes`` pushes done (default 10). ``gym.make`` also wraps a
-      ``TimeLimit`` of the registered ``max_episode_steps`` (10): to change the length
-      pass both, ``gym.make(id, max_pushes=20, max_episode_steps=20)``.
+    * **Truncated**: ``max_pushes`` pushes done (default 10). This one number sets the
+      length everywhere: the id is registered without a ``TimeLimit`` (the env
+      truncates itself), ``gym.make_vec`` and both vector envs take it too.
+      ``gym.make(..., max_episode_steps=N)`` adds Gymnasium's ``TimeLimit`` *outside*
+      the env, which the env cannot see: with ``N >= max_pushes`` it changes nothing;
+      with ``N < max_pushes`` it cuts the episode while ``obs[4]`` still counts towards
+      ``max_pushes``, so pass ``max_pushes=N`` instead (the vector envs refuse such an
+      ``N``).
+
+    After an episode ends (terminated or truncated), ``step`` raises
+    ``gymnasium.error.ResetNeeded`` until ``reset``: the part is not pushed on and no
+    reward is paid twice.
 
     A push that jams (the part wedged between probes, no rigid solution) stops there and
     ends the step normally with ``info["jammed"] = True``; it is not an error.
 
     ## Information
 
-    ``true_pose``, ``sensed_pose`` (θ in [0, π), what the observation encodes),
-    ``is_success``, ``in_view``, ``elapsed_s`` (episode time), ``pushes``, ``jams``,
-    ``params`` (this episode's true parameters); after a push also ``jammed``,
+    ``true_pose`` (θ continuous, *not* wrapped: any real number, as the simulator
+    integrated it; ``wrap_angle_pi`` gives the [0, π) value), ``sensed_pose`` (θ in
+    [0, π), what the observation encodes), ``is_success``, ``in_view``, ``elapsed_s``
+    (episode time), ``pushes``, ``jams``, ``params`` (this episode's true parameters,
+    named as in the reset options, β as ``beta_deg``); after a push also ``jammed``,
     ``contact_modes`` (sorted names seen), ``push_time_s``, ``travel_um``,
     ``backoff_um`` (DTP, STP) and ``trajectory``, a :class:`PushTrajectory` with
-    ``times_s``, ``poses``, ``tip_positions_um`` and ``modes``.
+    ``times_s``, ``poses``, ``tip_positions_um`` and ``modes`` (read-only copies).
+    ``true_pose``, ``sensed_pose`` and ``backoff_um`` are the caller's own copies:
+    nothing in ``info`` shares memory with the env's state.
 
     ## Arguments
 
@@ -751,37 +790,72 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     |----------|---------|---------|
     | `uncertainty` | `"paper"` | `"nominal"`, `"paper"`, `"2x"`, `"4x"`, a set file, an `UncertaintySet` |
     | `init` | `"paper"` | `"paper"`, `"wide"` or `{"low": ..., "high": ...}` |
-    | `max_pushes` | `10` | pushes per episode |
-    | `render_mode` | `None` | `"rgb_array"`, or `"human"` where a display exists |
+    | `max_pushes` | `10` | pushes per episode (the episode length) |
+    | `render_mode` | `None` | `"rgb_array"`, or `"human"` (needs a display) |
     | `standoff_um` | `20.0` | probe start gap from the sensed part (µm) |
     | `record_trajectory` | `True` | put the push trajectory in `info` |
 
     Other :class:`PegInHoleConfig` fields (reward weights, simulator step) are accepted
-    as keywords too.
+    as keywords too; every value is checked when the env is made (``ValueError``), an
+    unknown name is a ``TypeError``.
+
+    ## Rendering
+
+    ``render()`` (``render_mode="rgb_array"``) returns an RGB ``uint8`` frame: the field
+    of view at 0.2 px/µm (the slot and its 76 µm circle, the true part, the sensed
+    outline, the last push's centre path and tip travel with arrowheads, the probes),
+    and a side panel with a ×7.5 inset around the part's centre (true against sensed
+    centre, the sensing bound, the goal circle), a gauge of the orientation error
+    against the ±5° tolerance (true against sensed), and the legend; a status line
+    below. ``render_mode="human"`` shows the frames in a matplotlib window.
 
     ## Vectorized environment
 
-    ``gym.make_vec("meso_gym/PegInHole-v0", num_envs=N)`` gives
+    ``gym.make_vec("meso_gym/PegInHole-v1", num_envs=N)`` gives
     :class:`meso_gym.envs.vector.PegInHoleVectorEnv` (next-step autoreset), and
     :class:`meso_gym.envs.vector.PegInHoleVecEnv` is a stable-baselines3 ``VecEnv``; both
-    run this module's functional core with per-env generators seeded like single envs.
+    step ``PegInHoleEnv`` instances seeded like single envs. With ``wrappers=[...]``,
+    ``make_vec`` needs ``vectorization_mode="sync"``.
 
     ## Version History
 
+    * v1: the episode length is ``max_pushes`` on every path (v0 was registered with a
+      ``TimeLimit`` of 10 steps, which cut ``max_pushes=20`` at 10 with ``obs[4] = 0.5``);
+      ``step`` after the episode's end raises ``ResetNeeded`` (v0 pushed on and paid the
+      terminal reward again); the ``Dict`` action's keys in the canonical order (v0:
+      alphabetical, so ``flatten`` changes) and ``step`` accepts what
+      ``action_space.contains`` does (v0 also took strings and shape-(1,) arrays);
+      reset and info parameters named as in the set files (β as ``beta_deg`` in
+      degrees; v0 took ``beta`` in rad); every argument validated when made. v0 is no
+      longer registered (``gym.make`` of it names v1).
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array", *(["human"] if display_available() else [])],
-                "render_fps": 2}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 2}
 
     def __init__(self, uncertainty: str | UncertaintySet = "paper", init: str | Mapping = "paper",
                  max_pushes: int = DEFAULT_MAX_PUSHES, render_mode: str | None = None,
                  **config_overrides: Any):
+        self._setup(make_config(uncertainty, init, max_pushes, **config_overrides), render_mode)
+
+    @classmethod
+    def from_config(cls, config: PegInHoleConfig, render_mode: str | None = None) -> PegInHoleEnv:
+        """An env over an existing (validated) :class:`PegInHoleConfig`."""
+        if not isinstance(config, PegInHoleConfig):
+            raise ValueError(f"config must be a PegInHoleConfig, got {config!r}")
+        env = cls.__new__(cls)
+        env._setup(config, render_mode)
+        return env
+
+    def _setup(self, config: PegInHoleConfig, render_mode: str | None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            hint = " (no display found: 'human' needs one)" if render_mode == "human" else ""
             raise ValueError(f"unknown render_mode {render_mode!r}; available are "
-                             f"{self.metadata['render_modes']}{hint}")
-        self.config = make_config(uncertainty, init, max_pushes, **config_overrides)
+                             f"{self.metadata['render_modes']}")
+        if render_mode == "human" and not display_available():
+            raise ValueError("render_mode='human' needs a display, and none was found (no DISPLAY "
+                             "or WAYLAND_DISPLAY); use render_mode='rgb_array' and save or show "
+                             "the frames yourself")
+        self.config = config
         self.render_mode = render_mode
         self.action_space = action_space()
         self.observation_space = observation_space()
@@ -794,7 +868,23 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         return self.config.uncertainty
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        pose, params = parse_reset_options(options)
+        """Start an episode.
+
+        :param seed: seeds the env's generator (``None`` keeps its stream; the first
+            reset without a seed seeds it from the OS).
+        :param options: ``{"pose": (x µm, y µm, θ rad), "params": {...}}``, each
+            optional: the true start pose and model parameters (names and units of the
+            set files, β as ``beta_deg`` in degrees; a value outside the set's bounds
+            warns); see the class docstring's Starting State.
+        :returns: ``(observation, info)``.
+        :raises ValueError: on an unknown option, a pose outside the field of view, an
+            unknown parameter name or an invalid value; the env is then left as it was.
+        """
+        pose, params = parse_reset_options(options, self.config.uncertainty)
+        return self._reset(seed, pose, params)
+
+    def _reset(self, seed: int | None, pose, params):
+        """:meth:`reset` with options already parsed (the vector envs' entry)."""
         super().reset(seed=seed)
         self.state = initial(self.config, self.np_random, pose=pose, params=params)
         if self.render_mode == "human":
@@ -802,9 +892,29 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         return observation(self.config, self.state), step_info(self.config, self.state)
 
     def step(self, action):
+        """One push.
+
+        :param action: a native action (see the class docstring's Action Space): exactly
+            what ``action_space.contains`` accepts; nothing is clipped.
+        :returns: ``(observation, reward, terminated, truncated, info)``.
+        :raises ValueError: for an invalid action, naming the key; the env is unchanged.
+        :raises gymnasium.error.ResetNeeded: before the first ``reset``, and after the
+            episode has ended (terminated or truncated) until the next ``reset``.
+        """
+        self._check_steppable()
+        return self._step_command(parse_action(action))
+
+    def _check_steppable(self) -> None:
         if self.state is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        command = parse_action(action)
+        ended = episode_over(self.config, self.state)
+        if ended is not None:
+            raise gym.error.ResetNeeded(f"the episode has ended ({ended} after {self.state.pushes} "
+                                        "pushes); call reset() before step()")
+
+    def _step_command(self, command: PushCommand):
+        """:meth:`step` with a parsed command (the vector envs' entry)."""
+        self._check_steppable()
         state = self.state
         next_state = transition(self.config, state, command, self.np_random)
         self.state = next_state
@@ -815,23 +925,32 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
                 step_info(self.config, next_state))
 
     def render(self):
+        """A picture of the current state.
+
+        :returns: with ``render_mode="rgb_array"`` an RGB frame, ``uint8`` of shape
+            ``(544, 934, 3)`` (see the class docstring's Rendering); with ``"human"``
+            None, after drawing the frame in a window; with no render mode None and a
+            warning.
+        :raises gymnasium.error.ResetNeeded: before the first ``reset``.
+        """
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' "
                             "to gym.make")
             return None
         if self.state is None:
             raise gym.error.ResetNeeded("call reset() before render()")
-        from meso_gym import rendering
-
-        frame = rendering.render_frame(self.config, self.state)
+        frame = render_state(self.config, self.state)
         if self.render_mode == "rgb_array":
             return frame
         if self._viewer is None:
-            self._viewer = rendering.HumanViewer(fps=self.metadata["render_fps"])
+            from meso_gym import rendering
+
+            self._viewer = rendering.HumanViewer(fps=self.metadata["render_fps"], title=ENV_ID)
         self._viewer.show(frame)
         return None
 
     def close(self):
+        """Close the ``"human"`` window, if one is open."""
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None

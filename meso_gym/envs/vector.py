@@ -1,122 +1,103 @@
-"""Vector forms of the peg-in-hole environment, over the same functional core.
+"""Vector forms of the peg-in-hole environment, over ``PegInHoleEnv`` instances.
 
 * :class:`PegInHoleVectorEnv`: a Gymnasium ``VectorEnv``, what
-  ``gym.make_vec("meso_gym/PegInHole-v0", num_envs=N)`` returns. Native ``Dict``
-  actions batched by key; **next-step autoreset** (like ``SyncVectorEnv``'s default): the
-  step after an episode ends resets that sub-env, ignores its action and returns its
-  reset observation with reward 0 and both flags false.
+  ``gym.make_vec("meso_gym/PegInHole-v1", num_envs=N)`` returns. Native ``Dict``
+  actions batched by key (each key an array of shape ``(N,)``); **next-step
+  autoreset** (like ``SyncVectorEnv``'s default): the step after an episode ends resets
+  that sub-env, ignores its action and returns its reset observation with reward 0 and
+  both flags false. ``call``, ``get_attr`` and ``set_attr`` reach the sub-envs as in
+  ``SyncVectorEnv``. ``make_vec(..., wrappers=[...])`` is not possible with a vector
+  entry point (Gymnasium refuses it): pass ``vectorization_mode="sync"`` to get a
+  ``SyncVectorEnv`` of wrapped single envs instead.
 * :class:`PegInHoleVecEnv`: a stable-baselines3 ``VecEnv`` with a flat action
   (:mod:`meso_gym.wrappers` codecs); **same-step autoreset** with
-  ``info["terminal_observation"]`` and ``info["TimeLimit.truncated"]``.
+  ``info["terminal_observation"]`` and ``info["TimeLimit.truncated"]``, and each
+  episode's statistics in ``info["episode"]`` (``r``, ``l``, ``t``) exactly as
+  ``VecMonitor`` writes them, so SB3 logs ``rollout/ep_rew_mean`` and ``evaluate_policy``
+  counts episodes without wrapping it in ``VecMonitor``.
 
-Sub-env ``i`` owns a generator seeded exactly as a single
-:class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv` reset with the same seed would be
-(``reset(seed=s)`` seeds sub-env ``i`` with ``s + i``, as ``SyncVectorEnv`` and
-``DummyVecEnv`` do), and all of them call :func:`~meso_gym.envs.peg_in_hole.initial`
-and :func:`~meso_gym.envs.peg_in_hole.transition`, so a vector env agrees step for step
-with ``N`` single envs.
+Sub-env ``i`` *is* a :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv` (unwrapped, over
+the vector env's one config) reset with seed ``s + i`` by ``reset(seed=s)``, as in
+``SyncVectorEnv`` and ``DummyVecEnv``, so a vector env agrees step for step with ``N``
+single envs. Both take the single env's arguments; ``max_pushes`` sets the episode
+length (``max_episode_steps``, which ``make_vec`` passes on, may only be ``None``, -1 or
+at least ``max_pushes``, where it changes nothing).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env import VecEnv
 
 from meso_gym.envs import DEFAULT_MAX_PUSHES
 from meso_gym.envs.peg_in_hole import (
-    ACTION_KEYS,
     PegInHoleConfig,
     PegInHoleEnv,
     PegInHoleState,
     action_space,
-    initial,
     make_config,
-    observation,
     observation_space,
-    parse_action,
     parse_reset_options,
-    reward,
-    step_info,
-    terminal,
-    transition,
-    truncated,
 )
+from meso_gym.task import ACTION_KEYS, integer_scalar, parse_action
 from meso_gym.uncertainty import UncertaintySet
 
 
-class _SubEnvs:
-    """``N`` independent episodes of the functional core: generators, states, limits."""
-
-    def __init__(self, num_envs: int, config: PegInHoleConfig, time_limit: int | None):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.num_envs = int(num_envs)
-        self.config = config
-        # a gym.make TimeLimit of `time_limit` steps around each single env, emulated
-        self.time_limit = time_limit
-        self.rngs: list[np.random.Generator | None] = [None] * self.num_envs
-        self.states: list[PegInHoleState | None] = [None] * self.num_envs
-
-    @staticmethod
-    def seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
-        if seed is None:
-            return [None] * n
-        if isinstance(seed, int | np.integer):
-            return [int(seed) + i for i in range(n)]
-        seeds = list(seed)
-        if len(seeds) != n:
-            raise ValueError(f"got {len(seeds)} seeds for {n} environments")
-        return seeds
-
-    def reset_one(self, i: int, seed: int | None, pose, params):
-        if seed is not None or self.rngs[i] is None:
-            self.rngs[i], _ = seeding.np_random(seed)
-        self.states[i] = initial(self.config, self.rngs[i], pose=pose, params=params)
-        return observation(self.config, self.states[i]), step_info(self.config, self.states[i])
-
-    def step_one(self, i: int, command):
-        state = self.states[i]
-        if state is None:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        nxt = transition(self.config, state, command, self.rngs[i])
-        self.states[i] = nxt
-        trunc = truncated(self.config, nxt) or (self.time_limit is not None
-                                                and nxt.pushes >= self.time_limit)
-        return (observation(self.config, nxt), reward(self.config, state, nxt),
-                terminal(self.config, nxt), bool(trunc), step_info(self.config, nxt))
-
-    def render(self, i: int) -> np.ndarray:
-        from meso_gym import rendering
-
-        if self.states[i] is None:
-            raise gym.error.ResetNeeded("call reset() before render()")
-        return rendering.render_frame(self.config, self.states[i])
+def _make_envs(num_envs: int, config: PegInHoleConfig, render_mode: str | None) -> list[PegInHoleEnv]:
+    if integer_scalar(num_envs) is None or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+    return [PegInHoleEnv.from_config(config, render_mode) for _ in range(int(num_envs))]
 
 
-def _time_limit(max_pushes: int, max_episode_steps: int | None) -> int | None:
-    if max_episode_steps is None or max_episode_steps == -1:
-        return None
-    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int | np.integer) \
-            or max_episode_steps < 1:
+def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
+    """Per-env seeds: ``s + i`` for an int ``s``, a list as given, or all None."""
+    if seed is None:
+        return [None] * n
+    if integer_scalar(seed) is not None:
+        return [int(seed) + i for i in range(n)]
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"got {len(seeds)} seeds for {n} environments")
+    return seeds
+
+
+def _check_max_episode_steps(max_episode_steps, max_pushes: int) -> None:
+    """``max_episode_steps`` may be None, -1 or ``>= max_pushes`` (it then changes nothing)."""
+    if max_episode_steps is None:
+        return
+    steps = integer_scalar(max_episode_steps)
+    if steps == -1:
+        return
+    if steps is None or steps < 1:
         raise ValueError(f"max_episode_steps must be a positive integer or -1, got {max_episode_steps!r}")
-    return int(max_episode_steps)
+    if steps < max_pushes:
+        raise ValueError(f"max_episode_steps={steps} is shorter than max_pushes={max_pushes}; the "
+                         "episode length is max_pushes (obs[4] counts the pushes left of it), so "
+                         f"pass max_pushes={steps} instead")
 
 
 class PegInHoleVectorEnv(VectorEnv):
     """``num_envs`` peg-in-hole episodes as one Gymnasium ``VectorEnv``.
 
     Takes :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv`'s arguments, plus
-    ``max_episode_steps`` (what ``gym.make`` would put in a ``TimeLimit``; ``make_vec``
-    passes the registered one). Only ``render_mode="rgb_array"`` is offered; ``render()``
-    returns a tuple of frames. ``reset(options=...)`` passes ``pose``/``params`` to every
-    sub-env reset, and honours ``options["reset_mask"]`` (reset only those sub-envs).
+    ``max_episode_steps`` (what ``make_vec`` passes on from its own keyword; it may not
+    be shorter than ``max_pushes``, the episode length). Only ``render_mode="rgb_array"``
+    is offered; ``render()`` returns a tuple of frames.
+
+    ``reset(options=...)`` passes ``pose``/``params`` to every sub-env reset, and honours
+    ``options["reset_mask"]`` (a boolean array of shape ``(num_envs,)`` with at least one
+    True, as ``SyncVectorEnv`` requires): only those sub-envs are reset, the others keep
+    their state and observation; a sub-env never reset must be in the mask.
+
+    ``step(actions)`` takes a dict with the keys of the native action, each an array of
+    shape ``(num_envs,)``; every sub-env's action is validated before any is stepped.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"],
@@ -130,70 +111,134 @@ class PegInHoleVectorEnv(VectorEnv):
             raise ValueError(f"unknown render_mode {render_mode!r} for the vector env; available "
                              f"are {self.metadata['render_modes']}")
         config = make_config(uncertainty, init, max_pushes, **config_overrides)
-        self._subs = _SubEnvs(num_envs, config, _time_limit(max_pushes, max_episode_steps))
+        _check_max_episode_steps(max_episode_steps, config.max_pushes)
+        self.envs = _make_envs(num_envs, config, render_mode)
         self.config = config
-        self.num_envs = self._subs.num_envs
+        self.num_envs = len(self.envs)
         self.render_mode = render_mode
         self.single_action_space = action_space()
         self.single_observation_space = observation_space()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
 
     @property
     def states(self) -> list[PegInHoleState | None]:
         """The sub-envs' states (read only)."""
-        return list(self._subs.states)
+        return [env.state for env in self.envs]
+
+    def _reset_mask(self, mask) -> np.ndarray:
+        if mask is None:
+            return np.ones(self.num_envs, dtype=np.bool_)
+        if not isinstance(mask, np.ndarray):
+            raise TypeError(f"options['reset_mask'] must be a numpy array, got {type(mask).__name__}")
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
+        if mask.dtype != np.bool_:
+            raise TypeError(f"options['reset_mask'] must have dtype bool, got {mask.dtype}")
+        if not mask.any():
+            raise ValueError("options['reset_mask'] must reset at least one sub-env (all False)")
+        never = [i for i in range(self.num_envs) if not mask[i] and self.envs[i].state is None]
+        if never:
+            raise ValueError(f"options['reset_mask'] leaves out sub-env(s) {never}, which were never "
+                             "reset; the first reset must include every sub-env")
+        return mask
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None):
+        """Reset the sub-envs in ``options["reset_mask"]`` (default all); see the class doc.
+
+        :returns: ``(observations, infos)``, infos batched as Gymnasium does (with
+            ``_key`` masks).
+        """
         options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        if mask.shape != (self.num_envs,):
-            raise ValueError(f"reset_mask must have shape ({self.num_envs},), got {mask.shape}")
-        pose, params = parse_reset_options(options or None)
-        seeds = self._subs.seeds(seed, self.num_envs)
-        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        mask = self._reset_mask(options.pop("reset_mask", None))
+        pose, params = parse_reset_options(options or None, self.config.uncertainty)
+        seeds = _seeds(seed, self.num_envs)
         infos: dict[str, Any] = {}
-        for i in range(self.num_envs):
-            if mask[i]:
-                obs[i], info = self._subs.reset_one(i, seeds[i], pose, params)
-                infos = self._add_info(infos, info, i)
-                self._autoreset[i] = False
-            else:
-                obs[i] = observation(self.config, self._subs.states[i])
-        return obs, infos
+        for i in np.flatnonzero(mask):
+            self._obs[i], info = self.envs[i]._reset(seeds[i], pose, params)
+            infos = self._add_info(infos, info, int(i))
+            self._autoreset[i] = False
+        return self._obs.copy(), infos
+
+    def _batched_actions(self, actions) -> dict[str, np.ndarray]:
+        if not isinstance(actions, Mapping) or set(actions) != set(ACTION_KEYS):
+            got = sorted(actions) if isinstance(actions, Mapping) else type(actions).__name__
+            raise ValueError(f"vector actions must be a dict with keys {ACTION_KEYS}, each an array "
+                             f"of shape ({self.num_envs},); got {got}")
+        batched = {}
+        for key in ACTION_KEYS:
+            arr = np.asarray(actions[key])
+            if arr.shape != (self.num_envs,):
+                raise ValueError(f"actions[{key!r}] must have shape ({self.num_envs},), one value per "
+                                 f"sub-env, got shape {arr.shape}")
+            batched[key] = arr
+        return batched
 
     def step(self, actions):
-        if not isinstance(actions, Mapping) or set(actions) != set(ACTION_KEYS):
-            raise ValueError(f"vector actions must be a dict with keys {ACTION_KEYS}, each batched "
-                             f"over {self.num_envs} envs")
+        """One push in every sub-env (a reset in those whose episode ended last step).
+
+        :raises ValueError: for a malformed batch or an invalid action (``"sub-env i:
+            ..."``); no sub-env is stepped then.
+        """
+        batched = self._batched_actions(actions)
+        if any(env.state is None for env in self.envs):
+            raise gym.error.ResetNeeded("call reset() before step()")
         commands = []
         for i in range(self.num_envs):
             try:
                 commands.append(None if self._autoreset[i]
-                                else parse_action({k: np.asarray(actions[k])[i] for k in ACTION_KEYS}))
-            except (IndexError, ValueError) as err:
+                                else parse_action({k: batched[k][i] for k in ACTION_KEYS}))
+            except ValueError as err:
                 raise ValueError(f"sub-env {i}: {err}") from None
-        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         rewards = np.zeros(self.num_envs, dtype=np.float64)
         terminations = np.zeros(self.num_envs, dtype=np.bool_)
         truncations = np.zeros(self.num_envs, dtype=np.bool_)
         infos: dict[str, Any] = {}
         for i, command in enumerate(commands):
+            env = self.envs[i]
             if command is None:
-                obs[i], info = self._subs.reset_one(i, None, None, None)
+                self._obs[i], info = env._reset(None, None, None)
             else:
-                obs[i], rewards[i], terminations[i], truncations[i], info = self._subs.step_one(i, command)
+                self._obs[i], rewards[i], terminations[i], truncations[i], info = env._step_command(command)
             infos = self._add_info(infos, info, i)
         self._autoreset = terminations | truncations
-        return obs, rewards, terminations, truncations, infos
+        return self._obs.copy(), rewards, terminations, truncations, infos
 
     def render(self):
+        """A tuple of ``rgb_array`` frames, one per sub-env (None without a render mode)."""
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        return tuple(self._subs.render(i) for i in range(self.num_envs))
+        return tuple(env.render() for env in self.envs)
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Call sub-env method ``name`` on every sub-env (or read the attribute, if it is
+        not callable), as ``SyncVectorEnv.call``."""
+        results = []
+        for env in self.envs:
+            value = getattr(env, name)
+            results.append(value(*args, **kwargs) if callable(value) else value)
+        return tuple(results)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Every sub-env's attribute ``name`` (e.g. ``"state"``, ``"np_random"``, ``"config"``)."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: list[Any] | tuple[Any, ...] | Any) -> None:
+        """Set attribute ``name`` of the sub-envs: one value for all, or a list or tuple
+        with one per sub-env (as ``SyncVectorEnv.set_attr``)."""
+        if not isinstance(values, list | tuple):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr needs one value per sub-env ({self.num_envs}), got {len(values)}")
+        for env, value in zip(self.envs, values, strict=True):
+            setattr(env, name, value)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
 
 
 class PegInHoleVecEnv(VecEnv):
@@ -201,101 +246,145 @@ class PegInHoleVecEnv(VecEnv):
 
     :param num_envs: number of sub-envs.
     :param action_format: ``"box"`` (:class:`~meso_gym.wrappers.FlatBoxCodec`),
-        ``"multidiscrete"`` (:class:`~meso_gym.wrappers.MultiDiscreteCodec`) or a codec.
+        ``"multidiscrete"`` (:class:`~meso_gym.wrappers.MultiDiscreteCodec`) or a codec
+        object (see :mod:`meso_gym.wrappers`); a codec whose ``needs_observation`` is
+        True gets each sub-env's current native observation in ``decode``.
     :param env_kwargs: :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv`'s arguments
-        (``uncertainty``, ``init``, ``max_pushes``, ``render_mode``, ...).
+        (``uncertainty``, ``init``, ``max_pushes``, ``render_mode`` (None or
+        ``"rgb_array"``), ...).
 
-    Agrees step for step with ``DummyVecEnv`` over the wrapped single envs with the same
-    seeds (``seed(s)`` then ``reset()`` seeds sub-env ``i`` with ``s + i``).
+    Agrees step for step with ``VecMonitor(DummyVecEnv(...))`` over the wrapped single
+    envs with the same seeds (``seed(s)`` then ``reset()`` seeds sub-env ``i`` with
+    ``s + i``), ``info["episode"]`` included. ``env_is_wrapped(Monitor)`` is True for
+    that reason (it is what SB3 asks to know whether ``info["episode"]`` is there);
+    nothing else wraps the sub-envs, which are native ``PegInHoleEnv`` instances: the
+    codec is applied by the VecEnv. ``get_attr``, ``set_attr`` and ``env_method`` reach
+    them as in ``DummyVecEnv``.
     """
 
     def __init__(self, num_envs: int = 1, action_format="box", **env_kwargs: Any):
         from meso_gym.wrappers import make_codec
 
         self.codec = make_codec(action_format)
+        self._needs_observation = bool(getattr(self.codec, "needs_observation", False))
         render_mode = env_kwargs.pop("render_mode", None)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r} for the VecEnv; use 'rgb_array'")
         max_episode_steps = env_kwargs.pop("max_episode_steps", None)
         config = make_config(**{"uncertainty": "paper", **env_kwargs})
+        _check_max_episode_steps(max_episode_steps, config.max_pushes)
         self.config = config
-        self._subs = _SubEnvs(num_envs, config, _time_limit(config.max_pushes, max_episode_steps))
-        self._render_mode = render_mode
+        self.envs = _make_envs(num_envs, config, render_mode)
         self._actions: np.ndarray | None = None
-        super().__init__(self._subs.num_envs, observation_space(), self.codec.space)
+        super().__init__(len(self.envs), observation_space(), self.codec.space)
+        # SB3 would list "human" (shown with OpenCV); this VecEnv only returns frames
+        self.metadata = {"render_modes": ["rgb_array"] if render_mode else [],
+                         "render_fps": PegInHoleEnv.metadata["render_fps"]}
+        self._obs = np.zeros((self.num_envs, *self.observation_space.shape), dtype=np.float32)
+        self._t_start = time.time()
+        self._episode_returns = np.zeros(self.num_envs, dtype=np.float32)
+        self._episode_lengths = np.zeros(self.num_envs, dtype=np.int32)
 
     @property
     def states(self) -> list[PegInHoleState | None]:
         """The sub-envs' states (read only)."""
-        return list(self._subs.states)
+        return [env.state for env in self.envs]
 
     def reset(self) -> np.ndarray:
-        obs = np.zeros((self.num_envs, *self.observation_space.shape), dtype=np.float32)
-        for i in range(self.num_envs):
-            pose, params = parse_reset_options(self._options[i] or None)
-            obs[i], self.reset_infos[i] = self._subs.reset_one(i, self._seeds[i], pose, params)
+        """Reset every sub-env (with the seeds of :meth:`seed` and options of
+        ``set_options``, then cleared), and the episode statistics."""
+        obs = np.zeros_like(self._obs)
+        parsed = [parse_reset_options(self._options[i] or None, self.config.uncertainty)
+                  for i in range(self.num_envs)]
+        for i, (pose, params) in enumerate(parsed):
+            obs[i], self.reset_infos[i] = self.envs[i]._reset(self._seeds[i], pose, params)
         self._reset_seeds()
         self._reset_options()
+        self._episode_returns[:] = 0.0
+        self._episode_lengths[:] = 0
+        self._obs = obs.copy()
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
+        arr = np.asarray(actions)
+        shape = self.action_space.shape
+        expected = (self.num_envs, *shape) if shape is not None else None
+        if expected is None:
+            wrong = arr.ndim == 0 or len(arr) != self.num_envs
+        else:
+            wrong = arr.shape != expected
+        if wrong:
+            raise ValueError(f"expected a batch of {self.num_envs} actions, shape {expected}, got "
+                             f"shape {arr.shape}")
+        self._actions = arr
+
+    def _decode(self, i: int, action) -> dict[str, Any]:
+        if self._needs_observation:
+            return self.codec.decode(action, self._obs[i].copy())
+        return self.codec.decode(action)
 
     def step_wait(self):
         actions, self._actions = self._actions, None
-        if actions is None or len(actions) != self.num_envs:
-            raise ValueError(f"step_wait needs {self.num_envs} actions from step_async")
+        if actions is None:
+            raise ValueError("call step_async(actions) before step_wait()")
+        if any(env.state is None for env in self.envs):
+            raise gym.error.ResetNeeded("call reset() before step()")
         commands = []
         for i in range(self.num_envs):
             try:
-                commands.append(parse_action(self.codec.decode(actions[i])))
+                commands.append(parse_action(self._decode(i, actions[i])))
             except ValueError as err:
                 raise ValueError(f"sub-env {i}: {err}") from None
-        obs = np.zeros((self.num_envs, *self.observation_space.shape), dtype=np.float32)
+        obs = np.zeros_like(self._obs)
         rewards = np.zeros(self.num_envs, dtype=np.float32)
         dones = np.zeros(self.num_envs, dtype=bool)
         infos: list[dict[str, Any]] = []
         for i, command in enumerate(commands):
-            o, r, term, trunc, info = self._subs.step_one(i, command)
+            o, r, term, trunc, info = self.envs[i]._step_command(command)
             rewards[i], dones[i] = r, term or trunc
             info["TimeLimit.truncated"] = trunc and not term
+            self._episode_returns[i] += rewards[i]
+            self._episode_lengths[i] += 1
             if dones[i]:
                 info["terminal_observation"] = o
-                o, self.reset_infos[i] = self._subs.reset_one(i, None, None, None)
+                info["episode"] = {"r": self._episode_returns[i], "l": self._episode_lengths[i],
+                                   "t": round(time.time() - self._t_start, 6)}
+                self._episode_returns[i] = 0.0
+                self._episode_lengths[i] = 0
+                o, self.reset_infos[i] = self.envs[i]._reset(None, None, None)
             obs[i] = o
             infos.append(info)
+        self._obs = obs.copy()
         return obs, rewards, dones, infos
 
     def close(self) -> None:
-        pass
+        for env in self.envs:
+            env.close()
+
+    def render(self, mode: str | None = None):
+        """The sub-envs' frames tiled (``"rgb_array"``); ``"human"`` is not offered."""
+        if mode == "human":
+            raise ValueError("PegInHoleVecEnv offers render mode 'rgb_array' only (tiled frames)")
+        return super().render(mode)
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        if self._render_mode != "rgb_array":
+        if self.render_mode != "rgb_array":
             return [None] * self.num_envs
-        return [self._subs.render(i) for i in range(self.num_envs)]
-
-    # attributes of the sub-envs: they share the config, and have state and generator
-    def _sub_attr(self, i: int, name: str):
-        if name == "render_mode":
-            return self._render_mode
-        if name == "state":
-            return self._subs.states[i]
-        if name == "np_random":
-            return self._subs.rngs[i]
-        if name in ("config", "uncertainty"):
-            return self.config if name == "config" else self.config.uncertainty
-        raise AttributeError(f"PegInHoleVecEnv sub-envs have no attribute {name!r}")
+        return [env.render() for env in self.envs]
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        return [self._sub_attr(i, attr_name) for i in self._get_indices(indices)]
+        return [getattr(self.envs[i], attr_name) for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        raise AttributeError(f"PegInHoleVecEnv sub-env attributes are read only ({attr_name!r})")
+        for i in self._get_indices(indices):
+            setattr(self.envs[i], attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        if method_name == "render":
-            return [self._subs.render(i) for i in self._get_indices(indices)]
-        raise AttributeError(f"PegInHoleVecEnv sub-envs have no method {method_name!r}")
+        return [getattr(self.envs[i], method_name)(*method_args, **method_kwargs)
+                for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
+        from stable_baselines3.common.monitor import Monitor
+
+        wrapped = isinstance(wrapper_class, type) and issubclass(Monitor, wrapper_class)
+        return [wrapped for _ in self._get_indices(indices)]

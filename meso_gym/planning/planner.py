@@ -42,10 +42,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym.envs.peg_in_hole import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
 from meso_gym.planning.robust_search import robust_search
+from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand
 
 
 @dataclass

@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym.envs.peg_in_hole import PROBE_STANDOFF_UM, SPEEDS_UM_S, PushCommand, probe_commands
 from meso_gym.model import ModelParams
 from meso_gym.planning import properties as props
 from meso_gym.simulator import PushResult, simulate_push
+from meso_gym.task import PROBE_STANDOFF_UM, SPEEDS_UM_S, PushCommand, probe_commands
 
 FAST, MEDIUM, SLOW = 0, 1, 2
 """Indices into :data:`~meso_gym.envs.peg_in_hole.SPEEDS_UM_S`."""

@@ -1,0 +1,79 @@
+"""The task module: its own definitions, imported by the env, planner, wrappers and renderer."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import meso_gym.envs.peg_in_hole as env_module
+from meso_gym import task
+
+# every name the task's users imported from meso_gym.envs.peg_in_hole before task.py existed
+OLD_NAMES = [
+    "ACTION_KEYS", "BACKOFF_MARGIN_UM", "DEFAULT_MAX_PUSHES", "DTP_HEIGHT_RANGE_UM", "FOV_X_UM",
+    "FOV_Y_UM", "GOAL_ANGLE_TOL_RAD", "GOAL_POSE", "GOAL_POSITION_TOL_UM", "INIT_REGIONS",
+    "OBS_POSITION_LIMIT", "OBS_POSITION_SCALE_UM", "PAPER_START_POSE", "PARAM_FIELDS",
+    "PROBE_STANDOFF_UM", "PUSH_OVERHEAD_S", "PUSH_RANGE_UM", "PegInHoleConfig", "PegInHoleEnv",
+    "PegInHoleState", "PushCommand", "PushRecord", "PushTrajectory", "SPEEDS_UM_S",
+    "STP_HEIGHT_RANGE_UM", "_back_off", "_box_corners", "_inside", "action_space",
+    "angle_error_pi_rad", "check_params", "check_pose", "display_available", "half_x_extent_um",
+    "in_view", "initial", "is_success", "make_config", "observation", "observation_space",
+    "parse_action", "parse_reset_options", "potential", "probe_commands", "reward", "sense",
+    "step_info", "terminal", "transition", "truncated", "wrap_angle_pi", "x_extent_at_height",
+]
+
+
+def test_old_names_stay_importable_from_the_env_module():
+    missing = [name for name in OLD_NAMES if not hasattr(env_module, name)]
+    assert missing == []
+    for name in ("PushCommand", "probe_commands", "parse_action", "is_success", "GOAL_POSE",
+                 "SPEEDS_UM_S", "INIT_REGIONS", "ACTION_KEYS", "OBS_POSITION_SCALE_UM"):
+        assert getattr(env_module, name) is getattr(task, name)
+
+
+def test_planner_wrappers_and_renderer_use_the_task_not_the_env():
+    code = ("import sys\n"
+            "import meso_gym.task, meso_gym.wrappers, meso_gym.rendering\n"
+            "import meso_gym.planning.planner, meso_gym.planning.primitives, agents.planner\n"
+            "print(sorted(m for m in sys.modules if m.startswith('meso_gym.envs.')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    from meso_gym import rendering, wrappers
+    from meso_gym.planning import planner, primitives
+
+    assert primitives.PushCommand is task.PushCommand and planner.PushCommand is task.PushCommand
+    assert primitives.probe_commands is task.probe_commands
+    assert wrappers.parse_action is task.parse_action and rendering.is_success is task.is_success
+
+
+def test_success_view_and_angles():
+    assert task.is_success((76.0, 0.0, math.pi + math.radians(4.9)))
+    assert not task.is_success((76.1, 0.0, 0.0)) and not task.is_success((0.0, 0.0, math.radians(5.1)))
+    assert task.in_view((task.FOV_X_UM[0], task.FOV_Y_UM[1], 0.0)) and not task.in_view((0.0, 1261.0, 0.0))
+    assert task.wrap_angle_pi(-0.1) == pytest.approx(math.pi - 0.1)
+    assert task.signed_angle_error_pi_rad(math.pi - 0.1) == pytest.approx(-0.1)
+    assert task.angle_error_pi_rad(math.pi - 0.1) == pytest.approx(0.1)
+
+
+def test_observation_round_trip():
+    pose = np.array([1234.5, -321.0, 2.5])
+    obs = task.encode_observation(pose, 0.7)
+    assert obs.dtype == np.float32 and obs[4] == np.float32(0.7)
+    back = task.sensed_pose_from_observation(obs)
+    assert back[:2] == pytest.approx(pose[:2], abs=1e-3) and back[2] == pytest.approx(2.5, abs=1e-6)
+
+
+def test_probe_placement_at_the_paper_start():
+    from meso_gym.model import ModelParams
+
+    pose = np.array([2060.4, -9.2, 0.5 * math.pi])
+    command = task.PushCommand(0, 200.0, 1000.0, True, -300.0)
+    dtp, stp = task.probe_commands(pose, command, ModelParams(beta=0.0), task.PROBE_STANDOFF_UM)
+    assert dtp == pytest.approx([pose[0] + 837.0 / 2 + 20.0, pose[1] + 200.0])
+    assert stp == pytest.approx([pose[0] - 837.0 / 2 - 20.0, pose[1] - 300.0])
+    assert task.parse_action(command.as_action()) == command
+    assert tuple(command.as_action()) == task.ACTION_KEYS
