@@ -14,7 +14,7 @@ Run:
   model (its selected seed and each training seed) and the baselines on every set and
   init, 1,000 episodes per cell, into ``results/benchmark_full/``;
 * or choose: ``--agents planner:paper,ppo:paper --test-sets paper,2x --init wide
-  --episodes 500 --seed-start 0 --workers 2 --out DIR``.
+  --episodes 500 --seed-start 100000000 --workers 2 --out DIR``.
 """
 
 from __future__ import annotations
@@ -44,6 +44,9 @@ DEFAULT_EPISODES = 300
 """Episodes per cell of the default run: Wilson 95 % intervals of at most ±5.6 points
 (±3.4 at a 90 % rate)."""
 FULL_EPISODES = 1000
+DEFAULT_SEED_START = 100_000_000
+"""Seed of episode 0: apart from PPO's training seeds (``0…``, one per sub-env), its
+training-time evaluation (``9e8…``) and ``scripts/evaluate_ppo.py``'s test (``8e8…``)."""
 
 
 def committed_ppo(sets, every_seed: bool = False) -> tuple[list[str], list[str]]:
@@ -74,7 +77,8 @@ def main(argv=None) -> int:
     ap.add_argument("--init", help="comma-separated initial regions, paper and/or wide (default: both)")
     ap.add_argument("--episodes", type=int, help=f"episodes per cell (default {DEFAULT_EPISODES}; "
                     f"--full: {FULL_EPISODES})")
-    ap.add_argument("--seed-start", type=int, default=0, help="seed of episode 0 (default 0)")
+    ap.add_argument("--seed-start", type=int, default=DEFAULT_SEED_START,
+                    help=f"seed of episode 0 (default {DEFAULT_SEED_START})")
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 8),
                     help="worker processes (default: the CPU count, at most 8; 1: no subprocess)")
     ap.add_argument("--chunk-size", type=int, help="episodes per worker task (default: automatic)")
