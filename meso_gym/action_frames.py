@@ -33,27 +33,15 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 from meso_gym.task import (
     ACTION_KEYS,
-    DTP_HEIGHT_RANGE_UM,
     OBS_POSITION_SCALE_UM,
     PROBE_STANDOFF_UM,
     PUSH_RANGE_UM,
-    SPEEDS_UM_S,
-    STP_HEIGHT_RANGE_UM,
     parse_action,
 )
-from meso_gym.wrappers import CodecAction
-
-
-def _linear(u: float, bounds: tuple[float, float]) -> float:
-    return bounds[0] + 0.5 * (u + 1.0) * (bounds[1] - bounds[0])
-
-
-def _unlinear(value: float, bounds: tuple[float, float]) -> float:
-    return 2.0 * (value - bounds[0]) / (bounds[1] - bounds[0]) - 1.0
+from meso_gym.wrappers import CodecAction, FlatBoxCodec
 
 
 class GoalFrameCodec:
@@ -79,7 +67,8 @@ class GoalFrameCodec:
             raise ValueError(f"standoff_um must be non-negative, got {standoff_um}")
         self.target_scale_um = float(target_scale_um)
         self.standoff_um = float(standoff_um)
-        self.space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+        self._flat = FlatBoxCodec()
+        self.space = self._flat.space
 
     @staticmethod
     def sensed_x_um(observation) -> float:
@@ -95,7 +84,8 @@ class GoalFrameCodec:
         return min(max(travel, PUSH_RANGE_UM[0]), PUSH_RANGE_UM[1])
 
     def decode(self, action, observation=None) -> dict[str, Any]:
-        """The native action for a flat one at ``observation``.
+        """The native action for a flat one at ``observation``: :class:`FlatBoxCodec`'s,
+        with the push from ``a[2]`` as a target x.
 
         :raises ValueError: if ``action`` is not in :attr:`space` or no valid observation is given.
         """
@@ -103,39 +93,22 @@ class GoalFrameCodec:
             raise ValueError(
                 "GoalFrameCodec.decode needs the current observation (the push is relative to the sensed x)"
             )
-        arr = np.asarray(action, dtype=np.float64)
-        if arr.shape != (5,):
-            raise ValueError(f"a flat action must have shape (5,), got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"a flat action must be finite, got {arr.tolist()}")
-        if np.any(np.abs(arr) > 1.0):
-            raise ValueError(f"a flat action must lie in [-1, 1], got {arr.tolist()}")
-        speed = min(int(math.floor(1.5 * (arr[0] + 1.0))), len(SPEEDS_UM_S) - 1)
-        return {
-            "dtp_height_um": np.array(_linear(arr[1], DTP_HEIGHT_RANGE_UM), dtype=np.float32),
-            "push_um": np.array(self.push_um(float(arr[2]), observation), dtype=np.float32),
-            "speed": speed,
-            "stp": int(arr[3] > 0.0),
-            "stp_height_um": np.array(_linear(arr[4], STP_HEIGHT_RANGE_UM), dtype=np.float32),
-        }
+        native = self._flat.decode(action)  # validates; speed, heights and STP as FlatBoxCodec
+        u = float(np.asarray(action, dtype=np.float64)[2])
+        native["push_um"] = np.array(self.push_um(u, observation), dtype=np.float32)
+        return native
 
     def encode(self, native, observation=None) -> np.ndarray:
         """A flat action that decodes to ``native`` at ``observation`` (a push clipped at
         the range's ends encodes to the nearest in-range target)."""
         if observation is None:
             raise ValueError("GoalFrameCodec.encode needs the current observation")
-        c = parse_action(native)
-        u = (self.sensed_x_um(observation) + self.standoff_um - c.push_um) / self.target_scale_um
-        return np.array(
-            [
-                -2.0 / 3.0 + 2.0 / 3.0 * c.speed_index,
-                _unlinear(c.dtp_height_um, DTP_HEIGHT_RANGE_UM),
-                min(max(u, -1.0), 1.0),
-                0.5 if c.use_stp else -0.5,
-                _unlinear(c.stp_height_um, STP_HEIGHT_RANGE_UM),
-            ],
-            dtype=np.float32,
-        )
+        flat = self._flat.encode(native)
+        u = (
+            self.sensed_x_um(observation) + self.standoff_um - parse_action(native).push_um
+        ) / self.target_scale_um
+        flat[2] = min(max(u, -1.0), 1.0)
+        return flat
 
 
 class GoalFrameAction(CodecAction, gym.utils.RecordConstructorArgs):
