@@ -369,17 +369,12 @@ def load_sweep_config(source: str | os.PathLike | Mapping) -> SweepConfig:
 
     :raises ValueError: naming the bad key.
     """
-    from agents.training import load_config
+    from agents.training import load_config, read_yaml
 
     here = None
     if isinstance(source, str | os.PathLike):
         path = Path(source)
-        if not path.is_file():
-            raise ValueError(f"sweep config {str(path)!r} does not exist")
-        try:
-            raw = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise ValueError(f"sweep config {str(path)!r} is not valid YAML: {exc}") from None
+        raw = read_yaml(path, "sweep config")
         here, default_name = path.resolve().parent, path.stem
     elif isinstance(source, Mapping):
         raw, default_name = copy.deepcopy(dict(source)), None

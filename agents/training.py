@@ -243,6 +243,17 @@ def policy_kwargs_from(value) -> dict:
     return out
 
 
+def read_yaml(path: str | os.PathLike, what: str):
+    """The YAML document at ``path``; ``ValueError`` saying ``what`` is missing or malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what} {str(path)!r} does not exist")
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{what} {str(path)!r} is not valid YAML: {exc}") from None
+
+
 def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfig:
     """Read and validate a training config (see the module docstring).
 
@@ -252,13 +263,7 @@ def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfi
     if isinstance(source, TrainConfig):
         return source
     if isinstance(source, str | os.PathLike):
-        path = Path(source)
-        if not path.is_file():
-            raise ValueError(f"config file {str(path)!r} does not exist")
-        try:
-            raw = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise ValueError(f"config file {str(path)!r} is not valid YAML: {exc}") from None
+        raw = read_yaml(source, "config file")
     elif isinstance(source, Mapping):
         raw = copy.deepcopy(dict(source))
     else:
