@@ -72,26 +72,24 @@ _STR_FIELDS = {"agent", "test_set", "init", "outcome", "params", "decision_ms", 
 
 
 # ---- validation -------------------------------------------------------------------------
+def _check_names(names: Iterable[str], valid: Iterable[str], what: str) -> list[str]:
+    names, valid = list(names), list(valid)
+    for name in names:
+        if name not in valid:
+            raise ValueError(f"unknown {what} {name!r}; valid are {', '.join(valid)}")
+    if not names:
+        raise ValueError(f"no {what} given; valid are {', '.join(valid)}")
+    return names
+
+
 def check_test_sets(names: Iterable[str]) -> list[str]:
     """The test set names, each one of :data:`UNCERTAINTY_SET_NAMES`, else a ``ValueError``."""
-    names = list(names)
-    for name in names:
-        if name not in UNCERTAINTY_SET_NAMES:
-            raise ValueError(f"unknown test set {name!r}; valid are {', '.join(UNCERTAINTY_SET_NAMES)}")
-    if not names:
-        raise ValueError(f"no test set given; valid are {', '.join(UNCERTAINTY_SET_NAMES)}")
-    return names
+    return _check_names(names, UNCERTAINTY_SET_NAMES, "test set")
 
 
 def check_inits(names: Iterable[str]) -> list[str]:
     """The initial regions, each a key of :data:`INIT_REGIONS`, else a ``ValueError``."""
-    names = list(names)
-    for name in names:
-        if name not in INIT_REGIONS:
-            raise ValueError(f"unknown init {name!r}; valid are {', '.join(INIT_REGIONS)}")
-    if not names:
-        raise ValueError(f"no init given; valid are {', '.join(INIT_REGIONS)}")
-    return names
+    return _check_names(names, INIT_REGIONS, "init")
 
 
 # ---- one episode --------------------------------------------------------------------------
