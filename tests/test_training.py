@@ -239,3 +239,23 @@ def test_committed_paper_policy_loads_and_acts_inside_the_action_space():
             assert env.action_space.contains(action), (spec, action)
     best = json.loads((ROOT / "models" / "ppo" / "paper" / "best.json").read_text())
     assert load_ppo_agent("paper").run_dir.name == f"seed{best['seed']}"
+
+
+def test_best_seed_is_chosen_by_the_training_time_evaluation_only(tmp_path):
+    """scripts/evaluate_ppo.py picks ``ppo:<set>`` from the runs' own held-out evaluation
+    (success rate, then mean return), never from its test episodes."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("evaluate_ppo", ROOT / "scripts" / "evaluate_ppo.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for seed, rate, ret in ((0, 0.97, 12.0), (1, 0.99, 11.0), (2, 0.99, 11.5), (3, 0.50, 20.0)):
+        run = tmp_path / "paper" / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "best_model.zip").write_bytes(b"")
+        (run / "summary.json").write_text(json.dumps({"best_success_rate": rate, "best_mean_return": ret}))
+    choice = module.select_best("paper", tmp_path)
+    assert choice["seed"] == 2 and choice["candidates"] == [0, 1, 2, 3]
+    assert json.loads((tmp_path / "paper" / "best.json").read_text())["seed"] == 2
+    with pytest.raises(FileNotFoundError):
+        module.select_best("4x", tmp_path)
