@@ -7,6 +7,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from recording_codec import RecordingCodec
 from stable_baselines3 import PPO
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
@@ -341,23 +342,8 @@ def test_sb3_vecenv_metadata_lists_what_it_renders():
     assert PegInHoleVectorEnv.metadata["render_modes"] == ["rgb_array"]
 
 
-class _RecordingCodec(FlatBoxCodec):
-    """A codec that needs the observation and records what it was given."""
-
-    needs_observation = True
-
-    def __init__(self):
-        super().__init__()
-        self.seen = []
-
-    def decode(self, action, observation=None):
-        assert observation is not None
-        self.seen.append(np.array(observation))
-        return super().decode(action)
-
-
 def test_sb3_vecenv_passes_each_sub_envs_observation_to_a_codec_that_needs_it():
-    codec = _RecordingCodec()
+    codec = RecordingCodec()
     vec = PegInHoleVecEnv(num_envs=2, action_format=codec, **KWARGS)
     obs = vec.reset()
     for _ in range(5):

@@ -7,6 +7,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from recording_codec import RecordingCodec
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.logger import configure
@@ -160,22 +161,8 @@ def test_plain_codecs_accept_and_ignore_the_observation(codec):
         assert np.array_equal(codec.encode(a, obs), codec.encode(a))
 
 
-class _RecordingCodec(FlatBoxCodec):
-    needs_observation = True
-
-    def __init__(self):
-        super().__init__()
-        self.seen = []
-
-    def decode(self, action, observation=None):
-        if observation is None:
-            raise ValueError("needs the observation")
-        self.seen.append(np.array(observation))
-        return super().decode(action)
-
-
 def test_codec_action_passes_the_last_observation_to_a_codec_that_needs_it():
-    codec = _RecordingCodec()
+    codec = RecordingCodec()
     env = CodecAction(gym.make(ENV_ID), codec)
     with pytest.raises(gym.error.ResetNeeded):
         env.step(np.zeros(5, dtype=np.float32))
