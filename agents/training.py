@@ -524,10 +524,8 @@ class _RunCallback(BaseCallback):
 
 
 class _Run:
-    def __init__(
-        self, config: TrainConfig, out: Path, seed: int, total: int, on_eval, progress: bool, state: dict
-    ):
-        self.config, self.out, self.seed, self.total = config, out, seed, total
+    def __init__(self, config: TrainConfig, out: Path, total: int, on_eval, progress: bool, state: dict):
+        self.config, self.out, self.total = config, out, total
         self.on_eval, self.progress = on_eval, progress
         self.state = state  # next_eval, next_checkpoint, best_success_rate, best_return, evaluations
         self.eval_env = make_env(config.env_id, config.env_kwargs, config.hyperparams.get("env_wrapper"))
@@ -535,7 +533,6 @@ class _Run:
         self.eval_seeds = [ev["seed_start"] + i for i in range(ev["episodes"])]
         self.bar = None
         self.jams = self.pushes = self.exits = self.episodes = 0
-        self.venv = None
 
     def on_start(self, model) -> None:
         if self.progress:
@@ -738,7 +735,7 @@ def train(
         )
     state["t0"] = time.time()
     model.set_logger(configure(str(out / "tb"), ["tensorboard"]))
-    run = _Run(cfg, out, seed, total, on_eval, progress, state)
+    run = _Run(cfg, out, total, on_eval, progress, state)
     try:
         remaining = total - model.num_timesteps
         if remaining > 0:

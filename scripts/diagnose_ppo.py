@@ -93,6 +93,7 @@ def success_window(starts: int) -> dict:
     """Sweep the planner's final push length from its post-rotation states."""
     widths, centres = [], []
     env = gym.make(ENV_ID, uncertainty="paper", init="paper", record_trajectory=False)
+    probe = gym.make(ENV_ID, uncertainty="paper", init="paper", record_trajectory=False)
     agent = PlannerAgent("paper")
     offsets = np.arange(-300.0, 300.1, 5.0)
     for i in tqdm(range(starts), desc="success window", leave=False):
@@ -104,9 +105,8 @@ def success_window(starts: int) -> dict:
             continue
         final, _ = agent.predict(obs)
         ok = []
-        for off in offsets:
-            probe = gym.make(ENV_ID, uncertainty="paper", init="paper", record_trajectory=False)
-            o, _ = probe.reset(seed=seed)
+        for off in offsets:  # replay the episode's first push, then the varied last one
+            probe.reset(seed=seed)
             probe.step(first)
             a = dict(final)
             a["push_um"] = np.float32(np.clip(float(final["push_um"]) + off, *PUSH_RANGE_UM))
