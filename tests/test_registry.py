@@ -22,10 +22,7 @@ def test_load_agent_is_reexported():
 @pytest.mark.parametrize("spec, cls, uset", [
     ("random", RandomAgent, None),
     ("nominal-planner", NominalPlannerAgent, "paper"),
-    *[pytest.param(f"planner:{s}", PlannerAgent, s, marks=[pytest.mark.xfail(
-        strict=True, reason="planner:2x sets the DTP's top tip above the env's 1200 µm for the "
-        "rotation at d_v = 920 µm (ROTATION_OFFSET_RANGE_UM assumes d_v ≈ 902)")] if s == "2x" else [])
-      for s in UNCERTAINTY_SET_NAMES],
+    *[(f"planner:{s}", PlannerAgent, s) for s in UNCERTAINTY_SET_NAMES],
 ])
 def test_specs_give_agents_with_native_actions(spec, cls, uset):
     agent = load_agent(spec)
@@ -87,21 +84,36 @@ def test_random_agent_is_reproducible_per_episode_seed():
 
 
 def test_nominal_planner_never_looks_at_the_parameter_corners(monkeypatch):
+    import meso_gym.planning.primitives as prim
+    import meso_gym.planning.properties as props
+
     robust, nominal = load_agent("planner:paper"), load_agent("nominal-planner")
     assert robust.planner.robust and not nominal.planner.robust
     assert nominal.planner.dv_um < robust.planner.dv_um   # no placement-error margin
+    seen = []
+    execute, lemma3 = prim.execute, props.lemma3_holds
 
-    def forbidden(*args, **kwargs):
-        raise AssertionError("the nominal planner checked a parameter corner")
+    def recording_execute(pose, command, case, nominal_params, **kw):
+        seen.append((case.params, tuple(case.sensing), tuple(case.dtp_error_um)))
+        return execute(pose, command, case, nominal_params, **kw)
 
-    monkeypatch.setattr(type(nominal.uncertainty), "param_corners", forbidden)
+    def recording_lemma3(delta, d2, params, *args, **kw):
+        seen.append((params, (), ()))
+        return lemma3(delta, d2, params, *args, **kw)
+
+    monkeypatch.setattr(prim, "execute", recording_execute)
+    monkeypatch.setattr(props, "lemma3_holds", recording_lemma3)
     env = gym.make(ENV_ID, uncertainty="paper", init="wide")
     for seed in range(3):
         obs, _ = env.reset(seed=seed)
         action, _ = nominal.predict(obs)
         env.step(action)
-    with pytest.raises(AssertionError, match="corner"):  # while the robust planner does
-        robust.predict(obs)
+    nom = nominal.uncertainty.nominal
+    nominal_or_mirror = (nom, nom.replace(beta=-nom.beta))  # Lemma 3's bottom-lead mirror
+    assert seen and all(p in nominal_or_mirror and not any(s) and not any(e) for p, s, e in seen)
+    seen.clear()
+    robust.predict(obs)   # while the robust planner checks corners and sensing errors
+    assert any(p not in nominal_or_mirror for p, _, _ in seen) and any(any(s) for _, s, _ in seen)
 
 
 def test_ppo_specs_dispatch_to_load_ppo_agent(monkeypatch):

@@ -10,7 +10,8 @@ uncertainty set's bounds and the nominal parameters:
 2. near ``θ = π/2`` and aligned: the rotation towards ``π`` (eq. 6–7). Beyond the paper,
    the set-up's common vertical offset is a control: it is chosen (by the nominal model)
    so that the y shift of the rotation and of the final t2 bring the part to ``y = 0``,
-   which replaces the paper's y steps 1 and 3 within its reach (:data:`ROTATION_OFFSET_RANGE_UM`).
+   which replaces the paper's y steps 1 and 3 within its reach
+   (:func:`~meso_gym.planning.primitives.rotation_offset_range`).
    Out of that reach, a y translation's first half (a one-point sticking tilt, Lemma 1)
    moves y by ``l_AB (1 − cos φ)`` per repetition;
 3. near horizontal: the x translation to the goal, a t2 push on the short edge whose
@@ -55,6 +56,14 @@ class Decision:
     command: PushCommand
     step: str
     note: str = ""
+    robust: bool | None = None
+    """Whether the push passed its robust check (``False``: none passed, and this is the
+    least-bad choice, :attr:`note` says why); ``None``: a push with no robust check."""
+
+    def record(self) -> dict:
+        """The decision as plain data (step, note, robust flag, the native action)."""
+        return {"step": self.step, "note": self.note, "robust": self.robust,
+                "action": self.command.as_action()}
 
 
 class Planner:
@@ -81,12 +90,55 @@ class Planner:
         self._beta_bounds = uset.param_bounds.get("beta", (self.nominal.beta, self.nominal.beta))
         self._rotations = prim.rotation_candidates(self.dv_um, self.nominal)
         self._corners = uset.param_corners() if robust else []
+        self._rotation_cases = prim.rotation_check_cases(uset) if robust else []
+        self._x_cache: dict = {}
+        self._t2_cache: dict = {}
+        self._push_cache: dict = {}
 
     # ---- robust t2 offsets via the corrected Lemma 3 ------------------------------------
-    def robust_t2_offset(self, sensed_theta: float, edge: str, preferred: float | None = None):
+    def t2_cases(self, sensed_theta: float) -> list[tuple]:
+        """The maximal-uncertainty cases of a t2 push, ``(params, δ, d2 shift µm)``: every
+        parameter corner, the sensed tilt ± the angle-sensing bound, and the contact
+        moved along the edge by ± (position sensing + probe placement), which is how a
+        sensed-centre error and a placement error both reach the contact (IV-C's
+        "maximal perturbations"); empty for the non-robust planner."""
+        if not self.robust:
+            return []
+        delta_s = prim.edge_tilt(sensed_theta)
+        s_t = self.uset.sensing_angle_rad
+        shift = self.uset.sensing_position_um + self.uset.actuation_um
+        return [(p, delta_s + dt, dd) for p in self._corners
+                for dt in (-s_t, s_t) for dd in (-shift, shift)]
+
+    def t2_offset_is_robust(self, sensed_theta: float, edge: str, offset_um: float) -> bool:
+        """Whether a t2 push on ``edge`` with the leading tip at ``offset_um`` keeps the
+        corrected Lemma 3 in the nominal case and every case of :meth:`t2_cases`."""
+        delta_s = prim.edge_tilt(sensed_theta)
+        lever, half = prim.edge_geometry(self.nominal, edge)
+        lead = prim.t2_lead(delta_s, self.nominal.beta)
+        return all(props.lemma3_holds(delta, offset_um + dd, params, lever, half, lead)
+                   for params, delta, dd in [(self.nominal, delta_s, 0.0),
+                                             *self.t2_cases(sensed_theta)])
+
+    def robust_t2_offset(self, sensed_theta: float, edge: str, preferred: float | None = None,
+                         *, fallback: bool = False):
         """The leading tip's offset for a robust t2 push, by the IV-C search over the
-        offset with the corrected Lemma 3 (eq. 8) as the property, checked at every
-        parameter corner and at the sensed tilt ± the sensing bound."""
+        offset with the corrected Lemma 3 (eq. 8) as the property, checked in every case
+        of :meth:`t2_cases`. Returns ``(offset or None, lead)``; with ``fallback=True``
+        returns ``(offset, lead, robust, pass fraction)`` where a missing robust offset is
+        replaced by the least-bad one (Lemma 3 holding in the most cases)."""
+        q = round(float(sensed_theta) / self.t2_quantum_rad)
+        key = (edge, q, preferred, fallback)
+        if key not in self._t2_cache:
+            self._t2_cache[key] = self._robust_t2_offset(q * self.t2_quantum_rad, edge,
+                                                         preferred, fallback)
+        return self._t2_cache[key]
+
+    t2_quantum_rad = 1e-4
+    """:meth:`robust_t2_offset` plans from the sensed θ rounded to this (rad, 0.006°, a
+    fiftieth of the paper's angle-sensing bound) and caches the answer."""
+
+    def _robust_t2_offset(self, sensed_theta: float, edge: str, preferred, fallback: bool):
         delta_s = prim.edge_tilt(sensed_theta)
         lever, half = prim.edge_geometry(self.nominal, edge)
         lead = prim.t2_lead(delta_s, self.nominal.beta)
@@ -96,19 +148,23 @@ class Planner:
         else:  # bottom tip offset d < 0, top at d + d4
             low, high = -min(half, d4) + 5.0, min(0.0, half - d4) - 5.0
         if high <= low:
-            return None, lead
-        s_t = self.uset.sensing_angle_rad
-        cases = ([(p, d) for p in self.uset.param_corners() for d in (delta_s - s_t, delta_s + s_t)]
-                 if self.robust else [])
+            return (None, lead) if not fallback else (None, lead, False, 0.0)
+        cases = self.t2_cases(sensed_theta)
 
         def ok(u, case):
-            params, delta = case if case is not None else (self.nominal, delta_s)
-            return props.lemma3_holds(delta, float(u[0]), params, lever, half, lead)
+            params, delta, dd = case if case is not None else (self.nominal, delta_s, 0.0)
+            return props.lemma3_holds(delta, float(u[0]) + dd, params, lever, half, lead)
 
         pref = [0.5 * (low + high)] if preferred is None else [preferred]
         res = robust_search(ok, [low], [high], [self.uset.actuation_um + 1.0], cases,
-                            preferred=pref)
-        return (None if res.input is None else float(res.input[0])), lead
+                            preferred=pref, fallback=fallback)
+        if not fallback:
+            return (None if res.input is None else float(res.input[0])), lead
+        if res.input is not None:
+            return float(res.input[0]), lead, True, 1.0
+        if res.fallback is not None:
+            return float(res.fallback[0]), lead, False, res.fallback_pass_fraction
+        return None, lead, False, 0.0
 
     # ---- the decision -------------------------------------------------------------------
     def decide(self, sensed_pose) -> Decision:
@@ -120,10 +176,12 @@ class Planner:
                 # the paper's own rotation (towards π, centred set-up plus the offset) first
                 offset, _ = self.rotation_offset(sensed)
                 rot = prim.rotation_command(offset, self.dv_um, self.nominal)
-                miss = self.miss_um(self.predict_plan(sensed, [rot, None]))
+                miss = self.worst_miss_um(sensed, rot, self.paper_rotation_accept_um)
                 if miss <= self.paper_rotation_accept_um:
+                    what = "worst" if self.robust else "nominal"
                     return Decision(rot, "rotation (eq. 6-7)",
-                                    f"offset {offset:.1f} µm, predicted miss {miss:.1f} µm")
+                                    f"offset {offset:.1f} µm, {what} predicted miss {miss:.1f} µm",
+                                    True if self.robust else None)
             found = self.search(sensed)
             if found is not None:
                 return found
@@ -133,28 +191,95 @@ class Planner:
         return self._x_translation(sensed)
 
     # ---- the look-ahead search (beyond the paper) ---------------------------------------
-    paper_rotation_accept_um = 0.5 * GOAL_POSITION_TOL_UM
-    """The paper's rotation is taken when its nominal plan ends this close to the goal (µm)."""
-    search_good_um = 20.0
-    """A rotation whose nominal plan ends this close to the goal is taken without trying
-    a push before it (µm)."""
+    paper_rotation_accept_um = 0.6 * GOAL_POSITION_TOL_UM
+    """The paper's rotation is taken when its plan ends this close to the goal in every
+    case of :func:`~meso_gym.planning.primitives.rotation_check_cases` (µm)."""
+    search_good_um = 0.5 * GOAL_POSITION_TOL_UM
+    """A rotation whose plan ends this close to the goal in every case is taken without
+    trying a push before it (µm)."""
+
+    def worst_miss_um(self, sensed, command, stop_above_um: float = math.inf, key=None) -> float:
+        """The largest miss (:meth:`miss_um`) of the plan ``command`` then the x
+        translation over the nominal case and :func:`~meso_gym.planning.primitives.rotation_check_cases`
+        (the nominal case only for the non-robust planner); stops early once above
+        ``stop_above_um``. ``key``: see :meth:`push_outcome`."""
+        worst = 0.0
+        for index in [None, *range(len(self._rotation_cases))]:
+            if worst > stop_above_um:
+                break
+            after = self.push_outcome(sensed, command, index, key)
+            params = self.nominal if index is None else self._rotation_cases[index].params
+            end = None if after is None else self.x_translation_outcome(after, params)
+            worst = max(worst, self.miss_um(end))
+        return worst
     search_accept_um = 0.8 * GOAL_POSITION_TOL_UM
     """Rotations whose nominal miss is below this (µm) are re-checked at the corners."""
 
-    def predict_plan(self, pose, commands_or_none, params=None) -> np.ndarray | None:
+    def predict_plan(self, pose, commands_or_none, params=None, case=None) -> np.ndarray | None:
         """The end pose of ``commands`` (``None`` entries: the x translation, planned from
         the pose reached), each planned with the nominal model and run with ``params``
-        (default nominal) and no other error; None when a push jams."""
+        (default nominal) and no other error, or, with ``case``
+        (a :class:`~meso_gym.planning.primitives.Case`), the first push made from
+        ``pose`` sensed with the case's errors (the true pose is ``pose`` minus the
+        sensing error) and every push run with its parameters; None when a push jams.
+
+        The x translation's outcome comes from :meth:`x_translation_outcome` (cached)."""
         pose = np.asarray(pose, float).copy()
-        case = prim.nominal_case(self.nominal if params is None else params)
+        if case is None:
+            case = prim.nominal_case(self.nominal if params is None else params)
+        else:
+            pose = pose - case.sensing
+        first = True
         for cmd in commands_or_none:
             if cmd is None:
-                cmd = self._x_translation(pose).command
-            res = prim.execute(pose, cmd, case, self.nominal)
+                pose = self.x_translation_outcome(pose, case.params)
+                if pose is None:
+                    return None
+                continue
+            run = case if first else prim.nominal_case(case.params)
+            res = prim.execute(pose, cmd, run, self.nominal)
             if res.jammed:
                 return None
             pose = res.final_pose.copy()
+            first = False
         return pose
+
+    x_cache_quantum_rad = 5e-4
+    """Orientation quantum of :meth:`x_translation_outcome`'s cache (rad, 0.029°)."""
+    x_cache_start_um = 900.0
+    """The centre x from which the cached x translation is computed (µm)."""
+
+    def x_translation_outcome(self, pose, params=None) -> np.ndarray | None:
+        """The pose after the x translation (step 4) planned from ``pose`` with the
+        nominal model and run with ``params``, no other error; None if it jams.
+
+        The push is free of walls, so its outcome is invariant under translation: the
+        end pose is ``(x_end, y + Δy(θ), θ_end(θ))`` with the end x fixed by the planned
+        target (x = 0, the push length absorbing the start x). The outcome is computed
+        once per parameter set and orientation quantum (:attr:`x_cache_quantum_rad`)
+        from ``x = x_cache_start_um, y = 0`` and cached; poses with ``x`` below
+        ``x_cache_start_um − 300`` are computed exactly. ``tests/test_planning_planner.py``
+        bounds the cache's error against the exact prediction."""
+        params = self.nominal if params is None else params
+        pose = np.asarray(pose, float)
+        if pose[0] < self.x_cache_start_um - 300.0:
+            return self._x_translation_exact(pose, params)
+        q = round(float(pose[2]) / self.x_cache_quantum_rad)
+        key = (params, q)
+        if key not in self._x_cache:
+            if len(self._x_cache) >= self.cache_max_entries:
+                self._x_cache.clear()
+            canon = np.array([self.x_cache_start_um, 0.0, q * self.x_cache_quantum_rad])
+            self._x_cache[key] = self._x_translation_exact(canon, params)
+        rel = self._x_cache[key]
+        if rel is None:
+            return None
+        return np.array([rel[0], pose[1] + rel[1], rel[2]])
+
+    def _x_translation_exact(self, pose, params) -> np.ndarray | None:
+        cmd = self._x_translation(pose).command
+        res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal)
+        return None if res.jammed else res.final_pose.copy()
 
     @staticmethod
     def miss_um(pose) -> float:
@@ -173,31 +298,65 @@ class Planner:
     def best_rotation(self, sensed):
         """The rotation set-up (:func:`~meso_gym.planning.primitives.rotation_candidates`)
         whose plan (the rotation, then the x translation) ends nearest the goal in the
-        worst case over the parameter corners of the set, among the
-        :attr:`robust_top_k` nominally best: ``(worst miss µm, direction, command)``, or
-        None when none ends near horizontal."""
+        worst case (:meth:`worst_miss_um`: parameter corners, sensing and placement
+        errors), among the :attr:`robust_top_k` nominally best: ``(worst miss µm,
+        direction, command, checked)``; when none of those is within
+        :attr:`search_accept_um` nominally, the nominally best, unchecked
+        (``checked=False``); None when none ends near horizontal."""
         ranked = []
-        for direction, _, _, cmd in self._rotations:
-            res = prim.predict(sensed, cmd, self.nominal)
-            if res.jammed:
+        for k, (direction, _, _, cmd) in enumerate(self._rotations):
+            after = self.push_outcome(sensed, cmd, key=("rotation", k))
+            if after is None:
                 continue
-            after = res.final_pose.copy()
             t = math.fmod(after[2], math.pi) % math.pi
             if min(t, math.pi - t) > math.radians(12.0):
                 continue
-            ranked.append((self.miss_um(self.predict_plan(after, [None])), direction, cmd))
+            ranked.append((self.miss_um(self.predict_plan(after, [None])), direction, cmd, k))
         ranked.sort(key=lambda r: r[0])
         best = None
-        for miss, direction, cmd in ranked[:self.robust_top_k]:
+        for miss, direction, cmd, k in ranked[:self.robust_top_k]:
             if miss > self.search_accept_um:
                 break
-            worst = max([miss] + [self.miss_um(self.predict_plan(sensed, [cmd, None], p))
-                                  for p in self._corners])
+            stop = best[0] if best is not None else math.inf  # no better than the best so far
+            worst = max(miss, self.worst_miss_um(sensed, cmd, stop, key=("rotation", k)))
             if best is None or worst < best[0]:
-                best = (worst, direction, cmd)
+                best = (worst, direction, cmd, bool(self.robust))
         if best is None and ranked:
-            best = ranked[0]
+            best = (*ranked[0][:3], False)
         return best
+
+    cache_max_entries = 200_000
+    """Each cache is emptied when it reaches this many entries (a bound on memory)."""
+    cache_quantum_rad = 2e-4
+    """Orientation quantum of :meth:`push_outcome`'s cache (rad, 0.011°)."""
+
+    def push_outcome(self, sensed, command, case_index: int | None = None, key=None):
+        """The true end pose of ``command`` planned from the sensed pose ``sensed``, in the
+        nominal case (``case_index=None``) or in case ``case_index`` of
+        :func:`~meso_gym.planning.primitives.rotation_check_cases`; None if it jams.
+
+        With a hashable ``key`` naming the command (a rotation candidate), the outcome
+        relative to the sensed pose is cached per case and sensed-orientation quantum
+        (:attr:`cache_quantum_rad`): a push free of walls is invariant under translation.
+        ``tests/test_planning_planner.py`` bounds the cache's error."""
+        sensed = np.asarray(sensed, float)
+        case = (prim.nominal_case(self.nominal) if case_index is None
+                else self._rotation_cases[case_index])
+        if key is None:
+            res = prim.execute(sensed - case.sensing, command, case, self.nominal)
+            return None if res.jammed else res.final_pose.copy()
+        q = round(float(sensed[2]) / self.cache_quantum_rad)
+        ckey = (key, case_index, q)
+        if ckey not in self._push_cache:
+            if len(self._push_cache) >= self.cache_max_entries:
+                self._push_cache.clear()
+            canon = np.array([2000.0, 0.0, q * self.cache_quantum_rad])
+            res = prim.execute(canon - case.sensing, command, case, self.nominal)
+            self._push_cache[ckey] = None if res.jammed else res.final_pose - canon
+        rel = self._push_cache[ckey]
+        if rel is None:
+            return None
+        return np.array([sensed[0] + rel[0], sensed[1] + rel[1], sensed[2] + rel[2]])
 
     def pre_rotation_pushes(self, sensed) -> list[Decision]:
         """Pushes tried before the rotation when no rotation alone reaches the goal: the
@@ -208,10 +367,23 @@ class Planner:
         out = [self._align(sensed)]
         for phi in (-0.5 * delta, -delta, math.radians(8.0), -math.radians(8.0)):
             if abs(phi) > math.radians(2.0):
-                out.append(Decision(prim.tilt_command(sensed, phi, self.nominal),
-                                    "tilt (Lemma 1) before the rotation",
-                                    f"phi {math.degrees(phi):.1f} deg"))
+                out.append(self._tilt(sensed, phi, "before the rotation"))
         return out
+
+    def _tilt(self, sensed, phi_rad: float, why: str) -> Decision:
+        """The one-point tilt by ``phi_rad``, labelled by Lemma 1 (corrected) checked at
+        the nominal parameters: "tilt (Lemma 1)" when it holds, "tilt (sliding)" when it
+        does not; ``robust`` says whether it also holds at every parameter corner, the
+        sensed tilt ± the angle bound and the contact ± (sensing + placement)."""
+        cmd = prim.tilt_command(sensed, phi_rad, self.nominal)
+        sticks = prim.tilt_sticks(sensed, phi_rad, self.nominal)
+        robust = sticks and prim.tilt_sticks(
+            sensed, phi_rad, self.nominal, params=self._corners,
+            sensing_rad=self.uset.sensing_angle_rad,
+            placement_um=self.uset.sensing_position_um + self.uset.actuation_um)
+        label = "tilt (Lemma 1)" if sticks else "tilt (sliding)"
+        return Decision(cmd, f"{label} {why}", f"phi {math.degrees(phi_rad):.1f} deg",
+                        robust if self.robust else None)
 
     def search(self, sensed) -> Decision | None:
         """One push of the best nominal plan from the sensed pose (beyond the paper): a
@@ -232,25 +404,44 @@ class Planner:
                 continue
             nxt = self.best_rotation(after)
             if nxt is not None and (choice is None or nxt[0] < choice[0]):
+                plan_ok = nxt[3] and nxt[0] <= GOAL_POSITION_TOL_UM
+                robust = (pre.robust is not False and plan_ok) if self.robust else None
+                what = "worst" if nxt[3] else "nominal"
                 choice = (nxt[0], Decision(pre.command, pre.step,
-                                           f"{pre.note}; then {nxt[1]} rotation, predicted miss "
-                                           f"{nxt[0]:.1f} um"))
+                                           f"{pre.note}; then {nxt[1]} rotation, {what} "
+                                           f"predicted miss {nxt[0]:.1f} um", robust))
         return None if choice is None else choice[1]
 
     @staticmethod
     def _rotation_decision(best) -> Decision:
-        miss, direction, cmd = best
-        return Decision(cmd, f"rotation ({direction}, searched set-up)",
-                        f"predicted miss {miss:.1f} um")
+        miss, direction, cmd, checked = best
+        if not checked:
+            return Decision(cmd, f"rotation ({direction}, searched set-up)",
+                            f"nominal predicted miss {miss:.1f} um, not checked in the "
+                            "set's cases", False)
+        robust = miss <= GOAL_POSITION_TOL_UM
+        note = (f"worst predicted miss {miss:.1f} um over the set's cases" if robust else
+                f"no rotation reaches the goal in every case: least-bad, worst predicted "
+                f"miss {miss:.1f} um")
+        return Decision(cmd, f"rotation ({direction}, searched set-up)", note, robust)
+
+    def _t2_offset_or_fallback(self, sensed, edge: str, default_um: float):
+        """``(offset, lead, robust, note)`` for a t2 push on ``edge``: the robust offset,
+        else the least-bad one (its Lemma 3 pass fraction in the note), else
+        ``±default_um`` (no offset keeps Lemma 3 in any case)."""
+        offset, lead, robust, frac = self.robust_t2_offset(sensed[2], edge, fallback=True)
+        if robust:
+            return offset, lead, True, "robust t2 (Lemma 3 holds in every case)"
+        if offset is not None:
+            return offset, lead, False, (f"no robust t2 offset under this set: least-bad offset, "
+                                         f"Lemma 3 holds in {100 * frac:.0f}% of the cases")
+        offset = default_um if lead == "top" else -default_um
+        return offset, lead, False, "no t2 offset keeps Lemma 3 in any case: non-robust t2"
 
     def _align(self, sensed) -> Decision:
-        offset, lead = self.robust_t2_offset(sensed[2], "long")
-        note = "robust t2 (Lemma 3 holds at all corners)"
-        if offset is None:  # no robust offset: the best-effort t2, flagged
-            offset = 150.0 if lead == "top" else -150.0
-            note = "no robust t2 offset under this set: non-robust t2"
+        offset, lead, robust, note = self._t2_offset_or_fallback(sensed, "long", 150.0)
         return Decision(prim.t2_command(sensed, offset, self.nominal, lead=lead),
-                        "align (t2, long edge)", note)
+                        "align (t2, long edge)", note, robust)
 
     def predicted_final_y(self, sensed, offset_um: float) -> float:
         """Nominal prediction of the final y after the rotation at ``offset_um`` and the
@@ -266,8 +457,9 @@ class Planner:
     def rotation_offset(self, sensed) -> tuple[float, float]:
         """The offset whose nominal final y is 0 (secant), clipped to the feasible range;
         returns ``(offset, predicted final y)``."""
-        lo, hi = prim.ROTATION_OFFSET_RANGE_UM
-        o0, o1 = 100.0, 160.0
+        lo, hi = prim.rotation_offset_range(self.dv_um, self.nominal)
+        o1 = min(160.0, hi)
+        o0 = o1 - 60.0
         y0, y1 = self.predicted_final_y(sensed, o0), self.predicted_final_y(sensed, o1)
         for _ in range(4):
             if not (math.isfinite(y0) and math.isfinite(y1)) or y1 == y0:
@@ -289,23 +481,20 @@ class Planner:
             l_ab = 600.0
             phi = math.acos(max(1.0 - min(abs(y_final), 15.0) / l_ab, 0.0))
             phi = min(phi, math.radians(12.0))
-            # the final y is too low (y_final < 0) → move up: clockwise tilt first
-            signed = -phi if y_final < 0 else phi
-            return Decision(prim.tilt_command(sensed, signed, self.nominal),
-                            "y translation (tilt, Lemma 1)",
-                            f"predicted final y {y_final:.1f} µm out of the rotation's reach")
+            # the final y is too low (y_final < 0) → move up: a counter-clockwise tilt
+            # then the aligning t2 nets +l_AB (1 − cos φ) (tested against the env)
+            signed = phi if y_final < 0 else -phi
+            tilt = self._tilt(sensed, signed, "(y translation)")
+            tilt.note += f"; predicted final y {y_final:.1f} µm out of the rotation's reach"
+            return tilt
         return Decision(prim.rotation_command(offset, self.dv_um, self.nominal),
                         "rotation (eq. 6-7)", f"offset {offset:.1f} µm, predicted y {y_final:.1f}")
 
     def _x_translation(self, sensed) -> Decision:
-        offset, lead = self.robust_t2_offset(sensed[2], "short")
-        note = "robust t2 on the short edge"
-        if offset is None:
-            offset = 300.0 if lead == "top" else -300.0
-            note = "no robust t2 offset: non-robust"
+        offset, lead, robust, note = self._t2_offset_or_fallback(sensed, "short", 300.0)
         cmd = prim.t2_command(sensed, offset, self.nominal, lead=lead, target_x_um=0.0,
                               speed_index=prim.SLOW)
-        return Decision(cmd, "x translation (t2, short edge)", note)
+        return Decision(cmd, "x translation (t2, short edge)", note, robust)
 
     # ---- the paper's error-bound conditions (IV-E) --------------------------------------
     def check_task(self, l_ab_um: float = 600.0, phi_rad: float = math.radians(11.0),
@@ -316,13 +505,14 @@ class Planner:
         beta_max = max(abs(b) for b in self._beta_bounds)
         dvu = prim.y_error_bound(l_ab_um, phi_rad, s_p, c_p, s_t)
         x_b, y_b = prim.step4_bounds(self.nominal, beta_max, c_p)
+        step2_bound = props.existence_separation(self.nominal.replace(
+            mu=u.param_bounds.get("mu", (0, self.nominal.mu))[1])) + 2 * c_p
         conds = {
             "step1: s_p + d_v^u <= eps_p/2": (s_p + dvu, eps_p / 2, s_p + dvu <= eps_p / 2),
             "step1: phi > 2 s_theta": (phi_rad, 2 * s_t, phi_rad > 2 * s_t),
             "step1: l_AB > 2 s_p + 2 c_p": (l_ab_um, 2 * s_p + 2 * c_p, l_ab_um > 2 * s_p + 2 * c_p),
             "step2: rotation separation d_v >= d_w sqrt(1+mu^2) + 2c (corrected eq. 6)":
-                (self.dv_um, props.existence_separation(self.nominal.replace(
-                    mu=u.param_bounds.get("mu", (0, self.nominal.mu))[1])) + 2 * c_p, True),
+                (self.dv_um, step2_bound, self.dv_um >= step2_bound),
             "step4: r(cos(g-b)-cos g) + 2c_p < eps_p": (x_b, eps_p, x_b < eps_p),
             "step4: r sin(b_max) + 2c_p < eps_p": (y_b, eps_p, y_b < eps_p),
             "step4: beta_max < eps_theta": (beta_max, eps_theta, beta_max < eps_theta),

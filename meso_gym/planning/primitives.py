@@ -26,10 +26,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym.model import ModelParams
+from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.planning import properties as props
 from meso_gym.simulator import PushResult, simulate_push
-from meso_gym.task import PROBE_STANDOFF_UM, SPEEDS_UM_S, PushCommand, probe_commands
+from meso_gym.task import (
+    DTP_HEIGHT_RANGE_UM,
+    PROBE_STANDOFF_UM,
+    SPEEDS_UM_S,
+    STP_HEIGHT_RANGE_UM,
+    PushCommand,
+    back_off_um,
+    probe_commands,
+)
 
 FAST, MEDIUM, SLOW = 0, 1, 2
 """Indices into :data:`~meso_gym.envs.peg_in_hole.SPEEDS_UM_S`."""
@@ -84,16 +92,39 @@ def extreme_cases(uset, *, full: bool = False) -> list[Case]:
     return cases
 
 
+def rotation_check_cases(uset) -> list[Case]:
+    """The cases in which the planner checks a rotation plan (µm, rad): every parameter
+    corner with no other error, and the nominal parameters with each of the 8 sensing
+    corners, the probes displaced along the same signs as the position error (the
+    pairing of :func:`extreme_cases`, where the errors add up). The full product
+    (:func:`extreme_cases`, 8 × as many) is left out for time."""
+    nominal = uset.nominal
+    cases = [nominal_case(p) for p in uset.param_corners() if p != nominal]
+    s_p, s_t, c = uset.sensing_position_um, uset.sensing_angle_rad, uset.actuation_um
+    if s_p or s_t or c:
+        for v in np.ndindex(2, 2, 2):
+            sg = 2 * np.array(v, float) - 1
+            cases.append(Case(sg * np.array([s_p, s_p, s_t]), -c * sg[:2], c * sg[:2], nominal))
+    return cases
+
+
 def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
             record_um: float = 25.0) -> PushResult:
-    """The push the environment makes: placed from the sensed pose with the nominal model,
-    displaced by the case's placement errors, run with the case's true parameters."""
+    """The push the environment makes (``meso_gym.envs.peg_in_hole``'s step): placed
+    from the sensed pose with the nominal model, displaced by the case's placement
+    errors, slid out along x where a tip would land inside the true part
+    (:func:`~meso_gym.task.back_off_um`), run with the case's true parameters."""
     true_pose = np.asarray(true_pose, float)
+    params = case.params
     sensed = true_pose + case.sensing
     top, stp = probe_commands(sensed, command, nominal, PROBE_STANDOFF_UM)
     top = top + case.dtp_error_um
+    bottom_dx, bottom_dy = dtp_bottom_offset_um(params)
+    shift = back_off_um(true_pose, (top, (top[0] + bottom_dx, top[1] + bottom_dy)), params, +1.0)
+    top = top + np.array([shift, 0.0])
     if stp is not None:
         stp = stp + case.stp_error_um
+        stp = stp - np.array([back_off_um(true_pose, (stp,), params, -1.0), 0.0])
     speed = SPEEDS_UM_S[command.speed_index]
     travel = command.push_um + case.overshoot_um
     return simulate_push(true_pose, case.params, top, speed_um_s=speed,
@@ -109,7 +140,15 @@ def predict(sensed_pose, command: PushCommand, nominal: ModelParams, **kw) -> Pu
 
 def make_command(dtp_height_um: float, push_um: float, speed_index: int = FAST,
                  stp_height_um: float | None = None) -> PushCommand:
-    """A validated push command (push length clipped to the environment's range)."""
+    """A push command inside the environment's action space: the push length clipped to
+    ``[0, 2000]`` µm; heights outside ``±1200`` µm (or not finite) are a planning bug and
+    raise ``ValueError`` instead of being moved silently."""
+    for name, value, (lo, hi) in (("dtp_height_um", dtp_height_um, DTP_HEIGHT_RANGE_UM),
+                                  ("stp_height_um", stp_height_um, STP_HEIGHT_RANGE_UM)):
+        if value is not None and not lo <= value <= hi:
+            raise ValueError(f"{name} = {value!r} µm is outside the environment's [{lo}, {hi}]")
+    if not math.isfinite(push_um):
+        raise ValueError(f"push_um = {push_um!r} is not finite")
     return PushCommand(speed_index=int(speed_index), dtp_height_um=float(dtp_height_um),
                        push_um=float(min(max(push_um, 0.0), MAX_PUSH_UM)),
                        use_stp=stp_height_um is not None,
@@ -172,6 +211,52 @@ def t2_command(sensed_pose, lead_offset_um: float, nominal: ModelParams, *,
     return make_command(top_offset, push, speed_index)
 
 
+def _tilt_frame(sensed_pose, phi_rad: float):
+    """The tilt in its counter-clockwise frame: ``(θ₀, |φ|)`` with the clockwise case
+    mirrored (``θ → π − θ``)."""
+    theta0 = 0.5 * math.pi + edge_tilt(sensed_pose[2])
+    return (math.pi - theta0 if phi_rad < 0 else theta0), abs(phi_rad)
+
+
+def tilt_travel_um(sensed_pose, phi_rad: float, nominal: ModelParams, *,
+                   pivot_offset_um: float = 300.0) -> float:
+    """Probe travel past first contact (µm) of :func:`tilt_command`'s push: the
+    closed-form sticking path (Lemma 1) to ``θ₀ + φ``, the target held 0.5° short of the
+    path's end (:func:`~meso_gym.planning.properties.sticking_reach`). A start from
+    which the path does not turn the right way gets the travel at the path's fastest
+    rate, ``|φ| f_d/ρ``, a lower bound."""
+    theta0, phi = _tilt_frame(sensed_pose, phi_rad)
+    _, end = props.sticking_reach(theta0, pivot_offset_um, nominal)
+    target = min(theta0 + phi, end - math.radians(0.5))
+    h = nominal.d1
+    f_d = _g_um2(nominal) + h * h + pivot_offset_um ** 2
+    fastest = phi * f_d / math.hypot(h, pivot_offset_um)
+    if end <= theta0 or target <= theta0:
+        return fastest
+    return props.sticking_travel_to(theta0, target, pivot_offset_um, nominal)
+
+
+def tilt_sticks(sensed_pose, phi_rad: float, nominal: ModelParams, *,
+                pivot_offset_um: float = 300.0, params=(), sensing_rad: float = 0.0,
+                placement_um: float = 0.0) -> bool:
+    """Whether :func:`tilt_command`'s push is a one-point sticking rotation by Lemma 1
+    (corrected, :func:`~meso_gym.planning.properties.lemma1_holds`) at the nominal
+    parameters and at each of ``params``, from the sensed tilt ± ``sensing_rad`` and
+    with the contact ± ``placement_um`` along the edge."""
+    theta0, _ = _tilt_frame(sensed_pose, phi_rad)
+    travel = tilt_travel_um(sensed_pose, phi_rad, nominal, pivot_offset_um=pivot_offset_um)
+    for p in (nominal, *params):
+        for dt in {0.0, -sensing_rad, sensing_rad}:
+            for dd in {0.0, -placement_um, placement_um}:
+                if not props.lemma1_holds(theta0 + dt, pivot_offset_um + dd, travel, p):
+                    return False
+    return True
+
+
+def _g_um2(params: ModelParams) -> float:
+    return params.e_theta_um2 / params.e_x
+
+
 def tilt_command(sensed_pose, phi_rad: float, nominal: ModelParams, *,
                  pivot_offset_um: float = 300.0, speed_index: int = FAST) -> PushCommand:
     """One-point sticking rotation by ``φ`` (signed, CCW > 0) of a part near π/2.
@@ -179,16 +264,14 @@ def tilt_command(sensed_pose, phi_rad: float, nominal: ModelParams, *,
     Clockwise (``φ < 0``): the top tip pushes ``pivot_offset_um`` below the centre, the
     bottom tip ``d4`` lower is below the part's end. Counter-clockwise: the bottom tip
     pushes ``pivot_offset_um`` above the centre and the top tip clears the part's top.
-    The travel comes from the closed-form sticking path (Lemma 1).
+    The travel comes from the closed-form sticking path (Lemma 1,
+    :func:`tilt_travel_um`); whether the push really sticks is :func:`tilt_sticks`.
     """
-    theta0 = 0.5 * math.pi + edge_tilt(sensed_pose[2])
     if phi_rad < 0:
         height = -pivot_offset_um
-        mirrored = math.pi - theta0
-        travel = props.sticking_travel_to(mirrored, mirrored - phi_rad, pivot_offset_um, nominal)
     else:
         height = pivot_offset_um + nominal.d4 * math.cos(nominal.beta)
-        travel = props.sticking_travel_to(theta0, theta0 + phi_rad, pivot_offset_um, nominal)
+    travel = tilt_travel_um(sensed_pose, phi_rad, nominal, pivot_offset_um=pivot_offset_um)
     return make_command(height, PROBE_STANDOFF_UM + travel, speed_index)
 
 
@@ -200,10 +283,21 @@ def rotation_separation(uset) -> float:
     return bound + 2.0 * uset.actuation_um + 2.0
 
 
-ROTATION_OFFSET_RANGE_UM = (-100.0, 145.0)
-"""Offsets of the rotation set-up that keep the DTP's top tip above the part's rising
-top corner (low end) and within the environment's height range of ±1200 µm (high end,
-with ``d_v ≈ 902`` and ``d4 = 600``) (µm)."""
+ROTATION_OFFSET_LOW_UM = -100.0
+"""The lowest offset of the rotation set-up: it keeps the DTP's top tip above the part's
+rising top corner (µm)."""
+HEIGHT_MARGIN_UM = 1.0
+"""Margin kept inside the environment's ±1200 µm height range (µm)."""
+
+
+def rotation_offset_range(dv_um: float, nominal: ModelParams) -> tuple[float, float]:
+    """Offsets of :func:`rotation_command` that keep the DTP's top tip, at ``offset +
+    d_v/2 + d4 cos β``, inside the environment's height range (high end) and above the
+    part's rising top corner (:data:`ROTATION_OFFSET_LOW_UM`) (µm): ``(-100, 145.3)`` at
+    the paper set's ``d_v = 901.6``, ``(-100, 135.9)`` at ``2x``'s 920.4."""
+    high = (DTP_HEIGHT_RANGE_UM[1] - HEIGHT_MARGIN_UM - 0.5 * dv_um
+            - nominal.d4 * math.cos(nominal.beta))
+    return ROTATION_OFFSET_LOW_UM, high
 
 
 def rotation_command(offset_um: float, dv_um: float, nominal: ModelParams,

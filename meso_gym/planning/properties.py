@@ -169,14 +169,39 @@ def sticking_path_theta(theta0_rad, d2_um, travel_um, params: ModelParams, lever
 
 def sticking_travel_to(theta0_rad: float, theta1_rad: float, d2_um: float,
                        params: ModelParams, lever_um=None) -> float:
-    """Probe travel (µm) that turns the part from ``θ₀`` to ``θ₁`` in one-point sticking."""
+    """Probe travel (µm) that turns the part from ``θ₀`` to ``θ₁`` in one-point sticking.
+
+    The sticking path (:func:`sticking_path_theta`) runs from ``θ₀`` towards its
+    attractor ``α + π`` (``α = atan2(h, d2)``) and never crosses ``α`` or ``α + π``;
+    a ``θ₁`` it cannot reach (behind ``θ₀``, on the other side of ``α``, or at or past
+    ``α + π``) raises ``ValueError``; :func:`sticking_reach` gives the reachable range.
+    """
     h, g, *_ = _abmn(d2_um, params, lever_um)
     rho = math.hypot(h, d2_um)
     alpha = math.atan2(h, d2_um)
     f_d = g + h * h + d2_um * d2_um
     t0 = math.tan(0.5 * (theta0_rad - alpha))
     t1 = math.tan(0.5 * (theta1_rad - alpha))
-    return f_d / rho * math.log(t1 / t0)
+    ratio = t1 / t0 if t0 != 0.0 else math.nan
+    if not (math.isfinite(ratio) and ratio >= 1.0):
+        low, high = sticking_reach(theta0_rad, d2_um, params, lever_um)
+        raise ValueError(f"one-point sticking at d2 = {d2_um:.1f} µm cannot turn the part from "
+                         f"{math.degrees(theta0_rad):.2f}° to {math.degrees(theta1_rad):.2f}°: "
+                         f"its path from there covers [{math.degrees(low):.2f}°, "
+                         f"{math.degrees(high):.2f}°)")
+    return f_d / rho * math.log(ratio)
+
+
+def sticking_reach(theta0_rad: float, d2_um: float, params: ModelParams, lever_um=None):
+    """``(θ₀, θ_end)``: the orientations the closed-form sticking path from ``θ₀`` passes
+    through, ``θ_end`` (excluded) being its attractor ``α + π`` (or ``α`` when ``θ₀``
+    lies below ``α``, where the path turns clockwise) (rad). Whether the contact really
+    sticks along it is :func:`lemma1_holds`'s question."""
+    h = params.d1 if lever_um is None else float(lever_um)
+    alpha = math.atan2(h, d2_um)
+    k = math.floor((theta0_rad - alpha) / math.pi)  # θ₀ in [α + kπ, α + (k+1)π)
+    base = alpha + k * math.pi
+    return theta0_rad, base + math.pi if k % 2 == 0 else base
 
 
 def lemma1_paper_bound(d2_um: float, params: ModelParams) -> float:

@@ -27,6 +27,11 @@ class SearchResult:
     :param n_tested: property evaluations made (nominal and perturbed).
     :param admissible_nominal: inputs admissible under the nominal case at the last level.
     :param reason: why no input was returned (empty when one was).
+    :param fallback: with ``fallback=True`` and no robust input, the least-bad input:
+        the finest-level grid point that keeps the property in the most cases (the
+        nominal case counted), nearest the preferred point among ties; else ``None``.
+    :param fallback_pass_fraction: the fraction of all cases (nominal and perturbed)
+        in which :attr:`fallback` keeps the property.
     """
 
     input: np.ndarray | None
@@ -35,6 +40,8 @@ class SearchResult:
     admissible_nominal: int = 0
     reason: str = ""
     history: list = field(default_factory=list)
+    fallback: np.ndarray | None = None
+    fallback_pass_fraction: float = 0.0
 
     @property
     def found(self) -> bool:
@@ -65,6 +72,7 @@ def robust_search(
     nominal: object = None,
     preferred: Sequence[float] | None = None,
     max_levels: int = 20,
+    fallback: bool = False,
 ) -> SearchResult:
     """The paper's sampling search for a robust input.
 
@@ -76,6 +84,8 @@ def robust_search(
     :param perturbations: the maximal-uncertainty cases an input must also pass.
     :param nominal: the nominal case.
     :param preferred: grid points are tried nearest this first (default: box centre).
+    :param fallback: when no input is robust, also find the least-bad one
+        (:attr:`SearchResult.fallback`), at the cost of every case on the finest grid.
     """
     low_a, high_a = np.asarray(low, float), np.asarray(high, float)
     floor = np.maximum(np.asarray(control_uncertainty, float), 1e-12)
@@ -116,4 +126,15 @@ def robust_search(
     reason = ("no input is admissible even under the nominal case" if not any(
         h[1] for h in history) else "admissible inputs exist, but none keeps the property "
         "under the maximal uncertainties")
-    return SearchResult(None, dispersion, n_tested, admissible_count, reason, history)
+    best, best_frac = None, 0.0
+    if fallback:
+        points = grid(low_a, high_a, dispersion)
+        order = np.argsort(np.linalg.norm((points - pref) / scale, axis=1), kind="stable")
+        cases = [nominal, *perturbations]
+        for u in points[order]:
+            passed = sum(bool(admissible(u, case)) for case in cases)
+            n_tested += len(cases)
+            if passed / len(cases) > best_frac:
+                best, best_frac = u, passed / len(cases)
+    return SearchResult(None, dispersion, n_tested, admissible_count, reason, history,
+                        best, best_frac)

@@ -1,0 +1,212 @@
+"""The planner never crashes and never leaves the action space; its robust checks cover
+sensing and placement errors; its caches agree with exact predictions; the y move goes
+the way the env moves the part (issue 10)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import meso_gym  # noqa: F401  (registers the env)
+from agents.planner import PlannerAgent
+from meso_gym.envs import ENV_ID
+from meso_gym.planning import primitives as prim
+from meso_gym.planning import properties as props
+from meso_gym.planning.planner import Planner
+from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES, UncertaintySet, load_uncertainty_set
+
+
+@pytest.mark.parametrize("uset", UNCERTAINTY_SET_NAMES)
+def test_predict_on_random_observations_returns_valid_actions(uset):
+    # observations drawn from the whole observation space, not only reachable ones
+    env = gym.make(ENV_ID, uncertainty=uset)
+    agent = PlannerAgent(uset)
+    env.observation_space.seed(12345)
+    for _ in range(25):
+        obs = env.observation_space.sample()
+        action, _ = agent.predict(obs)
+        assert env.action_space.contains(action), (obs, action)
+        assert agent.last_decision.robust in (True, False, None)
+
+
+@pytest.mark.parametrize("uset", ["2x", "4x"])
+def test_planner_actions_stay_in_the_space_along_episodes(uset):
+    env = gym.make(ENV_ID, uncertainty=uset, init="paper")
+    agent = PlannerAgent(uset)
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            action, _ = agent.predict(obs)
+            assert env.action_space.contains(action)
+            obs, _, term, trunc, _ = env.step(action)
+            done = term or trunc
+
+
+def test_rotation_offset_range_keeps_the_dtp_inside_the_height_range():
+    for name in UNCERTAINTY_SET_NAMES:
+        u = load_uncertainty_set(name)
+        dv = prim.rotation_separation(u)
+        low, high = prim.rotation_offset_range(dv, u.nominal)
+        top = prim.rotation_command(high, dv, u.nominal).dtp_height_um
+        assert top == pytest.approx(1200.0 - prim.HEIGHT_MARGIN_UM)
+        assert low < high
+    with pytest.raises(ValueError, match="dtp_height_um"):
+        prim.make_command(1200.5, 100.0)
+
+
+def test_sticking_travel_to_an_unreachable_angle_is_a_clear_error():
+    nominal = load_uncertainty_set("paper").nominal
+    theta0 = math.radians(126.0)
+    start, end = props.sticking_reach(theta0, 300.0, nominal)
+    assert start == theta0 and end > theta0
+    # reachable: the travel matches the closed-form path
+    target = 0.5 * (theta0 + end)
+    travel = props.sticking_travel_to(theta0, target, 300.0, nominal)
+    assert props.sticking_path_theta(theta0, 300.0, travel, nominal) == pytest.approx(target)
+    for unreachable in (end + 0.01, theta0 - 0.1):
+        with pytest.raises(ValueError, match="cannot turn the part"):
+            props.sticking_travel_to(theta0, unreachable, 300.0, nominal)
+    # the planner's former crash (a tilt planned > 35.6° from vertical) now decides
+    assert Planner(load_uncertainty_set("paper")).decide((1300.0, -300.0, math.radians(126.0)))
+
+
+def placement_only_set(actuation_um: float) -> UncertaintySet:
+    """The nominal set with probe placement errors of ± ``actuation_um`` only."""
+    return dataclasses.replace(load_uncertainty_set("nominal"), name=f"placement ±{actuation_um}",
+                               actuation_um=actuation_um)
+
+
+def test_the_robust_t2_check_catches_an_offset_that_fails_only_under_placement_error():
+    exact, placed = Planner(placement_only_set(0.0)), Planner(placement_only_set(40.0))
+    theta = math.pi - math.radians(5.0)   # the short edge, top tip leading
+    lever, half = prim.edge_geometry(exact.nominal, "short")
+    delta = prim.edge_tilt(theta)
+    candidate = 366.0                      # Lemma 3 holds for d2 in [182, 374] here
+    assert props.lemma3_holds(delta, candidate, exact.nominal, lever, half, "top")
+    assert not props.lemma3_holds(delta, candidate + 40.0, exact.nominal, lever, half, "top")
+    assert exact.t2_offset_is_robust(theta, "short", candidate)
+    assert not placed.t2_offset_is_robust(theta, "short", candidate)
+    robust, lead = placed.robust_t2_offset(theta, "short", preferred=candidate)
+    assert lead == "top" and robust is not None
+    for shift in (-40.0, 0.0, 40.0):
+        assert props.lemma3_holds(delta, robust + shift, exact.nominal, lever, half, "top")
+
+
+def test_rotation_check_cases_carry_sensing_and_placement_errors():
+    u = load_uncertainty_set("paper")
+    cases = prim.rotation_check_cases(u)
+    assert len(cases) == len(u.param_corners()) + 8
+    errs = [c for c in cases if np.any(c.sensing)]
+    assert len(errs) == 8
+    assert {tuple(np.abs(c.sensing)) for c in errs} == {(5.0, 5.0, u.sensing_angle_rad)}
+    assert all(np.abs(c.dtp_error_um).max() == 5.0 for c in errs)
+    assert prim.rotation_check_cases(load_uncertainty_set("nominal")) == []
+
+
+def test_no_robust_short_edge_t2_under_4x_is_said_and_least_bad():
+    planner = Planner(load_uncertainty_set("4x"))
+    offset, lead, robust, frac = planner.robust_t2_offset(math.pi - math.radians(5.0), "short",
+                                                         fallback=True)
+    assert offset is not None and not robust and 0.5 < frac < 1.0
+    d = planner._x_translation(np.array([900.0, 0.0, math.pi - math.radians(5.0)]))
+    assert d.robust is False and "least-bad" in d.note
+    assert Planner(load_uncertainty_set("paper"))._x_translation(
+        np.array([900.0, 0.0, math.pi - math.radians(5.0)])).robust is True
+
+
+@pytest.mark.parametrize("theta_deg", [172.0, 176.5, 181.0, 185.0, 3.0])
+def test_the_x_translation_cache_agrees_with_the_exact_prediction(theta_deg):
+    planner = Planner(load_uncertainty_set("paper"))
+    for x, y in ((700.0, 40.0), (1400.0, -220.0)):
+        pose = np.array([x, y, math.radians(theta_deg) + 1.7e-4])
+        for params in (planner.nominal, planner._corners[0], planner._corners[-1]):
+            exact = planner._x_translation_exact(pose, params)
+            cached = planner.x_translation_outcome(pose, params)
+            assert np.allclose(cached[:2], exact[:2], atol=1.0), (pose, cached, exact)
+            assert abs(cached[2] - exact[2]) < math.radians(0.05)
+
+
+def test_the_rotation_cache_agrees_with_the_exact_push():
+    planner = Planner(load_uncertainty_set("paper"))
+    rng = np.random.default_rng(3)
+    for _ in range(12):
+        k = int(rng.integers(len(planner._rotations)))
+        cmd = planner._rotations[k][3]
+        sensed = np.array([rng.uniform(1200, 2200), rng.uniform(-400, 400),
+                           math.radians(rng.uniform(75, 105))])
+        case = int(rng.integers(len(planner._rotation_cases)))
+        cached = planner.push_outcome(sensed, cmd, case, key=("rotation", k))
+        exact = planner.push_outcome(sensed, cmd, case)
+        if exact is None:
+            assert cached is None
+            continue
+        assert np.allclose(cached[:2], exact[:2], atol=1.0)
+        assert abs(cached[2] - exact[2]) < math.radians(0.05)
+
+
+@pytest.mark.parametrize("y0", [-250.0, 250.0])
+def test_the_y_move_goes_towards_y_zero_in_the_env(y0):
+    # one y translation (Fig. 7): the planner's tilt, then its aligning t2, in the
+    # noise-free env; the net y must move towards 0
+    planner = Planner(load_uncertainty_set("nominal"))
+    env = gym.make(ENV_ID, uncertainty="nominal")
+    env.reset(seed=0, options={"pose": (2000.0, y0, 0.5 * math.pi)})
+    planner.x_reserve_um = -1e9               # force the y-move branch of the paper's plan
+    decision = planner._rotate_or_shift(env.unwrapped.state.sensed_pose)
+    assert decision.step.startswith("tilt") and "y translation" in decision.step
+    env.step(decision.command.as_action())
+    env.step(planner._align(env.unwrapped.state.sensed_pose).command.as_action())
+    y1 = env.unwrapped.state.true_pose[1]
+    assert abs(y1) < abs(y0) - 2.0, (y0, y1)
+
+
+def test_tilt_labels_follow_lemma1():
+    planner = Planner(load_uncertainty_set("paper"))
+    sensed = np.array([2000.0, 0.0, 0.5 * math.pi])
+    for phi in (math.radians(8.0), -math.radians(8.0), math.radians(40.0)):
+        d = planner._tilt(sensed, phi, "")
+        res = prim.predict(sensed, d.command, planner.nominal)
+        contact = res.modes[:, :2]
+        touching = contact[np.any(contact != props.MODE_NONE, axis=1)]
+        slid = bool(np.any(touching == props.MODE_SLIDE))
+        assert d.step.startswith("tilt (Lemma 1)") == (not slid), (phi, d.step)
+
+
+def test_the_evaluation_script_records_an_agent_that_raises(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "evaluate_planner.py"
+    spec = importlib.util.spec_from_file_location("evaluate_planner", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+
+    class Raising(PlannerAgent):
+        calls = 0
+
+        def predict(self, observation, **kw):
+            Raising.calls += 1
+            if Raising.calls % 2 == 0:
+                raise RuntimeError("boom in predict")
+            return super().predict(observation, **kw)
+
+    row = module.evaluate("paper", "paper", 4, 0, agent=Raising("paper"))
+    assert row["episodes"] == 4 and row["failures"].get("agent error", 0) >= 1
+    errors = [f for f in row["failed_episodes"] if f["cause"] == "agent error"]
+    assert errors and all("boom in predict" in f["error"] for f in errors)
+
+
+def test_check_task_evaluates_the_rotation_separation():
+    planner = Planner(load_uncertainty_set("paper"))
+    conds, failed = planner.check_task()
+    key = next(k for k in conds if k.startswith("step2: rotation separation"))
+    value, bound, ok = conds[key]
+    assert ok and value >= bound and key not in failed
+    planner.dv_um = bound - 1.0              # a separation below the corrected eq. 6
+    conds, failed = planner.check_task()
+    assert key in failed
