@@ -42,7 +42,7 @@ from scipy.stats import binomtest
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
-from agents.registry import load_agent, parse_spec
+from agents.registry import KINDS, load_agent, parse_spec
 from agents.stats import wilson
 from meso_gym.envs import ENV_ID
 from meso_gym.envs.peg_in_hole import (
@@ -469,8 +469,7 @@ def seed_spread(summary: Sequence[dict]) -> list[dict]:
 
 def _agent_order(agent: str) -> tuple:
     kind, uset, seed = parse_spec(agent)
-    kinds = ("planner", "ppo", "nominal-planner", "random")
-    return (kinds.index(kind), UNCERTAINTY_SET_NAMES.index(uset) if uset else -1,
+    return (KINDS.index(kind), UNCERTAINTY_SET_NAMES.index(uset) if uset else -1,
             -1 if seed is None else seed)
 
 

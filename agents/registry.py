@@ -11,6 +11,13 @@ spec                     agent
                          from ``agents.ppo_agent.load_ppo_agent``
 ``ppo:<set>:seed<k>``    the committed PPO policy of training seed ``k``
 ``random``               :class:`agents.random_agent.RandomAgent` (seeded, reproducible)
+``planner:<set>:fixed-t2`` ablation: t2 offsets fixed, no Lemma 3 search
+                         (:class:`agents.ablations.FixedT2Planner`)
+``planner:<set>:open-loop`` ablation: the first plan executed without feedback
+                         (:class:`agents.ablations.OpenLoopPlannerAgent`)
+``paper-plan``           ablation: the paper's literal plan, centred rotation at the
+                         printed separation (857 µm) (:class:`agents.ablations.PaperPlanPlanner`)
+``paper-plan:corrected-dv`` the same at the corrected jam-free separation
 ======================== ==========================================================
 
 ``<set>`` is one of :data:`meso_gym.uncertainty.UNCERTAINTY_SET_NAMES`. Every agent has
@@ -27,7 +34,14 @@ from agents.random_agent import RandomAgent
 from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
-SPEC_FORMS = ("planner:<set>", "nominal-planner", "ppo:<set>", "ppo:<set>:seed<k>", "random")
+SPEC_FORMS = ("planner:<set>", "nominal-planner", "ppo:<set>", "ppo:<set>:seed<k>", "random",
+              "planner:<set>:fixed-t2", "planner:<set>:open-loop", "paper-plan",
+              "paper-plan:corrected-dv")
+PLANNER_ABLATIONS = ("fixed-t2", "open-loop")
+"""The variants of ``planner:<set>:<variant>``; their kind is ``planner-<variant>``."""
+KINDS = ("planner", "ppo", "nominal-planner", "random", "planner-fixed-t2", "planner-open-loop",
+         "paper-plan", "paper-plan-corrected-dv")
+"""The kinds :func:`parse_spec` returns."""
 """The forms :func:`load_agent` accepts."""
 
 _PPO_SEED = re.compile(r"seed(\d+)")
@@ -40,8 +54,8 @@ def _spec_error(spec: str, why: str) -> ValueError:
 
 
 def parse_spec(spec: str) -> tuple[str, str | None, int | None]:
-    """``(kind, set, seed)`` of an agent spec, kind one of ``planner``, ``nominal-planner``,
-    ``ppo``, ``random``; a ``ValueError`` naming the spec and the valid forms otherwise."""
+    """``(kind, set, seed)`` of an agent spec, kind one of :data:`KINDS`; a ``ValueError``
+    naming the spec and the valid forms otherwise."""
     if not isinstance(spec, str):
         raise _spec_error(repr(spec), "a spec is a string")
     parts = spec.strip().split(":")
@@ -50,14 +64,23 @@ def parse_spec(spec: str) -> tuple[str, str | None, int | None]:
         if len(parts) != 1:
             raise _spec_error(spec, f"{kind!r} takes no arguments")
         return kind, None, None
+    if kind == "paper-plan":
+        if len(parts) == 1:
+            return kind, None, None
+        if len(parts) == 2 and parts[1] == "corrected-dv":
+            return "paper-plan-corrected-dv", None, None
+        raise _spec_error(spec, "'paper-plan' takes nothing or ':corrected-dv'")
     if kind not in ("planner", "ppo"):
         raise _spec_error(spec, f"unknown agent {kind!r}")
     if len(parts) < 2 or parts[1] not in UNCERTAINTY_SET_NAMES:
         got = parts[1] if len(parts) > 1 else None
         raise _spec_error(spec, f"unknown uncertainty set {got!r}" if got else "no uncertainty set")
     if kind == "planner":
+        if len(parts) == 3 and parts[2] in PLANNER_ABLATIONS:
+            return f"planner-{parts[2]}", parts[1], None
         if len(parts) != 2:
-            raise _spec_error(spec, "'planner:<set>' takes one set")
+            raise _spec_error(spec, "'planner:<set>' takes one set, optionally ':fixed-t2' or "
+                              "':open-loop'")
         return kind, parts[1], None
     if len(parts) == 2:
         return kind, parts[1], None
@@ -80,6 +103,15 @@ def load_agent(spec: str):
         return NominalPlannerAgent("paper")
     if kind == "planner":
         return PlannerAgent(uset)
+    if kind in ("planner-fixed-t2", "paper-plan", "paper-plan-corrected-dv", "planner-open-loop"):
+        from agents import ablations
+
+        if kind == "planner-open-loop":
+            return ablations.OpenLoopPlannerAgent(uset)
+        if kind == "planner-fixed-t2":
+            return ablations.AblationPlannerAgent(uset, ablations.FixedT2Planner)
+        return ablations.AblationPlannerAgent("paper", lambda u: ablations.PaperPlanPlanner(
+            u, corrected_dv=kind == "paper-plan-corrected-dv"))
     try:
         from agents.ppo_agent import load_ppo_agent
     except ModuleNotFoundError as exc:

@@ -42,6 +42,10 @@ def test_specs_give_agents_with_native_actions(spec, cls, uset):
     ("planner:2x", ("planner", "2x", None)), ("ppo:paper", ("ppo", "paper", None)),
     ("ppo:4x:seed3", ("ppo", "4x", 3)), ("random", ("random", None, None)),
     ("nominal-planner", ("nominal-planner", None, None)), (" planner:paper ", ("planner", "paper", None)),
+    ("planner:2x:fixed-t2", ("planner-fixed-t2", "2x", None)),
+    ("planner:paper:open-loop", ("planner-open-loop", "paper", None)),
+    ("paper-plan", ("paper-plan", None, None)),
+    ("paper-plan:corrected-dv", ("paper-plan-corrected-dv", None, None)),
 ])
 def test_parse_spec(spec, parsed):
     assert parse_spec(spec) == parsed
@@ -49,7 +53,8 @@ def test_parse_spec(spec, parsed):
 
 @pytest.mark.parametrize("spec", ["", "planner", "planner:5x", "planner:paper:seed1", "ppo", "ppo:8x",
                                   "ppo:paper:3", "ppo:paper:seed", "ppo:paper:seed-1",
-                                  "ppo:paper:seed1:x", "random:1", "nominal-planner:paper", "sac:paper"])
+                                  "ppo:paper:seed1:x", "random:1", "nominal-planner:paper", "sac:paper",
+                                  "planner:paper:closed-loop", "paper-plan:paper"])
 def test_bad_specs_name_the_spec_and_the_valid_forms(spec):
     with pytest.raises(ValueError) as err:
         load_agent(spec)

@@ -1,0 +1,62 @@
+"""The planner's ablations (agents.ablations) do what their names say."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import meso_gym  # noqa: F401  (registers the env)
+from agents.registry import load_agent
+from meso_gym.envs import ENV_ID
+from meso_gym.planning import primitives as prim
+from meso_gym.planning import properties as props
+
+
+@pytest.mark.parametrize("spec", ["planner:paper:fixed-t2", "planner:2x:open-loop", "paper-plan",
+                                  "paper-plan:corrected-dv"])
+def test_ablations_play_valid_episodes(spec):
+    agent = load_agent(spec)
+    env = gym.make(ENV_ID, uncertainty="paper", init="paper")
+    obs, _ = env.reset(seed=1)
+    done, first = False, True
+    while not done:
+        action, _ = agent.predict(obs, episode_start=np.array([first]))
+        first = False
+        assert env.action_space.contains(action)
+        obs, _, term, trunc, _ = env.step(action)
+        done = term or trunc
+
+
+def test_paper_plan_uses_the_printed_or_the_corrected_separation():
+    printed, corrected = load_agent("paper-plan"), load_agent("paper-plan:corrected-dv")
+    assert printed.planner.dv_um == pytest.approx(837.0 + 20.0)   # d_w + 2s + 2c
+    assert corrected.planner.dv_um == pytest.approx(prim.rotation_separation(corrected.uncertainty))
+    d = printed.planner.decide(np.array([2060.0, -10.0, 0.5 * math.pi + printed.planner.nominal.beta]))
+    assert d.step == "rotation (eq. 6-7)"
+    assert d.command.stp_height_um == pytest.approx(-0.5 * 857.0)   # centred: offset 0
+
+
+def test_fixed_t2_skips_the_lemma3_search(monkeypatch):
+    agent = load_agent("planner:paper:fixed-t2")
+    calls = []
+    monkeypatch.setattr(props, "lemma3_holds", lambda *a, **k: calls.append(a) or True)
+    d = agent.planner._x_translation(np.array([900.0, 0.0, math.pi - math.radians(4.0)]))
+    assert "fixed t2 offset +300" in d.note and not calls
+
+
+def test_open_loop_replays_its_first_plan_whatever_it_observes():
+    agent = load_agent("planner:paper:open-loop")
+    env = gym.make(ENV_ID, uncertainty="paper", init="paper")
+    obs, _ = env.reset(seed=3)
+    first, _ = agent.predict(obs, episode_start=np.array([True]))
+    plan = [d.command.as_action() for d in agent._plan]
+    assert first == plan[0] and len(plan) >= 2
+    noise = np.array([0.2, -0.2, 0.0, 0.0, -0.1], np.float32)  # a different pose, mid-episode
+    second, _ = agent.predict(obs + noise, episode_start=np.array([False]))
+    assert second == plan[1]
+    # a new episode plans again
+    again, _ = agent.predict(obs, episode_start=np.array([True]))
+    assert again == plan[0] and agent._next == 1
