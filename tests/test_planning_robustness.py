@@ -119,34 +119,37 @@ def test_no_robust_short_edge_t2_under_4x_is_said_and_least_bad():
         np.array([900.0, 0.0, math.pi - math.radians(5.0)])).robust is True
 
 
-@pytest.mark.parametrize("theta_deg", [172.0, 176.5, 181.0, 185.0, 3.0])
+@pytest.mark.parametrize("theta_deg", [168.0, 172.0, 176.5, 181.0, 185.0, 192.0, 3.0, 12.0])
 def test_the_x_translation_cache_agrees_with_the_exact_prediction(theta_deg):
     planner = Planner(load_uncertainty_set("paper"))
-    for x, y in ((700.0, 40.0), (1400.0, -220.0)):
-        pose = np.array([x, y, math.radians(theta_deg) + 1.7e-4])
+    for x, y in ((-300.0, 5.0), (-60.0, 5.0), (200.0, 40.0), (450.0, 40.0), (700.0, 40.0),
+                 (1400.0, -220.0), (2000.0, 10.0)):
+        pose = np.array([x, y, math.radians(theta_deg) + 0.49 * planner.x_cache_quantum_rad])
         for params in (planner.nominal, planner._corners[0], planner._corners[-1]):
             exact = planner._x_translation_exact(pose, params)
             cached = planner.x_translation_outcome(pose, params)
             assert np.allclose(cached[:2], exact[:2], atol=1.0), (pose, cached, exact)
-            assert abs(cached[2] - exact[2]) < math.radians(0.05)
+            assert abs(cached[2] - exact[2]) < math.radians(0.1)
 
 
 def test_the_rotation_cache_agrees_with_the_exact_push():
     planner = Planner(load_uncertainty_set("paper"))
     rng = np.random.default_rng(3)
-    for _ in range(12):
+    for _ in range(40):
         k = int(rng.integers(len(planner._rotations)))
         cmd = planner._rotations[k][3]
         sensed = np.array([rng.uniform(1200, 2200), rng.uniform(-400, 400),
                            math.radians(rng.uniform(75, 105))])
+        q = planner.cache_quantum_rad    # the worst rounding: half a quantum off the grid
+        sensed[2] = (round(sensed[2] / q) + 0.49) * q
         case = int(rng.integers(len(planner._rotation_cases)))
         cached = planner.push_outcome(sensed, cmd, case, key=("rotation", k))
         exact = planner.push_outcome(sensed, cmd, case)
         if exact is None:
             assert cached is None
             continue
-        assert np.allclose(cached[:2], exact[:2], atol=1.0)
-        assert abs(cached[2] - exact[2]) < math.radians(0.05)
+        assert np.allclose(cached[:2], exact[:2], atol=2.0)     # µm, at the worst rounding
+        assert abs(cached[2] - exact[2]) < math.radians(0.1)
 
 
 @pytest.mark.parametrize("y0", [-250.0, 250.0])

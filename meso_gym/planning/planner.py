@@ -46,7 +46,7 @@ import numpy as np
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
 from meso_gym.planning.robust_search import robust_search
-from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand
+from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand, is_success
 
 
 @dataclass
@@ -64,6 +64,52 @@ class Decision:
         """The decision as plain data (step, note, robust flag, the native action)."""
         return {"step": self.step, "note": self.note, "robust": self.robust,
                 "action": self.command.as_action()}
+
+
+@dataclass(frozen=True)
+class RotationPlan:
+    """A rotation set-up followed by the x translation, as :meth:`Planner.best_rotation`
+    judged it.
+
+    :param worst_um: the largest miss over the checked cases (the nominal miss when not
+        checked) (µm).
+    :param direction: ``"ccw"`` or ``"cw"``.
+    :param command: the rotation's push.
+    :param checked: whether it was checked in the set's cases.
+    :param pass_fraction: the fraction of those cases that end within
+        :attr:`Planner.search_accept_um` of the goal.
+    :param fallback: a set-up at the nominal (not the robust) separation.
+    """
+
+    worst_um: float
+    direction: str
+    command: PushCommand
+    checked: bool
+    pass_fraction: float
+    fallback: bool = False
+
+    @property
+    def robust(self) -> bool:
+        """Checked, and within the goal's 76 µm in every case."""
+        return self.checked and self.worst_um <= GOAL_POSITION_TOL_UM
+
+    @property
+    def key(self) -> tuple:
+        """Sort key, best first: robust plans, then the most cases reaching the goal,
+        then the smallest worst miss."""
+        return (0 if self.robust else 1, -self.pass_fraction, self.worst_um)
+
+    def describe(self) -> str:
+        what = "fallback " if self.fallback else ""
+        if not self.checked:
+            return (f"{what}{self.direction} rotation, nominal predicted miss "
+                    f"{self.worst_um:.1f} um, not checked in the set's cases")
+        if self.robust:
+            return (f"{what}{self.direction} rotation, worst predicted miss "
+                    f"{self.worst_um:.1f} um over the set's cases")
+        return (f"{what}{self.direction} rotation: no rotation reaches the goal in every case; "
+                f"least-bad, reaches it in {100 * self.pass_fraction:.0f}% of the cases "
+                f"(worst miss {self.worst_um:.1f} um)")
 
 
 class Planner:
@@ -89,23 +135,31 @@ class Planner:
                       else props.existence_separation(self.nominal) + 2.0)
         self._beta_bounds = uset.param_bounds.get("beta", (self.nominal.beta, self.nominal.beta))
         self._rotations = prim.rotation_candidates(self.dv_um, self.nominal)
+        self.fallback_dv_um = props.existence_separation(self.nominal) + 2.0
+        """The separation of the fallback rotations (µm): jam-free at the nominal μ only."""
+        self._fallback_rotations = (
+            prim.rotation_candidates(self.fallback_dv_um, self.nominal)
+            if robust and self.fallback_dv_um < self.dv_um - 10.0 else [])
         self._corners = uset.param_corners() if robust else []
         self._rotation_cases = prim.rotation_check_cases(uset) if robust else []
         self._x_cache: dict = {}
+        self._x_command_cache: dict = {}
         self._t2_cache: dict = {}
         self._push_cache: dict = {}
 
     # ---- robust t2 offsets via the corrected Lemma 3 ------------------------------------
     def t2_cases(self, sensed_theta: float) -> list[tuple]:
         """The maximal-uncertainty cases of a t2 push, ``(params, δ, d2 shift µm)``: every
-        parameter corner, the sensed tilt ± the angle-sensing bound, and the contact
+        parameter corner, the sensed tilt ± the angle-sensing bound (plus half of
+        :attr:`t2_quantum_rad`), and the contact
         moved along the edge by ± (position sensing + probe placement), which is how a
         sensed-centre error and a placement error both reach the contact (IV-C's
         "maximal perturbations"); empty for the non-robust planner."""
         if not self.robust:
             return []
         delta_s = prim.edge_tilt(sensed_theta)
-        s_t = self.uset.sensing_angle_rad
+        # half a quantum more than the sensing bound: the search plans from θ rounded
+        s_t = self.uset.sensing_angle_rad + 0.5 * self.t2_quantum_rad
         shift = self.uset.sensing_position_um + self.uset.actuation_um
         return [(p, delta_s + dt, dd) for p in self._corners
                 for dt in (-s_t, s_t) for dd in (-shift, shift)]
@@ -134,9 +188,10 @@ class Planner:
                                                          preferred, fallback)
         return self._t2_cache[key]
 
-    t2_quantum_rad = 1e-4
-    """:meth:`robust_t2_offset` plans from the sensed θ rounded to this (rad, 0.006°, a
-    fiftieth of the paper's angle-sensing bound) and caches the answer."""
+    t2_quantum_rad = 1e-3
+    """:meth:`robust_t2_offset` plans from the sensed θ rounded to this (rad, 0.057°) and
+    caches the answer; its cases widen the sensed tilt by half of it
+    (:meth:`t2_cases`), so the rounding cannot make an offset pass that fails."""
 
     def _robust_t2_offset(self, sensed_theta: float, edge: str, preferred, fallback: bool):
         delta_s = prim.edge_tilt(sensed_theta)
@@ -149,11 +204,20 @@ class Planner:
             low, high = -min(half, d4) + 5.0, min(0.0, half - d4) - 5.0
         if high <= low:
             return (None, lead) if not fallback else (None, lead, False, 0.0)
-        cases = self.t2_cases(sensed_theta)
+        # Lemma 3 with the bottom tip leading is the y-mirror of the top-lead case: mirror
+        # the cases once (β → −β, δ → −δ, d2 → −d2) instead of in every evaluation
+        sign = 1.0 if lead == "top" else -1.0
+
+        def frame(params, delta, dd):
+            return ((params if lead == "top" else params.replace(beta=-params.beta)),
+                    sign * delta, sign * dd)
+
+        cases = [frame(*c) for c in self.t2_cases(sensed_theta)]
+        nominal_case = frame(self.nominal, delta_s, 0.0)
 
         def ok(u, case):
-            params, delta, dd = case if case is not None else (self.nominal, delta_s, 0.0)
-            return props.lemma3_holds(delta, float(u[0]) + dd, params, lever, half, lead)
+            params, delta, dd = case if case is not None else nominal_case
+            return props.lemma3_holds(delta, sign * float(u[0]) + dd, params, lever, half, "top")
 
         pref = [0.5 * (low + high)] if preferred is None else [preferred]
         res = robust_search(ok, [low], [high], [self.uset.actuation_um + 1.0], cases,
@@ -244,40 +308,59 @@ class Planner:
             first = False
         return pose
 
-    x_cache_quantum_rad = 5e-4
-    """Orientation quantum of :meth:`x_translation_outcome`'s cache (rad, 0.029°)."""
-    x_cache_start_um = 900.0
+    x_cache_quantum_rad = 1e-3
+    """Orientation quantum of :meth:`x_translation_outcome`'s cache (rad, 0.057°)."""
+    x_cache_start_um = 1500.0
     """The centre x from which the cached x translation is computed (µm)."""
 
     def x_translation_outcome(self, pose, params=None) -> np.ndarray | None:
         """The pose after the x translation (step 4) planned from ``pose`` with the
         nominal model and run with ``params``, no other error; None if it jams.
 
-        The push is free of walls, so its outcome is invariant under translation: the
-        end pose is ``(x_end, y + Δy(θ), θ_end(θ))`` with the end x fixed by the planned
-        target (x = 0, the push length absorbing the start x). The outcome is computed
-        once per parameter set and orientation quantum (:attr:`x_cache_quantum_rad`)
-        from ``x = x_cache_start_um, y = 0`` and cached; poses with ``x`` below
-        ``x_cache_start_um − 300`` are computed exactly. ``tests/test_planning_planner.py``
-        bounds the cache's error against the exact prediction."""
+        The push is free of walls and, once the part is in two-point sticking contact,
+        translates it 1:1; so when the start x leaves room for the part to turn into
+        two-point contact before the target, the end pose is ``(x_end, y + Δy(θ),
+        θ_end(θ))`` with ``x_end`` fixed by the planned target (x = 0). That outcome is
+        computed once per parameter set and orientation quantum
+        (:attr:`x_cache_quantum_rad`, θ taken modulo the part's half-turn symmetry) from
+        ``x = x_cache_start_um, y = 0``, with the x travel the part needs to reach
+        two-point contact, and cached; a start with less room than that (plus 30 µm), or
+        one whose push would exceed the 2000 µm push range, is predicted exactly, and a
+        part already 50 µm past the goal stays where it is (the push is 0).
+        ``tests/test_planning_robustness.py`` bounds the cache's error against the exact
+        prediction (1 µm, 0.1°)."""
         params = self.nominal if params is None else params
         pose = np.asarray(pose, float)
-        if pose[0] < self.x_cache_start_um - 300.0:
-            return self._x_translation_exact(pose, params)
-        q = round(float(pose[2]) / self.x_cache_quantum_rad)
+        if pose[0] <= -50.0:  # past the goal: the probes push towards −x only, the push is 0
+            return pose.copy()
+        turns = math.floor(float(pose[2]) / math.pi)
+        q = round((float(pose[2]) - turns * math.pi) / self.x_cache_quantum_rad)
         key = (params, q)
         if key not in self._x_cache:
             if len(self._x_cache) >= self.cache_max_entries:
                 self._x_cache.clear()
             canon = np.array([self.x_cache_start_um, 0.0, q * self.x_cache_quantum_rad])
-            self._x_cache[key] = self._x_translation_exact(canon, params)
-        rel = self._x_cache[key]
-        if rel is None:
-            return None
-        return np.array([rel[0], pose[1] + rel[1], rel[2]])
+            if q not in self._x_command_cache:  # the plan depends on the sensed pose only
+                self._x_command_cache[q] = self._x_translation(
+                    canon, simulate_fallback=False).command
+            res = prim.execute(canon, self._x_command_cache[q], prim.nominal_case(params),
+                               self.nominal)
+            both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
+            if res.jammed or not both.size:
+                self._x_cache[key] = None     # no two-point phase: predict exactly
+            else:
+                room = canon[0] - res.poses[both[0], 0]
+                # the largest start x whose push still fits in the push range
+                reach = canon[0] + prim.MAX_PUSH_UM - 1.0 - self._x_command_cache[q].push_um
+                self._x_cache[key] = (res.final_pose.copy(), room, reach)
+        entry = self._x_cache[key]
+        if entry is None or not entry[1] + 30.0 <= pose[0] <= entry[2]:
+            return self._x_translation_exact(pose, params)
+        rel = entry[0]
+        return np.array([rel[0], pose[1] + rel[1], rel[2] + turns * math.pi])
 
     def _x_translation_exact(self, pose, params) -> np.ndarray | None:
-        cmd = self._x_translation(pose).command
+        cmd = self._x_translation(pose, simulate_fallback=False).command
         res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal)
         return None if res.jammed else res.final_pose.copy()
 
@@ -295,17 +378,28 @@ class Planner:
     """How many of the nominally best rotations :meth:`best_rotation` re-checks at every
     parameter corner."""
 
-    def best_rotation(self, sensed):
+    def best_rotation(self, sensed) -> RotationPlan | None:
         """The rotation set-up (:func:`~meso_gym.planning.primitives.rotation_candidates`)
-        whose plan (the rotation, then the x translation) ends nearest the goal in the
-        worst case (:meth:`worst_miss_um`: parameter corners, sensing and placement
-        errors), among the :attr:`robust_top_k` nominally best: ``(worst miss µm,
-        direction, command, checked)``; when none of those is within
-        :attr:`search_accept_um` nominally, the nominally best, unchecked
-        (``checked=False``); None when none ends near horizontal."""
+        whose plan (the rotation, then the x translation) is best in the set's cases
+        (:meth:`case_misses`: parameter corners, sensing and placement errors), among
+        the :attr:`robust_top_k` nominally best (:class:`RotationPlan`, ordered by
+        :attr:`RotationPlan.key`). When none of those is robust, the same is done over the
+        fallback set-ups at the nominal jam-free separation (:attr:`fallback_dv_um`) and
+        the least-bad plan, the one that reaches the goal in the most cases, is
+        returned. Without any candidate within :attr:`search_accept_um` nominally: the
+        nominally best, unchecked. None when none ends near horizontal."""
+        best = self._best_of(sensed, self._rotations, "rotation")
+        if (best is not None and best.robust) or not self._fallback_rotations:
+            return best
+        fallback = self._best_of(sensed, self._fallback_rotations, "fallback rotation")
+        if fallback is not None and (best is None or fallback.key < best.key):
+            return fallback
+        return best
+
+    def _best_of(self, sensed, candidates, name: str) -> RotationPlan | None:
         ranked = []
-        for k, (direction, _, _, cmd) in enumerate(self._rotations):
-            after = self.push_outcome(sensed, cmd, key=("rotation", k))
+        for k, (direction, _, _, cmd) in enumerate(candidates):
+            after = self.push_outcome(sensed, cmd, key=(name, k))
             if after is None:
                 continue
             t = math.fmod(after[2], math.pi) % math.pi
@@ -317,18 +411,33 @@ class Planner:
         for miss, direction, cmd, k in ranked[:self.robust_top_k]:
             if miss > self.search_accept_um:
                 break
-            stop = best[0] if best is not None else math.inf  # no better than the best so far
-            worst = max(miss, self.worst_miss_um(sensed, cmd, stop, key=("rotation", k)))
-            if best is None or worst < best[0]:
-                best = (worst, direction, cmd, bool(self.robust))
+            worst, frac = self.case_misses(sensed, cmd, key=(name, k))
+            plan = RotationPlan(max(miss, worst), direction, cmd, bool(self.robust), frac,
+                                name != "rotation")
+            if best is None or plan.key < best.key:
+                best = plan
         if best is None and ranked:
-            best = (*ranked[0][:3], False)
+            miss, direction, cmd, _ = ranked[0]
+            best = RotationPlan(miss, direction, cmd, False, 0.0, name != "rotation")
         return best
+
+    def case_misses(self, sensed, command, key=None) -> tuple[float, float]:
+        """``(worst miss µm, fraction of cases within :attr:`search_accept_um`)`` of the
+        plan ``command`` then the x translation over the nominal case and
+        :func:`~meso_gym.planning.primitives.rotation_check_cases` (a jam is an infinite
+        miss). ``key``: see :meth:`push_outcome`."""
+        misses = []
+        for index in [None, *range(len(self._rotation_cases))]:
+            after = self.push_outcome(sensed, command, index, key)
+            params = self.nominal if index is None else self._rotation_cases[index].params
+            end = None if after is None else self.x_translation_outcome(after, params)
+            misses.append(self.miss_um(end))
+        return max(misses), sum(m <= self.search_accept_um for m in misses) / len(misses)
 
     cache_max_entries = 200_000
     """Each cache is emptied when it reaches this many entries (a bound on memory)."""
-    cache_quantum_rad = 2e-4
-    """Orientation quantum of :meth:`push_outcome`'s cache (rad, 0.011°)."""
+    cache_quantum_rad = 1e-3
+    """Orientation quantum of :meth:`push_outcome`'s cache (rad, 0.057°)."""
 
     def push_outcome(self, sensed, command, case_index: int | None = None, key=None):
         """The true end pose of ``command`` planned from the sensed pose ``sensed``, in the
@@ -338,7 +447,8 @@ class Planner:
         With a hashable ``key`` naming the command (a rotation candidate), the outcome
         relative to the sensed pose is cached per case and sensed-orientation quantum
         (:attr:`cache_quantum_rad`): a push free of walls is invariant under translation.
-        ``tests/test_planning_planner.py`` bounds the cache's error."""
+        ``tests/test_planning_robustness.py`` bounds the cache's error (2 µm, 0.1° at
+        the worst rounding)."""
         sensed = np.asarray(sensed, float)
         case = (prim.nominal_case(self.nominal) if case_index is None
                 else self._rotation_cases[case_index])
@@ -386,44 +496,69 @@ class Planner:
                         robust if self.robust else None)
 
     def search(self, sensed) -> Decision | None:
-        """One push of the best nominal plan from the sensed pose (beyond the paper): a
-        rotation of either direction with free heights, then the x translation, or one
-        of :meth:`pre_rotation_pushes` before such a rotation (the best plan even when
-        it misses: a start can be out of reach). Returns None when no plan ends near
-        horizontal."""
+        """One push of the best plan from the sensed pose (beyond the paper): a rotation
+        of either direction with free heights, then the x translation, or one of
+        :meth:`pre_rotation_pushes` before such a rotation, or a y translation before it
+        (:meth:`y_move_plans`); plans are compared by :attr:`RotationPlan.key` (robust
+        first, then the fraction of the set's cases that reach the goal, then the worst
+        miss), and the best is taken even when it is not robust (a start can be out of
+        reach; the decision says so). Returns None when no plan ends near horizontal."""
         best = self.best_rotation(sensed)
-        if best is not None and best[0] <= self.search_good_um:
+        if best is not None and best.robust and best.worst_um <= self.search_good_um:
             return self._rotation_decision(best)
-        choice = None if best is None else (best[0], self._rotation_decision(best))
+        choice = None if best is None else (best.key, self._rotation_decision(best))
         for pre in self.pre_rotation_pushes(sensed):
-            res = prim.predict(sensed, pre.command, self.nominal)
-            if res.jammed:
-                continue
-            after = res.final_pose.copy()
-            if prim.pushed_edge(after[2]) != "long":
+            after = self.push_outcome(sensed, pre.command)
+            if after is None or prim.pushed_edge(after[2]) != "long":
                 continue
             nxt = self.best_rotation(after)
-            if nxt is not None and (choice is None or nxt[0] < choice[0]):
-                plan_ok = nxt[3] and nxt[0] <= GOAL_POSITION_TOL_UM
-                robust = (pre.robust is not False and plan_ok) if self.robust else None
-                what = "worst" if nxt[3] else "nominal"
-                choice = (nxt[0], Decision(pre.command, pre.step,
-                                           f"{pre.note}; then {nxt[1]} rotation, {what} "
-                                           f"predicted miss {nxt[0]:.1f} um", robust))
+            if nxt is not None and (choice is None or nxt.key < choice[0]):
+                robust = (pre.robust is not False and nxt.robust) if self.robust else None
+                choice = (nxt.key, Decision(pre.command, pre.step,
+                                            f"{pre.note}; then {nxt.describe()}", robust))
+        if choice is None or not (choice[1].robust and choice[0][2] <= self.search_good_um):
+            for key, decision in self.y_move_plans(sensed):
+                if choice is None or key < choice[0]:
+                    choice = (key, decision)
         return None if choice is None else choice[1]
 
+    y_move_tilts_deg = (8.0, 16.0, 24.0)
+    """The tilts (degrees, each sign) of the y translation :meth:`y_move_plans` tries."""
+
+    def y_move_plans(self, sensed) -> list[tuple[float, Decision]]:
+        """The paper's step 1, a y translation before the rotation (Fig. 7), planned by
+        look-ahead: for each tilt ``φ`` of :attr:`y_move_tilts_deg` (a counter-clockwise
+        tilt then the aligning t2 moves the part by about ``+l_AB (1 − cos φ)`` in y, a
+        clockwise one by as much in −y), the nominal outcome of the tilt and the aligning
+        t2 from the sensed pose, then the best rotation from there
+        (:meth:`best_rotation`, checked in the set's cases). Returns ``(the
+        plan's :attr:`RotationPlan.key`, the tilt's decision)`` for each plan that stays
+        on the long edge and does not jam."""
+        out = []
+        for deg in self.y_move_tilts_deg:
+            for sign in (1.0, -1.0):
+                tilt = self._tilt(sensed, sign * math.radians(deg), "(y translation, step 1)")
+                after = self.push_outcome(sensed, tilt.command)
+                if after is None or prim.pushed_edge(after[2]) != "long":
+                    continue
+                align = self._align(after)
+                aligned = self.push_outcome(after, align.command)
+                if aligned is None or prim.pushed_edge(aligned[2]) != "long":
+                    continue
+                nxt = self.best_rotation(aligned)
+                if nxt is None:
+                    continue
+                robust = (tilt.robust is not False and align.robust is not False and nxt.robust
+                          if self.robust else None)
+                note = (f"{tilt.note}; then the aligning t2 (predicted y "
+                        f"{aligned[1]:+.1f} µm) and {nxt.describe()}")
+                out.append((nxt.key, Decision(tilt.command, tilt.step, note, robust)))
+        return out
+
     @staticmethod
-    def _rotation_decision(best) -> Decision:
-        miss, direction, cmd, checked = best
-        if not checked:
-            return Decision(cmd, f"rotation ({direction}, searched set-up)",
-                            f"nominal predicted miss {miss:.1f} um, not checked in the "
-                            "set's cases", False)
-        robust = miss <= GOAL_POSITION_TOL_UM
-        note = (f"worst predicted miss {miss:.1f} um over the set's cases" if robust else
-                f"no rotation reaches the goal in every case: least-bad, worst predicted "
-                f"miss {miss:.1f} um")
-        return Decision(cmd, f"rotation ({direction}, searched set-up)", note, robust)
+    def _rotation_decision(plan: RotationPlan) -> Decision:
+        return Decision(plan.command, f"rotation ({plan.direction}, searched set-up)",
+                        plan.describe(), plan.robust if plan.checked else False)
 
     def _t2_offset_or_fallback(self, sensed, edge: str, default_um: float):
         """``(offset, lead, robust, note)`` for a t2 push on ``edge``: the robust offset,
@@ -490,11 +625,52 @@ class Planner:
         return Decision(prim.rotation_command(offset, self.dv_um, self.nominal),
                         "rotation (eq. 6-7)", f"offset {offset:.1f} µm, predicted y {y_final:.1f}")
 
-    def _x_translation(self, sensed) -> Decision:
+    def _x_translation(self, sensed, simulate_fallback: bool = True) -> Decision:
+        """Step 4: the t2 push on the short edge whose nominal end is at ``x = 0``, with
+        the leading tip's offset from the robust search. When no offset is robust and
+        ``simulate_fallback`` (the decision, not the look-ahead), the offset is chosen by
+        simulation instead (:meth:`simulated_x_offsets`)."""
         offset, lead, robust, note = self._t2_offset_or_fallback(sensed, "short", 300.0)
+        if self.robust and robust is False and simulate_fallback:
+            (frac, worst), offset, lead, cmd = self.simulated_x_offsets(sensed)[0]
+            note = (f"no robust t2 offset under this set: least-bad by simulation, offset "
+                    f"{offset:+.0f} µm ({lead} tip) reaches the goal in {100 * frac:.0f}% of "
+                    f"the set's cases (worst miss {worst:.0f} µm)")
+            return Decision(cmd, "x translation (t2, short edge)", note, False)
         cmd = prim.t2_command(sensed, offset, self.nominal, lead=lead, target_x_um=0.0,
                               speed_index=prim.SLOW)
         return Decision(cmd, "x translation (t2, short edge)", note, robust)
+
+    x_fallback_offsets = 6
+    """Offsets per leading tip that :meth:`simulated_x_offsets` tries."""
+
+    def simulated_x_offsets(self, sensed) -> list[tuple]:
+        """The x translation's offsets judged by simulation in the set's cases (nominal and
+        :func:`~meso_gym.planning.primitives.rotation_check_cases`), best first:
+        ``((fraction of cases ending in the goal, worst miss µm), offset µm, lead,
+        command)``, for :attr:`x_fallback_offsets` offsets across each tip's usable range
+        on the short edge (a jam is an infinite miss)."""
+        _, half = prim.edge_geometry(self.nominal, "short")
+        d4 = self.nominal.d4
+        ranges = {"top": (max(0.0, d4 - half) + 5.0, min(half, d4) - 5.0),
+                  "bottom": (-min(half, d4) + 5.0, min(0.0, half - d4) - 5.0)}
+        cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
+        scored = []
+        for lead, (low, high) in ranges.items():
+            if high <= low:
+                continue
+            for offset in np.linspace(low, high, self.x_fallback_offsets):
+                cmd = prim.t2_command(sensed, float(offset), self.nominal, lead=lead,
+                                      target_x_um=0.0, speed_index=prim.SLOW)
+                misses, goals = [], 0
+                for case in cases:
+                    res = prim.execute(sensed - case.sensing, cmd, case, self.nominal)
+                    end = None if res.jammed else res.final_pose
+                    misses.append(self.miss_um(end))
+                    goals += end is not None and is_success(end)
+                scored.append(((goals / len(cases), max(misses)), float(offset), lead, cmd))
+        scored.sort(key=lambda r: (-r[0][0], r[0][1]))
+        return scored
 
     # ---- the paper's error-bound conditions (IV-E) --------------------------------------
     def check_task(self, l_ab_um: float = 600.0, phi_rad: float = math.radians(11.0),
