@@ -25,6 +25,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import gzip
+import hashlib
 import json
 import math
 import multiprocessing
@@ -169,6 +170,8 @@ class Cell:
     init: str
     episodes: int
     seed_start: int
+    fingerprint: str = ""
+    """:func:`agent_fingerprint` of the agent and the env when the cell was made ("": none)."""
 
     @property
     def seeds(self) -> range:
@@ -176,9 +179,55 @@ class Cell:
 
     @property
     def filename(self) -> str:
-        """The cell's file under ``DIR/cells/``."""
+        """The cell's file under ``DIR/cells/``; it names the fingerprint, so a cell stored
+        by other code or other models is not taken for this one."""
+        tag = f"__f{self.fingerprint}" if self.fingerprint else ""
         return (f"{self.agent.replace(':', '-')}__{self.test_set}__{self.init}"
-                f"__s{self.seed_start}_n{self.episodes}.csv")
+                f"__s{self.seed_start}_n{self.episodes}{tag}.csv")
+
+
+_ROOT = Path(__file__).resolve().parent.parent
+_ENV_SOURCES = ("meso_gym/envs", "meso_gym/_kernel.py", "meso_gym/simulator.py", "meso_gym/task.py",
+                "meso_gym/model.py", "meso_gym/uncertainty.py", "meso_gym/wrappers.py",
+                "meso_gym/action_frames.py", "meso_gym/configs")
+_PLANNER_SOURCES = ("meso_gym/planning", "agents/planner.py", "agents/ablations.py",
+                    "agents/registry.py")
+
+
+def _hash_paths(digest, paths) -> None:
+    for rel in paths:
+        path = _ROOT / rel
+        files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+        for f in files:
+            if f.suffix in (".pyc",) or "__pycache__" in f.parts or not f.exists():
+                continue
+            digest.update(str(f.relative_to(_ROOT)).encode())
+            digest.update(f.read_bytes())
+
+
+def agent_fingerprint(spec: str) -> str:
+    """A short hash of what decides a cell's episodes: the env's and simulator's sources
+    and uncertainty sets, and the agent's own code (planners, random) or committed model
+    files (PPO: ``models/ppo/<set>/``, checkpoints and logs left out). A resumed run
+    re-runs a cell whose fingerprint changed."""
+    kind, uset, _ = parse_spec(spec)
+    digest = hashlib.sha256()
+    _hash_paths(digest, _ENV_SOURCES)
+    if kind == "ppo":
+        from agents.ppo_agent import MODELS_DIR
+
+        root = Path(MODELS_DIR) / uset
+        for f in sorted(root.rglob("*")) if root.is_dir() else []:
+            if f.is_file() and "checkpoints" not in f.parts and "tb" not in f.parts \
+                    and f.suffix in (".zip", ".pkl", ".json", ".yaml"):
+                digest.update(str(f.relative_to(root)).encode())
+                digest.update(f.read_bytes())
+        _hash_paths(digest, ("agents/ppo_agent.py",))
+    elif kind == "random":
+        _hash_paths(digest, ("agents/random_agent.py",))
+    else:
+        _hash_paths(digest, _PLANNER_SOURCES)
+    return digest.hexdigest()[:10]
 
 
 def make_cells(agents: Sequence[str], test_sets: Sequence[str], inits: Sequence[str],
@@ -191,7 +240,9 @@ def make_cells(agents: Sequence[str], test_sets: Sequence[str], inits: Sequence[
     if seed_start < 0:
         raise ValueError(f"seed_start must be >= 0, got {seed_start}")
     test_sets, inits = check_test_sets(test_sets), check_inits(inits)
-    return [Cell(a, t, i, episodes, seed_start) for a in agents for t in test_sets for i in inits]
+    prints = {a: agent_fingerprint(a) for a in agents}
+    return [Cell(a, t, i, episodes, seed_start, prints[a])
+            for a in agents for t in test_sets for i in inits]
 
 
 _WORKER_AGENTS: dict[str, object] = {}

@@ -276,3 +276,24 @@ def test_script_explicit_ppo_without_a_model_is_an_error(script, capsys, tmp_pat
     err = capsys.readouterr().err
     assert "error: agent 'ppo:paper:seed987654'" in err
     assert not (tmp_path / "summary.json").exists()
+
+
+def test_cells_are_keyed_by_the_agents_fingerprint(tmp_path, monkeypatch):
+    # a stored cell made by other agent code is not resumed: its file name differs
+    (cell,) = bm.make_cells(["planner:paper"], ["paper"], ["wide"], 3, 0)
+    assert cell.fingerprint == bm.agent_fingerprint("planner:paper") and cell.fingerprint in cell.filename
+    assert bm.agent_fingerprint("random") != cell.fingerprint
+    source = tmp_path / "planner_source.py"
+    source.write_text("x = 1\n")
+    monkeypatch.setattr(bm, "_ROOT", tmp_path)
+    monkeypatch.setattr(bm, "_ENV_SOURCES", ())
+    monkeypatch.setattr(bm, "_PLANNER_SOURCES", ("planner_source.py",))
+    before = bm.agent_fingerprint("planner:paper")
+    source.write_text("x = 2\n")
+    assert bm.agent_fingerprint("planner:paper") != before
+    cells_dir = tmp_path / "cells"
+    old = bm.Cell("planner:paper", "paper", "wide", 3, 0, before)
+    bm.write_rows(cells_dir / old.filename, [_row(s, 1, 2, agent="planner:paper") for s in range(3)])
+    new = bm.Cell("planner:paper", "paper", "wide", 3, 0, bm.agent_fingerprint("planner:paper"))
+    assert (cells_dir / old.filename).exists() and new.filename != old.filename
+    assert bm.stored_rows(new, cells_dir) is None
