@@ -12,8 +12,9 @@ uncertainty set's bounds and the nominal parameters:
    so that the y shift of the rotation and of the final t2 bring the part to ``y = 0``,
    which replaces the paper's y steps 1 and 3 within its reach
    (:func:`~meso_gym.planning.primitives.rotation_offset_range`).
-   Out of that reach, a y translation's first half (a one-point sticking tilt, Lemma 1)
-   moves y by ``l_AB (1 − cos φ)`` per repetition;
+   Out of that reach, a y translation (a one-point sticking tilt, Lemma 1, then the
+   aligning t2) moves y by about ``l_AB (1 − cos φ)`` per repetition, towards +y for a
+   counter-clockwise tilt;
 3. near horizontal: the x translation to the goal, a t2 push on the short edge whose
    length puts the predicted centre at ``x = 0`` (step 4).
 
@@ -22,15 +23,26 @@ wherever the paper's rotation does not reach the goal (large y errors, tilted st
 from the sensed pose it simulates, on the nominal model, every rotation set-up of
 :func:`~meso_gym.planning.primitives.rotation_candidates` (clockwise towards ``θ = 0`` as
 well as counter-clockwise towards ``π``, STP and DTP heights free) followed by the x
-translation, and, when none ends within :attr:`Planner.search_good_um`, each of
-:meth:`Planner.pre_rotation_pushes` (the aligning t2, Lemma 1 tilts) followed by the best
-such plan; it makes the first push of the plan that ends nearest the goal, and plans
-again from the next sensed pose. A rotation's y shift ranges over about ±350 µm
-(clockwise and counter-clockwise mirror each other), which is what makes the wide
-initial region reachable. The search plans on the nominal model; its nominally best
-set-ups are re-checked at every parameter corner of the set (:meth:`Planner.best_rotation`); sensing
-and placement errors are left to the closed loop, and the robustness is measured by
-``scripts/evaluate_planner.py``.
+translation, and, when none is robust within :attr:`Planner.search_good_um`, each of
+:meth:`Planner.pre_rotation_pushes` (the aligning t2, Lemma 1 tilts) and of
+:meth:`Planner.y_move_plans` (the paper's step 1: a tilt, the aligning t2) followed by
+the best such plan; it makes the first push of the best plan and plans again from the
+next sensed pose. A rotation's y shift ranges over about ±350 µm (clockwise and
+counter-clockwise mirror each other), which is what makes the wide initial region
+reachable.
+
+The robust check (IV-C) of the nominally best set-ups covers the set's real error
+sources: every parameter corner, and the sensing corners with the probe placement
+errors that add to them (:func:`~meso_gym.planning.primitives.rotation_check_cases`);
+t2 offsets are checked by the corrected Lemma 3 at every corner, the sensed tilt ± the
+angle bound and the contact moved by ± (sensing + placement) (:meth:`Planner.t2_cases`).
+When nothing passes, the decision says so (:attr:`Decision.robust` is False, the note
+names the least-bad choice) and takes the plan that reaches the goal in the most cases
+(:class:`RotationPlan`), trying rotations at the nominal jam-free separation too and
+choosing x-translation offsets by simulation (:meth:`Planner.simulated_x_offsets`).
+Look-ahead outcomes are cached per sensed orientation (:meth:`Planner.push_outcome`,
+:meth:`Planner.x_translation_outcome`); ``scripts/evaluate_planner.py`` measures the
+result under every set.
 
 :meth:`Planner.check_task` evaluates the paper's error-bound conditions of IV-E for a
 task and says which fails.
