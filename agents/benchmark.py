@@ -197,9 +197,11 @@ _PLANNER_SOURCES = ("meso_gym/planning", "agents/planner.py", "agents/ablations.
 def _hash_paths(digest, paths) -> None:
     for rel in paths:
         path = _ROOT / rel
+        if not path.exists():  # meso_gym/configs exists only in a built wheel
+            continue
         files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
         for f in files:
-            if f.suffix in (".pyc",) or "__pycache__" in f.parts or not f.exists():
+            if "__pycache__" in f.parts:
                 continue
             digest.update(str(f.relative_to(_ROOT)).encode())
             digest.update(f.read_bytes())

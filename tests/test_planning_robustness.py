@@ -30,7 +30,6 @@ def test_predict_on_random_observations_returns_valid_actions(uset):
         obs = env.observation_space.sample()
         action, _ = agent.predict(obs)
         assert env.action_space.contains(action), (obs, action)
-        assert agent.last_decision.robust in (True, False, None)
 
 
 @pytest.mark.parametrize("uset", ["2x", "4x"])

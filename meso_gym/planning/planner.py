@@ -72,11 +72,6 @@ class Decision:
     """Whether the push passed its robust check (``False``: none passed, and this is the
     least-bad choice, :attr:`note` says why); ``None``: a push with no robust check."""
 
-    def record(self) -> dict:
-        """The decision as plain data (step, note, robust flag, the native action)."""
-        return {"step": self.step, "note": self.note, "robust": self.robust,
-                "action": self.command.as_action()}
-
 
 @dataclass(frozen=True)
 class RotationPlan:
@@ -274,50 +269,43 @@ class Planner:
     """A rotation whose plan ends this close to the goal in every case is taken without
     trying a push before it (µm)."""
 
-    def worst_miss_um(self, sensed, command, stop_above_um: float = math.inf, key=None) -> float:
-        """The largest miss (:meth:`miss_um`) of the plan ``command`` then the x
-        translation over the nominal case and :func:`~meso_gym.planning.primitives.rotation_check_cases`
-        (the nominal case only for the non-robust planner); stops early once above
-        ``stop_above_um``. ``key``: see :meth:`push_outcome`."""
-        worst = 0.0
+    def _case_misses(self, sensed, command, key=None):
+        """The miss (:meth:`miss_um`) of the plan ``command`` then the x translation in the
+        nominal case, then in each of :func:`~meso_gym.planning.primitives.rotation_check_cases`
+        (none for the non-robust planner), one at a time. ``key``: see
+        :meth:`push_outcome`."""
         for index in [None, *range(len(self._rotation_cases))]:
-            if worst > stop_above_um:
-                break
             after = self.push_outcome(sensed, command, index, key)
             params = self.nominal if index is None else self._rotation_cases[index].params
-            end = None if after is None else self.x_translation_outcome(after, params)
-            worst = max(worst, self.miss_um(end))
+            yield self.miss_um(None if after is None else self.x_translation_outcome(after, params))
+
+    def worst_miss_um(self, sensed, command, stop_above_um: float = math.inf, key=None) -> float:
+        """The largest miss of :meth:`_case_misses`; stops early once above ``stop_above_um``."""
+        worst = 0.0
+        for miss in self._case_misses(sensed, command, key):
+            worst = max(worst, miss)
+            if worst > stop_above_um:
+                break
         return worst
+
     search_accept_um = 0.8 * GOAL_POSITION_TOL_UM
-    """Rotations whose nominal miss is below this (µm) are re-checked at the corners."""
+    """Rotations whose nominal miss is below this (µm) are checked in the set's cases."""
 
-    def predict_plan(self, pose, commands_or_none, params=None, case=None) -> np.ndarray | None:
+    def predict_plan(self, pose, commands_or_none, params=None) -> np.ndarray | None:
         """The end pose of ``commands`` (``None`` entries: the x translation, planned from
-        the pose reached), each planned with the nominal model and run with ``params``
-        (default nominal) and no other error, or, with ``case``
-        (a :class:`~meso_gym.planning.primitives.Case`), the first push made from
-        ``pose`` sensed with the case's errors (the true pose is ``pose`` minus the
-        sensing error) and every push run with its parameters; None when a push jams.
-
-        The x translation's outcome comes from :meth:`x_translation_outcome` (cached)."""
+        the pose reached, :meth:`x_translation_outcome`), each planned with the nominal
+        model and run with ``params`` (default nominal) and no other error; None when a
+        push jams."""
         pose = np.asarray(pose, float).copy()
-        if case is None:
-            case = prim.nominal_case(self.nominal if params is None else params)
-        else:
-            pose = pose - case.sensing
-        first = True
+        params = self.nominal if params is None else params
         for cmd in commands_or_none:
             if cmd is None:
-                pose = self.x_translation_outcome(pose, case.params)
-                if pose is None:
-                    return None
-                continue
-            run = case if first else prim.nominal_case(case.params)
-            res = prim.execute(pose, cmd, run, self.nominal)
-            if res.jammed:
+                pose = self.x_translation_outcome(pose, params)
+            else:
+                res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal)
+                pose = None if res.jammed else res.final_pose.copy()
+            if pose is None:
                 return None
-            pose = res.final_pose.copy()
-            first = False
         return pose
 
     x_cache_quantum_rad = 1e-3
@@ -435,15 +423,9 @@ class Planner:
 
     def case_misses(self, sensed, command, key=None) -> tuple[float, float]:
         """``(worst miss µm, fraction of cases within :attr:`search_accept_um`)`` of the
-        plan ``command`` then the x translation over the nominal case and
-        :func:`~meso_gym.planning.primitives.rotation_check_cases` (a jam is an infinite
-        miss). ``key``: see :meth:`push_outcome`."""
-        misses = []
-        for index in [None, *range(len(self._rotation_cases))]:
-            after = self.push_outcome(sensed, command, index, key)
-            params = self.nominal if index is None else self._rotation_cases[index].params
-            end = None if after is None else self.x_translation_outcome(after, params)
-            misses.append(self.miss_um(end))
+        plan ``command`` then the x translation over :meth:`_case_misses` (a jam is an
+        infinite miss)."""
+        misses = list(self._case_misses(sensed, command, key))
         return max(misses), sum(m <= self.search_accept_um for m in misses) / len(misses)
 
     cache_max_entries = 200_000

@@ -68,27 +68,37 @@ def nominal_case(params: ModelParams) -> Case:
     return Case(np.zeros(3), zero, zero, params)
 
 
+def _sensing_corner_cases(uset, params: ModelParams) -> list[Case]:
+    """The 8 sensing corners of ``uset`` at ``params``, the probes displaced along the
+    same signs as the position error (where the errors add up)."""
+    s_p, s_t, c = uset.sensing_position_um, uset.sensing_angle_rad, uset.actuation_um
+    cases = []
+    for v in np.ndindex(2, 2, 2):
+        sg = 2 * np.array(v, float) - 1
+        cases.append(Case(sg * np.array([s_p, s_p, s_t]), -c * sg[:2], c * sg[:2], params))
+    return cases
+
+
 def extreme_cases(uset, *, full: bool = False) -> list[Case]:
     """The maximal-uncertainty cases (corners of the boxes) of an uncertainty set.
 
     ``full=False`` pairs every parameter corner with the 8 sensing corners, the probe
-    errors along the same signs as the position errors (those that add up); ``full=True``
-    also crosses in all DTP and STP placement corners (many more cases).
+    errors along the same signs as the position errors (those that add up,
+    :func:`_sensing_corner_cases`); ``full=True`` also crosses in all DTP and STP
+    placement corners (many more cases).
     """
+    if not full:
+        return [case for params in uset.param_corners()
+                for case in _sensing_corner_cases(uset, params)]
     s_p, s_t, c = uset.sensing_position_um, uset.sensing_angle_rad, uset.actuation_um
-    signs3 = [np.array(v, float) for v in np.ndindex(2, 2, 2)]
-    signs3 = [2 * v - 1 for v in signs3]
     signs2 = [2 * np.array(v, float) - 1 for v in np.ndindex(2, 2)]
     cases = []
     for params in uset.param_corners():
-        for sg in signs3:
-            sensing = sg * np.array([s_p, s_p, s_t])
-            if full:
-                for a in signs2:
-                    for b in signs2:
-                        cases.append(Case(sensing, c * a, c * b, params))
-            else:
-                cases.append(Case(sensing, -c * sg[:2], c * sg[:2], params))
+        for v in np.ndindex(2, 2, 2):
+            sensing = (2 * np.array(v, float) - 1) * np.array([s_p, s_p, s_t])
+            for a in signs2:
+                for b in signs2:
+                    cases.append(Case(sensing, c * a, c * b, params))
     return cases
 
 
@@ -100,11 +110,8 @@ def rotation_check_cases(uset) -> list[Case]:
     (:func:`extreme_cases`, 8 × as many) is left out for time."""
     nominal = uset.nominal
     cases = [nominal_case(p) for p in uset.param_corners() if p != nominal]
-    s_p, s_t, c = uset.sensing_position_um, uset.sensing_angle_rad, uset.actuation_um
-    if s_p or s_t or c:
-        for v in np.ndindex(2, 2, 2):
-            sg = 2 * np.array(v, float) - 1
-            cases.append(Case(sg * np.array([s_p, s_p, s_t]), -c * sg[:2], c * sg[:2], nominal))
+    if uset.sensing_position_um or uset.sensing_angle_rad or uset.actuation_um:
+        cases += _sensing_corner_cases(uset, nominal)
     return cases
 
 
@@ -229,7 +236,7 @@ def tilt_travel_um(sensed_pose, phi_rad: float, nominal: ModelParams, *,
     _, end = props.sticking_reach(theta0, pivot_offset_um, nominal)
     target = min(theta0 + phi, end - math.radians(0.5))
     h = nominal.d1
-    f_d = _g_um2(nominal) + h * h + pivot_offset_um ** 2
+    f_d = nominal.e_theta_um2 / nominal.e_x + h * h + pivot_offset_um ** 2
     fastest = phi * f_d / math.hypot(h, pivot_offset_um)
     if end <= theta0 or target <= theta0:
         return fastest
@@ -251,10 +258,6 @@ def tilt_sticks(sensed_pose, phi_rad: float, nominal: ModelParams, *,
                 if not props.lemma1_holds(theta0 + dt, pivot_offset_um + dd, travel, p):
                     return False
     return True
-
-
-def _g_um2(params: ModelParams) -> float:
-    return params.e_theta_um2 / params.e_x
 
 
 def tilt_command(sensed_pose, phi_rad: float, nominal: ModelParams, *,
@@ -293,8 +296,8 @@ HEIGHT_MARGIN_UM = 1.0
 def rotation_offset_range(dv_um: float, nominal: ModelParams) -> tuple[float, float]:
     """Offsets of :func:`rotation_command` that keep the DTP's top tip, at ``offset +
     d_v/2 + d4 cos β``, inside the environment's height range (high end) and above the
-    part's rising top corner (:data:`ROTATION_OFFSET_LOW_UM`) (µm): ``(-100, 145.3)`` at
-    the paper set's ``d_v = 901.6``, ``(-100, 135.9)`` at ``2x``'s 920.4."""
+    part's rising top corner (:data:`ROTATION_OFFSET_LOW_UM`) (µm): ``(-100, 148.2)`` at
+    the paper set's ``d_v = 901.6``, ``(-100, 138.8)`` at ``2x``'s 920.4."""
     high = (DTP_HEIGHT_RANGE_UM[1] - HEIGHT_MARGIN_UM - 0.5 * dv_um
             - nominal.d4 * math.cos(nominal.beta))
     return ROTATION_OFFSET_LOW_UM, high

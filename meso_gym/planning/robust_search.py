@@ -96,12 +96,15 @@ def robust_search(
     seen: set[tuple] = set()
     history = []
     admissible_count = 0
+
+    def nearest_first(dispersion):
+        points = grid(low_a, high_a, dispersion)
+        return points[np.argsort(np.linalg.norm((points - pref) / scale, axis=1), kind="stable")]
+
     for _ in range(max_levels):
         dispersion = np.maximum(dispersion, floor)
-        points = grid(low_a, high_a, dispersion)
-        order = np.argsort(np.linalg.norm((points - pref) / scale, axis=1), kind="stable")
         admissible_count = 0
-        for u in points[order]:
+        for u in nearest_first(dispersion):
             key = tuple(np.round(u, 9))
             if key in seen:
                 continue
@@ -128,10 +131,8 @@ def robust_search(
         "under the maximal uncertainties")
     best, best_frac = None, 0.0
     if fallback:
-        points = grid(low_a, high_a, dispersion)
-        order = np.argsort(np.linalg.norm((points - pref) / scale, axis=1), kind="stable")
         cases = [nominal, *perturbations]
-        for u in points[order]:
+        for u in nearest_first(dispersion):
             passed = sum(bool(admissible(u, case)) for case in cases)
             n_tested += len(cases)
             if passed / len(cases) > best_frac:
