@@ -73,6 +73,8 @@ STATUS_BAD_START = 2
 START_TOLERANCE_UM = 1e-6
 
 _MAX_TIPS = 3
+_NONE_SEEN = (1 << 0) | (1 << 3) | (1 << 6)
+"""``modes_seen`` of a push with no step: every tip slot in :data:`MODE_NONE`."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -267,13 +269,21 @@ def push_kernel(
     half_l,
     half_w,
     solver,
+    keep_records=True,
 ):
     """Simulate one push; see the module docstring. Arrays are µm, s, rad.
 
+    ``keep_records=False`` stores only the first two samples and the last (the end, or
+    the jam): the physics is the same, only the record is shorter (what
+    :func:`push_batch` uses when no trajectory is asked for).
+
     :returns: ``(n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal,
-        status, n_steps, max_penetration_um, lemke_fallbacks)`` where ``rec_pn``/``rec_pt`` are the normal
-        and tangential contact forces divided by ``e_x`` (µm/s), and ``rec_normal`` the
-        contact normals (into the part) of touching tips.
+        status, n_steps, max_penetration_um, lemke_fallbacks, modes_seen)`` where
+        ``rec_pn``/``rec_pt`` are the normal and tangential contact forces divided by
+        ``e_x`` (µm/s), ``rec_normal`` the contact normals (into the part) of touching
+        tips, and ``modes_seen`` has bit ``3 i + m`` set when tip slot ``i`` was in mode
+        ``m`` during a step (what the record's ``modes`` hold; absent tips are
+        :data:`MODE_NONE`).
     """
     speed = 0.0
     for i in range(_MAX_TIPS):
@@ -282,7 +292,7 @@ def push_kernel(
     travel = speed * duration_s
     n_steps = max(1, int(math.ceil(travel / step_um - 1e-9))) if travel > 0.0 else 0
     h = duration_s / n_steps if n_steps > 0 else 0.0
-    cap = 2 * n_steps + 10  # every step may be stored, plus contact-onset sub-steps
+    cap = 2 * n_steps + 10 if keep_records else 4  # every step, plus contact-onset sub-steps
     rec_t = np.zeros(cap)
     rec_q = np.zeros((cap, 3))
     rec_qdot = np.zeros((cap, 3))
@@ -301,10 +311,10 @@ def push_kernel(
             gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0], tips0[i, 1], half_l, half_w)
             if gap < -START_TOLERANCE_UM:
                 return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                        rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0)
+                        rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN)
     if n_steps == 0:
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0)
+                rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0, _NONE_SEEN)
 
     inc_tip = np.empty(_MAX_TIPS, np.int64)
     Wn = np.zeros((_MAX_TIPS, 3))
@@ -338,6 +348,7 @@ def push_kernel(
     t0 = 0.0
     step = 0
     onset_splits = 0
+    seen = 0
 
     while t0 < end_s:
         # pure translation (two-point sticking) is exact for any step: let it grow
@@ -513,6 +524,7 @@ def push_kernel(
         for i in range(_MAX_TIPS):
             if step_modes[i] == MODE_NONE:
                 prev_tip_mode[i] = 0
+            seen |= 1 << (3 * i + step_modes[i])
         q[0] += dq0
         q[1] += dq1
         q[2] += dq2
@@ -576,6 +588,67 @@ def push_kernel(
         rec_q[n_rec] = q
         rec_modes[n_rec] = last_modes
         n_rec += 1
+    if seen == 0:  # jammed before any step: the record holds only "none"
+        seen = _NONE_SEEN
     return (n_rec, rec_t[:n_rec], rec_q[:n_rec], rec_qdot[:n_rec], rec_modes[:n_rec],
             rec_pn[:n_rec], rec_pt[:n_rec], rec_normal[:n_rec], status, steps_done, max_pen,
-            lemke_fallbacks)
+            lemke_fallbacks, seen)
+
+
+@numba.njit(cache=True, parallel=True)
+def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
+               half_l, half_w, solver, rec_offsets):
+    """:func:`push_kernel` for ``N`` pushes in one call, in parallel over the cores
+    (``numba.prange``); each push is exactly the single call's (the same function).
+
+    Per-push arrays have a leading axis ``N``: ``q0`` (N, 3), ``tips0`` (N, 3, 2),
+    ``tip_present`` (N, 3), ``tip_vel`` (N, 3, 2), and ``duration_s``, ``mu``,
+    ``inv_rho2``, ``half_l``, ``half_w`` (N,); ``step_um``, ``record_um`` and ``solver``
+    are shared. ``rec_offsets`` (N + 1,) int64: with ``rec_offsets[-1] > 0`` push ``j``'s
+    whole record goes to rows ``rec_offsets[j]`` to ``rec_offsets[j] + n_rec[j]`` of the
+    record arrays (each push needs at most ``2 n_steps + 10`` rows, ``n_steps =
+    ceil(travel / step_um)``); with ``rec_offsets[-1] == 0`` no record is kept.
+
+    :returns: ``(final_q (N, 3), status, elapsed_s, n_steps, max_penetration_um,
+        modes_seen, n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt,
+        rec_normal)``, the record arrays concatenated over the pushes.
+    """
+    n = q0.shape[0]
+    total = rec_offsets[n]
+    keep = total > 0
+    final_q = np.empty((n, 3))
+    status = np.empty(n, np.int64)
+    elapsed = np.empty(n)
+    n_steps = np.empty(n, np.int64)
+    max_pen = np.empty(n)
+    seen = np.empty(n, np.int64)
+    n_rec = np.empty(n, np.int64)
+    rec_t = np.zeros(total)
+    rec_q = np.zeros((total, 3))
+    rec_qdot = np.zeros((total, 3))
+    rec_modes = np.zeros((total, _MAX_TIPS), np.int8)
+    rec_pn = np.zeros((total, _MAX_TIPS))
+    rec_pt = np.zeros((total, _MAX_TIPS))
+    rec_normal = np.zeros((total, _MAX_TIPS, 2))
+    for j in numba.prange(n):
+        out = push_kernel(q0[j], tips0[j], tip_present[j], tip_vel[j], duration_s[j], step_um,
+                          record_um, mu[j], inv_rho2[j], half_l[j], half_w[j], solver, keep)
+        m = out[0]
+        final_q[j, 0], final_q[j, 1], final_q[j, 2] = out[2][m - 1, 0], out[2][m - 1, 1], out[2][m - 1, 2]
+        elapsed[j] = out[1][m - 1]
+        status[j] = out[8]
+        n_steps[j] = out[9]
+        max_pen[j] = out[10]
+        seen[j] = out[12]
+        n_rec[j] = m
+        if keep:
+            r0 = rec_offsets[j]
+            rec_t[r0:r0 + m] = out[1]
+            rec_q[r0:r0 + m] = out[2]
+            rec_qdot[r0:r0 + m] = out[3]
+            rec_modes[r0:r0 + m] = out[4]
+            rec_pn[r0:r0 + m] = out[5]
+            rec_pt[r0:r0 + m] = out[6]
+            rec_normal[r0:r0 + m] = out[7]
+    return (final_q, status, elapsed, n_steps, max_pen, seen, n_rec, rec_t, rec_q, rec_qdot,
+            rec_modes, rec_pn, rec_pt, rec_normal)

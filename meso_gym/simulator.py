@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from meso_gym import _kernel
-from meso_gym.model import ModelParams, dtp_tips
+from meso_gym.model import ModelParams, dtp_bottom_offset_um, dtp_tips
 
 ARRANGEMENTS = ("dtp", "stp", "dtp+stp")
 """Probe arrangements :func:`simulate_push` knows."""
@@ -224,17 +224,11 @@ def simulate_push(
         raise ValueError(f"stp_um is only used with arrangement 'dtp+stp', not {arrangement!r}")
 
     half_l, half_w = 0.5 * params.length, 0.5 * params.width
-    try:
-        out = _kernel.push_kernel(
-            q0, tips, present, velocity, float(duration_s), float(step_um), float(record_um),
-            float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w, SOLVERS[solver],
-        )
-    except SystemError as exc:
-        # A signal handler that raised (Ctrl-C, a SIGTERM turned into KeyboardInterrupt) while
-        # the compiled kernel ran surfaces as numba's SystemError: hand the interrupt on as it was.
-        if isinstance(exc.__context__, KeyboardInterrupt):
-            raise exc.__context__ from None
-        raise
+    out = _call_kernel(
+        _kernel.push_kernel, q0, tips, present, velocity, float(duration_s), float(step_um),
+        float(record_um), float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w,
+        SOLVERS[solver],
+    )
     if out[8] == _kernel.STATUS_BAD_START:
         for slot in np.flatnonzero(present):
             gap = _kernel._contact(q0[0], q0[1], q0[2], tips[slot, 0], tips[slot, 1], half_l, half_w)[0]
@@ -242,7 +236,7 @@ def simulate_push(
                 raise ValueError(f"tip {TIP_NAMES[slot]} at {tips[slot].tolist()} µm starts "
                                  f"{-gap:.3g} µm inside the part")
     tips0 = np.where(present[:, None], tips, np.nan)
-    n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen, fallbacks = out
+    n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen, fallbacks, _ = out
     jam = None
     if status == _kernel.STATUS_JAMMED:
         jam = Jam(time_s=float(t[-1]), pose=q[-1].copy(),
@@ -254,6 +248,201 @@ def simulate_push(
         jam=jam, n_steps=int(n_steps), max_penetration_um=float(max_pen), step_um=float(step_um),
         lemke_fallback_steps=int(fallbacks),
     )
+
+
+@dataclass(frozen=True)
+class PushBatch:
+    """The outcomes of ``N`` pushes simulated in one call (:func:`simulate_pushes`).
+
+    :param final_poses: part pose at the end of each push, or at its jam ``(x µm, y µm,
+        θ rad)``, shape (N, 3).
+    :param jammed: whether each push stopped early on a jam, shape (N,).
+    :param duration_s: time actually pushed (s), shape (N,).
+    :param n_steps: time steps taken, shape (N,).
+    :param max_penetration_um: deepest tip penetration after any step (µm), shape (N,).
+    :param modes_seen_mask: bit ``3 i + m`` set when tip slot ``i`` (:data:`TIP_NAMES`)
+        was in mode ``m`` (:data:`MODE_NAMES`) during the push, shape (N,).
+    :param results: each push's whole :class:`PushResult` when asked for
+        (``trajectories=True``), else None.
+    """
+
+    final_poses: np.ndarray
+    jammed: np.ndarray
+    duration_s: np.ndarray
+    n_steps: np.ndarray
+    max_penetration_um: np.ndarray
+    modes_seen_mask: np.ndarray
+    results: list[PushResult] | None = None
+
+    def __len__(self) -> int:
+        return len(self.final_poses)
+
+    def modes_seen(self, index: int) -> set[str]:
+        """Names of the contact modes push ``index`` went through, as
+        :attr:`PushResult.modes_seen`."""
+        return modes_from_mask(int(self.modes_seen_mask[index]))
+
+
+def modes_from_mask(mask: int) -> set[str]:
+    """The mode names (:data:`MODE_NAMES`) of a ``modes_seen`` bit mask (any tip)."""
+    return {name for code, name in MODE_NAMES.items()
+            if any(mask >> (3 * slot + code) & 1 for slot in range(3))}
+
+
+def _per_push(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a number or one per push, shape ({n},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def simulate_pushes(
+    poses,
+    params,
+    pushers_um,
+    *,
+    speed_um_s,
+    duration_s,
+    arrangement="dtp",
+    stp_um=None,
+    direction=(-1.0, 0.0),
+    step_um: float = DEFAULT_STEP_UM,
+    record_um: float = DEFAULT_RECORD_UM,
+    solver: str = "modes",
+    trajectories: bool = False,
+) -> PushBatch:
+    """``N`` pushes in one compiled call, in parallel over the cores: push ``j`` is
+    exactly ``simulate_push(poses[j], params[j], pushers_um[j], ...)`` (the same
+    kernel, bit for bit), without the per-call Python cost.
+
+    :param poses: initial part poses ``(x µm, y µm, θ rad)``, shape (N, 3).
+    :param params: one :class:`ModelParams` for every push, or a sequence of N.
+    :param pushers_um: each pushing probe's start (µm), shape (N, 2); see
+        :func:`simulate_push`.
+    :param speed_um_s: probe speed (µm/s), > 0: a number or shape (N,).
+    :param duration_s: push duration (s), ≥ 0: a number or shape (N,).
+    :param arrangement: one of :data:`ARRANGEMENTS`, or one per push.
+    :param stp_um: the still STP's tip (µm), shape (N, 2), for the pushes with
+        ``"dtp+stp"`` (rows of the others are ignored and may be NaN).
+    :param direction: unit push direction, shape (2,) or (N, 2).
+    :param trajectories: also return every push's whole :class:`PushResult`.
+    :raises ValueError: as :func:`simulate_push`, naming the push.
+    """
+    q0 = np.array(poses, dtype=float)
+    if q0.ndim != 2 or q0.shape[1] != 3 or not np.all(np.isfinite(q0)):
+        raise ValueError(f"poses must be finite (x µm, y µm, θ rad) rows, shape (N, 3), got "
+                         f"shape {q0.shape}" if q0.ndim != 2 or q0.shape[1] != 3 else
+                         "poses must be finite")
+    n = q0.shape[0]
+    plist = [params] * n if isinstance(params, ModelParams) else list(params)
+    if len(plist) != n or not all(isinstance(p, ModelParams) for p in plist):
+        raise ValueError(f"params must be a ModelParams or {n} of them")
+    pushers = np.array(pushers_um, dtype=float)
+    if pushers.shape != (n, 2) or not np.all(np.isfinite(pushers)):
+        raise ValueError(f"pushers_um must be finite, shape ({n}, 2), got shape {pushers.shape}")
+    arrangements = [arrangement] * n if isinstance(arrangement, str) else list(arrangement)
+    if len(arrangements) != n:
+        raise ValueError(f"arrangement must be a name or {n} of them, got {len(arrangements)}")
+    for a in set(arrangements):
+        if a not in ARRANGEMENTS:
+            raise ValueError(f"unknown probe arrangement {a!r}; expected one of {ARRANGEMENTS}")
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}; expected one of {tuple(SOLVERS)}")
+    speed = _per_push(speed_um_s, n, "speed_um_s")
+    duration = _per_push(duration_s, n, "duration_s")
+    if np.any(speed <= 0.0):
+        raise ValueError(f"speed_um_s must be > 0 (push {int(np.argmax(speed <= 0.0))})")
+    if np.any(duration < 0.0):
+        raise ValueError(f"duration_s must be >= 0 (push {int(np.argmax(duration < 0.0))})")
+    for name, value in (("step_um", step_um), ("record_um", record_um)):
+        if not math.isfinite(value) or value <= 0.0:
+            raise ValueError(f"{name} must be finite and > 0, got {value}")
+    dirs = np.array(direction, dtype=float)
+    if dirs.shape == (2,):
+        dirs = np.broadcast_to(dirs, (n, 2))
+    if dirs.shape != (n, 2):
+        raise ValueError(f"direction must be shape (2,) or ({n}, 2), got {dirs.shape}")
+    norm = np.hypot(dirs[:, 0], dirs[:, 1])
+    if not np.all(np.isfinite(norm) & (norm > 0.0)):
+        raise ValueError("direction must be a non-zero (x, y) vector for every push")
+    use_stp = np.array([a == "dtp+stp" for a in arrangements])
+    stp = None
+    if use_stp.any():
+        if stp_um is None:
+            raise ValueError("arrangement 'dtp+stp' needs stp_um, the still probe's tips")
+        stp = np.array(stp_um, dtype=float)
+        if stp.shape != (n, 2) or not np.all(np.isfinite(stp[use_stp])):
+            raise ValueError(f"stp_um must be finite for the 'dtp+stp' pushes, shape ({n}, 2)")
+
+    tips = np.zeros((n, 3, 2))
+    present = np.zeros((n, 3), dtype=np.bool_)
+    is_stp = np.array([a == "stp" for a in arrangements])
+    tips[:, 0] = pushers
+    present[:, 0] = True
+    # math.sin/cos as in dtp_tips (the same bits); numpy's vector sin may differ by an ulp
+    tips[:, 1] = pushers + np.array([dtp_bottom_offset_um(p) for p in plist])
+    tips[is_stp, 1] = 0.0
+    present[:, 1] = ~is_stp
+    if stp is not None:
+        tips[use_stp, 2] = stp[use_stp]
+        present[:, 2] = use_stp
+    unit = np.stack([speed * dirs[:, 0] / norm, speed * dirs[:, 1] / norm], axis=1)
+    velocity = np.where(present[:, :, None], unit[:, None, :], 0.0)
+    velocity[:, 2] = 0.0  # the STP of "dtp+stp" is held still
+    mu = np.array([p.mu for p in plist])
+    inv_rho2 = np.array([p.e_x / p.e_theta_um2 for p in plist])
+    half_l = np.array([0.5 * p.length for p in plist])
+    half_w = np.array([0.5 * p.width for p in plist])
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    if trajectories:
+        travel = speed * duration
+        steps = np.where(travel > 0.0, np.maximum(1, np.ceil(travel / step_um - 1e-9)), 0)
+        offsets[1:] = np.cumsum(2 * steps.astype(np.int64) + 10)
+    out = _call_kernel(_kernel.push_batch, q0, tips, present, velocity, duration, float(step_um),
+                       float(record_um), mu, inv_rho2, half_l, half_w, SOLVERS[solver], offsets)
+    final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
+    for j in np.flatnonzero(status == _kernel.STATUS_BAD_START):  # nothing ran for it
+        for slot in np.flatnonzero(present[j]):
+            gap = _kernel._contact(q0[j, 0], q0[j, 1], q0[j, 2], tips[j, slot, 0], tips[j, slot, 1],
+                                   half_l[j], half_w[j])[0]
+            if gap < -_kernel.START_TOLERANCE_UM:
+                raise ValueError(f"push {j}: tip {TIP_NAMES[slot]} at {tips[j, slot].tolist()} µm "
+                                 f"starts {-gap:.3g} µm inside the part")
+    jammed = status == _kernel.STATUS_JAMMED
+    results = None
+    if trajectories:
+        rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal = out[7:]
+        results = []
+        for j in range(n):
+            rows = slice(offsets[j], offsets[j] + n_rec[j])
+            tips0 = np.where(present[j, :, None], tips[j], np.nan)
+            t, q = rec_t[rows].copy(), rec_q[rows].copy()
+            jam = (Jam(time_s=float(t[-1]), pose=q[-1].copy(), tips_um=tips0 + t[-1] * velocity[j])
+                   if jammed[j] else None)
+            p = plist[j]
+            results.append(PushResult(
+                times_s=t, poses=q, velocities=rec_qdot[rows].copy(), modes=rec_modes[rows].copy(),
+                normal_force_uN=rec_pn[rows] * p.e_x, tangential_force_uN=rec_pt[rows] * p.e_x,
+                normals=rec_normal[rows].copy(), tips0_um=tips0, tip_velocity_um_s=velocity[j].copy(),
+                params=p, arrangement=arrangements[j], jam=jam, n_steps=int(n_steps[j]),
+                max_penetration_um=float(max_pen[j]), step_um=float(step_um)))
+    return PushBatch(final_poses=final_q, jammed=jammed, duration_s=elapsed, n_steps=n_steps,
+                     max_penetration_um=max_pen, modes_seen_mask=seen, results=results)
+
+
+def _call_kernel(kernel, *args):
+    """Run a compiled kernel; an interrupt (Ctrl-C, SIGTERM as KeyboardInterrupt) raised
+    while it ran surfaces as numba's SystemError, and is handed on as it was."""
+    try:
+        return kernel(*args)
+    except SystemError as exc:
+        if isinstance(exc.__context__, KeyboardInterrupt):
+            raise exc.__context__ from None
+        raise
 
 
 def step_lcp(pose, params: ModelParams, tips_um, tip_steps_um, compliance: float = 0.0):

@@ -1,0 +1,104 @@
+"""The batched push (:func:`meso_gym.simulator.simulate_pushes`) against one call per push."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from meso_gym.model import ModelParams
+from meso_gym.simulator import modes_from_mask, simulate_push, simulate_pushes
+
+
+def random_pushes(n: int, seed: int):
+    """``n`` pushes of every arrangement from random tilted poses, probes clear of the
+    part, long enough that many end in jams (the wedge between the DTP and the STP)."""
+    rng = np.random.default_rng(seed)
+    out = {"poses": [], "params": [], "pushers": [], "arrangement": [], "stp": [], "duration": [],
+           "speed": []}
+    for j in range(n):
+        pose = np.array([2000.0 + rng.uniform(-100, 100), rng.uniform(-50, 50),
+                         math.pi / 2 + rng.uniform(-0.6, 0.6)])
+        out["poses"].append(pose)
+        out["params"].append(ModelParams(mu=rng.uniform(0.2, 0.5), beta=rng.uniform(-0.02, 0.02),
+                                         e_theta=rng.uniform(40.0, 80.0)))
+        out["pushers"].append([pose[0] + 920 + rng.uniform(0, 30), pose[1] + rng.uniform(-300, 700)])
+        out["arrangement"].append(("dtp", "stp", "dtp+stp")[j % 3])
+        out["stp"].append([pose[0] - 920 - rng.uniform(0, 30), pose[1] + rng.uniform(-400, 400)])
+        speed = (7.4, 140.0)[j % 2]
+        out["speed"].append(speed)
+        out["duration"].append(rng.uniform(0.0, 2500.0) / speed)
+    return out
+
+
+def one_by_one(p, j, **kw):
+    stp = p["stp"][j] if p["arrangement"][j] == "dtp+stp" else None
+    return simulate_push(p["poses"][j], p["params"][j], p["pushers"][j], speed_um_s=p["speed"][j],
+                         duration_s=p["duration"][j], arrangement=p["arrangement"][j], stp_um=stp, **kw)
+
+
+@pytest.mark.parametrize("solver", ["modes", "lemke"])
+def test_batched_pushes_equal_single_pushes_bit_for_bit(solver):
+    p = random_pushes(90 if solver == "modes" else 30, seed=3)
+    batch = simulate_pushes(p["poses"], p["params"], p["pushers"], speed_um_s=p["speed"],
+                            duration_s=p["duration"], arrangement=p["arrangement"], stp_um=p["stp"],
+                            solver=solver, trajectories=True)
+    plain = simulate_pushes(p["poses"], p["params"], p["pushers"], speed_um_s=p["speed"],
+                            duration_s=p["duration"], arrangement=p["arrangement"], stp_um=p["stp"],
+                            solver=solver)
+    assert plain.results is None and len(plain) == len(p["poses"])
+    kinds = set()
+    for j in range(len(p["poses"])):
+        ref = one_by_one(p, j, solver=solver)
+        kinds.add((p["arrangement"][j], ref.jammed))
+        for b in (batch, plain):
+            assert np.array_equal(b.final_poses[j], ref.final_pose)
+            assert b.jammed[j] == ref.jammed
+            assert b.duration_s[j] == ref.duration_s
+            assert b.n_steps[j] == ref.n_steps
+            assert b.max_penetration_um[j] == ref.max_penetration_um
+            assert b.modes_seen(j) == ref.modes_seen
+        got = batch.results[j]
+        for name in ("times_s", "poses", "velocities", "modes", "normal_force_uN",
+                     "tangential_force_uN", "normals", "tips0_um", "tip_velocity_um_s"):
+            assert np.array_equal(getattr(got, name), getattr(ref, name), equal_nan=True), name
+        assert (got.jam is None) == (ref.jam is None)
+        if ref.jam is not None:
+            assert got.jam.time_s == ref.jam.time_s
+            assert np.array_equal(got.jam.tips_um, ref.jam.tips_um, equal_nan=True)
+    # every arrangement, with and without jams, was exercised
+    assert {("dtp+stp", True), ("dtp+stp", False), ("dtp", False), ("stp", False)} <= kinds
+
+
+def test_zero_length_and_missing_pushes_in_a_batch():
+    pose = np.array([2000.0, 0.0, math.pi / 2])
+    p = ModelParams()
+    batch = simulate_pushes([pose, pose], p, [[3000.0, 0.0], [3000.0, 900.0]], speed_um_s=140.0,
+                            duration_s=[0.0, 3.0])
+    assert np.array_equal(batch.final_poses, [pose, pose])  # no travel; a probe passing above
+    assert batch.modes_seen(0) == {"none"} and batch.modes_seen(1) == {"none"}
+    assert batch.duration_s[1] == 3.0 and not batch.jammed.any()
+
+
+def test_modes_from_mask_reads_each_slot():
+    assert modes_from_mask(0) == set()
+    assert modes_from_mask(1 << (3 * 2 + 2)) == {"slide"}  # the STP sliding
+    assert modes_from_mask((1 << 1) | (1 << 3)) == {"stick", "none"}
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"poses": [[0.0, 0.0]]}, "shape"),
+    ({"params": [ModelParams()] * 3}, "ModelParams"),
+    ({"arrangement": "fork"}, "arrangement"),
+    ({"speed_um_s": -1.0}, "speed_um_s"),
+    ({"duration_s": [1.0, 2.0, 3.0]}, "duration_s"),
+    ({"arrangement": "dtp+stp"}, "stp_um"),
+    ({"pushers_um": [[2000.0, 0.0], [3000.0, 0.0]]}, "push 0: tip dtp_top"),
+    ({"solver": "magic"}, "solver"),
+])
+def test_bad_batch_input_raises_clear_errors(kwargs, match):
+    args = {"poses": [[2000.0, 0.0, math.pi / 2]] * 2, "params": ModelParams(),
+            "pushers_um": [[3000.0, 0.0]] * 2, "speed_um_s": 140.0, "duration_s": 1.0, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        simulate_pushes(args.pop("poses"), args.pop("params"), args.pop("pushers_um"), **args)
