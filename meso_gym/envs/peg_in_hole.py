@@ -18,7 +18,7 @@ import math
 import os
 import sys
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,6 +33,7 @@ from meso_gym.simulator import (
     DEFAULT_STEP_UM,
     PushResult,
     simulate_push,
+    simulate_pushes,
 )
 from meso_gym.task import (  # noqa: F401  (re-exported: importable from here as before)
     ACTION_KEYS,
@@ -269,7 +270,8 @@ class PushTrajectory:
 class PushRecord:
     """What one push did, for ``info`` and rendering (its arrays are read-only).
 
-    :param result: the simulator's trajectory.
+    :param result: the simulator's trajectory (a :class:`PushSummary` when a batched
+        step kept none).
     :param command: the action.
     :param travel_um: actual probe travel, the command plus the stopping overshoot (µm).
     :param dtp_top_command_um: commanded DTP top tip start (µm), from the sensed pose.
@@ -280,7 +282,7 @@ class PushRecord:
     :param push_time_s: elapsed time of this push, travel plus overhead (s).
     """
 
-    result: PushResult
+    result: PushResult | PushSummary
     command: PushCommand
     travel_um: float
     dtp_top_command_um: np.ndarray
@@ -291,9 +293,11 @@ class PushRecord:
     push_time_s: float
 
     def __post_init__(self) -> None:
-        for array in (self.result.times_s, self.result.poses, self.result.modes,
-                      self.result.tips0_um, self.result.tip_velocity_um_s, self.dtp_top_command_um,
-                      self.dtp_top_um, self.stp_command_um, self.stp_um):
+        res = self.result
+        arrays = ((res.times_s, res.poses, res.modes, res.tips0_um, res.tip_velocity_um_s)
+                  if isinstance(res, PushResult) else (res.final_pose,))
+        for array in (*arrays, self.dtp_top_command_um, self.dtp_top_um, self.stp_command_um,
+                      self.stp_um):
             if array is not None:
                 _freeze(array)
 
@@ -430,24 +434,65 @@ def initial(config: PegInHoleConfig, rng: np.random.Generator, *, pose=None,
                           params=model)
 
 
-def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushCommand,
-               rng: np.random.Generator) -> PegInHoleState:
-    """One push: place the probes from the sensed pose, add actuation error, back off a
-    probe that would land inside the true part, push by the commanded travel plus the
-    stopping overshoot, then sense the result.
+@dataclass(frozen=True)
+class PushSetup:
+    """Where one push's probes really start, before it is simulated (µm).
 
-    Draws, in order: the DTP's placement error, the STP's (always, used or not), the
-    stopping overshoot, the next sensing error. It pushes whatever the state; the env
-    refuses to step an ended episode (:func:`episode_over`).
+    :param command: the action.
+    :param travel_um: probe travel, the command plus the stopping overshoot (µm).
+    :param dtp_top_command_um: commanded DTP top tip start, from the sensed pose.
+    :param dtp_top_um: the real start after actuation error and any back-off.
+    :param stp_command_um: commanded STP tip, or None without STP.
+    :param stp_um: real STP tip, or None.
+    :param backoff_um: how far the DTP (+x) and the STP (−x) were backed off.
     """
+
+    command: PushCommand
+    travel_um: float
+    dtp_top_command_um: np.ndarray
+    dtp_top_um: np.ndarray
+    stp_command_um: np.ndarray | None
+    stp_um: np.ndarray | None
+    backoff_um: tuple[float, float]
+
+    @property
+    def arrangement(self) -> str:
+        """The simulator's probe arrangement for this push."""
+        return "dtp+stp" if self.stp_um is not None else "dtp"
+
+
+@dataclass(frozen=True)
+class PushSummary:
+    """What a push did without its trajectory (a batched step that keeps none): the
+    attributes of :class:`~meso_gym.simulator.PushResult` the env reads.
+
+    :param final_pose: the part's pose at the end of the push or its jam (µm, µm, rad).
+    :param duration_s: time actually pushed (s).
+    :param jammed: whether the push stopped early on a jam.
+    :param modes_seen: names of the contact modes that occurred.
+    :param n_steps: time steps taken.
+    """
+
+    final_pose: np.ndarray
+    duration_s: float
+    jammed: bool
+    modes_seen: frozenset[str]
+    n_steps: int
+
+
+def place_probes(config: PegInHoleConfig, state: PegInHoleState, command: PushCommand,
+                 rng: np.random.Generator) -> PushSetup:
+    """The first half of :func:`transition`: place the probes from the sensed pose, add
+    actuation error, back off a probe that would land inside the true part, and draw
+    the stopping overshoot. Draws, in order: the DTP's placement error, the STP's
+    (always, used or not), the stopping overshoot."""
     unc = config.uncertainty
     params = state.params
     dtp_command, stp_command = probe_commands(state.sensed_pose, command, unc.nominal,
                                               config.standoff_um)
     dtp_error = unc.sample_actuation_error(rng)
     stp_error = unc.sample_actuation_error(rng)
-    speed = command.speed_um_s
-    travel_um = command.push_um + unc.sample_stop_overshoot_um(rng, speed)
+    travel_um = command.push_um + unc.sample_stop_overshoot_um(rng, command.speed_um_s)
 
     dtp_top = dtp_command + dtp_error
     bottom_dx, bottom_dy = dtp_bottom_offset_um(params)
@@ -459,22 +504,77 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
         stp = stp_command + stp_error
         stp_shift = back_off_um(state.true_pose, (stp,), params, -1.0)
         stp = stp - np.array([stp_shift, 0.0])
+    return PushSetup(command=command, travel_um=travel_um, dtp_top_command_um=dtp_command,
+                     dtp_top_um=dtp_top, stp_command_um=stp_command, stp_um=stp,
+                     backoff_um=(dtp_shift, stp_shift))
 
-    result = simulate_push(
-        state.true_pose, params, dtp_top, speed_um_s=speed, duration_s=travel_um / speed,
-        arrangement="dtp+stp" if stp is not None else "dtp", stp_um=stp,
-        step_um=config.step_um, record_um=config.record_um,
-    )
+
+def finish_push(config: PegInHoleConfig, state: PegInHoleState, setup: PushSetup,
+                result: PushResult | PushSummary, rng: np.random.Generator) -> PegInHoleState:
+    """The second half of :func:`transition`: the state after the simulated push
+    ``result`` of ``setup``, with one sensing error drawn for the new observation."""
     push_time_s = result.duration_s + config.push_overhead_s
-    record = PushRecord(result=result, command=command, travel_um=travel_um,
-                        dtp_top_command_um=dtp_command, dtp_top_um=dtp_top,
-                        stp_command_um=stp_command, stp_um=stp,
-                        backoff_um=(dtp_shift, stp_shift), push_time_s=push_time_s)
-    true_pose = result.final_pose.copy()
+    record = PushRecord(result=result, command=setup.command, travel_um=setup.travel_um,
+                        dtp_top_command_um=setup.dtp_top_command_um, dtp_top_um=setup.dtp_top_um,
+                        stp_command_um=setup.stp_command_um, stp_um=setup.stp_um,
+                        backoff_um=setup.backoff_um, push_time_s=push_time_s)
+    true_pose = np.array(result.final_pose, dtype=float)
     return PegInHoleState(true_pose=true_pose, sensed_pose=sense(config, true_pose, rng),
-                          params=params, pushes=state.pushes + 1,
+                          params=state.params, pushes=state.pushes + 1,
                           elapsed_s=state.elapsed_s + push_time_s,
                           jams=state.jams + int(result.jammed), last_push=record)
+
+
+def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushCommand,
+               rng: np.random.Generator) -> PegInHoleState:
+    """One push: place the probes from the sensed pose, add actuation error, back off a
+    probe that would land inside the true part, push by the commanded travel plus the
+    stopping overshoot, then sense the result (:func:`place_probes`, the simulator,
+    :func:`finish_push`).
+
+    Draws, in order: the DTP's placement error, the STP's (always, used or not), the
+    stopping overshoot, the next sensing error. It pushes whatever the state; the env
+    refuses to step an ended episode (:func:`episode_over`).
+    """
+    setup = place_probes(config, state, command, rng)
+    speed = command.speed_um_s
+    result = simulate_push(
+        state.true_pose, state.params, setup.dtp_top_um, speed_um_s=speed,
+        duration_s=setup.travel_um / speed, arrangement=setup.arrangement, stp_um=setup.stp_um,
+        step_um=config.step_um, record_um=config.record_um,
+    )
+    return finish_push(config, state, setup, result, rng)
+
+
+def transition_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
+                     commands: Sequence[PushCommand], rngs: Sequence[np.random.Generator],
+                     trajectories: bool = True) -> list[PegInHoleState]:
+    """:func:`transition` for several episodes of one config, their pushes simulated in
+    one parallel call (:func:`~meso_gym.simulator.simulate_pushes`); each state is what
+    :func:`transition` gives with its own generator, draws in the same order. With
+    ``trajectories=False`` the pushes keep no trajectory (:class:`PushSummary`)."""
+    setups = [place_probes(config, s, c, r) for s, c, r in zip(states, commands, rngs, strict=True)]
+    if not setups:
+        return []
+    speeds = np.array([c.speed_um_s for c in commands])
+    batch = simulate_pushes(
+        [s.true_pose for s in states], [s.params for s in states],
+        [u.dtp_top_um for u in setups], speed_um_s=speeds,
+        duration_s=np.array([u.travel_um for u in setups]) / speeds,
+        arrangement=[u.arrangement for u in setups],
+        stp_um=[u.stp_um if u.stp_um is not None else (math.nan, math.nan) for u in setups],
+        step_um=config.step_um, record_um=config.record_um, trajectories=trajectories,
+    )
+    out = []
+    for i, (state, setup, rng) in enumerate(zip(states, setups, rngs, strict=True)):
+        if trajectories:
+            result = batch.results[i]
+        else:
+            result = PushSummary(final_pose=batch.final_poses[i], duration_s=float(batch.duration_s[i]),
+                                 jammed=bool(batch.jammed[i]), modes_seen=frozenset(batch.modes_seen(i)),
+                                 n_steps=int(batch.n_steps[i]))
+        out.append(finish_push(config, state, setup, result, rng))
+    return out
 
 
 def observation(config: PegInHoleConfig, state: PegInHoleState) -> np.ndarray:

@@ -43,8 +43,14 @@ from meso_gym.envs.peg_in_hole import (
     PegInHoleState,
     action_space,
     make_config,
+    observation,
     observation_space,
     parse_reset_options,
+    reward,
+    step_info,
+    terminal,
+    transition_batch,
+    truncated,
 )
 from meso_gym.task import ACTION_KEYS, integer_scalar, parse_action
 from meso_gym.uncertainty import UncertaintySet
@@ -54,6 +60,36 @@ def _make_envs(num_envs: int, config: PegInHoleConfig, render_mode: str | None) 
     if integer_scalar(num_envs) is None or num_envs < 1:
         raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
     return [PegInHoleEnv.from_config(config, render_mode) for _ in range(int(num_envs))]
+
+
+def step_envs(envs: Sequence[PegInHoleEnv], commands: Sequence) -> dict[int, tuple]:
+    """Step the sub-envs whose command is not None with one batched simulator call
+    (:func:`~meso_gym.envs.peg_in_hole.transition_batch`): each gets exactly what its own
+    ``_step_command`` would give (its own generator, the same draws in the same order).
+    Trajectories are kept only where something reads them (a render mode, or
+    ``record_trajectory``).
+
+    :returns: ``{i: (observation, reward, terminated, truncated, info)}``.
+    """
+    idx = [i for i, c in enumerate(commands) if c is not None]
+    if not idx:
+        return {}
+    for i in idx:
+        envs[i]._check_steppable()
+    config = envs[idx[0]].config
+    if any(envs[i].config is not config for i in idx):
+        raise ValueError("step_envs needs sub-envs of one config")
+    keep = config.record_trajectory or any(envs[i].render_mode is not None for i in idx)
+    states = [envs[i].state for i in idx]
+    new = transition_batch(config, states, [commands[i] for i in idx],
+                           [envs[i].np_random for i in idx], trajectories=keep)
+    out = {}
+    for i, state, next_state in zip(idx, states, new, strict=True):
+        envs[i].state = next_state
+        out[i] = (observation(config, next_state), reward(config, state, next_state),
+                  terminal(config, next_state), truncated(config, next_state),
+                  step_info(config, next_state))
+    return out
 
 
 def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
@@ -196,12 +232,12 @@ class PegInHoleVectorEnv(VectorEnv):
         terminations = np.zeros(self.num_envs, dtype=np.bool_)
         truncations = np.zeros(self.num_envs, dtype=np.bool_)
         infos: dict[str, Any] = {}
+        stepped = step_envs(self.envs, commands)
         for i, command in enumerate(commands):
-            env = self.envs[i]
             if command is None:
-                self._obs[i], info = env._reset(None, None, None)
+                self._obs[i], info = self.envs[i]._reset(None, None, None)
             else:
-                self._obs[i], rewards[i], terminations[i], truncations[i], info = env._step_command(command)
+                self._obs[i], rewards[i], terminations[i], truncations[i], info = stepped[i]
             infos = self._add_info(infos, info, i)
         self._autoreset = terminations | truncations
         return self._obs.copy(), rewards, terminations, truncations, infos
@@ -339,8 +375,9 @@ class PegInHoleVecEnv(VecEnv):
         rewards = np.zeros(self.num_envs, dtype=np.float32)
         dones = np.zeros(self.num_envs, dtype=bool)
         infos: list[dict[str, Any]] = []
-        for i, command in enumerate(commands):
-            o, r, term, trunc, info = self.envs[i]._step_command(command)
+        stepped = step_envs(self.envs, commands)
+        for i in range(self.num_envs):
+            o, r, term, trunc, info = stepped[i]
             rewards[i], dones[i] = r, term or trunc
             info["TimeLimit.truncated"] = trunc and not term
             self._episode_returns[i] += rewards[i]
