@@ -15,6 +15,9 @@ spec                     agent
                          (:class:`agents.ablations.FixedT2Planner`)
 ``planner:<set>:open-loop`` ablation: the first plan executed without feedback
                          (:class:`agents.ablations.OpenLoopPlannerAgent`)
+``planner:<set>:narrower`` variant: where no push is robust under the set, the push
+                         robust under the set halved (twice at most) replaces the least-bad
+                         choice (``Planner(fallback_levels=2)``)
 ``paper-plan``           ablation: the paper's literal plan, centred rotation at the
                          printed separation (857 µm) (:class:`agents.ablations.PaperPlanPlanner`)
 ``paper-plan:corrected-dv`` the same at the corrected jam-free separation
@@ -35,12 +38,12 @@ from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 SPEC_FORMS = ("planner:<set>", "nominal-planner", "ppo:<set>", "ppo:<set>:seed<k>", "random",
-              "planner:<set>:fixed-t2", "planner:<set>:open-loop", "paper-plan",
+              "planner:<set>:fixed-t2", "planner:<set>:open-loop", "planner:<set>:narrower", "paper-plan",
               "paper-plan:corrected-dv")
-PLANNER_ABLATIONS = ("fixed-t2", "open-loop")
+PLANNER_ABLATIONS = ("fixed-t2", "open-loop", "narrower")
 """The variants of ``planner:<set>:<variant>``; their kind is ``planner-<variant>``."""
 KINDS = ("planner", "ppo", "nominal-planner", "random", "planner-fixed-t2", "planner-open-loop",
-         "paper-plan", "paper-plan-corrected-dv")
+         "planner-narrower", "paper-plan", "paper-plan-corrected-dv")
 """The kinds :func:`parse_spec` returns."""
 """The forms :func:`load_agent` accepts."""
 
@@ -79,8 +82,8 @@ def parse_spec(spec: str) -> tuple[str, str | None, int | None]:
         if len(parts) == 3 and parts[2] in PLANNER_ABLATIONS:
             return f"planner-{parts[2]}", parts[1], None
         if len(parts) != 2:
-            raise _spec_error(spec, "'planner:<set>' takes one set, optionally ':fixed-t2' or "
-                              "':open-loop'")
+            raise _spec_error(spec, "'planner:<set>' takes one set, optionally ':fixed-t2', "
+                              "':open-loop' or ':narrower'")
         return kind, parts[1], None
     if len(parts) == 2:
         return kind, parts[1], None
@@ -103,6 +106,10 @@ def load_agent(spec: str):
         return NominalPlannerAgent("paper")
     if kind == "planner":
         return PlannerAgent(uset)
+    if kind == "planner-narrower":
+        from agents import ablations
+
+        return ablations.AblationPlannerAgent(uset, lambda u: Planner(u, fallback_levels=2))
     if kind in ("planner-fixed-t2", "paper-plan", "paper-plan-corrected-dv", "planner-open-loop"):
         from agents import ablations
 

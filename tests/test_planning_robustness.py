@@ -212,3 +212,25 @@ def test_check_task_evaluates_the_rotation_separation():
     planner.dv_um = bound - 1.0              # a separation below the corrected eq. 6
     conds, failed = planner.check_task()
     assert key in failed
+
+
+def test_narrower_fallback_takes_a_push_robust_under_the_halved_set():
+    """Under 4x no push from the paper's start is robust; with fall-back levels the
+    planner takes a push robust under a halved set and says which, and 0 levels keeps
+    the least-bad choice."""
+    pose = np.array([2060.4, -9.2, 0.5 * math.pi])
+    four = load_uncertainty_set("4x")
+    plain = Planner(four).decide(pose)
+    assert plain.robust is False and plain.robust_for is None
+    cascade = Planner(four, fallback_levels=2)
+    d = cascade.decide(pose)
+    assert d.robust is False and d.robust_for in (cascade.narrower.uset.name,
+                                                  cascade.narrower.narrower.uset.name)
+    assert f"robust under {d.robust_for}" in d.note
+    assert cascade.narrower.uset.sensing_position_um == 0.5 * four.sensing_position_um
+    # the push is what the narrower planner decides on its own
+    assert d.robust_for != cascade.narrower.uset.name or \
+        cascade.narrower.decide(pose).command == d.command
+    assert Planner(load_uncertainty_set("paper")).decide(pose).robust_for == "paper"
+    with pytest.raises(ValueError, match="fallback_levels"):
+        Planner(four, fallback_levels=-1)

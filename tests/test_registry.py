@@ -43,6 +43,7 @@ def test_specs_give_agents_with_native_actions(spec, cls, uset):
     ("ppo:4x:seed3", ("ppo", "4x", 3)), ("random", ("random", None, None)),
     ("nominal-planner", ("nominal-planner", None, None)), (" planner:paper ", ("planner", "paper", None)),
     ("planner:2x:fixed-t2", ("planner-fixed-t2", "2x", None)),
+    ("planner:4x:narrower", ("planner-narrower", "4x", None)),
     ("planner:paper:open-loop", ("planner-open-loop", "paper", None)),
     ("paper-plan", ("paper-plan", None, None)),
     ("paper-plan:corrected-dv", ("paper-plan-corrected-dv", None, None)),

@@ -71,6 +71,10 @@ class Decision:
     robust: bool | None = None
     """Whether the push passed its robust check (``False``: none passed, and this is the
     least-bad choice, :attr:`note` says why); ``None``: a push with no robust check."""
+    robust_for: str | None = None
+    """The name of the uncertainty set whose robust check the push passed: the planner's
+    own set when :attr:`robust`, a narrower one when the planner fell back to it
+    (:attr:`Planner.narrower`), ``None`` when it passed none."""
 
 
 @dataclass(frozen=True)
@@ -127,6 +131,11 @@ class Planner:
         t2 offsets checked at the nominal parameters and sensed tilt only, rotations
         ranked by their nominal miss with no parameter-corner check, and the rotation
         separation from the nominal μ without the placement-error margins.
+    :param fallback_levels: how many times the set may be halved when no push is robust
+        under it (:attr:`narrower`); 0 (the default) turns the fall-back off. Measured
+        under ``4x`` (100 episodes per start, seeds from 987654): 2 levels raise the
+        paper start from 59 to 78 successes and lower the wide start from 95 to 87, so it
+        is a variant (``planner:<set>:narrower``), not the default.
     """
 
     align_tol_rad = math.radians(1.5)
@@ -134,9 +143,19 @@ class Planner:
     x_reserve_um = 600.0
     y_move_x_cost_um = 550.0
 
-    def __init__(self, uset, robust: bool = True):
+    narrower_factor = 0.5
+    """The scale of the set the planner falls back to (:attr:`narrower`)."""
+    narrower_steps: tuple[str, ...] | None = None
+    """The steps (prefixes of :attr:`Decision.step`) whose least-bad choice gives way to
+    the narrower set's robust push; None: every step."""
+
+    def __init__(self, uset, robust: bool = True, fallback_levels: int = 0):
+        if fallback_levels < 0:
+            raise ValueError(f"fallback_levels must be >= 0, got {fallback_levels}")
         self.uset = uset
         self.robust = robust
+        self.fallback_levels = fallback_levels if robust else 0
+        self._narrower: Planner | None = None
         self.nominal = uset.nominal
         self.dv_um = (prim.rotation_separation(uset) if robust
                       else props.existence_separation(self.nominal) + 2.0)
@@ -238,7 +257,42 @@ class Planner:
         return None, lead, False, 0.0
 
     # ---- the decision -------------------------------------------------------------------
+    @property
+    def narrower(self) -> Planner | None:
+        """The planner of this set scaled by :attr:`narrower_factor` (built on first use),
+        or None when :attr:`fallback_levels` is 0. When no push is robust under this set,
+        :meth:`decide` takes the narrower planner's push if that one is robust for the
+        narrower set (and so on down the levels): a push that holds over most of the set
+        can beat the least-bad choice over all of it (under ``4x``, ``planner:2x`` beat
+        ``planner:4x``'s least-bad choices from the paper's start,
+        ``results/benchmark_matrix/``): the least-bad choice counts the set's corner
+        cases, which uniform draws seldom come near."""
+        if self._narrower is None and self.fallback_levels > 0:
+            self._narrower = self._make_narrower(self.uset.scaled(self.narrower_factor))
+        return self._narrower
+
+    def _make_narrower(self, uset) -> Planner:
+        """The planner of :attr:`narrower` (subclasses that change the planning override)."""
+        return type(self)(uset, fallback_levels=self.fallback_levels - 1)
+
     def decide(self, sensed_pose) -> Decision:
+        """The push to make from the sensed pose ``(x µm, y µm, θ rad)``: the robust one
+        of the step the plan is in, else the first push robust under a :attr:`narrower`
+        set, else the least-bad choice (:attr:`Decision.robust` False)."""
+        decision = self._decide(sensed_pose)
+        if decision.robust is True:
+            decision.robust_for = self.uset.name
+        elif (decision.robust is False and self.narrower is not None
+              and (self.narrower_steps is None or decision.step.startswith(self.narrower_steps))):
+            alt = self.narrower.decide(sensed_pose)
+            if alt.robust_for is not None:
+                alt.note = (f"nothing robust under {self.uset.name}, robust under "
+                            f"{alt.robust_for}: {alt.note}")
+                alt.robust = False
+                return alt
+        return decision
+
+    def _decide(self, sensed_pose) -> Decision:
         sensed = np.asarray(sensed_pose, float)
         theta = math.fmod(sensed[2], math.pi) % math.pi
         if abs(theta - 0.5 * math.pi) < 0.25 * math.pi:
