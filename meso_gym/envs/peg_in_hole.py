@@ -27,7 +27,8 @@ import numpy as np
 from gymnasium import spaces
 
 from meso_gym.envs import DEFAULT_MAX_PUSHES, ENV_ID
-from meso_gym.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.envs._placement import place_batch
+from meso_gym.model import ModelParams
 from meso_gym.simulator import (
     DEFAULT_RECORD_UM,
     DEFAULT_STEP_UM,
@@ -486,27 +487,39 @@ def place_probes(config: PegInHoleConfig, state: PegInHoleState, command: PushCo
     actuation error, back off a probe that would land inside the true part, and draw
     the stopping overshoot. Draws, in order: the DTP's placement error, the STP's
     (always, used or not), the stopping overshoot."""
-    unc = config.uncertainty
-    params = state.params
-    dtp_command, stp_command = probe_commands(state.sensed_pose, command, unc.nominal,
-                                              config.standoff_um)
-    dtp_error = unc.sample_actuation_error(rng)
-    stp_error = unc.sample_actuation_error(rng)
-    travel_um = command.push_um + unc.sample_stop_overshoot_um(rng, command.speed_um_s)
+    return place_probes_batch(config, (state,), (command,), (rng,))[0]
 
-    dtp_top = dtp_command + dtp_error
-    bottom_dx, bottom_dy = dtp_bottom_offset_um(params)
-    bottom = (dtp_top[0] + bottom_dx, dtp_top[1] + bottom_dy)
-    dtp_shift = back_off_um(state.true_pose, (dtp_top, bottom), params, +1.0)
-    dtp_top = dtp_top + np.array([dtp_shift, 0.0])
-    stp, stp_shift = None, 0.0
-    if stp_command is not None:
-        stp = stp_command + stp_error
-        stp_shift = back_off_um(state.true_pose, (stp,), params, -1.0)
-        stp = stp - np.array([stp_shift, 0.0])
-    return PushSetup(command=command, travel_um=travel_um, dtp_top_command_um=dtp_command,
-                     dtp_top_um=dtp_top, stp_command_um=stp_command, stp_um=stp,
-                     backoff_um=(dtp_shift, stp_shift))
+
+def place_probes_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
+                       commands: Sequence[PushCommand],
+                       rngs: Sequence[np.random.Generator]) -> list[PushSetup]:
+    """:func:`place_probes` for several episodes, each with its own generator, the
+    geometry in one compiled call (:func:`meso_gym.envs._placement.place_batch`, the
+    same operations as :func:`~meso_gym.task.probe_commands` and
+    :func:`~meso_gym.task.back_off_um`)."""
+    unc = config.uncertainty
+    n = len(states)
+    errors = np.empty((n, 4))
+    travel = []
+    for j, (command, rng) in enumerate(zip(commands, rngs, strict=True)):
+        errors[j, :2] = unc.sample_actuation_error(rng)
+        errors[j, 2:] = unc.sample_actuation_error(rng)
+        travel.append(command.push_um + unc.sample_stop_overshoot_um(rng, command.speed_um_s))
+    nom = unc.nominal
+    dtp_cmd, dtp_top, stp_cmd, stp, backoff = place_batch(
+        np.array([s.sensed_pose for s in states]), np.array([s.true_pose for s in states]),
+        np.array([c.dtp_height_um for c in commands], dtype=float),
+        np.array([c.stp_height_um for c in commands], dtype=float),
+        np.array([c.use_stp for c in commands], dtype=np.bool_),
+        np.array([nom.d4, nom.beta, nom.length, nom.width]),
+        np.array([[s.params.d4, s.params.beta, s.params.length, s.params.width] for s in states]),
+        np.ascontiguousarray(errors[:, :2]), np.ascontiguousarray(errors[:, 2:]),
+        float(config.standoff_um))
+    return [PushSetup(command=c, travel_um=travel[j], dtp_top_command_um=dtp_cmd[j],
+                      dtp_top_um=dtp_top[j], stp_command_um=stp_cmd[j] if c.use_stp else None,
+                      stp_um=stp[j] if c.use_stp else None,
+                      backoff_um=(float(backoff[j, 0]), float(backoff[j, 1])))
+            for j, c in enumerate(commands)]
 
 
 def finish_push(config: PegInHoleConfig, state: PegInHoleState, setup: PushSetup,
@@ -553,9 +566,9 @@ def transition_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
     one parallel call (:func:`~meso_gym.simulator.simulate_pushes`); each state is what
     :func:`transition` gives with its own generator, draws in the same order. With
     ``trajectories=False`` the pushes keep no trajectory (:class:`PushSummary`)."""
-    setups = [place_probes(config, s, c, r) for s, c, r in zip(states, commands, rngs, strict=True)]
-    if not setups:
+    if not states:
         return []
+    setups = place_probes_batch(config, states, commands, rngs)
     speeds = np.array([c.speed_um_s for c in commands])
     batch = simulate_pushes(
         [s.true_pose for s in states], [s.params for s in states],

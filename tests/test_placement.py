@@ -1,0 +1,61 @@
+"""The compiled probe placement (:mod:`meso_gym.envs._placement`) against the readable
+reference in :mod:`meso_gym.task`, bit for bit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from meso_gym.envs._placement import place_batch
+from meso_gym.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.task import PushCommand, back_off_um, probe_commands
+
+
+def reference(sensed, true, command, nominal, params, dtp_err, stp_err, standoff):
+    """What ``place_probes`` did before the compiled placement, in plain Python."""
+    dtp_cmd, stp_cmd = probe_commands(sensed, command, nominal, standoff)
+    top = dtp_cmd + dtp_err
+    bdx, bdy = dtp_bottom_offset_um(params)
+    shift = back_off_um(true, (top, (top[0] + bdx, top[1] + bdy)), params, +1.0)
+    top = top + np.array([shift, 0.0])
+    stp, stp_shift = None, 0.0
+    if stp_cmd is not None:
+        stp = stp_cmd + stp_err
+        stp_shift = back_off_um(true, (stp,), params, -1.0)
+        stp = stp - np.array([stp_shift, 0.0])
+    return dtp_cmd, top, stp_cmd, stp, (shift, stp_shift)
+
+
+def test_compiled_placement_equals_the_reference_bit_for_bit():
+    rng = np.random.default_rng(5)
+    nominal = ModelParams()
+    n = 400
+    sensed = np.column_stack([rng.uniform(-500, 2500, n), rng.uniform(-600, 600, n),
+                              rng.uniform(0, math.pi, n)])
+    # true poses near the sensed ones, some far enough that probes land inside the part
+    true = sensed + np.column_stack([rng.uniform(-60, 60, n), rng.uniform(-60, 60, n),
+                                     rng.uniform(-0.1, 0.1, n)])
+    params = [ModelParams(beta=rng.uniform(-0.02, 0.02), d4=rng.uniform(590, 610)) for _ in range(n)]
+    commands = [PushCommand(int(rng.integers(3)), rng.uniform(-1200, 1200), rng.uniform(0, 2000),
+                            bool(rng.integers(2)), rng.uniform(-1200, 1200)) for _ in range(n)]
+    dtp_err, stp_err = rng.uniform(-20, 20, (n, 2)), rng.uniform(-20, 20, (n, 2))
+    got = place_batch(sensed, true, np.array([c.dtp_height_um for c in commands]),
+                      np.array([c.stp_height_um for c in commands]),
+                      np.array([c.use_stp for c in commands]),
+                      np.array([nominal.d4, nominal.beta, nominal.length, nominal.width]),
+                      np.array([[p.d4, p.beta, p.length, p.width] for p in params]),
+                      dtp_err, stp_err, 20.0)
+    backed, missed = 0, 0
+    for j in range(n):
+        want = reference(sensed[j], true[j], commands[j], nominal, params[j], dtp_err[j],
+                         stp_err[j], 20.0)
+        assert np.array_equal(got[0][j], want[0]) and np.array_equal(got[1][j], want[1]), j
+        if commands[j].use_stp:
+            assert np.array_equal(got[2][j], want[2]) and np.array_equal(got[3][j], want[3]), j
+        else:
+            assert np.isnan(got[2][j]).all() and want[2] is None
+        assert (got[4][j, 0], got[4][j, 1]) == want[4], j
+        backed += want[4][0] > 0 or want[4][1] > 0
+        missed += abs(commands[j].dtp_height_um) > 900  # the DTP's line can miss the part
+    assert backed > 20 and missed > 20  # both branches exercised
