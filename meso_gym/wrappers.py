@@ -47,6 +47,7 @@ from meso_gym.task import (
     PUSH_RANGE_UM,
     SPEEDS_UM_S,
     STP_HEIGHT_RANGE_UM,
+    PushCommand,
     parse_action,
 )
 
@@ -99,6 +100,33 @@ class FlatBoxCodec:
         return _native(speed, self._scale(arr[1], DTP_HEIGHT_RANGE_UM),
                        self._scale(arr[2], PUSH_RANGE_UM), int(arr[3] > 0.0),
                        self._scale(arr[4], STP_HEIGHT_RANGE_UM))
+
+    def decode_commands(self, actions) -> list[PushCommand]:
+        """``parse_action(decode(a))`` for each row of a batch ``(N, 5)``, vectorized (the
+        same commands, bit for bit); what the batched VecEnv calls.
+
+        :raises ValueError: ``"sub-env i: ..."`` for the first row :meth:`decode` refuses.
+        """
+        arr = np.asarray(actions, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 5:
+            raise ValueError(f"a batch of flat actions must have shape (N, 5), got {arr.shape}")
+        bad = ~np.isfinite(arr).all(axis=1) | (np.abs(arr) > 1.0).any(axis=1)
+        if bad.any():
+            i = int(np.argmax(bad))
+            try:
+                self.decode(arr[i])
+            except ValueError as err:
+                raise ValueError(f"sub-env {i}: {err}") from None
+
+        def real(u, bounds):
+            value = bounds[0] + 0.5 * (u + 1.0) * (bounds[1] - bounds[0])
+            return np.clip(value, bounds[0], bounds[1]).astype(np.float32).astype(np.float64).tolist()
+
+        speed = np.minimum(np.floor(1.5 * (arr[:, 0] + 1.0)), len(SPEEDS_UM_S) - 1).astype(int).tolist()
+        stp = (arr[:, 3] > 0.0).tolist()
+        return [PushCommand(*row) for row in zip(speed, real(arr[:, 1], DTP_HEIGHT_RANGE_UM),
+                                                 real(arr[:, 2], PUSH_RANGE_UM), stp,
+                                                 real(arr[:, 4], STP_HEIGHT_RANGE_UM), strict=True)]
 
     def encode(self, native, observation=None) -> np.ndarray:
         """A flat action that decodes to ``native`` (up to float32 rounding)."""

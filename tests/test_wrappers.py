@@ -181,3 +181,21 @@ def test_codec_action_passes_the_last_observation_to_a_codec_that_needs_it():
     assert make_codec(codec) is codec
     with pytest.raises(ValueError, match="unknown action format"):
         make_codec(object())
+
+
+def test_batched_box_decode_equals_decode_then_parse_action():
+    from meso_gym.task import parse_action
+    from meso_gym.wrappers import FlatBoxCodec
+
+    codec = FlatBoxCodec()
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-1.0, 1.0, (300, 5)).astype(np.float32)
+    actions[:20] = rng.choice([-1.0, -1.0 / 3.0, 0.0, 1.0 / 3.0, 1.0], (20, 5))  # the edges
+    got = codec.decode_commands(actions)
+    assert got == [parse_action(codec.decode(a)) for a in actions]
+    bad = actions.copy()
+    bad[7, 2] = 1.5
+    with pytest.raises(ValueError, match="sub-env 7: a flat action must lie in"):
+        codec.decode_commands(bad)
+    with pytest.raises(ValueError, match=r"shape \(N, 5\)"):
+        codec.decode_commands(actions[:, :4])

@@ -303,6 +303,8 @@ class PegInHoleVecEnv(VecEnv):
 
         self.codec = make_codec(action_format)
         self._needs_observation = bool(getattr(self.codec, "needs_observation", False))
+        self._batch_decode = (None if self._needs_observation
+                              else getattr(self.codec, "decode_commands", None))
         render_mode = env_kwargs.pop("render_mode", None)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r} for the VecEnv; use 'rgb_array'")
@@ -365,12 +367,15 @@ class PegInHoleVecEnv(VecEnv):
             raise ValueError("call step_async(actions) before step_wait()")
         if any(env.state is None for env in self.envs):
             raise gym.error.ResetNeeded("call reset() before step()")
-        commands = []
-        for i in range(self.num_envs):
-            try:
-                commands.append(parse_action(self._decode(i, actions[i])))
-            except ValueError as err:
-                raise ValueError(f"sub-env {i}: {err}") from None
+        if self._batch_decode is not None:
+            commands = self._batch_decode(actions)
+        else:
+            commands = []
+            for i in range(self.num_envs):
+                try:
+                    commands.append(parse_action(self._decode(i, actions[i])))
+                except ValueError as err:
+                    raise ValueError(f"sub-env {i}: {err}") from None
         obs = np.zeros_like(self._obs)
         rewards = np.zeros(self.num_envs, dtype=np.float32)
         dones = np.zeros(self.num_envs, dtype=bool)
