@@ -1,4 +1,4 @@
-"""The compiled probe placement (:mod:`meso_gym.envs._placement`) against the readable
+"""The compiled probe placement (:mod:`meso_gym._placement`) against the readable
 reference in :mod:`meso_gym.task`, bit for bit."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from meso_gym.envs._placement import place_batch
+from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.task import PushCommand, back_off_um, probe_commands
 
@@ -59,3 +59,29 @@ def test_compiled_placement_equals_the_reference_bit_for_bit():
         backed += want[4][0] > 0 or want[4][1] > 0
         missed += abs(commands[j].dtp_height_um) > 900  # the DTP's line can miss the part
     assert backed > 20 and missed > 20  # both branches exercised
+
+
+def test_planner_batch_execution_equals_one_push_at_a_time():
+    """``primitives.execute_batch`` (the planner's batched look-ahead) gives
+    ``primitives.execute``'s final poses and jams, bit for bit, over a set's cases."""
+    from meso_gym.planning import primitives as prim
+    from meso_gym.uncertainty import load_uncertainty_set
+
+    uset = load_uncertainty_set("2x")
+    cases = prim.rotation_check_cases(uset)
+    nominal = uset.nominal
+    rng = np.random.default_rng(8)
+    poses, commands, picked = [], [], []
+    for k in range(90):
+        poses.append([rng.uniform(1200, 2200), rng.uniform(-300, 300),
+                      0.5 * math.pi + rng.uniform(-0.5, 0.5)])
+        commands.append(PushCommand(int(rng.integers(3)), rng.uniform(-700, 700),
+                                    rng.uniform(0, 2000), bool(k % 2), rng.uniform(-700, 700)))
+        picked.append(cases[k % len(cases)])
+    batch = prim.execute_batch(poses, commands, picked, nominal)
+    jams = 0
+    for j in range(len(poses)):
+        one = prim.execute(poses[j], commands[j], picked[j], nominal)
+        assert np.array_equal(batch.final_poses[j], one.final_pose) and batch.jammed[j] == one.jammed
+        jams += one.jammed
+    assert 0 < jams < len(poses)

@@ -26,8 +26,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from meso_gym._placement import place_batch
 from meso_gym.envs import DEFAULT_MAX_PUSHES, ENV_ID
-from meso_gym.envs._placement import place_batch
 from meso_gym.model import ModelParams
 from meso_gym.simulator import (
     DEFAULT_RECORD_UM,
@@ -494,7 +494,7 @@ def place_probes_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState]
                        commands: Sequence[PushCommand],
                        rngs: Sequence[np.random.Generator]) -> list[PushSetup]:
     """:func:`place_probes` for several episodes, each with its own generator, the
-    geometry in one compiled call (:func:`meso_gym.envs._placement.place_batch`, the
+    geometry in one compiled call (:func:`meso_gym._placement.place_batch`, the
     same operations as :func:`~meso_gym.task.probe_commands` and
     :func:`~meso_gym.task.back_off_um`)."""
     unc = config.uncertainty

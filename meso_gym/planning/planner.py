@@ -328,8 +328,9 @@ class Planner:
         nominal case, then in each of :func:`~meso_gym.planning.primitives.rotation_check_cases`
         (none for the non-robust planner), one at a time. ``key``: see
         :meth:`push_outcome`."""
-        for index in [None, *range(len(self._rotation_cases))]:
-            after = self.push_outcome(sensed, command, index, key)
+        indices = [None, *range(len(self._rotation_cases))]
+        outcomes = self.push_outcomes(sensed, command, indices, key)
+        for index, after in zip(indices, outcomes, strict=True):
             params = self.nominal if index is None else self._rotation_cases[index].params
             yield self.miss_um(None if after is None else self.x_translation_outcome(after, params))
 
@@ -452,6 +453,8 @@ class Planner:
 
     def _best_of(self, sensed, candidates, name: str) -> RotationPlan | None:
         ranked = []
+        self._fill_push_cache(sensed, [(cmd, None, (name, k))
+                                       for k, (_, _, _, cmd) in enumerate(candidates)])
         for k, (direction, _, _, cmd) in enumerate(candidates):
             after = self.push_outcome(sensed, cmd, key=(name, k))
             if after is None:
@@ -515,6 +518,39 @@ class Planner:
         if rel is None:
             return None
         return np.array([sensed[0] + rel[0], sensed[1] + rel[1], sensed[2] + rel[2]])
+
+    def push_outcomes(self, sensed, command, case_indices, key=None) -> list:
+        """:meth:`push_outcome` for each of ``case_indices`` (None: the nominal case), the
+        pushes not yet cached simulated in one batched call
+        (:func:`~meso_gym.planning.primitives.execute_batch`, the same outcomes)."""
+        sensed = np.asarray(sensed, float)
+        cases = [prim.nominal_case(self.nominal) if i is None else self._rotation_cases[i]
+                 for i in case_indices]
+        if key is None:
+            batch = prim.execute_batch([sensed - c.sensing for c in cases], [command] * len(cases),
+                                       cases, self.nominal)
+            return [None if batch.jammed[j] else batch.final_poses[j].copy()
+                    for j in range(len(cases))]
+        self._fill_push_cache(sensed, [(command, i, key) for i in case_indices])
+        return [self.push_outcome(sensed, command, i, key) for i in case_indices]
+
+    def _fill_push_cache(self, sensed, items) -> None:
+        """Simulate, in one batched call, the ``(command, case_index, key)`` items whose
+        :meth:`push_outcome` is not cached yet, and cache them."""
+        q = round(float(sensed[2]) / self.cache_quantum_rad)
+        canon = np.array([2000.0, 0.0, q * self.cache_quantum_rad])
+        todo = [it for it in items if (it[2], it[1], q) not in self._push_cache]
+        if not todo:
+            return
+        if len(self._push_cache) + len(todo) > self.cache_max_entries:
+            self._push_cache.clear()
+            todo = list(items)
+        cases = [prim.nominal_case(self.nominal) if i is None else self._rotation_cases[i]
+                 for _, i, _ in todo]
+        batch = prim.execute_batch([canon - c.sensing for c in cases], [it[0] for it in todo],
+                                   cases, self.nominal)
+        for n, (_, i, key) in enumerate(todo):
+            self._push_cache[(key, i, q)] = None if batch.jammed[n] else batch.final_poses[n] - canon
 
     def pre_rotation_pushes(self, sensed) -> list[Decision]:
         """Pushes tried before the rotation when no rotation alone reaches the goal: the

@@ -26,9 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.planning import properties as props
-from meso_gym.simulator import PushResult, simulate_push
+from meso_gym.simulator import PushBatch, PushResult, simulate_push, simulate_pushes
 from meso_gym.task import (
     DTP_HEIGHT_RANGE_UM,
     PROBE_STANDOFF_UM,
@@ -113,6 +114,33 @@ def rotation_check_cases(uset) -> list[Case]:
     if uset.sensing_position_um or uset.sensing_angle_rad or uset.actuation_um:
         cases += _sensing_corner_cases(uset, nominal)
     return cases
+
+
+def execute_batch(true_poses, commands, cases, nominal: ModelParams) -> PushBatch:
+    """:func:`execute` for ``N`` pushes in one call: the placement compiled
+    (:func:`meso_gym._placement.place_batch`, the same operations) and the pushes
+    batched (:func:`~meso_gym.simulator.simulate_pushes`), so each final pose is
+    :func:`execute`'s bit for bit; no trajectories.
+
+    :param true_poses: true poses ``(x µm, y µm, θ rad)``, shape (N, 3).
+    :param commands: N :class:`~meso_gym.task.PushCommand`; ``cases``: N :class:`Case`.
+    """
+    true = np.asarray(true_poses, float)
+    sensed = true + np.array([c.sensing for c in cases])
+    dtp_cmd, top, _, stp, _ = place_batch(
+        sensed, true, np.array([c.dtp_height_um for c in commands], dtype=float),
+        np.array([c.stp_height_um for c in commands], dtype=float),
+        np.array([c.use_stp for c in commands], dtype=np.bool_),
+        np.array([nominal.d4, nominal.beta, nominal.length, nominal.width]),
+        np.array([[c.params.d4, c.params.beta, c.params.length, c.params.width] for c in cases]),
+        np.array([c.dtp_error_um for c in cases], dtype=float),
+        np.array([c.stp_error_um for c in cases], dtype=float), float(PROBE_STANDOFF_UM))
+    speed = np.array([SPEEDS_UM_S[c.speed_index] for c in commands])
+    travel = np.array([c.push_um + case.overshoot_um for c, case in zip(commands, cases, strict=True)])
+    return simulate_pushes(true, [c.params for c in cases], top, speed_um_s=speed,
+                           duration_s=travel / speed,
+                           arrangement=["dtp+stp" if c.use_stp else "dtp" for c in commands],
+                           stp_um=stp)
 
 
 def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
