@@ -746,10 +746,11 @@ class Planner:
             for offset in np.linspace(low, high, self.x_fallback_offsets):
                 cmd = prim.t2_command(sensed, float(offset), self.nominal, lead=lead,
                                       target_x_um=0.0, speed_index=prim.SLOW)
+                batch = prim.execute_batch([sensed - c.sensing for c in cases], [cmd] * len(cases),
+                                           cases, self.nominal)
                 misses, goals = [], 0
-                for case in cases:
-                    res = prim.execute(sensed - case.sensing, cmd, case, self.nominal)
-                    end = None if res.jammed else res.final_pose
+                for j in range(len(cases)):
+                    end = None if batch.jammed[j] else batch.final_poses[j]
                     misses.append(self.miss_um(end))
                     goals += end is not None and is_success(end)
                 scored.append(((goals / len(cases), max(misses)), float(offset), lead, cmd))
