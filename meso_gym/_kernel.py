@@ -595,6 +595,43 @@ def push_kernel(
             lemke_fallbacks, seen)
 
 
+@numba.njit(cache=True)
+def _batch_arrays(n, total):
+    """The output arrays of :func:`push_batch` for ``n`` pushes and ``total`` record rows."""
+    return (np.empty((n, 3)), np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64),
+            np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64), np.zeros(total),
+            np.zeros((total, 3)), np.zeros((total, 3)), np.zeros((total, _MAX_TIPS), np.int8),
+            np.zeros((total, _MAX_TIPS)), np.zeros((total, _MAX_TIPS)),
+            np.zeros((total, _MAX_TIPS, 2)))
+
+
+@numba.njit(cache=True)
+def _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
+               inv_rho2, half_l, half_w, solver, rec_offsets):
+    """Push ``j`` of a batch, its results written into ``out`` (:func:`_batch_arrays`)."""
+    keep = rec_offsets[q0.shape[0]] > 0
+    res = push_kernel(q0[j], tips0[j], tip_present[j], tip_vel[j], duration_s[j], step_um,
+                      record_um, mu[j], inv_rho2[j], half_l[j], half_w[j], solver, keep)
+    m = res[0]
+    final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
+    final_q[j, 0], final_q[j, 1], final_q[j, 2] = res[2][m - 1, 0], res[2][m - 1, 1], res[2][m - 1, 2]
+    elapsed[j] = res[1][m - 1]
+    status[j] = res[8]
+    n_steps[j] = res[9]
+    max_pen[j] = res[10]
+    seen[j] = res[12]
+    n_rec[j] = m
+    if keep:
+        r0 = rec_offsets[j]
+        out[7][r0:r0 + m] = res[1]
+        out[8][r0:r0 + m] = res[2]
+        out[9][r0:r0 + m] = res[3]
+        out[10][r0:r0 + m] = res[4]
+        out[11][r0:r0 + m] = res[5]
+        out[12][r0:r0 + m] = res[6]
+        out[13][r0:r0 + m] = res[7]
+
+
 @numba.njit(cache=True, parallel=True)
 def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
                half_l, half_w, solver, rec_offsets):
@@ -614,41 +651,21 @@ def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, 
         rec_normal)``, the record arrays concatenated over the pushes.
     """
     n = q0.shape[0]
-    total = rec_offsets[n]
-    keep = total > 0
-    final_q = np.empty((n, 3))
-    status = np.empty(n, np.int64)
-    elapsed = np.empty(n)
-    n_steps = np.empty(n, np.int64)
-    max_pen = np.empty(n)
-    seen = np.empty(n, np.int64)
-    n_rec = np.empty(n, np.int64)
-    rec_t = np.zeros(total)
-    rec_q = np.zeros((total, 3))
-    rec_qdot = np.zeros((total, 3))
-    rec_modes = np.zeros((total, _MAX_TIPS), np.int8)
-    rec_pn = np.zeros((total, _MAX_TIPS))
-    rec_pt = np.zeros((total, _MAX_TIPS))
-    rec_normal = np.zeros((total, _MAX_TIPS, 2))
+    out = _batch_arrays(n, rec_offsets[n])
     for j in numba.prange(n):
-        out = push_kernel(q0[j], tips0[j], tip_present[j], tip_vel[j], duration_s[j], step_um,
-                          record_um, mu[j], inv_rho2[j], half_l[j], half_w[j], solver, keep)
-        m = out[0]
-        final_q[j, 0], final_q[j, 1], final_q[j, 2] = out[2][m - 1, 0], out[2][m - 1, 1], out[2][m - 1, 2]
-        elapsed[j] = out[1][m - 1]
-        status[j] = out[8]
-        n_steps[j] = out[9]
-        max_pen[j] = out[10]
-        seen[j] = out[12]
-        n_rec[j] = m
-        if keep:
-            r0 = rec_offsets[j]
-            rec_t[r0:r0 + m] = out[1]
-            rec_q[r0:r0 + m] = out[2]
-            rec_qdot[r0:r0 + m] = out[3]
-            rec_modes[r0:r0 + m] = out[4]
-            rec_pn[r0:r0 + m] = out[5]
-            rec_pt[r0:r0 + m] = out[6]
-            rec_normal[r0:r0 + m] = out[7]
-    return (final_q, status, elapsed, n_steps, max_pen, seen, n_rec, rec_t, rec_q, rec_qdot,
-            rec_modes, rec_pn, rec_pt, rec_normal)
+        _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
+                   inv_rho2, half_l, half_w, solver, rec_offsets)
+    return out
+
+
+@numba.njit(cache=True)
+def push_batch_serial(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
+                      inv_rho2, half_l, half_w, solver, rec_offsets):
+    """:func:`push_batch` on one thread: for small batches, and for processes that already
+    share the cores (a benchmark's workers), where threads would only contend."""
+    n = q0.shape[0]
+    out = _batch_arrays(n, rec_offsets[n])
+    for j in range(n):
+        _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
+                   inv_rho2, half_l, half_w, solver, rec_offsets)
+    return out

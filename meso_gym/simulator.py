@@ -250,6 +250,10 @@ def simulate_push(
     )
 
 
+PARALLEL_MIN_PUSHES = 16
+"""Batches of at least this many pushes run on all cores by default (:func:`simulate_pushes`)."""
+
+
 @dataclass(frozen=True)
 class PushBatch:
     """The outcomes of ``N`` pushes simulated in one call (:func:`simulate_pushes`).
@@ -314,6 +318,7 @@ def simulate_pushes(
     record_um: float = DEFAULT_RECORD_UM,
     solver: str = "modes",
     trajectories: bool = False,
+    parallel: bool | None = None,
 ) -> PushBatch:
     """``N`` pushes in one compiled call, in parallel over the cores: push ``j`` is
     exactly ``simulate_push(poses[j], params[j], pushers_um[j], ...)`` (the same
@@ -330,6 +335,9 @@ def simulate_pushes(
         ``"dtp+stp"`` (rows of the others are ignored and may be NaN).
     :param direction: unit push direction, shape (2,) or (N, 2).
     :param trajectories: also return every push's whole :class:`PushResult`.
+    :param parallel: spread the pushes over the cores (numba threads); None: when there
+        are at least :data:`PARALLEL_MIN_PUSHES` of them. Threads only contend in a
+        process that shares the cores with others (a benchmark's workers): pass False.
     :raises ValueError: as :func:`simulate_push`, naming the push.
     """
     q0 = np.array(poses, dtype=float)
@@ -402,7 +410,10 @@ def simulate_pushes(
         travel = speed * duration
         steps = np.where(travel > 0.0, np.maximum(1, np.ceil(travel / step_um - 1e-9)), 0)
         offsets[1:] = np.cumsum(2 * steps.astype(np.int64) + 10)
-    out = _call_kernel(_kernel.push_batch, q0, tips, present, velocity, duration, float(step_um),
+    if parallel is None:
+        parallel = n >= PARALLEL_MIN_PUSHES
+    kernel = _kernel.push_batch if parallel else _kernel.push_batch_serial
+    out = _call_kernel(kernel, q0, tips, present, velocity, duration, float(step_um),
                        float(record_um), mu, inv_rho2, half_l, half_w, SOLVERS[solver], offsets)
     final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
     for j in np.flatnonzero(status == _kernel.STATUS_BAD_START):  # nothing ran for it

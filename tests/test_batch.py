@@ -46,7 +46,7 @@ def test_batched_pushes_equal_single_pushes_bit_for_bit(solver):
                             solver=solver, trajectories=True)
     plain = simulate_pushes(p["poses"], p["params"], p["pushers"], speed_um_s=p["speed"],
                             duration_s=p["duration"], arrangement=p["arrangement"], stp_um=p["stp"],
-                            solver=solver)
+                            solver=solver, parallel=False)  # one thread: the same pushes
     assert plain.results is None and len(plain) == len(p["poses"])
     kinds = set()
     for j in range(len(p["poses"])):

@@ -116,7 +116,8 @@ def rotation_check_cases(uset) -> list[Case]:
     return cases
 
 
-def execute_batch(true_poses, commands, cases, nominal: ModelParams) -> PushBatch:
+def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
+                  parallel: bool = False) -> PushBatch:
     """:func:`execute` for ``N`` pushes in one call: the placement compiled
     (:func:`meso_gym._placement.place_batch`, the same operations) and the pushes
     batched (:func:`~meso_gym.simulator.simulate_pushes`), so each final pose is
@@ -124,6 +125,8 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams) -> PushBatc
 
     :param true_poses: true poses ``(x µm, y µm, θ rad)``, shape (N, 3).
     :param commands: N :class:`~meso_gym.task.PushCommand`; ``cases``: N :class:`Case`.
+    :param parallel: on all cores (numba threads); off by default, since the planner
+        runs in a benchmark's worker processes, one per core.
     """
     true = np.asarray(true_poses, float)
     sensed = true + np.array([c.sensing for c in cases])
@@ -140,7 +143,7 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams) -> PushBatc
     return simulate_pushes(true, [c.params for c in cases], top, speed_um_s=speed,
                            duration_s=travel / speed,
                            arrangement=["dtp+stp" if c.use_stp else "dtp" for c in commands],
-                           stp_um=stp)
+                           stp_um=stp, parallel=parallel)
 
 
 def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
