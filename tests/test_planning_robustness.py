@@ -234,3 +234,17 @@ def test_narrower_fallback_takes_a_push_robust_under_the_halved_set():
     assert Planner(load_uncertainty_set("paper")).decide(pose).robust_for == "paper"
     with pytest.raises(ValueError, match="fallback_levels"):
         Planner(four, fallback_levels=-1)
+
+
+def test_plans_that_jam_in_a_case_rank_below_jam_free_ones():
+    from meso_gym.planning.planner import RotationPlan
+
+    cmd = prim.make_command(0.0, 100.0)
+    jamming = RotationPlan(math.inf, "cw", cmd, True, 0.6)
+    missing = RotationPlan(120.0, "cw", cmd, True, 0.3)
+    robust = RotationPlan(50.0, "ccw", cmd, True, 1.0)
+    assert jamming.jams and not missing.jams and robust.robust
+    assert sorted([jamming, missing, robust], key=lambda p: p.key) == [robust, missing, jamming]
+    # among jam-free plans the pass fraction decides, then the worst miss
+    better = RotationPlan(200.0, "cw", cmd, True, 0.5)
+    assert better.key < missing.key

@@ -105,10 +105,22 @@ class RotationPlan:
         return self.checked and self.worst_um <= GOAL_POSITION_TOL_UM
 
     @property
+    def jams(self) -> bool:
+        """Whether the plan jams in one of the checked cases (an infinite worst miss)."""
+        return math.isinf(self.worst_um)
+
+    @property
     def key(self) -> tuple:
-        """Sort key, best first: robust plans, then the most cases reaching the goal,
-        then the smallest worst miss."""
-        return (0 if self.robust else 1, -self.pass_fraction, self.worst_um)
+        """Sort key, best first: robust plans, then plans that jam in none of the cases,
+        then the most cases reaching the goal, then the smallest worst miss.
+
+        Jam-free before the pass fraction: a plan that misses leaves a part the closed
+        loop can still push on, a jam stops the rotation part-way and leaves tens of
+        degrees of tilt, from which the x translation fails. Under ``4x`` from the paper's
+        start (no plan is robust there) this ordering raised the planner from 59 to 87
+        successes in 100 episodes (95 to 95 from wide; seeds from 987654)."""
+        return (0 if self.robust else 1, 1 if self.jams else 0, -self.pass_fraction,
+                self.worst_um)
 
     def describe(self) -> str:
         what = "fallback " if self.fallback else ""
@@ -600,7 +612,7 @@ class Planner:
                 robust = (pre.robust is not False and nxt.robust) if self.robust else None
                 choice = (nxt.key, Decision(pre.command, pre.step,
                                             f"{pre.note}; then {nxt.describe()}", robust))
-        if choice is None or not (choice[1].robust and choice[0][2] <= self.search_good_um):
+        if choice is None or not (choice[1].robust and choice[0][-1] <= self.search_good_um):
             for key, decision in self.y_move_plans(sensed):
                 if choice is None or key < choice[0]:
                     choice = (key, decision)
