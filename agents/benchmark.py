@@ -83,9 +83,24 @@ def _check_names(names: Iterable[str], valid: Iterable[str], what: str) -> list[
     return names
 
 
+PYMUNK_SUFFIX = "@pymunk"
+"""A test set ``<set>@pymunk`` runs the set's episodes on the pymunk engine
+(``backend="pymunk"``): the sim-to-sim gap of agents made for the quasi-static model."""
+TEST_SET_NAMES = (*UNCERTAINTY_SET_NAMES, *(f"{n}{PYMUNK_SUFFIX}" for n in UNCERTAINTY_SET_NAMES))
+"""Every valid test set name, in report order."""
+
+
 def check_test_sets(names: Iterable[str]) -> list[str]:
-    """The test set names, each one of :data:`UNCERTAINTY_SET_NAMES`, else a ``ValueError``."""
-    return _check_names(names, UNCERTAINTY_SET_NAMES, "test set")
+    """The test set names, each one of :data:`TEST_SET_NAMES` (an uncertainty set, or one
+    with :data:`PYMUNK_SUFFIX`), else a ``ValueError``."""
+    return _check_names(names, TEST_SET_NAMES, "test set")
+
+
+def split_test_set(test_set: str) -> tuple[str, str]:
+    """``(uncertainty set, backend)`` of a test set name."""
+    if test_set.endswith(PYMUNK_SUFFIX):
+        return test_set.removesuffix(PYMUNK_SUFFIX), "pymunk"
+    return test_set, "quasi-static"
 
 
 def check_inits(names: Iterable[str]) -> list[str]:
@@ -101,7 +116,8 @@ def _traceback() -> str:
 
 def make_env(test_set: str, init: str) -> gym.Env:
     """The benchmark's env for a cell (no trajectories recorded in ``info``)."""
-    return gym.make(ENV_ID, uncertainty=test_set, init=init, record_trajectory=False)
+    uset, backend = split_test_set(test_set)
+    return gym.make(ENV_ID, uncertainty=uset, init=init, record_trajectory=False, backend=backend)
 
 
 def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str = "",
@@ -187,7 +203,8 @@ class Cell:
 
 
 _ROOT = Path(__file__).resolve().parent.parent
-_ENV_SOURCES = ("meso_gym/envs", "meso_gym/_kernel.py", "meso_gym/simulator.py", "meso_gym/task.py",
+_ENV_SOURCES = ("meso_gym/envs", "meso_gym/_kernel.py", "meso_gym/_placement.py",
+                "meso_gym/simulator.py", "meso_gym/pymunk_backend.py", "meso_gym/task.py",
                 "meso_gym/model.py", "meso_gym/uncertainty.py", "meso_gym/wrappers.py",
                 "meso_gym/action_frames.py", "meso_gym/configs")
 _PLANNER_SOURCES = ("meso_gym/planning", "agents/planner.py", "agents/ablations.py",
@@ -593,7 +610,7 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
             continue
         lines += [f"## Train × test: {title}", ""]
         for init, rows in m.items():
-            tests_seen = [t for t in UNCERTAINTY_SET_NAMES if any(t in r for r in rows.values())]
+            tests_seen = [t for t in TEST_SET_NAMES if any(t in r for r in rows.values())]
             lines += [f"`init={init}`, success rate (rows: agent, columns: test set):", "",
                       "| agent | " + " | ".join(tests_seen) + " |",
                       "|---|" + "---|" * len(tests_seen)]
@@ -646,7 +663,7 @@ def _plot_rates(summary: Sequence[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     inits = list(dict.fromkeys(s["init"] for s in summary))
-    tests = [t for t in UNCERTAINTY_SET_NAMES if any(s["test_set"] == t for s in summary)]
+    tests = [t for t in TEST_SET_NAMES if any(s["test_set"] == t for s in summary)]
     agents = sorted(dict.fromkeys(s["agent"] for s in summary), key=_agent_order)
     fig, axes = plt.subplots(1, len(inits), figsize=(max(4.5, 1.3 * len(tests) + 0.35 * len(agents))
                                                      * len(inits), 4.2), squeeze=False, sharey=True)
@@ -700,7 +717,7 @@ def _plot_matrices(matrices: dict, path: Path) -> bool:
         ax = axes[kinds.index(kind)][inits.index(init)]
         ax.set_visible(True)
         agents = sorted(rows, key=_agent_order)
-        tests = [t for t in UNCERTAINTY_SET_NAMES if any(t in r for r in rows.values())]
+        tests = [t for t in TEST_SET_NAMES if any(t in r for r in rows.values())]
         grid = np.full((len(agents), len(tests)), np.nan)
         for i, a in enumerate(agents):
             for j, t in enumerate(tests):
@@ -729,7 +746,7 @@ def _plot_final_errors(results: dict[Cell, list[dict]], path: Path) -> None:
 
     cells = list(results)
     inits = list(dict.fromkeys(c.init for c in cells))
-    tests = [t for t in UNCERTAINTY_SET_NAMES if any(c.test_set == t for c in cells)]
+    tests = [t for t in TEST_SET_NAMES if any(c.test_set == t for c in cells)]
     agents = sorted(dict.fromkeys(c.agent for c in cells), key=_agent_order)
     fig, axes = plt.subplots(len(tests), len(inits), figsize=(5.2 * len(inits) + 1.5, 4.0 * len(tests)),
                              squeeze=False, sharex=True, sharey=True)

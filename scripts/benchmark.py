@@ -73,7 +73,8 @@ def main(argv=None) -> int:
                     "ppo:<set>, ppo:<set>:seed<k>, random (default: " + ",".join(DEFAULT_AGENTS)
                     + ", ppo:paper only if a model is committed)")
     ap.add_argument("--test-sets", help="comma-separated test sets, of " + ", ".join(UNCERTAINTY_SET_NAMES)
-                    + " (default: paper; --full: all)")
+                    + ", each also as <set>@pymunk (the same episodes on the pymunk engine) "
+                    "(default: paper; --full: all quasi-static sets)")
     ap.add_argument("--init", help="comma-separated initial regions, paper and/or wide (default: both)")
     ap.add_argument("--episodes", type=int, help=f"episodes per cell (default {DEFAULT_EPISODES}; "
                     f"--full: {FULL_EPISODES})")

@@ -297,3 +297,19 @@ def test_cells_are_keyed_by_the_agents_fingerprint(tmp_path, monkeypatch):
     new = bm.Cell("planner:paper", "paper", "wide", 3, 0, bm.agent_fingerprint("planner:paper"))
     assert (cells_dir / old.filename).exists() and new.filename != old.filename
     assert bm.stored_rows(new, cells_dir) is None
+
+
+def test_pymunk_test_sets_run_the_same_episodes_on_the_second_engine():
+    """``paper@pymunk``: a valid test set whose env runs on pymunk, with the draws of
+    ``paper`` on common seeds (the same first observation and parameters)."""
+    from agents.benchmark import check_test_sets, make_env, split_test_set
+
+    assert check_test_sets(["paper", "4x@pymunk"]) == ["paper", "4x@pymunk"]
+    assert split_test_set("4x@pymunk") == ("4x", "pymunk") and split_test_set("2x") == ("2x", "quasi-static")
+    with pytest.raises(ValueError, match="unknown test set 'paper@bullet'"):
+        check_test_sets(["paper@bullet"])
+    qs, pm = make_env("paper", "wide"), make_env("paper@pymunk", "wide")
+    assert pm.unwrapped.config.backend == "pymunk" and qs.unwrapped.config.backend == "quasi-static"
+    oa, ia = qs.reset(seed=11)
+    ob, ib = pm.reset(seed=11)
+    assert np.array_equal(oa, ob) and ia["params"] == ib["params"]

@@ -94,6 +94,10 @@ def _from_key_units(key: str, value: float) -> float:
 
 
 # ---- configuration, state ------------------------------------------------------------------
+BACKENDS = ("quasi-static", "pymunk")
+"""The push engines an env can run on (``backend=``)."""
+
+
 @dataclass(frozen=True)
 class PegInHoleConfig:
     """Everything that defines one environment (fixed for its lifetime), validated on creation.
@@ -107,6 +111,10 @@ class PegInHoleConfig:
     :param step_um: simulator step, probe travel per time step (µm), > 0.
     :param record_um: simulator recording interval of probe travel (µm), > 0.
     :param record_trajectory: put the push's trajectory in ``info`` (a bool).
+    :param backend: the push engine, one of :data:`BACKENDS`: ``"quasi-static"`` (the
+        package's time-stepper, :func:`~meso_gym.simulator.simulate_push`) or
+        ``"pymunk"`` (:func:`meso_gym.pymunk_backend.simulate_push_pymunk`, the same
+        scene as overdamped rigid-body dynamics; ``step_um`` does not apply to it).
     :param progress_position_um: position distance worth one unit of reward (µm), > 0.
     :param progress_angle_rad: angle distance worth one unit of reward (rad), > 0.
     :param push_cost: reward cost of each push, ≥ 0.
@@ -128,6 +136,7 @@ class PegInHoleConfig:
     step_um: float = DEFAULT_STEP_UM
     record_um: float = DEFAULT_RECORD_UM
     record_trajectory: bool = True
+    backend: str = "quasi-static"
     progress_position_um: float = 1000.0
     progress_angle_rad: float = 0.5 * math.pi
     push_cost: float = 0.01
@@ -169,6 +178,8 @@ class PegInHoleConfig:
         if not isinstance(self.record_trajectory, bool | np.bool_):
             raise ValueError(f"record_trajectory must be True or False, got {self.record_trajectory!r}")
         object.__setattr__(self, "record_trajectory", bool(self.record_trajectory))
+        if self.backend not in BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; expected one of {BACKENDS}")
         for name, rule in self._NUMBERS.items():
             raw = getattr(self, name)
             value = real_scalar(raw)
@@ -551,11 +562,16 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
     """
     setup = place_probes(config, state, command, rng)
     speed = command.speed_um_s
-    result = simulate_push(
-        state.true_pose, state.params, setup.dtp_top_um, speed_um_s=speed,
-        duration_s=setup.travel_um / speed, arrangement=setup.arrangement, stp_um=setup.stp_um,
-        step_um=config.step_um, record_um=config.record_um,
-    )
+    kwargs = {"speed_um_s": speed, "duration_s": setup.travel_um / speed,
+              "arrangement": setup.arrangement, "stp_um": setup.stp_um,
+              "record_um": config.record_um}
+    if config.backend == "pymunk":
+        from meso_gym.pymunk_backend import simulate_push_pymunk
+
+        result = simulate_push_pymunk(state.true_pose, state.params, setup.dtp_top_um, **kwargs)
+    else:
+        result = simulate_push(state.true_pose, state.params, setup.dtp_top_um,
+                               step_um=config.step_um, **kwargs)
     return finish_push(config, state, setup, result, rng)
 
 
@@ -568,6 +584,8 @@ def transition_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
     ``trajectories=False`` the pushes keep no trajectory (:class:`PushSummary`)."""
     if not states:
         return []
+    if config.backend != "quasi-static":  # no batched form: one push at a time
+        return [transition(config, s, c, r) for s, c, r in zip(states, commands, rngs, strict=True)]
     setups = place_probes_batch(config, states, commands, rngs)
     speeds = np.array([c.speed_um_s for c in commands])
     batch = simulate_pushes(
@@ -907,6 +925,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     | `render_mode` | `None` | `"rgb_array"`, or `"human"` (needs a display) |
     | `standoff_um` | `20.0` | probe start gap from the sensed part (µm) |
     | `record_trajectory` | `True` | put the push trajectory in `info` |
+    | `backend` | `"quasi-static"` | push engine: the stepper, or `"pymunk"` (about 100× slower) |
 
     Other :class:`PegInHoleConfig` fields (reward weights, simulator step) are accepted
     as keywords too; every value is checked when the env is made (``ValueError``), an
