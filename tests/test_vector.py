@@ -358,3 +358,33 @@ def test_sb3_vecenv_passes_each_sub_envs_observation_to_a_codec_that_needs_it():
         obs = next_obs
     plain = PegInHoleVecEnv(num_envs=1, action_format=FlatBoxCodec(), **KWARGS)
     assert plain._needs_observation is False
+
+
+@pytest.mark.parametrize("record, uncertainty", [(False, "paper"), (True, "4x"), (False, "worst")])
+def test_batched_step_of_many_sub_envs_equals_single_envs(record, uncertainty):
+    """20 sub-envs (their pushes on all cores) equal 20 single envs step for step: the
+    observations, rewards, ends, true poses, contact modes and jams, and the
+    trajectories when recorded; also under a worst-case set (corner draws)."""
+    from meso_gym.uncertainty import load_uncertainty_set
+
+    uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
+    n = 20
+    kwargs = {"uncertainty": uset, "init": "wide", "record_trajectory": record}
+    ours = PegInHoleVecEnv(num_envs=n, action_format="box", **kwargs)
+    ref = DummyVecEnv([lambda: FlatBoxAction(gym.make(ENV_ID, **kwargs)) for _ in range(n)])
+    ours.seed(5)
+    ref.seed(5)
+    assert np.array_equal(ours.reset(), ref.reset())
+    ours.action_space.seed(1)
+    modes = set()
+    for _ in range(6):
+        actions = np.stack([ours.action_space.sample() for _ in range(n)])
+        o1, r1, d1, i1 = ours.step(actions)
+        o2, r2, d2, i2 = ref.step(actions)
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+        for a, b in zip(i1, i2, strict=True):
+            assert np.array_equal(a["true_pose"], b["true_pose"])
+            assert a["contact_modes"] == b["contact_modes"] and a["jammed"] == b["jammed"]
+            assert ("trajectory" in a) == record and a.get("trajectory") == b.get("trajectory")
+            modes.update(a["contact_modes"])
+    assert {"stick", "slide"} <= modes
