@@ -107,7 +107,14 @@ def test_nominal_planner_never_looks_at_the_parameter_corners(monkeypatch):
         seen.append((params, (), ()))
         return lemma3(delta, d2, params, *args, **kw)
 
+    execute_batch = prim.execute_batch
+
+    def recording_execute_batch(poses, commands, cases, nominal_params, **kw):
+        seen.extend((c.params, tuple(c.sensing), tuple(c.dtp_error_um)) for c in cases)
+        return execute_batch(poses, commands, cases, nominal_params, **kw)
+
     monkeypatch.setattr(prim, "execute", recording_execute)
+    monkeypatch.setattr(prim, "execute_batch", recording_execute_batch)
     monkeypatch.setattr(props, "lemma3_holds", recording_lemma3)
     env = gym.make(ENV_ID, uncertainty="paper", init="wide")
     for seed in range(3):
