@@ -27,13 +27,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym import _kernel
+from meso_gym import _batch, _kernel
 from meso_gym.model import ModelParams, dtp_bottom_offset_um, dtp_tips
 
 ARRANGEMENTS = ("dtp", "stp", "dtp+stp")
 """Probe arrangements :func:`simulate_push` knows."""
 SOLVERS = {"modes": _kernel.SOLVER_MODES, "lemke": _kernel.SOLVER_LEMKE}
 """Step solvers: the fast contact-mode solver and the reference Lemke solver."""
+INTEGRATORS = {"fixed": _batch.INTEGRATOR_FIXED, "ode": _batch.INTEGRATOR_ODE}
+"""Push integrators: ``"fixed"``, first-order LCP steps of ``step_um``
+(:func:`meso_gym._kernel.push_kernel`, the default and the env's), and ``"ode"``, each
+contact mode's ODE integrated by Dormand–Prince 5(4) between mode events located by root
+finding (:func:`meso_gym._ode_kernel.push_kernel_ode`): 3–8× faster and closer to a fine
+reference (``results/benchmark_ode.md``)."""
 
 DEFAULT_STEP_UM = 2.0
 """Default probe travel per time step (µm); halving it moves a 1000 µm push's final
@@ -163,6 +169,7 @@ def simulate_push(
     step_um: float = DEFAULT_STEP_UM,
     record_um: float = DEFAULT_RECORD_UM,
     solver: str = "modes",
+    integrator: str = "fixed",
 ) -> PushResult:
     """Push the part from ``pose`` and return the whole trajectory.
 
@@ -177,8 +184,9 @@ def simulate_push(
     :param step_um: probe travel per time step (µm).
     :param record_um: probe travel between stored samples (µm).
     :param solver: ``"modes"`` (fast) or ``"lemke"`` (reference).
-    :raises ValueError: on non-finite or out-of-range input, an unknown arrangement or
-        solver, or a tip that starts inside the part.
+    :param integrator: ``"fixed"`` or ``"ode"`` (:data:`INTEGRATORS`).
+    :raises ValueError: on non-finite or out-of-range input, an unknown arrangement,
+        solver or integrator, or a tip that starts inside the part.
     """
     q0 = np.array(pose, dtype=float)
     if q0.shape != (3,) or not (math.isfinite(q0[0]) and math.isfinite(q0[1]) and math.isfinite(q0[2])):
@@ -189,6 +197,7 @@ def simulate_push(
         raise ValueError(f"unknown probe arrangement {arrangement!r}; expected one of {ARRANGEMENTS}")
     if solver not in SOLVERS:
         raise ValueError(f"unknown solver {solver!r}; expected one of {tuple(SOLVERS)}")
+    _check_integrator(integrator)
     for name, value in (("speed_um_s", speed_um_s), ("duration_s", duration_s),
                         ("step_um", step_um), ("record_um", record_um)):
         if not math.isfinite(value):
@@ -224,8 +233,9 @@ def simulate_push(
         raise ValueError(f"stp_um is only used with arrangement 'dtp+stp', not {arrangement!r}")
 
     half_l, half_w = 0.5 * params.length, 0.5 * params.width
+    kernel = _batch.push_kernel_ode if integrator == "ode" else _kernel.push_kernel
     out = _call_kernel(
-        _kernel.push_kernel, q0, tips, present, velocity, float(duration_s), float(step_um),
+        kernel, q0, tips, present, velocity, float(duration_s), float(step_um),
         float(record_um), float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w,
         SOLVERS[solver],
     )
@@ -319,6 +329,7 @@ def simulate_pushes(
     solver: str = "modes",
     trajectories: bool = False,
     parallel: bool | None = None,
+    integrator: str = "fixed",
 ) -> PushBatch:
     """``N`` pushes in one compiled call, in parallel over the cores: push ``j`` is
     exactly ``simulate_push(poses[j], params[j], pushers_um[j], ...)`` (the same
@@ -338,6 +349,7 @@ def simulate_pushes(
     :param parallel: spread the pushes over the cores (numba threads); None: when there
         are at least :data:`PARALLEL_MIN_PUSHES` of them. Threads only contend in a
         process that shares the cores with others (a benchmark's workers): pass False.
+    :param integrator: ``"fixed"`` or ``"ode"`` (:data:`INTEGRATORS`).
     :raises ValueError: as :func:`simulate_push`, naming the push.
     """
     q0 = np.array(poses, dtype=float)
@@ -360,6 +372,7 @@ def simulate_pushes(
             raise ValueError(f"unknown probe arrangement {a!r}; expected one of {ARRANGEMENTS}")
     if solver not in SOLVERS:
         raise ValueError(f"unknown solver {solver!r}; expected one of {tuple(SOLVERS)}")
+    _check_integrator(integrator)
     speed = _per_push(speed_um_s, n, "speed_um_s")
     duration = _per_push(duration_s, n, "duration_s")
     if np.any(speed <= 0.0):
@@ -412,9 +425,10 @@ def simulate_pushes(
         offsets[1:] = np.cumsum(2 * steps.astype(np.int64) + 10)
     if parallel is None:
         parallel = n >= PARALLEL_MIN_PUSHES
-    kernel = _kernel.push_batch if parallel else _kernel.push_batch_serial
+    kernel = _batch.push_batch if parallel else _batch.push_batch_serial
     out = _call_kernel(kernel, q0, tips, present, velocity, duration, float(step_um),
-                       float(record_um), mu, inv_rho2, half_l, half_w, SOLVERS[solver], offsets)
+                       float(record_um), mu, inv_rho2, half_l, half_w, SOLVERS[solver], offsets,
+                       INTEGRATORS[integrator])
     final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
     for j in np.flatnonzero(status == _kernel.STATUS_BAD_START):  # nothing ran for it
         for slot in np.flatnonzero(present[j]):
@@ -443,6 +457,11 @@ def simulate_pushes(
                 max_penetration_um=float(max_pen[j]), step_um=float(step_um)))
     return PushBatch(final_poses=final_q, jammed=jammed, duration_s=elapsed, n_steps=n_steps,
                      max_penetration_um=max_pen, modes_seen_mask=seen, results=results)
+
+
+def _check_integrator(integrator: str) -> None:
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r}; expected one of {tuple(INTEGRATORS)}")
 
 
 def _call_kernel(kernel, *args):

@@ -71,6 +71,28 @@ def test_batched_pushes_equal_single_pushes_bit_for_bit(solver):
     assert {("dtp+stp", True), ("dtp+stp", False), ("dtp", False), ("stp", False)} <= kinds
 
 
+@pytest.mark.parametrize("parallel", [True, False])
+def test_batched_ode_pushes_equal_single_ode_pushes(parallel):
+    """``integrator="ode"`` in a batch is the single ODE push, bit for bit, and stays
+    within the fixed-step integrator's distance of a fine reference (1 µm, 0.05°)."""
+    p = random_pushes(40, seed=9)
+    batch = simulate_pushes(p["poses"], p["params"], p["pushers"], speed_um_s=p["speed"],
+                            duration_s=p["duration"], arrangement=p["arrangement"], stp_um=p["stp"],
+                            integrator="ode", parallel=parallel, trajectories=True)
+    for j in range(len(p["poses"])):
+        one = one_by_one(p, j, integrator="ode")
+        assert np.array_equal(batch.final_poses[j], one.final_pose) and batch.jammed[j] == one.jammed
+        assert batch.modes_seen(j) == one.modes_seen
+        assert np.array_equal(batch.results[j].poses, one.poses)
+        fine = one_by_one(p, j, step_um=0.25)
+        if not fine.jammed:
+            assert np.hypot(*(one.final_pose[:2] - fine.final_pose[:2])) < 1.0
+            assert abs(one.final_pose[2] - fine.final_pose[2]) < math.radians(0.05)
+    with pytest.raises(ValueError, match="unknown integrator"):
+        simulate_pushes(p["poses"], p["params"], p["pushers"], speed_um_s=140.0, duration_s=1.0,
+                        integrator="rk4")
+
+
 def test_zero_length_and_missing_pushes_in_a_batch():
     pose = np.array([2000.0, 0.0, math.pi / 2])
     p = ModelParams()

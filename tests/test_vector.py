@@ -360,8 +360,9 @@ def test_sb3_vecenv_passes_each_sub_envs_observation_to_a_codec_that_needs_it():
     assert plain._needs_observation is False
 
 
-@pytest.mark.parametrize("record, uncertainty", [(False, "paper"), (True, "4x"), (False, "worst")])
-def test_batched_step_of_many_sub_envs_equals_single_envs(record, uncertainty):
+@pytest.mark.parametrize("record, uncertainty, integrator", [
+    (False, "paper", "fixed"), (True, "4x", "fixed"), (False, "worst", "fixed"), (False, "paper", "ode")])
+def test_batched_step_of_many_sub_envs_equals_single_envs(record, uncertainty, integrator):
     """20 sub-envs (their pushes on all cores) equal 20 single envs step for step: the
     observations, rewards, ends, true poses, contact modes and jams, and the
     trajectories when recorded; also under a worst-case set (corner draws)."""
@@ -369,7 +370,8 @@ def test_batched_step_of_many_sub_envs_equals_single_envs(record, uncertainty):
 
     uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
     n = 20
-    kwargs = {"uncertainty": uset, "init": "wide", "record_trajectory": record}
+    kwargs = {"uncertainty": uset, "init": "wide", "record_trajectory": record,
+              "integrator": integrator}
     ours = PegInHoleVecEnv(num_envs=n, action_format="box", **kwargs)
     ref = DummyVecEnv([lambda: FlatBoxAction(gym.make(ENV_ID, **kwargs)) for _ in range(n)])
     ours.seed(5)
@@ -388,3 +390,8 @@ def test_batched_step_of_many_sub_envs_equals_single_envs(record, uncertainty):
             assert ("trajectory" in a) == record and a.get("trajectory") == b.get("trajectory")
             modes.update(a["contact_modes"])
     assert {"stick", "slide"} <= modes
+
+
+def test_an_unknown_integrator_is_refused():
+    with pytest.raises(ValueError, match="unknown integrator 'euler'"):
+        gym.make(ENV_ID, integrator="euler")

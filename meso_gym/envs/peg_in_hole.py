@@ -32,6 +32,7 @@ from meso_gym.model import ModelParams
 from meso_gym.simulator import (
     DEFAULT_RECORD_UM,
     DEFAULT_STEP_UM,
+    INTEGRATORS,
     PushResult,
     simulate_push,
     simulate_pushes,
@@ -115,6 +116,10 @@ class PegInHoleConfig:
         package's time-stepper, :func:`~meso_gym.simulator.simulate_push`) or
         ``"pymunk"`` (:func:`meso_gym.pymunk_backend.simulate_push_pymunk`, the same
         scene as overdamped rigid-body dynamics; ``step_um`` does not apply to it).
+    :param integrator: the quasi-static stepper's integrator (:data:`~meso_gym.simulator.INTEGRATORS`):
+        ``"fixed"`` (first-order steps of ``step_um``, this env version's physics) or
+        ``"ode"`` (the event-driven ODE integrator: 3–8× faster pushes, within 0.34 µm and
+        0.05° of a fine-step reference, so episodes differ slightly from ``"fixed"``).
     :param progress_position_um: position distance worth one unit of reward (µm), > 0.
     :param progress_angle_rad: angle distance worth one unit of reward (rad), > 0.
     :param push_cost: reward cost of each push, ≥ 0.
@@ -137,6 +142,7 @@ class PegInHoleConfig:
     record_um: float = DEFAULT_RECORD_UM
     record_trajectory: bool = True
     backend: str = "quasi-static"
+    integrator: str = "fixed"
     progress_position_um: float = 1000.0
     progress_angle_rad: float = 0.5 * math.pi
     push_cost: float = 0.01
@@ -180,6 +186,9 @@ class PegInHoleConfig:
         object.__setattr__(self, "record_trajectory", bool(self.record_trajectory))
         if self.backend not in BACKENDS:
             raise ValueError(f"unknown backend {self.backend!r}; expected one of {BACKENDS}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {self.integrator!r}; expected one of "
+                             f"{tuple(INTEGRATORS)}")
         for name, rule in self._NUMBERS.items():
             raw = getattr(self, name)
             value = real_scalar(raw)
@@ -571,7 +580,7 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
         result = simulate_push_pymunk(state.true_pose, state.params, setup.dtp_top_um, **kwargs)
     else:
         result = simulate_push(state.true_pose, state.params, setup.dtp_top_um,
-                               step_um=config.step_um, **kwargs)
+                               step_um=config.step_um, integrator=config.integrator, **kwargs)
     return finish_push(config, state, setup, result, rng)
 
 
@@ -595,6 +604,7 @@ def transition_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
         arrangement=[u.arrangement for u in setups],
         stp_um=[u.stp_um if u.stp_um is not None else (math.nan, math.nan) for u in setups],
         step_um=config.step_um, record_um=config.record_um, trajectories=trajectories,
+        integrator=config.integrator,
     )
     out = []
     for i, (state, setup, rng) in enumerate(zip(states, setups, rngs, strict=True)):
@@ -926,6 +936,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     | `standoff_um` | `20.0` | probe start gap from the sensed part (µm) |
     | `record_trajectory` | `True` | put the push trajectory in `info` |
     | `backend` | `"quasi-static"` | push engine: the stepper, or `"pymunk"` (about 100× slower) |
+    | `integrator` | `"fixed"` | the stepper's integrator: `"fixed"` steps, or `"ode"` (3–8× faster) |
 
     Other :class:`PegInHoleConfig` fields (reward weights, simulator step) are accepted
     as keywords too; every value is checked when the env is made (``ValueError``), an

@@ -1,0 +1,103 @@
+"""Batched pushes: many pushes of either integrator in one compiled call.
+
+:func:`push_batch` (threads over the cores) and :func:`push_batch_serial` (one thread)
+run the single-push kernels, :func:`meso_gym._kernel.push_kernel` (fixed steps) or
+:func:`meso_gym._ode_kernel.push_kernel_ode` (the event-driven ODE integrator), for each
+push of a batch, so each result is bit for bit the single call's;
+:func:`meso_gym.simulator.simulate_pushes` is the interface.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from meso_gym._kernel import _MAX_TIPS, push_kernel
+from meso_gym._ode_kernel import push_kernel_ode
+
+INTEGRATOR_FIXED = 0
+"""The fixed-step kernel, :func:`~meso_gym._kernel.push_kernel`."""
+INTEGRATOR_ODE = 1
+"""The event-driven ODE kernel, :func:`~meso_gym._ode_kernel.push_kernel_ode`."""
+
+
+@numba.njit(cache=True)
+def _batch_arrays(n, total):
+    """The output arrays of :func:`push_batch` for ``n`` pushes and ``total`` record rows."""
+    return (np.empty((n, 3)), np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64),
+            np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64), np.zeros(total),
+            np.zeros((total, 3)), np.zeros((total, 3)), np.zeros((total, _MAX_TIPS), np.int8),
+            np.zeros((total, _MAX_TIPS)), np.zeros((total, _MAX_TIPS)),
+            np.zeros((total, _MAX_TIPS, 2)))
+
+
+@numba.njit(cache=True)
+def _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
+               inv_rho2, half_l, half_w, solver, rec_offsets, integrator):
+    """Push ``j`` of a batch, its results written into ``out`` (:func:`_batch_arrays`)."""
+    keep = rec_offsets[q0.shape[0]] > 0
+    if integrator == INTEGRATOR_ODE:
+        res = push_kernel_ode(q0[j], tips0[j], tip_present[j], tip_vel[j], duration_s[j], step_um,
+                              record_um, mu[j], inv_rho2[j], half_l[j], half_w[j], solver, keep)
+    else:
+        res = push_kernel(q0[j], tips0[j], tip_present[j], tip_vel[j], duration_s[j], step_um,
+                          record_um, mu[j], inv_rho2[j], half_l[j], half_w[j], solver, keep)
+    m = res[0]
+    final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
+    final_q[j, 0], final_q[j, 1], final_q[j, 2] = res[2][m - 1, 0], res[2][m - 1, 1], res[2][m - 1, 2]
+    elapsed[j] = res[1][m - 1]
+    status[j] = res[8]
+    n_steps[j] = res[9]
+    max_pen[j] = res[10]
+    seen[j] = res[12]
+    n_rec[j] = m
+    if keep:
+        r0 = rec_offsets[j]
+        out[7][r0:r0 + m] = res[1]
+        out[8][r0:r0 + m] = res[2]
+        out[9][r0:r0 + m] = res[3]
+        out[10][r0:r0 + m] = res[4]
+        out[11][r0:r0 + m] = res[5]
+        out[12][r0:r0 + m] = res[6]
+        out[13][r0:r0 + m] = res[7]
+
+
+@numba.njit(cache=True, parallel=True)
+def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
+               half_l, half_w, solver, rec_offsets, integrator):
+    """:func:`~meso_gym._kernel.push_kernel` (or, with ``integrator`` =
+    :data:`INTEGRATOR_ODE`, :func:`~meso_gym._ode_kernel.push_kernel_ode`) for ``N``
+    pushes in one call, in parallel over the cores (``numba.prange``); each push is
+    exactly the single call's (the same function).
+
+    Per-push arrays have a leading axis ``N``: ``q0`` (N, 3), ``tips0`` (N, 3, 2),
+    ``tip_present`` (N, 3), ``tip_vel`` (N, 3, 2), and ``duration_s``, ``mu``,
+    ``inv_rho2``, ``half_l``, ``half_w`` (N,); ``step_um``, ``record_um`` and ``solver``
+    are shared. ``rec_offsets`` (N + 1,) int64: with ``rec_offsets[-1] > 0`` push ``j``'s
+    whole record goes to rows ``rec_offsets[j]`` to ``rec_offsets[j] + n_rec[j]`` of the
+    record arrays (each push needs at most ``2 n_steps + 10`` rows, ``n_steps =
+    ceil(travel / step_um)``); with ``rec_offsets[-1] == 0`` no record is kept.
+
+    :returns: ``(final_q (N, 3), status, elapsed_s, n_steps, max_penetration_um,
+        modes_seen, n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt,
+        rec_normal)``, the record arrays concatenated over the pushes.
+    """
+    n = q0.shape[0]
+    out = _batch_arrays(n, rec_offsets[n])
+    for j in numba.prange(n):
+        _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
+                   inv_rho2, half_l, half_w, solver, rec_offsets, integrator)
+    return out
+
+
+@numba.njit(cache=True)
+def push_batch_serial(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
+                      inv_rho2, half_l, half_w, solver, rec_offsets, integrator):
+    """:func:`push_batch` on one thread: for small batches, and for processes that already
+    share the cores (a benchmark's workers), where threads would only contend."""
+    n = q0.shape[0]
+    out = _batch_arrays(n, rec_offsets[n])
+    for j in range(n):
+        _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
+                   inv_rho2, half_l, half_w, solver, rec_offsets, integrator)
+    return out
