@@ -1,8 +1,10 @@
-"""Environment steps per second: the single env, the vector envs, and a PPO update.
+"""Environment steps per second: the single env, the vector envs, batched pushes, PPO.
 
-Writes ``results/benchmark_env.json`` (with the command that produced it). The target of
-the environment issue: one env step costs no more than stable-baselines3's PPO update
-costs per sample, so the simulator is not what limits training.
+Writes ``results/benchmark_env.json`` and ``results/benchmark_env.md`` (with the command
+that produced them). Targets: one env step costs no more than stable-baselines3's PPO
+update costs per sample; batched pushes (:func:`meso_gym.simulator.simulate_pushes`)
+reach 30,000/s with random actions and 10,000/s contact-rich at N = 256; the env takes
+under 10 % of PPO's training wall time over the batched ``PegInHoleVecEnv``.
 
     .venv/bin/python scripts/benchmark_env.py
 """
@@ -14,6 +16,7 @@ import json
 import os
 import platform
 import shlex
+import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, fields
@@ -24,12 +27,16 @@ import numpy as np
 import stable_baselines3
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnvWrapper, VecMonitor
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
+from agents.planner import PlannerAgent
 from meso_gym.envs import ENV_ID
+from meso_gym.envs.peg_in_hole import place_probes
 from meso_gym.envs.vector import PegInHoleVecEnv
+from meso_gym.simulator import modes_from_mask, simulate_push, simulate_pushes
+from meso_gym.task import parse_action
 from meso_gym.wrappers import FlatBoxAction
 
 
@@ -48,6 +55,12 @@ class Args:
     rounds: int = 5
     """alternating rounds of the single-env and PPO-update timings (medians are reported:
     the two share a 2-core machine, and one round alone varies by ±15 %)"""
+    batch_sizes: tuple[int, ...] = (1, 8, 64, 256, 1024)
+    """batch sizes of the batched-push timing"""
+    ppo_rounds: int = 3
+    """PPO rollouts (of ppo_n_steps samples each) timed per vector env kind"""
+    pusht_python: str = ""
+    """a Python with gym-pusht installed, to time its env.step in the same run ("": skip)"""
     out: str = "results/benchmark_env.json"
     """where the results go"""
 
@@ -55,8 +68,15 @@ class Args:
 def parse_args() -> Args:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     for f in fields(Args):
-        parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
-    return Args(**vars(parser.parse_args()))
+        if isinstance(f.default, tuple):
+            parser.add_argument(f"--{f.name.replace('_', '-')}", type=int, nargs="+",
+                                default=f.default)
+        else:
+            parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default),
+                                default=f.default)
+    ns = vars(parser.parse_args())
+    ns["batch_sizes"] = tuple(ns["batch_sizes"])
+    return Args(**ns)
 
 
 def time_single(args: Args) -> float:
@@ -100,6 +120,172 @@ def time_sb3_vecenv(args: Args) -> float:
     return n * args.num_envs / (time.perf_counter() - start)
 
 
+def push_workload(kind: str, n: int, args: Args) -> dict:
+    """``n`` pushes as the env makes them (:func:`place_probes` from episode states:
+    sensing, placement and back-off included), as :func:`simulate_pushes` arguments.
+
+    ``"random"``: random native actions from random starts (many pushes miss the part or
+    touch it briefly). ``"contact-rich"``: the paper planner's decisions along its own
+    episodes (rotations, two-point pushes, tilts: every push touches the part)."""
+    env = gym.make(ENV_ID, uncertainty=args.uncertainty, init="wide", record_trajectory=False).unwrapped
+    env.action_space.seed(args.seed)
+    planner = PlannerAgent(args.uncertainty) if kind == "contact-rich" else None
+    states, setups = [], []
+    obs, _ = env.reset(seed=args.seed)
+    with tqdm(total=n, desc=f"{kind} pushes", leave=False) as bar:
+        while len(setups) < n:
+            if planner is None:
+                command = parse_action(env.action_space.sample())
+            else:
+                command = planner.decide(obs).command
+            state = env.state
+            setups.append(place_probes(env.config, state, command, env.np_random))
+            states.append(state)
+            bar.update()
+            obs, _, term, trunc, _ = env._step_command(command)
+            if term or trunc:
+                obs, _ = env.reset()
+    speeds = np.array([u.command.speed_um_s for u in setups])
+    return {"poses": [s.true_pose for s in states], "params": [s.params for s in states],
+            "pushers_um": [u.dtp_top_um for u in setups], "speed_um_s": speeds,
+            "duration_s": np.array([u.travel_um for u in setups]) / speeds,
+            "arrangement": [u.arrangement for u in setups],
+            "stp_um": [u.stp_um if u.stp_um is not None else (np.nan, np.nan) for u in setups]}
+
+
+def _take(work: dict, n: int) -> dict:
+    return {k: v[:n] for k, v in work.items()}
+
+
+def time_pushes(args: Args) -> dict:
+    """Pushes/s of :func:`simulate_pushes` for each batch size and workload, against one
+    :func:`simulate_push` call per push (median of ``rounds``)."""
+    out = {}
+    biggest = max(args.batch_sizes)
+    for kind in ("random", "contact-rich"):
+        work = push_workload(kind, biggest, args)
+        rows = {}
+        for integrator in ("fixed", "ode"):
+            simulate_pushes(**_take(work, 2), integrator=integrator)  # compile outside the timing
+            simulate_pushes(**_take(work, 32), integrator=integrator)
+            per = {}
+            for n in tqdm(args.batch_sizes, desc=f"batched pushes ({kind}, {integrator})", leave=False):
+                part = _take(work, n)
+                reps = max(1, biggest // n)
+                times = []
+                for _ in range(args.rounds):
+                    start = time.perf_counter()
+                    for _ in range(reps):
+                        simulate_pushes(**part, integrator=integrator)
+                    times.append((time.perf_counter() - start) / (reps * n))
+                per[str(n)] = 1.0 / float(np.median(times))
+            rows[integrator] = per
+        start = time.perf_counter()
+        for j in range(biggest):
+            simulate_push(work["poses"][j], work["params"][j], work["pushers_um"][j],
+                          speed_um_s=float(work["speed_um_s"][j]),
+                          duration_s=float(work["duration_s"][j]),
+                          arrangement=work["arrangement"][j],
+                          stp_um=None if work["arrangement"][j] != "dtp+stp" else work["stp_um"][j])
+        serial = biggest / (time.perf_counter() - start)
+        touched = sum(1 for m in simulate_pushes(**work).modes_seen_mask
+                      if modes_from_mask(int(m)) - {"none"})
+        out[kind] = {"batched_pushes_per_s": rows["fixed"], "batched_ode_pushes_per_s": rows["ode"],
+                     "one_call_per_push_per_s": serial,
+                     "touching_fraction": touched / biggest}
+    return out
+
+
+_PUSHT_SNIPPET = """
+import json, sys, time
+import gymnasium as gym
+import gym_pusht  # noqa: F401
+env = gym.make("gym_pusht/PushT-v0", obs_type="state")
+env.reset(seed=0)
+env.action_space.seed(0)
+steps = int(sys.argv[1])
+actions = [env.action_space.sample() for _ in range(steps)]
+start = time.perf_counter()
+for a in actions:
+    _, _, term, trunc, _ = env.step(a)
+    if term or trunc:
+        env.reset()
+print(json.dumps({"steps_per_s": steps / (time.perf_counter() - start),
+                  "gym_pusht": getattr(gym_pusht, "__version__", "?")}))
+"""
+
+
+def time_pusht(args: Args) -> dict | None:
+    """gym-pusht's ``env.step`` (state observations, random actions) in the interpreter
+    ``args.pusht_python``: gym-pusht pins pymunk < 7, so it lives in its own venv
+    (``python3.11 -m venv .venv-bench && .venv-bench/bin/pip install gym-pusht``)."""
+    if not args.pusht_python:
+        return None
+    out = subprocess.run([args.pusht_python, "-c", _PUSHT_SNIPPET, str(args.steps)],
+                         capture_output=True, text=True, timeout=600)
+    if out.returncode != 0:
+        raise RuntimeError(f"gym-pusht timing failed in {args.pusht_python}: {out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+class _TimedVecEnv(VecEnvWrapper):
+    """Counts the seconds spent inside the wrapped VecEnv (steps and resets)."""
+
+    def __init__(self, venv):
+        super().__init__(venv)
+        self.env_s = 0.0
+
+    def reset(self):
+        start = time.perf_counter()
+        obs = self.venv.reset()
+        self.env_s += time.perf_counter() - start
+        return obs
+
+    def step_async(self, actions):
+        start = time.perf_counter()
+        self.venv.step_async(actions)
+        self.env_s += time.perf_counter() - start
+
+    def step_wait(self):
+        start = time.perf_counter()
+        out = self.venv.step_wait()
+        self.env_s += time.perf_counter() - start
+        return out
+
+
+def _single(uncertainty: str):
+    return FlatBoxAction(gym.make(ENV_ID, uncertainty=uncertainty, record_trajectory=False))
+
+
+def time_ppo_vecenvs(args: Args) -> dict:
+    """PPO's training frames/s (``learn`` of ``ppo_rounds`` rollouts of ``ppo_n_steps``
+    samples, SB3's default update) over each kind of vector env of ``num_envs``
+    sub-envs, and the share of that wall time spent inside the env."""
+    n = args.num_envs
+    kinds = {
+        "PegInHoleVecEnv (batched)": lambda: PegInHoleVecEnv(
+            num_envs=n, uncertainty=args.uncertainty, record_trajectory=False),
+        "PegInHoleVecEnv (batched, ODE)": lambda: PegInHoleVecEnv(
+            num_envs=n, uncertainty=args.uncertainty, record_trajectory=False, integrator="ode"),
+        "DummyVecEnv": lambda: VecMonitor(DummyVecEnv([lambda: _single(args.uncertainty)] * n)),
+        "SubprocVecEnv": lambda: VecMonitor(SubprocVecEnv([lambda: _single(args.uncertainty)] * n)),
+    }
+    out = {}
+    for name, make in tqdm(kinds.items(), desc="PPO over vector envs", leave=False):
+        env = _TimedVecEnv(make())
+        env.seed(args.seed)
+        model = PPO("MlpPolicy", env, n_steps=max(args.ppo_n_steps // n, 2), seed=args.seed,
+                    device="cpu")
+        total = args.ppo_rounds * model.n_steps * n
+        start = time.perf_counter()
+        model.learn(total_timesteps=total)
+        wall = time.perf_counter() - start
+        out[name] = {"frames_per_s": total / wall, "env_share_of_wall": env.env_s / wall,
+                     "env_steps_per_s_inside_ppo": total / env.env_s, "frames": total}
+        env.close()
+    return out
+
+
 def make_ppo(args: Args):
     """A PPO model (SB3 defaults: 10 epochs, minibatch 64, MlpPolicy, CPU) after one
     collection + update, and the seconds per sample of the collection."""
@@ -122,14 +308,27 @@ def main() -> None:
     args = parse_args()
     torch.set_num_threads(max(os.cpu_count() or 1, 1))
     model, collect_s = make_ppo(args)
-    singles, updates = [], []
-    for _ in tqdm(range(args.rounds), desc="rounds (single env, PPO update)", leave=False):
+    singles, updates, pushts = [], [], []
+    for _ in tqdm(range(args.rounds), desc="rounds (single env, gym-pusht, PPO update)", leave=False):
         singles.append(time_single(args))
+        pusht = time_pusht(args)
+        if pusht is not None:
+            pushts.append(pusht)
         updates.append(time_ppo_update(model, args) / args.ppo_n_steps)
     single = float(np.median(singles))
     ppo = {"update_s_per_sample": float(np.median(updates)), "collect_s_per_sample": collect_s}
     vector = time_vector(args)
     sb3_vec = time_sb3_vecenv(args)
+    pushes = time_pushes(args)
+    ppo_vec = time_ppo_vecenvs(args)
+    targets = {}
+    for integ, key, vec in (("fixed", "batched_pushes_per_s", "PegInHoleVecEnv (batched)"),
+                            ("ode", "batched_ode_pushes_per_s", "PegInHoleVecEnv (batched, ODE)")):
+        targets[f"{integ}: random pushes/s at N=256 >= 30000"] = \
+            pushes["random"][key].get("256", 0.0) >= 30_000
+        targets[f"{integ}: contact-rich pushes/s at N=256 >= 10000"] = \
+            pushes["contact-rich"][key].get("256", 0.0) >= 10_000
+        targets[f"{integ}: env share of PPO wall time < 10%"] = ppo_vec[vec]["env_share_of_wall"] < 0.10
     results = {
         "command": "python " + shlex.join(sys.argv),
         "args": asdict(args),
@@ -144,6 +343,13 @@ def main() -> None:
         "ppo_collect_s_per_sample": ppo["collect_s_per_sample"],
         "env_step_over_ppo_update_per_sample": (1.0 / single) / ppo["update_s_per_sample"],
         "target_met": (1.0 / single) <= ppo["update_s_per_sample"],
+        "gym_pusht_steps_per_s": (float(np.median([p["steps_per_s"] for p in pushts]))
+                                  if pushts else None),
+        "gym_pusht_steps_per_s_rounds": [p["steps_per_s"] for p in pushts],
+        "gym_pusht_version": pushts[0]["gym_pusht"] if pushts else None,
+        "batched_pushes": pushes,
+        "ppo_over_vector_envs": ppo_vec,
+        "batched_targets_met": targets,
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(),
                     "numpy": np.__version__, "gymnasium": gym.__version__,
@@ -153,12 +359,55 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     print(f"single env            {single:9.0f} steps/s  ({1e3 / single:.3f} ms/step)")
+    if results["gym_pusht_steps_per_s"]:
+        print(f"gym-pusht env.step    {results['gym_pusht_steps_per_s']:9.0f} steps/s")
     print(f"gymnasium vector env  {vector:9.0f} steps/s  ({args.num_envs} envs)")
     print(f"SB3 VecEnv            {sb3_vec:9.0f} steps/s  ({args.num_envs} envs)")
     print(f"PPO update            {1.0 / ppo['update_s_per_sample']:9.0f} samples/s "
           f"({1e3 * ppo['update_s_per_sample']:.3f} ms/sample)")
     print(f"env step / PPO update per sample = {results['env_step_over_ppo_update_per_sample']:.2f} "
-          f"(target <= 1: {'met' if results['target_met'] else 'NOT met'}); wrote {out}")
+          f"(target <= 1: {'met' if results['target_met'] else 'NOT met'})")
+    for kind, row in pushes.items():
+        for key in ("batched_pushes_per_s", "batched_ode_pushes_per_s"):
+            per = ", ".join(f"N={k}: {v:,.0f}" for k, v in row[key].items())
+            print(f"{key} ({kind}): {per}; one call per push {row['one_call_per_push_per_s']:,.0f}")
+    for kind, row in ppo_vec.items():
+        print(f"PPO over {kind:26s} {row['frames_per_s']:7.0f} frames/s, env "
+              f"{100 * row['env_share_of_wall']:.0f}% of the wall time")
+    for name, ok in targets.items():
+        print(f"target {name}: {'met' if ok else 'NOT met'}")
+    markdown = _markdown(results)
+    out.with_suffix(".md").write_text(markdown, encoding="utf-8")
+    print(f"wrote {out} and {out.with_suffix('.md')}")
+
+
+def _markdown(r: dict) -> str:
+    """The figures of ``results/benchmark_env.json`` as a markdown report."""
+    lines = ["# Environment and batched-simulator benchmark", "",
+             f"`{r['command']}` on {r['machine']['cpus']} CPUs ({r['machine']['platform']}).", "",
+             "## Batched pushes (`simulate_pushes`), pushes/s", "",
+             "| workload | " + " | ".join(f"N={n}" for n in r["args"]["batch_sizes"])
+             + " | one call per push |",
+             "|---|" + "---|" * (len(r["args"]["batch_sizes"]) + 1)]
+    for kind, row in r["batched_pushes"].items():
+        for key, integ in (("batched_pushes_per_s", "fixed steps"), ("batched_ode_pushes_per_s", "ODE")):
+            cells = " | ".join(f"{row[key][str(n)]:,.0f}" for n in r["args"]["batch_sizes"])
+            lines.append(f"| {kind}, {integ} ({100 * row['touching_fraction']:.0f}% touch the part) | "
+                         f"{cells} | {row['one_call_per_push_per_s']:,.0f} |")
+    lines += ["", f"## PPO over vector envs ({r['args']['num_envs']} sub-envs)", "",
+              "| vector env | frames/s | env share of wall time |", "|---|---|---|"]
+    for kind, row in r["ppo_over_vector_envs"].items():
+        lines.append(f"| {kind} | {row['frames_per_s']:,.0f} | {100 * row['env_share_of_wall']:.0f}% |")
+    pusht = (f"{r['gym_pusht_steps_per_s']:,.0f} steps/s (gym-pusht {r['gym_pusht_version']}, "
+             "state observations, random actions, the same rounds)"
+             if r["gym_pusht_steps_per_s"] else "not measured (pass --pusht-python)")
+    lines += ["", "## Single env", "",
+              f"- `gym.make` env: {r['single_env_steps_per_s']:,.0f} steps/s",
+              f"- gym-pusht's `env.step`: {pusht}",
+              f"- gymnasium vector env: {r['gymnasium_vector_env_steps_per_s']:,.0f} steps/s",
+              f"- SB3 VecEnv: {r['sb3_vecenv_steps_per_s']:,.0f} steps/s", "", "## Targets", ""]
+    lines += [f"- {name}: {'met' if ok else '**not met**'}" for name, ok in r["batched_targets_met"].items()]
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
