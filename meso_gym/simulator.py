@@ -234,7 +234,7 @@ def simulate_push(
 
     half_l, half_w = 0.5 * params.length, 0.5 * params.width
     kernel = _batch.push_kernel_ode if integrator == "ode" else _kernel.push_kernel
-    out = _call_kernel(
+    out = call_kernel(
         kernel, q0, tips, present, velocity, float(duration_s), float(step_um),
         float(record_um), float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w,
         SOLVERS[solver],
@@ -426,7 +426,7 @@ def simulate_pushes(
     if parallel is None:
         parallel = n >= PARALLEL_MIN_PUSHES
     kernel = _batch.push_batch if parallel else _batch.push_batch_serial
-    out = _call_kernel(kernel, q0, tips, present, velocity, duration, float(step_um),
+    out = call_kernel(kernel, q0, tips, present, velocity, duration, float(step_um),
                        float(record_um), mu, inv_rho2, half_l, half_w, SOLVERS[solver], offsets,
                        INTEGRATORS[integrator])
     final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
@@ -464,14 +464,17 @@ def _check_integrator(integrator: str) -> None:
         raise ValueError(f"unknown integrator {integrator!r}; expected one of {tuple(INTEGRATORS)}")
 
 
-def _call_kernel(kernel, *args):
+def call_kernel(kernel, *args):
     """Run a compiled kernel; an interrupt (Ctrl-C, SIGTERM as KeyboardInterrupt) raised
     while it ran surfaces as numba's SystemError, and is handed on as it was."""
     try:
         return kernel(*args)
     except SystemError as exc:
-        if isinstance(exc.__context__, KeyboardInterrupt):
-            raise exc.__context__ from None
+        cause = exc.__context__  # numba may nest it in SystemErrors of its own helpers
+        while isinstance(cause, SystemError):
+            cause = cause.__context__
+        if isinstance(cause, KeyboardInterrupt):
+            raise cause from None
         raise
 
 

@@ -151,11 +151,11 @@ def test_samples_every_record_um_and_at_the_end():
 
 
 def test_interface_is_simulate_push_s():
-    """Every argument of simulate_push but its stepper's (step_um, solver) is accepted, by
-    the same name and kind, with the same default."""
+    """Every argument of simulate_push but its stepper's (step_um, solver, integrator) is
+    accepted, by the same name and kind, with the same default."""
     ours = inspect.signature(pb.simulate_push_pymunk).parameters
     for name, param in inspect.signature(simulate_push).parameters.items():
-        if name in ("step_um", "solver"):
+        if name in ("step_um", "solver", "integrator"):
             continue
         assert name in ours, name
         assert ours[name].kind == param.kind and ours[name].default == param.default, name

@@ -34,6 +34,7 @@ from meso_gym.simulator import (
     DEFAULT_STEP_UM,
     INTEGRATORS,
     PushResult,
+    call_kernel,
     simulate_push,
     simulate_pushes,
 )
@@ -526,7 +527,8 @@ def place_probes_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState]
         errors[j, 2:] = unc.sample_actuation_error(rng)
         travel.append(command.push_um + unc.sample_stop_overshoot_um(rng, command.speed_um_s))
     nom = unc.nominal
-    dtp_cmd, dtp_top, stp_cmd, stp, backoff = place_batch(
+    dtp_cmd, dtp_top, stp_cmd, stp, backoff = call_kernel(
+        place_batch,
         np.array([s.sensed_pose for s in states]), np.array([s.true_pose for s in states]),
         np.array([c.dtp_height_um for c in commands], dtype=float),
         np.array([c.stp_height_um for c in commands], dtype=float),

@@ -29,7 +29,7 @@ import numpy as np
 from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.planning import properties as props
-from meso_gym.simulator import PushBatch, PushResult, simulate_push, simulate_pushes
+from meso_gym.simulator import PushBatch, PushResult, call_kernel, simulate_push, simulate_pushes
 from meso_gym.task import (
     DTP_HEIGHT_RANGE_UM,
     PROBE_STANDOFF_UM,
@@ -130,7 +130,8 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
     """
     true = np.asarray(true_poses, float)
     sensed = true + np.array([c.sensing for c in cases])
-    dtp_cmd, top, _, stp, _ = place_batch(
+    dtp_cmd, top, _, stp, _ = call_kernel(
+        place_batch,
         sensed, true, np.array([c.dtp_height_um for c in commands], dtype=float),
         np.array([c.stp_height_um for c in commands], dtype=float),
         np.array([c.use_stp for c in commands], dtype=np.bool_),
