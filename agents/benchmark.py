@@ -114,6 +114,17 @@ def _traceback() -> str:
     return "\n".join(line for line in traceback.format_exc().splitlines() if line.strip(" ^~"))
 
 
+def _reraise_interrupt(exc: BaseException) -> None:
+    """Raise the ``KeyboardInterrupt`` behind ``exc``, if any (an interrupt that landed
+    inside compiled code can surface wrapped in other exceptions): a Ctrl-C is never an
+    agent's failure."""
+    seen = 0
+    while exc is not None and seen < 20:
+        if isinstance(exc, KeyboardInterrupt):
+            raise exc
+        exc, seen = exc.__context__ or exc.__cause__, seen + 1
+
+
 def make_env(test_set: str, init: str) -> gym.Env:
     """The benchmark's env for a cell (no trajectories recorded in ``info``)."""
     uset, backend = split_test_set(test_set)
@@ -141,7 +152,8 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
         try:
             action, state = agent.predict(obs, state=state, episode_start=np.array([first]),
                                           deterministic=True)
-        except Exception:  # noqa: BLE001  (the agent's failure is the episode's outcome)
+        except Exception as exc:  # noqa: BLE001  (the agent's failure is the episode's outcome)
+            _reraise_interrupt(exc)
             error = "agent.predict: " + _traceback()
             break
         finally:
@@ -149,7 +161,8 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
         first = False
         try:
             obs, _, terminated, truncated, info = env.step(action)
-        except Exception:  # noqa: BLE001  (an invalid action is the agent's failure)
+        except Exception as exc:  # noqa: BLE001  (an invalid action is the agent's failure)
+            _reraise_interrupt(exc)
             error = "env.step(agent's action): " + _traceback()
             break
     x, y, theta = (float(v) for v in info["true_pose"])  # the last state the env reached

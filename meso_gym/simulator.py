@@ -469,12 +469,12 @@ def call_kernel(kernel, *args):
     while it ran surfaces as numba's SystemError, and is handed on as it was."""
     try:
         return kernel(*args)
-    except SystemError as exc:
-        cause = exc.__context__  # numba may nest it in SystemErrors of its own helpers
-        while isinstance(cause, SystemError):
-            cause = cause.__context__
-        if isinstance(cause, KeyboardInterrupt):
-            raise cause from None
+    except Exception as exc:
+        cause, depth = exc.__context__, 0  # numba may nest it in errors of its own helpers
+        while cause is not None and depth < 20:
+            if isinstance(cause, KeyboardInterrupt):
+                raise cause from None
+            cause, depth = cause.__context__, depth + 1
         raise
 
 

@@ -82,6 +82,9 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 0
         signal.signal(signal.SIGTERM, _sigterm)
+        # a worker started in the background of a non-interactive shell (`cmd &` in a
+        # script) inherits SIGINT ignored; a Ctrl-C or `kill -INT` must still stop it cleanly
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         print(
             f"sweep {name!r}: {args.n_trials or config.n_trials} trials, "
             f"storage {sweeps.safe_url(storage)}, runs in {config.output_dir}/{name}/"

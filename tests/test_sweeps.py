@@ -433,8 +433,7 @@ def _wait_mid_trial(study: optuna.Study, proc: subprocess.Popen, timeout: float 
 
 def test_ctrl_c_stops_a_worker_cleanly(tmp_path):
     # a trial long enough that the interrupt lands inside it (the first evaluation comes
-    # at 512 steps, the trial would run on to 16384): with FAST's 1024 steps a fast env
-    # could finish the trial, and the worker, before the signal arrived
+    # at 512 steps, the trial would run on to 16384)
     path = write_sweep(tmp_path, n_trials=2, n_timesteps=16384, evaluation={"episodes": 3, "freq": 512})
     storage = str(tmp_path / "j.log")
     worker = _worker(path, storage, tmp_path)
