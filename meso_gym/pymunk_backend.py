@@ -148,7 +148,7 @@ if PYMUNK_MAJOR != 7:  # pragma: no cover - exercised only with another pymunk
     )
 
 from meso_gym.model import ModelParams, dtp_tips  # noqa: E402
-from meso_gym.simulator import ARRANGEMENTS, TIP_NAMES, Jam, PushResult  # noqa: E402
+from meso_gym.simulator import ARRANGEMENTS, TIP_NAMES, Jam, PushResult, probe_tips  # noqa: E402
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, angle_error_pi_rad  # noqa: E402
 
 TIME_CONSTANT_S = 2.0e-3
@@ -219,15 +219,6 @@ class InsertionCheck:
         return self.push.final_pose
 
 
-def _as_point(value, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (2,):
-        raise ValueError(f"{name} must be an (x, y) point in µm, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
-
-
 def tip_gap_um(pose, tip_um, params: ModelParams) -> float:
     """Signed distance (µm) of a point tip from the part's ``L × W`` rectangle: positive
     outside, negative inside (minus the depth to the nearest edge).
@@ -276,28 +267,9 @@ def _validate(pose, params, pusher_um, speed_um_s, duration_s, arrangement, stp_
         hx, hy = (float(v) for v in direction)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"direction must be a non-zero (x, y) vector, got {direction!r}") from exc
-    norm = math.hypot(hx, hy)
-    if not math.isfinite(norm) or norm == 0.0:
-        raise ValueError(f"direction must be a non-zero (x, y) vector, got {direction!r}")
-    pusher = _as_point(pusher_um, "pusher_um")
-
-    tips = np.full((3, 2), np.nan)
-    present = np.zeros(3, dtype=bool)
-    velocity = np.zeros((3, 2))
-    if arrangement == "stp":
-        tips[0] = pusher
-        present[0] = True
-    else:
-        tips[:2] = dtp_tips(pusher, params)
-        present[:2] = True
-    velocity[present] = (speed_um_s * hx / norm, speed_um_s * hy / norm)
-    if arrangement == "dtp+stp":
-        if stp_um is None:
-            raise ValueError("arrangement 'dtp+stp' needs stp_um, the still probe's tip")
-        tips[2] = _as_point(stp_um, "stp_um")
-        present[2] = True
-    elif stp_um is not None:
-        raise ValueError(f"stp_um is only used with arrangement 'dtp+stp', not {arrangement!r}")
+    tips, present, velocity = probe_tips(pusher_um, params, arrangement, stp_um, (hx, hy),
+                                         speed_um_s)
+    tips[~present] = np.nan
     for slot in np.flatnonzero(present):
         gap = tip_gap_um(q0, tips[slot], params)
         if gap < -1e-6:

@@ -156,6 +156,40 @@ def _as_point(value, name: str) -> np.ndarray:
     return arr
 
 
+def probe_tips(pusher_um, params: ModelParams, arrangement: str, stp_um, direction,
+               speed_um_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tips of a push, checked: ``(tips (3, 2) µm, zeros where absent; present (3,);
+    velocities (3, 2) µm/s)`` in the slots of :data:`TIP_NAMES` (the still STP's
+    velocity is 0).
+
+    :raises ValueError: a non-point probe, a zero direction, or ``stp_um`` missing for
+        (or given without) ``"dtp+stp"``.
+    """
+    hx, hy = (float(v) for v in direction)
+    norm = math.hypot(hx, hy)
+    if not math.isfinite(norm) or norm == 0.0:
+        raise ValueError(f"direction must be a non-zero (x, y) vector, got {direction!r}")
+    pusher = _as_point(pusher_um, "pusher_um")
+    tips = np.zeros((3, 2))
+    present = np.zeros(3, dtype=np.bool_)
+    velocity = np.zeros((3, 2))
+    if arrangement == "stp":
+        tips[0] = pusher
+        present[0] = True
+    else:
+        tips[:2] = dtp_tips(pusher, params)
+        present[:2] = True
+    velocity[present] = (speed_um_s * hx / norm, speed_um_s * hy / norm)
+    if arrangement == "dtp+stp":
+        if stp_um is None:
+            raise ValueError("arrangement 'dtp+stp' needs stp_um, the still probe's tip")
+        tips[2] = _as_point(stp_um, "stp_um")
+        present[2] = True
+    elif stp_um is not None:
+        raise ValueError(f"stp_um is only used with arrangement 'dtp+stp', not {arrangement!r}")
+    return tips, present, velocity
+
+
 def simulate_push(
     pose,
     params: ModelParams,
@@ -209,28 +243,8 @@ def simulate_push(
     if step_um <= 0.0 or record_um <= 0.0:
         raise ValueError(f"step_um and record_um must be > 0, got {step_um}, {record_um}")
     hx, hy = (float(v) for v in direction)
-    norm = math.hypot(hx, hy)
-    if not math.isfinite(norm) or norm == 0.0:
-        raise ValueError(f"direction must be a non-zero (x, y) vector, got {direction!r}")
-    pusher = _as_point(pusher_um, "pusher_um")
-
-    tips = np.zeros((3, 2))  # the kernel's copy: zeros where a tip is absent
-    present = np.zeros(3, dtype=np.bool_)
-    velocity = np.zeros((3, 2))
-    if arrangement == "stp":
-        tips[0] = pusher
-        present[0] = True
-    else:
-        tips[:2] = dtp_tips(pusher, params)
-        present[:2] = True
-    velocity[present] = (speed_um_s * hx / norm, speed_um_s * hy / norm)
-    if arrangement == "dtp+stp":
-        if stp_um is None:
-            raise ValueError("arrangement 'dtp+stp' needs stp_um, the still probe's tip")
-        tips[2] = _as_point(stp_um, "stp_um")
-        present[2] = True
-    elif stp_um is not None:
-        raise ValueError(f"stp_um is only used with arrangement 'dtp+stp', not {arrangement!r}")
+    tips, present, velocity = probe_tips(pusher_um, params, arrangement, stp_um, (hx, hy),
+                                         speed_um_s)
 
     half_l, half_w = 0.5 * params.length, 0.5 * params.width
     kernel = _batch.push_kernel_ode if integrator == "ode" else _kernel.push_kernel
