@@ -41,6 +41,7 @@ import numpy as np
 from meso_gym import _kernel
 from meso_gym._ode_kernel import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
 from meso_gym.model import ModelParams, dtp_tips, dtp_top_from_bottom, long_edge_point
+from meso_gym.simulator import probe_tips
 
 DEFAULT_STEP_UM = 2.0
 FINE_STEP_UM = 0.25
@@ -54,22 +55,8 @@ def kernel_args(pose, params: ModelParams, pusher_um, *, speed_um_s: float, dura
     """The kernel's arguments (before ``step_um``) as :func:`meso_gym.simulator.simulate_push`
     builds them: ``(q0, tips0, tip_present, tip_vel, duration_s)`` and ``(mu, inv_rho2,
     half_l, half_w)``."""
-    tips = np.zeros((3, 2))
-    present = np.zeros(3, dtype=np.bool_)
-    velocity = np.zeros((3, 2))
-    pusher = np.asarray(pusher_um, dtype=float)
-    if arrangement == "stp":
-        tips[0] = pusher
-        present[0] = True
-    else:
-        tips[:2] = dtp_tips(pusher, params)
-        present[:2] = True
-    hx, hy = (float(v) for v in direction)
-    norm = math.hypot(hx, hy)
-    velocity[present] = (speed_um_s * hx / norm, speed_um_s * hy / norm)
-    if arrangement == "dtp+stp":
-        tips[2] = np.asarray(stp_um, dtype=float)
-        present[2] = True
+    tips, present, velocity = probe_tips(pusher_um, params, arrangement, stp_um, direction,
+                                         speed_um_s)
     return ((np.array(pose, dtype=float), tips, present, velocity, float(duration_s)),
             (float(params.mu), params.e_x / params.e_theta_um2, 0.5 * params.length, 0.5 * params.width))
 
