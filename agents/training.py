@@ -637,7 +637,9 @@ class _Run:
         self.eval_env.close()
 
 
-def _ppo_kwargs(config: TrainConfig) -> dict:
+def ppo_kwargs(config: TrainConfig) -> dict:
+    """PPO's keyword arguments from a config: its PPO keys, schedules parsed, the policy's
+    arguments resolved (:func:`policy_kwargs_from`)."""
     hp = config.hyperparams
     kwargs = {k: hp[k] for k in PPO_KEYS if k in hp}
     for key in ("learning_rate", "clip_range"):
@@ -731,7 +733,7 @@ def train(
             seed=seed,
             device="cpu",
             verbose=0,
-            **_ppo_kwargs(cfg),
+            **ppo_kwargs(cfg),
         )
     state["t0"] = time.time()
     model.set_logger(configure(str(out / "tb"), ["tensorboard"]))

@@ -21,6 +21,40 @@ INTEGRATOR_ODE = 1
 """The event-driven ODE kernel, :func:`~meso_gym._ode_kernel.push_kernel_ode`."""
 
 
+ARRANGEMENT_DTP, ARRANGEMENT_DTP_STP, ARRANGEMENT_STP = 0, 1, 2
+"""Codes of the probe arrangements ``"dtp"``, ``"dtp+stp"`` and ``"stp"`` in :func:`tips_batch`."""
+
+
+@numba.njit(cache=True)
+def tips_batch(pushers, bottom_offsets, arrangements, stp, unit_velocity):
+    """The tips of ``N`` pushes in the slots of :data:`~meso_gym.simulator.TIP_NAMES`
+    (DTP top, DTP bottom, STP), as :func:`~meso_gym.simulator.probe_tips` builds one:
+    the pushing probe at ``pushers`` (N, 2) µm, the DTP's bottom tip ``bottom_offsets``
+    (N, 2) µm from its top (absent for ``"stp"``), the still STP at ``stp`` (N, 2) for
+    ``"dtp+stp"``; ``arrangements`` (N,) codes; the moving tips at ``unit_velocity`` (N, 2)
+    µm/s, absent and still ones at 0.
+
+    :returns: ``(tips (N, 3, 2) µm, zeros where absent; present (N, 3); velocity (N, 3, 2))``.
+    """
+    n = pushers.shape[0]
+    tips = np.zeros((n, 3, 2))
+    present = np.zeros((n, 3), np.bool_)
+    velocity = np.zeros((n, 3, 2))
+    for j in range(n):
+        tips[j, 0, 0], tips[j, 0, 1] = pushers[j, 0], pushers[j, 1]
+        present[j, 0] = True
+        velocity[j, 0, 0], velocity[j, 0, 1] = unit_velocity[j, 0], unit_velocity[j, 1]
+        if arrangements[j] != ARRANGEMENT_STP:
+            tips[j, 1, 0] = pushers[j, 0] + bottom_offsets[j, 0]
+            tips[j, 1, 1] = pushers[j, 1] + bottom_offsets[j, 1]
+            present[j, 1] = True
+            velocity[j, 1, 0], velocity[j, 1, 1] = unit_velocity[j, 0], unit_velocity[j, 1]
+        if arrangements[j] == ARRANGEMENT_DTP_STP:
+            tips[j, 2, 0], tips[j, 2, 1] = stp[j, 0], stp[j, 1]
+            present[j, 2] = True
+    return tips, present, velocity
+
+
 @numba.njit(cache=True)
 def _batch_arrays(n, total):
     """The output arrays of :func:`push_batch` for ``n`` pushes and ``total`` record rows."""

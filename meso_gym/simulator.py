@@ -22,6 +22,7 @@ Tip slots in the result are always ``0`` = DTP top tip (or the pushing STP),
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -317,13 +318,27 @@ def modes_from_mask(mask: int) -> set[str]:
             if any(mask >> (3 * slot + code) & 1 for slot in range(3))}
 
 
+_ARRANGEMENT_CODES = {"dtp": _batch.ARRANGEMENT_DTP, "dtp+stp": _batch.ARRANGEMENT_DTP_STP,
+                      "stp": _batch.ARRANGEMENT_STP}
+
+
+@functools.lru_cache(maxsize=4096)
+def _param_row(params: ModelParams) -> tuple[float, ...]:
+    """What the batched kernel reads of one push's parameters: ``(μ, e_x/e_θ (1/µm²),
+    L/2 µm, W/2 µm, the DTP's bottom tip offset x, y µm)``. The offset comes from
+    :func:`~meso_gym.model.dtp_bottom_offset_um` (``math.sin``/``cos``, the same bits as
+    :func:`simulate_push`; numpy's vector sine may differ by an ulp)."""
+    return (params.mu, params.e_x / params.e_theta_um2, 0.5 * params.length, 0.5 * params.width,
+            *dtp_bottom_offset_um(params))
+
+
 def _per_push(value, n: int, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
         raise ValueError(f"{name} must be a number or one per push, shape ({n},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr
 
@@ -367,7 +382,7 @@ def simulate_pushes(
     :raises ValueError: as :func:`simulate_push`, naming the push.
     """
     q0 = np.array(poses, dtype=float)
-    if q0.ndim != 2 or q0.shape[1] != 3 or not np.all(np.isfinite(q0)):
+    if q0.ndim != 2 or q0.shape[1] != 3 or not np.isfinite(q0).all():
         raise ValueError(f"poses must be finite (x µm, y µm, θ rad) rows, shape (N, 3), got "
                          f"shape {q0.shape}" if q0.ndim != 2 or q0.shape[1] != 3 else
                          "poses must be finite")
@@ -376,7 +391,7 @@ def simulate_pushes(
     if len(plist) != n or not all(isinstance(p, ModelParams) for p in plist):
         raise ValueError(f"params must be a ModelParams or {n} of them")
     pushers = np.array(pushers_um, dtype=float)
-    if pushers.shape != (n, 2) or not np.all(np.isfinite(pushers)):
+    if pushers.shape != (n, 2) or not np.isfinite(pushers).all():
         raise ValueError(f"pushers_um must be finite, shape ({n}, 2), got shape {pushers.shape}")
     arrangements = [arrangement] * n if isinstance(arrangement, str) else list(arrangement)
     if len(arrangements) != n:
@@ -389,49 +404,37 @@ def simulate_pushes(
     _check_integrator(integrator)
     speed = _per_push(speed_um_s, n, "speed_um_s")
     duration = _per_push(duration_s, n, "duration_s")
-    if np.any(speed <= 0.0):
+    if (speed <= 0.0).any():
         raise ValueError(f"speed_um_s must be > 0 (push {int(np.argmax(speed <= 0.0))})")
-    if np.any(duration < 0.0):
+    if (duration < 0.0).any():
         raise ValueError(f"duration_s must be >= 0 (push {int(np.argmax(duration < 0.0))})")
     for name, value in (("step_um", step_um), ("record_um", record_um)):
         if not math.isfinite(value) or value <= 0.0:
             raise ValueError(f"{name} must be finite and > 0, got {value}")
     dirs = np.array(direction, dtype=float)
-    if dirs.shape == (2,):
-        dirs = np.broadcast_to(dirs, (n, 2))
-    if dirs.shape != (n, 2):
+    if dirs.shape != (2,) and dirs.shape != (n, 2):
         raise ValueError(f"direction must be shape (2,) or ({n}, 2), got {dirs.shape}")
-    norm = np.hypot(dirs[:, 0], dirs[:, 1])
-    if not np.all(np.isfinite(norm) & (norm > 0.0)):
+    dirs_x, dirs_y = dirs[..., 0], dirs[..., 1]  # one direction for all, or one per push
+    norm = np.hypot(dirs_x, dirs_y)
+    if not (np.isfinite(norm) & (norm > 0.0)).all():
         raise ValueError("direction must be a non-zero (x, y) vector for every push")
-    use_stp = np.array([a == "dtp+stp" for a in arrangements])
-    stp = None
+    codes = np.array([_ARRANGEMENT_CODES[a] for a in arrangements], dtype=np.int64)
+    use_stp = codes == _batch.ARRANGEMENT_DTP_STP
+    stp = np.zeros((n, 2))
     if use_stp.any():
         if stp_um is None:
             raise ValueError("arrangement 'dtp+stp' needs stp_um, the still probe's tips")
         stp = np.array(stp_um, dtype=float)
-        if stp.shape != (n, 2) or not np.all(np.isfinite(stp[use_stp])):
+        if stp.shape != (n, 2) or not np.isfinite(stp[use_stp]).all():
             raise ValueError(f"stp_um must be finite for the 'dtp+stp' pushes, shape ({n}, 2)")
 
-    tips = np.zeros((n, 3, 2))
-    present = np.zeros((n, 3), dtype=np.bool_)
-    is_stp = np.array([a == "stp" for a in arrangements])
-    tips[:, 0] = pushers
-    present[:, 0] = True
-    # math.sin/cos as in dtp_tips (the same bits); numpy's vector sin may differ by an ulp
-    tips[:, 1] = pushers + np.array([dtp_bottom_offset_um(p) for p in plist])
-    tips[is_stp, 1] = 0.0
-    present[:, 1] = ~is_stp
-    if stp is not None:
-        tips[use_stp, 2] = stp[use_stp]
-        present[:, 2] = use_stp
-    unit = np.stack([speed * dirs[:, 0] / norm, speed * dirs[:, 1] / norm], axis=1)
-    velocity = np.where(present[:, :, None], unit[:, None, :], 0.0)
-    velocity[:, 2] = 0.0  # the STP of "dtp+stp" is held still
-    mu = np.array([p.mu for p in plist])
-    inv_rho2 = np.array([p.e_x / p.e_theta_um2 for p in plist])
-    half_l = np.array([0.5 * p.length for p in plist])
-    half_w = np.array([0.5 * p.width for p in plist])
+    rows = np.array([_param_row(p) for p in plist])  # (n, 6)
+    unit = np.empty((n, 2))
+    unit[:, 0] = speed * dirs_x / norm
+    unit[:, 1] = speed * dirs_y / norm
+    tips, present, velocity = _batch.tips_batch(pushers, np.ascontiguousarray(rows[:, 4:6]), codes,
+                                                stp, unit)
+    mu, inv_rho2, half_l, half_w = (np.ascontiguousarray(rows[:, k]) for k in range(4))
     offsets = np.zeros(n + 1, dtype=np.int64)
     if trajectories:
         travel = speed * duration

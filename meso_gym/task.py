@@ -139,6 +139,62 @@ def is_success(pose) -> bool:
                 and angle_error_pi_rad(pose[2], GOAL_POSE[2]) <= GOAL_ANGLE_TOL_RAD)
 
 
+# ---- the same tests for many poses at once (the vector envs' batched step) -------------------
+# The operations of the scalar functions above, element by element (IEEE arithmetic,
+# fmod, and math.hypot/cos/sin per element, as numpy's vector forms may differ by an
+# ulp), so that each element has the scalar function's bits.
+def wrap_angles_pi(theta_rad) -> np.ndarray:
+    """:func:`wrap_angle_pi` of every element."""
+    value = np.fmod(np.asarray(theta_rad, dtype=float), math.pi)
+    value = np.where(value < 0.0, value + math.pi, value)
+    return np.where(value >= math.pi, 0.0, value)
+
+
+def angle_errors_pi_rad(theta_rad, goal_rad: float = 0.0) -> np.ndarray:
+    """:func:`angle_error_pi_rad` of every element."""
+    d = wrap_angles_pi(np.asarray(theta_rad, dtype=float) - goal_rad)
+    return np.minimum(d, math.pi - d)
+
+
+def goal_distances_um(poses) -> np.ndarray:
+    """Distance of each pose's centre from the goal's (µm), ``poses`` of shape (N, 3)."""
+    p = np.asarray(poses, dtype=float)
+    return np.array([math.hypot(x, y) for x, y in zip((p[:, 0] - GOAL_POSE[0]).tolist(),
+                                                      (p[:, 1] - GOAL_POSE[1]).tolist(), strict=True)])
+
+
+def in_views(poses) -> np.ndarray:
+    """:func:`in_view` of each pose (rows of ``poses``, shape (N, 3))."""
+    p = np.asarray(poses, dtype=float)
+    return ((FOV_X_UM[0] <= p[:, 0]) & (p[:, 0] <= FOV_X_UM[1])
+            & (FOV_Y_UM[0] <= p[:, 1]) & (p[:, 1] <= FOV_Y_UM[1]))
+
+
+def successes(poses, distances_um=None, angle_errors_rad=None) -> np.ndarray:
+    """:func:`is_success` of each pose (rows of ``poses``, shape (N, 3)); pass the
+    poses' :func:`goal_distances_um` and :func:`angle_errors_pi_rad` if already known."""
+    p = np.asarray(poses, dtype=float)
+    dist = goal_distances_um(p) if distances_um is None else distances_um
+    angle = angle_errors_pi_rad(p[:, 2], GOAL_POSE[2]) if angle_errors_rad is None else angle_errors_rad
+    return (dist <= GOAL_POSITION_TOL_UM) & (angle <= GOAL_ANGLE_TOL_RAD)
+
+
+def encode_observations(sensed_poses, pushes_left_fractions) -> np.ndarray:
+    """:func:`encode_observation` of each sensed pose (shape (N, 3)) and fraction of
+    pushes left (shape (N,)): float32, shape (N, 5)."""
+    p = np.asarray(sensed_poses, dtype=float)
+    sx, sy = OBS_POSITION_SCALE_UM
+    lim = OBS_POSITION_LIMIT
+    obs = np.empty((len(p), 5), dtype=np.float32)
+    obs[:, 0] = np.minimum(np.maximum(p[:, 0] / sx, -lim), lim)
+    obs[:, 1] = np.minimum(np.maximum(p[:, 1] / sy, -lim), lim)
+    double = (2.0 * p[:, 2]).tolist()
+    obs[:, 2] = [math.cos(t) for t in double]
+    obs[:, 3] = [math.sin(t) for t in double]
+    obs[:, 4] = pushes_left_fractions
+    return obs
+
+
 def part_outline_um(pose, length_um: float, width_um: float) -> np.ndarray:
     """The part's four corners (µm), counter-clockwise, shape (4, 2)."""
     x, y, theta = float(pose[0]), float(pose[1]), float(pose[2])

@@ -53,6 +53,9 @@ UNCERTAINTY_SET_NAMES = ("nominal", "paper", "2x", "4x")
 """The sets shipped in :data:`CONFIG_DIR`."""
 CAMERA_RATE_HZ = 30.0
 """Frame rate of the microscope camera that closes the probe's stopping loop (Hz)."""
+PUSH_DRAW_COUNTS = (2, 2, 1, 3)
+"""The draws of one push, in order: the DTP's placement error (x, y), the STP's (drawn
+whether or not the STP is used), the stopping overshoot, the next sensing error (x, y, θ)."""
 
 PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(ModelParams))
 """The :class:`ModelParams` fields a set can vary, in draw order."""
@@ -158,9 +161,7 @@ class UncertaintySet:
 
     def sample_sensing_error(self, rng: np.random.Generator) -> np.ndarray:
         """One observation's sensing error ``(dx µm, dy µm, dθ rad)``, shape (3,)."""
-        scale = np.array([self.sensing_position_um, self.sensing_position_um,
-                          self.sensing_angle_rad])
-        return scale * self._unit_draws(rng, 3)
+        return self.sensing_errors(self._unit_draws(rng, 3))
 
     def sample_actuation_error(self, rng: np.random.Generator) -> np.ndarray:
         """One probe's placement error ``(dx µm, dy µm)`` for one push, shape (2,)."""
@@ -173,8 +174,33 @@ class UncertaintySet:
         frame, so it stops up to ``stop_latency_s`` late: at most 4.7 µm at 140 µm/s and
         0.25 µm at 7.4 µm/s for one 30 Hz frame. Worst case: 0 or the maximum.
         """
-        u = 0.5 * (self._unit_draws(rng, 1)[0] + 1.0)
-        return float(u * speed_um_s * self.stop_latency_s)
+        return float(self.stop_overshoots_um(self._unit_draws(rng, 1)[0], speed_um_s))
+
+    # ---- one push's draws at once (the vector envs' batched step) ----------------------
+    def push_unit_draws(self, rng: np.random.Generator, sensing: bool = True) -> np.ndarray:
+        """One push's draws in [-1, 1], in the env's order: the DTP's placement error
+        (2), the STP's (2), the stopping overshoot (1) and, with ``sensing``, the next
+        observation's sensing error (3); shape (8,) or (5,).
+
+        The same numbers as the separate samplers called in that order: uniform draws
+        take one double each from the generator, so one call of 8 equals the four
+        calls (tested); worst-case draws are made call by call.
+        """
+        counts = PUSH_DRAW_COUNTS if sensing else PUSH_DRAW_COUNTS[:3]
+        if self.worst_case:
+            return np.concatenate([self._unit_draws(rng, k) for k in counts])
+        return self._unit_draws(rng, sum(counts))
+
+    def sensing_errors(self, unit) -> np.ndarray:
+        """Sensing errors ``(dx µm, dy µm, dθ rad)`` of draws in [-1, 1], shape (..., 3)."""
+        scale = np.array([self.sensing_position_um, self.sensing_position_um,
+                          self.sensing_angle_rad])
+        return scale * np.asarray(unit)
+
+    def stop_overshoots_um(self, unit, speed_um_s):
+        """Stopping overshoots (µm) of draws in [-1, 1] at the probe speeds (µm/s)
+        (:meth:`sample_stop_overshoot_um`); numbers or arrays of one shape."""
+        return 0.5 * (unit + 1.0) * speed_um_s * self.stop_latency_s
 
     # ---- derived sets ------------------------------------------------------------------
     def param_corners(self) -> list[ModelParams]:

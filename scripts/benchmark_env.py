@@ -39,6 +39,8 @@ from meso_gym.simulator import modes_from_mask, simulate_push, simulate_pushes
 from meso_gym.task import parse_action
 from meso_gym.wrappers import FlatBoxAction
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 @dataclass
 class Args:
@@ -58,7 +60,9 @@ class Args:
     batch_sizes: tuple[int, ...] = (1, 8, 64, 256, 1024)
     """batch sizes of the batched-push timing"""
     ppo_rounds: int = 3
-    """PPO rollouts (of ppo_n_steps samples each) timed per vector env kind"""
+    """PPO rollouts (of 2048 samples each) timed per vector env kind and PPO setting"""
+    ppo_big_envs: int = 64
+    """sub-envs of the larger batched VecEnv in the PPO timing"""
     pusht_python: str = ""
     """a Python with gym-pusht installed, to time its env.step in the same run ("": skip)"""
     out: str = "results/benchmark_env.json"
@@ -257,31 +261,62 @@ def _single(uncertainty: str):
     return FlatBoxAction(gym.make(ENV_ID, uncertainty=uncertainty, record_trajectory=False))
 
 
+def _ppo_settings(name: str, n_envs: int) -> dict:
+    """PPO's keywords for a timing: ``"sb3-default"`` (SB3's defaults: minibatch 64, 64×64
+    net) or ``"project"`` (``configs/ppo/paper.yaml``: minibatch 256, 128×128 net), each
+    with rollouts of 2048 samples over ``n_envs`` sub-envs."""
+    if name == "sb3-default":
+        return {"n_steps": max(2048 // n_envs, 2)}
+    from agents.training import load_config, ppo_kwargs
+
+    kwargs = ppo_kwargs(load_config(ROOT / "configs" / "ppo" / "paper.yaml"))
+    kwargs["n_steps"] = max(2048 // n_envs, 2)
+    kwargs["batch_size"] = min(kwargs.get("batch_size", 64), kwargs["n_steps"] * n_envs)
+    return kwargs
+
+
 def time_ppo_vecenvs(args: Args) -> dict:
-    """PPO's training frames/s (``learn`` of ``ppo_rounds`` rollouts of ``ppo_n_steps``
-    samples, SB3's default update) over each kind of vector env of ``num_envs``
-    sub-envs, and the share of that wall time spent inside the env."""
-    n = args.num_envs
+    """PPO's training frames/s (``learn`` of ``ppo_rounds`` rollouts of 2048 samples) over
+    each kind of vector env, with SB3's default PPO and with the project's, and the share
+    of that wall time spent inside the env (after a warm-up, so that loading compiled
+    kernels is not counted)."""
+    n, big = args.num_envs, args.ppo_big_envs
+
+    def single():
+        return _single(args.uncertainty)
+
     kinds = {
-        "PegInHoleVecEnv (batched)": lambda: PegInHoleVecEnv(
-            num_envs=n, uncertainty=args.uncertainty, record_trajectory=False),
-        "PegInHoleVecEnv (batched, ODE)": lambda: PegInHoleVecEnv(
-            num_envs=n, uncertainty=args.uncertainty, record_trajectory=False, integrator="ode"),
-        "DummyVecEnv": lambda: VecMonitor(DummyVecEnv([lambda: _single(args.uncertainty)] * n)),
-        "SubprocVecEnv": lambda: VecMonitor(SubprocVecEnv([lambda: _single(args.uncertainty)] * n)),
+        f"PegInHoleVecEnv (batched), {n} envs": (n, lambda: PegInHoleVecEnv(
+            num_envs=n, uncertainty=args.uncertainty, record_trajectory=False)),
+        f"PegInHoleVecEnv (batched, ODE), {n} envs": (n, lambda: PegInHoleVecEnv(
+            num_envs=n, uncertainty=args.uncertainty, record_trajectory=False, integrator="ode")),
+        f"PegInHoleVecEnv (batched), {big} envs": (big, lambda: PegInHoleVecEnv(
+            num_envs=big, uncertainty=args.uncertainty, record_trajectory=False)),
+        f"PegInHoleVecEnv (batched, ODE), {big} envs": (big, lambda: PegInHoleVecEnv(
+            num_envs=big, uncertainty=args.uncertainty, record_trajectory=False, integrator="ode")),
+        f"DummyVecEnv, {n} envs": (n, lambda: VecMonitor(DummyVecEnv([single] * n))),
+        f"SubprocVecEnv, {n} envs": (n, lambda: VecMonitor(SubprocVecEnv([single] * n))),
     }
     out = {}
-    for name, make in tqdm(kinds.items(), desc="PPO over vector envs", leave=False):
-        env = _TimedVecEnv(make())
+    jobs = [(name, ppo) for name in kinds for ppo in ("sb3-default", "project")]
+    for name, ppo in tqdm(jobs, desc="PPO over vector envs", leave=False):
+        n_envs, make = kinds[name]
+        venv = make()
+        venv.seed(args.seed)
+        venv.reset()
+        for _ in range(20):  # warm-up: load the compiled kernels
+            venv.step(np.stack([venv.action_space.sample() for _ in range(n_envs)]))
+        env = _TimedVecEnv(venv)
         env.seed(args.seed)
-        model = PPO("MlpPolicy", env, n_steps=max(args.ppo_n_steps // n, 2), seed=args.seed,
-                    device="cpu")
-        total = args.ppo_rounds * model.n_steps * n
+        model = PPO("MlpPolicy", env, seed=args.seed, device="cpu", **_ppo_settings(ppo, n_envs))
+        total = args.ppo_rounds * model.n_steps * n_envs
         start = time.perf_counter()
         model.learn(total_timesteps=total)
         wall = time.perf_counter() - start
-        out[name] = {"frames_per_s": total / wall, "env_share_of_wall": env.env_s / wall,
-                     "env_steps_per_s_inside_ppo": total / env.env_s, "frames": total}
+        out[f"{name}, {ppo} PPO"] = {
+            "vector_env": name, "num_envs": n_envs, "ppo": ppo, "frames_per_s": total / wall,
+            "env_share_of_wall": env.env_s / wall, "env_us_per_frame": 1e6 * env.env_s / total,
+            "frames": total}
         env.close()
     return out
 
@@ -322,13 +357,14 @@ def main() -> None:
     pushes = time_pushes(args)
     ppo_vec = time_ppo_vecenvs(args)
     targets = {}
-    for integ, key, vec in (("fixed", "batched_pushes_per_s", "PegInHoleVecEnv (batched)"),
-                            ("ode", "batched_ode_pushes_per_s", "PegInHoleVecEnv (batched, ODE)")):
+    for integ, key in (("fixed", "batched_pushes_per_s"), ("ode", "batched_ode_pushes_per_s")):
         targets[f"{integ}: random pushes/s at N=256 >= 30000"] = \
             pushes["random"][key].get("256", 0.0) >= 30_000
         targets[f"{integ}: contact-rich pushes/s at N=256 >= 10000"] = \
             pushes["contact-rich"][key].get("256", 0.0) >= 10_000
-        targets[f"{integ}: env share of PPO wall time < 10%"] = ppo_vec[vec]["env_share_of_wall"] < 0.10
+    for name, row in ppo_vec.items():
+        if name.startswith("PegInHoleVecEnv"):
+            targets[f"env share of PPO wall time < 10%: {name}"] = row["env_share_of_wall"] < 0.10
     results = {
         "command": "python " + shlex.join(sys.argv),
         "args": asdict(args),
@@ -372,8 +408,9 @@ def main() -> None:
             per = ", ".join(f"N={k}: {v:,.0f}" for k, v in row[key].items())
             print(f"{key} ({kind}): {per}; one call per push {row['one_call_per_push_per_s']:,.0f}")
     for kind, row in ppo_vec.items():
-        print(f"PPO over {kind:26s} {row['frames_per_s']:7.0f} frames/s, env "
-              f"{100 * row['env_share_of_wall']:.0f}% of the wall time")
+        print(f"PPO over {kind:60s} {row['frames_per_s']:7.0f} frames/s, env "
+              f"{100 * row['env_share_of_wall']:.0f}% of the wall time, "
+              f"{row['env_us_per_frame']:.0f} µs per frame")
     for name, ok in targets.items():
         print(f"target {name}: {'met' if ok else 'NOT met'}")
     markdown = _markdown(results)
@@ -394,10 +431,15 @@ def _markdown(r: dict) -> str:
             cells = " | ".join(f"{row[key][str(n)]:,.0f}" for n in r["args"]["batch_sizes"])
             lines.append(f"| {kind}, {integ} ({100 * row['touching_fraction']:.0f}% touch the part) | "
                          f"{cells} | {row['one_call_per_push_per_s']:,.0f} |")
-    lines += ["", f"## PPO over vector envs ({r['args']['num_envs']} sub-envs)", "",
-              "| vector env | frames/s | env share of wall time |", "|---|---|---|"]
-    for kind, row in r["ppo_over_vector_envs"].items():
-        lines.append(f"| {kind} | {row['frames_per_s']:,.0f} | {100 * row['env_share_of_wall']:.0f}% |")
+    lines += ["", "## PPO over vector envs", "",
+              "Rollouts of 2048 samples; `sb3-default`: SB3's PPO defaults (minibatch 64, 64×64 "
+              "net); `project`: the hyperparameters of `configs/ppo/paper.yaml` (minibatch 256, "
+              "128×128 net), a lighter update per sample, so the env's share is larger.", "",
+              "| vector env | PPO | frames/s | env share of wall time | env µs per frame |",
+              "|---|---|---|---|---|"]
+    for row in r["ppo_over_vector_envs"].values():
+        lines.append(f"| {row['vector_env']} | {row['ppo']} | {row['frames_per_s']:,.0f} | "
+                     f"{100 * row['env_share_of_wall']:.0f}% | {row['env_us_per_frame']:.0f} |")
     pusht = (f"{r['gym_pusht_steps_per_s']:,.0f} steps/s (gym-pusht {r['gym_pusht_version']}, "
              "state observations, random actions, the same rounds)"
              if r["gym_pusht_steps_per_s"] else "not measured (pass --pusht-python)")

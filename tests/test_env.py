@@ -576,3 +576,43 @@ def test_reset_step_render_have_their_own_documentation():
     doc = PegInHoleEnv.__doc__
     assert "**nothing is clipped**" in doc and "θ continuous, *not* wrapped" in doc
     assert "## Version History" in doc and "* v1:" in doc and "* v0:" in doc
+
+
+def test_batched_step_outcomes_equal_the_scalar_functions():
+    """``step_outcomes`` (what the envs return) against ``observation``, ``reward``,
+    ``terminal``, ``truncated`` and ``step_info`` one step at a time, on random episodes
+    and on hand-made ends: success, leaving the view, the push limit."""
+    import dataclasses
+
+    from meso_gym.envs import peg_in_hole as core
+
+    env = PegInHoleEnv(uncertainty="2x", init="wide", max_pushes=6, record_trajectory=False)
+    env.action_space.seed(3)
+    pairs = []
+    env.reset(seed=3)
+    while len(pairs) < 200:
+        before = env.state
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        pairs.append((before, env.state))
+        if term or trunc:
+            env.reset()
+    state, after = pairs[0]
+    for pose in ((0.0, 0.0, 0.02), (76.0, 0.0, math.pi), (3000.0, 0.0, 1.0), (0.0, -1300.0, 0.0)):
+        pairs.append((state, dataclasses.replace(after, true_pose=np.array(pose))))
+    pairs.append((state, dataclasses.replace(after, pushes=env.config.max_pushes)))
+    cfg = env.config
+    states, nexts = zip(*pairs, strict=True)
+    obs, rewards, terminated, truncated, infos = core.step_outcomes(cfg, states, nexts)
+    for j, (s, n) in enumerate(pairs):
+        assert np.array_equal(obs[j], core.observation(cfg, n))
+        assert rewards[j] == core.reward(cfg, s, n) and type(rewards[j]) is float
+        assert terminated[j] is core.terminal(cfg, n) and truncated[j] is core.truncated(cfg, n)
+        expected = core.step_info(cfg, n)
+        assert infos[j].keys() == expected.keys()
+        for key, value in expected.items():
+            same = (np.array_equal(infos[j][key], value) if isinstance(value, np.ndarray)
+                    else infos[j][key] == value)
+            assert same, key
+    assert any(terminated) and any(truncated) and not all(terminated)
+    over = core.episodes_over(cfg, nexts)
+    assert over.tolist() == [core.episode_over(cfg, n) is not None for n in nexts]

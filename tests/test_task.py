@@ -77,3 +77,34 @@ def test_probe_placement_at_the_paper_start():
     assert stp == pytest.approx([pose[0] - 837.0 / 2 - 20.0, pose[1] - 300.0])
     assert task.parse_action(command.as_action()) == command
     assert tuple(command.as_action()) == task.ACTION_KEYS
+
+
+def _edge_poses(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random poses plus the edges the tests decide on: the goal's tolerances, the view's
+    border, θ at multiples of π and just off them, negative and large θ."""
+    poses = np.column_stack([rng.uniform(-1000, 2700, n), rng.uniform(-1400, 1400, n),
+                             rng.uniform(-20.0, 20.0, n)])
+    tol = task.GOAL_POSITION_TOL_UM
+    edges = [(tol, 0.0, 0.0), (0.0, -tol, task.GOAL_ANGLE_TOL_RAD), (tol * 0.6, tol * 0.8, math.pi),
+             (np.nextafter(tol, 100.0), 0.0, 0.0), (0.0, 0.0, -task.GOAL_ANGLE_TOL_RAD),
+             (0.0, 0.0, math.pi - task.GOAL_ANGLE_TOL_RAD), (0.0, 0.0, np.nextafter(math.pi, 0.0)),
+             (0.0, 0.0, -0.0), (0.0, 0.0, -math.pi), (0.0, 0.0, 7 * math.pi),
+             (task.FOV_X_UM[0], task.FOV_Y_UM[1], 1.0), (np.nextafter(task.FOV_X_UM[1], 1e4), 0.0, 0.0)]
+    return np.vstack([poses, np.array(edges)])
+
+
+def test_batched_goal_view_and_observation_tests_equal_the_scalar_ones_bit_for_bit():
+    """The vector envs' batched forms against the scalar functions, element by element."""
+    rng = np.random.default_rng(11)
+    poses = _edge_poses(rng, 3000)
+    rows = poses.tolist()
+    assert task.wrap_angles_pi(poses[:, 2]).tolist() == [task.wrap_angle_pi(p[2]) for p in rows]
+    assert task.angle_errors_pi_rad(poses[:, 2]).tolist() == [task.angle_error_pi_rad(p[2]) for p in rows]
+    assert task.successes(poses).tolist() == [task.is_success(p) for p in rows]
+    assert task.in_views(poses).tolist() == [task.in_view(p) for p in rows]
+    assert task.goal_distances_um(poses).tolist() == [math.hypot(p[0], p[1]) for p in rows]
+    left = rng.uniform(0.0, 1.0, len(poses))
+    expected = np.array([task.encode_observation(p, f) for p, f in zip(rows, left.tolist(), strict=True)])
+    batch = task.encode_observations(poses, left)
+    assert batch.dtype == np.float32 and np.array_equal(batch, expected)
+    assert task.successes(poses).any() and not task.in_views(poses).all()

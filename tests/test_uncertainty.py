@@ -187,3 +187,26 @@ def test_same_seed_gives_common_random_numbers_across_sets():
     ea = a.sample_sensing_error(np.random.default_rng(4))
     eb = b.sample_sensing_error(np.random.default_rng(4))
     assert np.allclose(eb, 4.0 * ea)
+
+
+@pytest.mark.parametrize("name", UNCERTAINTY_SET_NAMES)
+@pytest.mark.parametrize("worst", [False, True])
+def test_one_push_draws_at_once_are_the_separate_draws(name, worst):
+    """``push_unit_draws`` (the vector envs' one call per push) gives what the separate
+    samplers give in the env's order, and leaves the generator where they leave it."""
+    unc = load_uncertainty_set(name)
+    unc = unc.as_worst_case() if worst else unc
+    for seed in range(20):
+        speed = (140.0, 75.0, 7.4)[seed % 3]
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        unit = unc.push_unit_draws(a)
+        assert unit.shape == (8,)
+        separate = np.concatenate([unc.sample_actuation_error(b), unc.sample_actuation_error(b),
+                                   [unc.sample_stop_overshoot_um(b, speed)], unc.sample_sensing_error(b)])
+        together = np.concatenate([unc.actuation_um * unit[:4],
+                                   [unc.stop_overshoots_um(unit[4], speed)],
+                                   unc.sensing_errors(unit[5:])])
+        assert np.array_equal(together, separate)
+        assert a.random() == b.random()
+        short = unc.push_unit_draws(np.random.default_rng(seed), sensing=False)
+        assert np.array_equal(short, unit[:5])

@@ -3,10 +3,11 @@
 The core is a frozen configuration (:class:`PegInHoleConfig`), a frozen state
 (:class:`PegInHoleState`) and pure functions of them, :func:`initial`,
 :func:`transition`, :func:`observation`, :func:`terminal`, :func:`truncated`,
-:func:`reward` and :func:`step_info`; randomness comes only from the generator passed
-in. :class:`PegInHoleEnv` is a thin adapter over it, and the vector envs of
-:mod:`meso_gym.envs.vector` step ``PegInHoleEnv`` instances, so a vector env agrees
-with single envs step for step.
+:func:`reward` and :func:`step_info`, and their batched forms over many episodes,
+:func:`transition_batch` and :func:`step_outcomes` (the same bits, tested), which the
+envs call; randomness comes only from the generator passed in. :class:`PegInHoleEnv`
+is a thin adapter over it, and the vector envs of :mod:`meso_gym.envs.vector` step
+``PegInHoleEnv`` instances, so a vector env agrees with single envs step for step.
 
 The task's own definitions (goal, field of view, controls, probe placement) live in
 :mod:`meso_gym.task`; they are re-exported here under their old names.
@@ -14,6 +15,7 @@ The task's own definitions (goal, field of view, controls, probe placement) live
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
@@ -35,6 +37,7 @@ from meso_gym.simulator import (
     INTEGRATORS,
     PushResult,
     call_kernel,
+    modes_from_mask,
     simulate_push,
     simulate_pushes,
 )
@@ -58,16 +61,21 @@ from meso_gym.task import (  # noqa: F401  (re-exported: importable from here as
     STP_HEIGHT_RANGE_UM,
     PushCommand,
     angle_error_pi_rad,
+    angle_errors_pi_rad,
     back_off_um,
     encode_observation,
+    encode_observations,
+    goal_distances_um,
     half_x_extent_um,
     in_view,
+    in_views,
     integer_scalar,
     is_success,
     parse_action,
     point_in_part,
     probe_commands,
     real_scalar,
+    successes,
     wrap_angle_pi,
     x_extent_at_height,
 )
@@ -243,7 +251,7 @@ def make_config(uncertainty: str | UncertaintySet = "paper",
 
 def _freeze(array: np.ndarray) -> np.ndarray:
     """``array`` itself, made read-only."""
-    array.flags.writeable = False
+    array.setflags(write=False)
     return array
 
 
@@ -518,14 +526,19 @@ def place_probes_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState]
     geometry in one compiled call (:func:`meso_gym._placement.place_batch`, the
     same operations as :func:`~meso_gym.task.probe_commands` and
     :func:`~meso_gym.task.back_off_um`)."""
+    unit = np.array([config.uncertainty.push_unit_draws(rng, sensing=False) for rng in rngs])
+    return _place(config, states, commands, unit.reshape(len(states), -1))
+
+
+def _place(config: PegInHoleConfig, states: Sequence[PegInHoleState],
+           commands: Sequence[PushCommand], unit: np.ndarray) -> list[PushSetup]:
+    """The probes' set-ups of pushes whose draws in [-1, 1] are the rows of ``unit``
+    (:meth:`~meso_gym.uncertainty.UncertaintySet.push_unit_draws`, shape (N, 5) or
+    (N, 8))."""
     unc = config.uncertainty
-    n = len(states)
-    errors = np.empty((n, 4))
-    travel = []
-    for j, (command, rng) in enumerate(zip(commands, rngs, strict=True)):
-        errors[j, :2] = unc.sample_actuation_error(rng)
-        errors[j, 2:] = unc.sample_actuation_error(rng)
-        travel.append(command.push_um + unc.sample_stop_overshoot_um(rng, command.speed_um_s))
+    errors = unc.actuation_um * unit[:, :4]
+    speeds = np.array([c.speed_um_s for c in commands])
+    travel = (np.array([c.push_um for c in commands]) + unc.stop_overshoots_um(unit[:, 4], speeds)).tolist()
     nom = unc.nominal
     dtp_cmd, dtp_top, stp_cmd, stp, backoff = call_kernel(
         place_batch,
@@ -537,10 +550,10 @@ def place_probes_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState]
         np.array([[s.params.d4, s.params.beta, s.params.length, s.params.width] for s in states]),
         np.ascontiguousarray(errors[:, :2]), np.ascontiguousarray(errors[:, 2:]),
         float(config.standoff_um))
+    backoff = backoff.tolist()
     return [PushSetup(command=c, travel_um=travel[j], dtp_top_command_um=dtp_cmd[j],
                       dtp_top_um=dtp_top[j], stp_command_um=stp_cmd[j] if c.use_stp else None,
-                      stp_um=stp[j] if c.use_stp else None,
-                      backoff_um=(float(backoff[j, 0]), float(backoff[j, 1])))
+                      stp_um=stp[j] if c.use_stp else None, backoff_um=tuple(backoff[j]))
             for j, c in enumerate(commands)]
 
 
@@ -548,13 +561,19 @@ def finish_push(config: PegInHoleConfig, state: PegInHoleState, setup: PushSetup
                 result: PushResult | PushSummary, rng: np.random.Generator) -> PegInHoleState:
     """The second half of :func:`transition`: the state after the simulated push
     ``result`` of ``setup``, with one sensing error drawn for the new observation."""
+    true_pose = np.array(result.final_pose, dtype=float)
+    return _finish(config, state, setup, result, true_pose, sense(config, true_pose, rng))
+
+
+def _finish(config: PegInHoleConfig, state: PegInHoleState, setup: PushSetup,
+            result: PushResult | PushSummary, true_pose: np.ndarray,
+            sensed_pose: np.ndarray) -> PegInHoleState:
     push_time_s = result.duration_s + config.push_overhead_s
     record = PushRecord(result=result, command=setup.command, travel_um=setup.travel_um,
                         dtp_top_command_um=setup.dtp_top_command_um, dtp_top_um=setup.dtp_top_um,
                         stp_command_um=setup.stp_command_um, stp_um=setup.stp_um,
                         backoff_um=setup.backoff_um, push_time_s=push_time_s)
-    true_pose = np.array(result.final_pose, dtype=float)
-    return PegInHoleState(true_pose=true_pose, sensed_pose=sense(config, true_pose, rng),
+    return PegInHoleState(true_pose=true_pose, sensed_pose=sensed_pose,
                           params=state.params, pushes=state.pushes + 1,
                           elapsed_s=state.elapsed_s + push_time_s,
                           jams=state.jams + int(result.jammed), last_push=record)
@@ -591,33 +610,45 @@ def transition_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
                      trajectories: bool = True) -> list[PegInHoleState]:
     """:func:`transition` for several episodes of one config, their pushes simulated in
     one parallel call (:func:`~meso_gym.simulator.simulate_pushes`); each state is what
-    :func:`transition` gives with its own generator, draws in the same order. With
+    :func:`transition` gives with its own generator, the same draws (each episode's in
+    one call, :meth:`~meso_gym.uncertainty.UncertaintySet.push_unit_draws`). With
     ``trajectories=False`` the pushes keep no trajectory (:class:`PushSummary`)."""
     if not states:
         return []
     if config.backend != "quasi-static":  # no batched form: one push at a time
         return [transition(config, s, c, r) for s, c, r in zip(states, commands, rngs, strict=True)]
-    setups = place_probes_batch(config, states, commands, rngs)
+    unc = config.uncertainty
+    unit = np.array([unc.push_unit_draws(rng) for rng in rngs])
+    setups = _place(config, states, commands, unit)
     speeds = np.array([c.speed_um_s for c in commands])
     batch = simulate_pushes(
-        [s.true_pose for s in states], [s.params for s in states],
-        [u.dtp_top_um for u in setups], speed_um_s=speeds,
+        np.array([s.true_pose for s in states]), [s.params for s in states],
+        np.array([u.dtp_top_um for u in setups]), speed_um_s=speeds,
         duration_s=np.array([u.travel_um for u in setups]) / speeds,
         arrangement=[u.arrangement for u in setups],
-        stp_um=[u.stp_um if u.stp_um is not None else (math.nan, math.nan) for u in setups],
+        stp_um=np.array([u.stp_um if u.stp_um is not None else (math.nan, math.nan) for u in setups]),
         step_um=config.step_um, record_um=config.record_um, trajectories=trajectories,
         integrator=config.integrator,
     )
+    true_poses = np.array(batch.final_poses, dtype=float)
+    sensed = true_poses + unc.sensing_errors(unit[:, 5:])
+    sensed[:, 2] = [wrap_angle_pi(v) for v in sensed[:, 2].tolist()]
+    durations, jammed, steps = batch.duration_s.tolist(), batch.jammed.tolist(), batch.n_steps.tolist()
     out = []
-    for i, (state, setup, rng) in enumerate(zip(states, setups, rngs, strict=True)):
+    for i, (state, setup) in enumerate(zip(states, setups, strict=True)):
         if trajectories:
             result = batch.results[i]
         else:
-            result = PushSummary(final_pose=batch.final_poses[i], duration_s=float(batch.duration_s[i]),
-                                 jammed=bool(batch.jammed[i]), modes_seen=frozenset(batch.modes_seen(i)),
-                                 n_steps=int(batch.n_steps[i]))
-        out.append(finish_push(config, state, setup, result, rng))
+            result = PushSummary(final_pose=batch.final_poses[i], duration_s=durations[i],
+                                 jammed=jammed[i], modes_seen=_modes_of_mask(int(batch.modes_seen_mask[i])),
+                                 n_steps=steps[i])
+        out.append(_finish(config, state, setup, result, true_poses[i], sensed[i]))
     return out
+
+
+@functools.lru_cache(maxsize=512)
+def _modes_of_mask(mask: int) -> frozenset[str]:
+    return frozenset(modes_from_mask(mask))
 
 
 def observation(config: PegInHoleConfig, state: PegInHoleState) -> np.ndarray:
@@ -646,6 +677,13 @@ def episode_over(config: PegInHoleConfig, state: PegInHoleState) -> str | None:
     return None
 
 
+def episodes_over(config: PegInHoleConfig, states: Sequence[PegInHoleState]) -> np.ndarray:
+    """Whether each state ends its episode (:func:`episode_over` is not None), shape (N,)."""
+    poses = np.array([s.true_pose for s in states])
+    return (successes(poses) | ~in_views(poses)
+            | (np.array([s.pushes for s in states]) >= config.max_pushes))
+
+
 def potential(config: PegInHoleConfig, pose) -> float:
     """Shaping potential ``−(|p| / progress_position_um + Δθ / progress_angle_rad)``."""
     return -(math.hypot(pose[0] - GOAL_POSE[0], pose[1] - GOAL_POSE[1]) / config.progress_position_um
@@ -667,27 +705,74 @@ def reward(config: PegInHoleConfig, state: PegInHoleState, next_state: PegInHole
 
 def step_info(config: PegInHoleConfig, state: PegInHoleState) -> dict[str, Any]:
     """The ``info`` dict for ``state`` (see the env's docstring)."""
+    return _info(config, state, is_success(state.true_pose), in_view(state.true_pose))
+
+
+def _info(config: PegInHoleConfig, state: PegInHoleState, success: bool, view: bool) -> dict[str, Any]:
     info: dict[str, Any] = {
         "true_pose": state.true_pose.copy(),
         "sensed_pose": state.sensed_pose.copy(),
-        "is_success": is_success(state.true_pose),
-        "in_view": in_view(state.true_pose),
+        "is_success": success,
+        "in_view": view,
         "elapsed_s": float(state.elapsed_s),
         "pushes": int(state.pushes),
         "jams": int(state.jams),
-        "params": {key: _to_key_units(name, getattr(state.params, name))
-                   for key, name in PARAM_KEYS.items()},
+        "params": dict(_params_info(state.params)),
     }
     push = state.last_push
     if push is not None:
         info["jammed"] = push.result.jammed
-        info["contact_modes"] = tuple(sorted(push.result.modes_seen))
+        info["contact_modes"] = _sorted_modes(frozenset(push.result.modes_seen))
         info["push_time_s"] = float(push.push_time_s)
         info["travel_um"] = float(push.travel_um)
         info["backoff_um"] = np.array(push.backoff_um)
         if config.record_trajectory:
             info["trajectory"] = PushTrajectory(push.result)
     return info
+
+
+@functools.lru_cache(maxsize=512)
+def _sorted_modes(modes: frozenset[str]) -> tuple[str, ...]:
+    return tuple(sorted(modes))
+
+
+@functools.lru_cache(maxsize=1024)
+def _params_info(params: ModelParams) -> dict[str, float]:
+    """``info["params"]`` of an episode's parameters (copied by :func:`_info`)."""
+    return {key: _to_key_units(name, getattr(params, name)) for key, name in PARAM_KEYS.items()}
+
+
+def step_outcomes(config: PegInHoleConfig, states: Sequence[PegInHoleState],
+                  next_states: Sequence[PegInHoleState]):
+    """What :func:`observation`, :func:`reward`, :func:`terminal`, :func:`truncated` and
+    :func:`step_info` give for the steps ``states[i] → next_states[i]``, computed for all
+    at once (:func:`~meso_gym.task.successes` and the other batched tests of
+    :mod:`meso_gym.task`, the same bits as the scalar functions; tested).
+
+    :returns: ``(observations (N, 5) float32, rewards, terminated, truncated, infos)``,
+        the last four lists of Python floats, bools and dicts.
+    """
+    old = np.array([s.true_pose for s in states])
+    new = np.array([s.true_pose for s in next_states])
+    pushes = np.array([s.pushes for s in next_states])
+    dist = goal_distances_um(new)
+    angle = angle_errors_pi_rad(new[:, 2], GOAL_POSE[2])
+    success, view = successes(new, dist, angle), in_views(new)
+    old_potential = -(goal_distances_um(old) / config.progress_position_um
+                      + angle_errors_pi_rad(old[:, 2], GOAL_POSE[2]) / config.progress_angle_rad)
+    new_potential = -(dist / config.progress_position_um + angle / config.progress_angle_rad)
+    push_time_s = (np.array([s.elapsed_s for s in next_states])
+                   - np.array([s.elapsed_s for s in states]))
+    value = new_potential - old_potential - config.push_cost - config.time_cost_per_s * push_time_s
+    value = np.where(success, value + config.success_reward,
+                     np.where(view, value, value + config.failure_reward))
+    obs = encode_observations(np.array([s.sensed_pose for s in next_states]),
+                              np.maximum(config.max_pushes - pushes, 0) / config.max_pushes)
+    success_list, view_list = success.tolist(), view.tolist()
+    infos = [_info(config, s, ok, seen) for s, ok, seen in zip(next_states, success_list, view_list,
+                                                                strict=True)]
+    terminated = [ok or not seen for ok, seen in zip(success_list, view_list, strict=True)]
+    return obs, value.tolist(), terminated, (pushes >= config.max_pushes).tolist(), infos
 
 
 # ---- spaces ----------------------------------------------------------------------------------
@@ -1065,9 +1150,8 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         self.state = next_state
         if self.render_mode == "human":
             self.render()
-        return (observation(self.config, next_state), reward(self.config, state, next_state),
-                terminal(self.config, next_state), truncated(self.config, next_state),
-                step_info(self.config, next_state))
+        obs, rewards, terminated, truncated_, infos = step_outcomes(self.config, (state,), (next_state,))
+        return obs[0], rewards[0], terminated[0], truncated_[0], infos[0]
 
     def render(self):
         """A picture of the current state.

@@ -42,15 +42,12 @@ from meso_gym.envs.peg_in_hole import (
     PegInHoleEnv,
     PegInHoleState,
     action_space,
+    episodes_over,
     make_config,
-    observation,
     observation_space,
     parse_reset_options,
-    reward,
-    step_info,
-    terminal,
+    step_outcomes,
     transition_batch,
-    truncated,
 )
 from meso_gym.task import ACTION_KEYS, integer_scalar, parse_action
 from meso_gym.uncertainty import UncertaintySet
@@ -63,33 +60,33 @@ def _make_envs(num_envs: int, config: PegInHoleConfig, render_mode: str | None) 
 
 
 def step_envs(envs: Sequence[PegInHoleEnv], commands: Sequence) -> dict[int, tuple]:
-    """Step the sub-envs whose command is not None with one batched simulator call
-    (:func:`~meso_gym.envs.peg_in_hole.transition_batch`): each gets exactly what its own
-    ``_step_command`` would give (its own generator, the same draws in the same order).
-    Trajectories are kept only where something reads them (a render mode, or
-    ``record_trajectory``).
+    """Step the sub-envs whose command is not None together: one check that none has
+    ended, the placements and the pushes in one compiled call each
+    (:func:`~meso_gym.envs.peg_in_hole.transition_batch`), the observations, rewards,
+    ends and infos for all at once (:func:`~meso_gym.envs.peg_in_hole.step_outcomes`).
+    Each gets exactly what its own ``_step_command`` would give (its own generator, the
+    same draws in the same order). Trajectories are kept only where something reads them
+    (a render mode, or ``record_trajectory``).
 
     :returns: ``{i: (observation, reward, terminated, truncated, info)}``.
     """
     idx = [i for i, c in enumerate(commands) if c is not None]
     if not idx:
         return {}
-    for i in idx:
-        envs[i]._check_steppable()
     config = envs[idx[0]].config
     if any(envs[i].config is not config for i in idx):
         raise ValueError("step_envs needs sub-envs of one config")
-    keep = config.record_trajectory or any(envs[i].render_mode is not None for i in idx)
     states = [envs[i].state for i in idx]
+    if any(s is None for s in states) or episodes_over(config, states).any():
+        for i in idx:
+            envs[i]._check_steppable()  # raises the single env's error
+    keep = config.record_trajectory or any(envs[i].render_mode is not None for i in idx)
     new = transition_batch(config, states, [commands[i] for i in idx],
                            [envs[i].np_random for i in idx], trajectories=keep)
-    out = {}
-    for i, state, next_state in zip(idx, states, new, strict=True):
+    for i, next_state in zip(idx, new, strict=True):
         envs[i].state = next_state
-        out[i] = (observation(config, next_state), reward(config, state, next_state),
-                  terminal(config, next_state), truncated(config, next_state),
-                  step_info(config, next_state))
-    return out
+    obs, rewards, terminated, truncated, infos = step_outcomes(config, states, new)
+    return {i: (obs[j], rewards[j], terminated[j], truncated[j], infos[j]) for j, i in enumerate(idx)}
 
 
 def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
@@ -376,26 +373,26 @@ class PegInHoleVecEnv(VecEnv):
                     commands.append(parse_action(self._decode(i, actions[i])))
                 except ValueError as err:
                     raise ValueError(f"sub-env {i}: {err}") from None
-        obs = np.zeros_like(self._obs)
-        rewards = np.zeros(self.num_envs, dtype=np.float32)
-        dones = np.zeros(self.num_envs, dtype=bool)
-        infos: list[dict[str, Any]] = []
         stepped = step_envs(self.envs, commands)
-        for i in range(self.num_envs):
-            o, r, term, trunc, info = stepped[i]
-            rewards[i], dones[i] = r, term or trunc
+        outcomes = [stepped[i] for i in range(self.num_envs)]
+        obs = np.stack([o[0] for o in outcomes])
+        rewards = np.array([o[1] for o in outcomes], dtype=np.float32)
+        terminated = [o[2] for o in outcomes]
+        truncated = [o[3] for o in outcomes]
+        infos: list[dict[str, Any]] = [o[4] for o in outcomes]
+        dones = np.array(terminated, dtype=bool) | np.array(truncated, dtype=bool)
+        self._episode_returns += rewards
+        self._episode_lengths += 1
+        for info, term, trunc in zip(infos, terminated, truncated, strict=True):
             info["TimeLimit.truncated"] = trunc and not term
-            self._episode_returns[i] += rewards[i]
-            self._episode_lengths[i] += 1
-            if dones[i]:
-                info["terminal_observation"] = o
-                info["episode"] = {"r": self._episode_returns[i], "l": self._episode_lengths[i],
-                                   "t": round(time.time() - self._t_start, 6)}
-                self._episode_returns[i] = 0.0
-                self._episode_lengths[i] = 0
-                o, self.reset_infos[i] = self.envs[i]._reset(None, None, None)
-            obs[i] = o
-            infos.append(info)
+        for i in np.flatnonzero(dones).tolist():
+            info = infos[i]
+            info["terminal_observation"] = obs[i].copy()
+            info["episode"] = {"r": self._episode_returns[i], "l": self._episode_lengths[i],
+                               "t": round(time.time() - self._t_start, 6)}
+            self._episode_returns[i] = 0.0
+            self._episode_lengths[i] = 0
+            obs[i], self.reset_infos[i] = self.envs[i]._reset(None, None, None)
         self._obs = obs.copy()
         return obs, rewards, dones, infos
 
