@@ -93,7 +93,8 @@ class OpenLoopPlannerAgent(PlannerAgent):
         for _ in range(self.max_pushes):
             decision = self.planner.decide(pose)
             plan.append(decision)
-            res = prim.predict(pose, decision.command, self.planner.nominal)
+            res = prim.predict(pose, decision.command, self.planner.nominal,
+                               integrator=self.planner.integrator)
             if res.jammed:
                 break
             pose = res.final_pose.copy()

@@ -200,3 +200,28 @@ def test_rotation_final_angle_above_eq7_lower_bound():
         assert theta_t <= dev < math.radians(7.0)
         # the exact exit angle from where the STP touches at the end
         assert P.final_orientation_near_horizontal(res, math.radians(7.0))
+
+
+def test_lemma3_at_many_offsets_equals_the_scalar_lemma():
+    """``lemma3_holds_many`` (the planner's search) against ``lemma3_holds``, offset by
+    offset, over tilts, parameter corners of the 4x set, both edges' geometry and offsets
+    across and beyond each edge, boundaries included."""
+    rng = np.random.default_rng(8)
+    uset = load_uncertainty_set("4x")
+    corners = uset.param_corners()
+    base = uset.nominal
+    count = holds = 0
+    for j in range(120):
+        params = corners[j % len(corners)]
+        if j % 7 == 0:
+            params = params.replace(beta=-params.beta)
+        lever, half = ((base.d1, 0.5 * base.length) if j % 2 else (0.5 * base.length, base.d1))
+        delta = float(rng.uniform(-0.2, 0.05))
+        d2 = np.concatenate([rng.uniform(-1.2 * half, 1.2 * half, 60),
+                             [half, -half + params.d4 * math.cos(params.beta), 0.0]])
+        many = P.lemma3_holds_many(delta, d2, params, lever, half)
+        scalar = [P.lemma3_holds(delta, float(v), params, lever, half, "top") for v in d2]
+        assert many.tolist() == scalar
+        count += len(d2)
+        holds += int(many.sum())
+    assert 0 < holds < count

@@ -55,3 +55,39 @@ def test_agent_solves_the_paper_task():
                 break
         wins += int(info["is_success"])
     assert wins == 20
+
+
+def test_search_over_whole_levels_equals_the_point_by_point_search():
+    """``robust_search_many`` returns ``robust_search``'s input and fallback on random
+    properties (1-D and 2-D boxes, with and without robust inputs)."""
+    from meso_gym.planning.robust_search import robust_search_many
+
+    rng = np.random.default_rng(4)
+    found = fell_back = 0
+    for trial in range(60):
+        dim = 1 + trial % 2
+        low, high = rng.uniform(-100, 0, dim), rng.uniform(10, 100, dim)
+        centres = rng.uniform(low, high, (6, dim))
+        radius = rng.uniform(5.0, 60.0, 6)
+
+        def many(points, case, centres=centres, radius=radius):
+            c = 0 if case is None else case
+            return np.linalg.norm(points - centres[c], axis=1) < radius[c] + (10.0 if c == 0 else 0.0)
+
+        cases = list(range(1, 1 + trial % 6))
+        pref = None if trial % 3 else list(rng.uniform(low, high))
+        a = robust_search(lambda u, c: bool(many(u[None], c)[0]), low, high, [2.0] * dim, cases,
+                          preferred=pref, fallback=True)
+        b = robust_search_many(many, low, high, [2.0] * dim, cases, preferred=pref, fallback=True)
+        assert (a.input is None) == (b.input is None)
+        if a.input is not None:
+            found += 1
+            assert np.array_equal(a.input, b.input) and np.array_equal(a.dispersion, b.dispersion)
+        else:
+            assert a.reason == b.reason
+            assert (a.fallback is None) == (b.fallback is None)
+            if a.fallback is not None:
+                fell_back += 1
+                assert np.array_equal(a.fallback, b.fallback)
+                assert a.fallback_pass_fraction == b.fallback_pass_fraction
+    assert found and fell_back

@@ -57,7 +57,8 @@ import numpy as np
 
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
-from meso_gym.planning.robust_search import robust_search
+from meso_gym.planning.robust_search import robust_search_many
+from meso_gym.simulator import INTEGRATORS
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand, is_success
 
 
@@ -143,6 +144,11 @@ class Planner:
         t2 offsets checked at the nominal parameters and sensed tilt only, rotations
         ranked by their nominal miss with no parameter-corner check, and the rotation
         separation from the nominal μ without the placement-error margins.
+    :param integrator: the simulator's integrator for the look-ahead predictions
+        (:data:`~meso_gym.simulator.INTEGRATORS`): ``"ode"`` (the default) is 3–8× faster
+        than the fixed steps and closer to a fine-step reference
+        (``results/benchmark_ode.md``); ``"fixed"`` predicts with the env's default
+        stepper.
     :param fallback_levels: how many times the set may be halved when no push is robust
         under it (:attr:`narrower`); 0 (the default) turns the fall-back off. Measured
         under ``4x`` (100 episodes per start, seeds from 987654): 2 levels raise the
@@ -161,10 +167,14 @@ class Planner:
     """The steps (prefixes of :attr:`Decision.step`) whose least-bad choice gives way to
     the narrower set's robust push; None: every step."""
 
-    def __init__(self, uset, robust: bool = True, fallback_levels: int = 0):
+    def __init__(self, uset, robust: bool = True, fallback_levels: int = 0,
+                 integrator: str = "ode"):
         if fallback_levels < 0:
             raise ValueError(f"fallback_levels must be >= 0, got {fallback_levels}")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {integrator!r}; expected one of {tuple(INTEGRATORS)}")
         self.uset = uset
+        self.integrator = integrator
         self.robust = robust
         self.fallback_levels = fallback_levels if robust else 0
         self._narrower: Planner | None = None
@@ -253,13 +263,13 @@ class Planner:
         cases = [frame(*c) for c in self.t2_cases(sensed_theta)]
         nominal_case = frame(self.nominal, delta_s, 0.0)
 
-        def ok(u, case):
+        def ok(points, case):
             params, delta, dd = case if case is not None else nominal_case
-            return props.lemma3_holds(delta, sign * float(u[0]) + dd, params, lever, half, "top")
+            return props.lemma3_holds_many(delta, sign * points[:, 0] + dd, params, lever, half)
 
         pref = [0.5 * (low + high)] if preferred is None else [preferred]
-        res = robust_search(ok, [low], [high], [self.uset.actuation_um + 1.0], cases,
-                            preferred=pref, fallback=fallback)
+        res = robust_search_many(ok, [low], [high], [self.uset.actuation_um + 1.0], cases,
+                                 preferred=pref, fallback=fallback)
         if not fallback:
             return (None if res.input is None else float(res.input[0])), lead
         if res.input is not None:
@@ -285,7 +295,8 @@ class Planner:
 
     def _make_narrower(self, uset) -> Planner:
         """The planner of :attr:`narrower` (subclasses that change the planning override)."""
-        return type(self)(uset, fallback_levels=self.fallback_levels - 1)
+        return type(self)(uset, fallback_levels=self.fallback_levels - 1,
+                          integrator=self.integrator)
 
     def decide(self, sensed_pose) -> Decision:
         """The push to make from the sensed pose ``(x µm, y µm, θ rad)``: the robust one
@@ -369,7 +380,8 @@ class Planner:
             if cmd is None:
                 pose = self.x_translation_outcome(pose, params)
             else:
-                res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal)
+                res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal,
+                                   integrator=self.integrator)
                 pose = None if res.jammed else res.final_pose.copy()
             if pose is None:
                 return None
@@ -411,7 +423,7 @@ class Planner:
                 self._x_command_cache[q] = self._x_translation(
                     canon, simulate_fallback=False).command
             res = prim.execute(canon, self._x_command_cache[q], prim.nominal_case(params),
-                               self.nominal)
+                               self.nominal, integrator=self.integrator)
             both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
             if res.jammed or not both.size:
                 self._x_cache[key] = None     # no two-point phase: predict exactly
@@ -428,7 +440,8 @@ class Planner:
 
     def _x_translation_exact(self, pose, params) -> np.ndarray | None:
         cmd = self._x_translation(pose, simulate_fallback=False).command
-        res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal)
+        res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal,
+                           integrator=self.integrator)
         return None if res.jammed else res.final_pose.copy()
 
     @staticmethod
@@ -516,7 +529,8 @@ class Planner:
         case = (prim.nominal_case(self.nominal) if case_index is None
                 else self._rotation_cases[case_index])
         if key is None:
-            res = prim.execute(sensed - case.sensing, command, case, self.nominal)
+            res = prim.execute(sensed - case.sensing, command, case, self.nominal,
+                               integrator=self.integrator)
             return None if res.jammed else res.final_pose.copy()
         q = round(float(sensed[2]) / self.cache_quantum_rad)
         ckey = (key, case_index, q)
@@ -524,7 +538,8 @@ class Planner:
             if len(self._push_cache) >= self.cache_max_entries:
                 self._push_cache.clear()
             canon = np.array([2000.0, 0.0, q * self.cache_quantum_rad])
-            res = prim.execute(canon - case.sensing, command, case, self.nominal)
+            res = prim.execute(canon - case.sensing, command, case, self.nominal,
+                               integrator=self.integrator)
             self._push_cache[ckey] = None if res.jammed else res.final_pose - canon
         rel = self._push_cache[ckey]
         if rel is None:
@@ -540,7 +555,7 @@ class Planner:
                  for i in case_indices]
         if key is None:
             batch = prim.execute_batch([sensed - c.sensing for c in cases], [command] * len(cases),
-                                       cases, self.nominal)
+                                       cases, self.nominal, integrator=self.integrator)
             return [None if batch.jammed[j] else batch.final_poses[j].copy()
                     for j in range(len(cases))]
         self._fill_push_cache(sensed, [(command, i, key) for i in case_indices])
@@ -560,7 +575,7 @@ class Planner:
         cases = [prim.nominal_case(self.nominal) if i is None else self._rotation_cases[i]
                  for _, i, _ in todo]
         batch = prim.execute_batch([canon - c.sensing for c in cases], [it[0] for it in todo],
-                                   cases, self.nominal)
+                                   cases, self.nominal, integrator=self.integrator)
         for n, (_, i, key) in enumerate(todo):
             self._push_cache[(key, i, q)] = None if batch.jammed[n] else batch.final_poses[n] - canon
 
@@ -671,19 +686,20 @@ class Planner:
 
     def _align(self, sensed) -> Decision:
         offset, lead, robust, note = self._t2_offset_or_fallback(sensed, "long", 150.0)
-        return Decision(prim.t2_command(sensed, offset, self.nominal, lead=lead),
+        return Decision(prim.t2_command(sensed, offset, self.nominal, lead=lead,
+                                        integrator=self.integrator),
                         "align (t2, long edge)", note, robust)
 
     def predicted_final_y(self, sensed, offset_um: float) -> float:
         """Nominal prediction of the final y after the rotation at ``offset_um`` and the
         x translation that follows."""
         rot = prim.rotation_command(offset_um, self.dv_um, self.nominal)
-        after = prim.predict(sensed, rot, self.nominal)
+        after = prim.predict(sensed, rot, self.nominal, integrator=self.integrator)
         if after.jammed:
             return math.nan
         pose = after.final_pose.copy()
         cmd = self._x_translation(pose).command
-        return float(prim.predict(pose, cmd, self.nominal).final_pose[1])
+        return float(prim.predict(pose, cmd, self.nominal, integrator=self.integrator).final_pose[1])
 
     def rotation_offset(self, sensed) -> tuple[float, float]:
         """The offset whose nominal final y is 0 (secant), clipped to the feasible range;
@@ -734,7 +750,7 @@ class Planner:
                     f"the set's cases (worst miss {worst:.0f} µm)")
             return Decision(cmd, "x translation (t2, short edge)", note, False)
         cmd = prim.t2_command(sensed, offset, self.nominal, lead=lead, target_x_um=0.0,
-                              speed_index=prim.SLOW)
+                              speed_index=prim.SLOW, integrator=self.integrator)
         return Decision(cmd, "x translation (t2, short edge)", note, robust)
 
     x_fallback_offsets = 6
@@ -757,9 +773,10 @@ class Planner:
                 continue
             for offset in np.linspace(low, high, self.x_fallback_offsets):
                 cmd = prim.t2_command(sensed, float(offset), self.nominal, lead=lead,
-                                      target_x_um=0.0, speed_index=prim.SLOW)
+                                      target_x_um=0.0, speed_index=prim.SLOW,
+                                      integrator=self.integrator)
                 batch = prim.execute_batch([sensed - c.sensing for c in cases], [cmd] * len(cases),
-                                           cases, self.nominal)
+                                           cases, self.nominal, integrator=self.integrator)
                 misses, goals = [], 0
                 for j in range(len(cases)):
                     end = None if batch.jammed[j] else batch.final_poses[j]

@@ -117,7 +117,7 @@ def rotation_check_cases(uset) -> list[Case]:
 
 
 def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
-                  parallel: bool = False) -> PushBatch:
+                  parallel: bool = False, integrator: str = "fixed") -> PushBatch:
     """:func:`execute` for ``N`` pushes in one call: the placement compiled
     (:func:`meso_gym._placement.place_batch`, the same operations) and the pushes
     batched (:func:`~meso_gym.simulator.simulate_pushes`), so each final pose is
@@ -127,6 +127,7 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
     :param commands: N :class:`~meso_gym.task.PushCommand`; ``cases``: N :class:`Case`.
     :param parallel: on all cores (numba threads); off by default, since the planner
         runs in a benchmark's worker processes, one per core.
+    :param integrator: the simulator's (:data:`~meso_gym.simulator.INTEGRATORS`).
     """
     true = np.asarray(true_poses, float)
     sensed = true + np.array([c.sensing for c in cases])
@@ -144,15 +145,16 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
     return simulate_pushes(true, [c.params for c in cases], top, speed_um_s=speed,
                            duration_s=travel / speed,
                            arrangement=["dtp+stp" if c.use_stp else "dtp" for c in commands],
-                           stp_um=stp, parallel=parallel)
+                           stp_um=stp, parallel=parallel, integrator=integrator)
 
 
 def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
-            record_um: float = 25.0) -> PushResult:
+            record_um: float = 25.0, integrator: str = "fixed") -> PushResult:
     """The push the environment makes (``meso_gym.envs.peg_in_hole``'s step): placed
     from the sensed pose with the nominal model, displaced by the case's placement
     errors, slid out along x where a tip would land inside the true part
-    (:func:`~meso_gym.task.back_off_um`), run with the case's true parameters."""
+    (:func:`~meso_gym.task.back_off_um`), run with the case's true parameters and the
+    simulator's ``integrator`` (:data:`~meso_gym.simulator.INTEGRATORS`)."""
     true_pose = np.asarray(true_pose, float)
     params = case.params
     sensed = true_pose + case.sensing
@@ -169,7 +171,7 @@ def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *
     return simulate_push(true_pose, case.params, top, speed_um_s=speed,
                          duration_s=travel / speed,
                          arrangement="dtp+stp" if stp is not None else "dtp", stp_um=stp,
-                         record_um=record_um)
+                         record_um=record_um, integrator=integrator)
 
 
 def predict(sensed_pose, command: PushCommand, nominal: ModelParams, **kw) -> PushResult:
@@ -226,24 +228,24 @@ def t2_lead(delta_rad: float, beta_rad: float) -> str:
 
 def t2_command(sensed_pose, lead_offset_um: float, nominal: ModelParams, *,
                extra_um: float = 30.0, speed_index: int = FAST, target_x_um=None,
-               lead: str | None = None) -> PushCommand:
+               lead: str | None = None, integrator: str = "fixed") -> PushCommand:
     """The t2 push: the leading tip meets the +x edge at world-y offset ``lead_offset_um``
     from the sensed centre; the push lasts until two-point contact plus ``extra_um``
-    (nominal prediction), or, with ``target_x_um``, until the predicted final centre x
-    is there (x translation, step 4)."""
+    (nominal prediction with the simulator's ``integrator``), or, with ``target_x_um``,
+    until the predicted final centre x is there (x translation, step 4)."""
     delta = edge_tilt(sensed_pose[2])
     lead = lead or t2_lead(delta, nominal.beta)
     top_offset = lead_offset_um if lead == "top" else lead_offset_um + nominal.d4 * math.cos(
         nominal.beta)
     probe = make_command(top_offset, MAX_PUSH_UM, speed_index)
-    res = predict(sensed_pose, probe, nominal, record_um=5.0)
+    res = predict(sensed_pose, probe, nominal, record_um=5.0, integrator=integrator)
     both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
     travel_two = res.times_s[both[0]] * SPEEDS_UM_S[speed_index] if both.size else 400.0
     push = travel_two + extra_um
     if target_x_um is not None:
         cmd = make_command(top_offset, push, speed_index)
         for _ in range(3):  # final x moves 1:1 with the push once in two-point contact
-            x_end = predict(sensed_pose, cmd, nominal).final_pose[0]
+            x_end = predict(sensed_pose, cmd, nominal, integrator=integrator).final_pose[0]
             push = cmd.push_um + (x_end - target_x_um)
             cmd = make_command(top_offset, push, speed_index)
         return cmd

@@ -320,6 +320,45 @@ def lemma3_holds(delta_rad: float, d2_um: float, params: ModelParams, lever_um=N
     return bool(low < 0.5 * math.pi + delta_rad and 0.5 * math.pi + params.beta < high)
 
 
+def lemma3_holds_many(delta_rad: float, d2_um, params: ModelParams, lever_um=None,
+                      half_edge_um: float | None = None) -> np.ndarray:
+    """:func:`lemma3_holds` (top tip leading) at many offsets ``d2_um`` at once, for the
+    planner's robust search: the same operations element by element (``math.atan2`` per
+    offset; numpy's vector form may differ by an ulp), so the same answers (tested).
+
+    :returns: a boolean array of the shape of ``d2_um``.
+    """
+    d2 = np.asarray(d2_um, dtype=float)
+    if not (delta_rad < params.beta and eq5_holds(params)):
+        return np.zeros(d2.shape, dtype=bool)
+    h = params.d1 if lever_um is None else float(lever_um)
+    half = 0.5 * params.length if half_edge_um is None else half_edge_um
+    # Lemma 2 (two_point_normal_forces at v_p = 1, and both tips on the edge)
+    sb, cb = math.sin(params.beta), math.cos(params.beta)
+    vp = -1.0
+    top = params.e_x * vp * (h * sb + (d2 - params.d4) * cb) / params.d4
+    bottom = -params.e_x * vp * (h * sb + d2 * cb) / params.d4
+    ok = (top > 0) & (bottom > 0) & (d2 <= half) & (d2 - params.d4 * math.cos(params.beta) >= -half)
+    # the sticking interval (sticking_interval's construction)
+    g = _g(params)
+    mu = params.mu
+    n_ = b_ = h * d2
+    m_ = g + h * h
+    a_ = g + d2 * d2
+    ys, xs = (mu * m_ - b_).ravel().tolist(), (mu * n_ - a_).ravel().tolist()
+    c1 = np.array([math.atan2(y, x) for y, x in zip(ys, xs, strict=True)]).reshape(d2.shape)
+    ys, xs = (mu * m_ + b_).ravel().tolist(), (mu * n_ + a_).ravel().tolist()
+    c2 = np.array([math.atan2(y, x) for y, x in zip(ys, xs, strict=True)]).reshape(d2.shape)
+    ccw_low = np.array([math.atan2(h, v) for v in d2.ravel().tolist()]).reshape(d2.shape)
+    mid = ccw_low + 0.5 * math.pi
+    low, high = ccw_low, ccw_low + math.pi
+    for c in (c1, c2):
+        c = c + 2 * math.pi * np.round((mid - c) / (2 * math.pi))
+        low = np.maximum(low, c - 0.5 * math.pi)
+        high = np.minimum(high, c + 0.5 * math.pi)
+    return ok & (low < 0.5 * math.pi + delta_rad) & (0.5 * math.pi + params.beta < high)
+
+
 # --------------------------------------------------------------------------------------
 # Eq. (6)-(7): the rotation between the STP and the DTP
 # --------------------------------------------------------------------------------------

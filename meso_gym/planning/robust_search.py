@@ -98,8 +98,7 @@ def robust_search(
     admissible_count = 0
 
     def nearest_first(dispersion):
-        points = grid(low_a, high_a, dispersion)
-        return points[np.argsort(np.linalg.norm((points - pref) / scale, axis=1), kind="stable")]
+        return _nearest_first(low_a, high_a, dispersion, pref, scale)
 
     for _ in range(max_levels):
         dispersion = np.maximum(dispersion, floor)
@@ -139,3 +138,72 @@ def robust_search(
                 best, best_frac = u, passed / len(cases)
     return SearchResult(None, dispersion, n_tested, admissible_count, reason, history,
                         best, best_frac)
+
+
+def _nearest_first(low, high, dispersion, preferred, scale) -> np.ndarray:
+    """The grid of ``dispersion`` in the box, points nearest ``preferred`` first (in units
+    of ``scale``; ties in grid order)."""
+    points = grid(low, high, dispersion)
+    return points[np.argsort(np.linalg.norm((points - preferred) / scale, axis=1), kind="stable")]
+
+
+def robust_search_many(
+    admissible_many: Callable[[np.ndarray, object], np.ndarray],
+    low: Sequence[float],
+    high: Sequence[float],
+    control_uncertainty: Sequence[float],
+    perturbations: Sequence[object],
+    *,
+    nominal: object = None,
+    preferred: Sequence[float] | None = None,
+    max_levels: int = 20,
+    fallback: bool = False,
+) -> SearchResult:
+    """:func:`robust_search` with a property evaluated on a whole grid level at once:
+    ``admissible_many(points, case)`` returns whether each row of ``points`` (shape
+    (n, m)) keeps the property under ``case``. The same levels and the same order, so
+    the same :attr:`SearchResult.input` and :attr:`SearchResult.fallback` as
+    :func:`robust_search` with ``admissible(u, case) = admissible_many(u[None], case)[0]``
+    (tested). Each case is evaluated only at the points that kept every earlier one;
+    :attr:`SearchResult.n_tested` counts those evaluations, and
+    :attr:`SearchResult.history` is left empty.
+    """
+    low_a, high_a = np.asarray(low, float), np.asarray(high, float)
+    floor = np.maximum(np.asarray(control_uncertainty, float), 1e-12)
+    dispersion = 0.5 * (high_a - low_a)
+    pref = 0.5 * (low_a + high_a) if preferred is None else np.asarray(preferred, float)
+    scale = np.where(high_a > low_a, high_a - low_a, 1.0)
+    cases = [nominal, *perturbations]
+    n_tested, admissible_count, any_admissible = 0, 0, False
+    for level in range(max_levels + 1):
+        if level == max_levels:  # robust_search halves once more after its last level
+            break
+        dispersion = np.maximum(dispersion, floor)
+        points = _nearest_first(low_a, high_a, dispersion, pref, scale)
+        alive = np.asarray(admissible_many(points, nominal), dtype=bool)
+        n_tested += len(points)
+        admissible_count = int(alive.sum())
+        any_admissible |= admissible_count > 0
+        for case in perturbations:  # each case only where every earlier one held
+            if not alive.any():
+                break
+            n_tested += int(alive.sum())
+            alive[alive] = np.asarray(admissible_many(points[alive], case), dtype=bool)
+        robust = np.flatnonzero(alive)
+        if robust.size:
+            return SearchResult(points[robust[0]], dispersion, n_tested, admissible_count)
+        if np.all(dispersion <= floor):
+            break
+        dispersion = 0.5 * dispersion
+    reason = ("no input is admissible even under the nominal case" if not any_admissible else
+              "admissible inputs exist, but none keeps the property under the maximal uncertainties")
+    best, best_frac = None, 0.0
+    if fallback:
+        points = _nearest_first(low_a, high_a, dispersion, pref, scale)
+        passed = np.array([np.asarray(admissible_many(points, case), dtype=bool)
+                           for case in cases]).sum(axis=0)
+        n_tested += len(cases) * len(points)
+        if passed.size and passed.max() > 0:
+            i = int(np.argmax(passed))  # the first of the most-passing, as robust_search
+            best, best_frac = points[i], float(passed[i] / len(cases))
+    return SearchResult(None, dispersion, n_tested, admissible_count, reason, [], best, best_frac)
