@@ -386,9 +386,37 @@ def make_env(env_id: str, env_kwargs: Mapping | None = None, env_wrapper=None) -
     return env
 
 
+def batched_vec_env(env_id: str, env_kwargs: Mapping | None, env_wrapper, n_envs: int):
+    """The batched :class:`~meso_gym.envs.vector.PegInHoleVecEnv` (every sub-env's push in
+    one compiled call per step) that steps exactly as ``DummyVecEnv`` of ``n_envs``
+    :func:`make_env` envs, or None when there is none: the env must be the peg-in-hole
+    env with no time limit, wrapped by one action codec (:class:`meso_gym.wrappers.CodecAction`:
+    ``FlatBoxAction``, ``MultiDiscreteAction``, ``GoalFrameAction``) and nothing else."""
+    from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
+
+    from meso_gym.envs.peg_in_hole import PegInHoleEnv
+    from meso_gym.envs.vector import PegInHoleVecEnv
+    from meso_gym.wrappers import CodecAction
+
+    spec = gym.spec(env_id)
+    if spec.entry_point != "meso_gym.envs.peg_in_hole:PegInHoleEnv" or spec.max_episode_steps:
+        return None
+    probe = make_env(env_id, env_kwargs, env_wrapper)
+    if not isinstance(probe, CodecAction):
+        return None
+    inner = probe.env
+    while isinstance(inner, OrderEnforcing | PassiveEnvChecker):  # what gym.make adds
+        inner = inner.env
+    if type(inner) is not PegInHoleEnv:
+        return None
+    return PegInHoleVecEnv(num_envs=n_envs, action_format=probe.codec,
+                           **{**spec.kwargs, **dict(env_kwargs or {})})
+
+
 def make_vec_env(config: TrainConfig, seed: int):
-    """``n_envs`` envs in a ``DummyVecEnv`` (seeded ``seed + i``) with ``VecMonitor``, and
-    ``VecNormalize`` when the config asks for it."""
+    """``n_envs`` envs (seeded ``seed + i``): the batched VecEnv where one exists
+    (:func:`batched_vec_env`: the same steps, faster), else a ``DummyVecEnv`` with
+    ``VecMonitor``; ``VecNormalize`` on top when the config asks for it."""
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
     hp = config.hyperparams
@@ -396,7 +424,9 @@ def make_vec_env(config: TrainConfig, seed: int):
     def factory():
         return make_env(config.env_id, config.env_kwargs, hp.get("env_wrapper"))
 
-    venv = VecMonitor(DummyVecEnv([factory] * config.n_envs), info_keywords=("is_success",))
+    venv = batched_vec_env(config.env_id, config.env_kwargs, hp.get("env_wrapper"), config.n_envs)
+    if venv is None:
+        venv = VecMonitor(DummyVecEnv([factory] * config.n_envs), info_keywords=("is_success",))
     venv.seed(seed)
     normalize = hp.get("normalize", False)
     if normalize:

@@ -259,3 +259,37 @@ def test_best_seed_is_chosen_by_the_training_time_evaluation_only(tmp_path):
     assert json.loads((tmp_path / "paper" / "best.json").read_text())["seed"] == 2
     with pytest.raises(FileNotFoundError):
         module.select_best("4x", tmp_path)
+
+
+def test_training_vec_env_is_the_batched_one_and_steps_as_dummy_vec_env():
+    """``make_vec_env`` gives the batched VecEnv for a codec-wrapped env (the shipped
+    configs' goal-frame action), which steps exactly as the ``DummyVecEnv`` of wrapped
+    single envs it replaces (normalized observations, rewards, ends, successes), and a
+    ``DummyVecEnv`` where another wrapper is stacked on the codec."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
+
+    from agents.training import batched_vec_env, make_env, make_vec_env
+    from meso_gym.envs.vector import PegInHoleVecEnv
+
+    cfg = load_config(ROOT / "configs" / "ppo" / "paper.yaml")
+    ours = make_vec_env(cfg, seed=3)
+    assert isinstance(ours, VecNormalize) and isinstance(ours.venv, PegInHoleVecEnv)
+    hp = cfg.hyperparams
+    n = cfg.n_envs
+    dummy = VecMonitor(DummyVecEnv([lambda: make_env(cfg.env_id, cfg.env_kwargs, hp["env_wrapper"])] * n),
+                       info_keywords=("is_success",))
+    dummy.seed(3)
+    ref = VecNormalize(dummy, norm_obs=True, norm_reward=False, gamma=hp["gamma"])
+    assert np.array_equal(ours.reset(), ref.reset())
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(25):
+        actions = rng.uniform(-1, 1, (n, 5)).astype(np.float32)
+        o1, r1, d1, i1 = ours.step(actions)
+        o2, r2, d2, i2 = ref.step(actions)
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+        assert [i["is_success"] for i in i1] == [i["is_success"] for i in i2]
+        ends += int(d1.sum())
+    assert ends > 0
+    stacked = [{"meso_gym.wrappers.FlatBoxAction": {}}, "gymnasium.wrappers.RecordEpisodeStatistics"]
+    assert batched_vec_env(cfg.env_id, cfg.env_kwargs, stacked, 2) is None
