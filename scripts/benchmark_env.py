@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
+from meso_gym.action_frames import GoalFrameCodec
 from meso_gym.envs import ENV_ID
 from meso_gym.envs.peg_in_hole import place_probes
 from meso_gym.envs.vector import PegInHoleVecEnv
@@ -294,6 +295,9 @@ def time_ppo_vecenvs(args: Args) -> dict:
             num_envs=big, uncertainty=args.uncertainty, record_trajectory=False)),
         f"PegInHoleVecEnv (batched, ODE), {big} envs": (big, lambda: PegInHoleVecEnv(
             num_envs=big, uncertainty=args.uncertainty, record_trajectory=False, integrator="ode")),
+        f"PegInHoleVecEnv (batched, goal-frame codec: the training set-up), {n} envs": (
+            n, lambda: PegInHoleVecEnv(num_envs=n, action_format=GoalFrameCodec(),
+                                       uncertainty=args.uncertainty, record_trajectory=False)),
         f"DummyVecEnv, {n} envs": (n, lambda: VecMonitor(DummyVecEnv([single] * n))),
         f"SubprocVecEnv, {n} envs": (n, lambda: VecMonitor(SubprocVecEnv([single] * n))),
     }
