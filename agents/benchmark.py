@@ -217,7 +217,7 @@ class Cell:
 
 _ROOT = Path(__file__).resolve().parent.parent
 _ENV_SOURCES = ("meso_gym/envs", "meso_gym/_kernel.py", "meso_gym/_ode_kernel.py", "meso_gym/_batch.py",
-                "meso_gym/_placement.py",
+                "meso_gym/_placement.py", "meso_gym/lcp.py",
                 "meso_gym/simulator.py", "meso_gym/pymunk_backend.py", "meso_gym/task.py",
                 "meso_gym/model.py", "meso_gym/uncertainty.py", "meso_gym/wrappers.py",
                 "meso_gym/action_frames.py", "meso_gym/configs")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from meso_gym._kernel import _MAX_TIPS, push_kernel
+from meso_gym._kernel import _record_arrays, push_kernel
 from meso_gym._ode_kernel import push_kernel_ode
 
 INTEGRATOR_FIXED = 0
@@ -59,10 +59,7 @@ def tips_batch(pushers, bottom_offsets, arrangements, stp, unit_velocity):
 def _batch_arrays(n, total):
     """The output arrays of :func:`push_batch` for ``n`` pushes and ``total`` record rows."""
     return (np.empty((n, 3)), np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64),
-            np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64), np.zeros(total),
-            np.zeros((total, 3)), np.zeros((total, 3)), np.zeros((total, _MAX_TIPS), np.int8),
-            np.zeros((total, _MAX_TIPS)), np.zeros((total, _MAX_TIPS)),
-            np.zeros((total, _MAX_TIPS, 2)))
+            np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64)) + _record_arrays(total)
 
 
 @numba.njit(cache=True)

@@ -256,6 +256,36 @@ def _solve_lemke(k, A, qn, qt, mu, pn, pt):
 
 
 @numba.njit(cache=True)
+def _record_arrays(cap):
+    """A push record's arrays for ``cap`` samples: times, poses, velocities, modes, normal
+    and tangential forces, contact normals."""
+    return (np.zeros(cap), np.zeros((cap, 3)), np.zeros((cap, 3)),
+            np.zeros((cap, _MAX_TIPS), np.int8), np.zeros((cap, _MAX_TIPS)),
+            np.zeros((cap, _MAX_TIPS)), np.zeros((cap, _MAX_TIPS, 2)))
+
+
+@numba.njit(cache=True)
+def _max_tip_speed(tip_present, tip_vel):
+    """The fastest present tip's speed (µm/s)."""
+    speed = 0.0
+    for i in range(_MAX_TIPS):
+        if tip_present[i]:
+            speed = max(speed, math.hypot(tip_vel[i, 0], tip_vel[i, 1]))
+    return speed
+
+
+@numba.njit(cache=True)
+def _starts_inside(q, tips0, tip_present, half_l, half_w):
+    """Whether a present tip starts deeper than :data:`START_TOLERANCE_UM` inside the part."""
+    for i in range(_MAX_TIPS):
+        if tip_present[i]:
+            gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0], tips0[i, 1], half_l, half_w)
+            if gap < -START_TOLERANCE_UM:
+                return True
+    return False
+
+
+@numba.njit(cache=True)
 def push_kernel(
     q0,
     tips0,
@@ -285,33 +315,21 @@ def push_kernel(
         ``m`` during a step (what the record's ``modes`` hold; absent tips are
         :data:`MODE_NONE`).
     """
-    speed = 0.0
-    for i in range(_MAX_TIPS):
-        if tip_present[i]:
-            speed = max(speed, math.hypot(tip_vel[i, 0], tip_vel[i, 1]))
+    speed = _max_tip_speed(tip_present, tip_vel)
     travel = speed * duration_s
     n_steps = max(1, int(math.ceil(travel / step_um - 1e-9))) if travel > 0.0 else 0
     h = duration_s / n_steps if n_steps > 0 else 0.0
     cap = 2 * n_steps + 10 if keep_records else 4  # every step, plus contact-onset sub-steps
-    rec_t = np.zeros(cap)
-    rec_q = np.zeros((cap, 3))
-    rec_qdot = np.zeros((cap, 3))
-    rec_modes = np.zeros((cap, _MAX_TIPS), np.int8)
-    rec_pn = np.zeros((cap, _MAX_TIPS))
-    rec_pt = np.zeros((cap, _MAX_TIPS))
-    rec_normal = np.zeros((cap, _MAX_TIPS, 2))
+    rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal = _record_arrays(cap)
 
     q = q0.copy()
     rec_q[0] = q
     n_rec = 1
     status = STATUS_DONE
     max_pen = 0.0
-    for i in range(_MAX_TIPS):
-        if tip_present[i]:
-            gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0], tips0[i, 1], half_l, half_w)
-            if gap < -START_TOLERANCE_UM:
-                return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                        rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN)
+    if _starts_inside(q, tips0, tip_present, half_l, half_w):
+        return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
+                rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN)
     if n_steps == 0:
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
                 rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0, _NONE_SEEN)

@@ -99,13 +99,15 @@ from meso_gym._kernel import (
     MODE_SLIDE,
     MODE_STICK,
     SOLVER_LEMKE,
-    START_TOLERANCE_UM,
     STATUS_BAD_START,
     STATUS_DONE,
     STATUS_JAMMED,
     _contact,
+    _max_tip_speed,
+    _record_arrays,
+    _starts_inside,
 )
-from meso_gym.lcp import LCP_MAX_ITER, LCP_RAY, LCP_SOLVED
+from meso_gym.lcp import LCP_SOLVED, lemke_into
 
 __all__ = [
     "EVENT_TOL_PER_STEP_UM",
@@ -453,6 +455,22 @@ def _delassus_ws(k, ws, inv_rho2):
 
 
 @numba.njit(**_FAST)
+def _body_motion(k, ws, inv_rho2):
+    """The part's motion ``diag(1, 1, e_x/e_θ) Σ (W_n p_n + W_t p_t)`` of the ``k``
+    contacts' forces (or impulses) in the workspace rows ``_WPN``/``_WPT``: a velocity
+    for rates, a displacement for impulses."""
+    v0 = 0.0
+    v1 = 0.0
+    v2 = 0.0
+    for a in range(k):
+        pn, pt = ws[_WPN, a], ws[_WPT, a]
+        v0 += ws[_WWN + a, 0] * pn + ws[_WWT + a, 0] * pt
+        v1 += ws[_WWN + a, 1] * pn + ws[_WWT + a, 1] * pt
+        v2 += (ws[_WWN + a, 2] * pn + ws[_WWT + a, 2] * pt) * inv_rho2
+    return v0, v1, v2
+
+
+@numba.njit(**_FAST)
 def _rhs(t, slot, ws, iw, mu, inv_rho2, half_l, half_w):
     """The mode ODE's right-hand side at time ``t`` (s) and the pose in row ``_WY``
     (µm, µm, rad), for the modes and edges in ``iw``.
@@ -508,14 +526,7 @@ def _rhs(t, slot, ws, iw, mu, inv_rho2, half_l, half_w):
     _delassus_ws(k, ws, inv_rho2)
     if k > 0 and not _mode_solve_ws(k, ws, iw, mu):
         return False
-    v0 = 0.0
-    v1 = 0.0
-    v2 = 0.0
-    for a in range(k):
-        pn, pt = ws[_WPN, a], ws[_WPT, a]
-        v0 += ws[_WWN + a, 0] * pn + ws[_WWT + a, 0] * pt
-        v1 += ws[_WWN + a, 1] * pn + ws[_WWT + a, 1] * pt
-        v2 += (ws[_WWN + a, 2] * pn + ws[_WWT + a, 2] * pt) * inv_rho2
+    v0, v1, v2 = _body_motion(k, ws, inv_rho2)
     ws[o + _QD, 0], ws[o + _QD, 1], ws[o + _QD, 2] = v0, v1, v2
     for a in range(k):
         i = iw[_IINC, a]
@@ -779,14 +790,7 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
                 ok = _search_modes(k, ws, iw, mu, tol, jam_pen)
         if not ok:
             break
-        dq0 = 0.0
-        dq1 = 0.0
-        dq2 = 0.0
-        for a in range(k):
-            p_n, p_t = ws[_WPN, a], ws[_WPT, a]
-            dq0 += ws[_WWN + a, 0] * p_n + ws[_WWT + a, 0] * p_t
-            dq1 += ws[_WWN + a, 1] * p_n + ws[_WWT + a, 1] * p_t
-            dq2 += (ws[_WWN + a, 2] * p_n + ws[_WWT + a, 2] * p_t) * inv_rho2
+        dq0, dq1, dq2 = _body_motion(k, ws, inv_rho2)
         if attempt == 1:
             break
         redo = False
@@ -841,91 +845,6 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
 
 
 @numba.njit(**_FAST)
-def _lemke_fixed(M, q, n, max_iter, T, basis, z):
-    """:func:`meso_gym.lcp.lemke` (the same pivoting, line for line) on preallocated work
-    arrays ``T`` (n × 2n+2 tableau), ``basis``, ``z``: returns the status, ``z`` the
-    solution when solved."""
-    for i in range(n):
-        z[i] = 0.0
-    if n == 0:
-        return LCP_SOLVED
-    qmin = q[0]
-    qmax = abs(q[0])
-    for i in range(n):
-        qmin = min(qmin, q[i])
-        qmax = max(qmax, abs(q[i]))
-    if qmin >= 0.0:
-        return LCP_SOLVED
-    ncol = 2 * n + 2
-    for i in range(n):
-        for k in range(ncol):
-            T[i, k] = 0.0
-        T[i, i] = 1.0
-        for j in range(n):
-            T[i, n + j] = -M[i, j]
-        T[i, 2 * n] = -1.0
-        T[i, 2 * n + 1] = q[i]
-        basis[i] = i
-    tol = 1e-12 * (1.0 + qmax)
-    r = 0
-    for i in range(1, n):
-        if T[i, 2 * n + 1] < T[r, 2 * n + 1] - tol:
-            r = i
-        elif abs(T[i, 2 * n + 1] - T[r, 2 * n + 1]) <= tol:
-            for k in range(n):
-                a, b = -T[i, k], -T[r, k]
-                if a < b - 1e-15:
-                    r = i
-                    break
-                if a > b + 1e-15:
-                    break
-    entering = 2 * n
-    for it in range(max_iter + 1):
-        if it > 0:
-            r = -1
-            for i in range(n):
-                if T[i, entering] > 1e-11:
-                    if r < 0:
-                        r = i
-                        continue
-                    ci, cr = T[i, entering], T[r, entering]
-                    ri, rr = T[i, 2 * n + 1] / ci, T[r, 2 * n + 1] / cr
-                    if ri < rr - tol:
-                        r = i
-                    elif abs(ri - rr) <= tol:
-                        if basis[i] == 2 * n:
-                            r = i
-                        elif basis[r] != 2 * n:
-                            for k in range(n):
-                                a, b = T[i, k] / ci, T[r, k] / cr
-                                if a < b - 1e-15:
-                                    r = i
-                                    break
-                                if a > b + 1e-15:
-                                    break
-            if r < 0:
-                return LCP_RAY
-        piv = T[r, entering]
-        for k in range(ncol):
-            T[r, k] /= piv
-        for i in range(n):
-            if i != r:
-                f = T[i, entering]
-                if f != 0.0:
-                    for k in range(ncol):
-                        T[i, k] -= f * T[r, k]
-        leaving = basis[r]
-        basis[r] = entering
-        if leaving == 2 * n:
-            for i in range(n):
-                if basis[i] >= n and basis[i] < 2 * n:
-                    z[basis[i] - n] = max(T[i, 2 * n + 1], 0.0)
-            return LCP_SOLVED
-        entering = leaving + n if leaving < n else leaving - n
-    return LCP_MAX_ITER
-
-
-@numba.njit(**_FAST)
 def _solve_lemke_ws(k, ws, mu, M, qv, T, basis, z):
     """:func:`meso_gym._kernel._solve_lemke` on the workspace (Delassus matrix in rows
     ``_WA``, free terms in ``_WQN``/``_WQT``; the forces into ``_WPN``/``_WPT``)."""
@@ -953,7 +872,7 @@ def _solve_lemke_ws(k, ws, mu, M, qv, T, basis, z):
         qv[i] = ws[_WQN, i]
         qv[k + i] = ws[_WQT, i]
         qv[2 * k + i] = -ws[_WQT, i]
-    status = _lemke_fixed(M, qv, n, 50 * n + 50, T, basis, z)
+    status = lemke_into(M, qv, n, 50 * n + 50, T, basis, z)
     for i in range(k):
         ws[_WPN, i] = z[i]
         ws[_WPT, i] = z[k + i] - z[2 * k + i]
@@ -980,14 +899,7 @@ def _dense(h, sigma, ws):
 def _grow(rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal):
     """The record's arrays with twice the capacity."""
     n = rec_t.shape[0]
-    m = 2 * n
-    t2 = np.zeros(m)
-    q2 = np.zeros((m, 3))
-    qd2 = np.zeros((m, 3))
-    mo2 = np.zeros((m, _MAX_TIPS), np.int8)
-    pn2 = np.zeros((m, _MAX_TIPS))
-    pt2 = np.zeros((m, _MAX_TIPS))
-    no2 = np.zeros((m, _MAX_TIPS, 2))
+    t2, q2, qd2, mo2, pn2, pt2, no2 = _record_arrays(2 * n)
     t2[:n] = rec_t
     q2[:n] = rec_q
     qd2[:n] = rec_qdot
@@ -1468,32 +1380,19 @@ def push_kernel_ode_stats(q0, tips0, tip_present, tip_vel, duration_s, step_um, 
     """:func:`push_kernel_ode` plus its work counters: returns the same 13 elements and
     a 14th, an int64 array of the counters named in :data:`STAT_NAMES`."""
     stats = np.zeros(_N_STATS, np.int64)
-    speed = 0.0
-    for i in range(_MAX_TIPS):
-        if tip_present[i]:
-            speed = max(speed, math.hypot(tip_vel[i, 0], tip_vel[i, 1]))
+    speed = _max_tip_speed(tip_present, tip_vel)
     travel = speed * duration_s
     cap = 4
     if keep_records:
         cap = 16 + 2 * min(int(travel / record_um), 1 << 20)
-    rec_t = np.zeros(cap)
-    rec_q = np.zeros((cap, 3))
-    rec_qdot = np.zeros((cap, 3))
-    rec_modes = np.zeros((cap, _MAX_TIPS), np.int8)
-    rec_pn = np.zeros((cap, _MAX_TIPS))
-    rec_pt = np.zeros((cap, _MAX_TIPS))
-    rec_normal = np.zeros((cap, _MAX_TIPS, 2))
+    rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal = _record_arrays(cap)
     q = q0.copy()
     rec_q[0] = q
     n_rec = 1
     max_pen = 0.0
-    for i in range(_MAX_TIPS):
-        if tip_present[i]:
-            gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0], tips0[i, 1], half_l, half_w)
-            if gap < -START_TOLERANCE_UM:
-                return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                        rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN,
-                        stats)
+    if _starts_inside(q, tips0, tip_present, half_l, half_w):
+        return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
+                rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN, stats)
     if not travel > 0.0:
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
                 rec_pt[:1], rec_normal[:1], STATUS_DONE, 0, max_pen, 0, _NONE_SEEN, stats)

@@ -28,39 +28,43 @@ LCP_MAX_ITER = 2
 """Lemke ran out of pivots (never seen with the lexicographic rule; kept as a guard)."""
 
 
-@numba.njit(cache=True)
-def lemke(M: np.ndarray, q: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray, int]:
-    """Solve LCP(M, q) by Lemke's method with the lexicographic ratio test.
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def lemke_into(M, q, n, max_iter, T, basis, z):
+    """Solve LCP(M[:n, :n], q[:n]) by Lemke's method with the lexicographic ratio test, in
+    preallocated work arrays (no allocation, so compiled code without numba's runtime can
+    call it): ``T`` at least n × (2n + 2) (the tableau ``[I | -M | -e | q]``; columns w_i
+    → i, z_i → n + i, z0 → 2n, rhs → 2n + 1), ``basis`` (n int64) and ``z`` (n).
 
-    :returns: ``(z, status)`` with status :data:`LCP_SOLVED`, :data:`LCP_RAY` or
-        :data:`LCP_MAX_ITER`; ``z`` is meaningful only when solved.
+    :returns: the status, :data:`LCP_SOLVED`, :data:`LCP_RAY` or :data:`LCP_MAX_ITER`;
+        ``z[:n]`` holds the solution when solved.
     """
-    n = q.shape[0]
-    z = np.zeros(n)
-    if n == 0:
-        return z, LCP_SOLVED
-    if np.min(q) >= 0.0:
-        return z, LCP_SOLVED
-    # Tableau [I | -M | -e | q]; columns: w_i -> i, z_i -> n+i, z0 -> 2n, rhs -> 2n+1.
-    ncol = 2 * n + 2
-    T = np.zeros((n, ncol))
     for i in range(n):
+        z[i] = 0.0
+    if n == 0:
+        return LCP_SOLVED
+    qmin = q[0]
+    qmax = abs(q[0])
+    for i in range(n):
+        qmin = min(qmin, q[i])
+        qmax = max(qmax, abs(q[i]))
+    if qmin >= 0.0:
+        return LCP_SOLVED
+    ncol = 2 * n + 2
+    for i in range(n):
+        for k in range(ncol):
+            T[i, k] = 0.0
         T[i, i] = 1.0
         for j in range(n):
             T[i, n + j] = -M[i, j]
         T[i, 2 * n] = -1.0
         T[i, 2 * n + 1] = q[i]
-    basis = np.arange(n)
-    scale = 1.0 + np.max(np.abs(q))
-    tol = 1e-12 * scale
-
-    # z0 enters; the row with the most negative q leaves (lexicographic on ties).
+        basis[i] = i
+    tol = 1e-12 * (1.0 + qmax)
     r = 0
     for i in range(1, n):
         if T[i, 2 * n + 1] < T[r, 2 * n + 1] - tol:
             r = i
         elif abs(T[i, 2 * n + 1] - T[r, 2 * n + 1]) <= tol:
-            # tie: lexicographically smallest row of B^-1 (= -T[:, :n] here, B = -e column)
             for k in range(n):
                 a, b = -T[i, k], -T[r, k]
                 if a < b - 1e-15:
@@ -71,7 +75,6 @@ def lemke(M: np.ndarray, q: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray
     entering = 2 * n
     for it in range(max_iter + 1):
         if it > 0:
-            # lexicographic minimum ratio test on column `entering`
             r = -1
             for i in range(n):
                 if T[i, entering] > 1e-11:
@@ -83,7 +86,7 @@ def lemke(M: np.ndarray, q: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray
                     if ri < rr - tol:
                         r = i
                     elif abs(ri - rr) <= tol:
-                        if basis[i] == 2 * n:  # z0 leaving ends the run: prefer it
+                        if basis[i] == 2 * n:
                             r = i
                         elif basis[r] != 2 * n:
                             for k in range(n):
@@ -94,8 +97,7 @@ def lemke(M: np.ndarray, q: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray
                                 if a > b + 1e-15:
                                     break
             if r < 0:
-                return z, LCP_RAY
-        # pivot on (r, entering)
+                return LCP_RAY
         piv = T[r, entering]
         for k in range(ncol):
             T[r, k] /= piv
@@ -111,9 +113,24 @@ def lemke(M: np.ndarray, q: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray
             for i in range(n):
                 if basis[i] >= n and basis[i] < 2 * n:
                     z[basis[i] - n] = max(T[i, 2 * n + 1], 0.0)
-            return z, LCP_SOLVED
+            return LCP_SOLVED
         entering = leaving + n if leaving < n else leaving - n
-    return z, LCP_MAX_ITER
+    return LCP_MAX_ITER
+
+
+
+@numba.njit(cache=True)
+def lemke(M: np.ndarray, q: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray, int]:
+    """Solve LCP(M, q) by Lemke's method with the lexicographic ratio test
+    (:func:`lemke_into` on fresh work arrays).
+
+    :returns: ``(z, status)`` with status :data:`LCP_SOLVED`, :data:`LCP_RAY` or
+        :data:`LCP_MAX_ITER`; ``z`` is meaningful only when solved.
+    """
+    n = q.shape[0]
+    z = np.zeros(n)
+    status = lemke_into(M, q, n, max_iter, np.zeros((n, 2 * n + 2)), np.zeros(n, np.int64), z)
+    return z, status
 
 
 def is_lcp_solution(M: np.ndarray, q: np.ndarray, z: np.ndarray, tol: float = 1e-8) -> bool:

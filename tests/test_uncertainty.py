@@ -207,6 +207,13 @@ def test_one_push_draws_at_once_are_the_separate_draws(name, worst):
                                    [unc.stop_overshoots_um(unit[4], speed)],
                                    unc.sensing_errors(unit[5:])])
         assert np.array_equal(together, separate)
+        # the scalings written out (the samplers above use the same helpers)
+        expected = np.concatenate([unc.actuation_um * unit[:4],
+                                   [0.5 * (unit[4] + 1.0) * speed * unc.stop_latency_s],
+                                   [unc.sensing_position_um * unit[5], unc.sensing_position_um * unit[6],
+                                    unc.sensing_angle_rad * unit[7]]])
+        assert np.allclose(together, expected, rtol=1e-15, atol=0.0)
+        assert np.all(np.abs(unit) <= 1.0) and (not worst or np.all(np.abs(unit) == 1.0))
         assert a.random() == b.random()
         short = unc.push_unit_draws(np.random.default_rng(seed), sensing=False)
         assert np.array_equal(short, unit[:5])

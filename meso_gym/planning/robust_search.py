@@ -87,11 +87,8 @@ def robust_search(
     :param fallback: when no input is robust, also find the least-bad one
         (:attr:`SearchResult.fallback`), at the cost of every case on the finest grid.
     """
-    low_a, high_a = np.asarray(low, float), np.asarray(high, float)
-    floor = np.maximum(np.asarray(control_uncertainty, float), 1e-12)
-    dispersion = 0.5 * (high_a - low_a)
-    pref = 0.5 * (low_a + high_a) if preferred is None else np.asarray(preferred, float)
-    scale = np.where(high_a > low_a, high_a - low_a, 1.0)
+    low_a, high_a, floor, dispersion, pref, scale = _search_box(low, high, control_uncertainty,
+                                                                preferred)
     n_tested = 0
     seen: set[tuple] = set()
     history = []
@@ -140,6 +137,16 @@ def robust_search(
                         best, best_frac)
 
 
+def _search_box(low, high, control_uncertainty, preferred):
+    """The search's arrays: ``(low, high, dispersion floor, first dispersion (half the
+    box), preferred point (default: the box's centre), distance scale per dimension)``."""
+    low_a, high_a = np.asarray(low, float), np.asarray(high, float)
+    floor = np.maximum(np.asarray(control_uncertainty, float), 1e-12)
+    pref = 0.5 * (low_a + high_a) if preferred is None else np.asarray(preferred, float)
+    scale = np.where(high_a > low_a, high_a - low_a, 1.0)
+    return low_a, high_a, floor, 0.5 * (high_a - low_a), pref, scale
+
+
 def _nearest_first(low, high, dispersion, preferred, scale) -> np.ndarray:
     """The grid of ``dispersion`` in the box, points nearest ``preferred`` first (in units
     of ``scale``; ties in grid order)."""
@@ -168,11 +175,8 @@ def robust_search_many(
     :attr:`SearchResult.n_tested` counts those evaluations, and
     :attr:`SearchResult.history` is left empty.
     """
-    low_a, high_a = np.asarray(low, float), np.asarray(high, float)
-    floor = np.maximum(np.asarray(control_uncertainty, float), 1e-12)
-    dispersion = 0.5 * (high_a - low_a)
-    pref = 0.5 * (low_a + high_a) if preferred is None else np.asarray(preferred, float)
-    scale = np.where(high_a > low_a, high_a - low_a, 1.0)
+    low_a, high_a, floor, dispersion, pref, scale = _search_box(low, high, control_uncertainty,
+                                                                preferred)
     cases = [nominal, *perturbations]
     n_tested, admissible_count, any_admissible = 0, 0, False
     for level in range(max_levels + 1):
