@@ -429,31 +429,15 @@ def simulate_pushes(
             raise ValueError(f"stp_um must be finite for the 'dtp+stp' pushes, shape ({n}, 2)")
 
     rows = np.array([_param_row(p) for p in plist])  # (n, 6)
-    unit = np.empty((n, 2))
-    unit[:, 0] = speed * dirs_x / norm
-    unit[:, 1] = speed * dirs_y / norm
-    tips, present, velocity = _batch.tips_batch(pushers, np.ascontiguousarray(rows[:, 4:6]), codes,
-                                                stp, unit)
-    mu, inv_rho2, half_l, half_w = (np.ascontiguousarray(rows[:, k]) for k in range(4))
     offsets = np.zeros(n + 1, dtype=np.int64)
     if trajectories:
         travel = speed * duration
         steps = np.where(travel > 0.0, np.maximum(1, np.ceil(travel / step_um - 1e-9)), 0)
         offsets[1:] = np.cumsum(2 * steps.astype(np.int64) + 10)
-    if parallel is None:
-        parallel = n >= PARALLEL_MIN_PUSHES
-    kernel = _batch.push_batch if parallel else _batch.push_batch_serial
-    out = call_kernel(kernel, q0, tips, present, velocity, duration, float(step_um),
-                       float(record_um), mu, inv_rho2, half_l, half_w, SOLVERS[solver], offsets,
-                       INTEGRATORS[integrator])
+    out, tips, present, velocity = _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x,
+                                           dirs_y, norm, step_um, record_um, SOLVERS[solver],
+                                           offsets, INTEGRATORS[integrator], parallel)
     final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
-    for j in np.flatnonzero(status == _kernel.STATUS_BAD_START):  # nothing ran for it
-        for slot in np.flatnonzero(present[j]):
-            gap = _kernel._contact(q0[j, 0], q0[j, 1], q0[j, 2], tips[j, slot, 0], tips[j, slot, 1],
-                                   half_l[j], half_w[j])[0]
-            if gap < -_kernel.START_TOLERANCE_UM:
-                raise ValueError(f"push {j}: tip {TIP_NAMES[slot]} at {tips[j, slot].tolist()} µm "
-                                 f"starts {-gap:.3g} µm inside the part")
     jammed = status == _kernel.STATUS_JAMMED
     results = None
     if trajectories:
@@ -474,6 +458,67 @@ def simulate_pushes(
                 max_penetration_um=float(max_pen[j]), step_um=float(step_um)))
     return PushBatch(final_poses=final_q, jammed=jammed, duration_s=elapsed, n_steps=n_steps,
                      max_penetration_um=max_pen, modes_seen_mask=seen, results=results)
+
+
+def _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um,
+            record_um, solver_code, offsets, integrator_code, parallel):
+    """The compiled batch of checked inputs (:func:`simulate_pushes`,
+    :func:`simulate_pushes_rows`): the tips, then the pushes; a push whose tip starts
+    inside the part raises ``ValueError`` naming it.
+
+    :returns: ``(the kernel's outputs, tips, present, velocity)``.
+    """
+    n = q0.shape[0]
+    unit = np.empty((n, 2))
+    unit[:, 0] = speed * dirs_x / norm
+    unit[:, 1] = speed * dirs_y / norm
+    tips, present, velocity = _batch.tips_batch(pushers, np.ascontiguousarray(rows[:, 4:6]), codes,
+                                                stp, unit)
+    mu, inv_rho2, half_l, half_w = (np.ascontiguousarray(rows[:, k]) for k in range(4))
+    if parallel is None:
+        parallel = n >= PARALLEL_MIN_PUSHES
+    kernel = _batch.push_batch if parallel else _batch.push_batch_serial
+    out = call_kernel(kernel, q0, tips, present, velocity, duration, float(step_um),
+                      float(record_um), mu, inv_rho2, half_l, half_w, solver_code, offsets,
+                      integrator_code)
+    status = out[1]
+    for j in np.flatnonzero(status == _kernel.STATUS_BAD_START):  # nothing ran for it
+        for slot in np.flatnonzero(present[j]):
+            gap = _kernel._contact(q0[j, 0], q0[j, 1], q0[j, 2], tips[j, slot, 0], tips[j, slot, 1],
+                                   half_l[j], half_w[j])[0]
+            if gap < -_kernel.START_TOLERANCE_UM:
+                raise ValueError(f"push {j}: tip {TIP_NAMES[slot]} at {tips[j, slot].tolist()} µm "
+                                 f"starts {-gap:.3g} µm inside the part")
+    return out, tips, present, velocity
+
+
+def simulate_pushes_rows(poses: np.ndarray, param_rows: np.ndarray, pushers_um: np.ndarray,
+                         use_stp: np.ndarray, stp_um: np.ndarray, speed_um_s: np.ndarray,
+                         duration_s: np.ndarray, *, step_um: float, record_um: float,
+                         integrator: str) -> tuple[np.ndarray, ...]:
+    """:func:`simulate_pushes` along −x with the DTP (and the still STP where
+    ``use_stp``), no trajectories, of inputs the caller has checked: what the batched
+    env step calls, without the per-push Python of the checks and of the parameters'
+    rows (the same kernel call, bit for bit; tested).
+
+    :param poses: initial part poses ``(x µm, y µm, θ rad)``, float64, shape (N, 3).
+    :param param_rows: each push's ``_param_row`` of its :class:`ModelParams`, shape (N, 6).
+    :param pushers_um: the DTP top tips' starts (µm), shape (N, 2).
+    :param use_stp: whether push ``j`` holds the STP still, bool, shape (N,).
+    :param stp_um: the STP tips (µm), shape (N, 2), read where ``use_stp``.
+    :param speed_um_s: probe speeds (µm/s), > 0, shape (N,).
+    :param duration_s: push durations (s), ≥ 0, shape (N,).
+    :returns: ``(final poses (N, 3), jammed (N,) bool, time pushed (N,) s, time steps
+        (N,), modes_seen_mask (N,))`` as in :class:`PushBatch`.
+    """
+    n = poses.shape[0]
+    codes = np.where(use_stp, _batch.ARRANGEMENT_DTP_STP, _batch.ARRANGEMENT_DTP).astype(np.int64)
+    stp = np.where(use_stp[:, None], stp_um, 0.0)
+    out = _launch(poses, param_rows, pushers_um, codes, stp, speed_um_s, duration_s, -1.0, 0.0,
+                  math.hypot(-1.0, 0.0), step_um, record_um, SOLVERS["modes"],
+                  np.zeros(n + 1, dtype=np.int64), INTEGRATORS[integrator], None)[0]
+    final_q, status, elapsed, n_steps, _, seen = out[:6]
+    return final_q, status == _kernel.STATUS_JAMMED, elapsed, n_steps, seen
 
 
 def _check_integrator(integrator: str) -> None:

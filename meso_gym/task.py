@@ -264,6 +264,53 @@ class PushCommand:
                 "stp_height_um": np.array(self.stp_height_um, dtype=np.float32)}
 
 
+
+@dataclass(frozen=True)
+class PushCommands:
+    """The commands of a batch of pushes as arrays, one row per push (what the batched
+    env step reads); row ``j`` is :meth:`command` ``(j)``.
+
+    :param speed_index: indices into :data:`SPEEDS_UM_S`, int64, shape (N,).
+    :param dtp_height_um: the DTP top tips' y minus the sensed centres' y (µm), shape (N,).
+    :param push_um: commanded probe travels (µm), shape (N,).
+    :param use_stp: whether each push holds the STP still, bool, shape (N,).
+    :param stp_height_um: the STP tips' y minus the sensed centres' y (µm), shape (N,).
+    :param commands: the :class:`PushCommand` of each row where the caller has them
+        (:meth:`command` then returns them as they are), else None.
+    """
+
+    speed_index: np.ndarray
+    dtp_height_um: np.ndarray
+    push_um: np.ndarray
+    use_stp: np.ndarray
+    stp_height_um: np.ndarray
+    commands: tuple[PushCommand, ...] | None = None
+
+    @classmethod
+    def from_commands(cls, commands) -> PushCommands:
+        """The rows of validated commands (kept, for :meth:`command`)."""
+        commands = tuple(commands)
+        return cls(np.array([c.speed_index for c in commands], dtype=np.int64),
+                   np.array([c.dtp_height_um for c in commands], dtype=float),
+                   np.array([c.push_um for c in commands], dtype=float),
+                   np.array([c.use_stp for c in commands], dtype=np.bool_),
+                   np.array([c.stp_height_um for c in commands], dtype=float), commands)
+
+    def __len__(self) -> int:
+        return len(self.speed_index)
+
+    def speeds_um_s(self) -> np.ndarray:
+        """The probe speeds (µm/s), shape (N,)."""
+        return np.array(SPEEDS_UM_S)[self.speed_index]
+
+    def command(self, j: int) -> PushCommand:
+        """Row ``j`` as a :class:`PushCommand` (Python int, floats and bool)."""
+        if self.commands is not None:
+            return self.commands[j]
+        return PushCommand(int(self.speed_index[j]), float(self.dtp_height_um[j]),
+                           float(self.push_um[j]), bool(self.use_stp[j]),
+                           float(self.stp_height_um[j]))
+
 _REAL_RANGES = {"dtp_height_um": DTP_HEIGHT_RANGE_UM, "push_um": PUSH_RANGE_UM,
                 "stp_height_um": STP_HEIGHT_RANGE_UM}
 _CHOICES = {"speed": len(SPEEDS_UM_S), "stp": 2}

@@ -48,6 +48,7 @@ from meso_gym.task import (
     SPEEDS_UM_S,
     STP_HEIGHT_RANGE_UM,
     PushCommand,
+    PushCommands,
     parse_action,
 )
 
@@ -103,7 +104,16 @@ class FlatBoxCodec:
 
     def decode_commands(self, actions) -> list[PushCommand]:
         """``parse_action(decode(a))`` for each row of a batch ``(N, 5)``, vectorized (the
-        same commands, bit for bit); what the batched VecEnv calls.
+        same commands, bit for bit).
+
+        :raises ValueError: ``"sub-env i: ..."`` for the first row :meth:`decode` refuses.
+        """
+        batch = self.decode_command_arrays(actions)
+        return [batch.command(j) for j in range(len(batch))]
+
+    def decode_command_arrays(self, actions) -> PushCommands:
+        """:meth:`decode_commands` as arrays (row ``j`` is command ``j``, bit for bit); what
+        the batched VecEnv calls.
 
         :raises ValueError: ``"sub-env i: ..."`` for the first row :meth:`decode` refuses.
         """
@@ -120,13 +130,11 @@ class FlatBoxCodec:
 
         def real(u, bounds):
             value = bounds[0] + 0.5 * (u + 1.0) * (bounds[1] - bounds[0])
-            return np.clip(value, bounds[0], bounds[1]).astype(np.float32).astype(np.float64).tolist()
+            return np.clip(value, bounds[0], bounds[1]).astype(np.float32).astype(np.float64)
 
-        speed = np.minimum(np.floor(1.5 * (arr[:, 0] + 1.0)), len(SPEEDS_UM_S) - 1).astype(int).tolist()
-        stp = (arr[:, 3] > 0.0).tolist()
-        return [PushCommand(*row) for row in zip(speed, real(arr[:, 1], DTP_HEIGHT_RANGE_UM),
-                                                 real(arr[:, 2], PUSH_RANGE_UM), stp,
-                                                 real(arr[:, 4], STP_HEIGHT_RANGE_UM), strict=True)]
+        speed = np.minimum(np.floor(1.5 * (arr[:, 0] + 1.0)), len(SPEEDS_UM_S) - 1).astype(np.int64)
+        return PushCommands(speed, real(arr[:, 1], DTP_HEIGHT_RANGE_UM), real(arr[:, 2], PUSH_RANGE_UM),
+                            arr[:, 3] > 0.0, real(arr[:, 4], STP_HEIGHT_RANGE_UM))
 
     def encode(self, native, observation=None) -> np.ndarray:
         """A flat action that decodes to ``native`` (up to float32 rounding)."""

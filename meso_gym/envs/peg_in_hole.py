@@ -736,10 +736,13 @@ def _sorted_modes(modes: frozenset[str]) -> tuple[str, ...]:
     return tuple(sorted(modes))
 
 
-@functools.lru_cache(maxsize=1024)
-def _params_info(params: ModelParams) -> dict[str, float]:
-    """``info["params"]`` of an episode's parameters (copied by :func:`_info`)."""
+def params_info(params: ModelParams) -> dict[str, float]:
+    """``info["params"]`` of an episode's parameters: :data:`PARAM_KEYS` names and units."""
     return {key: _to_key_units(name, getattr(params, name)) for key, name in PARAM_KEYS.items()}
+
+
+_params_info = functools.lru_cache(maxsize=1024)(params_info)
+""":func:`params_info`, cached (copied by :func:`_info`)."""
 
 
 def step_outcomes(config: PegInHoleConfig, states: Sequence[PegInHoleState],
@@ -752,27 +755,39 @@ def step_outcomes(config: PegInHoleConfig, states: Sequence[PegInHoleState],
     :returns: ``(observations (N, 5) float32, rewards, terminated, truncated, infos)``,
         the last four lists of Python floats, bools and dicts.
     """
-    old = np.array([s.true_pose for s in states])
-    new = np.array([s.true_pose for s in next_states])
-    pushes = np.array([s.pushes for s in next_states])
-    dist = goal_distances_um(new)
-    angle = angle_errors_pi_rad(new[:, 2], GOAL_POSE[2])
-    success, view = successes(new, dist, angle), in_views(new)
-    old_potential = -(goal_distances_um(old) / config.progress_position_um
-                      + angle_errors_pi_rad(old[:, 2], GOAL_POSE[2]) / config.progress_angle_rad)
-    new_potential = -(dist / config.progress_position_um + angle / config.progress_angle_rad)
-    push_time_s = (np.array([s.elapsed_s for s in next_states])
-                   - np.array([s.elapsed_s for s in states]))
-    value = new_potential - old_potential - config.push_cost - config.time_cost_per_s * push_time_s
-    value = np.where(success, value + config.success_reward,
-                     np.where(view, value, value + config.failure_reward))
-    obs = encode_observations(np.array([s.sensed_pose for s in next_states]),
-                              np.maximum(config.max_pushes - pushes, 0) / config.max_pushes)
+    obs, value, success, view, truncated_ = outcome_arrays(
+        config, np.array([s.true_pose for s in states]), np.array([s.true_pose for s in next_states]),
+        np.array([s.elapsed_s for s in states]), np.array([s.elapsed_s for s in next_states]),
+        np.array([s.pushes for s in next_states]), np.array([s.sensed_pose for s in next_states]))
     success_list, view_list = success.tolist(), view.tolist()
     infos = [_info(config, s, ok, seen) for s, ok, seen in zip(next_states, success_list, view_list,
                                                                 strict=True)]
     terminated = [ok or not seen for ok, seen in zip(success_list, view_list, strict=True)]
-    return obs, value.tolist(), terminated, (pushes >= config.max_pushes).tolist(), infos
+    return obs, value.tolist(), terminated, truncated_.tolist(), infos
+
+
+def outcome_arrays(config: PegInHoleConfig, old_poses: np.ndarray, new_poses: np.ndarray,
+                   old_elapsed_s: np.ndarray, new_elapsed_s: np.ndarray, pushes: np.ndarray,
+                   sensed_poses: np.ndarray):
+    """:func:`step_outcomes` of steps given as arrays: true poses before and after
+    ``(x µm, y µm, θ rad)`` (N, 3), episode times before and after (s) (N,), pushes done
+    after (N,) and the sensed poses after (N, 3).
+
+    :returns: ``(observations (N, 5) float32, rewards (N,), success (N,), in view (N,),
+        truncated (N,))``.
+    """
+    dist = goal_distances_um(new_poses)
+    angle = angle_errors_pi_rad(new_poses[:, 2], GOAL_POSE[2])
+    success, view = successes(new_poses, dist, angle), in_views(new_poses)
+    old_potential = -(goal_distances_um(old_poses) / config.progress_position_um
+                      + angle_errors_pi_rad(old_poses[:, 2], GOAL_POSE[2]) / config.progress_angle_rad)
+    new_potential = -(dist / config.progress_position_um + angle / config.progress_angle_rad)
+    push_time_s = new_elapsed_s - old_elapsed_s
+    value = new_potential - old_potential - config.push_cost - config.time_cost_per_s * push_time_s
+    value = np.where(success, value + config.success_reward,
+                     np.where(view, value, value + config.failure_reward))
+    obs = encode_observations(sensed_poses, np.maximum(config.max_pushes - pushes, 0) / config.max_pushes)
+    return obs, value, success, view, pushes >= config.max_pushes
 
 
 # ---- spaces ----------------------------------------------------------------------------------
@@ -1089,8 +1104,32 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         self.render_mode = render_mode
         self.action_space = action_space()
         self.observation_space = observation_space()
-        self.state: PegInHoleState | None = None
+        self.state = None
         self._viewer = None
+
+    @property
+    def state(self) -> PegInHoleState | None:
+        """The current state (None before the first reset). A batched vector step leaves
+        a pending state (:mod:`meso_gym.envs.batched`), built here on first read."""
+        pending = self._pending_state
+        if pending is not None:
+            self._state = pending.build()
+            self._pending_state = None
+        return self._state
+
+    @state.setter
+    def state(self, value: PegInHoleState | None) -> None:
+        self._state = value
+        self._pending_state = None
+        self._state_origin = None
+
+    def _defer_state(self, pending) -> None:
+        """Make ``pending`` (an object whose ``build()`` returns the state) the state, to
+        be built on first read; ``pending`` is also kept as the state's origin, which
+        tells the batched step whether the state is still the one it left."""
+        self._state = None
+        self._pending_state = pending
+        self._state_origin = pending
 
     @property
     def uncertainty(self) -> UncertaintySet:

@@ -19,7 +19,10 @@
 Sub-env ``i`` *is* a :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv` (unwrapped, over
 the vector env's one config) reset with seed ``s + i`` by ``reset(seed=s)``, as in
 ``SyncVectorEnv`` and ``DummyVecEnv``, so a vector env agrees step for step with ``N``
-single envs. Both take the single env's arguments; ``max_pushes`` sets the episode
+single envs. ``PegInHoleVecEnv`` steps the quasi-static backend without trajectories (the
+training set-up) through :class:`~meso_gym.envs.batched.EpisodeArrays`: the sub-envs'
+states kept as arrays, the same bits, each sub-env's state object built only when read.
+Both take the single env's arguments; ``max_pushes`` sets the episode
 length (``max_episode_steps``, which ``make_vec`` passes on, may only be ``None``, -1 or
 at least ``max_pushes``, where it changes nothing).
 """
@@ -37,6 +40,7 @@ from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env import VecEnv
 
 from meso_gym.envs import DEFAULT_MAX_PUSHES
+from meso_gym.envs.batched import EpisodeArrays, fast_path_serves
 from meso_gym.envs.peg_in_hole import (
     PegInHoleConfig,
     PegInHoleEnv,
@@ -49,7 +53,7 @@ from meso_gym.envs.peg_in_hole import (
     step_outcomes,
     transition_batch,
 )
-from meso_gym.task import ACTION_KEYS, integer_scalar, parse_action
+from meso_gym.task import ACTION_KEYS, PushCommand, PushCommands, integer_scalar, parse_action
 from meso_gym.uncertainty import UncertaintySet
 
 
@@ -302,6 +306,8 @@ class PegInHoleVecEnv(VecEnv):
         self._needs_observation = bool(getattr(self.codec, "needs_observation", False))
         self._batch_decode = (None if self._needs_observation
                               else getattr(self.codec, "decode_commands", None))
+        self._batch_decode_arrays = (None if self._needs_observation
+                                     else getattr(self.codec, "decode_command_arrays", None))
         render_mode = env_kwargs.pop("render_mode", None)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r} for the VecEnv; use 'rgb_array'")
@@ -310,6 +316,9 @@ class PegInHoleVecEnv(VecEnv):
         _check_max_episode_steps(max_episode_steps, config.max_pushes)
         self.config = config
         self.envs = _make_envs(num_envs, config, render_mode)
+        self._episodes = (EpisodeArrays(config, len(self.envs)) if fast_path_serves(config, render_mode)
+                          else None)
+        self._all = np.arange(len(self.envs))
         self._actions: np.ndarray | None = None
         super().__init__(len(self.envs), observation_space(), self.codec.space)
         # SB3 would list "human" (shown with OpenCV); this VecEnv only returns frames
@@ -358,41 +367,69 @@ class PegInHoleVecEnv(VecEnv):
             return self.codec.decode(action, self._obs[i].copy())
         return self.codec.decode(action)
 
+    def _commands(self, actions) -> list[PushCommand]:
+        """The parsed commands of a batch of flat actions, one per sub-env."""
+        if self._batch_decode is not None:
+            return self._batch_decode(actions)
+        commands = []
+        for i in range(self.num_envs):
+            try:
+                commands.append(parse_action(self._decode(i, actions[i])))
+            except ValueError as err:
+                raise ValueError(f"sub-env {i}: {err}") from None
+        return commands
+
+    def _step_arrays(self, actions):
+        """Every sub-env's push through :class:`~meso_gym.envs.batched.EpisodeArrays`."""
+        episodes = self._episodes
+        episodes.sync(self.envs)
+        if self._batch_decode_arrays is not None:
+            commands = self._batch_decode_arrays(actions)
+        else:
+            commands = PushCommands.from_commands(self._commands(actions))
+        if episodes.ended.any():
+            for i in np.flatnonzero(episodes.ended).tolist():
+                self.envs[i]._check_steppable()  # raises the single env's error
+        return episodes.step(self.envs, self._all, commands)
+
+    def _step_states(self, actions):
+        """Every sub-env's push through :func:`step_envs` (trajectories, other backends)."""
+        if any(env.state is None for env in self.envs):
+            raise gym.error.ResetNeeded("call reset() before step()")
+        stepped = step_envs(self.envs, self._commands(actions))
+        outcomes = [stepped[i] for i in range(self.num_envs)]
+        return (np.stack([o[0] for o in outcomes]), [o[1] for o in outcomes],
+                [o[2] for o in outcomes], [o[3] for o in outcomes], [o[4] for o in outcomes])
+
     def step_wait(self):
         actions, self._actions = self._actions, None
         if actions is None:
             raise ValueError("call step_async(actions) before step_wait()")
-        if any(env.state is None for env in self.envs):
-            raise gym.error.ResetNeeded("call reset() before step()")
-        if self._batch_decode is not None:
-            commands = self._batch_decode(actions)
-        else:
-            commands = []
-            for i in range(self.num_envs):
-                try:
-                    commands.append(parse_action(self._decode(i, actions[i])))
-                except ValueError as err:
-                    raise ValueError(f"sub-env {i}: {err}") from None
-        stepped = step_envs(self.envs, commands)
-        outcomes = [stepped[i] for i in range(self.num_envs)]
-        obs = np.stack([o[0] for o in outcomes])
-        rewards = np.array([o[1] for o in outcomes], dtype=np.float32)
-        terminated = [o[2] for o in outcomes]
-        truncated = [o[3] for o in outcomes]
-        infos: list[dict[str, Any]] = [o[4] for o in outcomes]
-        dones = np.array(terminated, dtype=bool) | np.array(truncated, dtype=bool)
+        step = self._step_states if self._episodes is None else self._step_arrays
+        obs, rewards, terminated, truncated, infos = step(actions)
+        rewards = np.asarray(rewards, dtype=np.float32)
+        terminated = np.asarray(terminated, dtype=bool)
+        truncated = np.asarray(truncated, dtype=bool)
+        dones = terminated | truncated
         self._episode_returns += rewards
         self._episode_lengths += 1
-        for info, term, trunc in zip(infos, terminated, truncated, strict=True):
-            info["TimeLimit.truncated"] = trunc and not term
-        for i in np.flatnonzero(dones).tolist():
+        for info, value in zip(infos, (truncated & ~terminated).tolist(), strict=True):
+            info["TimeLimit.truncated"] = value
+        ended = np.flatnonzero(dones)
+        for i in ended.tolist():
             info = infos[i]
             info["terminal_observation"] = obs[i].copy()
             info["episode"] = {"r": self._episode_returns[i], "l": self._episode_lengths[i],
                                "t": round(time.time() - self._t_start, 6)}
             self._episode_returns[i] = 0.0
             self._episode_lengths[i] = 0
-            obs[i], self.reset_infos[i] = self.envs[i]._reset(None, None, None)
+        if len(ended) and self._episodes is not None:
+            obs[ended], reset_infos = self._episodes.reset(self.envs, ended)
+            for i, info in zip(ended.tolist(), reset_infos, strict=True):
+                self.reset_infos[i] = info
+        else:
+            for i in ended.tolist():
+                obs[i], self.reset_infos[i] = self.envs[i]._reset(None, None, None)
         self._obs = obs.copy()
         return obs, rewards, dones, infos
 

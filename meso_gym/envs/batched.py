@@ -1,0 +1,297 @@
+"""The batched vector step's fast path: the sub-envs' states kept as arrays.
+
+:class:`EpisodeArrays` holds what the pushes of ``N`` sub-envs read (true and sensed
+poses, pushes, episode times, jams, the parameters' kernel rows) as arrays, steps them
+(:meth:`EpisodeArrays.step`) and autoresets them (:meth:`EpisodeArrays.reset`) with
+whole-batch numpy calls, and builds each sub-env's info dict directly from the arrays.
+Each sub-env's :class:`~meso_gym.envs.peg_in_hole.PegInHoleState` (with its
+:class:`~meso_gym.envs.peg_in_hole.PushRecord`) is left pending
+(:meth:`~meso_gym.envs.peg_in_hole.PegInHoleEnv._defer_state`) and built only when
+something reads ``env.state``.
+
+It is :func:`~meso_gym.envs.peg_in_hole.transition_batch`,
+:func:`~meso_gym.envs.peg_in_hole.step_outcomes` and
+:func:`~meso_gym.envs.peg_in_hole.initial` with the same operations on the same
+numbers, so every observation, reward, flag, info and state has the same bits (tested
+against single envs), and every sub-env draws from its own generator in the same
+order. It serves the quasi-static backend without trajectories (no render mode, no
+``record_trajectory``); the vector envs step the others through ``transition_batch``.
+A sub-env whose state was set from outside (its own ``reset`` or ``step``, ``set_attr``)
+is read back into the arrays before the next step (:meth:`EpisodeArrays.sync`).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from meso_gym._placement import place_batch
+from meso_gym.envs.peg_in_hole import (
+    PegInHoleConfig,
+    PegInHoleEnv,
+    PegInHoleState,
+    PushRecord,
+    PushSummary,
+    _modes_of_mask,
+    _sorted_modes,
+    encode_observations,
+    in_views,
+    outcome_arrays,
+    params_info,
+    successes,
+)
+from meso_gym.model import ModelParams
+from meso_gym.simulator import _param_row, call_kernel, simulate_pushes_rows
+from meso_gym.task import PushCommands, wrap_angles_pi
+from meso_gym.uncertainty import PARAM_FIELDS
+
+
+def fast_path_serves(config: PegInHoleConfig, render_mode: str | None) -> bool:
+    """Whether :class:`EpisodeArrays` steps sub-envs of ``config`` (quasi-static, no
+    trajectories kept)."""
+    return config.backend == "quasi-static" and not config.record_trajectory and render_mode is None
+
+
+@functools.lru_cache(maxsize=64)
+def _contact_modes(mask: int) -> tuple[str, ...]:
+    """``info["contact_modes"]`` of a ``modes_seen`` mask."""
+    return _sorted_modes(_modes_of_mask(mask))
+
+
+class _Pending:
+    """Sub-env ``row``'s state in a batched step's or reset's record, built on demand."""
+
+    __slots__ = ("record", "row")
+
+    def __init__(self, record, row: int):
+        self.record = record
+        self.row = row
+
+    def build(self) -> PegInHoleState:
+        return self.record.state(self.row)
+
+
+class _StepRecord:
+    """One batched step's outcomes for the sub-envs it stepped, as arrays; row ``j``'s
+    state is what :func:`~meso_gym.envs.peg_in_hole.transition_batch` gives (its
+    ``_finish`` without trajectories)."""
+
+    def __init__(self, **arrays: Any):
+        self.__dict__.update(arrays)
+        self._lists = None
+
+    def state(self, j: int) -> PegInHoleState:
+        if self._lists is None:
+            self._lists = (self.travel_um.tolist(), self.backoff_um.tolist(), self.duration_s.tolist(),
+                           self.jammed.tolist(), self.seen.tolist(), self.n_steps.tolist(),
+                           self.push_time_s.tolist(), self.pushes.tolist(), self.elapsed_s.tolist(),
+                           self.jams.tolist())
+        travel, backoff, duration, jammed, seen, steps, push_time, pushes, elapsed, jams = self._lists
+        command = self.commands.command(j)
+        summary = PushSummary(final_pose=self.final_poses[j], duration_s=duration[j], jammed=jammed[j],
+                              modes_seen=_modes_of_mask(seen[j]), n_steps=steps[j])
+        use_stp = command.use_stp
+        record = PushRecord(result=summary, command=command, travel_um=travel[j],
+                            dtp_top_command_um=self.dtp_command_um[j], dtp_top_um=self.dtp_top_um[j],
+                            stp_command_um=self.stp_command_um[j] if use_stp else None,
+                            stp_um=self.stp_um[j] if use_stp else None,
+                            backoff_um=tuple(backoff[j]), push_time_s=push_time[j])
+        return PegInHoleState(true_pose=self.true_pose[j], sensed_pose=self.sensed_pose[j],
+                              params=self.params[j], pushes=pushes[j], elapsed_s=elapsed[j],
+                              jams=jams[j], last_push=record)
+
+
+class _ResetRecord:
+    """One batched autoreset's new episodes; row ``j``'s state is what
+    :func:`~meso_gym.envs.peg_in_hole.initial` gives."""
+
+    def __init__(self, true_pose: np.ndarray, sensed_pose: np.ndarray, params: list[ModelParams]):
+        self.true_pose, self.sensed_pose, self.params = true_pose, sensed_pose, params
+
+    def state(self, j: int) -> PegInHoleState:
+        return PegInHoleState(true_pose=self.true_pose[j], sensed_pose=self.sensed_pose[j],
+                              params=self.params[j])
+
+
+class EpisodeArrays:
+    """The states of ``num_envs`` sub-envs of one config as arrays (see the module doc).
+
+    :param config: the sub-envs' config (served by :func:`fast_path_serves`).
+    :param num_envs: number of sub-envs.
+    """
+
+    def __init__(self, config: PegInHoleConfig, num_envs: int):
+        self.config = config
+        n = num_envs
+        self.true_pose = np.zeros((n, 3))
+        self.sensed_pose = np.zeros((n, 3))
+        self.pushes = np.zeros(n, dtype=np.int64)
+        self.elapsed_s = np.zeros(n)
+        self.jams = np.zeros(n, dtype=np.int64)
+        self.params: list[ModelParams | None] = [None] * n
+        self.param_rows = np.zeros((n, 6))  # simulator._param_row of each sub-env's params
+        self.geometry = np.zeros((n, 4))  # d4 µm, β rad, L µm, W µm: what the placement reads
+        self.params_info: list[dict[str, float] | None] = [None] * n
+        self.ended = np.zeros(n, dtype=np.bool_)
+        self._origins: list[object | None] = [None] * n
+        nom = config.uncertainty.nominal
+        self._nominal_geometry = np.array([nom.d4, nom.beta, nom.length, nom.width])
+        self._init_low = np.asarray(config.init_low)
+        self._init_span = np.asarray(config.init_high) - self._init_low
+
+    # ---- keeping the arrays in step with the sub-envs -----------------------------------
+    def sync(self, envs: Sequence[PegInHoleEnv]) -> None:
+        """Read back into the arrays the state of every sub-env whose state is not the one
+        this object left (set from outside since).
+
+        :raises gymnasium.error.ResetNeeded: when a sub-env was never reset.
+        """
+        origins = self._origins
+        for i, env in enumerate(envs):
+            origin = origins[i]
+            if origin is None or env._state_origin is not origin:
+                state = env.state
+                if state is None:
+                    raise gym.error.ResetNeeded("call reset() before step()")
+                self._load(i, state)
+                origin = object()
+                env._state_origin = origin
+                origins[i] = origin
+
+    def _load(self, i: int, state: PegInHoleState) -> None:
+        self.true_pose[i] = state.true_pose
+        self.sensed_pose[i] = state.sensed_pose
+        self.pushes[i] = state.pushes
+        self.elapsed_s[i] = state.elapsed_s
+        self.jams[i] = state.jams
+        self._set_params(i, state.params)
+        pose = state.true_pose[None, :]
+        self.ended[i] = bool(successes(pose)[0] or not in_views(pose)[0]
+                             or state.pushes >= self.config.max_pushes)
+
+    def _set_params(self, i: int, params: ModelParams) -> None:
+        self.params[i] = params
+        self.param_rows[i] = _param_row(params)
+        self.geometry[i] = (params.d4, params.beta, params.length, params.width)
+        self.params_info[i] = params_info(params)
+
+    # ---- one push in some sub-envs -----------------------------------------------------
+    def step(self, envs: Sequence[PegInHoleEnv], idx: np.ndarray, commands: PushCommands):
+        """One push in each sub-env ``idx[j]`` with command row ``j`` (after :meth:`sync`;
+        none of them may have ended: the caller checks :attr:`ended`).
+
+        :returns: ``(observations (M, 5) float32, rewards (M,) float64, terminated (M,),
+            truncated (M,), infos)``, what :func:`~meso_gym.envs.peg_in_hole.step_outcomes`
+            gives (rewards and flags as arrays).
+        """
+        config = self.config
+        unc = config.uncertainty
+        unit = np.array([unc.push_unit_draws(envs[i].np_random) for i in idx.tolist()])
+        true0, sensed0 = self.true_pose[idx], self.sensed_pose[idx]
+        speeds = commands.speeds_um_s()
+        errors = unc.actuation_um * unit[:, :4]
+        travel = commands.push_um + unc.stop_overshoots_um(unit[:, 4], speeds)
+        dtp_cmd, dtp_top, stp_cmd, stp, backoff = call_kernel(
+            place_batch, sensed0, true0, commands.dtp_height_um, commands.stp_height_um,
+            commands.use_stp, self._nominal_geometry, self.geometry[idx],
+            np.ascontiguousarray(errors[:, :2]), np.ascontiguousarray(errors[:, 2:]),
+            float(config.standoff_um))
+        if not np.isfinite(true0).all():
+            raise ValueError("poses must be finite")
+        final, jammed, duration, n_steps, seen = simulate_pushes_rows(
+            true0, self.param_rows[idx], dtp_top, commands.use_stp, stp, speeds, travel / speeds,
+            step_um=config.step_um, record_um=config.record_um, integrator=config.integrator)
+        true1 = np.array(final, dtype=float)
+        sensed1 = true1 + unc.sensing_errors(unit[:, 5:])
+        sensed1[:, 2] = wrap_angles_pi(sensed1[:, 2])
+        push_time = duration + config.push_overhead_s
+        elapsed0 = self.elapsed_s[idx]
+        elapsed1 = elapsed0 + push_time
+        pushes1 = self.pushes[idx] + 1
+        jams1 = self.jams[idx] + jammed
+        obs, rewards, success, view, truncated = outcome_arrays(config, true0, true1, elapsed0,
+                                                                elapsed1, pushes1, sensed1)
+        terminated = success | ~view
+        self.true_pose[idx] = true1
+        self.sensed_pose[idx] = sensed1
+        self.elapsed_s[idx] = elapsed1
+        self.pushes[idx] = pushes1
+        self.jams[idx] = jams1
+        self.ended[idx] = terminated | truncated
+        record = _StepRecord(commands=commands, final_poses=final, true_pose=true1, sensed_pose=sensed1,
+                             travel_um=travel, dtp_command_um=dtp_cmd, dtp_top_um=dtp_top,
+                             stp_command_um=stp_cmd, stp_um=stp, backoff_um=backoff,
+                             duration_s=duration, jammed=jammed, seen=seen, n_steps=n_steps,
+                             push_time_s=push_time, pushes=pushes1, elapsed_s=elapsed1, jams=jams1,
+                             params=[self.params[i] for i in idx.tolist()])
+        pinfo = self.params_info
+        infos = [
+            {"true_pose": t.copy(), "sensed_pose": s.copy(), "is_success": ok, "in_view": seen_,
+             "elapsed_s": el, "pushes": pu, "jams": ja, "params": dict(pinfo[i]), "jammed": jm,
+             "contact_modes": _contact_modes(mask), "push_time_s": pt, "travel_um": tr,
+             "backoff_um": b.copy()}
+            for i, t, s, ok, seen_, el, pu, ja, jm, mask, pt, tr, b in zip(
+                idx.tolist(), true1, sensed1, success.tolist(), view.tolist(), elapsed1.tolist(),
+                pushes1.tolist(), jams1.tolist(), jammed.tolist(), seen.tolist(), push_time.tolist(),
+                travel.tolist(), backoff, strict=True)]
+        origins = self._origins
+        for j, i in enumerate(idx.tolist()):
+            pending = _Pending(record, j)
+            envs[i]._defer_state(pending)
+            origins[i] = pending
+        return obs, rewards, terminated, truncated, infos
+
+    # ---- new episodes in some sub-envs --------------------------------------------------
+    def reset(self, envs: Sequence[PegInHoleEnv], idx: np.ndarray):
+        """A new episode in each sub-env ``idx[j]``, from its generator's stream (what
+        ``env._reset(None, None, None)`` does: :func:`~meso_gym.envs.peg_in_hole.initial`'s
+        draws, in its order).
+
+        :returns: ``(observations (M, 5) float32, infos)``.
+        """
+        config = self.config
+        unc = config.uncertainty
+        rows = idx.tolist()
+        n_params = len(PARAM_FIELDS)
+        draws = []
+        for i in rows:
+            rng = envs[i].np_random
+            draws.append((unc._unit_draws(rng, n_params), rng.random(3), unc._unit_draws(rng, 3)))
+        unit_params = 0.5 * (np.array([d[0] for d in draws]) + 1.0)  # in [0, 1]
+        true = self._init_low + np.array([d[1] for d in draws]) * self._init_span
+        sensed = true + unc.sensing_errors(np.array([d[2] for d in draws]))
+        sensed[:, 2] = wrap_angles_pi(sensed[:, 2])
+        nominal = unc.nominal
+        values = {name: [getattr(nominal, name)] * len(rows) for name in PARAM_FIELDS}
+        for k, name in enumerate(PARAM_FIELDS):  # as UncertaintySet.sample_params
+            if name in unc.param_bounds:
+                low, high = unc.param_bounds[name]
+                values[name] = (low + unit_params[:, k] * (high - low)).tolist()
+        params = [ModelParams(*fields) for fields in zip(*(values[name] for name in PARAM_FIELDS),
+                                                         strict=True)]
+        success, view = successes(true), in_views(true)
+        obs = encode_observations(sensed, np.ones(len(rows)))
+        self.true_pose[idx] = true
+        self.sensed_pose[idx] = sensed
+        self.pushes[idx] = 0
+        self.elapsed_s[idx] = 0.0
+        self.jams[idx] = 0
+        self.ended[idx] = success | ~view
+        record = _ResetRecord(true, sensed, params)
+        origins = self._origins
+        infos = []
+        for j, (i, t, s, ok, seen) in enumerate(zip(rows, true, sensed, success.tolist(), view.tolist(),
+                                                    strict=True)):
+            self._set_params(i, params[j])
+            infos.append({"true_pose": t.copy(), "sensed_pose": s.copy(), "is_success": ok,
+                          "in_view": seen, "elapsed_s": 0.0, "pushes": 0, "jams": 0,
+                          "params": dict(self.params_info[i])})
+            pending = _Pending(record, j)
+            envs[i]._defer_state(pending)
+            origins[i] = pending
+        return obs, infos
+

@@ -1,0 +1,221 @@
+"""The vector envs' array step (meso_gym.envs.batched) gives the bits of single envs:
+observations, rewards, flags, every info entry (types and key order included), reset
+infos, the sub-envs' states and their generators' positions; and its helpers equal the
+forms they replace."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+import meso_gym  # noqa: F401
+from meso_gym.action_frames import GoalFrameCodec
+from meso_gym.envs import ENV_ID
+from meso_gym.envs.peg_in_hole import PegInHoleState, params_info
+from meso_gym.envs.vector import PegInHoleVecEnv
+from meso_gym.model import ModelParams
+from meso_gym.simulator import (
+    DEFAULT_RECORD_UM,
+    DEFAULT_STEP_UM,
+    simulate_pushes,
+    simulate_pushes_rows,
+)
+from meso_gym.task import PushCommand, PushCommands, parse_action
+from meso_gym.uncertainty import load_uncertainty_set
+from meso_gym.wrappers import CodecAction, FlatBoxAction, FlatBoxCodec
+
+
+def _same(a, b) -> bool:
+    """Equal values of equal types, arrays of equal dtype and shape (NaN equal to NaN),
+    dicts with equal keys in the same order."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+    if isinstance(a, dict):
+        return list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, tuple | list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+def _same_state(a: PegInHoleState, b: PegInHoleState) -> bool:
+    if not all(_same(getattr(a, f), getattr(b, f))
+               for f in ("true_pose", "sensed_pose", "params", "pushes", "elapsed_s", "jams")):
+        return False
+    if a.true_pose.flags.writeable or a.sensed_pose.flags.writeable:
+        return False
+    if (a.last_push is None) != (b.last_push is None):
+        return False
+    if a.last_push is None:
+        return True
+    p, q = a.last_push, b.last_push
+    fields = ("command", "travel_um", "dtp_top_command_um", "dtp_top_um", "stp_command_um", "stp_um",
+              "backoff_um", "push_time_s")
+    results = ("final_pose", "duration_s", "jammed", "n_steps")  # of a PushSummary or PushResult
+    return (all(_same(getattr(p, f), getattr(q, f)) for f in fields)
+            and all(_same(getattr(p.result, f), getattr(q.result, f)) for f in results)
+            and set(p.result.modes_seen) == set(q.result.modes_seen)
+            and not p.dtp_top_um.flags.writeable and not p.result.final_pose.flags.writeable)
+
+
+def _untimed(info: dict) -> dict:
+    """``info`` without the wall-clock time of its episode statistics."""
+    if "episode" not in info:
+        return info
+    return {**info, "episode": {k: v for k, v in info["episode"].items() if k != "t"}}
+
+
+def _inner(env):
+    return env.unwrapped
+
+
+@pytest.mark.parametrize("uncertainty, integrator, init, max_pushes, codec", [
+    ("paper", "ode", "wide", 10, "box"),
+    ("paper", "fixed", "paper", 3, "box"),
+    ("4x", "ode", "wide", 4, "box"),
+    ("worst", "ode", "wide", 4, "box"),
+    ("2x", "ode", "wide", 5, "goal"),
+])
+def test_array_step_equals_single_envs_bit_for_bit(uncertainty, integrator, init, max_pushes, codec):
+    uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
+    n = 12
+    kwargs = {"uncertainty": uset, "init": init, "max_pushes": max_pushes,
+              "record_trajectory": False, "integrator": integrator}
+    make_codec = GoalFrameCodec if codec == "goal" else FlatBoxCodec
+    ours = PegInHoleVecEnv(num_envs=n, action_format=make_codec(), **kwargs)
+    assert ours._episodes is not None  # the array step serves this config
+    ref = VecMonitor(DummyVecEnv([lambda: CodecAction(gym.make(ENV_ID, **kwargs), make_codec())
+                                  for _ in range(n)]))
+    ours.seed(3)
+    ref.seed(3)
+    assert _same(ours.reset(), ref.reset())
+    rng = np.random.default_rng(4)
+    ends = 0
+    for step in range(25):
+        actions = rng.uniform(-1.0, 1.0, size=(n, 5)).astype(np.float32)
+        actions[: n // 2, 2] = rng.uniform(-1.0, -0.5, size=n // 2)  # short pushes: longer episodes
+        o1, r1, d1, i1 = ours.step(actions)
+        o2, r2, d2, i2 = ref.step(actions)
+        assert _same(o1, o2) and _same(r1, r2) and _same(d1, d2)
+        for a, b in zip(i1, i2, strict=True):
+            assert _same(_untimed(a), _untimed(b)), (step, [k for k in b if not _same(a.get(k), b[k])])
+        ends += int(d1.sum())
+        assert all(_same(a, b) for a, b in zip(ours.reset_infos, ref.venv.reset_infos, strict=True))
+        if step % 3 == 0:  # reading the states builds them; not reading them must not matter
+            for env, wrapped in zip(ours.envs, ref.venv.envs, strict=True):
+                assert _same_state(env.state, _inner(wrapped).state)
+                assert (env.np_random.bit_generator.state
+                        == _inner(wrapped).np_random.bit_generator.state)
+    assert ends >= n
+
+
+def test_a_state_set_from_outside_is_read_back_before_the_next_step():
+    n = 4
+    kwargs = {"uncertainty": "paper", "init": "wide", "record_trajectory": False, "integrator": "ode"}
+    ours = PegInHoleVecEnv(num_envs=n, **kwargs)
+    ref = DummyVecEnv([lambda: FlatBoxAction(gym.make(ENV_ID, **kwargs)) for _ in range(n)])
+    ours.seed(8)
+    ref.seed(8)
+    ours.reset()
+    ref.reset()
+    actions = np.zeros((n, 5), dtype=np.float32)
+    actions[:, 2] = -0.8
+    ours.step(actions)
+    ref.step(actions)
+    # sub-env 1 reset with options, sub-env 2 given sub-env 3's state
+    ours.env_method("reset", options={"pose": (1500.0, 100.0, 1.5)}, indices=[1])
+    ref.env_method("reset", options={"pose": (1500.0, 100.0, 1.5)}, indices=[1])
+    ours.set_attr("state", ours.envs[3].state, indices=[2])
+    _inner(ref.envs[2]).state = _inner(ref.envs[3]).state  # set_attr would set the wrapper's
+    for _ in range(3):
+        o1, r1, d1, i1 = ours.step(actions)
+        o2, r2, d2, i2 = ref.step(actions)
+        assert _same(o1, o2) and _same(r1, r2) and _same(d1, d2)
+        assert all(_same(_untimed(a), _untimed(b)) for a, b in zip(i1, i2, strict=True))
+
+
+def test_stepping_an_ended_state_set_from_outside_raises_reset_needed():
+    ours = PegInHoleVecEnv(num_envs=2, record_trajectory=False)
+    ours.reset()
+    state = ours.envs[0].state
+    done = PegInHoleState(true_pose=np.array([0.0, 0.0, 0.0]), sensed_pose=state.sensed_pose.copy(),
+                          params=state.params)
+    ours.set_attr("state", done, indices=[0])
+    with pytest.raises(gym.error.ResetNeeded, match="terminated"):
+        ours.step(np.zeros((2, 5), dtype=np.float32))
+    fresh = PegInHoleVecEnv(num_envs=2, record_trajectory=False)
+    with pytest.raises(gym.error.ResetNeeded):
+        fresh.step(np.zeros((2, 5), dtype=np.float32))
+
+
+def test_array_step_leaves_trajectories_and_render_modes_to_the_state_step():
+    assert PegInHoleVecEnv(num_envs=2)._episodes is None  # record_trajectory=True by default
+    assert PegInHoleVecEnv(num_envs=2, record_trajectory=False, render_mode="rgb_array")._episodes is None
+    assert PegInHoleVecEnv(num_envs=2, record_trajectory=False)._episodes is not None
+
+
+def test_simulate_pushes_rows_equals_simulate_pushes():
+    rng = np.random.default_rng(0)
+    n = 40
+    poses = np.column_stack([rng.uniform(-200, 200, n), rng.uniform(-200, 200, n),
+                             rng.uniform(1.2, 1.9, n)])
+    params = [ModelParams(mu=float(m), beta=float(b)) for m, b in
+              zip(rng.uniform(0.2, 0.4, n), rng.uniform(-0.01, 0.01, n), strict=True)]
+    pushers = np.column_stack([poses[:, 0] + 1000.0, poses[:, 1] + rng.uniform(-300, 300, n)])
+    use_stp = rng.random(n) < 0.5
+    stp = np.column_stack([poses[:, 0] - 1000.0, poses[:, 1] + rng.uniform(-300, 300, n)])
+    speed = rng.choice([140.0, 75.0, 7.4], n)
+    duration = rng.uniform(0.0, 1200.0, n) / speed
+    from meso_gym.simulator import _param_row
+
+    rows = np.array([_param_row(p) for p in params])
+    for integrator in ("fixed", "ode"):
+        ref = simulate_pushes(poses, params, pushers, speed_um_s=speed, duration_s=duration,
+                              arrangement=["dtp+stp" if u else "dtp" for u in use_stp],
+                              stp_um=np.where(use_stp[:, None], stp, np.nan), integrator=integrator)
+        final, jammed, elapsed, steps, seen = simulate_pushes_rows(
+            poses, rows, pushers, use_stp, stp, speed, duration, step_um=DEFAULT_STEP_UM,
+            record_um=DEFAULT_RECORD_UM,
+            integrator=integrator)
+        assert _same(final, ref.final_poses) and _same(jammed, ref.jammed)
+        assert _same(elapsed, ref.duration_s) and _same(steps, ref.n_steps)
+        assert _same(seen, ref.modes_seen_mask)
+        assert (final != poses).any(axis=1).sum() > n // 4  # most pushes move the part
+
+
+def test_decode_command_arrays_equals_parsing_each_decoded_action():
+    codec = FlatBoxCodec()
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1.0, 1.0, size=(50, 5)).astype(np.float32)
+    actions[0] = [-1.0, -1.0, -1.0, 0.0, -1.0]
+    actions[1] = [1.0, 1.0, 1.0, 1.0, 1.0]
+    batch = codec.decode_command_arrays(actions)
+    expected = [parse_action(codec.decode(a)) for a in actions]
+    assert [batch.command(j) for j in range(len(batch))] == expected
+    assert all(_same(batch.command(j), e) for j, e in enumerate(expected))
+    assert all(type(getattr(batch.command(0), f)) is type(getattr(expected[0], f))
+               for f in ("speed_index", "dtp_height_um", "push_um", "use_stp", "stp_height_um"))
+    assert codec.decode_commands(actions) == expected
+    again = PushCommands.from_commands(expected)
+    for f in ("speed_index", "dtp_height_um", "push_um", "use_stp", "stp_height_um"):
+        assert _same(getattr(again, f), getattr(batch, f))
+    assert again.command(3) is expected[3]
+    assert _same(batch.speeds_um_s(), np.array([c.speed_um_s for c in expected]))
+    with pytest.raises(ValueError, match="sub-env 2: .*lie in"):
+        codec.decode_command_arrays(np.vstack([actions[:2], [[2.0, 0, 0, 0, 0]]]))
+
+
+def test_params_info_names_and_units():
+    p = ModelParams(beta=np.radians(0.25))
+    info = params_info(p)
+    assert list(info) == ["mu", "e_x", "e_theta", "beta_deg", "d4", "length", "width"]
+    assert info["beta_deg"] == pytest.approx(0.25) and info["mu"] == p.mu
+
+
+def test_push_command_rows_keep_python_types():
+    c = PushCommands(np.array([2]), np.array([1.5]), np.array([3.0]), np.array([True]), np.array([-2.0]))
+    assert c.command(0) == PushCommand(2, 1.5, 3.0, True, -2.0)
+    assert type(c.command(0).speed_index) is int and type(c.command(0).use_stp) is bool
