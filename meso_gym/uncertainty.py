@@ -191,6 +191,19 @@ class UncertaintySet:
             return np.concatenate([self._unit_draws(rng, k) for k in counts])
         return self._unit_draws(rng, sum(counts))
 
+    def unit_draws_rows(self, rngs, n: int, counts: tuple[int, ...] | None = None) -> np.ndarray:
+        """``n`` draws in [-1, 1] from each generator, one row each (shape (len(rngs), n)):
+        row ``j`` is ``_unit_draws(rngs[j], k)`` for each ``k`` of ``counts`` (default
+        ``(n,)``), concatenated. Uniform draws come from one ``random`` call per generator
+        and one array expression, ``-1 + 2 u``, the operations of ``uniform(-1, 1)`` on
+        the same doubles (tested); worst-case draws are made call by call."""
+        if self.worst_case:
+            counts = counts or (n,)
+            return np.array([np.concatenate([self._unit_draws(rng, k) for k in counts])
+                             for rng in rngs]).reshape(len(rngs), n)
+        doubles = np.array([rng.random(n) for rng in rngs]).reshape(len(rngs), n)
+        return -1.0 + 2.0 * doubles
+
     def sensing_errors(self, unit) -> np.ndarray:
         """Sensing errors ``(dx µm, dy µm, dθ rad)`` of draws in [-1, 1], shape (..., 3)."""
         scale = np.array([self.sensing_position_um, self.sensing_position_um,

@@ -217,3 +217,21 @@ def test_one_push_draws_at_once_are_the_separate_draws(name, worst):
         assert a.random() == b.random()
         short = unc.push_unit_draws(np.random.default_rng(seed), sensing=False)
         assert np.array_equal(short, unit[:5])
+
+
+@pytest.mark.parametrize("worst", [False, True])
+def test_unit_draws_rows_are_each_generators_draws(worst):
+    """``unit_draws_rows`` (the batched step's draws) gives each generator's
+    ``push_unit_draws``, bit for bit, and leaves the generators where they leave them."""
+    unc = load_uncertainty_set("paper").as_worst_case(worst)
+    ours = [np.random.default_rng(seed) for seed in range(30)]
+    ref = [np.random.default_rng(seed) for seed in range(30)]
+    for _ in range(3):
+        rows = unc.unit_draws_rows(ours, 8, counts=(2, 2, 1, 3))
+        assert rows.shape == (30, 8)
+        assert np.array_equal(rows, np.array([unc.push_unit_draws(rng) for rng in ref]))
+        mixed = unc.unit_draws_rows(ours, 6, counts=(3, 3))
+        assert np.array_equal(mixed, np.array([np.concatenate([unc._unit_draws(rng, 3),
+                                                               unc._unit_draws(rng, 3)]) for rng in ref]))
+    assert all(a.random() == b.random() for a, b in zip(ours, ref, strict=True))
+    assert unc.unit_draws_rows([], 8).shape == (0, 8)

@@ -47,7 +47,7 @@ from meso_gym.envs.peg_in_hole import (
 from meso_gym.model import ModelParams
 from meso_gym.simulator import _param_row, call_kernel, simulate_pushes_rows
 from meso_gym.task import PushCommands, wrap_angles_pi
-from meso_gym.uncertainty import PARAM_FIELDS
+from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS
 
 
 def fast_path_serves(config: PegInHoleConfig, render_mode: str | None) -> bool:
@@ -190,7 +190,7 @@ class EpisodeArrays:
         """
         config = self.config
         unc = config.uncertainty
-        unit = np.array([unc.push_unit_draws(envs[i].np_random) for i in idx.tolist()])
+        unit = unc.unit_draws_rows([envs[i].np_random for i in idx.tolist()], 8, PUSH_DRAW_COUNTS)
         true0, sensed0 = self.true_pose[idx], self.sensed_pose[idx]
         speeds = commands.speeds_um_s()
         errors = unc.actuation_um * unit[:, :4]
@@ -257,13 +257,19 @@ class EpisodeArrays:
         unc = config.uncertainty
         rows = idx.tolist()
         n_params = len(PARAM_FIELDS)
-        draws = []
-        for i in rows:
-            rng = envs[i].np_random
-            draws.append((unc._unit_draws(rng, n_params), rng.random(3), unc._unit_draws(rng, 3)))
-        unit_params = 0.5 * (np.array([d[0] for d in draws]) + 1.0)  # in [0, 1]
-        true = self._init_low + np.array([d[1] for d in draws]) * self._init_span
-        sensed = true + unc.sensing_errors(np.array([d[2] for d in draws]))
+        rngs = [envs[i].np_random for i in rows]
+        if unc.worst_case:
+            draws = [(unc._unit_draws(rng, n_params), rng.random(3), unc._unit_draws(rng, 3))
+                     for rng in rngs]
+            unit_params, pose_u, unit_sensing = (np.array([d[k] for d in draws]) for k in range(3))
+        else:  # the same doubles in one call: uniform(-1, 1) is -1 + 2 u (UncertaintySet.unit_draws_rows)
+            doubles = np.array([rng.random(n_params + 6) for rng in rngs])
+            unit_params = -1.0 + 2.0 * doubles[:, :n_params]
+            pose_u = doubles[:, n_params:n_params + 3]
+            unit_sensing = -1.0 + 2.0 * doubles[:, n_params + 3:]
+        unit_params = 0.5 * (unit_params + 1.0)  # in [0, 1]
+        true = self._init_low + pose_u * self._init_span
+        sensed = true + unc.sensing_errors(unit_sensing)
         sensed[:, 2] = wrap_angles_pi(sensed[:, 2])
         nominal = unc.nominal
         values = {name: [getattr(nominal, name)] * len(rows) for name in PARAM_FIELDS}
