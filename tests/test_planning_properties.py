@@ -202,6 +202,32 @@ def test_rotation_final_angle_above_eq7_lower_bound():
         assert P.final_orientation_near_horizontal(res, math.radians(7.0))
 
 
+def test_lemma3_for_many_cases_equals_it_case_by_case():
+    """``lemma3_holds_cases`` (one compiled call, the planner's robust t2 table) row by row
+    against ``lemma3_holds_many``: 4x corners, mirrored β, shifted and mirrored offsets,
+    cases that fail eq. (5) or the lead condition as a whole."""
+    rng = np.random.default_rng(9)
+    uset = load_uncertainty_set("4x")
+    corners = uset.param_corners()
+    base = uset.nominal
+    for j in range(12):
+        lever, half = ((base.d1, 0.5 * base.length) if j % 2 else (0.5 * base.length, base.d1))
+        sign = -1.0 if j % 3 == 0 else 1.0
+        params = [c.replace(beta=-c.beta) if k % 5 == 0 else c for k, c in enumerate(corners)]
+        params.append(base.replace(mu=0.0))  # eq. (5) fails: no offset holds
+        deltas = rng.uniform(-0.2, 0.03, len(params))
+        shifts = rng.uniform(-40.0, 40.0, len(params))
+        points = rng.uniform(-1.1 * half, 1.1 * half, 50)
+        table = P.lemma3_holds_cases(deltas, shifts, params, points, lever, half, sign)
+        assert table.shape == (len(params), len(points))
+        for row, p, delta, dd in zip(table, params, deltas, shifts, strict=True):
+            assert row.tolist() == P.lemma3_holds_many(delta, sign * points + dd, p, lever,
+                                                       half).tolist()
+        assert not table[-1].any() and table.any()
+    with pytest.raises(ValueError):
+        P.lemma3_holds_cases([0.0], [0.0, 1.0], [base], [0.0], base.d1, 0.5 * base.length)
+
+
 def test_lemma3_at_many_offsets_equals_the_scalar_lemma():
     """``lemma3_holds_many`` (the planner's search) against ``lemma3_holds``, offset by
     offset, over tilts, parameter corners of the 4x set, both edges' geometry and offsets

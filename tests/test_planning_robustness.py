@@ -118,6 +118,36 @@ def test_no_robust_short_edge_t2_under_4x_is_said_and_least_bad():
         np.array([900.0, 0.0, math.pi - math.radians(5.0)])).robust is True
 
 
+def test_the_x_translation_push_ends_on_its_target():
+    """``t2_command(target_x_um=...)`` reads the push off the probe prediction's two-point
+    phase and corrects it: the nominal prediction of the command it returns ends within
+    ``TARGET_X_TOL_UM`` of the target wherever the part reaches two-point contact before
+    the target (starts from 450 µm, tilts to 12°); from beyond one push's reach the push
+    is the full range."""
+    nominal = load_uncertainty_set("paper").nominal
+    checked = 0
+    for x in (450.0, 800.0, 1300.0, 1900.0):
+        for theta_deg in (168.0, 176.0, 180.0, 184.0, 4.0, 12.0):
+            for offset, lead in ((200.0, "top"), (-200.0, "bottom")):
+                for target in (0.0, 35.0):
+                    pose = np.array([x, 20.0, math.radians(theta_deg)])
+                    cmd = prim.t2_command(pose, offset, nominal, lead=lead, target_x_um=target,
+                                          speed_index=prim.SLOW, integrator="ode")
+                    end = prim.predict(pose, cmd, nominal, integrator="ode").final_pose
+                    # where the full-range push is in two-point contact before the target
+                    top = offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta)
+                    probe = prim.predict(pose, prim.make_command(top, prim.MAX_PUSH_UM),
+                                         nominal, integrator="ode", record_um=5.0)
+                    two = np.flatnonzero(np.all(probe.modes[:, :2] == props.MODE_STICK, axis=1))
+                    if two.size and probe.poses[two[0], 0] > target + 1.0:
+                        checked += 1
+                        assert abs(end[0] - target) <= prim.TARGET_X_TOL_UM, (pose, offset, end)
+    assert checked >= 40
+    far = np.array([2600.0, 0.0, math.pi])
+    cmd = prim.t2_command(far, 200.0, nominal, lead="top", target_x_um=0.0, integrator="ode")
+    assert cmd.push_um == prim.MAX_PUSH_UM
+
+
 @pytest.mark.parametrize("theta_deg", [168.0, 172.0, 176.5, 181.0, 185.0, 192.0, 3.0, 12.0])
 def test_the_x_translation_cache_agrees_with_the_exact_prediction(theta_deg):
     planner = Planner(load_uncertainty_set("paper"))

@@ -59,7 +59,8 @@ def test_agent_solves_the_paper_task():
 
 def test_search_over_whole_levels_equals_the_point_by_point_search():
     """``robust_search_many`` returns ``robust_search``'s input and fallback on random
-    properties (1-D and 2-D boxes, with and without robust inputs)."""
+    properties (1-D and 2-D boxes, with and without robust inputs), case by case and with
+    every case's table at once (``admissible_all``)."""
     from meso_gym.planning.robust_search import robust_search_many
 
     rng = np.random.default_rng(4)
@@ -79,6 +80,12 @@ def test_search_over_whole_levels_equals_the_point_by_point_search():
         a = robust_search(lambda u, c: bool(many(u[None], c)[0]), low, high, [2.0] * dim, cases,
                           preferred=pref, fallback=True)
         b = robust_search_many(many, low, high, [2.0] * dim, cases, preferred=pref, fallback=True)
+        # every case at once (the planner's compiled Lemma 3 table) answers the same
+        c = robust_search_many(None, low, high, [2.0] * dim, cases, preferred=pref, fallback=True,
+                               admissible_all=lambda pts: [many(pts, k) for k in (None, *cases)])
+        assert (b.input is None) == (c.input is None) and b.reason == c.reason
+        assert all(np.array_equal(getattr(b, k), getattr(c, k)) for k in ("input", "fallback"))
+        assert b.fallback_pass_fraction == c.fallback_pass_fraction
         assert (a.input is None) == (b.input is None)
         if a.input is not None:
             found += 1

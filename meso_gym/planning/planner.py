@@ -194,6 +194,7 @@ class Planner:
         self._x_command_cache: dict = {}
         self._t2_cache: dict = {}
         self._push_cache: dict = {}
+        self._mirror_cache: dict = {}
 
     # ---- robust t2 offsets via the corrected Lemma 3 ------------------------------------
     def t2_cases(self, sensed_theta: float) -> list[tuple]:
@@ -257,19 +258,20 @@ class Planner:
         sign = 1.0 if lead == "top" else -1.0
 
         def frame(params, delta, dd):
-            return ((params if lead == "top" else params.replace(beta=-params.beta)),
-                    sign * delta, sign * dd)
+            return (params if lead == "top" else self._mirrored(params)), sign * delta, sign * dd
 
         cases = [frame(*c) for c in self.t2_cases(sensed_theta)]
-        nominal_case = frame(self.nominal, delta_s, 0.0)
+        every = [frame(self.nominal, delta_s, 0.0), *cases]  # the nominal case first
+        params_seq = [c[0] for c in every]
+        deltas, shifts = [c[1] for c in every], [c[2] for c in every]
 
-        def ok(points, case):
-            params, delta, dd = case if case is not None else nominal_case
-            return props.lemma3_holds_many(delta, sign * points[:, 0] + dd, params, lever, half)
+        def ok_all(points):  # Lemma 3 in every case at every offset, one compiled call
+            return props.lemma3_holds_cases(deltas, shifts, params_seq, points[:, 0], lever,
+                                            half, sign)
 
         pref = [0.5 * (low + high)] if preferred is None else [preferred]
-        res = robust_search_many(ok, [low], [high], [self.uset.actuation_um + 1.0], cases,
-                                 preferred=pref, fallback=fallback)
+        res = robust_search_many(None, [low], [high], [self.uset.actuation_um + 1.0], cases,
+                                 preferred=pref, fallback=fallback, admissible_all=ok_all)
         if not fallback:
             return (None if res.input is None else float(res.input[0])), lead
         if res.input is not None:
@@ -277,6 +279,13 @@ class Planner:
         if res.fallback is not None:
             return float(res.fallback[0]), lead, False, res.fallback_pass_fraction
         return None, lead, False, 0.0
+
+    def _mirrored(self, params):
+        """``params`` with ``β → −β`` (Lemma 3's bottom-lead mirror), built once each."""
+        mirrored = self._mirror_cache.get(params)
+        if mirrored is None:
+            mirrored = self._mirror_cache[params] = params.replace(beta=-params.beta)
+        return mirrored
 
     # ---- the decision -------------------------------------------------------------------
     @property

@@ -43,6 +43,9 @@ from meso_gym.task import (
 FAST, MEDIUM, SLOW = 0, 1, 2
 """Indices into :data:`~meso_gym.envs.peg_in_hole.SPEEDS_UM_S`."""
 MAX_PUSH_UM = 2000.0
+TARGET_X_TOL_UM = 1e-3
+""":func:`t2_command` stops correcting the push once the predicted final x is this close
+to its target (µm)."""
 
 
 @dataclass(frozen=True)
@@ -243,13 +246,40 @@ def t2_command(sensed_pose, lead_offset_um: float, nominal: ModelParams, *,
     travel_two = res.times_s[both[0]] * SPEEDS_UM_S[speed_index] if both.size else 400.0
     push = travel_two + extra_um
     if target_x_um is not None:
-        cmd = make_command(top_offset, push, speed_index)
+        # the push at which the probe prediction's centre passes the target, else the
+        # two-point travel: then corrected 1:1 until the predicted final x is there
+        at_target = (_push_to_x_um(res, both[0], target_x_um, SPEEDS_UM_S[speed_index])
+                     if both.size else None)
+        cmd = make_command(top_offset, push if at_target is None else at_target, speed_index)
         for _ in range(3):  # final x moves 1:1 with the push once in two-point contact
             x_end = predict(sensed_pose, cmd, nominal, integrator=integrator).final_pose[0]
-            push = cmd.push_um + (x_end - target_x_um)
-            cmd = make_command(top_offset, push, speed_index)
+            if abs(x_end - target_x_um) <= TARGET_X_TOL_UM:
+                break
+            previous, cmd = cmd, make_command(top_offset, cmd.push_um + (x_end - target_x_um),
+                                              speed_index)
+            if cmd.push_um == previous.push_um:  # clipped to the push range: no further
+                break
         return cmd
     return make_command(top_offset, push, speed_index)
+
+
+def _push_to_x_um(res: PushResult, first_two: int, target_x_um: float,
+                  speed_um_s: float) -> float | None:
+    """The probe travel (µm) at which the centre of a recorded prediction reaches
+    ``target_x_um`` after sample ``first_two`` (the start of two-point contact, where x
+    falls linearly with the travel), interpolated between the samples around it, at probe
+    speed ``speed_um_s`` (µm/s); None when it never gets there or is there already."""
+    x = res.poses[first_two:, 0]
+    past = np.flatnonzero(x <= target_x_um)
+    if not past.size or past[0] == 0:
+        return None
+    k = first_two + int(past[0])
+    x0, x1 = res.poses[k - 1, 0], res.poses[k, 0]
+    t0, t1 = res.times_s[k - 1], res.times_s[k]
+    if not x1 < x0:
+        return None
+    t = t0 + (target_x_um - x0) * (t1 - t0) / (x1 - x0)
+    return float(t * speed_um_s)
 
 
 def _tilt_frame(sensed_pose, phi_rad: float):

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from meso_gym.model import ModelParams
@@ -333,30 +334,81 @@ def lemma3_holds_many(delta_rad: float, d2_um, params: ModelParams, lever_um=Non
         return np.zeros(d2.shape, dtype=bool)
     h = params.d1 if lever_um is None else float(lever_um)
     half = 0.5 * params.length if half_edge_um is None else half_edge_um
-    # Lemma 2 (two_point_normal_forces at v_p = 1, and both tips on the edge)
-    sb, cb = math.sin(params.beta), math.cos(params.beta)
+    flat = np.ascontiguousarray(d2).ravel()
+    out = np.empty(flat.shape, dtype=np.bool_)
+    _lemma3_many_kernel(float(delta_rad), flat, float(params.mu), float(params.beta),
+                        float(params.e_x), float(_g(params)), float(params.d4), float(h),
+                        float(half), out)
+    return out.reshape(d2.shape)
+
+
+def lemma3_holds_cases(deltas_rad, d2_shifts_um, params_seq, points_um, lever_um: float,
+                       half_edge_um: float, sign: float = 1.0) -> np.ndarray:
+    """:func:`lemma3_holds_many` for many cases in one compiled call: row ``c`` is
+    ``lemma3_holds_many(deltas_rad[c], sign * points_um + d2_shifts_um[c], params_seq[c],
+    lever_um, half_edge_um)`` (tested equal), for the planner's robust t2 search.
+
+    :returns: a boolean array of shape ``(len(params_seq), len(points_um))``.
+    """
+    points = np.ascontiguousarray(points_um, dtype=float).ravel()
+    n_cases = len(params_seq)
+    arrays = [np.asarray(v, dtype=float) for v in (deltas_rad, d2_shifts_um)]
+    if any(a.shape != (n_cases,) for a in arrays):
+        raise ValueError("deltas_rad and d2_shifts_um need one entry per case")
+    table = np.array([(p.mu, p.beta, p.e_x, _g(p), p.d4) for p in params_seq],
+                     dtype=float).reshape(n_cases, 5)
+    out = np.empty((n_cases, points.shape[0]), dtype=np.bool_)
+    _lemma3_cases_kernel(arrays[0], arrays[1], table, points, float(sign), float(lever_um),
+                         float(half_edge_um), out)
+    return out
+
+
+@numba.njit(cache=True)
+def _lemma3_cases_kernel(deltas, shifts, table, points, sign, h, half, out):
+    d2 = np.empty(points.shape[0])
+    for c in range(deltas.shape[0]):
+        mu, beta = table[c, 0], table[c, 1]
+        if not (deltas[c] < beta and abs(math.tan(beta)) < mu):
+            out[c, :] = False
+            continue
+        for i in range(points.shape[0]):
+            d2[i] = sign * points[i] + shifts[c]
+        _lemma3_many_kernel(deltas[c], d2, mu, beta, table[c, 2], table[c, 3], table[c, 4],
+                            h, half, out[c])
+
+
+@numba.njit(cache=True)
+def _lemma3_many_kernel(delta_rad, d2, mu, beta, e_x, g, d4, h, half, out):
+    """The body of :func:`lemma3_holds_many`, compiled: Lemma 2 (both tips on the edge,
+    positive normal forces at ``v_p = −1``) and the sticking interval of
+    :func:`sticking_interval`, with the scalar functions' operations in their order
+    (``atan2`` is the C library's in both), for each offset ``d2[i]`` (µm)."""
+    sb, cb = math.sin(beta), math.cos(beta)
     vp = -1.0
-    top = params.e_x * vp * (h * sb + (d2 - params.d4) * cb) / params.d4
-    bottom = -params.e_x * vp * (h * sb + d2 * cb) / params.d4
-    ok = (top > 0) & (bottom > 0) & (d2 <= half) & (d2 - params.d4 * math.cos(params.beta) >= -half)
-    # the sticking interval (sticking_interval's construction)
-    g = _g(params)
-    mu = params.mu
-    n_ = b_ = h * d2
+    d4_cos = d4 * cb
     m_ = g + h * h
-    a_ = g + d2 * d2
-    ys, xs = (mu * m_ - b_).ravel().tolist(), (mu * n_ - a_).ravel().tolist()
-    c1 = np.array([math.atan2(y, x) for y, x in zip(ys, xs, strict=True)]).reshape(d2.shape)
-    ys, xs = (mu * m_ + b_).ravel().tolist(), (mu * n_ + a_).ravel().tolist()
-    c2 = np.array([math.atan2(y, x) for y, x in zip(ys, xs, strict=True)]).reshape(d2.shape)
-    ccw_low = np.array([math.atan2(h, v) for v in d2.ravel().tolist()]).reshape(d2.shape)
-    mid = ccw_low + 0.5 * math.pi
-    low, high = ccw_low, ccw_low + math.pi
-    for c in (c1, c2):
-        c = c + 2 * math.pi * np.round((mid - c) / (2 * math.pi))
-        low = np.maximum(low, c - 0.5 * math.pi)
-        high = np.minimum(high, c + 0.5 * math.pi)
-    return ok & (low < 0.5 * math.pi + delta_rad) & (0.5 * math.pi + params.beta < high)
+    start = 0.5 * math.pi + delta_rad
+    end = 0.5 * math.pi + beta
+    two_pi = 2.0 * math.pi
+    for i in range(d2.shape[0]):
+        v = d2[i]
+        top = e_x * vp * (h * sb + (v - d4) * cb) / d4
+        bottom = -e_x * vp * (h * sb + v * cb) / d4
+        if not (top > 0.0 and bottom > 0.0 and v <= half and v - d4_cos >= -half):
+            out[i] = False
+            continue
+        b_ = h * v
+        a_ = g + v * v
+        ccw_low = math.atan2(h, v)
+        mid = ccw_low + 0.5 * math.pi
+        low, high = ccw_low, ccw_low + math.pi
+        for k in range(2):
+            c = (math.atan2(mu * m_ - b_, mu * b_ - a_) if k == 0
+                 else math.atan2(mu * m_ + b_, mu * b_ + a_))
+            c = c + two_pi * np.rint((mid - c) / two_pi)
+            low = max(low, c - 0.5 * math.pi)
+            high = min(high, c + 0.5 * math.pi)
+        out[i] = low < start and end < high
 
 
 # --------------------------------------------------------------------------------------

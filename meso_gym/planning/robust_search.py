@@ -155,7 +155,7 @@ def _nearest_first(low, high, dispersion, preferred, scale) -> np.ndarray:
 
 
 def robust_search_many(
-    admissible_many: Callable[[np.ndarray, object], np.ndarray],
+    admissible_many: Callable[[np.ndarray, object], np.ndarray] | None,
     low: Sequence[float],
     high: Sequence[float],
     control_uncertainty: Sequence[float],
@@ -165,6 +165,7 @@ def robust_search_many(
     preferred: Sequence[float] | None = None,
     max_levels: int = 20,
     fallback: bool = False,
+    admissible_all: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> SearchResult:
     """:func:`robust_search` with a property evaluated on a whole grid level at once:
     ``admissible_many(points, case)`` returns whether each row of ``points`` (shape
@@ -174,25 +175,42 @@ def robust_search_many(
     (tested). Each case is evaluated only at the points that kept every earlier one;
     :attr:`SearchResult.n_tested` counts those evaluations, and
     :attr:`SearchResult.history` is left empty.
+
+    ``admissible_all(points)``, when given, replaces the calls case by case: it returns
+    the property for every case at once, shape ``(1 + len(perturbations), n)``, the
+    nominal case first (``admissible_many`` is then not called; every case is evaluated
+    at every point and counted so).
     """
     low_a, high_a, floor, dispersion, pref, scale = _search_box(low, high, control_uncertainty,
                                                                 preferred)
     cases = [nominal, *perturbations]
+
+    def table(points):  # the property of every case (rows) at every point, for the fallback
+        if admissible_all is not None:
+            return np.asarray(admissible_all(points), dtype=bool)
+        return np.array([np.asarray(admissible_many(points, case), dtype=bool) for case in cases])
+
     n_tested, admissible_count, any_admissible = 0, 0, False
     for level in range(max_levels + 1):
         if level == max_levels:  # robust_search halves once more after its last level
             break
         dispersion = np.maximum(dispersion, floor)
         points = _nearest_first(low_a, high_a, dispersion, pref, scale)
-        alive = np.asarray(admissible_many(points, nominal), dtype=bool)
-        n_tested += len(points)
-        admissible_count = int(alive.sum())
+        if admissible_all is not None:
+            held = table(points)
+            n_tested += held.size
+            admissible_count = int(held[0].sum())
+            alive = held.all(axis=0)
+        else:
+            alive = np.asarray(admissible_many(points, nominal), dtype=bool)
+            n_tested += len(points)
+            admissible_count = int(alive.sum())
+            for case in perturbations:  # each case only where every earlier one held
+                if not alive.any():
+                    break
+                n_tested += int(alive.sum())
+                alive[alive] = np.asarray(admissible_many(points[alive], case), dtype=bool)
         any_admissible |= admissible_count > 0
-        for case in perturbations:  # each case only where every earlier one held
-            if not alive.any():
-                break
-            n_tested += int(alive.sum())
-            alive[alive] = np.asarray(admissible_many(points[alive], case), dtype=bool)
         robust = np.flatnonzero(alive)
         if robust.size:
             return SearchResult(points[robust[0]], dispersion, n_tested, admissible_count)
@@ -204,8 +222,7 @@ def robust_search_many(
     best, best_frac = None, 0.0
     if fallback:
         points = _nearest_first(low_a, high_a, dispersion, pref, scale)
-        passed = np.array([np.asarray(admissible_many(points, case), dtype=bool)
-                           for case in cases]).sum(axis=0)
+        passed = table(points).sum(axis=0)
         n_tested += len(cases) * len(points)
         if passed.size and passed.max() > 0:
             i = int(np.argmax(passed))  # the first of the most-passing, as robust_search
