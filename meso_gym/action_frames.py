@@ -28,6 +28,7 @@ Layout of the ``Box(-1, 1, (5,))`` action, in :attr:`GoalFrameCodec.keys` order:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -39,6 +40,7 @@ from meso_gym.task import (
     OBS_POSITION_SCALE_UM,
     PROBE_STANDOFF_UM,
     PUSH_RANGE_UM,
+    PushCommands,
     parse_action,
 )
 from meso_gym.wrappers import CodecAction, FlatBoxCodec
@@ -97,6 +99,29 @@ class GoalFrameCodec:
         u = float(np.asarray(action, dtype=np.float64)[2])
         native["push_um"] = np.array(self.push_um(u, observation), dtype=np.float32)
         return native
+
+    def decode_command_arrays_at(self, actions, observations) -> PushCommands:
+        """``parse_action(decode(actions[i], observations[i]))`` for each row, as arrays
+        (:class:`~meso_gym.task.PushCommands`, bit for bit; tested): what the batched
+        VecEnv calls with its sub-envs' observations, shape (N, 5).
+
+        :raises ValueError: ``"sub-env i: ..."``, :meth:`decode`'s error for the first
+            row it refuses.
+        """
+        arr = np.asarray(actions, dtype=np.float64)
+        obs = np.asarray(observations, dtype=np.float64)
+        if (arr.ndim != 2 or arr.shape[1] != 5 or obs.shape != arr.shape
+                or not np.isfinite(obs).all() or not np.isfinite(arr).all()
+                or (np.abs(arr) > 1.0).any()):
+            for i in range(len(arr)):
+                try:
+                    self.decode(actions[i], observations[i])
+                except ValueError as err:
+                    raise ValueError(f"sub-env {i}: {err}") from None
+        batch = self._flat.decode_command_arrays(arr)
+        travel = obs[:, 0] * OBS_POSITION_SCALE_UM[0] + self.standoff_um - arr[:, 2] * self.target_scale_um
+        push_um = np.minimum(np.maximum(travel, PUSH_RANGE_UM[0]), PUSH_RANGE_UM[1])
+        return dataclasses.replace(batch, push_um=push_um.astype(np.float32).astype(np.float64))
 
     def encode(self, native, observation=None) -> np.ndarray:
         """A flat action that decodes to ``native`` at ``observation`` (a push clipped at

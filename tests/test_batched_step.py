@@ -219,3 +219,23 @@ def test_push_command_rows_keep_python_types():
     c = PushCommands(np.array([2]), np.array([1.5]), np.array([3.0]), np.array([True]), np.array([-2.0]))
     assert c.command(0) == PushCommand(2, 1.5, 3.0, True, -2.0)
     assert type(c.command(0).speed_index) is int and type(c.command(0).use_stp) is bool
+
+
+def test_goal_frame_batch_decode_equals_parsing_each_decoded_action():
+    codec = GoalFrameCodec(standoff_um=15.0)
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-1.0, 1.0, size=(60, 5)).astype(np.float32)
+    actions[:3, 2] = [-1.0, 1.0, 0.0]
+    obs = np.column_stack([rng.uniform(-0.6, 1.6, 60), rng.uniform(-1, 1, (60, 4))]).astype(np.float32)
+    batch = codec.decode_command_arrays_at(actions, obs)
+    expected = [parse_action(codec.decode(a, o)) for a, o in zip(actions, obs, strict=True)]
+    assert all(_same(batch.command(j), e) for j, e in enumerate(expected))
+    assert {e.push_um for e in expected} >= {0.0, 2000.0}  # both ends of the clip reached
+    bad = obs.copy()
+    bad[7, 0] = np.nan
+    with pytest.raises(ValueError, match="sub-env 7: the observation must be a finite"):
+        codec.decode_command_arrays_at(actions, bad)
+    worse = actions.copy()
+    worse[4, 1] = 3.0
+    with pytest.raises(ValueError, match="sub-env 4: .*lie in"):
+        codec.decode_command_arrays_at(worse, bad)

@@ -308,6 +308,8 @@ class PegInHoleVecEnv(VecEnv):
                               else getattr(self.codec, "decode_commands", None))
         self._batch_decode_arrays = (None if self._needs_observation
                                      else getattr(self.codec, "decode_command_arrays", None))
+        self._batch_decode_at = (getattr(self.codec, "decode_command_arrays_at", None)
+                                 if self._needs_observation else None)
         render_mode = env_kwargs.pop("render_mode", None)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r} for the VecEnv; use 'rgb_array'")
@@ -385,6 +387,8 @@ class PegInHoleVecEnv(VecEnv):
         episodes.sync(self.envs)
         if self._batch_decode_arrays is not None:
             commands = self._batch_decode_arrays(actions)
+        elif self._batch_decode_at is not None:
+            commands = self._batch_decode_at(actions, self._obs)
         else:
             commands = PushCommands.from_commands(self._commands(actions))
         if episodes.ended.any():
