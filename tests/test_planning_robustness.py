@@ -148,6 +148,32 @@ def test_the_x_translation_push_ends_on_its_target():
     assert cmd.push_um == prim.MAX_PUSH_UM
 
 
+def test_batched_t2_commands_and_x_translations_equal_one_at_a_time():
+    """``t2_commands`` over many poses equals ``t2_command`` pose by pose (both kinds of
+    push, both leads), and ``x_translation_outcomes`` (the look-ahead's batch, cached and
+    exact predictions mixed) equals ``x_translation_outcome`` case by case, bit for bit."""
+    rng = np.random.default_rng(12)
+    planner = Planner(load_uncertainty_set("4x"))
+    nominal = planner.nominal
+    poses = np.column_stack([rng.uniform(-80.0, 2300.0, 30), rng.uniform(-60.0, 60.0, 30),
+                             np.radians(rng.choice([0.0, 180.0], 30) + rng.uniform(-14, 14, 30))])
+    offsets = rng.uniform(-380.0, 380.0, 30)
+    leads = ["top" if o > 0 else "bottom" for o in offsets]
+    for target in (None, 0.0):
+        batch = prim.t2_commands(poses, list(offsets), nominal, leads=leads, target_x_um=target,
+                                 speed_index=prim.SLOW, integrator="ode")
+        singles = [prim.t2_command(p, o, nominal, lead=lead, target_x_um=target,
+                                   speed_index=prim.SLOW, integrator="ode")
+                   for p, o, lead in zip(poses, offsets, leads, strict=True)]
+        assert batch == singles
+    params = [planner._corners[j % len(planner._corners)] for j in range(30)]
+    many = planner.x_translation_outcomes([*poses, None], [*params, nominal])
+    assert many[-1] is None
+    for pose, p, end in zip(poses, params, many[:-1], strict=True):
+        one = Planner(load_uncertainty_set("4x")).x_translation_outcome(pose, p)
+        assert (end is None and one is None) or np.array_equal(end, one)
+
+
 @pytest.mark.parametrize("theta_deg", [168.0, 172.0, 176.5, 181.0, 185.0, 192.0, 3.0, 12.0])
 def test_the_x_translation_cache_agrees_with_the_exact_prediction(theta_deg):
     planner = Planner(load_uncertainty_set("paper"))

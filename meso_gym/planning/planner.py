@@ -62,6 +62,10 @@ from meso_gym.simulator import INTEGRATORS
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand, is_success
 
 
+_EXACT = object()
+"""The x translation cache's answer where a pose needs the exact prediction."""
+
+
 @dataclass
 class Decision:
     """One planned push and why."""
@@ -333,7 +337,7 @@ class Planner:
                 # the paper's own rotation (towards π, centred set-up plus the offset) first
                 offset, _ = self.rotation_offset(sensed)
                 rot = prim.rotation_command(offset, self.dv_um, self.nominal)
-                miss = self.worst_miss_um(sensed, rot, self.paper_rotation_accept_um)
+                miss = self.worst_miss_um(sensed, rot)
                 if miss <= self.paper_rotation_accept_um:
                     what = "worst" if self.robust else "nominal"
                     return Decision(rot, "rotation (eq. 6-7)",
@@ -358,22 +362,16 @@ class Planner:
     def _case_misses(self, sensed, command, key=None):
         """The miss (:meth:`miss_um`) of the plan ``command`` then the x translation in the
         nominal case, then in each of :func:`~meso_gym.planning.primitives.rotation_check_cases`
-        (none for the non-robust planner), one at a time. ``key``: see
+        (none for the non-robust planner), the x translations batched. ``key``: see
         :meth:`push_outcome`."""
         indices = [None, *range(len(self._rotation_cases))]
         outcomes = self.push_outcomes(sensed, command, indices, key)
-        for index, after in zip(indices, outcomes, strict=True):
-            params = self.nominal if index is None else self._rotation_cases[index].params
-            yield self.miss_um(None if after is None else self.x_translation_outcome(after, params))
+        params = [self.nominal if i is None else self._rotation_cases[i].params for i in indices]
+        return [self.miss_um(end) for end in self.x_translation_outcomes(outcomes, params)]
 
-    def worst_miss_um(self, sensed, command, stop_above_um: float = math.inf, key=None) -> float:
-        """The largest miss of :meth:`_case_misses`; stops early once above ``stop_above_um``."""
-        worst = 0.0
-        for miss in self._case_misses(sensed, command, key):
-            worst = max(worst, miss)
-            if worst > stop_above_um:
-                break
-        return worst
+    def worst_miss_um(self, sensed, command, key=None) -> float:
+        """The largest miss of :meth:`_case_misses` (every case, in one batch)."""
+        return max(self._case_misses(sensed, command, key))
 
     search_accept_um = 0.8 * GOAL_POSITION_TOL_UM
     """Rotations whose nominal miss is below this (µm) are checked in the set's cases."""
@@ -419,6 +417,26 @@ class Planner:
         prediction (1 µm, 0.1°)."""
         params = self.nominal if params is None else params
         pose = np.asarray(pose, float)
+        out = self._x_translation_cached(pose, params)
+        return self._x_translation_exact(pose, params) if out is _EXACT else out
+
+    def x_translation_outcomes(self, poses, params_seq) -> list:
+        """:meth:`x_translation_outcome` for each ``(pose or None, params)`` pair (None
+        stays None), the exact predictions of them all batched
+        (:meth:`_x_translations_exact`: the same outcomes)."""
+        out = [None if pose is None else self._x_translation_cached(np.asarray(pose, float), params)
+               for pose, params in zip(poses, params_seq, strict=True)]
+        exact = [j for j, o in enumerate(out) if o is _EXACT]
+        if exact:
+            ends = self._x_translations_exact([poses[j] for j in exact],
+                                              [params_seq[j] for j in exact])
+            for j, end in zip(exact, ends, strict=True):
+                out[j] = end
+        return out
+
+    def _x_translation_cached(self, pose: np.ndarray, params):
+        """:meth:`x_translation_outcome` from the orientation cache, or ``_EXACT`` where
+        the pose needs the exact prediction."""
         if pose[0] <= -50.0:  # past the goal: the probes push towards −x only, the push is 0
             return pose.copy()
         turns = math.floor(float(pose[2]) / math.pi)
@@ -443,15 +461,29 @@ class Planner:
                 self._x_cache[key] = (res.final_pose.copy(), room, reach)
         entry = self._x_cache[key]
         if entry is None or not entry[1] + 30.0 <= pose[0] <= entry[2]:
-            return self._x_translation_exact(pose, params)
+            return _EXACT
         rel = entry[0]
         return np.array([rel[0], pose[1] + rel[1], rel[2] + turns * math.pi])
 
     def _x_translation_exact(self, pose, params) -> np.ndarray | None:
-        cmd = self._x_translation(pose, simulate_fallback=False).command
-        res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal,
-                           integrator=self.integrator)
-        return None if res.jammed else res.final_pose.copy()
+        return self._x_translations_exact([pose], [params])[0]
+
+    def _x_translations_exact(self, poses, params_seq) -> list:
+        """The x translation planned (nominal model) from each pose and run with its
+        params, predicted exactly: the commands by :func:`~meso_gym.planning.primitives.t2_commands`
+        (the decision's :meth:`_x_translation` without the simulated fallback) and the
+        pushes in one batch; None where it jams."""
+        poses = np.asarray(poses, float).reshape(-1, 3)
+        offsets, leads = [], []
+        for pose in poses:
+            offset, lead, _, _ = self._t2_offset_or_fallback(pose, "short", 300.0)
+            offsets.append(offset)
+            leads.append(lead)
+        commands = prim.t2_commands(poses, offsets, self.nominal, leads=leads, target_x_um=0.0,
+                                    speed_index=prim.SLOW, integrator=self.integrator)
+        batch = prim.execute_batch(poses, commands, [prim.nominal_case(p) for p in params_seq],
+                                   self.nominal, integrator=self.integrator)
+        return [None if batch.jammed[j] else batch.final_poses[j].copy() for j in range(len(poses))]
 
     @staticmethod
     def miss_um(pose) -> float:
@@ -489,14 +521,17 @@ class Planner:
         ranked = []
         self._fill_push_cache(sensed, [(cmd, None, (name, k))
                                        for k, (_, _, _, cmd) in enumerate(candidates)])
+        near = []  # the candidates that end within 12° of horizontal
         for k, (direction, _, _, cmd) in enumerate(candidates):
             after = self.push_outcome(sensed, cmd, key=(name, k))
             if after is None:
                 continue
             t = math.fmod(after[2], math.pi) % math.pi
-            if min(t, math.pi - t) > math.radians(12.0):
-                continue
-            ranked.append((self.miss_um(self.predict_plan(after, [None])), direction, cmd, k))
+            if min(t, math.pi - t) <= math.radians(12.0):
+                near.append((after, direction, cmd, k))
+        ends = self.x_translation_outcomes([n[0] for n in near], [self.nominal] * len(near))
+        for (_, direction, cmd, k), end in zip(near, ends, strict=True):
+            ranked.append((self.miss_um(end), direction, cmd, k))
         ranked.sort(key=lambda r: r[0])
         best = None
         for miss, direction, cmd, k in ranked[:self.robust_top_k]:
@@ -516,7 +551,7 @@ class Planner:
         """``(worst miss µm, fraction of cases within :attr:`search_accept_um`)`` of the
         plan ``command`` then the x translation over :meth:`_case_misses` (a jam is an
         infinite miss)."""
-        misses = list(self._case_misses(sensed, command, key))
+        misses = self._case_misses(sensed, command, key)
         return max(misses), sum(m <= self.search_accept_um for m in misses) / len(misses)
 
     cache_max_entries = 200_000

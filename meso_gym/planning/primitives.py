@@ -43,6 +43,11 @@ from meso_gym.task import (
 FAST, MEDIUM, SLOW = 0, 1, 2
 """Indices into :data:`~meso_gym.envs.peg_in_hole.SPEEDS_UM_S`."""
 MAX_PUSH_UM = 2000.0
+PROBE_RECORD_UM = 1e6
+""":func:`t2_commands`' probe push is sampled at its contact-mode changes and its end
+only (µm, longer than any push): the start of two-point contact is a mode change, and
+in two-point sticking the centre moves 1:1 with the probe, so the samples around the
+target bracket a straight line."""
 TARGET_X_TOL_UM = 1e-3
 """:func:`t2_command` stops correcting the push once the predicted final x is this close
 to its target (µm)."""
@@ -120,11 +125,13 @@ def rotation_check_cases(uset) -> list[Case]:
 
 
 def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
-                  parallel: bool = False, integrator: str = "fixed") -> PushBatch:
+                  parallel: bool = False, integrator: str = "fixed", record_um: float = 25.0,
+                  trajectories: bool = False) -> PushBatch:
     """:func:`execute` for ``N`` pushes in one call: the placement compiled
     (:func:`meso_gym._placement.place_batch`, the same operations) and the pushes
     batched (:func:`~meso_gym.simulator.simulate_pushes`), so each final pose is
-    :func:`execute`'s bit for bit; no trajectories.
+    :func:`execute`'s bit for bit, and with ``trajectories`` each push's whole
+    :class:`~meso_gym.simulator.PushResult` (sampled every ``record_um``) too.
 
     :param true_poses: true poses ``(x µm, y µm, θ rad)``, shape (N, 3).
     :param commands: N :class:`~meso_gym.task.PushCommand`; ``cases``: N :class:`Case`.
@@ -148,7 +155,8 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
     return simulate_pushes(true, [c.params for c in cases], top, speed_um_s=speed,
                            duration_s=travel / speed,
                            arrangement=["dtp+stp" if c.use_stp else "dtp" for c in commands],
-                           stp_um=stp, parallel=parallel, integrator=integrator)
+                           stp_um=stp, parallel=parallel, integrator=integrator,
+                           record_um=record_um, trajectories=trajectories)
 
 
 def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
@@ -235,32 +243,63 @@ def t2_command(sensed_pose, lead_offset_um: float, nominal: ModelParams, *,
     """The t2 push: the leading tip meets the +x edge at world-y offset ``lead_offset_um``
     from the sensed centre; the push lasts until two-point contact plus ``extra_um``
     (nominal prediction with the simulator's ``integrator``), or, with ``target_x_um``,
-    until the predicted final centre x is there (x translation, step 4)."""
-    delta = edge_tilt(sensed_pose[2])
-    lead = lead or t2_lead(delta, nominal.beta)
-    top_offset = lead_offset_um if lead == "top" else lead_offset_um + nominal.d4 * math.cos(
-        nominal.beta)
-    probe = make_command(top_offset, MAX_PUSH_UM, speed_index)
-    res = predict(sensed_pose, probe, nominal, record_um=5.0, integrator=integrator)
-    both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
-    travel_two = res.times_s[both[0]] * SPEEDS_UM_S[speed_index] if both.size else 400.0
-    push = travel_two + extra_um
-    if target_x_um is not None:
-        # the push at which the probe prediction's centre passes the target, else the
-        # two-point travel: then corrected 1:1 until the predicted final x is there
-        at_target = (_push_to_x_um(res, both[0], target_x_um, SPEEDS_UM_S[speed_index])
-                     if both.size else None)
-        cmd = make_command(top_offset, push if at_target is None else at_target, speed_index)
-        for _ in range(3):  # final x moves 1:1 with the push once in two-point contact
-            x_end = predict(sensed_pose, cmd, nominal, integrator=integrator).final_pose[0]
+    until the predicted final centre x is there (x translation, step 4). The one-pose
+    case of :func:`t2_commands`."""
+    return t2_commands([sensed_pose], [lead_offset_um], nominal, leads=[lead],
+                       extra_um=extra_um, speed_index=speed_index, target_x_um=target_x_um,
+                       integrator=integrator)[0]
+
+
+def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=None,
+                extra_um: float = 30.0, speed_index: int = FAST, target_x_um=None,
+                integrator: str = "fixed") -> list[PushCommand]:
+    """:func:`t2_command` for many sensed poses (one offset and lead, None: the tip that
+    meets the edge first, each), the nominal predictions of every round batched
+    (:func:`execute_batch`): a full-range probe push (:data:`PROBE_RECORD_UM`) gives the travel
+    to two-point contact (and, with ``target_x_um``, the travel at which the centre passes
+    the target in two-point contact, :func:`_push_to_x_um`); the x translation's push is
+    then corrected 1:1 by the predicted final x, up to 3 rounds, until within
+    :data:`TARGET_X_TOL_UM` of the target or clipped to the push range."""
+    poses = np.asarray(sensed_poses, float).reshape(-1, 3)
+    n = poses.shape[0]
+    leads = [None] * n if leads is None else list(leads)
+    if len(lead_offsets_um) != n or len(leads) != n:
+        raise ValueError(f"t2_commands needs one offset and one lead per pose ({n})")
+    tops = []
+    for pose, offset, lead in zip(poses, lead_offsets_um, leads, strict=True):
+        lead = lead or t2_lead(edge_tilt(pose[2]), nominal.beta)
+        tops.append(offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta))
+    case = nominal_case(nominal)
+    probes = execute_batch(poses, [make_command(top, MAX_PUSH_UM, speed_index) for top in tops],
+                           [case] * n, nominal, integrator=integrator, record_um=PROBE_RECORD_UM,
+                           trajectories=True)
+    commands = []
+    for top, res in zip(tops, probes.results, strict=True):
+        both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
+        push = (res.times_s[both[0]] * SPEEDS_UM_S[speed_index] if both.size else 400.0) + extra_um
+        if target_x_um is not None and both.size:
+            # the push at which the probe prediction's centre passes the target, else the
+            # two-point travel: then corrected 1:1 until the predicted final x is there
+            at_target = _push_to_x_um(res, both[0], target_x_um, SPEEDS_UM_S[speed_index])
+            push = push if at_target is None else at_target
+        commands.append(make_command(top, push, speed_index))
+    active = list(range(n)) if target_x_um is not None else []
+    for _ in range(3):  # final x moves 1:1 with the push once in two-point contact
+        if not active:
+            break
+        ends = execute_batch(poses[active], [commands[j] for j in active], [case] * len(active),
+                             nominal, integrator=integrator).final_poses[:, 0]
+        still = []
+        for j, x_end in zip(active, ends, strict=True):
             if abs(x_end - target_x_um) <= TARGET_X_TOL_UM:
-                break
-            previous, cmd = cmd, make_command(top_offset, cmd.push_um + (x_end - target_x_um),
-                                              speed_index)
-            if cmd.push_um == previous.push_um:  # clipped to the push range: no further
-                break
-        return cmd
-    return make_command(top_offset, push, speed_index)
+                continue
+            previous = commands[j]
+            commands[j] = make_command(tops[j], previous.push_um + (x_end - target_x_um),
+                                       speed_index)
+            if commands[j].push_um != previous.push_um:  # else clipped to the push range
+                still.append(j)
+        active = still
+    return commands
 
 
 def _push_to_x_um(res: PushResult, first_two: int, target_x_um: float,
