@@ -9,6 +9,11 @@
 3. Fig. 9: the spread of the robust and the non-robust t2 in the model, and why they
    come out close.
 4. Lemma 1's bound (2): every plausible reading, by ``scripts/lemma1_readings.py``.
+5. Step 3, the y correction on the short edge: a one-point tilt of the short edge then
+   the x translation, from an aligned part and from the tilted ones a ``4x`` rotation
+   leaves, nominal: how far y moves, what it costs in x, and what the planner's
+   look-ahead (:meth:`~meso_gym.planning.planner.Planner.y_correction_plans`) predicts
+   for it under ``4x`` against the x translation made at once.
 
 Run: ``.venv/bin/python scripts/paper_caveats.py``; writes
 ``results/paper/caveats.{json,md}`` (reads ``results/paper/tables.json`` and
@@ -32,7 +37,7 @@ from agents.ablations import PaperPlanPlanner
 from meso_gym.envs import ENV_ID
 from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner import Planner
-from meso_gym.task import PAPER_START_POSE
+from meso_gym.task import PAPER_START_POSE, is_success
 from meso_gym.uncertainty import load_uncertainty_set
 
 PHI_RAD, PIVOT_UM = math.radians(11.0), 300.0
@@ -71,6 +76,41 @@ def y_translation(phi_rad: float) -> dict:
             "dy_um": float(end[1] - start[1]), "towards_slot": bool(abs(end[1]) < abs(start[1]))}
 
 
+STEP3_STARTS = ((1500.0, 0.0, 180.0), (1500.0, 60.0, 180.0), (1300.0, -70.0, 175.0),
+                (1141.0, -87.0, 11.2))
+"""Step 3's starts (µm, µm, degrees): aligned, aligned with y off, and two tilted poses
+that ``4x`` rotations left in failed episodes (tuning seeds)."""
+STEP3_TILTS_DEG = (4.0, -4.0, 8.0, -8.0, 12.0, -12.0)
+
+
+def short_edge_y_correction(start_deg, phi_deg: float) -> dict:
+    """Step 3 from ``start_deg`` (x µm, y µm, θ°), nominal: the short-edge tilt by
+    ``phi_deg`` then the planner's x translation (planned under ``paper``); and under
+    ``4x`` the fraction of the set's cases in which the plan reaches the goal, next to
+    the x translation made at once (:meth:`Planner.simulated_x_offsets`)."""
+    nominal = load_uncertainty_set("nominal").nominal
+    planner = Planner(load_uncertainty_set("paper"))
+    start = np.array([start_deg[0], start_deg[1], math.radians(start_deg[2])])
+    tilt = prim.tilt_command(start, math.radians(phi_deg), planner._short_edge_frame)
+    mid = prim.predict(start, tilt, nominal).final_pose.copy()
+    x_cmd = planner._x_translation(mid, simulate_fallback=False).command
+    end = prim.predict(mid, x_cmd, nominal).final_pose.copy()
+    direct = prim.predict(start, planner._x_translation(start, simulate_fallback=False).command,
+                          nominal).final_pose
+    wide = Planner(load_uncertainty_set("4x"))
+    frac = next(fw[0] for fw, d in wide.y_correction_plans(start)
+                if d.note.startswith(f"phi {phi_deg:.1f} deg"))
+    t = math.fmod(end[2], math.pi) % math.pi
+    return {"start": list(start_deg), "phi_deg": phi_deg, "tilt_push_um": tilt.push_um,
+            "x_after_tilt_um": float(mid[0]), "x_spent_by_tilt_um": float(start[0] - mid[0]),
+            "final_pose": [float(end[0]), float(end[1]), math.degrees(float(end[2]))],
+            "dy_vs_direct_um": float(end[1] - direct[1]), "direct_final_y_um": float(direct[1]),
+            "final_tilt_deg": math.degrees(min(t, math.pi - t)),
+            "success": bool(is_success(end)),
+            "fraction_4x": frac,
+            "fraction_4x_direct": wide.simulated_x_offsets(start)[0][0][0]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="results/paper")
@@ -90,10 +130,12 @@ def main(argv=None) -> int:
     fig9 = tables.get("fig9", {})
     readings = (json.loads((out / "lemma1_readings.json").read_text())
                 if (out / "lemma1_readings.json").exists() else {})
+    step3 = [short_edge_y_correction(start, phi) for start in STEP3_STARTS for phi in STEP3_TILTS_DEG]
     command = " ".join(["python", *sys.argv])
     (out / "caveats.json").write_text(json.dumps(
         {"command": command, "fig10": fig10, "table1_y_moves": ymoves, "fig9": fig9,
-         "lemma1_verdicts": readings.get("verdicts", {})}, indent=2) + "\n")
+         "lemma1_verdicts": readings.get("verdicts", {}), "step3_short_edge": step3},
+        indent=2) + "\n")
 
     lines = ["# Caveats: where the paper's plan and figures do not carry over", "",
              f"Command: `{command}`. Noise-free env (`nominal` set), the paper's start "
@@ -153,6 +195,46 @@ def main(argv=None) -> int:
         lines += ["", "Details: `lemma1_readings.md` (written by `scripts/lemma1_readings.py`)."]
     else:
         lines.append("`results/paper/lemma1_readings.json` missing: run `scripts/lemma1_readings.py`.")
+    lines += ["", "## 5. Step 3: the y correction on the short edge", "",
+              "A one-point sticking tilt of the short edge (the tip 300 µm from the centre, "
+              "Lemma 1 in the short edge's frame: lever L/2 = 808 µm) then the planner's x "
+              "translation, nominal; Δy against the x translation made at once from the same "
+              "start. The last two columns: the fraction of the `4x` set's cases (parameter "
+              "and sensing corners) in which each plan reaches the goal, as the planner's "
+              "look-ahead predicts it.", "",
+              "| start (µm, µm, °) | tilt φ | tilt push (µm) | x spent by the tilt (µm) | "
+              "final pose (µm, µm, °) | Δy vs x translation now (µm) | success | 4x: plan / "
+              "x translation now |", "|---|---|---|---|---|---|---|---|"]
+    for r in step3:
+        st, e = r["start"], r["final_pose"]
+        lines.append(f"| ({st[0]:.0f}, {st[1]:.0f}, {st[2]:.1f}) | {r['phi_deg']:+.0f}° | "
+                     f"{r['tilt_push_um']:.0f} | {r['x_spent_by_tilt_um']:.0f} | "
+                     f"({e[0]:.1f}, {e[1]:.1f}, {e[2]:.2f}) | {r['dy_vs_direct_um']:+.1f} | "
+                     f"{'yes' if r['success'] else 'no'} | {r['fraction_4x']:.2f} / "
+                     f"{r['fraction_4x_direct']:.2f} |")
+    aligned = [r for r in step3 if r["start"][2] == 180.0 and r["success"]]
+    lost = [r for r in step3 if r["start"][2] == 180.0 and not r["success"]]
+    tilted = [r for r in step3 if r["start"][2] != 180.0]
+    lines += ["", "From an aligned part the tilt and the x translation's return turn about "
+              "nearly the same point: where the pair ends in the goal, y moves by "
+              f"{min(abs(r['dy_vs_direct_um']) for r in aligned):.1f} to "
+              f"{max(abs(r['dy_vs_direct_um']) for r in aligned):.1f} µm for "
+              f"{min(r['x_spent_by_tilt_um'] for r in aligned):.0f} to "
+              f"{max(r['x_spent_by_tilt_um'] for r in aligned):.0f} µm of x spent by the tilt "
+              "(Table I's long-edge y translation: 11 µm of y for 1443 µm of x); past that "
+              f"(φ = ±{max(abs(r['phi_deg']) for r in lost):.0f}°) the x translation no longer "
+              f"turns the part back (it ends {min(r['final_tilt_deg'] for r in lost):.0f}° or "
+              "more off). From the tilted parts a `4x` rotation leaves, "
+              f"{sum(r['success'] for r in tilted)} of {len(tilted)} plans end in the goal "
+              "nominally, and under `4x` the best reaches it in "
+              f"{max(r['fraction_4x'] for r in tilted):.2f} of the cases, against "
+              f"{max(r['fraction_4x_direct'] for r in tilted):.2f} for the x translation now "
+              "from the same start. Step 3 exists in the model but moves y by a few µm per "
+              "push: it cannot remove a y miss of tens of µm beyond the goal's 76 µm, the "
+              "commonest failure of `planner:4x` (`results/planner_eval.md`). The planner weighs it against the x translation whenever the latter "
+              "is not robust (`Planner.y_correction_plans`) and takes it only when it reaches "
+              "the goal in at least 10 % more of the set's cases; `results/planner_eval.md` "
+              "counts how often it does."]
     (out / "caveats.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

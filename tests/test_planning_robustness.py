@@ -148,6 +148,28 @@ def test_the_x_translation_push_ends_on_its_target():
     assert cmd.push_um == prim.MAX_PUSH_UM
 
 
+@pytest.mark.parametrize("theta_deg", [180.0, 0.0])
+def test_the_short_edge_tilt_of_step_3_turns_the_part_by_phi(theta_deg):
+    """Step 3's tilt is Lemma 1's closed-form sticking path in the quarter-turned frame
+    (lever L/2): the simulated push from an aligned part turns it by φ (to 0.01°), sticks by
+    Lemma 1, and the look-ahead ranks its plans best first; from an aligned part inside
+    the goal's y band the ±4° plans reach the goal in every nominal case."""
+    planner = Planner(load_uncertainty_set("4x"))
+    start = np.array([1500.0, 0.0, math.radians(theta_deg)])
+    for phi_deg in (4.0, -4.0, 8.0, -8.0, 12.0, -12.0):
+        phi = math.radians(phi_deg)
+        cmd = prim.tilt_command(start, phi, planner._short_edge_frame)
+        res = prim.predict(start, cmd, planner.nominal, integrator="ode")
+        assert not res.jammed and abs(res.final_pose[2] - start[2] - phi) < math.radians(0.01)
+        assert prim.tilt_sticks(start, phi, planner._short_edge_frame)
+    plans = planner.y_correction_plans(start)
+    keys = [(-fw[0], fw[1]) for fw, _ in plans]
+    assert len(plans) == 6 and keys == sorted(keys)
+    assert all(d.step.startswith("y correction, short edge (step 3)") for _, d in plans)
+    four = [fw for fw, d in plans if d.note.startswith(("phi 4.0", "phi -4.0"))]
+    assert len(four) == 2 and all(f == 1.0 for f, _ in four)
+
+
 def test_batched_t2_commands_and_x_translations_equal_one_at_a_time():
     """``t2_commands`` over many poses equals ``t2_command`` pose by pose (both kinds of
     push, both leads), and ``x_translation_outcomes`` (the look-ahead's batch, cached and

@@ -16,7 +16,11 @@ uncertainty set's bounds and the nominal parameters:
    aligning t2) moves y by about ``l_AB (1 − cos φ)`` per repetition, towards +y for a
    counter-clockwise tilt;
 3. near horizontal: the x translation to the goal, a t2 push on the short edge whose
-   length puts the predicted centre at ``x = 0`` (step 4).
+   length puts the predicted centre at ``x = 0`` (step 4). When no offset of it is
+   robust, the paper's step 3, a y correction on the short edge (a one-point tilt of
+   that edge, then the x translation), is weighed against it by look-ahead
+   (:meth:`Planner.y_correction_plans`); it moves y by a few µm per push from an aligned
+   part (``results/paper/caveats.md``), so it seldom wins.
 
 Beyond the paper, a look-ahead search (:meth:`Planner.search`) replaces steps 1–2
 wherever the paper's rotation does not reach the goal (large y errors, tilted starts):
@@ -199,6 +203,10 @@ class Planner:
         self._t2_cache: dict = {}
         self._push_cache: dict = {}
         self._mirror_cache: dict = {}
+        self._short_edge_frame = self.nominal.replace(length=self.nominal.width,
+                                                      width=self.nominal.length)
+        """The nominal part turned a quarter: its long-edge formulas (lever ``d1``) are the
+        short edge's (lever ``L/2``), for the short-edge tilt of step 3."""
 
     # ---- robust t2 offsets via the corrected Lemma 3 ------------------------------------
     def t2_cases(self, sensed_theta: float) -> list[tuple]:
@@ -792,10 +800,62 @@ class Planner:
             note = (f"no robust t2 offset under this set: least-bad by simulation, offset "
                     f"{offset:+.0f} µm ({lead} tip) reaches the goal in {100 * frac:.0f}% of "
                     f"the set's cases (worst miss {worst:.0f} µm)")
+            plans = self.y_correction_plans(sensed)
+            if plans and plans[0][0][0] >= frac + self.y_correction_gain:
+                (frac3, worst3), tilt = plans[0]
+                tilt.note += (f"; then the x translation reaches the goal in {100 * frac3:.0f}% "
+                              f"of the set's cases (worst miss {worst3:.0f} µm), against "
+                              f"{100 * frac:.0f}% for the x translation now")
+                return tilt
             return Decision(cmd, "x translation (t2, short edge)", note, False)
         cmd = prim.t2_command(sensed, offset, self.nominal, lead=lead, target_x_um=0.0,
                               speed_index=prim.SLOW, integrator=self.integrator)
         return Decision(cmd, "x translation (t2, short edge)", note, robust)
+
+    y_correction_tilts_deg = (4.0, 8.0, 12.0)
+    """The tilts (degrees, each sign) of the short-edge y correction
+    (:meth:`y_correction_plans`)."""
+    y_correction_gain = 0.1
+    """How much more of the set's cases (a fraction) the y correction's plan must reach
+    the goal in than the x translation made now, for the decision to take it: the tilt
+    spends about 400 µm of x and a push."""
+
+    def y_correction_plans(self, sensed) -> list[tuple[tuple[float, float], Decision]]:
+        """The paper's step 3, the y correction on the short edge, planned by look-ahead
+        from a sensed pose near horizontal: a one-point sticking tilt by ``±φ``
+        (:attr:`y_correction_tilts_deg`) of the short edge, which faces +x there
+        (:func:`~meso_gym.planning.primitives.tilt_command` in the short edge's frame:
+        lever ``L/2``, the tip ``300 µm`` from the centre), then the x translation, whose
+        t2 turns the part back into two-point contact: from a tilted part the pair moves y
+        by tens of µm, from an aligned one by a few (``results/paper/``). Each plan is
+        simulated in the nominal case and every case of
+        :func:`~meso_gym.planning.primitives.rotation_check_cases`. Returns ``((fraction
+        of the cases ending in the goal, worst miss µm), the tilt's decision)``, best
+        first; the decision's ``robust`` is whether the plan reaches the goal in every
+        case."""
+        cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
+        short = self._short_edge_frame
+        tilts = [sign * math.radians(deg) for deg in self.y_correction_tilts_deg
+                 for sign in (1.0, -1.0)]
+        commands = [prim.tilt_command(sensed, phi, short) for phi in tilts]
+        batch = prim.execute_batch([sensed - c.sensing for c in cases for _ in commands],
+                                   [cmd for _ in cases for cmd in commands],
+                                   [c for c in cases for _ in commands], self.nominal,
+                                   integrator=self.integrator)
+        afters = [None if batch.jammed[j] else batch.final_poses[j] for j in range(len(batch))]
+        ends = self.x_translation_outcomes(afters, [c.params for c in cases for _ in commands])
+        plans = []
+        for k, (phi, cmd) in enumerate(zip(tilts, commands, strict=True)):
+            mine = ends[k::len(commands)]
+            frac = sum(e is not None and is_success(e) for e in mine) / len(mine)
+            worst = max(self.miss_um(e) for e in mine)
+            sticks = prim.tilt_sticks(sensed, phi, short)
+            label = "tilt (Lemma 1)" if sticks else "tilt (sliding)"
+            note = f"phi {math.degrees(phi):.1f} deg on the short edge"
+            plans.append(((frac, worst), Decision(cmd, f"y correction, short edge (step 3): {label}",
+                                                  note, frac == 1.0)))
+        plans.sort(key=lambda p: (-p[0][0], p[0][1]))
+        return plans
 
     x_fallback_offsets = 6
     """Offsets per leading tip that :meth:`simulated_x_offsets` tries."""
