@@ -871,22 +871,22 @@ class Planner:
         ranges = {"top": (max(0.0, d4 - half) + 5.0, min(half, d4) - 5.0),
                   "bottom": (-min(half, d4) + 5.0, min(0.0, half - d4) - 5.0)}
         cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
+        tried = [(float(offset), lead) for lead, (low, high) in ranges.items() if high > low
+                 for offset in np.linspace(low, high, self.x_fallback_offsets)]
+        commands = prim.t2_commands([sensed] * len(tried), [o for o, _ in tried], self.nominal,
+                                    leads=[lead for _, lead in tried], target_x_um=0.0,
+                                    speed_index=prim.SLOW, integrator=self.integrator)
+        batch = prim.execute_batch([sensed - c.sensing for _ in commands for c in cases],
+                                   [cmd for cmd in commands for _ in cases],
+                                   [c for _ in commands for c in cases], self.nominal,
+                                   integrator=self.integrator)
         scored = []
-        for lead, (low, high) in ranges.items():
-            if high <= low:
-                continue
-            for offset in np.linspace(low, high, self.x_fallback_offsets):
-                cmd = prim.t2_command(sensed, float(offset), self.nominal, lead=lead,
-                                      target_x_um=0.0, speed_index=prim.SLOW,
-                                      integrator=self.integrator)
-                batch = prim.execute_batch([sensed - c.sensing for c in cases], [cmd] * len(cases),
-                                           cases, self.nominal, integrator=self.integrator)
-                misses, goals = [], 0
-                for j in range(len(cases)):
-                    end = None if batch.jammed[j] else batch.final_poses[j]
-                    misses.append(self.miss_um(end))
-                    goals += end is not None and is_success(end)
-                scored.append(((goals / len(cases), max(misses)), float(offset), lead, cmd))
+        for k, ((offset, lead), cmd) in enumerate(zip(tried, commands, strict=True)):
+            ends = [None if batch.jammed[j] else batch.final_poses[j]
+                    for j in range(k * len(cases), (k + 1) * len(cases))]
+            goals = sum(end is not None and is_success(end) for end in ends)
+            scored.append(((goals / len(cases), max(self.miss_um(e) for e in ends)), offset, lead,
+                           cmd))
         scored.sort(key=lambda r: (-r[0][0], r[0][1]))
         return scored
 
