@@ -62,6 +62,14 @@ def _native(speed: int, dtp_height_um: float, push_um: float, stp: int, stp_heig
             "stp_height_um": box(stp_height_um, STP_HEIGHT_RANGE_UM)}
 
 
+_REAL_LOW = np.array([[DTP_HEIGHT_RANGE_UM[0]], [PUSH_RANGE_UM[0]], [STP_HEIGHT_RANGE_UM[0]]])
+_REAL_HIGH = np.array([[DTP_HEIGHT_RANGE_UM[1]], [PUSH_RANGE_UM[1]], [STP_HEIGHT_RANGE_UM[1]]])
+_REAL_SPAN = np.array([[DTP_HEIGHT_RANGE_UM[1] - DTP_HEIGHT_RANGE_UM[0]],
+                       [PUSH_RANGE_UM[1] - PUSH_RANGE_UM[0]],
+                       [STP_HEIGHT_RANGE_UM[1] - STP_HEIGHT_RANGE_UM[0]]])
+"""The real components' ranges (µm) as a column: DTP height, push, STP height."""
+
+
 class FlatBoxCodec:
     """``Box(-1, 1, (5,))`` float32 ↔ native action, components in :attr:`keys` order.
 
@@ -120,21 +128,20 @@ class FlatBoxCodec:
         arr = np.asarray(actions, dtype=np.float64)
         if arr.ndim != 2 or arr.shape[1] != 5:
             raise ValueError(f"a batch of flat actions must have shape (N, 5), got {arr.shape}")
-        bad = ~np.isfinite(arr).all(axis=1) | (np.abs(arr) > 1.0).any(axis=1)
-        if bad.any():
+        if not (np.abs(arr) <= 1.0).all():  # NaN fails too
+            bad = ~np.isfinite(arr).all(axis=1) | (np.abs(arr) > 1.0).any(axis=1)
             i = int(np.argmax(bad))
             try:
                 self.decode(arr[i])
             except ValueError as err:
                 raise ValueError(f"sub-env {i}: {err}") from None
-
-        def real(u, bounds):
-            value = bounds[0] + 0.5 * (u + 1.0) * (bounds[1] - bounds[0])
-            return np.clip(value, bounds[0], bounds[1]).astype(np.float32).astype(np.float64)
-
+        # the three real components at once, as rows: _scale's operations, clipped against
+        # rounding, then float32 as the native action holds them
+        u = arr.T[[1, 2, 4]]
+        value = _REAL_LOW + 0.5 * (u + 1.0) * _REAL_SPAN
+        real = np.minimum(np.maximum(value, _REAL_LOW), _REAL_HIGH).astype(np.float32).astype(np.float64)
         speed = np.minimum(np.floor(1.5 * (arr[:, 0] + 1.0)), len(SPEEDS_UM_S) - 1).astype(np.int64)
-        return PushCommands(speed, real(arr[:, 1], DTP_HEIGHT_RANGE_UM), real(arr[:, 2], PUSH_RANGE_UM),
-                            arr[:, 3] > 0.0, real(arr[:, 4], STP_HEIGHT_RANGE_UM))
+        return PushCommands(speed, real[0], real[1], arr[:, 3] > 0.0, real[2])
 
     def encode(self, native, observation=None) -> np.ndarray:
         """A flat action that decodes to ``native`` (up to float32 rounding)."""

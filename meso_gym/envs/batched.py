@@ -174,10 +174,15 @@ class EpisodeArrays:
                              or state.pushes >= self.config.max_pushes)
 
     def _set_params(self, i: int, params: ModelParams) -> None:
-        self.params[i] = params
-        self.param_rows[i] = _param_row(params)
-        self.geometry[i] = (params.d4, params.beta, params.length, params.width)
-        self.params_info[i] = params_info(params)
+        self._set_params_rows([i], [params])
+
+    def _set_params_rows(self, rows: list[int], params: list[ModelParams]) -> None:
+        for i, p in zip(rows, params, strict=True):
+            self.params[i] = p
+            self.params_info[i] = params_info(p)
+        # each episode's own parameters: the rows without _param_row's cache
+        self.param_rows[rows] = [_param_row.__wrapped__(p) for p in params]
+        self.geometry[rows] = [(p.d4, p.beta, p.length, p.width) for p in params]
 
     # ---- one push in some sub-envs -----------------------------------------------------
     def step(self, envs: Sequence[PegInHoleEnv], idx: np.ndarray, commands: PushCommands):
@@ -290,9 +295,9 @@ class EpisodeArrays:
         record = _ResetRecord(true, sensed, params)
         origins = self._origins
         infos = []
+        self._set_params_rows(rows, params)
         for j, (i, t, s, ok, seen) in enumerate(zip(rows, true, sensed, success.tolist(), view.tolist(),
                                                     strict=True)):
-            self._set_params(i, params[j])
             infos.append({"true_pose": t.copy(), "sensed_pose": s.copy(), "is_success": ok,
                           "in_view": seen, "elapsed_s": 0.0, "pushes": 0, "jams": 0,
                           "params": dict(self.params_info[i])})
