@@ -239,3 +239,44 @@ def test_goal_frame_batch_decode_equals_parsing_each_decoded_action():
     worse[4, 1] = 3.0
     with pytest.raises(ValueError, match="sub-env 4: .*lie in"):
         codec.decode_command_arrays_at(worse, bad)
+
+
+def _same_batched_info(a: dict, b: dict) -> bool:
+    """Gymnasium's batched infos (a value array and a ``_key`` mask per key) equal entry
+    by entry."""
+    if list(a) != list(b):
+        return False
+    for key in a:
+        x, y = a[key], b[key]
+        if isinstance(x, dict):
+            if not _same_batched_info(x, y):
+                return False
+        elif not (type(x) is type(y) and x.dtype == y.dtype and x.shape == y.shape
+                  and all(_same(u, v) for u, v in zip(x, y, strict=True))):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("integrator", ["fixed", "ode"])
+def test_gymnasium_vector_env_array_step_equals_sync_vector_env(integrator):
+    n = 6
+    kwargs = {"uncertainty": "paper", "init": "wide", "max_pushes": 4, "record_trajectory": False,
+              "integrator": integrator}
+    ours = gym.make_vec(ENV_ID, num_envs=n, **kwargs)
+    assert ours.unwrapped._episodes is not None
+    ref = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", **kwargs)
+    o1, i1 = ours.reset(seed=9)
+    o2, i2 = ref.reset(seed=9)
+    assert _same(o1, o2) and _same_batched_info(i1, i2)
+    rng = np.random.default_rng(3)
+    resets = 0
+    for _ in range(16):
+        actions = ours.action_space.sample()
+        actions["push_um"] = rng.uniform(0.0, 600.0, n).astype(np.float32)
+        out1, out2 = ours.step(actions), ref.step(actions)
+        assert all(_same(x, y) for x, y in zip(out1[:4], out2[:4], strict=True))
+        assert _same_batched_info(out1[4], out2[4])
+        resets += int((out1[2] | out1[3]).sum())
+    assert resets >= n
+    for env, wrapped in zip(ours.unwrapped.envs, ref.envs, strict=True):
+        assert _same_state(env.state, wrapped.unwrapped.state)

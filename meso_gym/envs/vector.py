@@ -19,9 +19,10 @@
 Sub-env ``i`` *is* a :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv` (unwrapped, over
 the vector env's one config) reset with seed ``s + i`` by ``reset(seed=s)``, as in
 ``SyncVectorEnv`` and ``DummyVecEnv``, so a vector env agrees step for step with ``N``
-single envs. ``PegInHoleVecEnv`` steps the quasi-static backend without trajectories (the
-training set-up) through :class:`~meso_gym.envs.batched.EpisodeArrays`: the sub-envs'
-states kept as arrays, the same bits, each sub-env's state object built only when read.
+single envs. Both step the quasi-static backend without trajectories (the training
+set-up) through :class:`~meso_gym.envs.batched.EpisodeArrays`: the sub-envs' states kept
+as arrays, the same bits, each sub-env's state object built only when read; with
+trajectories (or a render mode, or pymunk) they step through :func:`step_envs`.
 Both take the single env's arguments; ``max_pushes`` sets the episode
 length (``max_episode_steps``, which ``make_vec`` passes on, may only be ``None``, -1 or
 at least ``max_pushes``, where it changes nothing).
@@ -152,6 +153,8 @@ class PegInHoleVectorEnv(VectorEnv):
         self.envs = _make_envs(num_envs, config, render_mode)
         self.config = config
         self.num_envs = len(self.envs)
+        self._episodes = (EpisodeArrays(config, self.num_envs) if fast_path_serves(config, render_mode)
+                          else None)
         self.render_mode = render_mode
         self.single_action_space = action_space()
         self.single_observation_space = observation_space()
@@ -220,7 +223,9 @@ class PegInHoleVectorEnv(VectorEnv):
             ..."``); no sub-env is stepped then.
         """
         batched = self._batched_actions(actions)
-        if any(env.state is None for env in self.envs):
+        if self._episodes is not None:
+            self._episodes.sync(self.envs)  # raises ResetNeeded before the first reset
+        elif any(env.state is None for env in self.envs):
             raise gym.error.ResetNeeded("call reset() before step()")
         commands = []
         for i in range(self.num_envs):
@@ -233,15 +238,43 @@ class PegInHoleVectorEnv(VectorEnv):
         terminations = np.zeros(self.num_envs, dtype=np.bool_)
         truncations = np.zeros(self.num_envs, dtype=np.bool_)
         infos: dict[str, Any] = {}
-        stepped = step_envs(self.envs, commands)
+        if self._episodes is not None:
+            stepped, resets = self._step_arrays(commands)
+        else:
+            stepped, resets = step_envs(self.envs, commands), {}
         for i, command in enumerate(commands):
             if command is None:
-                self._obs[i], info = self.envs[i]._reset(None, None, None)
+                self._obs[i], info = resets[i] if resets else self.envs[i]._reset(None, None, None)
             else:
                 self._obs[i], rewards[i], terminations[i], truncations[i], info = stepped[i]
             infos = self._add_info(infos, info, i)
         self._autoreset = terminations | truncations
         return self._obs.copy(), rewards, terminations, truncations, infos
+
+    def _step_arrays(self, commands) -> tuple[dict[int, tuple], dict[int, tuple]]:
+        """:func:`step_envs` of the sub-envs with a command, and the autoresets of the
+        others, through :class:`~meso_gym.envs.batched.EpisodeArrays` (the same bits).
+
+        :returns: ``({i: (observation, reward, terminated, truncated, info)},
+            {i: (observation, info)})``.
+        """
+        episodes = self._episodes
+        idx = np.array([i for i, c in enumerate(commands) if c is not None], dtype=np.int64)
+        stepped: dict[int, tuple] = {}
+        if len(idx):
+            for i in idx[episodes.ended[idx]].tolist():
+                self.envs[i]._check_steppable()  # raises the single env's error
+            obs, rewards, terminated, truncated, infos = episodes.step(
+                self.envs, idx, PushCommands.from_commands([commands[i] for i in idx.tolist()]))
+            stepped = {i: row for i, row in zip(idx.tolist(), zip(obs, rewards.tolist(), terminated.tolist(),
+                                                                  truncated.tolist(), infos, strict=True),
+                                                strict=True)}
+        resets: dict[int, tuple] = {}
+        reset_idx = np.array([i for i, c in enumerate(commands) if c is None], dtype=np.int64)
+        if len(reset_idx):
+            obs, infos = episodes.reset(self.envs, reset_idx)
+            resets = dict(zip(reset_idx.tolist(), zip(obs, infos, strict=True), strict=True))
+        return stepped, resets
 
     def render(self):
         """A tuple of ``rgb_array`` frames, one per sub-env (None without a render mode)."""
