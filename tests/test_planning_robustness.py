@@ -113,6 +113,8 @@ def test_no_robust_short_edge_t2_under_4x_is_said_and_least_bad():
                                                          fallback=True)
     assert offset is not None and not robust and 0.5 < frac < 1.0
     d = planner._x_translation(np.array([900.0, 0.0, math.pi - math.radians(5.0)]))
+    # the x translation, or a y correction that beats it: either way not robust, and said
+    assert d.step.startswith(("x translation", "y correction")), d.step
     assert d.robust is False and "least-bad" in d.note
     assert Planner(load_uncertainty_set("paper"))._x_translation(
         np.array([900.0, 0.0, math.pi - math.radians(5.0)])).robust is True
@@ -168,6 +170,30 @@ def test_the_short_edge_tilt_of_step_3_turns_the_part_by_phi(theta_deg):
     assert all(d.step.startswith("y correction, short edge (step 3)") for _, d in plans)
     four = [fw for fw, d in plans if d.note.startswith(("phi 4.0", "phi -4.0"))]
     assert len(four) == 2 and all(f == 1.0 for f, _ in four)
+
+
+def test_a_searched_dtp_push_corrects_y_where_the_x_translation_would_miss():
+    """From a tilted pose a 4x rotation left in a failed episode (tuning seeds), the x
+    translation reaches the goal in about three quarters of the set's cases; the
+    decision takes a searched DTP push instead, whose plan reaches it in more of them,
+    as its note says, and which moves y by over 20 µm towards 0 nominally. Among the
+    candidates, a tip below the short edge meets the tilted long edge's end as a ramp:
+    y moves by over 20 µm for under 30 µm of x."""
+    planner = Planner(load_uncertainty_set("4x"))
+    sensed = np.array([1141.0, -87.0, math.radians(11.2)])
+    (direct, _), *_ = planner.simulated_x_offsets(sensed)[0]
+    plans = planner.y_push_plans(sensed)
+    assert plans and plans[0][0][0] >= direct + planner.y_correction_gain
+    decision = planner.decide(sensed)
+    assert decision.step == "y correction, searched DTP push" and "x translation now" in decision.note
+    after = prim.predict(sensed, decision.command, planner.nominal, integrator="ode").final_pose
+    assert after[1] - sensed[1] > 20.0 and abs(after[2] - sensed[2]) < math.radians(5.0)
+    ramps = []
+    for _, d in plans:
+        end = prim.predict(sensed, d.command, planner.nominal, integrator="ode").final_pose
+        if end[1] - sensed[1] > 20.0 and sensed[0] - end[0] < 30.0:
+            ramps.append(d.command.dtp_height_um)
+    assert ramps and max(ramps) < -planner.nominal.width / 2
 
 
 def test_batched_t2_commands_and_x_translations_equal_one_at_a_time():

@@ -20,7 +20,10 @@ uncertainty set's bounds and the nominal parameters:
    robust, the paper's step 3, a y correction on the short edge (a one-point tilt of
    that edge, then the x translation), is weighed against it by look-ahead
    (:meth:`Planner.y_correction_plans`); it moves y by a few µm per push from an aligned
-   part (``results/paper/caveats.md``), so it seldom wins.
+   part (``results/paper/caveats.md``), so it seldom wins. Beyond the paper, so is one
+   DTP push at a searched height and length (:meth:`Planner.y_push_plans`: the tilted
+   long edge's end as a ramp, or a tip on the short edge that turns the part on the
+   way), which moves y by tens of µm before the x translation.
 
 Beyond the paper, a look-ahead search (:meth:`Planner.search`) replaces steps 1–2
 wherever the paper's rotation does not reach the goal (large y errors, tilted starts):
@@ -800,12 +803,13 @@ class Planner:
             note = (f"no robust t2 offset under this set: least-bad by simulation, offset "
                     f"{offset:+.0f} µm ({lead} tip) reaches the goal in {100 * frac:.0f}% of "
                     f"the set's cases (worst miss {worst:.0f} µm)")
-            plans = self.y_correction_plans(sensed)
+            plans = sorted([*self.y_correction_plans(sensed), *self.y_push_plans(sensed)],
+                           key=lambda p: (-p[0][0], p[0][1]))
             if plans and plans[0][0][0] >= frac + self.y_correction_gain:
                 (frac3, worst3), tilt = plans[0]
                 tilt.note += (f"; then the x translation reaches the goal in {100 * frac3:.0f}% "
                               f"of the set's cases (worst miss {worst3:.0f} µm), against "
-                              f"{100 * frac:.0f}% for the x translation now")
+                              f"{100 * frac:.0f}% for the x translation now ({note})")
                 return tilt
             return Decision(cmd, "x translation (t2, short edge)", note, False)
         cmd = prim.t2_command(sensed, offset, self.nominal, lead=lead, target_x_um=0.0,
@@ -831,8 +835,8 @@ class Planner:
         simulated in the nominal case and every case of
         :func:`~meso_gym.planning.primitives.rotation_check_cases`. Returns ``((fraction
         of the cases ending in the goal, worst miss µm), the tilt's decision)``, best
-        first; the decision's ``robust`` is whether the plan reaches the goal in every
-        case."""
+        first; the decision's ``robust`` is whether the plan ends within the goal's 76 µm
+        in every case (:meth:`miss_um`, as :attr:`RotationPlan.robust`)."""
         cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
         short = self._short_edge_frame
         tilts = [sign * math.radians(deg) for deg in self.y_correction_tilts_deg
@@ -853,7 +857,62 @@ class Planner:
             label = "tilt (Lemma 1)" if sticks else "tilt (sliding)"
             note = f"phi {math.degrees(phi):.1f} deg on the short edge"
             plans.append(((frac, worst), Decision(cmd, f"y correction, short edge (step 3): {label}",
-                                                  note, frac == 1.0)))
+                                                  note, worst <= GOAL_POSITION_TOL_UM)))
+        plans.sort(key=lambda p: (-p[0][0], p[0][1]))
+        return plans
+
+    y_push_heights_um = tuple(float(h) for h in range(-1200, 1201, 50))
+    """The DTP top-tip heights (µm from the sensed centre) :meth:`y_push_plans` tries."""
+    y_push_lengths_um = (300.0, 700.0)
+    """The push lengths (µm) :meth:`y_push_plans` tries at each height."""
+    y_push_top_k = 10
+    """How many of the nominally best edge-end pushes are simulated in the set's cases."""
+
+    def y_push_plans(self, sensed) -> list[tuple[tuple[float, float], Decision]]:
+        """A y correction beyond the paper, planned by look-ahead from a sensed pose near
+        horizontal: one DTP push at a searched height and length before the x
+        translation. Where a tip meets the tilted part decides how the part turns and
+        slides, and so where its y is when the x translation starts: a tip above or below
+        the short edge meets the tilted long edge near its end, which acts as a ramp (the
+        part slides off in y, tens of µm for a few µm of x); a tip on the short edge turns
+        the part about it on the way towards the goal. Every height of
+        :attr:`y_push_heights_um` and length of :attr:`y_push_lengths_um` is predicted
+        nominally, then the x translation; the :attr:`y_push_top_k` pushes whose plan ends
+        nearest the goal are simulated in the nominal case and every case of
+        :func:`~meso_gym.planning.primitives.rotation_check_cases`. Returns ``((fraction
+        of the cases ending in the goal, worst miss µm), decision)``, best first; the
+        decision's ``robust`` is whether the plan ends within the goal's 76 µm in every
+        case (:meth:`miss_um`, as :attr:`RotationPlan.robust`)."""
+        commands = [prim.make_command(h, push, prim.FAST) for h in self.y_push_heights_um
+                    for push in self.y_push_lengths_um]
+        nominal = prim.nominal_case(self.nominal)
+        first = prim.execute_batch([sensed] * len(commands), commands, [nominal] * len(commands),
+                                   self.nominal, integrator=self.integrator)
+        moved = [j for j in range(len(commands)) if not first.jammed[j]
+                 and np.abs(first.final_poses[j] - sensed).max() > 1.0]
+        ends = self.x_translation_outcomes([first.final_poses[j] for j in moved],
+                                           [self.nominal] * len(moved))
+        ranked = sorted((self.miss_um(end), j) for j, end in zip(moved, ends, strict=True))
+        chosen = [j for miss, j in ranked[:self.y_push_top_k] if math.isfinite(miss)]
+        if not chosen:
+            return []
+        cases = [nominal, *self._rotation_cases]
+        batch = prim.execute_batch([sensed - c.sensing for _ in chosen for c in cases],
+                                   [commands[j] for j in chosen for _ in cases],
+                                   [c for _ in chosen for c in cases], self.nominal,
+                                   integrator=self.integrator)
+        afters = [None if batch.jammed[j] else batch.final_poses[j] for j in range(len(batch))]
+        finals = self.x_translation_outcomes(afters, [c.params for _ in chosen for c in cases])
+        plans = []
+        for k, j in enumerate(chosen):
+            mine = finals[k * len(cases):(k + 1) * len(cases)]
+            frac = sum(e is not None and is_success(e) for e in mine) / len(mine)
+            worst = max(self.miss_um(e) for e in mine)
+            after = first.final_poses[j]
+            note = (f"DTP at {commands[j].dtp_height_um:+.0f} µm, push {commands[j].push_um:.0f} "
+                    f"µm: predicted y {sensed[1]:+.1f} -> {after[1]:+.1f} µm")
+            plans.append(((frac, worst), Decision(commands[j], "y correction, searched DTP push",
+                                                  note, worst <= GOAL_POSITION_TOL_UM)))
         plans.sort(key=lambda p: (-p[0][0], p[0][1]))
         return plans
 
