@@ -280,3 +280,60 @@ def test_gymnasium_vector_env_array_step_equals_sync_vector_env(integrator):
     assert resets >= n
     for env, wrapped in zip(ours.unwrapped.envs, ref.envs, strict=True):
         assert _same_state(env.state, wrapped.unwrapped.state)
+
+
+def test_after_pushes_equals_outcome_arrays_and_the_state_update():
+    """The compiled outcomes of the array step against ``outcome_arrays`` and the numpy
+    update they replace, on poses at the goal, out of view and in between."""
+    from meso_gym._episode_kernel import after_pushes
+    from meso_gym.envs.peg_in_hole import make_config, outcome_arrays
+    from meso_gym.task import (
+        FOV_X_UM,
+        FOV_Y_UM,
+        GOAL_ANGLE_TOL_RAD,
+        GOAL_POSE,
+        GOAL_POSITION_TOL_UM,
+        OBS_POSITION_LIMIT,
+        OBS_POSITION_SCALE_UM,
+        goal_distances_um,
+        wrap_angles_pi,
+    )
+
+    config = make_config("2x", max_pushes=4, push_cost=0.03, success_reward=7.0)
+    unc = config.uncertainty
+    rng = np.random.default_rng(6)
+    m = 400
+    true0 = np.column_stack([rng.uniform(-900, 2600, m), rng.uniform(-1300, 1300, m),
+                             rng.uniform(-7, 7, m)])
+    true1 = np.column_stack([rng.uniform(-900, 2600, m), rng.uniform(-1300, 1300, m),
+                             rng.uniform(-7, 7, m)])
+    true1[:80, :2] = rng.uniform(-80, 80, (80, 2))  # near the goal: some successes
+    true1[:80, 2] = rng.choice([0.0, np.pi, -np.pi]) + rng.uniform(-0.1, 0.1, 80)
+    unit = rng.uniform(-1, 1, (m, 3))
+    duration = rng.uniform(0, 200, m)
+    elapsed0 = rng.uniform(0, 500, m)
+    pushes0 = rng.integers(0, 4, m)
+    jams0 = rng.integers(0, 3, m)
+    jammed = rng.random(m) < 0.2
+    terms = (config.progress_position_um, config.progress_angle_rad, config.push_cost,
+             config.time_cost_per_s, config.success_reward, config.failure_reward)
+    scale = np.array([unc.sensing_position_um, unc.sensing_position_um, unc.sensing_angle_rad])
+    dist0, dist1 = goal_distances_um(true0), goal_distances_um(true1)
+    (sensed, push_time, elapsed1, pushes1, jams1, reward, success, view, terminated, truncated,
+     obs) = after_pushes(true0, true1, dist0, dist1, unit, scale, duration, config.push_overhead_s,
+                         elapsed0, pushes0, jams0, jammed,
+                         np.array([*GOAL_POSE, GOAL_POSITION_TOL_UM, GOAL_ANGLE_TOL_RAD]),
+                         np.array([*FOV_X_UM, *FOV_Y_UM]), np.array(OBS_POSITION_SCALE_UM),
+                         OBS_POSITION_LIMIT, terms, config.max_pushes)
+    ref_sensed = true1 + unc.sensing_errors(unit)
+    ref_sensed[:, 2] = wrap_angles_pi(ref_sensed[:, 2])
+    ref_time = duration + config.push_overhead_s
+    assert _same(sensed, ref_sensed) and _same(push_time, ref_time)
+    assert _same(elapsed1, elapsed0 + ref_time) and _same(pushes1, pushes0 + 1)
+    assert _same(jams1, jams0 + jammed)
+    ref = outcome_arrays(config, true0, true1, elapsed0, elapsed0 + ref_time, pushes0 + 1, ref_sensed)
+    ref_obs, ref_reward, ref_success, ref_view, ref_truncated = ref
+    assert _same(reward, ref_reward) and _same(success, ref_success) and _same(view, ref_view)
+    assert _same(truncated, ref_truncated) and _same(terminated, ref_success | ~ref_view)
+    assert _same(obs[:, [0, 1, 4]], ref_obs[:, [0, 1, 4]])
+    assert success.sum() > 5 and (~view).sum() > 5 and truncated.sum() > 5

@@ -23,12 +23,14 @@ is read back into the arrays before the next step (:meth:`EpisodeArrays.sync`).
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from meso_gym._episode_kernel import after_pushes
 from meso_gym._placement import place_batch
 from meso_gym.envs.peg_in_hole import (
     PegInHoleConfig,
@@ -40,13 +42,23 @@ from meso_gym.envs.peg_in_hole import (
     _sorted_modes,
     encode_observations,
     in_views,
-    outcome_arrays,
     params_info,
     successes,
 )
 from meso_gym.model import ModelParams
 from meso_gym.simulator import _param_row, call_kernel, simulate_pushes_rows
-from meso_gym.task import PushCommands, wrap_angles_pi
+from meso_gym.task import (
+    FOV_X_UM,
+    FOV_Y_UM,
+    GOAL_ANGLE_TOL_RAD,
+    GOAL_POSE,
+    GOAL_POSITION_TOL_UM,
+    OBS_POSITION_LIMIT,
+    OBS_POSITION_SCALE_UM,
+    PushCommands,
+    goal_distances_um,
+    wrap_angles_pi,
+)
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS
 
 
@@ -142,6 +154,15 @@ class EpisodeArrays:
         self._nominal_geometry = np.array([nom.d4, nom.beta, nom.length, nom.width])
         self._init_low = np.asarray(config.init_low)
         self._init_span = np.asarray(config.init_high) - self._init_low
+        unc = config.uncertainty
+        self._sensing_scale = np.array([unc.sensing_position_um, unc.sensing_position_um,
+                                        unc.sensing_angle_rad])
+        self._goal = np.array([*GOAL_POSE, GOAL_POSITION_TOL_UM, GOAL_ANGLE_TOL_RAD])
+        self._fov = np.array([*FOV_X_UM, *FOV_Y_UM])
+        self._obs_scale_um = np.array(OBS_POSITION_SCALE_UM)
+        self._reward_terms = (float(config.progress_position_um), float(config.progress_angle_rad),
+                              float(config.push_cost), float(config.time_cost_per_s),
+                              float(config.success_reward), float(config.failure_reward))
 
     # ---- keeping the arrays in step with the sub-envs -----------------------------------
     def sync(self, envs: Sequence[PegInHoleEnv]) -> None:
@@ -211,16 +232,17 @@ class EpisodeArrays:
             true0, self.param_rows[idx], dtp_top, commands.use_stp, stp, speeds, travel / speeds,
             step_um=config.step_um, record_um=config.record_um, integrator=config.integrator)
         true1 = np.array(final, dtype=float)
-        sensed1 = true1 + unc.sensing_errors(unit[:, 5:])
-        sensed1[:, 2] = wrap_angles_pi(sensed1[:, 2])
-        push_time = duration + config.push_overhead_s
-        elapsed0 = self.elapsed_s[idx]
-        elapsed1 = elapsed0 + push_time
-        pushes1 = self.pushes[idx] + 1
-        jams1 = self.jams[idx] + jammed
-        obs, rewards, success, view, truncated = outcome_arrays(config, true0, true1, elapsed0,
-                                                                elapsed1, pushes1, sensed1)
-        terminated = success | ~view
+        m = len(true1)
+        dist = goal_distances_um(np.concatenate([true0, true1]))
+        (sensed1, push_time, elapsed1, pushes1, jams1, rewards, success, view, terminated,
+         truncated, obs) = call_kernel(
+            after_pushes, true0, true1, dist[:m], dist[m:], np.ascontiguousarray(unit[:, 5:]),
+            self._sensing_scale, duration, float(config.push_overhead_s), self.elapsed_s[idx],
+            self.pushes[idx], self.jams[idx], jammed, self._goal, self._fov, self._obs_scale_um,
+            float(OBS_POSITION_LIMIT), self._reward_terms, config.max_pushes)
+        double = (2.0 * sensed1[:, 2]).tolist()  # cos 2θ, sin 2θ as encode_observation has them
+        obs[:, 2] = [math.cos(t) for t in double]
+        obs[:, 3] = [math.sin(t) for t in double]
         self.true_pose[idx] = true1
         self.sensed_pose[idx] = sensed1
         self.elapsed_s[idx] = elapsed1
