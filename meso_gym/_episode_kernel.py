@@ -96,3 +96,43 @@ def after_pushes(true0, true1, dist0_um, dist1_um, unit_sensing, sensing_scale, 
         obs[j, 4] = max(max_pushes - pushes1[j], 0) / max_pushes
     return (sensed, push_time, elapsed1, pushes1, jams1, reward, success, view, terminated,
             truncated, obs)
+
+
+@numba.njit(cache=True)
+def initial_arrays(unit_params, pose_u, unit_sensing, param_low, param_high, init_low, init_span,
+                   sensing_scale, fov, goal_theta_rad, obs_scale_um, obs_limit):
+    """New episodes from their draws: :meth:`~meso_gym.uncertainty.UncertaintySet.sample_params`'
+    values, :func:`~meso_gym.envs.peg_in_hole.initial`'s pose and sensed pose, and what
+    the first observation and info read of them.
+
+    :param unit_params: the parameters' draws in [-1, 1], shape (M, P); ``param_low``,
+        ``param_high`` (P,) their bounds (a field the set does not vary is the caller's).
+    :param pose_u: the pose's draws in [0, 1], shape (M, 3), over the box ``init_low`` +
+        ``init_span`` ``(x µm, y µm, θ rad)``.
+    :param unit_sensing: the sensing error's draws in [-1, 1], shape (M, 3), and
+        ``sensing_scale`` their scales (µm, µm, rad).
+    :returns: ``(parameter values (M, P), true poses (M, 3), sensed poses (M, 3), in view
+        (M,), angle errors (M,) rad, observations (M, 5) float32 with columns 2 and 3
+        left 0)``.
+    """
+    m, n_params = unit_params.shape
+    values = np.empty((m, n_params))
+    true = np.empty((m, 3))
+    sensed = np.empty((m, 3))
+    view = np.empty(m, np.bool_)
+    angle = np.empty(m)
+    obs = np.zeros((m, 5), np.float32)
+    for j in range(m):
+        for k in range(n_params):
+            u = 0.5 * (unit_params[j, k] + 1.0)  # in [0, 1]
+            values[j, k] = param_low[k] + u * (param_high[k] - param_low[k])
+        for k in range(3):
+            true[j, k] = init_low[k] + pose_u[j, k] * init_span[k]
+            sensed[j, k] = true[j, k] + sensing_scale[k] * unit_sensing[j, k]
+        sensed[j, 2] = _wrap_pi(sensed[j, 2])
+        view[j] = fov[0] <= true[j, 0] <= fov[1] and fov[2] <= true[j, 1] <= fov[3]
+        angle[j] = _angle_error(true[j, 2], goal_theta_rad)
+        obs[j, 0] = min(max(sensed[j, 0] / obs_scale_um[0], -obs_limit), obs_limit)
+        obs[j, 1] = min(max(sensed[j, 1] / obs_scale_um[1], -obs_limit), obs_limit)
+        obs[j, 4] = 1.0
+    return values, true, sensed, view, angle, obs

@@ -337,3 +337,29 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update():
     assert _same(truncated, ref_truncated) and _same(terminated, ref_success | ~ref_view)
     assert _same(obs[:, [0, 1, 4]], ref_obs[:, [0, 1, 4]])
     assert success.sum() > 5 and (~view).sum() > 5 and truncated.sum() > 5
+
+
+@pytest.mark.parametrize("uncertainty", ["paper", "4x", "worst"])
+def test_array_reset_equals_initial(uncertainty):
+    """``EpisodeArrays.reset`` (draws in one call, ``initial_arrays``) gives each
+    generator's ``initial`` state, observation and info, bit for bit."""
+    from meso_gym.envs.batched import EpisodeArrays
+    from meso_gym.envs.peg_in_hole import PegInHoleEnv, initial, make_config, observation, step_info
+
+    uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
+    config = make_config(uset, init="wide", record_trajectory=False)
+    envs = [PegInHoleEnv.from_config(config) for _ in range(40)]
+    for i, env in enumerate(envs):
+        env.reset(seed=100 + i)
+    rngs = [np.random.default_rng(100 + i) for i in range(40)]
+    for rng in rngs:  # where env.reset left the generators
+        initial(config, rng)
+    arrays = EpisodeArrays(config, 40)
+    arrays.sync(envs)
+    idx = np.arange(0, 40, 3)
+    obs, infos = arrays.reset(envs, idx)
+    for j, i in enumerate(idx.tolist()):
+        state = initial(config, rngs[i])
+        assert _same_state(envs[i].state, state)
+        assert _same(obs[j], observation(config, state)) and _same(infos[j], step_info(config, state))
+        assert envs[i].np_random.bit_generator.state == rngs[i].bit_generator.state

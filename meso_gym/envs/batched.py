@@ -30,7 +30,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from meso_gym._episode_kernel import after_pushes
+from meso_gym._episode_kernel import after_pushes, initial_arrays
 from meso_gym._placement import place_batch
 from meso_gym.envs.peg_in_hole import (
     PegInHoleConfig,
@@ -40,7 +40,6 @@ from meso_gym.envs.peg_in_hole import (
     PushSummary,
     _modes_of_mask,
     _sorted_modes,
-    encode_observations,
     in_views,
     params_info,
     successes,
@@ -57,7 +56,6 @@ from meso_gym.task import (
     OBS_POSITION_SCALE_UM,
     PushCommands,
     goal_distances_um,
-    wrap_angles_pi,
 )
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS
 
@@ -155,6 +153,10 @@ class EpisodeArrays:
         self._init_low = np.asarray(config.init_low)
         self._init_span = np.asarray(config.init_high) - self._init_low
         unc = config.uncertainty
+        bounds = [unc.param_bounds.get(name, (0.0, 0.0)) for name in PARAM_FIELDS]
+        self._param_bounded = [name in unc.param_bounds for name in PARAM_FIELDS]
+        self._param_low = np.array([b[0] for b in bounds])
+        self._param_high = np.array([b[1] for b in bounds])
         self._sensing_scale = np.array([unc.sensing_position_um, unc.sensing_position_um,
                                         unc.sensing_angle_rad])
         self._goal = np.array([*GOAL_POSE, GOAL_POSITION_TOL_UM, GOAL_ANGLE_TOL_RAD])
@@ -294,20 +296,18 @@ class EpisodeArrays:
             unit_params = -1.0 + 2.0 * doubles[:, :n_params]
             pose_u = doubles[:, n_params:n_params + 3]
             unit_sensing = -1.0 + 2.0 * doubles[:, n_params + 3:]
-        unit_params = 0.5 * (unit_params + 1.0)  # in [0, 1]
-        true = self._init_low + pose_u * self._init_span
-        sensed = true + unc.sensing_errors(unit_sensing)
-        sensed[:, 2] = wrap_angles_pi(sensed[:, 2])
-        nominal = unc.nominal
-        values = {name: [getattr(nominal, name)] * len(rows) for name in PARAM_FIELDS}
-        for k, name in enumerate(PARAM_FIELDS):  # as UncertaintySet.sample_params
-            if name in unc.param_bounds:
-                low, high = unc.param_bounds[name]
-                values[name] = (low + unit_params[:, k] * (high - low)).tolist()
-        params = [ModelParams(*fields) for fields in zip(*(values[name] for name in PARAM_FIELDS),
-                                                         strict=True)]
-        success, view = successes(true), in_views(true)
-        obs = encode_observations(sensed, np.ones(len(rows)))
+        values, true, sensed, view, angle, obs = call_kernel(
+            initial_arrays, unit_params, pose_u, unit_sensing, self._param_low, self._param_high,
+            self._init_low, self._init_span, self._sensing_scale, self._fov, float(GOAL_POSE[2]),
+            self._obs_scale_um, float(OBS_POSITION_LIMIT))
+        columns = values.T.tolist()
+        fields = [columns[k] if bounded else [getattr(unc.nominal, name)] * len(rows)
+                  for k, (name, bounded) in enumerate(zip(PARAM_FIELDS, self._param_bounded, strict=True))]
+        params = [ModelParams(*row) for row in zip(*fields, strict=True)]
+        success = successes(true, goal_distances_um(true), angle)
+        double = (2.0 * sensed[:, 2]).tolist()  # cos 2θ, sin 2θ as encode_observation has them
+        obs[:, 2] = [math.cos(t) for t in double]
+        obs[:, 3] = [math.sin(t) for t in double]
         self.true_pose[idx] = true
         self.sensed_pose[idx] = sensed
         self.pushes[idx] = 0
