@@ -837,22 +837,13 @@ class Planner:
         of the cases ending in the goal, worst miss µm), the tilt's decision)``, best
         first; the decision's ``robust`` is whether the plan ends within the goal's 76 µm
         in every case (:meth:`miss_um`, as :attr:`RotationPlan.robust`)."""
-        cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
         short = self._short_edge_frame
         tilts = [sign * math.radians(deg) for deg in self.y_correction_tilts_deg
                  for sign in (1.0, -1.0)]
         commands = [prim.tilt_command(sensed, phi, short) for phi in tilts]
-        batch = prim.execute_batch([sensed - c.sensing for c in cases for _ in commands],
-                                   [cmd for _ in cases for cmd in commands],
-                                   [c for c in cases for _ in commands], self.nominal,
-                                   integrator=self.integrator)
-        afters = [None if batch.jammed[j] else batch.final_poses[j] for j in range(len(batch))]
-        ends = self.x_translation_outcomes(afters, [c.params for c in cases for _ in commands])
         plans = []
-        for k, (phi, cmd) in enumerate(zip(tilts, commands, strict=True)):
-            mine = ends[k::len(commands)]
-            frac = sum(e is not None and is_success(e) for e in mine) / len(mine)
-            worst = max(self.miss_um(e) for e in mine)
+        for phi, cmd, (frac, worst) in zip(tilts, commands, self._then_x_scores(sensed, commands),
+                                           strict=True):
             sticks = prim.tilt_sticks(sensed, phi, short)
             label = "tilt (Lemma 1)" if sticks else "tilt (sliding)"
             note = f"phi {math.degrees(phi):.1f} deg on the short edge"
@@ -860,6 +851,25 @@ class Planner:
                                                   note, worst <= GOAL_POSITION_TOL_UM)))
         plans.sort(key=lambda p: (-p[0][0], p[0][1]))
         return plans
+
+    def _then_x_scores(self, sensed, commands) -> list[tuple[float, float]]:
+        """``(fraction of the cases ending in the goal, worst miss µm)`` of each plan
+        "``command`` from the sensed pose, then the x translation", simulated in the
+        nominal case and every case of
+        :func:`~meso_gym.planning.primitives.rotation_check_cases`, all in one batch."""
+        cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
+        batch = prim.execute_batch([sensed - c.sensing for _ in commands for c in cases],
+                                   [cmd for cmd in commands for _ in cases],
+                                   [c for _ in commands for c in cases], self.nominal,
+                                   integrator=self.integrator)
+        afters = [None if batch.jammed[j] else batch.final_poses[j] for j in range(len(batch))]
+        ends = self.x_translation_outcomes(afters, [c.params for _ in commands for c in cases])
+        scores = []
+        for k in range(len(commands)):
+            mine = ends[k * len(cases):(k + 1) * len(cases)]
+            scores.append((sum(e is not None and is_success(e) for e in mine) / len(mine),
+                           max(self.miss_um(e) for e in mine)))
+        return scores
 
     y_push_heights_um = tuple(float(h) for h in range(-1200, 1201, 50))
     """The DTP top-tip heights (µm from the sensed centre) :meth:`y_push_plans` tries."""
@@ -896,18 +906,9 @@ class Planner:
         chosen = [j for miss, j in ranked[:self.y_push_top_k] if math.isfinite(miss)]
         if not chosen:
             return []
-        cases = [nominal, *self._rotation_cases]
-        batch = prim.execute_batch([sensed - c.sensing for _ in chosen for c in cases],
-                                   [commands[j] for j in chosen for _ in cases],
-                                   [c for _ in chosen for c in cases], self.nominal,
-                                   integrator=self.integrator)
-        afters = [None if batch.jammed[j] else batch.final_poses[j] for j in range(len(batch))]
-        finals = self.x_translation_outcomes(afters, [c.params for _ in chosen for c in cases])
         plans = []
-        for k, j in enumerate(chosen):
-            mine = finals[k * len(cases):(k + 1) * len(cases)]
-            frac = sum(e is not None and is_success(e) for e in mine) / len(mine)
-            worst = max(self.miss_um(e) for e in mine)
+        scores = self._then_x_scores(sensed, [commands[j] for j in chosen])
+        for j, (frac, worst) in zip(chosen, scores, strict=True):
             after = first.final_poses[j]
             note = (f"DTP at {commands[j].dtp_height_um:+.0f} µm, push {commands[j].push_um:.0f} "
                     f"µm: predicted y {sensed[1]:+.1f} -> {after[1]:+.1f} µm")
