@@ -1,13 +1,15 @@
-"""Compiled arithmetic of the batched env step after its pushes
-(:meth:`meso_gym.envs.batched.EpisodeArrays.step`), one sub-env at a time.
+"""Compiled arithmetic of the batched env step (:class:`meso_gym.envs.batched.EpisodeArrays`),
+one sub-env at a time: before its pushes (:func:`before_pushes`: the travel, the
+placement, the tips), after them (:func:`after_pushes`) and for new episodes
+(:func:`initial_arrays`).
 
-It is :func:`~meso_gym.envs.peg_in_hole.outcome_arrays` (rewards, ends, the observation's
-positions and pushes left) and the state's update (sensed pose, episode time, pushes,
-jams) written element by element with the same floating point operations in the same
-order, so it gives the same bits (``tests/test_batched_step.py`` checks it against
-``outcome_arrays`` and against single envs). The goal distances (``math.hypot``) and
-the observation's ``cos 2θ``, ``sin 2θ`` stay with the caller, as the scalar functions
-compute them. Lengths in µm, angles in rad, times in s.
+:func:`after_pushes` is :func:`~meso_gym.envs.peg_in_hole.outcome_arrays` (rewards,
+ends, the observation's positions and pushes left) and the state's update (sensed pose,
+episode time, pushes, jams) written element by element with the same floating point
+operations in the same order, so it gives the same bits (``tests/test_batched_step.py``
+checks each function against the numpy forms it replaces and against single envs). The
+goal distances (``math.hypot``) and the observation's ``cos 2θ``, ``sin 2θ`` stay with
+the caller, as the scalar functions compute them. Lengths in µm, angles in rad, times in s.
 """
 
 from __future__ import annotations
@@ -16,6 +18,9 @@ import math
 
 import numba
 import numpy as np
+
+from meso_gym._batch import ARRANGEMENT_DTP, ARRANGEMENT_DTP_STP, tips_batch
+from meso_gym._placement import place_batch
 
 
 @numba.njit(cache=True, inline="always")
@@ -136,3 +141,46 @@ def initial_arrays(unit_params, pose_u, unit_sensing, param_low, param_high, ini
         obs[j, 1] = min(max(sensed[j, 1] / obs_scale_um[1], -obs_limit), obs_limit)
         obs[j, 4] = 1.0
     return values, true, sensed, view, angle, obs
+
+
+@numba.njit(cache=True)
+def before_pushes(speed_index, push_um, unit, speeds_um_s, actuation_um, stop_latency_s, sensed,
+                  true_pose, dtp_height_um, stp_height_um, use_stp, nominal, true_geom, standoff_um,
+                  bottom_offsets_um):
+    """What the pushes start from: each push's probe speed, travel (the command plus the
+    stopping overshoot, :meth:`~meso_gym.uncertainty.UncertaintySet.stop_overshoots_um`)
+    and duration, the probes' placement (:func:`meso_gym._placement.place_batch` with
+    the actuation errors ``actuation_um × unit[:, :4]``) and the tips of a push along −x
+    (:func:`meso_gym._batch.tips_batch`, as :func:`meso_gym.simulator.simulate_pushes_rows`
+    builds them).
+
+    :param unit: each push's draws in [-1, 1], shape (M, 8) (``push_unit_draws``).
+    :param bottom_offsets_um: the DTP bottom tips' offsets, ``_param_row``'s last two.
+    :returns: ``(speeds, travel, duration, dtp_command, dtp_top, stp_command, stp,
+        backoff, tips, present, velocity)``.
+    """
+    m = speed_index.shape[0]
+    speeds = np.empty(m)
+    travel = np.empty(m)
+    duration = np.empty(m)
+    dtp_error = np.empty((m, 2))
+    stp_error = np.empty((m, 2))
+    codes = np.empty(m, np.int64)
+    velocity = np.empty((m, 2))
+    for j in range(m):
+        speed = speeds_um_s[speed_index[j]]
+        speeds[j] = speed
+        travel[j] = push_um[j] + 0.5 * (unit[j, 4] + 1.0) * speed * stop_latency_s
+        duration[j] = travel[j] / speed
+        for k in range(2):
+            dtp_error[j, k] = actuation_um * unit[j, k]
+            stp_error[j, k] = actuation_um * unit[j, 2 + k]
+        codes[j] = ARRANGEMENT_DTP_STP if use_stp[j] else ARRANGEMENT_DTP
+        velocity[j, 0] = speed * -1.0 / 1.0  # direction (-1, 0), its norm 1
+        velocity[j, 1] = speed * 0.0 / 1.0
+    dtp_cmd, dtp_top, stp_cmd, stp, backoff = place_batch(
+        sensed, true_pose, dtp_height_um, stp_height_um, use_stp, nominal, true_geom, dtp_error,
+        stp_error, standoff_um)
+    tips, present, tip_velocity = tips_batch(dtp_top, bottom_offsets_um, codes, stp, velocity)
+    return (speeds, travel, duration, dtp_cmd, dtp_top, stp_cmd, stp, backoff, tips, present,
+            tip_velocity)

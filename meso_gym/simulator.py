@@ -463,7 +463,7 @@ def simulate_pushes(
 def _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um,
             record_um, solver_code, offsets, integrator_code, parallel):
     """The compiled batch of checked inputs (:func:`simulate_pushes`,
-    :func:`simulate_pushes_rows`): the tips, then the pushes; a push whose tip starts
+    the batched env step): the tips, then the pushes; a push whose tip starts
     inside the part raises ``ValueError`` naming it.
 
     :returns: ``(the kernel's outputs, tips, present, velocity)``.
@@ -474,6 +474,21 @@ def _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm
     unit[:, 1] = speed * dirs_y / norm
     tips, present, velocity = _batch.tips_batch(pushers, np.ascontiguousarray(rows[:, 4:6]), codes,
                                                 stp, unit)
+    out = run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,
+                        offsets, integrator_code, parallel)
+    return out, tips, present, velocity
+
+
+def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,
+                  offsets, integrator_code, parallel):
+    """The compiled pushes of checked tips (:func:`meso_gym._batch.tips_batch`'s arrays),
+    on all cores from :data:`PARALLEL_MIN_PUSHES` up when ``parallel`` is None; a push
+    whose tip starts inside the part raises ``ValueError`` naming it.
+
+    :returns: the kernel's outputs (``final poses, status, time pushed, steps, deepest
+        penetration, modes seen, records, ...``).
+    """
+    n = q0.shape[0]
     mu, inv_rho2, half_l, half_w = (np.ascontiguousarray(rows[:, k]) for k in range(4))
     if parallel is None:
         parallel = n >= PARALLEL_MIN_PUSHES
@@ -489,37 +504,7 @@ def _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm
             if gap < -_kernel.START_TOLERANCE_UM:
                 raise ValueError(f"push {j}: tip {TIP_NAMES[slot]} at {tips[j, slot].tolist()} µm "
                                  f"starts {-gap:.3g} µm inside the part")
-    return out, tips, present, velocity
-
-
-def simulate_pushes_rows(poses: np.ndarray, param_rows: np.ndarray, pushers_um: np.ndarray,
-                         use_stp: np.ndarray, stp_um: np.ndarray, speed_um_s: np.ndarray,
-                         duration_s: np.ndarray, *, step_um: float, record_um: float,
-                         integrator: str) -> tuple[np.ndarray, ...]:
-    """:func:`simulate_pushes` along −x with the DTP (and the still STP where
-    ``use_stp``), no trajectories, of inputs the caller has checked: what the batched
-    env step calls, without the per-push Python of the checks and of the parameters'
-    rows (the same kernel call, bit for bit; tested).
-
-    :param poses: initial part poses ``(x µm, y µm, θ rad)``, float64, shape (N, 3).
-    :param param_rows: each push's ``_param_row`` of its :class:`ModelParams`, shape (N, 6).
-    :param pushers_um: the DTP top tips' starts (µm), shape (N, 2).
-    :param use_stp: whether push ``j`` holds the STP still, bool, shape (N,).
-    :param stp_um: the STP tips (µm), shape (N, 2), read where ``use_stp``.
-    :param speed_um_s: probe speeds (µm/s), > 0, shape (N,).
-    :param duration_s: push durations (s), ≥ 0, shape (N,).
-    :returns: ``(final poses (N, 3), jammed (N,) bool, time pushed (N,) s, time steps
-        (N,), modes_seen_mask (N,))`` as in :class:`PushBatch`.
-    """
-    n = poses.shape[0]
-    codes = np.where(use_stp, _batch.ARRANGEMENT_DTP_STP, _batch.ARRANGEMENT_DTP).astype(np.int64)
-    stp = np.where(use_stp[:, None], stp_um, 0.0)
-    out = _launch(poses, param_rows, pushers_um, codes, stp, speed_um_s, duration_s, -1.0, 0.0,
-                  math.hypot(-1.0, 0.0), step_um, record_um, SOLVERS["modes"],
-                  np.zeros(n + 1, dtype=np.int64), INTEGRATORS[integrator], None)[0]
-    final_q, status, elapsed, n_steps, _, seen = out[:6]
-    return final_q, status == _kernel.STATUS_JAMMED, elapsed, n_steps, seen
-
+    return out
 
 def _check_integrator(integrator: str) -> None:
     if integrator not in INTEGRATORS:

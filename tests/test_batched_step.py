@@ -16,12 +16,7 @@ from meso_gym.envs import ENV_ID
 from meso_gym.envs.peg_in_hole import PegInHoleState, params_info
 from meso_gym.envs.vector import PegInHoleVecEnv
 from meso_gym.model import ModelParams
-from meso_gym.simulator import (
-    DEFAULT_RECORD_UM,
-    DEFAULT_STEP_UM,
-    simulate_pushes,
-    simulate_pushes_rows,
-)
+from meso_gym.simulator import simulate_pushes
 from meso_gym.task import PushCommand, PushCommands, parse_action
 from meso_gym.uncertainty import load_uncertainty_set
 from meso_gym.wrappers import CodecAction, FlatBoxAction, FlatBoxCodec
@@ -157,33 +152,60 @@ def test_array_step_leaves_trajectories_and_render_modes_to_the_state_step():
     assert PegInHoleVecEnv(num_envs=2, record_trajectory=False)._episodes is not None
 
 
-def test_simulate_pushes_rows_equals_simulate_pushes():
+def test_before_pushes_and_run_tip_batch_equal_the_numpy_forms_and_simulate_pushes():
+    """The array step's compiled set-up of the pushes equals the numpy forms it replaces
+    (the travel, the actuation errors into ``place_batch``), and its pushes
+    (``run_tip_batch`` of those tips) equal ``simulate_pushes`` of the same probes."""
+    from meso_gym._episode_kernel import before_pushes
+    from meso_gym._kernel import STATUS_JAMMED
+    from meso_gym._placement import place_batch
+    from meso_gym.envs.peg_in_hole import make_config
+    from meso_gym.simulator import INTEGRATORS, SOLVERS, _param_row, run_tip_batch
+    from meso_gym.task import SPEEDS_UM_S
+
+    config = make_config("2x")
+    unc = config.uncertainty
     rng = np.random.default_rng(0)
-    n = 40
-    poses = np.column_stack([rng.uniform(-200, 200, n), rng.uniform(-200, 200, n),
-                             rng.uniform(1.2, 1.9, n)])
+    n = 60
+    true = np.column_stack([rng.uniform(400, 2000, n), rng.uniform(-400, 400, n), rng.uniform(0, 3.2, n)])
+    sensed = true + unc.sensing_errors(rng.uniform(-1, 1, (n, 3)))
     params = [ModelParams(mu=float(m), beta=float(b)) for m, b in
               zip(rng.uniform(0.2, 0.4, n), rng.uniform(-0.01, 0.01, n), strict=True)]
-    pushers = np.column_stack([poses[:, 0] + 1000.0, poses[:, 1] + rng.uniform(-300, 300, n)])
-    use_stp = rng.random(n) < 0.5
-    stp = np.column_stack([poses[:, 0] - 1000.0, poses[:, 1] + rng.uniform(-300, 300, n)])
-    speed = rng.choice([140.0, 75.0, 7.4], n)
-    duration = rng.uniform(0.0, 1200.0, n) / speed
-    from meso_gym.simulator import _param_row
-
     rows = np.array([_param_row(p) for p in params])
+    geometry = np.array([[p.d4, p.beta, p.length, p.width] for p in params])
+    nom = unc.nominal
+    nominal = np.array([nom.d4, nom.beta, nom.length, nom.width])
+    speed_index = rng.integers(0, 3, n)
+    push_um = rng.uniform(0, 1500, n)
+    dtp_h, stp_h = rng.uniform(-600, 600, n), rng.uniform(-600, 600, n)
+    use_stp = rng.random(n) < 0.5
+    unit = rng.uniform(-1, 1, (n, 8))
+    out = before_pushes(speed_index, push_um, unit, np.array(SPEEDS_UM_S), unc.actuation_um,
+                        unc.stop_latency_s, sensed, true, dtp_h, stp_h, use_stp, nominal, geometry,
+                        config.standoff_um, np.ascontiguousarray(rows[:, 4:6]))
+    speeds, travel, command_s, dtp_cmd, dtp_top, stp_cmd, stp, backoff, tips, present, velocity = out
+    ref_speeds = np.array(SPEEDS_UM_S)[speed_index]
+    ref_travel = push_um + unc.stop_overshoots_um(unit[:, 4], ref_speeds)
+    errors = unc.actuation_um * unit[:, :4]
+    ref_place = place_batch(sensed, true, dtp_h, stp_h, use_stp, nominal, geometry,
+                            np.ascontiguousarray(errors[:, :2]), np.ascontiguousarray(errors[:, 2:]),
+                            config.standoff_um)
+    assert _same(speeds, ref_speeds) and _same(travel, ref_travel)
+    assert _same(command_s, ref_travel / ref_speeds)
+    assert all(_same(a, b) for a, b in zip((dtp_cmd, dtp_top, stp_cmd, stp, backoff), ref_place,
+                                           strict=True))
     for integrator in ("fixed", "ode"):
-        ref = simulate_pushes(poses, params, pushers, speed_um_s=speed, duration_s=duration,
+        final, status, elapsed, steps, _, seen = run_tip_batch(
+            true, rows, tips, present, velocity, command_s, config.step_um, config.record_um,
+            SOLVERS["modes"], np.zeros(n + 1, dtype=np.int64), INTEGRATORS[integrator], None)[:6]
+        ref = simulate_pushes(true, params, dtp_top, speed_um_s=speeds, duration_s=command_s,
                               arrangement=["dtp+stp" if u else "dtp" for u in use_stp],
-                              stp_um=np.where(use_stp[:, None], stp, np.nan), integrator=integrator)
-        final, jammed, elapsed, steps, seen = simulate_pushes_rows(
-            poses, rows, pushers, use_stp, stp, speed, duration, step_um=DEFAULT_STEP_UM,
-            record_um=DEFAULT_RECORD_UM,
-            integrator=integrator)
-        assert _same(final, ref.final_poses) and _same(jammed, ref.jammed)
+                              stp_um=stp, step_um=config.step_um, record_um=config.record_um,
+                              integrator=integrator)
+        assert _same(final, ref.final_poses) and _same(status == STATUS_JAMMED, ref.jammed)
         assert _same(elapsed, ref.duration_s) and _same(steps, ref.n_steps)
         assert _same(seen, ref.modes_seen_mask)
-        assert (final != poses).any(axis=1).sum() > n // 4  # most pushes move the part
+        assert (final != true).any(axis=1).sum() > n // 4  # most pushes move the part
 
 
 def test_decode_command_arrays_equals_parsing_each_decoded_action():

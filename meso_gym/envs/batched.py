@@ -30,8 +30,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from meso_gym._episode_kernel import after_pushes, initial_arrays
-from meso_gym._placement import place_batch
+from meso_gym._episode_kernel import after_pushes, before_pushes, initial_arrays
+from meso_gym._kernel import STATUS_JAMMED
 from meso_gym.envs.peg_in_hole import (
     PegInHoleConfig,
     PegInHoleEnv,
@@ -45,7 +45,7 @@ from meso_gym.envs.peg_in_hole import (
     successes,
 )
 from meso_gym.model import ModelParams
-from meso_gym.simulator import _param_row, call_kernel, simulate_pushes_rows
+from meso_gym.simulator import INTEGRATORS, SOLVERS, _param_row, call_kernel, run_tip_batch
 from meso_gym.task import (
     FOV_X_UM,
     FOV_Y_UM,
@@ -54,10 +54,13 @@ from meso_gym.task import (
     GOAL_POSITION_TOL_UM,
     OBS_POSITION_LIMIT,
     OBS_POSITION_SCALE_UM,
+    SPEEDS_UM_S,
     PushCommands,
     goal_distances_um,
 )
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS
+
+_SPEEDS_UM_S = np.array(SPEEDS_UM_S)
 
 
 def fast_path_serves(config: PegInHoleConfig, render_mode: str | None) -> bool:
@@ -220,19 +223,21 @@ class EpisodeArrays:
         unc = config.uncertainty
         unit = unc.unit_draws_rows([envs[i].np_random for i in idx.tolist()], 8, PUSH_DRAW_COUNTS)
         true0, sensed0 = self.true_pose[idx], self.sensed_pose[idx]
-        speeds = commands.speeds_um_s()
-        errors = unc.actuation_um * unit[:, :4]
-        travel = commands.push_um + unc.stop_overshoots_um(unit[:, 4], speeds)
-        dtp_cmd, dtp_top, stp_cmd, stp, backoff = call_kernel(
-            place_batch, sensed0, true0, commands.dtp_height_um, commands.stp_height_um,
-            commands.use_stp, self._nominal_geometry, self.geometry[idx],
-            np.ascontiguousarray(errors[:, :2]), np.ascontiguousarray(errors[:, 2:]),
-            float(config.standoff_um))
+        rows = self.param_rows[idx]
+        (speeds, travel, command_s, dtp_cmd, dtp_top, stp_cmd, stp, backoff, tips, present,
+         velocity) = call_kernel(
+            before_pushes, commands.speed_index, commands.push_um, unit, _SPEEDS_UM_S,
+            float(unc.actuation_um), float(unc.stop_latency_s), sensed0, true0,
+            commands.dtp_height_um, commands.stp_height_um, commands.use_stp,
+            self._nominal_geometry, self.geometry[idx], float(config.standoff_um),
+            np.ascontiguousarray(rows[:, 4:6]))
         if not np.isfinite(true0).all():
             raise ValueError("poses must be finite")
-        final, jammed, duration, n_steps, seen = simulate_pushes_rows(
-            true0, self.param_rows[idx], dtp_top, commands.use_stp, stp, speeds, travel / speeds,
-            step_um=config.step_um, record_um=config.record_um, integrator=config.integrator)
+        final, status, duration, n_steps, _, seen = run_tip_batch(
+            true0, rows, tips, present, velocity, command_s, config.step_um, config.record_um,
+            SOLVERS["modes"], np.zeros(len(idx) + 1, dtype=np.int64), INTEGRATORS[config.integrator],
+            None)[:6]
+        jammed = status == STATUS_JAMMED
         true1 = np.array(final, dtype=float)
         m = len(true1)
         dist = goal_distances_um(np.concatenate([true0, true1]))
