@@ -38,6 +38,7 @@ import math
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium import spaces
 
@@ -62,12 +63,37 @@ def _native(speed: int, dtp_height_um: float, push_um: float, stp: int, stp_heig
             "stp_height_um": box(stp_height_um, STP_HEIGHT_RANGE_UM)}
 
 
-_REAL_LOW = np.array([[DTP_HEIGHT_RANGE_UM[0]], [PUSH_RANGE_UM[0]], [STP_HEIGHT_RANGE_UM[0]]])
-_REAL_HIGH = np.array([[DTP_HEIGHT_RANGE_UM[1]], [PUSH_RANGE_UM[1]], [STP_HEIGHT_RANGE_UM[1]]])
-_REAL_SPAN = np.array([[DTP_HEIGHT_RANGE_UM[1] - DTP_HEIGHT_RANGE_UM[0]],
-                       [PUSH_RANGE_UM[1] - PUSH_RANGE_UM[0]],
-                       [STP_HEIGHT_RANGE_UM[1] - STP_HEIGHT_RANGE_UM[0]]])
-"""The real components' ranges (µm) as a column: DTP height, push, STP height."""
+@numba.njit(cache=True)
+def _decode_flat_rows(arr, low, high, last_speed):
+    """:meth:`FlatBoxCodec.decode` of each row of ``arr`` (N, 5), then ``parse_action``:
+    the same operations (:meth:`FlatBoxCodec._scale`, clipped against rounding, float32
+    as the native action holds the reals), element by element.
+
+    :param low: the real components' lower bounds (DTP height, push, STP height) (µm);
+        ``high`` their upper bounds.
+    :returns: ``(all rows finite and in [-1, 1], speed indices, DTP heights, pushes, STP
+        used, STP heights)``.
+    """
+    n = arr.shape[0]
+    speed = np.empty(n, np.int64)
+    reals = np.empty((3, n))
+    stp = np.empty(n, np.bool_)
+    ok = True
+    for j in range(n):
+        for k in range(5):
+            if not abs(arr[j, k]) <= 1.0:  # NaN fails too
+                ok = False
+        speed[j] = int(min(np.floor(1.5 * (arr[j, 0] + 1.0)), last_speed))
+        for r, k in enumerate((1, 2, 4)):
+            value = low[r] + 0.5 * (arr[j, k] + 1.0) * (high[r] - low[r])
+            reals[r, j] = np.float64(np.float32(min(max(value, low[r]), high[r])))
+        stp[j] = arr[j, 3] > 0.0
+    return ok, speed, reals[0], reals[1], stp, reals[2]
+
+
+_REAL_LOW = np.array([DTP_HEIGHT_RANGE_UM[0], PUSH_RANGE_UM[0], STP_HEIGHT_RANGE_UM[0]])
+_REAL_HIGH = np.array([DTP_HEIGHT_RANGE_UM[1], PUSH_RANGE_UM[1], STP_HEIGHT_RANGE_UM[1]])
+"""The real components' ranges (µm): DTP height, push, STP height."""
 
 
 class FlatBoxCodec:
@@ -128,20 +154,16 @@ class FlatBoxCodec:
         arr = np.asarray(actions, dtype=np.float64)
         if arr.ndim != 2 or arr.shape[1] != 5:
             raise ValueError(f"a batch of flat actions must have shape (N, 5), got {arr.shape}")
-        if not (np.abs(arr) <= 1.0).all():  # NaN fails too
+        ok, speed, dtp, push, stp, stp_height = _decode_flat_rows(arr, _REAL_LOW, _REAL_HIGH,
+                                                                  len(SPEEDS_UM_S) - 1)
+        if not ok:
             bad = ~np.isfinite(arr).all(axis=1) | (np.abs(arr) > 1.0).any(axis=1)
             i = int(np.argmax(bad))
             try:
                 self.decode(arr[i])
             except ValueError as err:
                 raise ValueError(f"sub-env {i}: {err}") from None
-        # the three real components at once, as rows: _scale's operations, clipped against
-        # rounding, then float32 as the native action holds them
-        u = arr.T[[1, 2, 4]]
-        value = _REAL_LOW + 0.5 * (u + 1.0) * _REAL_SPAN
-        real = np.minimum(np.maximum(value, _REAL_LOW), _REAL_HIGH).astype(np.float32).astype(np.float64)
-        speed = np.minimum(np.floor(1.5 * (arr[:, 0] + 1.0)), len(SPEEDS_UM_S) - 1).astype(np.int64)
-        return PushCommands(speed, real[0], real[1], arr[:, 3] > 0.0, real[2])
+        return PushCommands(speed, dtp, push, stp, stp_height)
 
     def encode(self, native, observation=None) -> np.ndarray:
         """A flat action that decodes to ``native`` (up to float32 rounding)."""

@@ -222,14 +222,18 @@ class EpisodeArrays:
         config = self.config
         unc = config.uncertainty
         unit = unc.unit_draws_rows([envs[i].np_random for i in idx.tolist()], 8, PUSH_DRAW_COUNTS)
-        true0, sensed0 = self.true_pose[idx], self.sensed_pose[idx]
-        rows = self.param_rows[idx]
+        if len(idx) == len(self.pushes):  # every sub-env (the SB3 VecEnv): no copies needed, as
+            # nothing below writes these arrays before it has read them
+            pick = slice(None)
+        else:
+            pick = idx
+        true0, sensed0, rows = self.true_pose[pick], self.sensed_pose[pick], self.param_rows[pick]
         (speeds, travel, command_s, dtp_cmd, dtp_top, stp_cmd, stp, backoff, tips, present,
          velocity) = call_kernel(
             before_pushes, commands.speed_index, commands.push_um, unit, _SPEEDS_UM_S,
             float(unc.actuation_um), float(unc.stop_latency_s), sensed0, true0,
             commands.dtp_height_um, commands.stp_height_um, commands.use_stp,
-            self._nominal_geometry, self.geometry[idx], float(config.standoff_um),
+            self._nominal_geometry, self.geometry[pick], float(config.standoff_um),
             np.ascontiguousarray(rows[:, 4:6]))
         if not np.isfinite(true0).all():
             raise ValueError("poses must be finite")
@@ -244,8 +248,8 @@ class EpisodeArrays:
         (sensed1, push_time, elapsed1, pushes1, jams1, rewards, success, view, terminated,
          truncated, obs) = call_kernel(
             after_pushes, true0, true1, dist[:m], dist[m:], np.ascontiguousarray(unit[:, 5:]),
-            self._sensing_scale, duration, float(config.push_overhead_s), self.elapsed_s[idx],
-            self.pushes[idx], self.jams[idx], jammed, self._goal, self._fov, self._obs_scale_um,
+            self._sensing_scale, duration, float(config.push_overhead_s), self.elapsed_s[pick],
+            self.pushes[pick], self.jams[pick], jammed, self._goal, self._fov, self._obs_scale_um,
             float(OBS_POSITION_LIMIT), self._reward_terms, config.max_pushes)
         double = (2.0 * sensed1[:, 2]).tolist()  # cos 2θ, sin 2θ as encode_observation has them
         obs[:, 2] = [math.cos(t) for t in double]
