@@ -5,7 +5,9 @@ Run: ``.venv/bin/python scripts/evaluate_planner.py [--uncertainty all] [--episo
 [--workers 2]``; writes ``results/planner_eval.json`` and ``results/planner_eval.md``, and
 one JSON per (set, init) cell under ``results/planner_eval_cells/`` so an interrupted run
 resumes where it stopped. An exception inside the agent ends its episode as a failure
-(cause "agent error", traceback in the JSON) instead of ending the evaluation.
+(cause "agent error", traceback in the JSON) instead of ending the evaluation. Before a
+cell, a throwaway planner makes one untimed decision, so that loading the compiled code
+is not counted as the first decision's time; the evaluated planner's caches start empty.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
+from agents.benchmark import warm_up
 from agents.planner import PlannerAgent
 from agents.stats import wilson
 from meso_gym.envs.peg_in_hole import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, INIT_REGIONS
@@ -113,6 +116,10 @@ def evaluate(uncertainty: str, init: str, episodes: int, seed0: int, agent=None)
     """``episodes`` episodes of the planner built for ``uncertainty`` (or ``agent``) under
     ``uncertainty`` from ``init``, seeds ``seed0…``."""
     env = gym.make("meso_gym/PegInHole-v1", uncertainty=uncertainty, init=init)
+    # one untimed episode step by a throwaway planner: loading the compiled code (numba's
+    # cache) is the process's start-up, not a decision; the evaluated agent's caches
+    # still start empty
+    warm_up(PlannerAgent(uncertainty), env)
     agent = PlannerAgent(uncertainty) if agent is None else agent
     successes, pushes, steps_seen, failures, robust = 0, [], Counter(), Counter(), Counter()
     starts, outcomes, failed, times = [], [], [], []
