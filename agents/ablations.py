@@ -52,8 +52,8 @@ class PaperPlanPlanner(Planner):
 
     def decide(self, sensed_pose) -> Decision:
         sensed = np.asarray(sensed_pose, float)
-        if prim.pushed_edge(sensed[2]) == "short":
-            return self._x_translation(sensed)
+        if prim.pushed_edge(sensed[2]) == "short":  # the paper's plan: no y correction
+            return self._x_translation(sensed, y_corrections=False)
         delta = prim.edge_tilt(sensed[2])
         if abs(delta - self.nominal.beta) > self.align_tol_rad:
             return self._align(sensed)

@@ -196,6 +196,23 @@ def test_a_searched_dtp_push_corrects_y_where_the_x_translation_would_miss():
     assert ramps and max(ramps) < -planner.nominal.width / 2
 
 
+def test_predictions_of_the_x_translation_weigh_no_y_correction():
+    """The y corrections belong to the decision only: the rotation offset's prediction of
+    the final y (and the look-ahead) plans the x translation itself, and the paper's
+    literal plan never takes them."""
+    from agents.ablations import PaperPlanPlanner
+
+    for planner in (Planner(load_uncertainty_set("4x")), PaperPlanPlanner(load_uncertainty_set("4x"))):
+        asked = []
+        planner.y_push_plans = planner.y_correction_plans = lambda s, asked=asked: asked.append(s) or []
+        planner.predicted_final_y(np.array([2060.0, -9.0, 0.5 * math.pi]), 100.0)
+        planner.x_translation_outcome(np.array([300.0, 0.0, math.radians(172.0)]))
+        assert not asked
+        decision = planner.decide(np.array([1141.0, -87.0, math.radians(11.2)]))
+        assert decision.step.startswith("x translation")
+        assert bool(asked) == (type(planner) is Planner)
+
+
 def test_batched_t2_commands_and_x_translations_equal_one_at_a_time():
     """``t2_commands`` over many poses equals ``t2_command`` pose by pose (both kinds of
     push, both leads), and ``x_translation_outcomes`` (the look-ahead's batch, cached and

@@ -753,7 +753,7 @@ class Planner:
         if after.jammed:
             return math.nan
         pose = after.final_pose.copy()
-        cmd = self._x_translation(pose).command
+        cmd = self._x_translation(pose, y_corrections=False).command
         return float(prim.predict(pose, cmd, self.nominal, integrator=self.integrator).final_pose[1])
 
     def rotation_offset(self, sensed) -> tuple[float, float]:
@@ -792,19 +792,23 @@ class Planner:
         return Decision(prim.rotation_command(offset, self.dv_um, self.nominal),
                         "rotation (eq. 6-7)", f"offset {offset:.1f} µm, predicted y {y_final:.1f}")
 
-    def _x_translation(self, sensed, simulate_fallback: bool = True) -> Decision:
+    def _x_translation(self, sensed, simulate_fallback: bool = True,
+                       y_corrections: bool = True) -> Decision:
         """Step 4: the t2 push on the short edge whose nominal end is at ``x = 0``, with
         the leading tip's offset from the robust search. When no offset is robust and
         ``simulate_fallback`` (the decision, not the look-ahead), the offset is chosen by
-        simulation instead (:meth:`simulated_x_offsets`)."""
+        simulation instead (:meth:`simulated_x_offsets`), and, with ``y_corrections``,
+        a y correction whose plan does better is taken instead (:meth:`y_correction_plans`,
+        :meth:`y_push_plans`); predictions of the x translation pass False."""
         offset, lead, robust, note = self._t2_offset_or_fallback(sensed, "short", 300.0)
         if self.robust and robust is False and simulate_fallback:
             (frac, worst), offset, lead, cmd = self.simulated_x_offsets(sensed)[0]
             note = (f"no robust t2 offset under this set: least-bad by simulation, offset "
                     f"{offset:+.0f} µm ({lead} tip) reaches the goal in {100 * frac:.0f}% of "
                     f"the set's cases (worst miss {worst:.0f} µm)")
-            plans = sorted([*self.y_correction_plans(sensed), *self.y_push_plans(sensed)],
-                           key=lambda p: (-p[0][0], p[0][1]))
+            plans = [] if not y_corrections else sorted(
+                [*self.y_correction_plans(sensed), *self.y_push_plans(sensed)],
+                key=lambda p: (-p[0][0], p[0][1]))
             if plans and plans[0][0][0] >= frac + self.y_correction_gain:
                 (frac3, worst3), tilt = plans[0]
                 tilt.note += (f"; then the x translation reaches the goal in {100 * frac3:.0f}% "
