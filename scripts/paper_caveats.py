@@ -231,10 +231,12 @@ def main(argv=None) -> int:
               f"{max(r['fraction_4x_direct'] for r in tilted):.2f} for the x translation now "
               "from the same start. Step 3 exists in the model but moves y by a few µm per "
               "push: it cannot remove a y miss of tens of µm beyond the goal's 76 µm, the "
-              "commonest failure of `planner:4x` (`results/planner_eval.md`). The planner weighs it against the x translation whenever the latter "
-              "is not robust (`Planner.y_correction_plans`) and takes it only when it reaches "
-              "the goal in at least 10 % more of the set's cases; `results/planner_eval.md` "
-              "counts how often it does."]
+              "commonest failure of `planner:4x` (`results/planner_eval.md`). The planner "
+              "weighs it (`Planner.y_correction_plans`), with a DTP push at a searched height "
+              "and length (`Planner.y_push_plans`, the tilted long edge's end as a ramp), "
+              "against the x translation whenever the latter is not robust, and takes either "
+              "only when its plan reaches the goal in at least 10 % more of the set's cases; "
+              "`results/planner_eval.json` (`primitive_counts`) counts how often each is taken."]
     (out / "caveats.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -82,7 +82,7 @@ def test_search_over_whole_levels_equals_the_point_by_point_search():
         b = robust_search_many(many, low, high, [2.0] * dim, cases, preferred=pref, fallback=True)
         # every case at once (the planner's compiled Lemma 3 table) answers the same
         c = robust_search_many(None, low, high, [2.0] * dim, cases, preferred=pref, fallback=True,
-                               admissible_all=lambda pts: [many(pts, k) for k in (None, *cases)])
+                               admissible_all=lambda pts, cs=cases: [many(pts, k) for k in (None, *cs)])
         assert (b.input is None) == (c.input is None) and b.reason == c.reason
         assert all(np.array_equal(getattr(b, k), getattr(c, k)) for k in ("input", "fallback"))
         assert b.fallback_pass_fraction == c.fallback_pass_fraction

@@ -68,7 +68,6 @@ from meso_gym.planning.robust_search import robust_search_many
 from meso_gym.simulator import INTEGRATORS
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand, is_success
 
-
 _EXACT = object()
 """The x translation cache's answer where a pose needs the exact prediction."""
 
