@@ -72,6 +72,12 @@ _EXACT = object()
 """The x translation cache's answer where a pose needs the exact prediction."""
 
 
+def _best_first(score: tuple[float, float]) -> tuple[float, float]:
+    """Sort key of a ``(fraction of the cases ending in the goal, worst miss µm)`` score:
+    the most cases first, then the smallest worst miss."""
+    return -score[0], score[1]
+
+
 @dataclass
 class Decision:
     """One planned push and why."""
@@ -807,13 +813,14 @@ class Planner:
                     f"the set's cases (worst miss {worst:.0f} µm)")
             plans = [] if not y_corrections else sorted(
                 [*self.y_correction_plans(sensed), *self.y_push_plans(sensed)],
-                key=lambda p: (-p[0][0], p[0][1]))
+                key=lambda p: _best_first(p[0]))
             if plans and plans[0][0][0] >= frac + self.y_correction_gain:
-                (frac3, worst3), tilt = plans[0]
-                tilt.note += (f"; then the x translation reaches the goal in {100 * frac3:.0f}% "
-                              f"of the set's cases (worst miss {worst3:.0f} µm), against "
-                              f"{100 * frac:.0f}% for the x translation now ({note})")
-                return tilt
+                (frac_y, worst_y), correction = plans[0]
+                correction.note += (f"; then the x translation reaches the goal in "
+                                    f"{100 * frac_y:.0f}% of the set's cases (worst miss "
+                                    f"{worst_y:.0f} µm), against {100 * frac:.0f}% for the x "
+                                    f"translation now ({note})")
+                return correction
             return Decision(cmd, "x translation (t2, short edge)", note, False)
         cmd = prim.t2_command(sensed, offset, self.nominal, lead=lead, target_x_um=0.0,
                               speed_index=prim.SLOW, integrator=self.integrator)
@@ -823,9 +830,10 @@ class Planner:
     """The tilts (degrees, each sign) of the short-edge y correction
     (:meth:`y_correction_plans`)."""
     y_correction_gain = 0.1
-    """How much more of the set's cases (a fraction) the y correction's plan must reach
-    the goal in than the x translation made now, for the decision to take it: the tilt
-    spends about 400 µm of x and a push."""
+    """How much more of the set's cases (a fraction) a y correction's plan
+    (:meth:`y_correction_plans`, :meth:`y_push_plans`) must reach the goal in than the x
+    translation made now, for the decision to take it: the correction spends a push and
+    some of the x left."""
 
     def y_correction_plans(self, sensed) -> list[tuple[tuple[float, float], Decision]]:
         """The paper's step 3, the y correction on the short edge, planned by look-ahead
@@ -852,21 +860,28 @@ class Planner:
             note = f"phi {math.degrees(phi):.1f} deg on the short edge"
             plans.append(((frac, worst), Decision(cmd, f"y correction, short edge (step 3): {label}",
                                                   note, worst <= GOAL_POSITION_TOL_UM)))
-        plans.sort(key=lambda p: (-p[0][0], p[0][1]))
+        plans.sort(key=lambda p: _best_first(p[0]))
         return plans
 
     def _then_x_scores(self, sensed, commands) -> list[tuple[float, float]]:
-        """``(fraction of the cases ending in the goal, worst miss µm)`` of each plan
-        "``command`` from the sensed pose, then the x translation", simulated in the
-        nominal case and every case of
-        :func:`~meso_gym.planning.primitives.rotation_check_cases`, all in one batch."""
+        """:meth:`_case_scores` of each plan "``command`` from the sensed pose, then the x
+        translation"."""
+        return self._case_scores(sensed, commands, then_x=True)
+
+    def _case_scores(self, sensed, commands, *, then_x: bool) -> list[tuple[float, float]]:
+        """``(fraction of the cases ending in the goal, worst miss µm)`` of each command
+        from the sensed pose (followed, with ``then_x``, by the x translation), simulated
+        in the nominal case and every case of
+        :func:`~meso_gym.planning.primitives.rotation_check_cases`, all in one batch (a
+        jam is an infinite miss)."""
         cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
         batch = prim.execute_batch([sensed - c.sensing for _ in commands for c in cases],
                                    [cmd for cmd in commands for _ in cases],
                                    [c for _ in commands for c in cases], self.nominal,
                                    integrator=self.integrator)
-        afters = [None if batch.jammed[j] else batch.final_poses[j] for j in range(len(batch))]
-        ends = self.x_translation_outcomes(afters, [c.params for _ in commands for c in cases])
+        ends = [None if batch.jammed[j] else batch.final_poses[j] for j in range(len(batch))]
+        if then_x:
+            ends = self.x_translation_outcomes(ends, [c.params for _ in commands for c in cases])
         scores = []
         for k in range(len(commands)):
             mine = ends[k * len(cases):(k + 1) * len(cases)]
@@ -879,7 +894,7 @@ class Planner:
     y_push_lengths_um = (300.0, 700.0)
     """The push lengths (µm) :meth:`y_push_plans` tries at each height."""
     y_push_top_k = 10
-    """How many of the nominally best edge-end pushes are simulated in the set's cases."""
+    """How many of the nominally best searched pushes are simulated in the set's cases."""
 
     def y_push_plans(self, sensed) -> list[tuple[tuple[float, float], Decision]]:
         """A y correction beyond the paper, planned by look-ahead from a sensed pose near
@@ -917,7 +932,7 @@ class Planner:
                     f"µm: predicted y {sensed[1]:+.1f} -> {after[1]:+.1f} µm")
             plans.append(((frac, worst), Decision(commands[j], "y correction, searched DTP push",
                                                   note, worst <= GOAL_POSITION_TOL_UM)))
-        plans.sort(key=lambda p: (-p[0][0], p[0][1]))
+        plans.sort(key=lambda p: _best_first(p[0]))
         return plans
 
     x_fallback_offsets = 6
@@ -933,24 +948,15 @@ class Planner:
         d4 = self.nominal.d4
         ranges = {"top": (max(0.0, d4 - half) + 5.0, min(half, d4) - 5.0),
                   "bottom": (-min(half, d4) + 5.0, min(0.0, half - d4) - 5.0)}
-        cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
         tried = [(float(offset), lead) for lead, (low, high) in ranges.items() if high > low
                  for offset in np.linspace(low, high, self.x_fallback_offsets)]
         commands = prim.t2_commands([sensed] * len(tried), [o for o, _ in tried], self.nominal,
                                     leads=[lead for _, lead in tried], target_x_um=0.0,
                                     speed_index=prim.SLOW, integrator=self.integrator)
-        batch = prim.execute_batch([sensed - c.sensing for _ in commands for c in cases],
-                                   [cmd for cmd in commands for _ in cases],
-                                   [c for _ in commands for c in cases], self.nominal,
-                                   integrator=self.integrator)
-        scored = []
-        for k, ((offset, lead), cmd) in enumerate(zip(tried, commands, strict=True)):
-            ends = [None if batch.jammed[j] else batch.final_poses[j]
-                    for j in range(k * len(cases), (k + 1) * len(cases))]
-            goals = sum(end is not None and is_success(end) for end in ends)
-            scored.append(((goals / len(cases), max(self.miss_um(e) for e in ends)), offset, lead,
-                           cmd))
-        scored.sort(key=lambda r: (-r[0][0], r[0][1]))
+        scores = self._case_scores(sensed, commands, then_x=False)
+        scored = [(score, offset, lead, cmd)
+                  for score, (offset, lead), cmd in zip(scores, tried, commands, strict=True)]
+        scored.sort(key=lambda r: _best_first(r[0]))
         return scored
 
     # ---- the paper's error-bound conditions (IV-E) --------------------------------------

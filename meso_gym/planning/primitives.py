@@ -49,7 +49,7 @@ only (µm, longer than any push): the start of two-point contact is a mode chang
 in two-point sticking the centre moves 1:1 with the probe, so the samples around the
 target bracket a straight line."""
 TARGET_X_TOL_UM = 1e-3
-""":func:`t2_command` stops correcting the push once the predicted final x is this close
+""":func:`t2_commands` stops correcting the push once the predicted final x is this close
 to its target (µm)."""
 
 
