@@ -176,8 +176,8 @@ def before_pushes(speed_index, push_um, unit, speeds_um_s, actuation_um, stop_la
             dtp_error[j, k] = actuation_um * unit[j, k]
             stp_error[j, k] = actuation_um * unit[j, 2 + k]
         codes[j] = ARRANGEMENT_DTP_STP if use_stp[j] else ARRANGEMENT_DTP
-        velocity[j, 0] = speed * -1.0 / 1.0  # direction (-1, 0), its norm 1
-        velocity[j, 1] = speed * 0.0 / 1.0
+        velocity[j, 0] = -speed  # along (-1, 0): simulate_pushes' speed * d / |d|, exactly
+        velocity[j, 1] = 0.0
     dtp_cmd, dtp_top, stp_cmd, stp, backoff = place_batch(
         sensed, true_pose, dtp_height_um, stp_height_um, use_stp, nominal, true_geom, dtp_error,
         stp_error, standoff_um)

@@ -506,6 +506,7 @@ def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_u
                                  f"starts {-gap:.3g} µm inside the part")
     return out
 
+
 def _check_integrator(integrator: str) -> None:
     if integrator not in INTEGRATORS:
         raise ValueError(f"unknown integrator {integrator!r}; expected one of {tuple(INTEGRATORS)}")

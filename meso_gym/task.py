@@ -264,7 +264,6 @@ class PushCommand:
                 "stp_height_um": np.array(self.stp_height_um, dtype=np.float32)}
 
 
-
 @dataclass(frozen=True)
 class PushCommands:
     """The commands of a batch of pushes as arrays, one row per push (what the batched
@@ -310,6 +309,7 @@ class PushCommands:
         return PushCommand(int(self.speed_index[j]), float(self.dtp_height_um[j]),
                            float(self.push_um[j]), bool(self.use_stp[j]),
                            float(self.stp_height_um[j]))
+
 
 _REAL_RANGES = {"dtp_height_um": DTP_HEIGHT_RANGE_UM, "push_um": PUSH_RANGE_UM,
                 "stp_height_um": STP_HEIGHT_RANGE_UM}

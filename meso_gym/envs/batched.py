@@ -194,13 +194,10 @@ class EpisodeArrays:
         self.pushes[i] = state.pushes
         self.elapsed_s[i] = state.elapsed_s
         self.jams[i] = state.jams
-        self._set_params(i, state.params)
+        self._set_params_rows([i], [state.params])
         pose = state.true_pose[None, :]
         self.ended[i] = bool(successes(pose)[0] or not in_views(pose)[0]
                              or state.pushes >= self.config.max_pushes)
-
-    def _set_params(self, i: int, params: ModelParams) -> None:
-        self._set_params_rows([i], [params])
 
     def _set_params_rows(self, rows: list[int], params: list[ModelParams]) -> None:
         for i, p in zip(rows, params, strict=True):
