@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from meso_gym._kernel import _record_arrays, push_kernel
+from meso_gym._kernel import _MAX_TIPS, push_kernel
 from meso_gym._ode_kernel import push_kernel_ode
 
 INTEGRATOR_FIXED = 0
@@ -57,9 +57,17 @@ def tips_batch(pushers, bottom_offsets, arrangements, stp, unit_velocity):
 
 @numba.njit(cache=True)
 def _batch_arrays(n, total):
-    """The output arrays of :func:`push_batch` for ``n`` pushes and ``total`` record rows."""
+    """The output arrays of :func:`push_batch` for ``n`` pushes and ``total`` record rows.
+
+    The record rows are left uninitialised: each push writes its own ``n_rec`` rows and
+    only those are read, and ``total`` is a bound sized for the fixed steps (thousands of
+    rows per push, tens of MB per batch) of which an ODE push fills a few, so zeroing it
+    would cost more than the pushes."""
     return (np.empty((n, 3)), np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64),
-            np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64)) + _record_arrays(total)
+            np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64),
+            np.empty(total), np.empty((total, 3)), np.empty((total, 3)),
+            np.empty((total, _MAX_TIPS), np.int8), np.empty((total, _MAX_TIPS)),
+            np.empty((total, _MAX_TIPS)), np.empty((total, _MAX_TIPS, 2)))
 
 
 @numba.njit(cache=True)

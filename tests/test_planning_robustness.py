@@ -121,12 +121,30 @@ def test_no_robust_short_edge_t2_under_4x_is_said_and_least_bad():
 
 
 def test_the_x_translation_push_ends_on_its_target():
-    """``t2_command(target_x_um=...)`` reads the push off the probe prediction's two-point
-    phase and corrects it: the nominal prediction of the command it returns ends within
-    ``TARGET_X_TOL_UM`` of the target wherever the part reaches two-point contact before
-    the target (starts from 450 µm, tilts to 12°); from beyond one push's reach the push
-    is the full range."""
+    """``t2_command(target_x_um=...)`` reads the push off the probe prediction and
+    corrects it by secant steps: the nominal prediction of the command it returns ends
+    within ``TARGET_X_TOL_UM`` of the target wherever the part reaches two-point contact
+    before the target (starts from 450 µm, tilts to 12°), and also where the centre
+    passes the target while the part still turns in one-point contact (starts from 120
+    to 450 µm: the 1:1 correction of the two-point phase left 0.05 µm there, median of
+    95 starts, and up to 0.4 µm); from beyond one push's reach the push is the full
+    range."""
     nominal = load_uncertainty_set("paper").nominal
+    turning = 0
+    for x in (120.0, 200.0, 300.0, 450.0):
+        for theta_deg in (168.0, 176.0, 184.0, 4.0, 12.0):
+            for offset, lead in ((200.0, "top"), (-320.0, "bottom")):
+                pose = np.array([x, 20.0, math.radians(theta_deg)])
+                cmd = prim.t2_command(pose, offset, nominal, lead=lead, target_x_um=0.0,
+                                      speed_index=prim.SLOW, integrator="ode")
+                end = prim.predict(pose, cmd, nominal, integrator="ode").final_pose
+                top = offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta)
+                probe = prim.predict(pose, prim.make_command(top, prim.MAX_PUSH_UM),
+                                     nominal, integrator="ode", record_um=5.0)
+                two = np.flatnonzero(np.all(probe.modes[:, :2] == props.MODE_STICK, axis=1))
+                turning += not (two.size and probe.poses[two[0], 0] > 1.0)
+                assert abs(end[0]) <= prim.TARGET_X_TOL_UM, (pose, offset, end)
+    assert turning >= 20
     checked = 0
     for x in (450.0, 800.0, 1300.0, 1900.0):
         for theta_deg in (168.0, 176.0, 180.0, 184.0, 4.0, 12.0):
@@ -237,6 +255,54 @@ def test_batched_t2_commands_and_x_translations_equal_one_at_a_time():
     for pose, p, end in zip(poses, params, many[:-1], strict=True):
         one = Planner(load_uncertainty_set("4x")).x_translation_outcome(pose, p)
         assert (end is None and one is None) or np.array_equal(end, one)
+
+
+def test_t2_commands_return_the_prediction_that_accepted_each_command():
+    """``t2_commands(with_ends=True)``: each end is the nominal prediction of the command
+    returned, bit for bit, and lies within the tolerance asked for."""
+    rng = np.random.default_rng(3)
+    nominal = load_uncertainty_set("4x").nominal
+    poses = np.column_stack([rng.uniform(100.0, 2000.0, 24), rng.uniform(-60.0, 60.0, 24),
+                             np.radians(180.0 + rng.uniform(-12, 12, 24))])
+    offsets = list(rng.choice([200.0, -200.0], 24))
+    leads = ["top" if o > 0 else "bottom" for o in offsets]
+    for tol in (prim.TARGET_X_TOL_UM, 0.05):
+        commands, ends = prim.t2_commands(poses, offsets, nominal, leads=leads, target_x_um=0.0,
+                                          speed_index=prim.SLOW, integrator="ode",
+                                          with_ends=True, tol_um=tol)
+        run = prim.execute_batch(poses, commands, [prim.nominal_case(nominal)] * 24, nominal,
+                                 integrator="ode")
+        assert sum(end is not None for end in ends) >= 22
+        for j, end in enumerate(ends):
+            if end is not None:
+                assert np.array_equal(end[0], run.final_poses[j]) and end[1] == run.jammed[j]
+                assert abs(end[0][0]) <= tol or commands[j].push_um in (0.0, prim.MAX_PUSH_UM)
+
+
+def test_the_batched_look_ahead_equals_one_pose_at_a_time():
+    """``best_rotations`` over many sensed poses, ``nominal_outcomes`` and ``_aligns`` (the
+    search's batched look-ahead) equal ``best_rotation``, ``push_outcome`` and
+    ``_align`` pose by pose on fresh planners, bit for bit."""
+    uset = load_uncertainty_set("4x")
+    planner = Planner(uset)
+    poses = [np.array([1900.0, -120.0, math.radians(96.0)]),
+             np.array([1500.0, 60.0, math.radians(84.0)]),
+             np.array([2100.0, 10.0, math.radians(90.5)]),
+             np.array([1900.0, -120.0, math.radians(96.0)])]
+    many = planner.best_rotations(poses)
+    assert sum(plan is not None for plan in many) >= 3
+    for pose, plan in zip(poses, many, strict=True):
+        one = Planner(uset).best_rotation(pose)
+        assert (plan is None and one is None) or (plan.key == one.key
+                                                  and plan.command == one.command)
+    pres = Planner(uset).pre_rotation_pushes(poses[0])
+    outcomes = planner.nominal_outcomes([poses[0]] * len(pres), [p.command for p in pres])
+    for pre, after in zip(pres, outcomes, strict=True):
+        one = Planner(uset).push_outcome(poses[0], pre.command)
+        assert (after is None and one is None) or np.array_equal(after, one)
+    aligns = planner._aligns(poses)
+    assert [(a.command, a.note, a.robust) for a in aligns] == [
+        (a.command, a.note, a.robust) for a in (Planner(uset)._align(p) for p in poses)]
 
 
 @pytest.mark.parametrize("theta_deg", [168.0, 172.0, 176.5, 181.0, 185.0, 192.0, 3.0, 12.0])

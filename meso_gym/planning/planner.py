@@ -380,10 +380,22 @@ class Planner:
         nominal case, then in each of :func:`~meso_gym.planning.primitives.rotation_check_cases`
         (none for the non-robust planner), the x translations batched. ``key``: see
         :meth:`push_outcome`."""
+        return self._case_misses_many([(sensed, command, key)])[0]
+
+    def _case_misses_many(self, plans) -> list[list[float]]:
+        """:meth:`_case_misses` of each ``(sensed, command, key)`` plan, the pushes of them
+        all in one batched call and their x translations in another (the same misses)."""
         indices = [None, *range(len(self._rotation_cases))]
-        outcomes = self.push_outcomes(sensed, command, indices, key)
         params = [self.nominal if i is None else self._rotation_cases[i].params for i in indices]
-        return [self.miss_um(end) for end in self.x_translation_outcomes(outcomes, params)]
+        outcomes = []
+        keyed = [(sensed, [(command, i, key) for i in indices])
+                 for sensed, command, key in plans if key is not None]
+        self._fill_push_caches(keyed)
+        for sensed, command, key in plans:
+            outcomes += self.push_outcomes(sensed, command, indices, key)
+        ends = self.x_translation_outcomes(outcomes, params * len(plans))
+        n = len(indices)
+        return [[self.miss_um(end) for end in ends[k * n:(k + 1) * n]] for k in range(len(plans))]
 
     def worst_miss_um(self, sensed, command, key=None) -> float:
         """The largest miss of :meth:`_case_misses` (every case, in one batch)."""
@@ -440,6 +452,9 @@ class Planner:
         """:meth:`x_translation_outcome` for each ``(pose or None, params)`` pair (None
         stays None), the exact predictions of them all batched
         (:meth:`_x_translations_exact`: the same outcomes)."""
+        self._fill_x_cache([(np.asarray(pose, float), params)
+                            for pose, params in zip(poses, params_seq, strict=True)
+                            if pose is not None])
         out = [None if pose is None else self._x_translation_cached(np.asarray(pose, float), params)
                for pose, params in zip(poses, params_seq, strict=True)]
         exact = [j for j, o in enumerate(out) if o is _EXACT]
@@ -450,31 +465,58 @@ class Planner:
                 out[j] = end
         return out
 
+    def _x_cache_key(self, pose) -> tuple[int, int]:
+        """``(half turns, orientation quantum)`` of a pose for the x translation's cache."""
+        turns = math.floor(float(pose[2]) / math.pi)
+        return turns, round((float(pose[2]) - turns * math.pi) / self.x_cache_quantum_rad)
+
+    def _fill_x_cache(self, items) -> None:
+        """Cache :meth:`_x_translation_cached`'s entries that the ``(pose, params)`` items
+        need and that are missing: the x translations planned from the canonical poses
+        (:func:`~meso_gym.planning.primitives.t2_commands`, one batch) and run with each
+        params (one batched call, each push :func:`~meso_gym.planning.primitives.execute`'s
+        bits)."""
+        keys = {}
+        for pose, params in items:
+            if pose[0] > -50.0:
+                key = (params, self._x_cache_key(pose)[1])
+                if key not in self._x_cache:
+                    keys[key] = None
+        if not keys:
+            return
+        if len(self._x_cache) + len(keys) > self.cache_max_entries:
+            self._x_cache.clear()
+        canon = {q: np.array([self.x_cache_start_um, 0.0, q * self.x_cache_quantum_rad])
+                 for _, q in keys}
+        plan = [q for q in canon if q not in self._x_command_cache]
+        if plan:  # the plan depends on the sensed pose only
+            for q, cmd in zip(plan, self._x_translation_commands([canon[q] for q in plan]),
+                              strict=True):
+                self._x_command_cache[q] = cmd
+        keys = list(keys)
+        batch = prim.execute_batch([canon[q] for _, q in keys],
+                                   [self._x_command_cache[q] for _, q in keys],
+                                   [prim.nominal_case(params) for params, _ in keys],
+                                   self.nominal, integrator=self.integrator, trajectories=True)
+        for (params, q), res in zip(keys, batch.results, strict=True):
+            both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
+            if res.jammed or not both.size:
+                self._x_cache[(params, q)] = None     # no two-point phase: predict exactly
+            else:
+                room = canon[q][0] - res.poses[both[0], 0]
+                # the largest start x whose push still fits in the push range
+                reach = canon[q][0] + prim.MAX_PUSH_UM - 1.0 - self._x_command_cache[q].push_um
+                self._x_cache[(params, q)] = (res.final_pose.copy(), room, reach)
+
     def _x_translation_cached(self, pose: np.ndarray, params):
         """:meth:`x_translation_outcome` from the orientation cache, or ``_EXACT`` where
         the pose needs the exact prediction."""
         if pose[0] <= -50.0:  # past the goal: the probes push towards −x only, the push is 0
             return pose.copy()
-        turns = math.floor(float(pose[2]) / math.pi)
-        q = round((float(pose[2]) - turns * math.pi) / self.x_cache_quantum_rad)
+        turns, q = self._x_cache_key(pose)
         key = (params, q)
         if key not in self._x_cache:
-            if len(self._x_cache) >= self.cache_max_entries:
-                self._x_cache.clear()
-            canon = np.array([self.x_cache_start_um, 0.0, q * self.x_cache_quantum_rad])
-            if q not in self._x_command_cache:  # the plan depends on the sensed pose only
-                self._x_command_cache[q] = self._x_translation(
-                    canon, simulate_fallback=False).command
-            res = prim.execute(canon, self._x_command_cache[q], prim.nominal_case(params),
-                               self.nominal, integrator=self.integrator)
-            both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
-            if res.jammed or not both.size:
-                self._x_cache[key] = None     # no two-point phase: predict exactly
-            else:
-                room = canon[0] - res.poses[both[0], 0]
-                # the largest start x whose push still fits in the push range
-                reach = canon[0] + prim.MAX_PUSH_UM - 1.0 - self._x_command_cache[q].push_um
-                self._x_cache[key] = (res.final_pose.copy(), room, reach)
+            self._fill_x_cache([(pose, params)])
         entry = self._x_cache[key]
         if entry is None or not entry[1] + 30.0 <= pose[0] <= entry[2]:
             return _EXACT
@@ -490,16 +532,37 @@ class Planner:
         (the decision's :meth:`_x_translation` without the simulated fallback) and the
         pushes in one batch; None where it jams."""
         poses = np.asarray(poses, float).reshape(-1, 3)
+        commands, planned = self._x_translation_commands(poses, with_ends=True)
+        # a nominal run is the planning's own last prediction (the same call, the same bits)
+        ends = [planned[j] if params_seq[j] == self.nominal else None for j in range(len(poses))]
+        todo = [j for j, end in enumerate(ends) if end is None]
+        if todo:
+            batch = prim.execute_batch(poses[todo], [commands[j] for j in todo],
+                                       [prim.nominal_case(params_seq[j]) for j in todo],
+                                       self.nominal, integrator=self.integrator)
+            for k, j in enumerate(todo):
+                ends[j] = (batch.final_poses[k].copy(), bool(batch.jammed[k]))
+        return [None if jammed else pose for pose, jammed in ends]
+
+    lookahead_x_tol_um = 0.05
+    """How close to ``x = 0`` the look-ahead's x translations are planned (µm): the
+    decision's own is planned to :data:`~meso_gym.planning.primitives.TARGET_X_TOL_UM`;
+    a prediction needs far less than the goal's 76 µm, and each correction round costs a
+    push per case (about one in six of the look-ahead's pushes)."""
+
+    def _x_translation_commands(self, poses, with_ends: bool = False):
+        """The x translation's command from each pose, as the look-ahead predicts it
+        (:meth:`_x_translation` without the simulated fallback, to within
+        :attr:`lookahead_x_tol_um`), planned in one batch
+        (:func:`~meso_gym.planning.primitives.t2_commands`, ``with_ends`` passed on)."""
         offsets, leads = [], []
         for pose in poses:
             offset, lead, _, _ = self._t2_offset_or_fallback(pose, "short", 300.0)
             offsets.append(offset)
             leads.append(lead)
-        commands = prim.t2_commands(poses, offsets, self.nominal, leads=leads, target_x_um=0.0,
-                                    speed_index=prim.SLOW, integrator=self.integrator)
-        batch = prim.execute_batch(poses, commands, [prim.nominal_case(p) for p in params_seq],
-                                   self.nominal, integrator=self.integrator)
-        return [None if batch.jammed[j] else batch.final_poses[j].copy() for j in range(len(poses))]
+        return prim.t2_commands(poses, offsets, self.nominal, leads=leads, target_x_um=0.0,
+                                speed_index=prim.SLOW, integrator=self.integrator,
+                                with_ends=with_ends, tol_um=self.lookahead_x_tol_um)
 
     @staticmethod
     def miss_um(pose) -> float:
@@ -525,43 +588,65 @@ class Planner:
         the least-bad plan, the one that reaches the goal in the most cases, is
         returned. Without any candidate within :attr:`search_accept_um` nominally: the
         nominally best, unchecked. None when none ends near horizontal."""
-        best = self._best_of(sensed, self._rotations, "rotation")
-        if (best is not None and best.robust) or not self._fallback_rotations:
-            return best
-        fallback = self._best_of(sensed, self._fallback_rotations, "fallback rotation")
-        if fallback is not None and (best is None or fallback.key < best.key):
-            return fallback
-        return best
+        return self.best_rotations([sensed])[0]
 
-    def _best_of(self, sensed, candidates, name: str) -> RotationPlan | None:
-        ranked = []
-        self._fill_push_cache(sensed, [(cmd, None, (name, k))
-                                       for k, (_, _, _, cmd) in enumerate(candidates)])
-        near = []  # the candidates that end within 12° of horizontal
-        for k, (direction, _, _, cmd) in enumerate(candidates):
-            after = self.push_outcome(sensed, cmd, key=(name, k))
-            if after is None:
-                continue
-            t = math.fmod(after[2], math.pi) % math.pi
-            if min(t, math.pi - t) <= math.radians(12.0):
-                near.append((after, direction, cmd, k))
-        ends = self.x_translation_outcomes([n[0] for n in near], [self.nominal] * len(near))
-        for (_, direction, cmd, k), end in zip(near, ends, strict=True):
-            ranked.append((self.miss_um(end), direction, cmd, k))
-        ranked.sort(key=lambda r: r[0])
-        best = None
-        for miss, direction, cmd, k in ranked[:self.robust_top_k]:
-            if miss > self.search_accept_um:
-                break
-            worst, frac = self.case_misses(sensed, cmd, key=(name, k))
+    def best_rotations(self, poses) -> list[RotationPlan | None]:
+        """:meth:`best_rotation` from each sensed pose of ``poses``, the predictions of
+        them all batched together (the same plans)."""
+        bests = self._best_of_many(poses, self._rotations, "rotation")
+        if not self._fallback_rotations:
+            return bests
+        todo = [i for i, best in enumerate(bests) if best is None or not best.robust]
+        fallbacks = self._best_of_many([poses[i] for i in todo], self._fallback_rotations,
+                                       "fallback rotation")
+        for i, fallback in zip(todo, fallbacks, strict=True):
+            if fallback is not None and (bests[i] is None or fallback.key < bests[i].key):
+                bests[i] = fallback
+        return bests
+
+    def _best_of_many(self, poses, candidates, name: str) -> list[RotationPlan | None]:
+        """The best plan of ``candidates`` from each sensed pose (:meth:`best_rotation`'s
+        ranking), every pose's pushes and x translations in the same batched calls."""
+        if not len(poses):
+            return []
+        keys = [(name, k) for k in range(len(candidates))]
+        self._fill_push_caches([(sensed, [(cmd, None, key) for (*_, cmd), key
+                                          in zip(candidates, keys, strict=True)])
+                                for sensed in poses])
+        near = []  # (pose index, end pose, direction, command, k): ends within 12° of horizontal
+        for i, sensed in enumerate(poses):
+            for k, (direction, _, _, cmd) in enumerate(candidates):
+                after = self.push_outcome(sensed, cmd, key=keys[k])
+                if after is None:
+                    continue
+                t = math.fmod(after[2], math.pi) % math.pi
+                if min(t, math.pi - t) <= math.radians(12.0):
+                    near.append((i, after, direction, cmd, k))
+        ends = self.x_translation_outcomes([n[1] for n in near], [self.nominal] * len(near))
+        ranked = [[] for _ in poses]
+        for (i, _, direction, cmd, k), end in zip(near, ends, strict=True):
+            ranked[i].append((self.miss_um(end), direction, cmd, k))
+        checks = []  # (pose index, nominal miss, direction, command, k)
+        for i, mine in enumerate(ranked):
+            mine.sort(key=lambda r: r[0])
+            for miss, direction, cmd, k in mine[:self.robust_top_k]:
+                if miss > self.search_accept_um:
+                    break
+                checks.append((i, miss, direction, cmd, k))
+        misses = self._case_misses_many([(poses[i], cmd, keys[k]) for i, _, _, cmd, k in checks])
+        bests = [None] * len(poses)
+        for (i, miss, direction, cmd, _), mine in zip(checks, misses, strict=True):
+            worst = max(mine)
+            frac = sum(m <= self.search_accept_um for m in mine) / len(mine)
             plan = RotationPlan(max(miss, worst), direction, cmd, bool(self.robust), frac,
                                 name != "rotation")
-            if best is None or plan.key < best.key:
-                best = plan
-        if best is None and ranked:
-            miss, direction, cmd, _ = ranked[0]
-            best = RotationPlan(miss, direction, cmd, False, 0.0, name != "rotation")
-        return best
+            if bests[i] is None or plan.key < bests[i].key:
+                bests[i] = plan
+        for i, mine in enumerate(ranked):
+            if bests[i] is None and mine:
+                miss, direction, cmd, _ = mine[0]
+                bests[i] = RotationPlan(miss, direction, cmd, False, 0.0, name != "rotation")
+        return bests
 
     def case_misses(self, sensed, command, key=None) -> tuple[float, float]:
         """``(worst miss µm, fraction of cases within :attr:`search_accept_um`)`` of the
@@ -606,6 +691,18 @@ class Planner:
             return None
         return np.array([sensed[0] + rel[0], sensed[1] + rel[1], sensed[2] + rel[2]])
 
+    def nominal_outcomes(self, poses, commands) -> list:
+        """:meth:`push_outcome` (nominal, uncached) of each command from its sensed pose,
+        all in one batched call (the same outcomes)."""
+        if not commands:
+            return []
+        case = prim.nominal_case(self.nominal)
+        batch = prim.execute_batch(np.asarray(poses, float).reshape(-1, 3), list(commands),
+                                   [case] * len(commands), self.nominal,
+                                   integrator=self.integrator)
+        return [None if batch.jammed[j] else batch.final_poses[j].copy()
+                for j in range(len(commands))]
+
     def push_outcomes(self, sensed, command, case_indices, key=None) -> list:
         """:meth:`push_outcome` for each of ``case_indices`` (None: the nominal case), the
         pushes not yet cached simulated in one batched call
@@ -618,26 +715,36 @@ class Planner:
                                        cases, self.nominal, integrator=self.integrator)
             return [None if batch.jammed[j] else batch.final_poses[j].copy()
                     for j in range(len(cases))]
-        self._fill_push_cache(sensed, [(command, i, key) for i in case_indices])
+        self._fill_push_caches([(sensed, [(command, i, key) for i in case_indices])])
         return [self.push_outcome(sensed, command, i, key) for i in case_indices]
 
-    def _fill_push_cache(self, sensed, items) -> None:
-        """Simulate, in one batched call, the ``(command, case_index, key)`` items whose
-        :meth:`push_outcome` is not cached yet, and cache them."""
-        q = round(float(sensed[2]) / self.cache_quantum_rad)
-        canon = np.array([2000.0, 0.0, q * self.cache_quantum_rad])
-        todo = [it for it in items if (it[2], it[1], q) not in self._push_cache]
+    def _fill_push_caches(self, groups) -> None:
+        """Simulate, in one batched call, the items of every ``(sensed, [(command,
+        case_index, key), ...])`` group whose :meth:`push_outcome` is not cached yet, and
+        cache them."""
+        def missing():  # cache key -> (command, case index, orientation quantum)
+            todo = {}
+            for sensed, items in groups:
+                q = round(float(sensed[2]) / self.cache_quantum_rad)
+                for command, i, key in items:
+                    if (key, i, q) not in self._push_cache:
+                        todo[(key, i, q)] = (command, i, q)
+            return todo
+
+        todo = missing()
         if not todo:
             return
         if len(self._push_cache) + len(todo) > self.cache_max_entries:
             self._push_cache.clear()
-            todo = list(items)
+            todo = missing()
         cases = [prim.nominal_case(self.nominal) if i is None else self._rotation_cases[i]
-                 for _, i, _ in todo]
-        batch = prim.execute_batch([canon - c.sensing for c in cases], [it[0] for it in todo],
+                 for _, i, _ in todo.values()]
+        canon = [np.array([2000.0, 0.0, q * self.cache_quantum_rad]) for *_, q in todo.values()]
+        batch = prim.execute_batch([pose - c.sensing for pose, c in zip(canon, cases, strict=True)],
+                                   [command for command, _, _ in todo.values()],
                                    cases, self.nominal, integrator=self.integrator)
-        for n, (_, i, key) in enumerate(todo):
-            self._push_cache[(key, i, q)] = None if batch.jammed[n] else batch.final_poses[n] - canon
+        for n, ckey in enumerate(todo):
+            self._push_cache[ckey] = None if batch.jammed[n] else batch.final_poses[n] - canon[n]
 
     def pre_rotation_pushes(self, sensed) -> list[Decision]:
         """Pushes tried before the rotation when no rotation alone reaches the goal: the
@@ -678,11 +785,12 @@ class Planner:
         if best is not None and best.robust and best.worst_um <= self.search_good_um:
             return self._rotation_decision(best)
         choice = None if best is None else (best.key, self._rotation_decision(best))
-        for pre in self.pre_rotation_pushes(sensed):
-            after = self.push_outcome(sensed, pre.command)
-            if after is None or prim.pushed_edge(after[2]) != "long":
-                continue
-            nxt = self.best_rotation(after)
+        pres = self.pre_rotation_pushes(sensed)
+        afters = self.nominal_outcomes([sensed] * len(pres), [pre.command for pre in pres])
+        kept = [(pre, after) for pre, after in zip(pres, afters, strict=True)
+                if after is not None and prim.pushed_edge(after[2]) == "long"]
+        nexts = self.best_rotations([after for _, after in kept])
+        for (pre, _), nxt in zip(kept, nexts, strict=True):
             if nxt is not None and (choice is None or nxt.key < choice[0]):
                 robust = (pre.robust is not False and nxt.robust) if self.robust else None
                 choice = (nxt.key, Decision(pre.command, pre.step,
@@ -705,25 +813,25 @@ class Planner:
         (:meth:`best_rotation`, checked in the set's cases). Returns ``(the
         plan's :attr:`RotationPlan.key`, the tilt's decision)`` for each plan that stays
         on the long edge and does not jam."""
+        tilts = [self._tilt(sensed, sign * math.radians(deg), "(y translation, step 1)")
+                 for deg in self.y_move_tilts_deg for sign in (1.0, -1.0)]
+        afters = self.nominal_outcomes([sensed] * len(tilts), [tilt.command for tilt in tilts])
+        tilted = [(tilt, after) for tilt, after in zip(tilts, afters, strict=True)
+                  if after is not None and prim.pushed_edge(after[2]) == "long"]
+        aligns = self._aligns([after for _, after in tilted])
+        ends = self.nominal_outcomes([after for _, after in tilted], [a.command for a in aligns])
+        aligned = [(tilt, align, end) for (tilt, _), align, end in zip(tilted, aligns, ends, strict=True)
+                   if end is not None and prim.pushed_edge(end[2]) == "long"]
         out = []
-        for deg in self.y_move_tilts_deg:
-            for sign in (1.0, -1.0):
-                tilt = self._tilt(sensed, sign * math.radians(deg), "(y translation, step 1)")
-                after = self.push_outcome(sensed, tilt.command)
-                if after is None or prim.pushed_edge(after[2]) != "long":
-                    continue
-                align = self._align(after)
-                aligned = self.push_outcome(after, align.command)
-                if aligned is None or prim.pushed_edge(aligned[2]) != "long":
-                    continue
-                nxt = self.best_rotation(aligned)
-                if nxt is None:
-                    continue
-                robust = (tilt.robust is not False and align.robust is not False and nxt.robust
-                          if self.robust else None)
-                note = (f"{tilt.note}; then the aligning t2 (predicted y "
-                        f"{aligned[1]:+.1f} µm) and {nxt.describe()}")
-                out.append((nxt.key, Decision(tilt.command, tilt.step, note, robust)))
+        for (tilt, align, end), nxt in zip(aligned, self.best_rotations([a[2] for a in aligned]),
+                                           strict=True):
+            if nxt is None:
+                continue
+            robust = (tilt.robust is not False and align.robust is not False and nxt.robust
+                      if self.robust else None)
+            note = (f"{tilt.note}; then the aligning t2 (predicted y "
+                    f"{end[1]:+.1f} µm) and {nxt.describe()}")
+            out.append((nxt.key, Decision(tilt.command, tilt.step, note, robust)))
         return out
 
     @staticmethod
@@ -745,10 +853,17 @@ class Planner:
         return offset, lead, False, "no t2 offset keeps Lemma 3 in any case: non-robust t2"
 
     def _align(self, sensed) -> Decision:
-        offset, lead, robust, note = self._t2_offset_or_fallback(sensed, "long", 150.0)
-        return Decision(prim.t2_command(sensed, offset, self.nominal, lead=lead,
-                                        integrator=self.integrator),
-                        "align (t2, long edge)", note, robust)
+        return self._aligns([sensed])[0]
+
+    def _aligns(self, poses) -> list[Decision]:
+        """The aligning t2 on the long edge from each sensed pose, planned in one batch."""
+        if not len(poses):
+            return []
+        found = [self._t2_offset_or_fallback(sensed, "long", 150.0) for sensed in poses]
+        commands = prim.t2_commands(poses, [f[0] for f in found], self.nominal,
+                                    leads=[f[1] for f in found], integrator=self.integrator)
+        return [Decision(cmd, "align (t2, long edge)", note, robust)
+                for cmd, (_, _, robust, note) in zip(commands, found, strict=True)]
 
     def predicted_final_y(self, sensed, offset_um: float) -> float:
         """Nominal prediction of the final y after the rotation at ``offset_um`` and the

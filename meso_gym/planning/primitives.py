@@ -43,11 +43,11 @@ from meso_gym.task import (
 FAST, MEDIUM, SLOW = 0, 1, 2
 """Indices into :data:`~meso_gym.envs.peg_in_hole.SPEEDS_UM_S`."""
 MAX_PUSH_UM = 2000.0
-PROBE_RECORD_UM = 1e6
-""":func:`t2_commands`' probe push is sampled at its contact-mode changes and its end
-only (µm, longer than any push): the start of two-point contact is a mode change, and
-in two-point sticking the centre moves 1:1 with the probe, so the samples around the
-target bracket a straight line."""
+PROBE_RECORD_UM = 50.0
+""":func:`t2_commands`' probe push is sampled every this much probe travel (µm) and at
+its contact-mode changes: in two-point sticking the centre moves 1:1 with the probe, so
+the samples around a target there bracket a straight line, and before it (one-point
+contact, the part turning) they are close enough for the secant steps to start near."""
 TARGET_X_TOL_UM = 1e-3
 """:func:`t2_commands` stops correcting the push once the predicted final x is this close
 to its target (µm)."""
@@ -252,14 +252,22 @@ def t2_command(sensed_pose, lead_offset_um: float, nominal: ModelParams, *,
 
 def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=None,
                 extra_um: float = 30.0, speed_index: int = FAST, target_x_um=None,
-                integrator: str = "fixed") -> list[PushCommand]:
+                integrator: str = "fixed", with_ends: bool = False,
+                tol_um: float = TARGET_X_TOL_UM):
     """:func:`t2_command` for many sensed poses (one offset and lead, None: the tip that
     meets the edge first, each), the nominal predictions of every round batched
-    (:func:`execute_batch`): a full-range probe push (:data:`PROBE_RECORD_UM`) gives the travel
-    to two-point contact (and, with ``target_x_um``, the travel at which the centre passes
-    the target in two-point contact, :func:`_push_to_x_um`); the x translation's push is
-    then corrected 1:1 by the predicted final x, up to 3 rounds, until within
-    :data:`TARGET_X_TOL_UM` of the target or clipped to the push range."""
+    (:func:`execute_batch`): a full-range probe push (sampled every
+    :data:`PROBE_RECORD_UM`) gives the travel to two-point contact and, with
+    ``target_x_um``, the travel at which its centre first reaches the target; the x
+    translation's push is then corrected by secant steps on the predicted final x (the
+    first with the probe's slope there), up to 3 rounds, until within ``tol_um``
+    (default :data:`TARGET_X_TOL_UM`) of the target or clipped to the push range.
+
+    :returns: the commands; with ``with_ends``, ``(commands, ends)`` where ``ends[j]`` is
+        ``(final pose, jammed)`` of command ``j``'s nominal prediction from its pose (the
+        correction round that accepted it, :func:`execute_batch`'s bits), or None where
+        no round predicted the command returned (no ``target_x_um``, or still correcting
+        after the last round)."""
     poses = np.asarray(sensed_poses, float).reshape(-1, 3)
     n = poses.shape[0]
     leads = [None] * n if leads is None else list(leads)
@@ -273,52 +281,64 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
     probes = execute_batch(poses, [make_command(top, MAX_PUSH_UM, speed_index) for top in tops],
                            [case] * n, nominal, integrator=integrator, record_um=PROBE_RECORD_UM,
                            trajectories=True)
-    commands = []
+    speed = SPEEDS_UM_S[speed_index]
+    commands, slopes = [], []
     for top, res in zip(tops, probes.results, strict=True):
         both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
-        push = (res.times_s[both[0]] * SPEEDS_UM_S[speed_index] if both.size else 400.0) + extra_um
-        if target_x_um is not None and both.size:
-            # the push at which the probe prediction's centre passes the target, else the
-            # two-point travel: then corrected 1:1 until the predicted final x is there
-            at_target = _push_to_x_um(res, both[0], target_x_um, SPEEDS_UM_S[speed_index])
-            push = push if at_target is None else at_target
+        push = (res.times_s[both[0]] * speed if both.size else 400.0) + extra_um
+        slope = -1.0  # d(final x)/d(push): 1:1 in two-point sticking
+        if target_x_um is not None:
+            at_target = _push_to_x_um(res, target_x_um, speed)
+            if at_target is not None:
+                push, slope = at_target
         commands.append(make_command(top, push, speed_index))
+        slopes.append(slope)
     active = list(range(n)) if target_x_um is not None else []
-    for _ in range(3):  # final x moves 1:1 with the push once in two-point contact
+    ends = [None] * n
+    last = [None] * n  # (push µm, final x µm) of each pose's previous round
+    for _ in range(3):
         if not active:
             break
-        ends = execute_batch(poses[active], [commands[j] for j in active], [case] * len(active),
-                             nominal, integrator=integrator).final_poses[:, 0]
+        batch = execute_batch(poses[active], [commands[j] for j in active],
+                              [case] * len(active), nominal, integrator=integrator)
         still = []
-        for j, x_end in zip(active, ends, strict=True):
-            if abs(x_end - target_x_um) <= TARGET_X_TOL_UM:
+        for k, j in enumerate(active):
+            x_end, push = batch.final_poses[k, 0], commands[j].push_um
+            if abs(x_end - target_x_um) <= tol_um:
+                ends[j] = (batch.final_poses[k].copy(), bool(batch.jammed[k]))
                 continue
-            previous = commands[j]
-            commands[j] = make_command(tops[j], previous.push_um + (x_end - target_x_um),
+            if last[j] is not None and last[j][0] != push:
+                secant = (x_end - last[j][1]) / (push - last[j][0])
+                if -1.5 <= secant <= -0.05:  # else a kink (a mode change): keep the slope
+                    slopes[j] = secant
+            last[j] = (push, x_end)
+            commands[j] = make_command(tops[j], push - (x_end - target_x_um) / slopes[j],
                                        speed_index)
-            if commands[j].push_um != previous.push_um:  # else clipped to the push range
+            if commands[j].push_um != push:
                 still.append(j)
+            else:  # clipped to the push range: the command just predicted stays
+                ends[j] = (batch.final_poses[k].copy(), bool(batch.jammed[k]))
         active = still
-    return commands
+    return (commands, ends) if with_ends else commands
 
 
-def _push_to_x_um(res: PushResult, first_two: int, target_x_um: float,
-                  speed_um_s: float) -> float | None:
-    """The probe travel (µm) at which the centre of a recorded prediction reaches
-    ``target_x_um`` after sample ``first_two`` (the start of two-point contact, where x
-    falls linearly with the travel), interpolated between the samples around it, at probe
-    speed ``speed_um_s`` (µm/s); None when it never gets there or is there already."""
-    x = res.poses[first_two:, 0]
+def _push_to_x_um(res: PushResult, target_x_um: float,
+                  speed_um_s: float) -> tuple[float, float] | None:
+    """``(probe travel µm, d(x)/d(travel))`` where the centre of a recorded prediction
+    first reaches ``target_x_um``, interpolated linearly between the samples around it,
+    at probe speed ``speed_um_s`` (µm/s); None when it never gets there or is there
+    already."""
+    x = res.poses[:, 0]
     past = np.flatnonzero(x <= target_x_um)
     if not past.size or past[0] == 0:
         return None
-    k = first_two + int(past[0])
-    x0, x1 = res.poses[k - 1, 0], res.poses[k, 0]
-    t0, t1 = res.times_s[k - 1], res.times_s[k]
-    if not x1 < x0:
+    k = int(past[0])
+    x0, x1 = x[k - 1], x[k]
+    s0, s1 = res.times_s[k - 1] * speed_um_s, res.times_s[k] * speed_um_s
+    if not (x1 < x0 and s1 > s0):
         return None
-    t = t0 + (target_x_um - x0) * (t1 - t0) / (x1 - x0)
-    return float(t * speed_um_s)
+    slope = (x1 - x0) / (s1 - s0)
+    return float(s0 + (target_x_um - x0) / slope), float(min(max(slope, -1.5), -0.05))
 
 
 def _tilt_frame(sensed_pose, phi_rad: float):
