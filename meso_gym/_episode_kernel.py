@@ -1,15 +1,18 @@
 """Compiled arithmetic of the batched env step (:class:`meso_gym.envs.batched.EpisodeArrays`),
 one sub-env at a time: before its pushes (:func:`before_pushes`: the travel, the
 placement, the tips), after them (:func:`after_pushes`) and for new episodes
-(:func:`initial_arrays`).
+(:func:`initial_arrays`); :func:`push_step` (and :func:`push_step_parallel`) runs a whole
+step in one call: those, the pushes, the goal distances and the observation's
+``cos 2θ``, ``sin 2θ``, writing the sub-envs' state arrays in place.
 
 :func:`after_pushes` is :func:`~meso_gym.envs.peg_in_hole.outcome_arrays` (rewards,
 ends, the observation's positions and pushes left) and the state's update (sensed pose,
 episode time, pushes, jams) written element by element with the same floating point
 operations in the same order, so it gives the same bits (``tests/test_batched_step.py``
 checks each function against the numpy forms it replaces and against single envs). The
-goal distances (``math.hypot``) and the observation's ``cos 2θ``, ``sin 2θ`` stay with
-the caller, as the scalar functions compute them. Lengths in µm, angles in rad, times in s.
+goal distances are :func:`python_hypot`, CPython's ``math.hypot`` with the same
+operations; ``math.cos``/``sin`` call the C library as Python's do. Lengths in µm,
+angles in rad, times in s.
 """
 
 from __future__ import annotations
@@ -19,7 +22,15 @@ import math
 import numba
 import numpy as np
 
-from meso_gym._batch import ARRANGEMENT_DTP, ARRANGEMENT_DTP_STP, tips_batch
+from meso_gym._batch import (
+    ARRANGEMENT_DTP,
+    ARRANGEMENT_DTP_STP,
+    _batch_arrays,
+    _batch_one,
+    push_batch_serial,
+    tips_batch,
+)
+from meso_gym._kernel import STATUS_BAD_START, STATUS_JAMMED
 from meso_gym._placement import place_batch
 
 
@@ -184,3 +195,239 @@ def before_pushes(speed_index, push_um, unit, speeds_um_s, actuation_um, stop_la
     tips, present, tip_velocity = tips_batch(dtp_top, bottom_offsets_um, codes, stp, velocity)
     return (speeds, travel, duration, dtp_cmd, dtp_top, stp_cmd, stp, backoff, tips, present,
             tip_velocity)
+
+
+_T27 = 134217729.0  # 2**27 + 1, the Veltkamp–Dekker splitting factor
+
+
+@numba.njit(cache=True, inline="always")
+def _split(x):
+    t = x * _T27
+    hi = t - (t - x)
+    return hi, x - hi
+
+
+@numba.njit(cache=True)
+def python_hypot(x, y):
+    """``math.hypot(x, y)`` of CPython 3.11 (its ``vector_norm`` of two values: lossless
+    scaling, Veltkamp–Dekker squaring, compensated sums and a differential correction of
+    the square root), with the same operations, so the same bits (tested against
+    ``math.hypot``); the C library's ``hypot``, what numba's ``math.hypot`` calls, may
+    differ by an ulp."""
+    x = abs(x)
+    y = abs(y)
+    if math.isinf(x) or math.isinf(y):
+        return math.inf
+    if math.isnan(x) or math.isnan(y):
+        return math.nan
+    top = max(x, y)
+    if top == 0.0:
+        return top
+    max_e = math.frexp(top)[1]
+    csum, frac1, frac2, frac3 = 1.0, 0.0, 0.0, 0.0
+    if max_e < -1023:  # ldexp(1.0, -max_e) would overflow: divide by the largest instead
+        for v in (x, y):
+            v = v / top
+            v = v * v
+            old = csum
+            csum += v
+            frac1 += (old - csum) + v
+        return top * math.sqrt(csum - 1.0 + frac1)
+    scale = math.ldexp(1.0, -max_e)
+    for v in (x, y):
+        hi, lo = _split(v * scale)
+        v = hi * hi
+        old = csum
+        csum += v
+        frac1 += (old - csum) + v
+        v = 2.0 * hi * lo
+        old = csum
+        csum += v
+        frac2 += (old - csum) + v
+        frac3 += lo * lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2 + frac3))
+    hi, lo = _split(h)
+    v = -hi * hi
+    old = csum
+    csum += v
+    frac1 += (old - csum) + v
+    v = -2.0 * hi * lo
+    old = csum
+    csum += v
+    frac2 += (old - csum) + v
+    v = -lo * lo
+    old = csum
+    csum += v
+    frac3 += (old - csum) + v
+    v = csum - 1.0 + (frac1 + frac2 + frac3)
+    return (h + v / (2.0 * h)) / scale
+
+
+# The columns of push_step's record tables (what a sub-env's state is built from).
+TRUE, SENSED, FINAL, TRAVEL, DTP_COMMAND, DTP_TOP, STP_COMMAND, STP, BACKOFF = 0, 3, 6, 9, 10, 12, 14, 16, 18
+DURATION, PUSH_TIME, ELAPSED, N_FLOATS = 20, 21, 22, 23
+"""Float columns: the true and sensed poses after the push, the kernel's final pose (3
+each), the travel, the DTP's commanded and real top tip, the STP's commanded and real tip
+(NaN without STP), the back-offs (2 each), the time pushed, the push's time, the episode time."""
+PUSHES, JAMS, MODES_SEEN, N_STEPS, N_INTS = 0, 1, 2, 3, 4
+"""Integer columns: the episode's pushes and jams, the push's modes-seen mask and steps."""
+SUCCESS, IN_VIEW, TERMINATED, TRUNCATED, JAMMED, N_FLAGS = 0, 1, 2, 3, 4, 5
+"""Boolean columns."""
+STEP_OK, STEP_NOT_FINITE, STEP_BAD_START = 0, 1, 2
+""":func:`push_step`'s codes: done, a pose not finite, a tip starting inside the part."""
+
+
+@numba.njit(cache=True)
+def _step_start(idx, commands, unit, state, episode, setup):
+    """:func:`push_step` before the pushes: the stepped sub-envs' rows gathered, their
+    poses checked finite, :func:`before_pushes`."""
+    true_pose, sensed_pose, elapsed_s, pushes, jams, _ = state
+    param_rows, geometry = episode
+    speed_index, push_um, dtp_height_um, stp_height_um, use_stp = commands
+    speeds_um_s, actuation_um, stop_latency_s, nominal, standoff_um = setup[:5]
+    m = idx.shape[0]
+    true0 = np.empty((m, 3))
+    sensed0 = np.empty((m, 3))
+    geom = np.empty((m, 4))
+    bottom = np.empty((m, 2))
+    rows = np.empty((4, m))  # μ, e_x/e_θ, L/2, W/2
+    elapsed0 = np.empty(m)
+    pushes0 = np.empty(m, np.int64)
+    jams0 = np.empty(m, np.int64)
+    finite = True
+    for j in range(m):
+        i = idx[j]
+        for k in range(3):
+            true0[j, k] = true_pose[i, k]
+            sensed0[j, k] = sensed_pose[i, k]
+            finite = finite and math.isfinite(true0[j, k])
+        for k in range(4):
+            geom[j, k] = geometry[i, k]
+            rows[k, j] = param_rows[i, k]
+        bottom[j, 0], bottom[j, 1] = param_rows[i, 4], param_rows[i, 5]
+        elapsed0[j] = elapsed_s[i]
+        pushes0[j] = pushes[i]
+        jams0[j] = jams[i]
+    placed = before_pushes(speed_index, push_um, unit, speeds_um_s, actuation_um, stop_latency_s,
+                           sensed0, true0, dtp_height_um, stp_height_um, use_stp, nominal, geom,
+                           standoff_um, bottom)
+    return finite, true0, rows, elapsed0, pushes0, jams0, placed
+
+
+@numba.njit(cache=True)
+def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed):
+    """:func:`push_step` after the pushes (``pushed``, the batch kernel's outputs)."""
+    true_pose, sensed_pose, elapsed_s, pushes, jams, ended = state
+    sensing_scale, push_overhead_s, goal, fov, obs_scale_um, obs_limit, rewards, max_pushes = outcome
+    travel, (dtp_cmd, dtp_top, stp_cmd, stp, backoff) = placed[1], placed[3:8]
+    final, status, duration, n_steps, seen = pushed[0], pushed[1], pushed[2], pushed[3], pushed[5]
+    m = idx.shape[0]
+    flags = np.zeros((m, N_FLAGS), np.bool_)
+    floats = np.empty((m, N_FLOATS))
+    ints = np.empty((m, N_INTS), np.int64)
+    jammed = np.empty(m, np.bool_)
+    dist0 = np.empty(m)
+    dist1 = np.empty(m)
+    for j in range(m):
+        if status[j] == STATUS_BAD_START:
+            return STEP_BAD_START, np.zeros((m, 5), np.float32), np.zeros(m), flags, floats, ints
+        jammed[j] = status[j] == STATUS_JAMMED
+        dist0[j] = python_hypot(true0[j, 0] - goal[0], true0[j, 1] - goal[1])
+        dist1[j] = python_hypot(final[j, 0] - goal[0], final[j, 1] - goal[1])
+    (sensed1, push_time, elapsed1, pushes1, jams1, reward, success, view, terminated, truncated,
+     obs) = after_pushes(true0, final, dist0, dist1, np.ascontiguousarray(unit[:, 5:]), sensing_scale,
+                         duration, push_overhead_s, elapsed0, pushes0, jams0, jammed, goal, fov,
+                         obs_scale_um, obs_limit, rewards, max_pushes)
+    for j in range(m):
+        double = 2.0 * sensed1[j, 2]  # cos 2θ, sin 2θ as encode_observation has them
+        obs[j, 2] = math.cos(double)
+        obs[j, 3] = math.sin(double)
+        i = idx[j]
+        for k in range(3):
+            true_pose[i, k] = final[j, k]
+            sensed_pose[i, k] = sensed1[j, k]
+            floats[j, TRUE + k] = final[j, k]
+            floats[j, SENSED + k] = sensed1[j, k]
+            floats[j, FINAL + k] = final[j, k]
+        elapsed_s[i] = elapsed1[j]
+        pushes[i] = pushes1[j]
+        jams[i] = jams1[j]
+        ended[i] = terminated[j] or truncated[j]
+        floats[j, TRAVEL] = travel[j]
+        for k in range(2):
+            floats[j, DTP_COMMAND + k] = dtp_cmd[j, k]
+            floats[j, DTP_TOP + k] = dtp_top[j, k]
+            floats[j, STP_COMMAND + k] = stp_cmd[j, k]
+            floats[j, STP + k] = stp[j, k]
+            floats[j, BACKOFF + k] = backoff[j, k]
+        floats[j, DURATION] = duration[j]
+        floats[j, PUSH_TIME] = push_time[j]
+        floats[j, ELAPSED] = elapsed1[j]
+        ints[j, PUSHES] = pushes1[j]
+        ints[j, JAMS] = jams1[j]
+        ints[j, MODES_SEEN] = seen[j]
+        ints[j, N_STEPS] = n_steps[j]
+        flags[j, SUCCESS] = success[j]
+        flags[j, IN_VIEW] = view[j]
+        flags[j, TERMINATED] = terminated[j]
+        flags[j, TRUNCATED] = truncated[j]
+        flags[j, JAMMED] = jammed[j]
+    return STEP_OK, obs, reward, flags, floats, ints
+
+
+@numba.njit(cache=True)
+def push_step(idx, commands, unit, state, episode, setup, outcome):
+    """One push in each sub-env ``idx[j]`` with command row ``j``, in one call:
+    :func:`before_pushes`, the pushes (:func:`~meso_gym._batch.push_batch_serial`; see
+    :func:`push_step_parallel`), the goal distances (:func:`python_hypot`),
+    :func:`after_pushes` and the observation's ``cos 2θ``, ``sin 2θ``; then the
+    sub-envs' rows of the ``state`` arrays are updated in place. Nothing is written
+    when the code is not :data:`STEP_OK`.
+
+    :param idx: the stepped sub-envs (M,).
+    :param commands: ``(speed_index, push_um, dtp_height_um, stp_height_um, use_stp)``,
+        :class:`~meso_gym.task.PushCommands`' arrays (M,).
+    :param unit: each push's draws in [-1, 1], shape (M, 8) (``push_unit_draws``).
+    :param state: ``(true_pose (N, 3), sensed_pose (N, 3), elapsed_s, pushes, jams,
+        ended)``, indexed by sub-env.
+    :param episode: ``(param_rows (N, 6), geometry (N, 4))``: each sub-env's
+        ``simulator._param_row`` and ``(d4, β, L, W)``.
+    :param setup: ``(speeds_um_s, actuation_um, stop_latency_s, nominal geometry,
+        standoff_um, step_um, record_um, solver, integrator)``.
+    :param outcome: :func:`after_pushes`' ``(sensing_scale, push_overhead_s, goal, fov,
+        obs_scale_um, obs_limit, rewards, max_pushes)``.
+    :returns: ``(code, observations (M, 5) float32, rewards (M,), flags (M, N_FLAGS),
+        floats (M, N_FLOATS), ints (M, N_INTS))``, the tables' columns named above.
+    """
+    finite, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(idx, commands, unit, state,
+                                                                        episode, setup)
+    m = idx.shape[0]
+    if not finite:
+        return (STEP_NOT_FINITE, np.zeros((m, 5), np.float32), np.zeros(m),
+                np.zeros((m, N_FLAGS), np.bool_), np.empty((m, N_FLOATS)), np.empty((m, N_INTS), np.int64))
+    step_um, record_um, solver, integrator = setup[5:]
+    tips, present, velocity, duration = placed[8], placed[9], placed[10], placed[2]
+    pushed = push_batch_serial(true0, tips, present, velocity, duration, step_um, record_um, rows[0],
+                               rows[1], rows[2], rows[3], solver, np.zeros(m + 1, np.int64), integrator)
+    return _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed)
+
+
+@numba.njit(cache=True, parallel=True)
+def push_step_parallel(idx, commands, unit, state, episode, setup, outcome):
+    """:func:`push_step` with the pushes on all cores (:func:`~meso_gym._batch.push_batch`'s
+    loop: a cached function may not call a parallel one)."""
+    finite, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(idx, commands, unit, state,
+                                                                        episode, setup)
+    m = idx.shape[0]
+    if not finite:
+        return (STEP_NOT_FINITE, np.zeros((m, 5), np.float32), np.zeros(m),
+                np.zeros((m, N_FLAGS), np.bool_), np.empty((m, N_FLOATS)), np.empty((m, N_INTS), np.int64))
+    step_um, record_um, solver, integrator = setup[5:]
+    tips, present, velocity, duration = placed[8], placed[9], placed[10], placed[2]
+    no_records = np.zeros(m + 1, np.int64)
+    pushed = _batch_arrays(m, 0)
+    mu, inv_rho2, half_l, half_w = rows[0], rows[1], rows[2], rows[3]
+    for j in numba.prange(m):
+        _batch_one(j, pushed, true0, tips, present, velocity, duration, step_um, record_um, mu,
+                   inv_rho2, half_l, half_w, solver, no_records, integrator)
+    return _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed)

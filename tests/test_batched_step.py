@@ -385,3 +385,147 @@ def test_array_reset_equals_initial(uncertainty):
         assert _same_state(envs[i].state, state)
         assert _same(obs[j], observation(config, state)) and _same(infos[j], step_info(config, state))
         assert envs[i].np_random.bit_generator.state == rngs[i].bit_generator.state
+
+
+def test_python_hypot_equals_math_hypot():
+    """The compiled goal distance has ``math.hypot``'s bits: random pairs over many
+    scales (ratios up to 1e8), zeros, subnormals, the largest doubles, infinities, NaN."""
+    import math
+
+    from meso_gym._episode_kernel import python_hypot
+
+    rng = np.random.default_rng(5)
+    pairs = [(float(x), float(y)) for scale in (1e-3, 1.0, 1e3, 4e3, 1e6, 1e-300, 1e300)
+             for x, y in zip(rng.normal(size=3000) * scale,
+                             rng.normal(size=3000) * scale * rng.choice([1.0, 1e-8, 1e3], 3000),
+                             strict=True)]
+    special = [0.0, -0.0, 5e-324, 1e-310, 2.2250738585072014e-308, 1.0, 3.0, 4.0, 1e308,
+               math.inf, -math.inf, math.nan]
+    pairs += [(x, y) for x in special for y in special]
+    for x, y in pairs:
+        got, ref = python_hypot(x, y), math.hypot(x, y)
+        assert got == ref or (math.isnan(got) and math.isnan(ref)), (x, y, got, ref)
+
+
+def _push_step_set_up(n: int, seed: int):
+    """``n`` sub-envs' state arrays and push_step's other arguments (2x set, random
+    states and commands), as EpisodeArrays holds them."""
+    from meso_gym.envs.batched import EpisodeArrays
+    from meso_gym.envs.peg_in_hole import make_config
+    from meso_gym.simulator import _param_row
+    from meso_gym.task import FOV_X_UM, GOAL_POSE
+
+    config = make_config("2x", max_pushes=3)
+    arrays = EpisodeArrays(config, n)
+    rng = np.random.default_rng(seed)
+    arrays.true_pose[:] = np.column_stack([rng.uniform(-300, 2000, n), rng.uniform(-600, 600, n),
+                                           rng.uniform(0, 3.2, n)])
+    arrays.elapsed_s[:] = rng.uniform(0, 50, n)
+    arrays.pushes[:] = rng.integers(0, 3, n)
+    arrays.jams[:] = rng.integers(0, 2, n)
+    params = [ModelParams(mu=float(m), beta=float(b)) for m, b in
+              zip(rng.uniform(0.2, 0.4, n), rng.uniform(-0.01, 0.01, n), strict=True)]
+    arrays.param_rows[:] = [_param_row(p) for p in params]
+    arrays.geometry[:] = [[p.d4, p.beta, p.length, p.width] for p in params]
+    push_um = rng.uniform(0, 1500, n)
+    arrays.true_pose[: n // 4] = GOAL_POSE  # short pushes at the goal: successes
+    push_um[: n // 4] = 0.0
+    arrays.true_pose[n // 4: n // 2, 0] = FOV_X_UM[0] + 20.0  # pushed out of view
+    arrays.sensed_pose[:] = arrays.true_pose + config.uncertainty.sensing_errors(rng.uniform(-1, 1, (n, 3)))
+    commands = PushCommands(rng.integers(0, 3, n), rng.uniform(-600, 600, n), push_um,
+                            rng.random(n) < 0.5, rng.uniform(-600, 600, n))
+    return arrays, commands, rng.uniform(-1, 1, (n, 8))
+
+
+@pytest.mark.parametrize("integrator", ["fixed", "ode"])
+def test_push_step_equals_its_parts(integrator):
+    """``push_step`` and ``push_step_parallel`` (one call) equal the forms they fuse:
+    ``before_pushes``, ``run_tip_batch``, ``goal_distances_um``, ``after_pushes`` and
+    ``math.cos``/``sin`` of the doubled sensed angle, then the state rows' update, bit
+    for bit, on a subset of the sub-envs (the others untouched)."""
+    import math
+
+    from meso_gym import _episode_kernel as ek
+    from meso_gym._kernel import STATUS_JAMMED
+    from meso_gym.simulator import INTEGRATORS, SOLVERS, run_tip_batch
+    from meso_gym.task import SPEEDS_UM_S, goal_distances_um
+
+    for step in (ek.push_step, ek.push_step_parallel):
+        arrays, c, unit = _push_step_set_up(80, 3)
+        arrays._setup = (*arrays._setup[:8], INTEGRATORS[integrator])
+        unc = arrays.config.uncertainty
+        idx = np.arange(1, 80, 2)
+        before = [a.copy() for a in arrays._state_arrays]
+        code, obs, rewards, flags, floats, ints = step(
+            idx, (c.speed_index[idx], c.push_um[idx], c.dtp_height_um[idx], c.stp_height_um[idx],
+                  c.use_stp[idx]), unit[idx], arrays._state_arrays, arrays._episode_arrays, arrays._setup,
+            arrays._outcome)
+        assert code == ek.STEP_OK
+        true0, sensed0, rows = before[0][idx], before[1][idx], arrays.param_rows[idx]
+        (_, travel, command_s, dtp_cmd, dtp_top, stp_cmd, stp, backoff, tips, present,
+         velocity) = ek.before_pushes(
+            c.speed_index[idx], c.push_um[idx], unit[idx], np.array(SPEEDS_UM_S), float(unc.actuation_um),
+            float(unc.stop_latency_s), sensed0, true0, c.dtp_height_um[idx], c.stp_height_um[idx],
+            c.use_stp[idx], arrays._nominal_geometry, arrays.geometry[idx], float(arrays.config.standoff_um),
+            np.ascontiguousarray(rows[:, 4:6]))
+        final, status, duration, n_steps, _, seen = run_tip_batch(
+            true0, rows, tips, present, velocity, command_s, arrays.config.step_um,
+            arrays.config.record_um, SOLVERS["modes"], np.zeros(len(idx) + 1, dtype=np.int64),
+            INTEGRATORS[integrator], None)[:6]
+        jammed = status == STATUS_JAMMED
+        (sensed1, push_time, elapsed1, pushes1, jams1, ref_rewards, success, view, terminated,
+         truncated, ref_obs) = ek.after_pushes(
+            true0, final, goal_distances_um(true0), goal_distances_um(final),
+            np.ascontiguousarray(unit[idx, 5:]), arrays._outcome[0], duration, arrays._outcome[1],
+            before[2][idx], before[3][idx], before[4][idx], jammed, *arrays._outcome[2:])
+        ref_obs[:, 2] = [math.cos(2.0 * t) for t in sensed1[:, 2].tolist()]
+        ref_obs[:, 3] = [math.sin(2.0 * t) for t in sensed1[:, 2].tolist()]
+        assert _same(obs, ref_obs) and _same(rewards, ref_rewards)
+        for column, ref in ((ek.SUCCESS, success), (ek.IN_VIEW, view), (ek.TERMINATED, terminated),
+                            (ek.TRUNCATED, truncated), (ek.JAMMED, jammed)):
+            assert _same(flags[:, column], ref)
+        for column, ref in ((ek.TRUE, final), (ek.SENSED, sensed1), (ek.FINAL, final),
+                            (ek.DTP_COMMAND, dtp_cmd), (ek.DTP_TOP, dtp_top), (ek.STP_COMMAND, stp_cmd),
+                            (ek.STP, stp), (ek.BACKOFF, backoff)):
+            assert _same(floats[:, column:column + ref.shape[1]], ref)
+        for column, ref in ((ek.TRAVEL, travel), (ek.DURATION, duration), (ek.PUSH_TIME, push_time),
+                            (ek.ELAPSED, elapsed1)):
+            assert _same(floats[:, column], ref)
+        for column, ref in ((ek.PUSHES, pushes1), (ek.JAMS, jams1), (ek.MODES_SEEN, seen),
+                            (ek.N_STEPS, n_steps)):
+            assert _same(ints[:, column], ref)
+        others = np.setdiff1d(np.arange(80), idx)
+        for array, old, new in zip(arrays._state_arrays, before,
+                                   (final, sensed1, elapsed1, pushes1, jams1, terminated | truncated),
+                                   strict=True):
+            assert _same(array[idx], new) and _same(array[others], old[others])
+        assert success.sum() > 3 and (~view).sum() > 3 and truncated.sum() > 3 and jammed.sum() > 3, (
+            success.sum(), (~view).sum(), truncated.sum(), jammed.sum())
+
+
+def test_push_step_refuses_bad_starts_and_poses_not_finite_without_writing():
+    """A pose that is not finite, or a tip that starts inside the part (here the kernel's
+    part is larger than the one the placement backs off from), gives push_step's code
+    and leaves the state arrays as they were; EpisodeArrays raises the errors of the
+    unfused forms."""
+    from meso_gym._episode_kernel import STEP_BAD_START, STEP_NOT_FINITE, push_step
+
+    for broken, code, message in (("nan", STEP_NOT_FINITE, "must be finite"),
+                                  ("larger part", STEP_BAD_START, "inside the part")):
+        arrays, c, unit = _push_step_set_up(6, 4)
+        arrays.true_pose[:, :2] = [[1000.0, 0.0]] * 6
+        c = PushCommands(c.speed_index, np.zeros(6), c.push_um, c.use_stp, c.stp_height_um)
+        if broken == "nan":
+            arrays.true_pose[2, 0] = np.nan
+        else:
+            arrays.param_rows[:, 2] *= 1.5
+        before = [a.copy() for a in arrays._state_arrays]
+        idx = np.arange(6)
+        got = push_step(idx, (c.speed_index, c.push_um, c.dtp_height_um, c.stp_height_um, c.use_stp),
+                        unit, arrays._state_arrays, arrays._episode_arrays, arrays._setup, arrays._outcome)
+        assert got[0] == code
+        assert all(_same(a, b) for a, b in zip(arrays._state_arrays, before, strict=True))
+        envs = [type("Env", (), {"np_random": np.random.default_rng(i), "_defer_state": None})()
+                for i in range(6)]
+        with pytest.raises(ValueError, match=message):
+            arrays.step(envs, idx, c)

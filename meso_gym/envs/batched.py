@@ -2,8 +2,10 @@
 
 :class:`EpisodeArrays` holds what the pushes of ``N`` sub-envs read (true and sensed
 poses, pushes, episode times, jams, the parameters' kernel rows) as arrays, steps them
-(:meth:`EpisodeArrays.step`) and autoresets them (:meth:`EpisodeArrays.reset`) with
-whole-batch numpy calls, and builds each sub-env's info dict directly from the arrays.
+(:meth:`EpisodeArrays.step`, one compiled call:
+:func:`~meso_gym._episode_kernel.push_step`) and autoresets them
+(:meth:`EpisodeArrays.reset`) with whole-batch calls, and builds each sub-env's info
+dict directly from the arrays.
 Each sub-env's :class:`~meso_gym.envs.peg_in_hole.PegInHoleState` (with its
 :class:`~meso_gym.envs.peg_in_hole.PushRecord`) is left pending
 (:meth:`~meso_gym.envs.peg_in_hole.PegInHoleEnv._defer_state`) and built only when
@@ -25,13 +27,39 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from meso_gym._episode_kernel import after_pushes, before_pushes, initial_arrays
-from meso_gym._kernel import STATUS_JAMMED
+from meso_gym._episode_kernel import (
+    BACKOFF,
+    DTP_COMMAND,
+    DTP_TOP,
+    DURATION,
+    ELAPSED,
+    FINAL,
+    IN_VIEW,
+    JAMMED,
+    JAMS,
+    MODES_SEEN,
+    N_STEPS,
+    PUSH_TIME,
+    PUSHES,
+    SENSED,
+    STEP_BAD_START,
+    STEP_NOT_FINITE,
+    STP,
+    STP_COMMAND,
+    SUCCESS,
+    TERMINATED,
+    TRAVEL,
+    TRUE,
+    TRUNCATED,
+    before_pushes,
+    initial_arrays,
+    push_step,
+    push_step_parallel,
+)
 from meso_gym.envs.peg_in_hole import (
     PegInHoleConfig,
     PegInHoleEnv,
@@ -45,7 +73,14 @@ from meso_gym.envs.peg_in_hole import (
     successes,
 )
 from meso_gym.model import ModelParams
-from meso_gym.simulator import INTEGRATORS, SOLVERS, _param_row, call_kernel, run_tip_batch
+from meso_gym.simulator import (
+    INTEGRATORS,
+    PARALLEL_MIN_PUSHES,
+    SOLVERS,
+    _param_row,
+    call_kernel,
+    run_tip_batch,
+)
 from meso_gym.task import (
     FOV_X_UM,
     FOV_Y_UM,
@@ -89,33 +124,36 @@ class _Pending:
 
 
 class _StepRecord:
-    """One batched step's outcomes for the sub-envs it stepped, as arrays; row ``j``'s
-    state is what :func:`~meso_gym.envs.peg_in_hole.transition_batch` gives (its
-    ``_finish`` without trajectories)."""
+    """One batched step's outcomes for the sub-envs it stepped, as
+    :func:`~meso_gym._episode_kernel.push_step`'s tables; row ``j``'s state is what
+    :func:`~meso_gym.envs.peg_in_hole.transition_batch` gives (its ``_finish`` without
+    trajectories)."""
 
-    def __init__(self, **arrays: Any):
-        self.__dict__.update(arrays)
+    def __init__(self, commands: PushCommands, floats: np.ndarray, ints: np.ndarray,
+                 jammed: np.ndarray, params: list[ModelParams]):
+        self.commands, self.floats, self.ints = commands, floats, ints
+        self.jammed, self.params = jammed, params
         self._lists = None
 
     def state(self, j: int) -> PegInHoleState:
         if self._lists is None:
-            self._lists = (self.travel_um.tolist(), self.backoff_um.tolist(), self.duration_s.tolist(),
-                           self.jammed.tolist(), self.seen.tolist(), self.n_steps.tolist(),
-                           self.push_time_s.tolist(), self.pushes.tolist(), self.elapsed_s.tolist(),
-                           self.jams.tolist())
-        travel, backoff, duration, jammed, seen, steps, push_time, pushes, elapsed, jams = self._lists
+            self._lists = (self.floats.tolist(), self.ints.tolist(), self.jammed.tolist())
+        floats, ints, jammed = self._lists
+        row, counts, table = floats[j], ints[j], self.floats[j]
         command = self.commands.command(j)
-        summary = PushSummary(final_pose=self.final_poses[j], duration_s=duration[j], jammed=jammed[j],
-                              modes_seen=_modes_of_mask(seen[j]), n_steps=steps[j])
+        summary = PushSummary(final_pose=table[FINAL:FINAL + 3], duration_s=row[DURATION],
+                              jammed=jammed[j], modes_seen=_modes_of_mask(counts[MODES_SEEN]),
+                              n_steps=counts[N_STEPS])
         use_stp = command.use_stp
-        record = PushRecord(result=summary, command=command, travel_um=travel[j],
-                            dtp_top_command_um=self.dtp_command_um[j], dtp_top_um=self.dtp_top_um[j],
-                            stp_command_um=self.stp_command_um[j] if use_stp else None,
-                            stp_um=self.stp_um[j] if use_stp else None,
-                            backoff_um=tuple(backoff[j]), push_time_s=push_time[j])
-        return PegInHoleState(true_pose=self.true_pose[j], sensed_pose=self.sensed_pose[j],
-                              params=self.params[j], pushes=pushes[j], elapsed_s=elapsed[j],
-                              jams=jams[j], last_push=record)
+        record = PushRecord(result=summary, command=command, travel_um=row[TRAVEL],
+                            dtp_top_command_um=table[DTP_COMMAND:DTP_COMMAND + 2],
+                            dtp_top_um=table[DTP_TOP:DTP_TOP + 2],
+                            stp_command_um=table[STP_COMMAND:STP_COMMAND + 2] if use_stp else None,
+                            stp_um=table[STP:STP + 2] if use_stp else None,
+                            backoff_um=(row[BACKOFF], row[BACKOFF + 1]), push_time_s=row[PUSH_TIME])
+        return PegInHoleState(true_pose=table[TRUE:TRUE + 3], sensed_pose=table[SENSED:SENSED + 3],
+                              params=self.params[j], pushes=counts[PUSHES], elapsed_s=row[ELAPSED],
+                              jams=counts[JAMS], last_push=record)
 
 
 class _ResetRecord:
@@ -168,6 +206,16 @@ class EpisodeArrays:
         self._reward_terms = (float(config.progress_position_um), float(config.progress_angle_rad),
                               float(config.push_cost), float(config.time_cost_per_s),
                               float(config.success_reward), float(config.failure_reward))
+        # push_step's arguments that stay the same (the arrays are written in place)
+        self._state_arrays = (self.true_pose, self.sensed_pose, self.elapsed_s, self.pushes, self.jams,
+                              self.ended)
+        self._episode_arrays = (self.param_rows, self.geometry)
+        self._setup = (_SPEEDS_UM_S, float(unc.actuation_um), float(unc.stop_latency_s),
+                       self._nominal_geometry, float(config.standoff_um), float(config.step_um),
+                       float(config.record_um), SOLVERS["modes"], INTEGRATORS[config.integrator])
+        self._outcome = (self._sensing_scale, float(config.push_overhead_s), self._goal, self._fov,
+                         self._obs_scale_um, float(OBS_POSITION_LIMIT), self._reward_terms,
+                         config.max_pushes)
 
     # ---- keeping the arrays in step with the sub-envs -----------------------------------
     def sync(self, envs: Sequence[PegInHoleEnv]) -> None:
@@ -218,67 +266,55 @@ class EpisodeArrays:
         """
         config = self.config
         unc = config.uncertainty
-        unit = unc.unit_draws_rows([envs[i].np_random for i in idx.tolist()], 8, PUSH_DRAW_COUNTS)
-        if len(idx) == len(self.pushes):  # every sub-env (the SB3 VecEnv): no copies needed, as
-            # nothing below writes these arrays before it has read them
-            pick = slice(None)
-        else:
-            pick = idx
-        true0, sensed0, rows = self.true_pose[pick], self.sensed_pose[pick], self.param_rows[pick]
-        (speeds, travel, command_s, dtp_cmd, dtp_top, stp_cmd, stp, backoff, tips, present,
-         velocity) = call_kernel(
-            before_pushes, commands.speed_index, commands.push_um, unit, _SPEEDS_UM_S,
-            float(unc.actuation_um), float(unc.stop_latency_s), sensed0, true0,
-            commands.dtp_height_um, commands.stp_height_um, commands.use_stp,
-            self._nominal_geometry, self.geometry[pick], float(config.standoff_um),
-            np.ascontiguousarray(rows[:, 4:6]))
-        if not np.isfinite(true0).all():
+        rows = idx.tolist()
+        unit = unc.unit_draws_rows([envs[i].np_random for i in rows], 8, PUSH_DRAW_COUNTS)
+        step_args = (idx, commands.speed_index, commands.push_um, commands.dtp_height_um,
+                     commands.stp_height_um, commands.use_stp, unit)
+        step = push_step_parallel if len(rows) >= PARALLEL_MIN_PUSHES else push_step
+        code, obs, rewards, flags, floats, ints = call_kernel(
+            step, idx, step_args[1:6], unit, self._state_arrays, self._episode_arrays, self._setup,
+            self._outcome)
+        if code == STEP_NOT_FINITE:
             raise ValueError("poses must be finite")
-        final, status, duration, n_steps, _, seen = run_tip_batch(
-            true0, rows, tips, present, velocity, command_s, config.step_um, config.record_um,
-            SOLVERS["modes"], np.zeros(len(idx) + 1, dtype=np.int64), INTEGRATORS[config.integrator],
-            None)[:6]
-        jammed = status == STATUS_JAMMED
-        true1 = np.array(final, dtype=float)
-        m = len(true1)
-        dist = goal_distances_um(np.concatenate([true0, true1]))
-        (sensed1, push_time, elapsed1, pushes1, jams1, rewards, success, view, terminated,
-         truncated, obs) = call_kernel(
-            after_pushes, true0, true1, dist[:m], dist[m:], np.ascontiguousarray(unit[:, 5:]),
-            self._sensing_scale, duration, float(config.push_overhead_s), self.elapsed_s[pick],
-            self.pushes[pick], self.jams[pick], jammed, self._goal, self._fov, self._obs_scale_um,
-            float(OBS_POSITION_LIMIT), self._reward_terms, config.max_pushes)
-        double = (2.0 * sensed1[:, 2]).tolist()  # cos 2θ, sin 2θ as encode_observation has them
-        obs[:, 2] = [math.cos(t) for t in double]
-        obs[:, 3] = [math.sin(t) for t in double]
-        self.true_pose[idx] = true1
-        self.sensed_pose[idx] = sensed1
-        self.elapsed_s[idx] = elapsed1
-        self.pushes[idx] = pushes1
-        self.jams[idx] = jams1
-        self.ended[idx] = terminated | truncated
-        record = _StepRecord(commands=commands, final_poses=final, true_pose=true1, sensed_pose=sensed1,
-                             travel_um=travel, dtp_command_um=dtp_cmd, dtp_top_um=dtp_top,
-                             stp_command_um=stp_cmd, stp_um=stp, backoff_um=backoff,
-                             duration_s=duration, jammed=jammed, seen=seen, n_steps=n_steps,
-                             push_time_s=push_time, pushes=pushes1, elapsed_s=elapsed1, jams=jams1,
-                             params=[self.params[i] for i in idx.tolist()])
+        if code == STEP_BAD_START:
+            self._raise_bad_start(*step_args)
+        params = self.params
+        record = _StepRecord(commands, floats, ints, flags[:, JAMMED], [params[i] for i in rows])
         pinfo = self.params_info
+        float_rows = floats.tolist()
+        true = floats[:, TRUE:TRUE + 3].copy()
+        sensed = floats[:, SENSED:SENSED + 3].copy()
+        backoff = floats[:, BACKOFF:BACKOFF + 2].copy()
         infos = [
-            {"true_pose": t.copy(), "sensed_pose": s.copy(), "is_success": ok, "in_view": seen_,
-             "elapsed_s": el, "pushes": pu, "jams": ja, "params": dict(pinfo[i]), "jammed": jm,
-             "contact_modes": _contact_modes(mask), "push_time_s": pt, "travel_um": tr,
-             "backoff_um": b.copy()}
-            for i, t, s, ok, seen_, el, pu, ja, jm, mask, pt, tr, b in zip(
-                idx.tolist(), true1, sensed1, success.tolist(), view.tolist(), elapsed1.tolist(),
-                pushes1.tolist(), jams1.tolist(), jammed.tolist(), seen.tolist(), push_time.tolist(),
-                travel.tolist(), backoff, strict=True)]
+            {"true_pose": t, "sensed_pose": s, "is_success": f[SUCCESS], "in_view": f[IN_VIEW],
+             "elapsed_s": r[ELAPSED], "pushes": c[PUSHES], "jams": c[JAMS], "params": dict(pinfo[i]),
+             "jammed": f[JAMMED], "contact_modes": _contact_modes(c[MODES_SEEN]),
+             "push_time_s": r[PUSH_TIME], "travel_um": r[TRAVEL], "backoff_um": b}
+            for i, t, s, b, r, c, f in zip(rows, true, sensed, backoff, float_rows, ints.tolist(),
+                                           flags.tolist(), strict=True)]
         origins = self._origins
-        for j, i in enumerate(idx.tolist()):
+        for j, i in enumerate(rows):
             pending = _Pending(record, j)
             envs[i]._defer_state(pending)
             origins[i] = pending
-        return obs, rewards, terminated, truncated, infos
+        return obs, rewards, flags[:, TERMINATED], flags[:, TRUNCATED], infos
+
+    def _raise_bad_start(self, idx, speed_index, push_um, dtp_height_um, stp_height_um, use_stp, unit):
+        """Raise :func:`~meso_gym.simulator.run_tip_batch`'s error for the step that
+        :func:`~meso_gym._episode_kernel.push_step` refused (a tip starting inside the
+        part): the same placement, then the pushes that name it."""
+        config, unc = self.config, self.config.uncertainty
+        true0, rows = self.true_pose[idx], self.param_rows[idx]
+        placed = call_kernel(before_pushes, speed_index, push_um, unit, _SPEEDS_UM_S,
+                             float(unc.actuation_um), float(unc.stop_latency_s), self.sensed_pose[idx],
+                             true0, dtp_height_um, stp_height_um, use_stp, self._nominal_geometry,
+                             self.geometry[idx], float(config.standoff_um),
+                             np.ascontiguousarray(rows[:, 4:6]))
+        command_s, (tips, present, velocity) = placed[2], placed[-3:]
+        run_tip_batch(true0, rows, tips, present, velocity, command_s, config.step_um, config.record_um,
+                      SOLVERS["modes"], np.zeros(len(idx) + 1, dtype=np.int64),
+                      INTEGRATORS[config.integrator], None)
+        raise AssertionError("push_step found a bad start that run_tip_batch does not")
 
     # ---- new episodes in some sub-envs --------------------------------------------------
     def reset(self, envs: Sequence[PegInHoleEnv], idx: np.ndarray):
