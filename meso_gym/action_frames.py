@@ -28,11 +28,11 @@ Layout of the ``Box(-1, 1, (5,))`` action, in :attr:`GoalFrameCodec.keys` order:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 
 from meso_gym.task import (
@@ -40,10 +40,33 @@ from meso_gym.task import (
     OBS_POSITION_SCALE_UM,
     PROBE_STANDOFF_UM,
     PUSH_RANGE_UM,
+    SPEEDS_UM_S,
     PushCommands,
     parse_action,
 )
-from meso_gym.wrappers import CodecAction, FlatBoxCodec
+from meso_gym.wrappers import _REAL_HIGH, _REAL_LOW, CodecAction, FlatBoxCodec, _decode_flat_rows
+
+
+@numba.njit(cache=True)
+def _decode_goal_rows(arr, obs, low, high, last_speed, obs_scale_x_um, standoff_um, target_scale_um,
+                      push_low_um, push_high_um):
+    """:meth:`GoalFrameCodec.decode` of each row of ``arr`` at observation row ``obs``
+    (N, 5), then ``parse_action``: :func:`~meso_gym.wrappers._decode_flat_rows`, and
+    the push of :meth:`GoalFrameCodec.push_um` with the same operations (float32 as the
+    native action holds it).
+
+    :returns: ``(all actions in the space and all observations finite, speed indices,
+        DTP heights, pushes, STP used, STP heights)``.
+    """
+    ok, speed, dtp, _, stp, stp_height = _decode_flat_rows(arr, low, high, last_speed)
+    n = arr.shape[0]
+    push = np.empty(n)
+    for j in range(n):
+        for k in range(5):
+            ok = ok and math.isfinite(obs[j, k])
+        travel = obs[j, 0] * obs_scale_x_um + standoff_um - arr[j, 2] * target_scale_um
+        push[j] = np.float64(np.float32(min(max(travel, push_low_um), push_high_um)))
+    return ok, speed, dtp, push, stp, stp_height
 
 
 class GoalFrameCodec:
@@ -110,18 +133,20 @@ class GoalFrameCodec:
         """
         arr = np.asarray(actions, dtype=np.float64)
         obs = np.asarray(observations, dtype=np.float64)
-        if (arr.ndim != 2 or arr.shape[1] != 5 or obs.shape != arr.shape
-                or not np.isfinite(obs).all() or not np.isfinite(arr).all()
-                or (np.abs(arr) > 1.0).any()):
-            for i in range(len(arr)):
+        shaped = arr.ndim == 2 and arr.shape[1] == 5 and obs.shape == arr.shape
+        if shaped:
+            ok, speed, dtp, push, stp, stp_height = _decode_goal_rows(
+                arr, obs, _REAL_LOW, _REAL_HIGH, len(SPEEDS_UM_S) - 1, OBS_POSITION_SCALE_UM[0],
+                self.standoff_um, self.target_scale_um, PUSH_RANGE_UM[0], PUSH_RANGE_UM[1])
+        if not shaped or not ok:
+            for i in range(min(len(arr), len(obs))):
                 try:
                     self.decode(actions[i], observations[i])
                 except ValueError as err:
                     raise ValueError(f"sub-env {i}: {err}") from None
-        batch = self._flat.decode_command_arrays(arr)
-        travel = obs[:, 0] * OBS_POSITION_SCALE_UM[0] + self.standoff_um - arr[:, 2] * self.target_scale_um
-        push_um = np.minimum(np.maximum(travel, PUSH_RANGE_UM[0]), PUSH_RANGE_UM[1])
-        return dataclasses.replace(batch, push_um=push_um.astype(np.float32).astype(np.float64))
+            raise ValueError(f"a batch of flat actions and its observations must both have shape (N, 5), "
+                             f"got {arr.shape} and {obs.shape}")
+        return PushCommands(speed, dtp, push, stp, stp_height)
 
     def encode(self, native, observation=None) -> np.ndarray:
         """A flat action that decodes to ``native`` at ``observation`` (a push clipped at

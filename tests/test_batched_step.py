@@ -261,6 +261,8 @@ def test_goal_frame_batch_decode_equals_parsing_each_decoded_action():
     worse[4, 1] = 3.0
     with pytest.raises(ValueError, match="sub-env 4: .*lie in"):
         codec.decode_command_arrays_at(worse, bad)
+    with pytest.raises(ValueError, match="shape"):
+        codec.decode_command_arrays_at(actions, obs[:-1])
 
 
 def _same_batched_info(a: dict, b: dict) -> bool:
