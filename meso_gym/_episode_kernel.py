@@ -32,6 +32,7 @@ from meso_gym._batch import (
 )
 from meso_gym._kernel import STATUS_BAD_START, STATUS_JAMMED
 from meso_gym._placement import place_batch
+from meso_gym.model import E_THETA_UNIT_UM2
 
 
 @numba.njit(cache=True, inline="always")
@@ -431,3 +432,78 @@ def push_step_parallel(idx, commands, unit, state, episode, setup, outcome):
         _batch_one(j, pushed, true0, tips, present, velocity, duration, step_um, record_um, mu,
                    inv_rho2, half_l, half_w, solver, no_records, integrator)
     return _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed)
+
+
+@numba.njit(cache=True)
+def new_episodes(idx, draws, uniform, bounded, nominal_values, param_low, param_high, init_low,
+                 init_span, state, episode, sensing_scale, fov, goal, obs_scale_um, obs_limit):
+    """New episodes in the sub-envs ``idx[j]``, in one call: :func:`initial_arrays` of
+    each row's draws, the fields a set does not vary at their nominal values, the success
+    test (:func:`python_hypot`, ``meso_gym.task.successes``' operations), the
+    observation's ``cos 2θ``, ``sin 2θ``, and the sub-envs' rows of the ``state`` and
+    ``episode`` arrays written in place (pushes, time and jams 0; each episode's
+    ``simulator._param_row`` and geometry from its parameters, with ``_param_row``'s
+    operations).
+
+    :param draws: each episode's draws (M, P + 6): the parameters' (P), the pose's (3,
+        in [0, 1]) and the sensing error's (3); the first and last groups are in [-1, 1],
+        or with ``uniform`` doubles ``u`` in [0, 1) that ``-1 + 2 u`` maps there
+        (``UncertaintySet.unit_draws_rows``' operations).
+    :param bounded: which parameters the set varies (P,) bool; ``nominal_values`` (P,)
+        the others' values, ``param_low``, ``param_high`` (P,) the bounds.
+    :param state: :func:`push_step`'s ``(true_pose, sensed_pose, elapsed_s, pushes, jams,
+        ended)``; ``episode`` its ``(param_rows, geometry)``.
+    :param goal: ``(x, y, θ, position tolerance µm, angle tolerance rad)``.
+    :returns: ``(parameter values (M, P), observations (M, 5) float32, poses (M, 6): the
+        true then the sensed pose, success (M,), in view (M,))``.
+    """
+    m = idx.shape[0]
+    n_params = bounded.shape[0]
+    unit_params = np.empty((m, n_params))
+    pose_u = np.empty((m, 3))
+    unit_sensing = np.empty((m, 3))
+    for j in range(m):
+        for k in range(n_params):
+            d = draws[j, k]
+            unit_params[j, k] = -1.0 + 2.0 * d if uniform else d
+        for k in range(3):
+            pose_u[j, k] = draws[j, n_params + k]
+            d = draws[j, n_params + 3 + k]
+            unit_sensing[j, k] = -1.0 + 2.0 * d if uniform else d
+    values, true, sensed, view, angle, obs = initial_arrays(
+        unit_params, pose_u, unit_sensing, param_low, param_high, init_low, init_span, sensing_scale,
+        fov, goal[2], obs_scale_um, obs_limit)
+    true_pose, sensed_pose, elapsed_s, pushes, jams, ended = state
+    param_rows, geometry = episode
+    poses = np.empty((m, 6))
+    success = np.empty(m, np.bool_)
+    for j in range(m):
+        for k in range(n_params):
+            if not bounded[k]:
+                values[j, k] = nominal_values[k]
+        mu, e_x, e_theta, beta, d4, length, width = (values[j, 0], values[j, 1], values[j, 2],
+                                                      values[j, 3], values[j, 4], values[j, 5],
+                                                      values[j, 6])
+        dist = python_hypot(true[j, 0] - goal[0], true[j, 1] - goal[1])
+        success[j] = dist <= goal[3] and angle[j] <= goal[4]
+        double = 2.0 * sensed[j, 2]  # cos 2θ, sin 2θ as encode_observation has them
+        obs[j, 2] = math.cos(double)
+        obs[j, 3] = math.sin(double)
+        i = idx[j]
+        for k in range(3):
+            true_pose[i, k] = true[j, k]
+            sensed_pose[i, k] = sensed[j, k]
+            poses[j, k] = true[j, k]
+            poses[j, 3 + k] = sensed[j, k]
+        elapsed_s[i] = 0.0
+        pushes[i] = 0
+        jams[i] = 0
+        ended[i] = success[j] or not view[j]
+        param_rows[i, 0] = mu
+        param_rows[i, 1] = e_x / (e_theta * E_THETA_UNIT_UM2)
+        param_rows[i, 2] = 0.5 * length
+        param_rows[i, 3] = 0.5 * width
+        param_rows[i, 4] = d4 * math.sin(beta)  # model.dtp_bottom_offset_um
+        param_rows[i, 5] = -d4 * math.cos(beta)
+        geometry[i, 0], geometry[i, 1], geometry[i, 2], geometry[i, 3] = d4, beta, length, width
+    return values, obs, poses, success, view

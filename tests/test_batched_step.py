@@ -369,6 +369,8 @@ def test_array_reset_equals_initial(uncertainty):
     generator's ``initial`` state, observation and info, bit for bit."""
     from meso_gym.envs.batched import EpisodeArrays
     from meso_gym.envs.peg_in_hole import PegInHoleEnv, initial, make_config, observation, step_info
+    from meso_gym.simulator import _param_row
+    from meso_gym.task import in_view, is_success
 
     uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
     config = make_config(uset, init="wide", record_trajectory=False)
@@ -387,6 +389,13 @@ def test_array_reset_equals_initial(uncertainty):
         assert _same_state(envs[i].state, state)
         assert _same(obs[j], observation(config, state)) and _same(infos[j], step_info(config, state))
         assert envs[i].np_random.bit_generator.state == rngs[i].bit_generator.state
+        # the kernel's rows of the new episode (new_episodes), as _load would write them
+        p = state.params
+        assert _same(arrays.param_rows[i], np.array(_param_row.__wrapped__(p)))
+        assert _same(arrays.geometry[i], np.array([p.d4, p.beta, p.length, p.width]))
+        assert _same(arrays.true_pose[i], state.true_pose) and _same(arrays.sensed_pose[i], state.sensed_pose)
+        assert arrays.pushes[i] == 0 and arrays.elapsed_s[i] == 0.0 and arrays.jams[i] == 0
+        assert arrays.ended[i] == (is_success(state.true_pose) or not in_view(state.true_pose))
 
 
 def test_python_hypot_equals_math_hypot():

@@ -25,7 +25,6 @@ is read back into the arrays before the next step (:meth:`EpisodeArrays.sync`).
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Sequence
 
 import gymnasium as gym
@@ -56,11 +55,12 @@ from meso_gym._episode_kernel import (
     TRUE,
     TRUNCATED,
     before_pushes,
-    initial_arrays,
+    new_episodes,
     push_step,
     push_step_parallel,
 )
 from meso_gym.envs.peg_in_hole import (
+    PARAM_KEYS,
     PegInHoleConfig,
     PegInHoleEnv,
     PegInHoleState,
@@ -68,6 +68,7 @@ from meso_gym.envs.peg_in_hole import (
     PushSummary,
     _modes_of_mask,
     _sorted_modes,
+    _to_key_units,
     in_views,
     params_info,
     successes,
@@ -91,7 +92,6 @@ from meso_gym.task import (
     OBS_POSITION_SCALE_UM,
     SPEEDS_UM_S,
     PushCommands,
-    goal_distances_um,
 )
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS
 
@@ -130,7 +130,7 @@ class _StepRecord:
     trajectories)."""
 
     def __init__(self, commands: PushCommands, floats: np.ndarray, ints: np.ndarray,
-                 jammed: np.ndarray, params: list[ModelParams]):
+                 jammed: np.ndarray, params: list[_EpisodeParams]):
         self.commands, self.floats, self.ints = commands, floats, ints
         self.jammed, self.params = jammed, params
         self._lists = None
@@ -152,7 +152,7 @@ class _StepRecord:
                             stp_um=table[STP:STP + 2] if use_stp else None,
                             backoff_um=(row[BACKOFF], row[BACKOFF + 1]), push_time_s=row[PUSH_TIME])
         return PegInHoleState(true_pose=table[TRUE:TRUE + 3], sensed_pose=table[SENSED:SENSED + 3],
-                              params=self.params[j], pushes=counts[PUSHES], elapsed_s=row[ELAPSED],
+                              params=self.params[j].get(), pushes=counts[PUSHES], elapsed_s=row[ELAPSED],
                               jams=counts[JAMS], last_push=record)
 
 
@@ -160,12 +160,27 @@ class _ResetRecord:
     """One batched autoreset's new episodes; row ``j``'s state is what
     :func:`~meso_gym.envs.peg_in_hole.initial` gives."""
 
-    def __init__(self, true_pose: np.ndarray, sensed_pose: np.ndarray, params: list[ModelParams]):
-        self.true_pose, self.sensed_pose, self.params = true_pose, sensed_pose, params
+    def __init__(self, poses: np.ndarray, params: list[_EpisodeParams]):
+        self.poses, self.params = poses, params
 
     def state(self, j: int) -> PegInHoleState:
-        return PegInHoleState(true_pose=self.true_pose[j], sensed_pose=self.sensed_pose[j],
-                              params=self.params[j])
+        return PegInHoleState(true_pose=self.poses[j, :3], sensed_pose=self.poses[j, 3:],
+                              params=self.params[j].get())
+
+
+class _EpisodeParams:
+    """One episode's :class:`~meso_gym.model.ModelParams`, made from its field values
+    the first time a state reads them (one object per episode, as a single env has)."""
+
+    __slots__ = ("_params", "_values")
+
+    def __init__(self, values: list[float] | None = None, params: ModelParams | None = None):
+        self._values, self._params = values, params
+
+    def get(self) -> ModelParams:
+        if self._params is None:
+            self._params = ModelParams(*self._values)
+        return self._params
 
 
 class EpisodeArrays:
@@ -183,7 +198,7 @@ class EpisodeArrays:
         self.pushes = np.zeros(n, dtype=np.int64)
         self.elapsed_s = np.zeros(n)
         self.jams = np.zeros(n, dtype=np.int64)
-        self.params: list[ModelParams | None] = [None] * n
+        self.params: list[_EpisodeParams | None] = [None] * n
         self.param_rows = np.zeros((n, 6))  # simulator._param_row of each sub-env's params
         self.geometry = np.zeros((n, 4))  # d4 µm, β rad, L µm, W µm: what the placement reads
         self.params_info: list[dict[str, float] | None] = [None] * n
@@ -195,7 +210,8 @@ class EpisodeArrays:
         self._init_span = np.asarray(config.init_high) - self._init_low
         unc = config.uncertainty
         bounds = [unc.param_bounds.get(name, (0.0, 0.0)) for name in PARAM_FIELDS]
-        self._param_bounded = [name in unc.param_bounds for name in PARAM_FIELDS]
+        self._param_bounded = np.array([name in unc.param_bounds for name in PARAM_FIELDS])
+        self._nominal_values = np.array([float(getattr(nom, name)) for name in PARAM_FIELDS])
         self._param_low = np.array([b[0] for b in bounds])
         self._param_high = np.array([b[1] for b in bounds])
         self._sensing_scale = np.array([unc.sensing_position_um, unc.sensing_position_um,
@@ -242,18 +258,14 @@ class EpisodeArrays:
         self.pushes[i] = state.pushes
         self.elapsed_s[i] = state.elapsed_s
         self.jams[i] = state.jams
-        self._set_params_rows([i], [state.params])
+        params = state.params
+        self.params[i] = _EpisodeParams(params=params)
+        self.params_info[i] = params_info(params)
+        self.param_rows[i] = _param_row.__wrapped__(params)  # the episode's own, not the cache's
+        self.geometry[i] = (params.d4, params.beta, params.length, params.width)
         pose = state.true_pose[None, :]
         self.ended[i] = bool(successes(pose)[0] or not in_views(pose)[0]
                              or state.pushes >= self.config.max_pushes)
-
-    def _set_params_rows(self, rows: list[int], params: list[ModelParams]) -> None:
-        for i, p in zip(rows, params, strict=True):
-            self.params[i] = p
-            self.params_info[i] = params_info(p)
-        # each episode's own parameters: the rows without _param_row's cache
-        self.param_rows[rows] = [_param_row.__wrapped__(p) for p in params]
-        self.geometry[rows] = [(p.d4, p.beta, p.length, p.width) for p in params]
 
     # ---- one push in some sub-envs -----------------------------------------------------
     def step(self, envs: Sequence[PegInHoleEnv], idx: np.ndarray, commands: PushCommands):
@@ -324,47 +336,34 @@ class EpisodeArrays:
 
         :returns: ``(observations (M, 5) float32, infos)``.
         """
-        config = self.config
-        unc = config.uncertainty
+        unc = self.config.uncertainty
         rows = idx.tolist()
         n_params = len(PARAM_FIELDS)
         rngs = [envs[i].np_random for i in rows]
         if unc.worst_case:
-            draws = [(unc._unit_draws(rng, n_params), rng.random(3), unc._unit_draws(rng, 3))
-                     for rng in rngs]
-            unit_params, pose_u, unit_sensing = (np.array([d[k] for d in draws]) for k in range(3))
+            draws = np.array([np.concatenate([unc._unit_draws(rng, n_params), rng.random(3),
+                                              unc._unit_draws(rng, 3)]) for rng in rngs])
         else:  # the same doubles in one call: uniform(-1, 1) is -1 + 2 u (UncertaintySet.unit_draws_rows)
-            doubles = np.array([rng.random(n_params + 6) for rng in rngs])
-            unit_params = -1.0 + 2.0 * doubles[:, :n_params]
-            pose_u = doubles[:, n_params:n_params + 3]
-            unit_sensing = -1.0 + 2.0 * doubles[:, n_params + 3:]
-        values, true, sensed, view, angle, obs = call_kernel(
-            initial_arrays, unit_params, pose_u, unit_sensing, self._param_low, self._param_high,
-            self._init_low, self._init_span, self._sensing_scale, self._fov, float(GOAL_POSE[2]),
-            self._obs_scale_um, float(OBS_POSITION_LIMIT))
-        columns = values.T.tolist()
-        fields = [columns[k] if bounded else [getattr(unc.nominal, name)] * len(rows)
-                  for k, (name, bounded) in enumerate(zip(PARAM_FIELDS, self._param_bounded, strict=True))]
-        params = [ModelParams(*row) for row in zip(*fields, strict=True)]
-        success = successes(true, goal_distances_um(true), angle)
-        double = (2.0 * sensed[:, 2]).tolist()  # cos 2θ, sin 2θ as encode_observation has them
-        obs[:, 2] = [math.cos(t) for t in double]
-        obs[:, 3] = [math.sin(t) for t in double]
-        self.true_pose[idx] = true
-        self.sensed_pose[idx] = sensed
-        self.pushes[idx] = 0
-        self.elapsed_s[idx] = 0.0
-        self.jams[idx] = 0
-        self.ended[idx] = success | ~view
-        record = _ResetRecord(true, sensed, params)
-        origins = self._origins
+            draws = np.array([rng.random(n_params + 6) for rng in rngs])
+        values, obs, poses, success, view = call_kernel(
+            new_episodes, idx, draws, not unc.worst_case, self._param_bounded, self._nominal_values,
+            self._param_low, self._param_high, self._init_low, self._init_span, self._state_arrays,
+            self._episode_arrays, self._sensing_scale, self._fov, self._goal, self._obs_scale_um,
+            float(OBS_POSITION_LIMIT))
+        value_rows = values.tolist()
+        params = [_EpisodeParams(values=row) for row in value_rows]
+        record = _ResetRecord(poses, params)
+        true, sensed = poses[:, :3].copy(), poses[:, 3:].copy()
+        origins, params_infos = self._origins, self.params_info
         infos = []
-        self._set_params_rows(rows, params)
-        for j, (i, t, s, ok, seen) in enumerate(zip(rows, true, sensed, success.tolist(), view.tolist(),
-                                                    strict=True)):
-            infos.append({"true_pose": t.copy(), "sensed_pose": s.copy(), "is_success": ok,
-                          "in_view": seen, "elapsed_s": 0.0, "pushes": 0, "jams": 0,
-                          "params": dict(self.params_info[i])})
+        outcomes = zip(rows, value_rows, true, sensed, success.tolist(), view.tolist(), strict=True)
+        for j, (i, value_row, t, s, ok, seen) in enumerate(outcomes):
+            self.params[i] = params[j]
+            info_params = {key: _to_key_units(name, value)
+                           for (key, name), value in zip(PARAM_KEYS.items(), value_row, strict=True)}
+            params_infos[i] = info_params
+            infos.append({"true_pose": t, "sensed_pose": s, "is_success": ok, "in_view": seen,
+                          "elapsed_s": 0.0, "pushes": 0, "jams": 0, "params": dict(info_params)})
             pending = _Pending(record, j)
             envs[i]._defer_state(pending)
             origins[i] = pending
