@@ -279,9 +279,10 @@ STEP_OK, STEP_NOT_FINITE, STEP_BAD_START = 0, 1, 2
 
 
 @numba.njit(cache=True)
-def _step_start(idx, commands, unit, state, episode, setup):
-    """:func:`push_step` before the pushes: the stepped sub-envs' rows gathered, their
-    poses checked finite, :func:`before_pushes`."""
+def _step_start(idx, commands, draws, uniform, state, episode, setup):
+    """:func:`push_step` before the pushes: the draws mapped to [-1, 1], the stepped
+    sub-envs' rows gathered, their poses checked finite, :func:`before_pushes`."""
+    unit = -1.0 + 2.0 * draws if uniform else draws
     true_pose, sensed_pose, elapsed_s, pushes, jams, _ = state
     param_rows, geometry = episode
     speed_index, push_um, dtp_height_um, stp_height_um, use_stp = commands
@@ -312,7 +313,7 @@ def _step_start(idx, commands, unit, state, episode, setup):
     placed = before_pushes(speed_index, push_um, unit, speeds_um_s, actuation_um, stop_latency_s,
                            sensed0, true0, dtp_height_um, stp_height_um, use_stp, nominal, geom,
                            standoff_um, bottom)
-    return finite, true0, rows, elapsed0, pushes0, jams0, placed
+    return finite, unit, true0, rows, elapsed0, pushes0, jams0, placed
 
 
 @numba.njit(cache=True)
@@ -377,7 +378,7 @@ def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, pla
 
 
 @numba.njit(cache=True)
-def push_step(idx, commands, unit, state, episode, setup, outcome):
+def push_step(idx, commands, draws, uniform, state, episode, setup, outcome):
     """One push in each sub-env ``idx[j]`` with command row ``j``, in one call:
     :func:`before_pushes`, the pushes (:func:`~meso_gym._batch.push_batch_serial`; see
     :func:`push_step_parallel`), the goal distances (:func:`python_hypot`),
@@ -388,7 +389,9 @@ def push_step(idx, commands, unit, state, episode, setup, outcome):
     :param idx: the stepped sub-envs (M,).
     :param commands: ``(speed_index, push_um, dtp_height_um, stp_height_um, use_stp)``,
         :class:`~meso_gym.task.PushCommands`' arrays (M,).
-    :param unit: each push's draws in [-1, 1], shape (M, 8) (``push_unit_draws``).
+    :param draws: each push's draws in [-1, 1], shape (M, 8) (``push_unit_draws``), or
+        with ``uniform`` doubles ``u`` in [0, 1) that ``-1 + 2 u`` maps there
+        (``UncertaintySet.unit_draws_rows``' operations).
     :param state: ``(true_pose (N, 3), sensed_pose (N, 3), elapsed_s, pushes, jams,
         ended)``, indexed by sub-env.
     :param episode: ``(param_rows (N, 6), geometry (N, 4))``: each sub-env's
@@ -400,8 +403,8 @@ def push_step(idx, commands, unit, state, episode, setup, outcome):
     :returns: ``(code, observations (M, 5) float32, rewards (M,), flags (M, N_FLAGS),
         floats (M, N_FLOATS), ints (M, N_INTS))``, the tables' columns named above.
     """
-    finite, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(idx, commands, unit, state,
-                                                                        episode, setup)
+    finite, unit, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(
+        idx, commands, draws, uniform, state, episode, setup)
     m = idx.shape[0]
     if not finite:
         return (STEP_NOT_FINITE, np.zeros((m, 5), np.float32), np.zeros(m),
@@ -414,11 +417,11 @@ def push_step(idx, commands, unit, state, episode, setup, outcome):
 
 
 @numba.njit(cache=True, parallel=True)
-def push_step_parallel(idx, commands, unit, state, episode, setup, outcome):
+def push_step_parallel(idx, commands, draws, uniform, state, episode, setup, outcome):
     """:func:`push_step` with the pushes on all cores (:func:`~meso_gym._batch.push_batch`'s
     loop: a cached function may not call a parallel one)."""
-    finite, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(idx, commands, unit, state,
-                                                                        episode, setup)
+    finite, unit, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(
+        idx, commands, draws, uniform, state, episode, setup)
     m = idx.shape[0]
     if not finite:
         return (STEP_NOT_FINITE, np.zeros((m, 5), np.float32), np.zeros(m),

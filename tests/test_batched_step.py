@@ -467,10 +467,13 @@ def test_push_step_equals_its_parts(integrator):
         unc = arrays.config.uncertainty
         idx = np.arange(1, 80, 2)
         before = [a.copy() for a in arrays._state_arrays]
+        uniform = step is ek.push_step_parallel  # the doubles u of unit = -1 + 2 u, or unit itself
         code, obs, rewards, flags, floats, ints = step(
             idx, (c.speed_index[idx], c.push_um[idx], c.dtp_height_um[idx], c.stp_height_um[idx],
-                  c.use_stp[idx]), unit[idx], arrays._state_arrays, arrays._episode_arrays, arrays._setup,
-            arrays._outcome)
+                  c.use_stp[idx]), (0.5 * (unit[idx] + 1.0) if uniform else unit[idx]), uniform,
+            arrays._state_arrays, arrays._episode_arrays, arrays._setup, arrays._outcome)
+        if uniform:
+            unit[idx] = -1.0 + 2.0 * (0.5 * (unit[idx] + 1.0))
         assert code == ek.STEP_OK
         true0, sensed0, rows = before[0][idx], before[1][idx], arrays.param_rows[idx]
         (_, travel, command_s, dtp_cmd, dtp_top, stp_cmd, stp, backoff, tips, present,
@@ -533,10 +536,24 @@ def test_push_step_refuses_bad_starts_and_poses_not_finite_without_writing():
         before = [a.copy() for a in arrays._state_arrays]
         idx = np.arange(6)
         got = push_step(idx, (c.speed_index, c.push_um, c.dtp_height_um, c.stp_height_um, c.use_stp),
-                        unit, arrays._state_arrays, arrays._episode_arrays, arrays._setup, arrays._outcome)
+                        unit, False, arrays._state_arrays, arrays._episode_arrays, arrays._setup,
+                        arrays._outcome)
         assert got[0] == code
         assert all(_same(a, b) for a, b in zip(arrays._state_arrays, before, strict=True))
         envs = [type("Env", (), {"np_random": np.random.default_rng(i), "_defer_state": None})()
                 for i in range(6)]
         with pytest.raises(ValueError, match=message):
             arrays.step(envs, idx, c)
+
+
+def test_doubles_are_each_generators_random_draws():
+    """The array step's draws in place equal ``rng.random(n)`` of each generator and
+    leave it where that call does."""
+    from meso_gym.envs.batched import _doubles
+
+    ours = [np.random.default_rng(i) for i in range(5)]
+    theirs = [np.random.default_rng(i) for i in range(5)]
+    rows = _doubles(ours, 8)
+    assert _same(rows, np.array([rng.random(8) for rng in theirs]))
+    assert all(a.bit_generator.state == b.bit_generator.state for a, b in zip(ours, theirs, strict=True))
+    assert _doubles([], 8).shape == (0, 8)

@@ -98,6 +98,17 @@ from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS
 _SPEEDS_UM_S = np.array(SPEEDS_UM_S)
 
 
+def _doubles(rngs: Sequence[np.random.Generator], n: int) -> np.ndarray:
+    """``rng.random(n)`` of each generator, one row each (shape (len(rngs), n)), written
+    in place: the same doubles. Uniform draws in [-1, 1] are ``-1 + 2 u`` of them, what
+    ``uniform(-1, 1)`` computes (:meth:`~meso_gym.uncertainty.UncertaintySet.unit_draws_rows`);
+    the compiled step and reset map them."""
+    out = np.empty((len(rngs), n))
+    for rng, row in zip(rngs, out, strict=True):
+        rng.random(out=row)
+    return out
+
+
 def fast_path_serves(config: PegInHoleConfig, render_mode: str | None) -> bool:
     """Whether :class:`EpisodeArrays` steps sub-envs of ``config`` (quasi-static, no
     trajectories kept)."""
@@ -110,17 +121,20 @@ def _contact_modes(mask: int) -> tuple[str, ...]:
     return _sorted_modes(_modes_of_mask(mask))
 
 
-class _Pending:
-    """Sub-env ``row``'s state in a batched step's or reset's record, built on demand."""
+class _Latest:
+    """Sub-env ``i``'s pending state: its row of the latest batched step's or reset's
+    record (:attr:`EpisodeArrays._latest`), built on demand. One per sub-env, left with
+    it from step to step while nothing reads or sets its state."""
 
-    __slots__ = ("record", "row")
+    __slots__ = ("arrays", "i")
 
-    def __init__(self, record, row: int):
-        self.record = record
-        self.row = row
+    def __init__(self, arrays: EpisodeArrays, i: int):
+        self.arrays = arrays
+        self.i = i
 
     def build(self) -> PegInHoleState:
-        return self.record.state(self.row)
+        record, row = self.arrays._latest[self.i]
+        return record.state(row)
 
 
 class _StepRecord:
@@ -204,6 +218,8 @@ class EpisodeArrays:
         self.params_info: list[dict[str, float] | None] = [None] * n
         self.ended = np.zeros(n, dtype=np.bool_)
         self._origins: list[object | None] = [None] * n
+        self._latest: list[tuple[object, int] | None] = [None] * n  # (record, row) of each sub-env
+        self._pending = [_Latest(self, i) for i in range(n)]
         nom = config.uncertainty.nominal
         self._nominal_geometry = np.array([nom.d4, nom.beta, nom.length, nom.width])
         self._init_low = np.asarray(config.init_low)
@@ -279,17 +295,19 @@ class EpisodeArrays:
         config = self.config
         unc = config.uncertainty
         rows = idx.tolist()
-        unit = unc.unit_draws_rows([envs[i].np_random for i in rows], 8, PUSH_DRAW_COUNTS)
-        step_args = (idx, commands.speed_index, commands.push_um, commands.dtp_height_um,
-                     commands.stp_height_um, commands.use_stp, unit)
+        rngs = [envs[i].np_random for i in rows]
+        uniform = not unc.worst_case
+        draws = _doubles(rngs, 8) if uniform else unc.unit_draws_rows(rngs, 8, PUSH_DRAW_COUNTS)
         step = push_step_parallel if len(rows) >= PARALLEL_MIN_PUSHES else push_step
+        commands_arrays = (commands.speed_index, commands.push_um, commands.dtp_height_um,
+                           commands.stp_height_um, commands.use_stp)
         code, obs, rewards, flags, floats, ints = call_kernel(
-            step, idx, step_args[1:6], unit, self._state_arrays, self._episode_arrays, self._setup,
-            self._outcome)
+            step, idx, commands_arrays, draws, uniform, self._state_arrays, self._episode_arrays,
+            self._setup, self._outcome)
         if code == STEP_NOT_FINITE:
             raise ValueError("poses must be finite")
         if code == STEP_BAD_START:
-            self._raise_bad_start(*step_args)
+            self._raise_bad_start(idx, *commands_arrays, -1.0 + 2.0 * draws if uniform else draws)
         params = self.params
         record = _StepRecord(commands, floats, ints, flags[:, JAMMED], [params[i] for i in rows])
         pinfo = self.params_info
@@ -304,12 +322,19 @@ class EpisodeArrays:
              "push_time_s": r[PUSH_TIME], "travel_um": r[TRAVEL], "backoff_um": b}
             for i, t, s, b, r, c, f in zip(rows, true, sensed, backoff, float_rows, ints.tolist(),
                                            flags.tolist(), strict=True)]
-        origins = self._origins
-        for j, i in enumerate(rows):
-            pending = _Pending(record, j)
-            envs[i]._defer_state(pending)
-            origins[i] = pending
+        self._defer(envs, rows, record)
         return obs, rewards, flags[:, TERMINATED], flags[:, TRUNCATED], infos
+
+    def _defer(self, envs: Sequence[PegInHoleEnv], rows: list[int], record) -> None:
+        """Make row ``j`` of ``record`` sub-env ``rows[j]``'s state, built when read: its
+        :class:`_Latest` is (again) its pending state unless it still is."""
+        latest, pending, origins = self._latest, self._pending, self._origins
+        for j, i in enumerate(rows):
+            latest[i] = (record, j)
+            env = envs[i]
+            if env._pending_state is not pending[i]:  # read or set since, or never deferred
+                env._defer_state(pending[i])
+                origins[i] = pending[i]
 
     def _raise_bad_start(self, idx, speed_index, push_um, dtp_height_um, stp_height_um, use_stp, unit):
         """Raise :func:`~meso_gym.simulator.run_tip_batch`'s error for the step that
@@ -343,8 +368,8 @@ class EpisodeArrays:
         if unc.worst_case:
             draws = np.array([np.concatenate([unc._unit_draws(rng, n_params), rng.random(3),
                                               unc._unit_draws(rng, 3)]) for rng in rngs])
-        else:  # the same doubles in one call: uniform(-1, 1) is -1 + 2 u (UncertaintySet.unit_draws_rows)
-            draws = np.array([rng.random(n_params + 6) for rng in rngs])
+        else:
+            draws = _doubles(rngs, n_params + 6)
         values, obs, poses, success, view = call_kernel(
             new_episodes, idx, draws, not unc.worst_case, self._param_bounded, self._nominal_values,
             self._param_low, self._param_high, self._init_low, self._init_span, self._state_arrays,
@@ -354,7 +379,7 @@ class EpisodeArrays:
         params = [_EpisodeParams(values=row) for row in value_rows]
         record = _ResetRecord(poses, params)
         true, sensed = poses[:, :3].copy(), poses[:, 3:].copy()
-        origins, params_infos = self._origins, self.params_info
+        params_infos = self.params_info
         infos = []
         outcomes = zip(rows, value_rows, true, sensed, success.tolist(), view.tolist(), strict=True)
         for j, (i, value_row, t, s, ok, seen) in enumerate(outcomes):
@@ -364,8 +389,6 @@ class EpisodeArrays:
             params_infos[i] = info_params
             infos.append({"true_pose": t, "sensed_pose": s, "is_success": ok, "in_view": seen,
                           "elapsed_s": 0.0, "pushes": 0, "jams": 0, "params": dict(info_params)})
-            pending = _Pending(record, j)
-            envs[i]._defer_state(pending)
-            origins[i] = pending
+        self._defer(envs, rows, record)
         return obs, infos
 
