@@ -96,6 +96,9 @@ from meso_gym.task import (
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS
 
 _SPEEDS_UM_S = np.array(SPEEDS_UM_S)
+_BETA_KEY = next(key for key, name in PARAM_KEYS.items() if name == "beta")
+_BETA_FIELD = PARAM_FIELDS.index("beta")
+"""info["params"]'s one key in other units than its field's (params_info), and the field's index."""
 
 
 def _doubles(rngs: Sequence[np.random.Generator], n: int) -> np.ndarray:
@@ -257,9 +260,8 @@ class EpisodeArrays:
         :raises gymnasium.error.ResetNeeded: when a sub-env was never reset.
         """
         origins = self._origins
-        for i, env in enumerate(envs):
-            origin = origins[i]
-            if origin is None or env._state_origin is not origin:
+        for i, (env, origin) in enumerate(zip(envs, origins, strict=True)):
+            if env._state_origin is not origin or origin is None:
                 state = env.state
                 if state is None:
                     raise gym.error.ResetNeeded("call reset() before step()")
@@ -384,8 +386,8 @@ class EpisodeArrays:
         outcomes = zip(rows, value_rows, true, sensed, success.tolist(), view.tolist(), strict=True)
         for j, (i, value_row, t, s, ok, seen) in enumerate(outcomes):
             self.params[i] = params[j]
-            info_params = {key: _to_key_units(name, value)
-                           for (key, name), value in zip(PARAM_KEYS.items(), value_row, strict=True)}
+            info_params = dict(zip(PARAM_KEYS, value_row, strict=True))  # params_info's
+            info_params[_BETA_KEY] = _to_key_units("beta", value_row[_BETA_FIELD])
             params_infos[i] = info_params
             infos.append({"true_pose": t, "sensed_pose": s, "is_success": ok, "in_view": seen,
                           "elapsed_s": 0.0, "pushes": 0, "jams": 0, "params": dict(info_params)})

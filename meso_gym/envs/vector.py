@@ -452,7 +452,7 @@ class PegInHoleVecEnv(VecEnv):
         self._episode_lengths += 1
         for info, value in zip(infos, (truncated & ~terminated).tolist(), strict=True):
             info["TimeLimit.truncated"] = value
-        ended = np.flatnonzero(dones)
+        ended = dones.nonzero()[0]
         for i in ended.tolist():
             info = infos[i]
             info["terminal_observation"] = obs[i].copy()
