@@ -317,6 +317,14 @@ def _step_start(idx, commands, draws, uniform, state, episode, setup):
 
 
 @numba.njit(cache=True)
+def _refused(code, m):
+    """:func:`push_step`'s outputs for a step it refused (``code``): nothing computed."""
+    return (code, np.zeros((m, 5), np.float32), np.zeros(m), np.zeros((m, N_FLAGS), np.bool_),
+            np.zeros((m, N_FLOATS)), np.zeros((m, N_INTS), np.int64), np.zeros((m, 3)), np.zeros((m, 3)),
+            np.zeros((m, 2)))
+
+
+@numba.njit(cache=True)
 def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed):
     """:func:`push_step` after the pushes (``pushed``, the batch kernel's outputs)."""
     true_pose, sensed_pose, elapsed_s, pushes, jams, ended = state
@@ -332,7 +340,7 @@ def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, pla
     dist1 = np.empty(m)
     for j in range(m):
         if status[j] == STATUS_BAD_START:
-            return STEP_BAD_START, np.zeros((m, 5), np.float32), np.zeros(m), flags, floats, ints
+            return _refused(STEP_BAD_START, m)
         jammed[j] = status[j] == STATUS_JAMMED
         dist0[j] = python_hypot(true0[j, 0] - goal[0], true0[j, 1] - goal[1])
         dist1[j] = python_hypot(final[j, 0] - goal[0], final[j, 1] - goal[1])
@@ -374,7 +382,8 @@ def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, pla
         flags[j, TERMINATED] = terminated[j]
         flags[j, TRUNCATED] = truncated[j]
         flags[j, JAMMED] = jammed[j]
-    return STEP_OK, obs, reward, flags, floats, ints
+    info_true, info_sensed, info_backoff = final.copy(), sensed1.copy(), backoff.copy()
+    return STEP_OK, obs, reward, flags, floats, ints, info_true, info_sensed, info_backoff
 
 
 @numba.njit(cache=True)
@@ -401,14 +410,14 @@ def push_step(idx, commands, draws, uniform, state, episode, setup, outcome):
     :param outcome: :func:`after_pushes`' ``(sensing_scale, push_overhead_s, goal, fov,
         obs_scale_um, obs_limit, rewards, max_pushes)``.
     :returns: ``(code, observations (M, 5) float32, rewards (M,), flags (M, N_FLAGS),
-        floats (M, N_FLOATS), ints (M, N_INTS))``, the tables' columns named above.
+        floats (M, N_FLOATS), ints (M, N_INTS), and for the infos copies of the true and
+        sensed poses (M, 3) and the back-offs (M, 2))``, the tables' columns named above.
     """
     finite, unit, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(
         idx, commands, draws, uniform, state, episode, setup)
     m = idx.shape[0]
     if not finite:
-        return (STEP_NOT_FINITE, np.zeros((m, 5), np.float32), np.zeros(m),
-                np.zeros((m, N_FLAGS), np.bool_), np.empty((m, N_FLOATS)), np.empty((m, N_INTS), np.int64))
+        return _refused(STEP_NOT_FINITE, m)
     step_um, record_um, solver, integrator = setup[5:]
     tips, present, velocity, duration = placed[8], placed[9], placed[10], placed[2]
     pushed = push_batch_serial(true0, tips, present, velocity, duration, step_um, record_um, rows[0],
@@ -424,8 +433,7 @@ def push_step_parallel(idx, commands, draws, uniform, state, episode, setup, out
         idx, commands, draws, uniform, state, episode, setup)
     m = idx.shape[0]
     if not finite:
-        return (STEP_NOT_FINITE, np.zeros((m, 5), np.float32), np.zeros(m),
-                np.zeros((m, N_FLAGS), np.bool_), np.empty((m, N_FLOATS)), np.empty((m, N_INTS), np.int64))
+        return _refused(STEP_NOT_FINITE, m)
     step_um, record_um, solver, integrator = setup[5:]
     tips, present, velocity, duration = placed[8], placed[9], placed[10], placed[2]
     no_records = np.zeros(m + 1, np.int64)

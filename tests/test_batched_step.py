@@ -468,7 +468,7 @@ def test_push_step_equals_its_parts(integrator):
         idx = np.arange(1, 80, 2)
         before = [a.copy() for a in arrays._state_arrays]
         uniform = step is ek.push_step_parallel  # the doubles u of unit = -1 + 2 u, or unit itself
-        code, obs, rewards, flags, floats, ints = step(
+        code, obs, rewards, flags, floats, ints, *info_arrays = step(
             idx, (c.speed_index[idx], c.push_um[idx], c.dtp_height_um[idx], c.stp_height_um[idx],
                   c.use_stp[idx]), (0.5 * (unit[idx] + 1.0) if uniform else unit[idx]), uniform,
             arrays._state_arrays, arrays._episode_arrays, arrays._setup, arrays._outcome)
@@ -495,6 +495,7 @@ def test_push_step_equals_its_parts(integrator):
         ref_obs[:, 2] = [math.cos(2.0 * t) for t in sensed1[:, 2].tolist()]
         ref_obs[:, 3] = [math.sin(2.0 * t) for t in sensed1[:, 2].tolist()]
         assert _same(obs, ref_obs) and _same(rewards, ref_rewards)
+        assert all(_same(a, b) for a, b in zip(info_arrays, (final, sensed1, backoff), strict=True))
         for column, ref in ((ek.SUCCESS, success), (ek.IN_VIEW, view), (ek.TERMINATED, terminated),
                             (ek.TRUNCATED, truncated), (ek.JAMMED, jammed)):
             assert _same(flags[:, column], ref)
@@ -557,3 +558,21 @@ def test_doubles_are_each_generators_random_draws():
     assert _same(rows, np.array([rng.random(8) for rng in theirs]))
     assert all(a.bit_generator.state == b.bit_generator.state for a, b in zip(ours, theirs, strict=True))
     assert _doubles([], 8).shape == (0, 8)
+
+
+def test_a_pending_state_is_built_once_per_step_and_moves_on_with_the_steps():
+    """A sub-env's state after a batched step is built when read, the same object on
+    every read until the next step, whose state replaces it (not the one read before)."""
+    venv = PegInHoleVecEnv(num_envs=2, uncertainty="paper", max_pushes=50, record_trajectory=False)
+    venv.seed(0)
+    venv.reset()
+    short = np.array([[0.0, 0.0, -1.0, -1.0, 0.0]] * 2, dtype=np.float32)  # no push: episodes go on
+    venv.step(short)
+    first = venv.envs[0].state
+    assert venv.envs[0].state is first and first.pushes == 1
+    venv.step(short)
+    second = venv.envs[0].state
+    assert second is not first and second.pushes == 2 and venv.envs[0].state is second
+    venv.envs[1].state = venv.envs[1].state  # set from outside: read back, then pending again
+    venv.step(short)
+    assert venv.envs[1].state.pushes == 3 and venv.envs[0].state.pushes == 3

@@ -126,18 +126,23 @@ def _contact_modes(mask: int) -> tuple[str, ...]:
 
 class _Latest:
     """Sub-env ``i``'s pending state: its row of the latest batched step's or reset's
-    record (:attr:`EpisodeArrays._latest`), built on demand. One per sub-env, left with
-    it from step to step while nothing reads or sets its state."""
+    record (:attr:`EpisodeArrays._latest_record`), built when first read and kept until
+    the next. One per sub-env, its pending state from step to step until a state is set
+    from outside."""
 
-    __slots__ = ("arrays", "i")
+    __slots__ = ("_built", "_built_from", "arrays", "i")
 
     def __init__(self, arrays: EpisodeArrays, i: int):
         self.arrays = arrays
         self.i = i
+        self._built_from = self._built = None
 
     def build(self) -> PegInHoleState:
-        record, row = self.arrays._latest[self.i]
-        return record.state(row)
+        record = self.arrays._latest_record[self.i]
+        if record is not self._built_from:
+            self._built = record.state(self.arrays._latest_row[self.i])
+            self._built_from = record
+        return self._built
 
 
 class _StepRecord:
@@ -221,8 +226,12 @@ class EpisodeArrays:
         self.params_info: list[dict[str, float] | None] = [None] * n
         self.ended = np.zeros(n, dtype=np.bool_)
         self._origins: list[object | None] = [None] * n
-        self._latest: list[tuple[object, int] | None] = [None] * n  # (record, row) of each sub-env
+        # each sub-env's latest record and its row there (the rows of a step of all: range(n))
+        self._latest_record: list[object | None] = [None] * n
+        self._all_rows = list(range(n))
+        self._latest_row = self._all_rows.copy()
         self._pending = [_Latest(self, i) for i in range(n)]
+        self._unarmed: set[int] = set()  # sub-envs whose pending state is not their _Latest
         nom = config.uncertainty.nominal
         self._nominal_geometry = np.array([nom.d4, nom.beta, nom.length, nom.width])
         self._init_low = np.asarray(config.init_low)
@@ -269,6 +278,7 @@ class EpisodeArrays:
                 origin = object()
                 env._state_origin = origin
                 origins[i] = origin
+                self._unarmed.add(i)
 
     def _load(self, i: int, state: PegInHoleState) -> None:
         self.true_pose[i] = state.true_pose
@@ -303,7 +313,7 @@ class EpisodeArrays:
         step = push_step_parallel if len(rows) >= PARALLEL_MIN_PUSHES else push_step
         commands_arrays = (commands.speed_index, commands.push_um, commands.dtp_height_um,
                            commands.stp_height_um, commands.use_stp)
-        code, obs, rewards, flags, floats, ints = call_kernel(
+        code, obs, rewards, flags, floats, ints, true, sensed, backoff = call_kernel(
             step, idx, commands_arrays, draws, uniform, self._state_arrays, self._episode_arrays,
             self._setup, self._outcome)
         if code == STEP_NOT_FINITE:
@@ -314,9 +324,6 @@ class EpisodeArrays:
         record = _StepRecord(commands, floats, ints, flags[:, JAMMED], [params[i] for i in rows])
         pinfo = self.params_info
         float_rows = floats.tolist()
-        true = floats[:, TRUE:TRUE + 3].copy()
-        sensed = floats[:, SENSED:SENSED + 3].copy()
-        backoff = floats[:, BACKOFF:BACKOFF + 2].copy()
         infos = [
             {"true_pose": t, "sensed_pose": s, "is_success": f[SUCCESS], "in_view": f[IN_VIEW],
              "elapsed_s": r[ELAPSED], "pushes": c[PUSHES], "jams": c[JAMS], "params": dict(pinfo[i]),
@@ -328,15 +335,24 @@ class EpisodeArrays:
         return obs, rewards, flags[:, TERMINATED], flags[:, TRUNCATED], infos
 
     def _defer(self, envs: Sequence[PegInHoleEnv], rows: list[int], record) -> None:
-        """Make row ``j`` of ``record`` sub-env ``rows[j]``'s state, built when read: its
-        :class:`_Latest` is (again) its pending state unless it still is."""
-        latest, pending, origins = self._latest, self._pending, self._origins
-        for j, i in enumerate(rows):
-            latest[i] = (record, j)
-            env = envs[i]
-            if env._pending_state is not pending[i]:  # read or set since, or never deferred
-                env._defer_state(pending[i])
-                origins[i] = pending[i]
+        """Make row ``j`` of ``record`` sub-env ``rows[j]``'s state, built when read (its
+        :class:`_Latest`, made its pending state where a state was set since)."""
+        if rows == self._all_rows:
+            self._latest_record = [record] * len(rows)
+            self._latest_row = self._all_rows
+        else:
+            if self._latest_row is self._all_rows:
+                self._latest_row = self._all_rows.copy()
+            latest_record, latest_row = self._latest_record, self._latest_row
+            for j, i in enumerate(rows):
+                latest_record[i] = record
+                latest_row[i] = j
+        if self._unarmed:
+            for i in rows:
+                if i in self._unarmed:
+                    envs[i]._defer_state(self._pending[i])
+                    self._origins[i] = self._pending[i]
+                    self._unarmed.discard(i)
 
     def _raise_bad_start(self, idx, speed_index, push_um, dtp_height_um, stp_height_um, use_stp, unit):
         """Raise :func:`~meso_gym.simulator.run_tip_batch`'s error for the step that

@@ -1110,11 +1110,10 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     @property
     def state(self) -> PegInHoleState | None:
         """The current state (None before the first reset). A batched vector step leaves
-        a pending state (:mod:`meso_gym.envs.batched`), built here on first read."""
+        a pending state (:mod:`meso_gym.envs.batched`), built on read (and kept by it)."""
         pending = self._pending_state
         if pending is not None:
-            self._state = pending.build()
-            self._pending_state = None
+            return pending.build()
         return self._state
 
     @state.setter
@@ -1124,9 +1123,10 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         self._state_origin = None
 
     def _defer_state(self, pending) -> None:
-        """Make ``pending`` (an object whose ``build()`` returns the state) the state, to
-        be built on first read; ``pending`` is also kept as the state's origin, which
-        tells the batched step whether the state is still the one it left."""
+        """Make ``pending`` (an object whose ``build()`` returns the state, the same
+        object until the batched step moves on) the state, until a state is set;
+        ``pending`` is also kept as the state's origin, which tells the batched step
+        whether the state is still the one it left."""
         self._state = None
         self._pending_state = pending
         self._state_origin = pending
