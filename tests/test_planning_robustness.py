@@ -16,7 +16,7 @@ from agents.planner import PlannerAgent
 from meso_gym.envs import ENV_ID
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
-from meso_gym.planning.planner import Planner
+from meso_gym.planning.planner import Planner, RotationPlan
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES, UncertaintySet, load_uncertainty_set
 
 
@@ -424,8 +424,6 @@ def test_narrower_fallback_takes_a_push_robust_under_the_halved_set():
 
 
 def test_plans_that_jam_in_a_case_rank_below_jam_free_ones():
-    from meso_gym.planning.planner import RotationPlan
-
     cmd = prim.make_command(0.0, 100.0)
     jamming = RotationPlan(math.inf, "cw", cmd, True, 0.6)
     missing = RotationPlan(120.0, "cw", cmd, True, 0.3)
@@ -435,3 +433,18 @@ def test_plans_that_jam_in_a_case_rank_below_jam_free_ones():
     # among jam-free plans the pass fraction decides, then the worst miss
     better = RotationPlan(200.0, "cw", cmd, True, 0.5)
     assert better.key < missing.key
+
+
+def test_a_push_before_the_rotation_must_beat_rotating_now_by_the_gain():
+    """``search`` compares a plan that pushes before its rotation with its pass fraction
+    lowered by ``push_first_gain`` unless it is robust: 5 % more of the cases does not beat
+    rotating now, 15 % more does, and robust plans keep their order by worst miss."""
+    planner = Planner(load_uncertainty_set("4x"))
+    assert planner.push_first_gain == pytest.approx(0.1)
+    rotate_now = RotationPlan(300.0, "ccw", None, True, 0.60, False).key
+    slightly = RotationPlan(300.0, "ccw", None, True, 0.65, False).key
+    clearly = RotationPlan(300.0, "ccw", None, True, 0.75, False).key
+    assert slightly < rotate_now and not planner._push_first(slightly) < rotate_now
+    assert planner._push_first(clearly) < rotate_now
+    robust = RotationPlan(40.0, "ccw", None, True, 1.0, False).key
+    assert planner._push_first(robust) == robust

@@ -791,15 +791,33 @@ class Planner:
                 if after is not None and prim.pushed_edge(after[2]) == "long"]
         nexts = self.best_rotations([after for _, after in kept])
         for (pre, _), nxt in zip(kept, nexts, strict=True):
-            if nxt is not None and (choice is None or nxt.key < choice[0]):
+            if nxt is not None and (choice is None or self._push_first(nxt.key) < choice[0]):
                 robust = (pre.robust is not False and nxt.robust) if self.robust else None
-                choice = (nxt.key, Decision(pre.command, pre.step,
+                choice = (self._push_first(nxt.key), Decision(pre.command, pre.step,
                                             f"{pre.note}; then {nxt.describe()}", robust))
         if choice is None or not (choice[1].robust and choice[0][-1] <= self.search_good_um):
             for key, decision in self.y_move_plans(sensed):
-                if choice is None or key < choice[0]:
-                    choice = (key, decision)
+                if choice is None or self._push_first(key) < choice[0]:
+                    choice = (self._push_first(key), decision)
         return None if choice is None else choice[1]
+
+    push_first_gain = 0.1
+    """How much more of the set's cases (a fraction) a plan that pushes before its
+    rotation (:meth:`pre_rotation_pushes`, :meth:`y_move_plans`) must reach the goal in
+    than the best rotation now, when neither is robust: the push spends one of the
+    episode's pushes and some of the x left, and the next decision re-plans from a pose
+    whose own look-ahead may again favour a push by a case or two, so that without a
+    margin the part was tilted back and forth until too little x was left for the
+    rotation. Under ``4x`` on the tuning seeds (from 987654, 500 episodes per start) it
+    raised the paper's start from 476 to 486 successes and wide from 471 to 475; 0.15
+    and 0.2 gave less (0.2: 185 of the first 200 from the paper's start, against 191)."""
+
+    def _push_first(self, key: tuple) -> tuple:
+        """The :attr:`RotationPlan.key` of a plan that pushes once before its rotation, with
+        its pass fraction lowered by :attr:`push_first_gain` unless it is robust."""
+        if key[0] == 0 or not self.push_first_gain:
+            return key
+        return (key[0], key[1], key[2] + self.push_first_gain, *key[3:])
 
     y_move_tilts_deg = (8.0, 16.0, 24.0)
     """The tilts (degrees, each sign) of the y translation :meth:`y_move_plans` tries."""
