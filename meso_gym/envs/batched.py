@@ -232,6 +232,7 @@ class EpisodeArrays:
         self._latest_row = self._all_rows.copy()
         self._pending = [_Latest(self, i) for i in range(n)]
         self._unarmed: set[int] = set()  # sub-envs whose pending state is not their _Latest
+        self._states_set = -1  # PegInHoleEnv._states_set when sync last found every state its own
         nom = config.uncertainty.nominal
         self._nominal_geometry = np.array([nom.d4, nom.beta, nom.length, nom.width])
         self._init_low = np.asarray(config.init_low)
@@ -268,6 +269,9 @@ class EpisodeArrays:
 
         :raises gymnasium.error.ResetNeeded: when a sub-env was never reset.
         """
+        states_set = PegInHoleEnv._states_set
+        if states_set == self._states_set:  # no state set anywhere since the last look
+            return
         origins = self._origins
         for i, (env, origin) in enumerate(zip(envs, origins, strict=True)):
             if env._state_origin is not origin or origin is None:
@@ -279,6 +283,7 @@ class EpisodeArrays:
                 env._state_origin = origin
                 origins[i] = origin
                 self._unarmed.add(i)
+        self._states_set = states_set
 
     def _load(self, i: int, state: PegInHoleState) -> None:
         self.true_pose[i] = state.true_pose
@@ -323,14 +328,14 @@ class EpisodeArrays:
         params = self.params
         record = _StepRecord(commands, floats, ints, flags[:, JAMMED], [params[i] for i in rows])
         pinfo = self.params_info
-        float_rows = floats.tolist()
-        infos = [
-            {"true_pose": t, "sensed_pose": s, "is_success": f[SUCCESS], "in_view": f[IN_VIEW],
-             "elapsed_s": r[ELAPSED], "pushes": c[PUSHES], "jams": c[JAMS], "params": dict(pinfo[i]),
-             "jammed": f[JAMMED], "contact_modes": _contact_modes(c[MODES_SEEN]),
-             "push_time_s": r[PUSH_TIME], "travel_um": r[TRAVEL], "backoff_um": b}
-            for i, t, s, b, r, c, f in zip(rows, true, sensed, backoff, float_rows, ints.tolist(),
-                                           flags.tolist(), strict=True)]
+        flag, count = flags.T.tolist(), ints.T.tolist()
+        columns = zip(true, sensed, flag[SUCCESS], flag[IN_VIEW], floats[:, ELAPSED].tolist(), count[PUSHES],
+                      count[JAMS], [pinfo[i] for i in rows], flag[JAMMED], count[MODES_SEEN],
+                      floats[:, PUSH_TIME].tolist(), floats[:, TRAVEL].tolist(), backoff, strict=True)
+        infos = [{"true_pose": t, "sensed_pose": s, "is_success": ok, "in_view": seen, "elapsed_s": el,
+                  "pushes": pu, "jams": ja, "params": pi.copy(), "jammed": jm,
+                  "contact_modes": _contact_modes(mask), "push_time_s": pt, "travel_um": tr, "backoff_um": b}
+                 for t, s, ok, seen, el, pu, ja, pi, jm, mask, pt, tr, b in columns]
         self._defer(envs, rows, record)
         return obs, rewards, flags[:, TERMINATED], flags[:, TRUNCATED], infos
 

@@ -1121,6 +1121,11 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         self._state = value
         self._pending_state = None
         self._state_origin = None
+        PegInHoleEnv._states_set += 1
+
+    _states_set = 0
+    """States set so far, by every env: a batched step whose count is unchanged since it
+    last looked knows that it left every state (:meth:`meso_gym.envs.batched.EpisodeArrays.sync`)."""
 
     def _defer_state(self, pending) -> None:
         """Make ``pending`` (an object whose ``build()`` returns the state, the same
