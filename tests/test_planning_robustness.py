@@ -130,20 +130,27 @@ def test_the_x_translation_push_ends_on_its_target():
     95 starts, and up to 0.4 µm); from beyond one push's reach the push is the full
     range."""
     nominal = load_uncertainty_set("paper").nominal
+
+    def end_and_two_point_x(pose, offset, lead, target):
+        """The command's predicted final x, and the centre x where the full-range push
+        first reaches two-point contact (None: never)."""
+        cmd = prim.t2_command(pose, offset, nominal, lead=lead, target_x_um=target,
+                              speed_index=prim.SLOW, integrator="ode")
+        end = prim.predict(pose, cmd, nominal, integrator="ode").final_pose
+        top = offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta)
+        probe = prim.predict(pose, prim.make_command(top, prim.MAX_PUSH_UM), nominal,
+                             integrator="ode", record_um=5.0)
+        two = np.flatnonzero(np.all(probe.modes[:, :2] == props.MODE_STICK, axis=1))
+        return end[0], (probe.poses[two[0], 0] if two.size else None)
+
     turning = 0
     for x in (120.0, 200.0, 300.0, 450.0):
         for theta_deg in (168.0, 176.0, 184.0, 4.0, 12.0):
             for offset, lead in ((200.0, "top"), (-320.0, "bottom")):
                 pose = np.array([x, 20.0, math.radians(theta_deg)])
-                cmd = prim.t2_command(pose, offset, nominal, lead=lead, target_x_um=0.0,
-                                      speed_index=prim.SLOW, integrator="ode")
-                end = prim.predict(pose, cmd, nominal, integrator="ode").final_pose
-                top = offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta)
-                probe = prim.predict(pose, prim.make_command(top, prim.MAX_PUSH_UM),
-                                     nominal, integrator="ode", record_um=5.0)
-                two = np.flatnonzero(np.all(probe.modes[:, :2] == props.MODE_STICK, axis=1))
-                turning += not (two.size and probe.poses[two[0], 0] > 1.0)
-                assert abs(end[0]) <= prim.TARGET_X_TOL_UM, (pose, offset, end)
+                end_x, two_x = end_and_two_point_x(pose, offset, lead, 0.0)
+                turning += two_x is None or two_x <= 1.0
+                assert abs(end_x) <= prim.TARGET_X_TOL_UM, (pose, offset, end_x)
     assert turning >= 20
     checked = 0
     for x in (450.0, 800.0, 1300.0, 1900.0):
@@ -151,17 +158,11 @@ def test_the_x_translation_push_ends_on_its_target():
             for offset, lead in ((200.0, "top"), (-200.0, "bottom")):
                 for target in (0.0, 35.0):
                     pose = np.array([x, 20.0, math.radians(theta_deg)])
-                    cmd = prim.t2_command(pose, offset, nominal, lead=lead, target_x_um=target,
-                                          speed_index=prim.SLOW, integrator="ode")
-                    end = prim.predict(pose, cmd, nominal, integrator="ode").final_pose
+                    end_x, two_x = end_and_two_point_x(pose, offset, lead, target)
                     # where the full-range push is in two-point contact before the target
-                    top = offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta)
-                    probe = prim.predict(pose, prim.make_command(top, prim.MAX_PUSH_UM),
-                                         nominal, integrator="ode", record_um=5.0)
-                    two = np.flatnonzero(np.all(probe.modes[:, :2] == props.MODE_STICK, axis=1))
-                    if two.size and probe.poses[two[0], 0] > target + 1.0:
+                    if two_x is not None and two_x > target + 1.0:
                         checked += 1
-                        assert abs(end[0] - target) <= prim.TARGET_X_TOL_UM, (pose, offset, end)
+                        assert abs(end_x - target) <= prim.TARGET_X_TOL_UM, (pose, offset, end_x)
     assert checked >= 40
     far = np.array([2600.0, 0.0, math.pi])
     cmd = prim.t2_command(far, 200.0, nominal, lead="top", target_x_um=0.0, integrator="ode")
