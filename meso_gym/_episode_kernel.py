@@ -324,6 +324,19 @@ def _refused(code, m):
             np.zeros((m, 2)))
 
 
+@numba.njit(cache=True, inline="always")
+def _store_poses(obs, j, true_pose, sensed_pose, i, true, sensed):
+    """Row ``j``'s observation ``cos 2θ``, ``sin 2θ`` of its sensed θ (as
+    ``encode_observation`` has them), and sub-env ``i``'s true and sensed poses from row
+    ``j`` of ``true`` and ``sensed``."""
+    double = 2.0 * sensed[j, 2]
+    obs[j, 2] = math.cos(double)
+    obs[j, 3] = math.sin(double)
+    for k in range(3):
+        true_pose[i, k] = true[j, k]
+        sensed_pose[i, k] = sensed[j, k]
+
+
 @numba.njit(cache=True)
 def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed):
     """:func:`push_step` after the pushes (``pushed``, the batch kernel's outputs)."""
@@ -349,13 +362,9 @@ def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, pla
                          duration, push_overhead_s, elapsed0, pushes0, jams0, jammed, goal, fov,
                          obs_scale_um, obs_limit, rewards, max_pushes)
     for j in range(m):
-        double = 2.0 * sensed1[j, 2]  # cos 2θ, sin 2θ as encode_observation has them
-        obs[j, 2] = math.cos(double)
-        obs[j, 3] = math.sin(double)
         i = idx[j]
+        _store_poses(obs, j, true_pose, sensed_pose, i, final, sensed1)
         for k in range(3):
-            true_pose[i, k] = final[j, k]
-            sensed_pose[i, k] = sensed1[j, k]
             floats[j, TRUE + k] = final[j, k]
             floats[j, SENSED + k] = sensed1[j, k]
             floats[j, FINAL + k] = final[j, k]
@@ -497,13 +506,9 @@ def new_episodes(idx, draws, uniform, bounded, nominal_values, param_low, param_
                                                       values[j, 6])
         dist = python_hypot(true[j, 0] - goal[0], true[j, 1] - goal[1])
         success[j] = dist <= goal[3] and angle[j] <= goal[4]
-        double = 2.0 * sensed[j, 2]  # cos 2θ, sin 2θ as encode_observation has them
-        obs[j, 2] = math.cos(double)
-        obs[j, 3] = math.sin(double)
         i = idx[j]
+        _store_poses(obs, j, true_pose, sensed_pose, i, true, sensed)
         for k in range(3):
-            true_pose[i, k] = true[j, k]
-            sensed_pose[i, k] = sensed[j, k]
             poses[j, k] = true[j, k]
             poses[j, 3 + k] = sensed[j, k]
         elapsed_s[i] = 0.0
