@@ -275,8 +275,13 @@ def simulate_push(
     )
 
 
-PARALLEL_MIN_PUSHES = 16
-"""Batches of at least this many pushes run on all cores by default (:func:`simulate_pushes`)."""
+PARALLEL_MIN_PUSHES = 8
+"""Batches of at least this many pushes run on all cores by default (:func:`simulate_pushes`,
+the vector envs' step). From 8 up the threads pay: in ``results/benchmark_env.md`` the
+training set-up (8 sub-envs, the goal-frame codec, SB3's PPO) spends 59 µs per frame in
+the env with them against 75 serial, 8 fixed-step sub-envs 72 against 88. A process that
+shares the cores with others (parallel training runs, a benchmark's workers) should set
+``NUMBA_NUM_THREADS=1``, as ``scripts/benchmark.py``'s workers do."""
 
 
 @dataclass(frozen=True)
