@@ -528,9 +528,9 @@ class Planner:
 
     def _x_translations_exact(self, poses, params_seq) -> list:
         """The x translation planned (nominal model) from each pose and run with its
-        params, predicted exactly: the commands by :func:`~meso_gym.planning.primitives.t2_commands`
-        (the decision's :meth:`_x_translation` without the simulated fallback) and the
-        pushes in one batch; None where it jams."""
+        params, predicted exactly: the commands by :meth:`_x_translation_commands` and the
+        pushes in one batch (a nominal run is the planning's own last prediction); None
+        where it jams."""
         poses = np.asarray(poses, float).reshape(-1, 3)
         commands, planned = self._x_translation_commands(poses, with_ends=True)
         # a nominal run is the planning's own last prediction (the same call, the same bits)
@@ -548,7 +548,7 @@ class Planner:
     """How close to ``x = 0`` the look-ahead's x translations are planned (µm): the
     decision's own is planned to :data:`~meso_gym.planning.primitives.TARGET_X_TOL_UM`;
     a prediction needs far less than the goal's 76 µm, and each correction round costs a
-    push per case (about one in six of the look-ahead's pushes)."""
+    push per case checked."""
 
     def _x_translation_commands(self, poses, with_ends: bool = False):
         """The x translation's command from each pose, as the look-ahead predicts it
