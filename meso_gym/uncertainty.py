@@ -66,6 +66,16 @@ _SENSING_KEYS = {"position_um", "angle_deg"}
 _ACTUATION_KEYS = {"position_um", "stop_latency_frames"}
 
 
+def random_rows(rngs, n: int) -> np.ndarray:
+    """``rng.random(n)`` of each generator, one row each (shape (len(rngs), n)), written in
+    place: the same doubles, in [0, 1). Uniform draws in [-1, 1] are ``-1 + 2 u`` of them,
+    the operations of ``uniform(-1, 1)``."""
+    out = np.empty((len(rngs), n))
+    for rng, row in zip(rngs, out, strict=True):
+        rng.random(out=row)
+    return out
+
+
 def _check_bound(value, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise ValueError(f"{what} must be a finite number, got {value!r}")
@@ -201,8 +211,7 @@ class UncertaintySet:
             counts = counts or (n,)
             return np.array([np.concatenate([self._unit_draws(rng, k) for k in counts])
                              for rng in rngs]).reshape(len(rngs), n)
-        doubles = np.array([rng.random(n) for rng in rngs]).reshape(len(rngs), n)
-        return -1.0 + 2.0 * doubles
+        return -1.0 + 2.0 * random_rows(rngs, n)
 
     def sensing_errors(self, unit) -> np.ndarray:
         """Sensing errors ``(dx µm, dy µm, dθ rad)`` of draws in [-1, 1], shape (..., 3)."""

@@ -547,17 +547,17 @@ def test_push_step_refuses_bad_starts_and_poses_not_finite_without_writing():
             arrays.step(envs, idx, c)
 
 
-def test_doubles_are_each_generators_random_draws():
-    """The array step's draws in place equal ``rng.random(n)`` of each generator and
-    leave it where that call does."""
-    from meso_gym.envs.batched import _doubles
+def test_random_rows_are_each_generators_random_draws():
+    """The array step's draws in place (``random_rows``) equal ``rng.random(n)`` of each
+    generator and leave it where that call does."""
+    from meso_gym.uncertainty import random_rows
 
     ours = [np.random.default_rng(i) for i in range(5)]
     theirs = [np.random.default_rng(i) for i in range(5)]
-    rows = _doubles(ours, 8)
+    rows = random_rows(ours, 8)
     assert _same(rows, np.array([rng.random(8) for rng in theirs]))
     assert all(a.bit_generator.state == b.bit_generator.state for a, b in zip(ours, theirs, strict=True))
-    assert _doubles([], 8).shape == (0, 8)
+    assert random_rows([], 8).shape == (0, 8)
 
 
 def test_a_pending_state_is_built_once_per_step_and_moves_on_with_the_steps():

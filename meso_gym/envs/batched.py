@@ -93,23 +93,12 @@ from meso_gym.task import (
     SPEEDS_UM_S,
     PushCommands,
 )
-from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS
+from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS, random_rows
 
 _SPEEDS_UM_S = np.array(SPEEDS_UM_S)
 _BETA_KEY = next(key for key, name in PARAM_KEYS.items() if name == "beta")
 _BETA_FIELD = PARAM_FIELDS.index("beta")
 """info["params"]'s one key in other units than its field's (params_info), and the field's index."""
-
-
-def _doubles(rngs: Sequence[np.random.Generator], n: int) -> np.ndarray:
-    """``rng.random(n)`` of each generator, one row each (shape (len(rngs), n)), written
-    in place: the same doubles. Uniform draws in [-1, 1] are ``-1 + 2 u`` of them, what
-    ``uniform(-1, 1)`` computes (:meth:`~meso_gym.uncertainty.UncertaintySet.unit_draws_rows`);
-    the compiled step and reset map them."""
-    out = np.empty((len(rngs), n))
-    for rng, row in zip(rngs, out, strict=True):
-        rng.random(out=row)
-    return out
 
 
 def fast_path_serves(config: PegInHoleConfig, render_mode: str | None) -> bool:
@@ -314,7 +303,7 @@ class EpisodeArrays:
         rows = idx.tolist()
         rngs = [envs[i].np_random for i in rows]
         uniform = not unc.worst_case
-        draws = _doubles(rngs, 8) if uniform else unc.unit_draws_rows(rngs, 8, PUSH_DRAW_COUNTS)
+        draws = random_rows(rngs, 8) if uniform else unc.unit_draws_rows(rngs, 8, PUSH_DRAW_COUNTS)
         step = push_step_parallel if len(rows) >= PARALLEL_MIN_PUSHES else push_step
         commands_arrays = (commands.speed_index, commands.push_um, commands.dtp_height_um,
                            commands.stp_height_um, commands.use_stp)
@@ -392,7 +381,7 @@ class EpisodeArrays:
             draws = np.array([np.concatenate([unc._unit_draws(rng, n_params), rng.random(3),
                                               unc._unit_draws(rng, 3)]) for rng in rngs])
         else:
-            draws = _doubles(rngs, n_params + 6)
+            draws = random_rows(rngs, n_params + 6)
         values, obs, poses, success, view = call_kernel(
             new_episodes, idx, draws, not unc.worst_case, self._param_bounded, self._nominal_values,
             self._param_low, self._param_high, self._init_low, self._init_span, self._state_arrays,

@@ -387,12 +387,12 @@ class Planner:
         all in one batched call and their x translations in another (the same misses)."""
         indices = [None, *range(len(self._rotation_cases))]
         params = [self.nominal if i is None else self._rotation_cases[i].params for i in indices]
+        self._fill_push_caches([(sensed, [(command, i, key) for i in indices])
+                                for sensed, command, key in plans if key is not None])
         outcomes = []
-        keyed = [(sensed, [(command, i, key) for i in indices])
-                 for sensed, command, key in plans if key is not None]
-        self._fill_push_caches(keyed)
         for sensed, command, key in plans:
-            outcomes += self.push_outcomes(sensed, command, indices, key)
+            outcomes += (self.push_outcomes(sensed, command, indices) if key is None
+                         else [self.push_outcome(sensed, command, i, key) for i in indices])
         ends = self.x_translation_outcomes(outcomes, params * len(plans))
         n = len(indices)
         return [[self.miss_um(end) for end in ends[k * n:(k + 1) * n]] for k in range(len(plans))]
@@ -691,17 +691,20 @@ class Planner:
             return None
         return np.array([sensed[0] + rel[0], sensed[1] + rel[1], sensed[2] + rel[2]])
 
+    def _end_poses(self, true_poses, commands, cases) -> list:
+        """The end pose of each ``(true pose, command, case)`` push, all in one batched call
+        (:func:`~meso_gym.planning.primitives.execute_batch`), None where it jams."""
+        if not len(commands):
+            return []
+        batch = prim.execute_batch(np.asarray(true_poses, float).reshape(-1, 3), list(commands),
+                                   list(cases), self.nominal, integrator=self.integrator)
+        return [None if batch.jammed[j] else batch.final_poses[j].copy()
+                for j in range(len(batch))]
+
     def nominal_outcomes(self, poses, commands) -> list:
         """:meth:`push_outcome` (nominal, uncached) of each command from its sensed pose,
         all in one batched call (the same outcomes)."""
-        if not commands:
-            return []
-        case = prim.nominal_case(self.nominal)
-        batch = prim.execute_batch(np.asarray(poses, float).reshape(-1, 3), list(commands),
-                                   [case] * len(commands), self.nominal,
-                                   integrator=self.integrator)
-        return [None if batch.jammed[j] else batch.final_poses[j].copy()
-                for j in range(len(commands))]
+        return self._end_poses(poses, commands, [prim.nominal_case(self.nominal)] * len(commands))
 
     def push_outcomes(self, sensed, command, case_indices, key=None) -> list:
         """:meth:`push_outcome` for each of ``case_indices`` (None: the nominal case), the
@@ -711,10 +714,8 @@ class Planner:
         cases = [prim.nominal_case(self.nominal) if i is None else self._rotation_cases[i]
                  for i in case_indices]
         if key is None:
-            batch = prim.execute_batch([sensed - c.sensing for c in cases], [command] * len(cases),
-                                       cases, self.nominal, integrator=self.integrator)
-            return [None if batch.jammed[j] else batch.final_poses[j].copy()
-                    for j in range(len(cases))]
+            return self._end_poses([sensed - c.sensing for c in cases], [command] * len(cases),
+                                   cases)
         self._fill_push_caches([(sensed, [(command, i, key) for i in case_indices])])
         return [self.push_outcome(sensed, command, i, key) for i in case_indices]
 
@@ -1008,11 +1009,9 @@ class Planner:
         :func:`~meso_gym.planning.primitives.rotation_check_cases`, all in one batch (a
         jam is an infinite miss)."""
         cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
-        batch = prim.execute_batch([sensed - c.sensing for _ in commands for c in cases],
-                                   [cmd for cmd in commands for _ in cases],
-                                   [c for _ in commands for c in cases], self.nominal,
-                                   integrator=self.integrator)
-        ends = [None if batch.jammed[j] else batch.final_poses[j] for j in range(len(batch))]
+        ends = self._end_poses([sensed - c.sensing for _ in commands for c in cases],
+                               [cmd for cmd in commands for _ in cases],
+                               [c for _ in commands for c in cases])
         if then_x:
             ends = self.x_translation_outcomes(ends, [c.params for _ in commands for c in cases])
         scores = []

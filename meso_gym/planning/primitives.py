@@ -48,6 +48,9 @@ PROBE_RECORD_UM = 50.0
 its contact-mode changes: in two-point sticking the centre moves 1:1 with the probe, so
 the samples around a target there bracket a straight line, and before it (one-point
 contact, the part turning) they are close enough for the secant steps to start near."""
+SLOPE_RANGE = (-1.5, -0.05)
+""":func:`t2_commands`' range of the final x's slope against the push (µm/µm): a secant
+outside it crosses a kink (a mode change), and the slope in use stays."""
 TARGET_X_TOL_UM = 1e-3
 """:func:`t2_commands` stops correcting the push once the predicted final x is this close
 to its target (µm)."""
@@ -309,7 +312,7 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
                 continue
             if last[j] is not None and last[j][0] != push:
                 secant = (x_end - last[j][1]) / (push - last[j][0])
-                if -1.5 <= secant <= -0.05:  # else a kink (a mode change): keep the slope
+                if SLOPE_RANGE[0] <= secant <= SLOPE_RANGE[1]:  # else keep the slope
                     slopes[j] = secant
             last[j] = (push, x_end)
             commands[j] = make_command(tops[j], push - (x_end - target_x_um) / slopes[j],
@@ -325,9 +328,9 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
 def _push_to_x_um(res: PushResult, target_x_um: float,
                   speed_um_s: float) -> tuple[float, float] | None:
     """``(probe travel µm, d(x)/d(travel))`` where the centre of a recorded prediction
-    first reaches ``target_x_um``, interpolated linearly between the samples around it,
-    at probe speed ``speed_um_s`` (µm/s); None when it never gets there or is there
-    already."""
+    first reaches ``target_x_um``, interpolated linearly between the samples around it
+    (the slope clipped to :data:`SLOPE_RANGE`), at probe speed ``speed_um_s`` (µm/s);
+    None when it never gets there or is there already."""
     x = res.poses[:, 0]
     past = np.flatnonzero(x <= target_x_um)
     if not past.size or past[0] == 0:
@@ -338,7 +341,8 @@ def _push_to_x_um(res: PushResult, target_x_um: float,
     if not (x1 < x0 and s1 > s0):
         return None
     slope = (x1 - x0) / (s1 - s0)
-    return float(s0 + (target_x_um - x0) / slope), float(min(max(slope, -1.5), -0.05))
+    return float(s0 + (target_x_um - x0) / slope), float(min(max(slope, SLOPE_RANGE[0]),
+                                                             SLOPE_RANGE[1]))
 
 
 def _tilt_frame(sensed_pose, phi_rad: float):
