@@ -6,7 +6,11 @@ without a ``TimeLimit``: the env ends its episodes itself after ``max_pushes`` p
 
 from gymnasium.envs.registration import register
 
-from meso_gym.envs import ENV_ID
+from meso_gym import _jit_cache
+
+_jit_cache.refresh()  # before any compiled module loads: numba's cache misses edits in callees
+
+from meso_gym.envs import ENV_ID  # noqa: E402
 
 register(
     id=ENV_ID,

@@ -85,7 +85,13 @@ def _contact(x, y, th, tx, ty, half_l, half_w):
     normal pointing from the tip into the part, and the contact point on the part
     relative to its centre, all in world coordinates.
     """
-    c, s = math.cos(th), math.sin(th)
+    return _contact_cs(x, y, math.cos(th), math.sin(th), tx, ty, half_l, half_w)
+
+
+@numba.njit(cache=True, inline="always")
+def _contact_cs(x, y, c, s, tx, ty, half_l, half_w):
+    """:func:`_contact` with the part's ``cos θ`` and ``sin θ`` given: one pair serves
+    every tip at a pose (the same values, so the same bits)."""
     dx, dy = tx - x, ty - y
     px = c * dx + s * dy
     py = -s * dx + c * dy
@@ -115,12 +121,19 @@ def _contact(x, y, th, tx, ty, half_l, half_w):
 
 
 @numba.njit(cache=True, inline="always")
-def _wdot(U, a, V, b, inv_rho2):
-    """Wrench product ``U[a]ᵀ diag(1, 1, e_x/e_θ) V[b]`` (the scaled Delassus entry)."""
-    return U[a, 0] * V[b, 0] + U[a, 1] * V[b, 1] + inv_rho2 * U[a, 2] * V[b, 2]
+def _wdot(u0, u1, u2, v0, v1, v2, inv_rho2):
+    """Wrench product ``uᵀ diag(1, 1, e_x/e_θ) v`` (the scaled Delassus entry).
+
+    Scalars, not rows of arrays: an inlined array argument costs an atomic reference
+    count increment and decrement per call, which in the step loop cost more than the
+    arithmetic."""
+    return u0 * v0 + u1 * v1 + inv_rho2 * u2 * v2
 
 
-@numba.njit(cache=True)
+# The step's solvers allocate nothing, so they are compiled without reference counting:
+# with it every call made an atomic increment and decrement of each array argument, 40 %
+# of a push's time (measured with perf).
+@numba.njit(cache=True, _nrt=False)
 def _gauss_solve(A, b, n):
     """Solve the leading n×n system in place by Gaussian elimination with partial
     pivoting; returns False when it is singular to working precision."""
@@ -151,7 +164,7 @@ def _gauss_solve(A, b, n):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, max_pen, idx, S, rhs):
     """Solve the contact LCP assuming per-contact ``modes`` (0 separated, 1 stick,
     2 slide with ρ ≥ 0 so p_t = −μ p_n, 3 slide with ρ ≤ 0 so p_t = +μ p_n).
@@ -346,6 +359,8 @@ def push_kernel(
     modes = np.zeros(_MAX_TIPS, np.int64)
     geo = np.zeros((_MAX_TIPS, 5))  # per tip at the step's start: gap, normal, arm
     geo_valid = False
+    geo_new = np.zeros((_MAX_TIPS, 5))  # the left-out tips' geometry at the step's end
+    geo_new_known = np.zeros(_MAX_TIPS, np.bool_)
     vq = np.zeros(3)  # the part's velocity over the last step (µm/s, rad/s)
     work_idx = np.empty(2 * _MAX_TIPS, np.int64)
     work_S = np.zeros((2 * _MAX_TIPS, 2 * _MAX_TIPS))
@@ -437,10 +452,11 @@ def push_kernel(
             # Delassus matrix of the scaled impulses (µm) with compliance
             for a in range(k):
                 for b in range(k):
-                    A[a, b] = _wdot(Wn, a, Wn, b, inv_rho2)
-                    A[a, k + b] = _wdot(Wn, a, Wt, b, inv_rho2)
-                    A[k + a, b] = _wdot(Wt, a, Wn, b, inv_rho2)
-                    A[k + a, k + b] = _wdot(Wt, a, Wt, b, inv_rho2)
+                    A[a, b] = _wdot(Wn[a, 0], Wn[a, 1], Wn[a, 2], Wn[b, 0], Wn[b, 1], Wn[b, 2], inv_rho2)
+                    A[a, k + b] = _wdot(Wn[a, 0], Wn[a, 1], Wn[a, 2], Wt[b, 0], Wt[b, 1], Wt[b, 2], inv_rho2)
+                    A[k + a, b] = _wdot(Wt[a, 0], Wt[a, 1], Wt[a, 2], Wn[b, 0], Wn[b, 1], Wn[b, 2], inv_rho2)
+                    A[k + a, k + b] = _wdot(Wt[a, 0], Wt[a, 1], Wt[a, 2], Wt[b, 0], Wt[b, 1], Wt[b, 2],
+                                            inv_rho2)
                 A[a, a] += COMPLIANCE
                 A[k + a, k + a] += COMPLIANCE
 
@@ -488,8 +504,12 @@ def push_kernel(
                 dq2 += (Wn[a, 2] * pn[a] + Wt[a, 2] * pt[a]) * inv_rho2
             if attempt == 1:
                 break
+            # a tip left out must not end the step inside the part; its geometry at the
+            # new pose is kept for the next step's start (the same operations)
             redo = False
+            c_new, s_new = math.cos(q[2] + dq2), math.sin(q[2] + dq2)
             for i in range(_MAX_TIPS):
+                geo_new_known[i] = False
                 if not tip_present[i]:
                     continue
                 included = False
@@ -497,13 +517,18 @@ def push_kernel(
                     if inc_tip[a2] == i:
                         included = True
                 if not included:
-                    gap, _, _, _, _ = _contact(q[0] + dq0, q[1] + dq1, q[2] + dq2,
-                                               tips0[i, 0] + tip_vel[i, 0] * t1,
-                                               tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                    gap, nx, ny, rx, ry = _contact_cs(q[0] + dq0, q[1] + dq1, c_new, s_new,
+                                                      tips0[i, 0] + tip_vel[i, 0] * t1,
+                                                      tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                    geo_new[i, 0], geo_new[i, 1], geo_new[i, 2] = gap, nx, ny
+                    geo_new[i, 3], geo_new[i, 4] = rx, ry
+                    geo_new_known[i] = True
                     if gap < 0.0:
                         redo = True
             if not redo:
                 break
+            for i in range(_MAX_TIPS):
+                geo_new_known[i] = False
         if not ok:
             if hs > h / 64.0:  # close in on the jam: the push stops within h/64 of it
                 hs_cap = 0.5 * hs
@@ -549,11 +574,21 @@ def push_kernel(
         vq[0], vq[1], vq[2] = dq0 / hs, dq1 / hs, dq2 / hs
         # the geometry at the new pose: the true (nonlinear) penetration for the report,
         # and the next step's start
+        if k > 0 and attempt == 0:  # the pose's cos and sin of the check above
+            c_pose, s_pose = c_new, s_new
+        else:
+            c_pose, s_pose = math.cos(q[2]), math.sin(q[2])
         for i in range(_MAX_TIPS):
             if tip_present[i]:
-                gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t1,
-                                               tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
-                geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
+                if geo_new_known[i]:
+                    gap = geo_new[i, 0]
+                    for f in range(5):
+                        geo[i, f] = geo_new[i, f]
+                else:
+                    gap, nx, ny, rx, ry = _contact_cs(q[0], q[1], c_pose, s_pose,
+                                                      tips0[i, 0] + tip_vel[i, 0] * t1,
+                                                      tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                    geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
                 max_pen = max(max_pen, -gap)
         geo_valid = True
 
