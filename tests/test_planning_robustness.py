@@ -232,6 +232,25 @@ def test_predictions_of_the_x_translation_weigh_no_y_correction():
         assert bool(asked) == (type(planner) is Planner)
 
 
+def test_no_y_correction_is_weighed_where_none_could_be_taken():
+    """A correction is taken only when its plan reaches the goal in ``y_correction_gain``
+    more of the set's cases than the x translation now; when the x translation already
+    reaches it in more than ``1 - y_correction_gain`` of them, no plan can, so none is
+    simulated (the same decision, without the corrections' look-ahead), while below
+    that they are weighed as before."""
+    planner = Planner(load_uncertainty_set("4x"))
+    sensed = np.array([1141.0, -87.0, math.radians(11.2)])
+    best = planner.simulated_x_offsets(sensed)[0]
+    asked = []
+    planner.y_push_plans = planner.y_correction_plans = lambda s: asked.append(s) or []
+    for frac, weighed in ((1.0, False), (0.95, False), (0.9, True), (0.25, True)):
+        asked.clear()
+        planner.simulated_x_offsets = lambda s, frac=frac: [((frac, 50.0), *best[1:])]
+        decision = planner.decide(sensed)
+        assert decision.step == "x translation (t2, short edge)" and decision.command == best[3]
+        assert bool(asked) == weighed, frac
+
+
 def test_batched_t2_commands_and_x_translations_equal_one_at_a_time():
     """``t2_commands`` over many poses equals ``t2_command`` pose by pose (both kinds of
     push, both leads), and ``x_translation_outcomes`` (the look-ahead's batch, cached and

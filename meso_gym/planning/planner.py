@@ -945,7 +945,9 @@ class Planner:
             note = (f"no robust t2 offset under this set: least-bad by simulation, offset "
                     f"{offset:+.0f} µm ({lead} tip) reaches the goal in {100 * frac:.0f}% of "
                     f"the set's cases (worst miss {worst:.0f} µm)")
-            plans = [] if not y_corrections else sorted(
+            # a correction is taken only if its plan reaches the goal in y_correction_gain
+            # more of the cases; when that would take more than all of them, none can be
+            plans = [] if not y_corrections or frac + self.y_correction_gain > 1.0 else sorted(
                 [*self.y_correction_plans(sensed), *self.y_push_plans(sensed)],
                 key=lambda p: _best_first(p[0]))
             if plans and plans[0][0][0] >= frac + self.y_correction_gain:
