@@ -113,9 +113,12 @@ def test_no_robust_short_edge_t2_under_4x_is_said_and_least_bad():
                                                          fallback=True)
     assert offset is not None and not robust and 0.5 < frac < 1.0
     d = planner._x_translation(np.array([900.0, 0.0, math.pi - math.radians(5.0)]))
-    # the x translation, or a y correction that beats it: either way not robust, and said
+    # the x translation, not robust and said so, or a y correction that beats it, whose
+    # note says that the x translation now would be the least-bad one (an STP pivot push
+    # here, robust: its plan ends within the goal in every case checked)
     assert d.step.startswith(("x translation", "y correction")), d.step
-    assert d.robust is False and "least-bad" in d.note
+    assert "least-bad" in d.note
+    assert d.robust is False if d.step.startswith("x translation") else "x translation now" in d.note
     assert Planner(load_uncertainty_set("paper"))._x_translation(
         np.array([900.0, 0.0, math.pi - math.radians(5.0)])).robust is True
 
@@ -199,6 +202,7 @@ def test_a_searched_dtp_push_corrects_y_where_the_x_translation_would_miss():
     candidates, a tip below the short edge meets the tilted long edge's end as a ramp:
     y moves by over 20 µm for under 30 µm of x."""
     planner = Planner(load_uncertainty_set("4x"))
+    planner.y_pivot_plans = lambda s: []  # here an STP pivot push does better still
     sensed = np.array([1141.0, -87.0, math.radians(11.2)])
     (direct, _), *_ = planner.simulated_x_offsets(sensed)[0]
     plans = planner.y_push_plans(sensed)
@@ -215,6 +219,52 @@ def test_a_searched_dtp_push_corrects_y_where_the_x_translation_would_miss():
     assert ramps and max(ramps) < -planner.nominal.width / 2
 
 
+def test_an_stp_pivot_push_straightens_the_part_and_moves_y_as_the_env_does():
+    """From the pose a 4x rotation left in a failed episode (tuning seed 987919: the x
+    translation reaches the goal in none of the set's cases), the decision holds the STP
+    still and pushes the part against it: its plan reaches the goal in most cases, the
+    nominal prediction straightens the part and moves y towards 0, and the noise-free env
+    (fixed steps, an independent integrator) ends within 0.5 µm and 0.05° of it."""
+    planner = Planner(load_uncertainty_set("4x"))
+    sensed = np.array([1062.9, 76.5, math.radians(8.2)])
+    (direct, _), *_ = planner.simulated_x_offsets(sensed)[0]
+    plans = planner.y_pivot_plans(sensed)
+    assert plans and all(d.step == "y correction, STP pivot push" and d.command.use_stp
+                         for _, d in plans)
+    keys = [(-fw[0], fw[1]) for fw, _ in plans]
+    assert keys == sorted(keys) and plans[0][0][0] >= direct + planner.y_correction_gain
+    decision = planner.decide(sensed)
+    assert decision.step == "y correction, STP pivot push" and decision.command == plans[0][1].command
+    after = prim.predict(sensed, decision.command, planner.nominal, integrator="ode").final_pose
+    assert abs(prim.edge_tilt(after[2])) < 0.5 * abs(prim.edge_tilt(sensed[2]))
+    assert 10.0 < sensed[1] - after[1] < sensed[1]
+    env = gym.make(ENV_ID, uncertainty="nominal")
+    env.reset(seed=0, options={"pose": tuple(sensed)})
+    _, _, _, _, info = env.step(decision.command.as_action())
+    assert np.allclose(info["true_pose"][:2], after[:2], atol=0.5)
+    assert abs(info["true_pose"][2] - after[2]) < math.radians(0.05)
+
+
+def test_a_jam_ends_a_pivot_push_where_the_env_leaves_the_part():
+    """``_end_poses`` reports a jammed push as no outcome, or with ``jams_stop`` as the
+    pose where the jam stopped it: the env's state after such a push."""
+    planner = Planner(load_uncertainty_set("4x"))
+    sensed = np.array([1062.9, 76.5, math.radians(8.2)])
+    nominal = prim.nominal_case(planner.nominal)
+    commands = [prim.make_command(h, 700.0, prim.FAST, stp_height_um=stp)
+                for h in planner.y_pivot_dtp_heights_um for stp in planner.y_pivot_stp_heights_um]
+    results = [prim.predict(sensed, cmd, planner.nominal, integrator="ode") for cmd in commands]
+    jammed = [j for j, res in enumerate(results) if res.jammed]
+    assert jammed
+    cmds = [commands[j] for j in jammed]
+    plain = planner._end_poses([sensed] * len(cmds), cmds, [nominal] * len(cmds))
+    stopped = planner._end_poses([sensed] * len(cmds), cmds, [nominal] * len(cmds), jams_stop=True)
+    assert all(end is None for end in plain)
+    for j, end in zip(jammed, stopped, strict=True):
+        assert np.array_equal(end, results[j].final_pose)
+        assert results[j].times_s[-1] < commands[j].push_um / commands[j].speed_um_s
+
+
 def test_predictions_of_the_x_translation_weigh_no_y_correction():
     """The y corrections belong to the decision only: the rotation offset's prediction of
     the final y (and the look-ahead) plans the x translation itself, and the paper's
@@ -223,7 +273,8 @@ def test_predictions_of_the_x_translation_weigh_no_y_correction():
 
     for planner in (Planner(load_uncertainty_set("4x")), PaperPlanPlanner(load_uncertainty_set("4x"))):
         asked = []
-        planner.y_push_plans = planner.y_correction_plans = lambda s, asked=asked: asked.append(s) or []
+        planner.y_push_plans = planner.y_correction_plans = planner.y_pivot_plans = \
+            lambda s, asked=asked: asked.append(s) or []
         planner.predicted_final_y(np.array([2060.0, -9.0, 0.5 * math.pi]), 100.0)
         planner.x_translation_outcome(np.array([300.0, 0.0, math.radians(172.0)]))
         assert not asked
@@ -242,7 +293,8 @@ def test_no_y_correction_is_weighed_where_none_could_be_taken():
     sensed = np.array([1141.0, -87.0, math.radians(11.2)])
     best = planner.simulated_x_offsets(sensed)[0]
     asked = []
-    planner.y_push_plans = planner.y_correction_plans = lambda s: asked.append(s) or []
+    planner.y_push_plans = planner.y_correction_plans = planner.y_pivot_plans = \
+        lambda s: asked.append(s) or []
     for frac, weighed in ((1.0, False), (0.95, False), (0.9, True), (0.25, True)):
         asked.clear()
         planner.simulated_x_offsets = lambda s, frac=frac: [((frac, 50.0), *best[1:])]

@@ -691,14 +691,15 @@ class Planner:
             return None
         return np.array([sensed[0] + rel[0], sensed[1] + rel[1], sensed[2] + rel[2]])
 
-    def _end_poses(self, true_poses, commands, cases) -> list:
+    def _end_poses(self, true_poses, commands, cases, jams_stop: bool = False) -> list:
         """The end pose of each ``(true pose, command, case)`` push, all in one batched call
-        (:func:`~meso_gym.planning.primitives.execute_batch`), None where it jams."""
+        (:func:`~meso_gym.planning.primitives.execute_batch`), None where it jams, or with
+        ``jams_stop`` the pose where the jam stopped it (what the env leaves)."""
         if not len(commands):
             return []
         batch = prim.execute_batch(np.asarray(true_poses, float).reshape(-1, 3), list(commands),
                                    list(cases), self.nominal, integrator=self.integrator)
-        return [None if batch.jammed[j] else batch.final_poses[j].copy()
+        return [None if batch.jammed[j] and not jams_stop else batch.final_poses[j].copy()
                 for j in range(len(batch))]
 
     def nominal_outcomes(self, poses, commands) -> list:
@@ -948,7 +949,8 @@ class Planner:
             # a correction is taken only if its plan reaches the goal in y_correction_gain
             # more of the cases; when that would take more than all of them, none can be
             plans = [] if not y_corrections or frac + self.y_correction_gain > 1.0 else sorted(
-                [*self.y_correction_plans(sensed), *self.y_push_plans(sensed)],
+                [*self.y_correction_plans(sensed), *self.y_push_plans(sensed),
+                 *self.y_pivot_plans(sensed)],
                 key=lambda p: _best_first(p[0]))
             if plans and plans[0][0][0] >= frac + self.y_correction_gain:
                 (frac_y, worst_y), correction = plans[0]
@@ -999,21 +1001,22 @@ class Planner:
         plans.sort(key=lambda p: _best_first(p[0]))
         return plans
 
-    def _then_x_scores(self, sensed, commands) -> list[tuple[float, float]]:
+    def _then_x_scores(self, sensed, commands, jams_stop: bool = False) -> list[tuple[float, float]]:
         """:meth:`_case_scores` of each plan "``command`` from the sensed pose, then the x
         translation"."""
-        return self._case_scores(sensed, commands, then_x=True)
+        return self._case_scores(sensed, commands, then_x=True, jams_stop=jams_stop)
 
-    def _case_scores(self, sensed, commands, *, then_x: bool) -> list[tuple[float, float]]:
+    def _case_scores(self, sensed, commands, *, then_x: bool,
+                     jams_stop: bool = False) -> list[tuple[float, float]]:
         """``(fraction of the cases ending in the goal, worst miss µm)`` of each command
         from the sensed pose (followed, with ``then_x``, by the x translation), simulated
         in the nominal case and every case of
         :func:`~meso_gym.planning.primitives.rotation_check_cases`, all in one batch (a
-        jam is an infinite miss)."""
+        jam is an infinite miss, or with ``jams_stop`` where it stopped the push)."""
         cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
         ends = self._end_poses([sensed - c.sensing for _ in commands for c in cases],
                                [cmd for cmd in commands for _ in cases],
-                               [c for _ in commands for c in cases])
+                               [c for _ in commands for c in cases], jams_stop=jams_stop)
         if then_x:
             ends = self.x_translation_outcomes(ends, [c.params for _ in commands for c in cases])
         scores = []
@@ -1066,6 +1069,58 @@ class Planner:
                     f"µm: predicted y {sensed[1]:+.1f} -> {after[1]:+.1f} µm")
             plans.append(((frac, worst), Decision(commands[j], "y correction, searched DTP push",
                                                   note, worst <= GOAL_POSITION_TOL_UM)))
+        plans.sort(key=lambda p: _best_first(p[0]))
+        return plans
+
+    y_pivot_dtp_heights_um = tuple(float(h) for h in range(-1200, 1201, 100))
+    """The DTP top-tip heights (µm from the sensed centre) :meth:`y_pivot_plans` tries."""
+    y_pivot_stp_heights_um = (-600.0, -400.0, -200.0, 200.0, 400.0, 600.0)
+    """The still STP's heights (µm from the sensed centre) :meth:`y_pivot_plans` tries."""
+    y_pivot_lengths_um = (300.0, 700.0)
+    """The push lengths (µm) :meth:`y_pivot_plans` tries at each pair of heights."""
+    y_pivot_top_k = 10
+    """How many of the nominally best pivot pushes are simulated in the set's cases."""
+
+    def y_pivot_plans(self, sensed) -> list[tuple[tuple[float, float], Decision]]:
+        """A y correction beyond the paper, planned by look-ahead from a sensed pose near
+        horizontal: the STP held still at a searched height on the part's far (−x) side
+        while the DTP pushes at another, before the x translation. The part turns about
+        the STP's contact and slides along it, which straightens a part the rotation left
+        tilted and moves its y by tens of µm on the way (from ``(1063, 76.5, 8.2°)`` the
+        chosen push ends at ``(416, 48.6, 1.1°)``), what the other corrections cannot do
+        from there; where the part wedges between the probes the jam ends the push, and
+        the env leaves it there, so a jam is an outcome here, not a miss. The trained
+        ``ppo:4x`` policy makes such pushes; under ``4x`` from wide on the tuning seeds
+        (from 987654) the planner went from 288 to 296 successes of 300 with them. Every
+        pair of :attr:`y_pivot_dtp_heights_um` and :attr:`y_pivot_stp_heights_um` and each
+        of :attr:`y_pivot_lengths_um` is predicted nominally, then the x translation;
+        the :attr:`y_pivot_top_k` pushes whose plan ends nearest the goal are simulated in
+        the nominal case and every case of
+        :func:`~meso_gym.planning.primitives.rotation_check_cases`, a jam ending the push
+        where it stops (:meth:`_case_scores`). Returns ``((fraction of the cases ending in
+        the goal, worst miss µm), decision)``, best first, as :meth:`y_push_plans`."""
+        commands = [prim.make_command(h, push, prim.FAST, stp_height_um=stp)
+                    for h in self.y_pivot_dtp_heights_um for stp in self.y_pivot_stp_heights_um
+                    for push in self.y_pivot_lengths_um]
+        firsts = self._end_poses([sensed] * len(commands), commands,
+                                 [prim.nominal_case(self.nominal)] * len(commands), jams_stop=True)
+        moved = [j for j, end in enumerate(firsts) if np.abs(end - sensed).max() > 1.0]
+        ends = self.x_translation_outcomes([firsts[j] for j in moved], [self.nominal] * len(moved))
+        ranked = sorted((self.miss_um(end), j) for j, end in zip(moved, ends, strict=True))
+        chosen = [j for miss, j in ranked[:self.y_pivot_top_k] if math.isfinite(miss)]
+        if not chosen:
+            return []
+        plans = []
+        scores = self._then_x_scores(sensed, [commands[j] for j in chosen], jams_stop=True)
+        for j, (frac, worst) in zip(chosen, scores, strict=True):
+            cmd, after = commands[j], firsts[j]
+            note = (f"DTP at {cmd.dtp_height_um:+.0f} µm against the STP at "
+                    f"{cmd.stp_height_um:+.0f} µm, push {cmd.push_um:.0f} µm: predicted y "
+                    f"{sensed[1]:+.1f} -> {after[1]:+.1f} µm, tilt "
+                    f"{math.degrees(prim.edge_tilt(sensed[2])):+.1f} -> "
+                    f"{math.degrees(prim.edge_tilt(after[2])):+.1f} deg")
+            plans.append(((frac, worst), Decision(cmd, "y correction, STP pivot push", note,
+                                                  worst <= GOAL_POSITION_TOL_UM)))
         plans.sort(key=lambda p: _best_first(p[0]))
         return plans
 
