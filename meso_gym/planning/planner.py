@@ -23,7 +23,9 @@ uncertainty set's bounds and the nominal parameters:
    part (``results/paper/caveats.md``), so it seldom wins. Beyond the paper, so is one
    DTP push at a searched height and length (:meth:`Planner.y_push_plans`: the tilted
    long edge's end as a ramp, or a tip on the short edge that turns the part on the
-   way), which moves y by tens of µm before the x translation.
+   way), which moves y by tens of µm before the x translation, and an STP pivot push
+   (:meth:`Planner.y_pivot_plans`: the part turned about the still STP, which
+   straightens a part the rotation left tilted and moves its y by tens of µm).
 
 Beyond the paper, a look-ahead search (:meth:`Planner.search`) replaces steps 1–2
 wherever the paper's rotation does not reach the goal (large y errors, tilted starts):
@@ -939,7 +941,8 @@ class Planner:
         ``simulate_fallback`` (the decision, not the look-ahead), the offset is chosen by
         simulation instead (:meth:`simulated_x_offsets`), and, with ``y_corrections``,
         a y correction whose plan does better is taken instead (:meth:`y_correction_plans`,
-        :meth:`y_push_plans`); predictions of the x translation pass False."""
+        :meth:`y_push_plans`, :meth:`y_pivot_plans`); predictions of the x translation
+        pass False."""
         offset, lead, robust, note = self._t2_offset_or_fallback(sensed, "short", 300.0)
         if self.robust and robust is False and simulate_fallback:
             (frac, worst), offset, lead, cmd = self.simulated_x_offsets(sensed)[0]
@@ -968,10 +971,10 @@ class Planner:
     """The tilts (degrees, each sign) of the short-edge y correction
     (:meth:`y_correction_plans`)."""
     y_correction_gain = 0.1
-    """How much more of the set's cases (a fraction) a y correction's plan
-    (:meth:`y_correction_plans`, :meth:`y_push_plans`) must reach the goal in than the x
-    translation made now, for the decision to take it: the correction spends a push and
-    some of the x left."""
+    """How much more of the set's cases (a fraction) the plan of a y correction
+    (:meth:`y_correction_plans`, :meth:`y_push_plans`, :meth:`y_pivot_plans`) must reach
+    the goal in than the x translation made now, for the decision to take it: the
+    correction spends a push and some of the x left."""
 
     def y_correction_plans(self, sensed) -> list[tuple[tuple[float, float], Decision]]:
         """The paper's step 3, the y correction on the short edge, planned by look-ahead
