@@ -1053,25 +1053,37 @@ class Planner:
         case (:meth:`miss_um`, as :attr:`RotationPlan.robust`)."""
         commands = [prim.make_command(h, push, prim.FAST) for h in self.y_push_heights_um
                     for push in self.y_push_lengths_um]
-        nominal = prim.nominal_case(self.nominal)
-        first = prim.execute_batch([sensed] * len(commands), commands, [nominal] * len(commands),
-                                   self.nominal, integrator=self.integrator)
-        moved = [j for j in range(len(commands)) if not first.jammed[j]
-                 and np.abs(first.final_poses[j] - sensed).max() > 1.0]
-        ends = self.x_translation_outcomes([first.final_poses[j] for j in moved],
-                                           [self.nominal] * len(moved))
+
+        def describe(cmd, after):
+            return (f"DTP at {cmd.dtp_height_um:+.0f} µm, push {cmd.push_um:.0f} "
+                    f"µm: predicted y {sensed[1]:+.1f} -> {after[1]:+.1f} µm")
+
+        return self._searched_plans(sensed, commands, self.y_push_top_k,
+                                    "y correction, searched DTP push", describe)
+
+    def _searched_plans(self, sensed, commands, top_k: int, step: str, describe,
+                        jams_stop: bool = False) -> list[tuple[tuple[float, float], Decision]]:
+        """The search of :meth:`y_push_plans` and :meth:`y_pivot_plans`: each command
+        predicted nominally from the sensed pose (where it moves the part by over 1 µm),
+        then the x translation; the ``top_k`` whose plan ends nearest the goal simulated in
+        every case (:meth:`_then_x_scores`; ``jams_stop``: a jam ends the push where it
+        stops, else it is no outcome). Returns ``((fraction of the cases ending in the
+        goal, worst miss µm), decision)``, best first, the decision named ``step`` with
+        the note ``describe(command, nominal end pose)``."""
+        firsts = self._end_poses([sensed] * len(commands), commands,
+                                 [prim.nominal_case(self.nominal)] * len(commands),
+                                 jams_stop=jams_stop)
+        moved = [j for j, end in enumerate(firsts)
+                 if end is not None and np.abs(end - sensed).max() > 1.0]
+        ends = self.x_translation_outcomes([firsts[j] for j in moved], [self.nominal] * len(moved))
         ranked = sorted((self.miss_um(end), j) for j, end in zip(moved, ends, strict=True))
-        chosen = [j for miss, j in ranked[:self.y_push_top_k] if math.isfinite(miss)]
+        chosen = [j for miss, j in ranked[:top_k] if math.isfinite(miss)]
         if not chosen:
             return []
-        plans = []
-        scores = self._then_x_scores(sensed, [commands[j] for j in chosen])
-        for j, (frac, worst) in zip(chosen, scores, strict=True):
-            after = first.final_poses[j]
-            note = (f"DTP at {commands[j].dtp_height_um:+.0f} µm, push {commands[j].push_um:.0f} "
-                    f"µm: predicted y {sensed[1]:+.1f} -> {after[1]:+.1f} µm")
-            plans.append(((frac, worst), Decision(commands[j], "y correction, searched DTP push",
-                                                  note, worst <= GOAL_POSITION_TOL_UM)))
+        scores = self._then_x_scores(sensed, [commands[j] for j in chosen], jams_stop=jams_stop)
+        plans = [((frac, worst), Decision(commands[j], step, describe(commands[j], firsts[j]),
+                                          worst <= GOAL_POSITION_TOL_UM))
+                 for j, (frac, worst) in zip(chosen, scores, strict=True)]
         plans.sort(key=lambda p: _best_first(p[0]))
         return plans
 
@@ -1105,27 +1117,16 @@ class Planner:
         commands = [prim.make_command(h, push, prim.FAST, stp_height_um=stp)
                     for h in self.y_pivot_dtp_heights_um for stp in self.y_pivot_stp_heights_um
                     for push in self.y_pivot_lengths_um]
-        firsts = self._end_poses([sensed] * len(commands), commands,
-                                 [prim.nominal_case(self.nominal)] * len(commands), jams_stop=True)
-        moved = [j for j, end in enumerate(firsts) if np.abs(end - sensed).max() > 1.0]
-        ends = self.x_translation_outcomes([firsts[j] for j in moved], [self.nominal] * len(moved))
-        ranked = sorted((self.miss_um(end), j) for j, end in zip(moved, ends, strict=True))
-        chosen = [j for miss, j in ranked[:self.y_pivot_top_k] if math.isfinite(miss)]
-        if not chosen:
-            return []
-        plans = []
-        scores = self._then_x_scores(sensed, [commands[j] for j in chosen], jams_stop=True)
-        for j, (frac, worst) in zip(chosen, scores, strict=True):
-            cmd, after = commands[j], firsts[j]
-            note = (f"DTP at {cmd.dtp_height_um:+.0f} µm against the STP at "
+
+        def describe(cmd, after):
+            return (f"DTP at {cmd.dtp_height_um:+.0f} µm against the STP at "
                     f"{cmd.stp_height_um:+.0f} µm, push {cmd.push_um:.0f} µm: predicted y "
                     f"{sensed[1]:+.1f} -> {after[1]:+.1f} µm, tilt "
                     f"{math.degrees(prim.edge_tilt(sensed[2])):+.1f} -> "
                     f"{math.degrees(prim.edge_tilt(after[2])):+.1f} deg")
-            plans.append(((frac, worst), Decision(cmd, "y correction, STP pivot push", note,
-                                                  worst <= GOAL_POSITION_TOL_UM)))
-        plans.sort(key=lambda p: _best_first(p[0]))
-        return plans
+
+        return self._searched_plans(sensed, commands, self.y_pivot_top_k,
+                                    "y correction, STP pivot push", describe, jams_stop=True)
 
     x_fallback_offsets = 6
     """Offsets per leading tip that :meth:`simulated_x_offsets` tries."""
