@@ -233,9 +233,11 @@ def main(argv=None) -> int:
               "push: it cannot remove a y miss of tens of µm beyond the goal's 76 µm, the "
               "commonest failure of `planner:4x` (`results/planner_eval.md`). The planner "
               "weighs it (`Planner.y_correction_plans`), with a DTP push at a searched height "
-              "and length (`Planner.y_push_plans`, the tilted long edge's end as a ramp), "
-              "against the x translation whenever the latter is not robust, and takes either "
-              "only when its plan reaches the goal in at least 10 % more of the set's cases; "
+              "and length (`Planner.y_push_plans`, the tilted long edge's end as a ramp) and "
+              "an STP pivot push (`Planner.y_pivot_plans`, the part turned about the still "
+              "STP, which straightens it and moves y by tens of µm), against the x "
+              "translation whenever the latter is not robust, and takes one only when its "
+              "plan reaches the goal in at least 10 % more of the set's cases; "
               "`results/planner_eval.json` (`primitive_counts`) counts how often each is taken."]
     (out / "caveats.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
