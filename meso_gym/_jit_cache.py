@@ -1,17 +1,17 @@
 """Keep numba's on-disk cache in step with the package's compiled sources.
 
-numba checks a cached function against its own file's time stamp only. A cached function
-that calls a compiled function of another file keeps the callee's machine code from
-when it was compiled: after an edit to :mod:`meso_gym._kernel`, the cached
+numba checks a cached function against its own file only. A cached function that calls a
+compiled function of another file keeps the callee's machine code from when it was
+compiled: after an edit to :mod:`meso_gym._kernel`, the cached
 :func:`meso_gym._batch.push_batch` went on running the old ``push_kernel``, so timings
 and bit-for-bit checks ran the old kernel. :func:`refresh` hashes the sources of every
 module of the package that compiles with numba and, when the hash is not the one stored
 beside the cache, removes the package's cache files so that everything compiles afresh.
 ``import meso_gym`` calls it before any compiled module loads.
 
-Only the cache next to the sources (``__pycache__``) is handled: where numba keeps it
-elsewhere (``NUMBA_CACHE_DIR``, or a read-only install) nothing is removed, and a
-development checkout should not set ``NUMBA_CACHE_DIR``.
+The cache is where numba keeps it: next to the sources (``__pycache__``), or, with
+``NUMBA_CACHE_DIR`` set or a source directory that cannot be written (a read-only
+install), where numba's own cache locators put it (only then is numba imported here).
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ import os
 from pathlib import Path
 
 STAMP_NAME = "numba-sources.sha256"
-"""The file, in the package's top ``__pycache__``, that holds the hash of the compiled sources."""
+"""The file, in the cache directory of the package's top level, that holds the hash of
+the compiled sources."""
 CACHE_SUFFIXES = (".nbi", ".nbc")
 """numba's index and data files."""
 
@@ -43,28 +44,55 @@ def sources_hash(package_dir: Path) -> str:
     return digest.hexdigest()
 
 
+def cache_dir(source: Path) -> Path | None:
+    """The directory numba caches the functions of ``source`` in: its ``__pycache__``
+    when no ``NUMBA_CACHE_DIR`` is set and that can be written, else the one numba's
+    locators pick (``NUMBA_CACHE_DIR``, then the user-wide cache); None if none can be
+    written."""
+    in_tree = source.parent / "__pycache__"
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        try:
+            in_tree.mkdir(exist_ok=True)
+            if os.access(in_tree, os.W_OK):
+                return in_tree
+        except OSError:
+            pass
+    from numba.core import caching
+
+    for locator in (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
+                    caching.UserWideCacheLocator):
+        found = locator.from_function(compiled_sources, str(source))  # any function: a line number
+        if found is not None:
+            return Path(found.get_cache_path())
+    return None
+
+
 def refresh(package_dir: Path | None = None) -> list[Path]:
     """Remove the package's numba cache files when its compiled sources changed since
-    they were written; returns the files removed (none when the sources are unchanged,
-    when ``NUMBA_CACHE_DIR`` moves the cache away, or when the cache cannot be written)."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return []
+    they were written; returns the files removed (none when the sources are unchanged or
+    the cache cannot be written)."""
     package_dir = Path(package_dir or Path(__file__).parent)
-    stamp = package_dir / "__pycache__" / STAMP_NAME
     try:
+        sources = compiled_sources(package_dir)
+        if not sources:
+            return []
+        top = cache_dir(package_dir / "__init__.py")
+        if top is None:
+            return []
+        stamp = top / STAMP_NAME
         current = sources_hash(package_dir)
         if stamp.is_file() and stamp.read_text(encoding="utf-8").strip() == current:
             return []
         removed = []
-        for cache_dir in package_dir.rglob("__pycache__"):
-            for path in cache_dir.iterdir():
+        for directory in sorted({d for d in map(cache_dir, sources) if d is not None}):
+            for path in directory.iterdir():
                 if path.suffix in CACHE_SUFFIXES:
                     path.unlink(missing_ok=True)
                     removed.append(path)
-        stamp.parent.mkdir(exist_ok=True)
+        top.mkdir(parents=True, exist_ok=True)
         tmp = stamp.with_name(f"{STAMP_NAME}.{os.getpid()}")
         tmp.write_text(current + "\n", encoding="utf-8")
         tmp.replace(stamp)
         return removed
-    except OSError:  # a read-only install: numba then keeps its cache elsewhere
+    except OSError:  # nowhere to keep a cache: numba compiles afresh anyway
         return []

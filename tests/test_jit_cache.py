@@ -13,6 +13,7 @@ def _package(tmp_path: Path) -> Path:
     pkg = tmp_path / "pkg"
     (pkg / "sub" / "__pycache__").mkdir(parents=True)
     (pkg / "__pycache__").mkdir()
+    (pkg / "__init__.py").write_text("")
     (pkg / "kernel.py").write_text("import numba\n")
     (pkg / "sub" / "batch.py").write_text("import numba  # calls kernel\n")
     (pkg / "plain.py").write_text("x = 1\n")
@@ -58,14 +59,32 @@ def test_an_edit_outside_the_compiled_sources_keeps_the_cache(tmp_path):
     assert _jit_cache.refresh(pkg) == []
 
 
-def test_a_cache_kept_elsewhere_is_left_alone(tmp_path, monkeypatch):
+def test_a_cache_kept_elsewhere_is_cleared_there(tmp_path, monkeypatch):
+    """With ``NUMBA_CACHE_DIR`` numba keeps the cache under it (a directory per source
+    directory): the stale files go there, and the in-tree ones are not numba's then."""
+    from numba.core import caching, config
+
     pkg = _package(tmp_path)
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
-    assert _jit_cache.refresh(pkg) == []
+    elsewhere = tmp_path / "elsewhere"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(elsewhere))
+    monkeypatch.setattr(config, "CACHE_DIR", str(elsewhere))
+    kernel_dir = Path(caching.UserProvidedCacheLocator.from_function(
+        _package, str(pkg / "kernel.py")).get_cache_path())
+    batch_dir = Path(caching.UserProvidedCacheLocator.from_function(
+        _package, str(pkg / "sub" / "batch.py")).get_cache_path())
+    assert elsewhere in kernel_dir.parents and kernel_dir != batch_dir
+    assert _jit_cache.cache_dir(pkg / "kernel.py") == kernel_dir
+    (kernel_dir / "kernel.f-1.py311.nbi").write_text("cached")
+    (batch_dir / "batch.g-3.py311.nbi").write_text("cached")
+    removed = _jit_cache.refresh(pkg)
+    assert sorted(removed) == sorted([kernel_dir / "kernel.f-1.py311.nbi",
+                                      batch_dir / "batch.g-3.py311.nbi"])
+    assert (kernel_dir / _jit_cache.STAMP_NAME).is_file()
     assert (pkg / "__pycache__" / "kernel.f-1.py311.nbi").exists()
+    assert _jit_cache.refresh(pkg) == []
 
 
 def test_the_installed_package_is_stamped_with_its_sources():
     pkg = Path(_jit_cache.__file__).parent
-    stamp = pkg / "__pycache__" / _jit_cache.STAMP_NAME
+    stamp = _jit_cache.cache_dir(pkg / "__init__.py") / _jit_cache.STAMP_NAME
     assert stamp.read_text().strip() == _jit_cache.sources_hash(pkg)  # import meso_gym refreshed it
