@@ -576,9 +576,12 @@ class Planner:
         off = min(t, math.pi - t) > math.radians(3.0)
         return math.hypot(pose[0], pose[1]) + 1000.0 * off
 
-    robust_top_k = 4
+    robust_top_k = 2
     """How many of the nominally best rotations :meth:`best_rotation` re-checks at every
-    parameter corner."""
+    parameter corner. With 2 instead of 4 and one y-move tilt (:attr:`y_move_tilts_deg`)
+    a 4x decision took 35 % less time on the tuning seeds (from 987654, 150 episodes per
+    start: median 73.8 -> 47.4 ms from wide) with as many successes (148 against 147 from
+    wide, 149 against 147 from the paper's start)."""
 
     def best_rotation(self, sensed) -> RotationPlan | None:
         """The rotation set-up (:func:`~meso_gym.planning.primitives.rotation_candidates`)
@@ -823,8 +826,10 @@ class Planner:
             return key
         return (key[0], key[1], key[2] + self.push_first_gain, *key[3:])
 
-    y_move_tilts_deg = (8.0, 16.0, 24.0)
-    """The tilts (degrees, each sign) of the y translation :meth:`y_move_plans` tries."""
+    y_move_tilts_deg = (16.0,)
+    """The tilts (degrees, each sign) of the y translation :meth:`y_move_plans` tries;
+    8° and 24° were tried as well until the measurement of :attr:`robust_top_k` (the two
+    changes together)."""
 
     def y_move_plans(self, sensed) -> list[tuple[float, Decision]]:
         """The paper's step 1, a y translation before the rotation (Fig. 7), planned by
