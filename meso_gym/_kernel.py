@@ -121,13 +121,9 @@ def _contact_cs(x, y, c, s, tx, ty, half_l, half_w):
 
 
 @numba.njit(cache=True, inline="always")
-def _wdot(u0, u1, u2, v0, v1, v2, inv_rho2):
-    """Wrench product ``uᵀ diag(1, 1, e_x/e_θ) v`` (the scaled Delassus entry).
-
-    Scalars, not rows of arrays: an inlined array argument costs an atomic reference
-    count increment and decrement per call, which in the step loop cost more than the
-    arithmetic."""
-    return u0 * v0 + u1 * v1 + inv_rho2 * u2 * v2
+def _wdot(U, a, V, b, inv_rho2):
+    """Wrench product ``U[a]ᵀ diag(1, 1, e_x/e_θ) V[b]`` (the scaled Delassus entry)."""
+    return U[a, 0] * V[b, 0] + U[a, 1] * V[b, 1] + inv_rho2 * U[a, 2] * V[b, 2]
 
 
 # The step's solvers allocate nothing, so they are compiled without reference counting:
@@ -452,11 +448,10 @@ def push_kernel(
             # Delassus matrix of the scaled impulses (µm) with compliance
             for a in range(k):
                 for b in range(k):
-                    A[a, b] = _wdot(Wn[a, 0], Wn[a, 1], Wn[a, 2], Wn[b, 0], Wn[b, 1], Wn[b, 2], inv_rho2)
-                    A[a, k + b] = _wdot(Wn[a, 0], Wn[a, 1], Wn[a, 2], Wt[b, 0], Wt[b, 1], Wt[b, 2], inv_rho2)
-                    A[k + a, b] = _wdot(Wt[a, 0], Wt[a, 1], Wt[a, 2], Wn[b, 0], Wn[b, 1], Wn[b, 2], inv_rho2)
-                    A[k + a, k + b] = _wdot(Wt[a, 0], Wt[a, 1], Wt[a, 2], Wt[b, 0], Wt[b, 1], Wt[b, 2],
-                                            inv_rho2)
+                    A[a, b] = _wdot(Wn, a, Wn, b, inv_rho2)
+                    A[a, k + b] = _wdot(Wn, a, Wt, b, inv_rho2)
+                    A[k + a, b] = _wdot(Wt, a, Wn, b, inv_rho2)
+                    A[k + a, k + b] = _wdot(Wt, a, Wt, b, inv_rho2)
                 A[a, a] += COMPLIANCE
                 A[k + a, k + a] += COMPLIANCE
 
@@ -574,7 +569,7 @@ def push_kernel(
         vq[0], vq[1], vq[2] = dq0 / hs, dq1 / hs, dq2 / hs
         # the geometry at the new pose: the true (nonlinear) penetration for the report,
         # and the next step's start
-        if k > 0 and attempt == 0:  # the pose's cos and sin of the check above
+        if attempt == 0:  # the pose's cos and sin of the overlap check above
             c_pose, s_pose = c_new, s_new
         else:
             c_pose, s_pose = math.cos(q[2]), math.sin(q[2])
