@@ -277,9 +277,12 @@ def simulate_push(
 
 PARALLEL_MIN_PUSHES = 8
 """Batches of at least this many pushes run on all cores by default (:func:`simulate_pushes`,
-the vector envs' step). From 8 up the threads pay: in ``results/benchmark_env.md`` the
-training set-up (8 sub-envs, the goal-frame codec, SB3's PPO) spends 59 µs per frame in
-the env with them against 75 serial, 8 fixed-step sub-envs 72 against 88. A process that
+the vector envs' step). From 8 up the threads paid when the threshold was set (at
+785eb10, before the fixed-step kernel was made twice as fast): the training set-up (8
+sub-envs, the goal-frame codec, SB3's PPO) spent 59 µs per frame in the env with them
+against 75 serial, 8 fixed-step sub-envs 72 against 88; with the faster kernel the
+training set-up's vector env alone still steps in 31–33 µs per frame with them against
+36–38 serial. A process that
 shares the cores with others (parallel training runs, a benchmark's workers) should set
 ``NUMBA_NUM_THREADS=1``, as ``scripts/benchmark.py``'s workers do."""
 
