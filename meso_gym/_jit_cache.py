@@ -33,10 +33,11 @@ def compiled_sources(package_dir: Path) -> list[Path]:
                   if "__pycache__" not in p.parts and "numba" in p.read_text(encoding="utf-8"))
 
 
-def sources_hash(package_dir: Path) -> str:
-    """SHA-256 over the relative path and the bytes of each :func:`compiled_sources` file."""
+def sources_hash(package_dir: Path, sources: list[Path] | None = None) -> str:
+    """SHA-256 over the relative path and the bytes of each :func:`compiled_sources` file
+    (``sources``, when the caller has them already)."""
     digest = hashlib.sha256()
-    for path in compiled_sources(package_dir):
+    for path in compiled_sources(package_dir) if sources is None else sources:
         digest.update(path.relative_to(package_dir).as_posix().encode())
         digest.update(b"\0")
         digest.update(path.read_bytes())
@@ -80,7 +81,7 @@ def refresh(package_dir: Path | None = None) -> list[Path]:
         if top is None:
             return []
         stamp = top / STAMP_NAME
-        current = sources_hash(package_dir)
+        current = sources_hash(package_dir, sources)
         if stamp.is_file() and stamp.read_text(encoding="utf-8").strip() == current:
             return []
         removed = []

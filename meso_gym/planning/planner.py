@@ -707,10 +707,11 @@ class Planner:
         return [None if batch.jammed[j] and not jams_stop else batch.final_poses[j].copy()
                 for j in range(len(batch))]
 
-    def nominal_outcomes(self, poses, commands) -> list:
+    def nominal_outcomes(self, poses, commands, jams_stop: bool = False) -> list:
         """:meth:`push_outcome` (nominal, uncached) of each command from its sensed pose,
-        all in one batched call (the same outcomes)."""
-        return self._end_poses(poses, commands, [prim.nominal_case(self.nominal)] * len(commands))
+        all in one batched call (the same outcomes; ``jams_stop``: see :meth:`_end_poses`)."""
+        return self._end_poses(poses, commands, [prim.nominal_case(self.nominal)] * len(commands),
+                               jams_stop=jams_stop)
 
     def push_outcomes(self, sensed, command, case_indices, key=None) -> list:
         """:meth:`push_outcome` for each of ``case_indices`` (None: the nominal case), the
@@ -1075,9 +1076,7 @@ class Planner:
         stops, else it is no outcome). Returns ``((fraction of the cases ending in the
         goal, worst miss µm), decision)``, best first, the decision named ``step`` with
         the note ``describe(command, nominal end pose)``."""
-        firsts = self._end_poses([sensed] * len(commands), commands,
-                                 [prim.nominal_case(self.nominal)] * len(commands),
-                                 jams_stop=jams_stop)
+        firsts = self.nominal_outcomes([sensed] * len(commands), commands, jams_stop=jams_stop)
         moved = [j for j, end in enumerate(firsts)
                  if end is not None and np.abs(end - sensed).max() > 1.0]
         ends = self.x_translation_outcomes([firsts[j] for j in moved], [self.nominal] * len(moved))
