@@ -282,10 +282,24 @@ _WORKER_AGENTS: dict[str, object] = {}
 _WORKER_ENVS: dict[tuple[str, str], gym.Env] = {}
 
 
+def share_cores(processes: int) -> int:
+    """Limit numba's threads (the simulator's batched pushes,
+    :func:`~meso_gym.simulator.use_threads`) to this process's share of the cores when
+    ``processes`` worker processes run at once: ``max(1, cores // processes)``, which is
+    returned. The pushes are the same with any number of threads; only contention
+    changes."""
+    import numba
+
+    threads = max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // max(processes, 1)))
+    numba.set_num_threads(threads)
+    return threads
+
+
 def _worker_init() -> None:
     # one thread per worker process: the workers are the parallelism
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
         os.environ[var] = "1"
+    share_cores(os.cpu_count() or 1)  # numba was imported before this ran: set it, too
     # Ctrl-C reaches the whole process group: the main process handles it (stores nothing
     # partial, stops the workers)
     signal.signal(signal.SIGINT, signal.SIG_IGN)

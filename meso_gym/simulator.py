@@ -283,8 +283,22 @@ sub-envs, the goal-frame codec, SB3's PPO) spent 59 µs per frame in the env wit
 against 75 serial, 8 fixed-step sub-envs 72 against 88; with the faster kernel the
 training set-up's vector env alone still steps in 31–33 µs per frame with them against
 36–38 serial. A process that
-shares the cores with others (parallel training runs, a benchmark's workers) should set
-``NUMBA_NUM_THREADS=1``, as ``scripts/benchmark.py``'s workers do."""
+shares the cores with others (parallel training runs, a benchmark's workers) should limit
+numba to one thread (``numba.set_num_threads(1)``, or ``NUMBA_NUM_THREADS=1`` before numba
+is imported), as the benchmark's and the planner evaluation's workers do: with one thread
+the default is the serial kernel (:func:`use_threads`)."""
+
+
+def use_threads(n: int, min_pushes: int = PARALLEL_MIN_PUSHES) -> bool:
+    """Whether a batch of ``n`` pushes runs on numba's threads by default: at least
+    ``min_pushes`` pushes (default :data:`PARALLEL_MIN_PUSHES`) and more than one thread
+    allowed (``numba.get_num_threads()``). The pushes are the same either way, bit for
+    bit."""
+    if n < min_pushes:
+        return False
+    import numba
+
+    return numba.get_num_threads() > 1
 
 
 @dataclass(frozen=True)
@@ -383,9 +397,10 @@ def simulate_pushes(
         ``"dtp+stp"`` (rows of the others are ignored and may be NaN).
     :param direction: unit push direction, shape (2,) or (N, 2).
     :param trajectories: also return every push's whole :class:`PushResult`.
-    :param parallel: spread the pushes over the cores (numba threads); None: when there
-        are at least :data:`PARALLEL_MIN_PUSHES` of them. Threads only contend in a
-        process that shares the cores with others (a benchmark's workers): pass False.
+    :param parallel: spread the pushes over the cores (numba threads); None: when
+        :func:`use_threads` says so (at least :data:`PARALLEL_MIN_PUSHES` of them and
+        more than one numba thread). Threads only contend in a process that shares the
+        cores with others (a benchmark's workers): limit numba to one thread there.
     :param integrator: ``"fixed"`` or ``"ode"`` (:data:`INTEGRATORS`).
     :raises ValueError: as :func:`simulate_push`, naming the push.
     """
@@ -490,7 +505,7 @@ def _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm
 def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,
                   offsets, integrator_code, parallel):
     """The compiled pushes of checked tips (:func:`meso_gym._batch.tips_batch`'s arrays),
-    on all cores from :data:`PARALLEL_MIN_PUSHES` up when ``parallel`` is None; a push
+    on all cores when ``parallel`` is None and :func:`use_threads` says so; a push
     whose tip starts inside the part raises ``ValueError`` naming it.
 
     :returns: the kernel's outputs (``final poses, status, time pushed, steps, deepest
@@ -499,7 +514,7 @@ def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_u
     n = q0.shape[0]
     mu, inv_rho2, half_l, half_w = (np.ascontiguousarray(rows[:, k]) for k in range(4))
     if parallel is None:
-        parallel = n >= PARALLEL_MIN_PUSHES
+        parallel = use_threads(n)
     kernel = _batch.push_batch if parallel else _batch.push_batch_serial
     out = call_kernel(kernel, q0, tips, present, velocity, duration, float(step_um),
                       float(record_um), mu, inv_rho2, half_l, half_w, solver_code, offsets,

@@ -16,6 +16,7 @@ import argparse
 import json
 import math
 import multiprocessing
+import os
 import sys
 import time
 import traceback
@@ -27,7 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
-from agents.benchmark import warm_up
+from agents.benchmark import share_cores, warm_up
 from agents.planner import PlannerAgent
 from agents.stats import wilson
 from meso_gym.envs.peg_in_hole import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, INIT_REGIONS
@@ -190,15 +191,22 @@ def main() -> None:
     todo.sort(key=lambda c: c[1] != "wide")  # the long (wide) cells first
     if todo:
         ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(min(args.workers, len(todo))) as pool:
+        processes = min(args.workers, len(todo))
+        with ctx.Pool(processes, initializer=share_cores, initargs=(processes,)) as pool:
             for row in pool.imap_unordered(_cell, todo):
                 rows[(row["uncertainty"], row["init"])] = row
     rows = [rows[(name, init)] for name in sets for init in ("paper", "wide")]
+    processes = max(1, min(args.workers, len(todo) or args.workers))
     meta = {"command": " ".join([Path(sys.executable).name, *sys.argv]),
-            "wall_s": round(time.time() - t0, 1), "results": rows}
+            "wall_s": round(time.time() - t0, 1), "cpus": os.cpu_count(),
+            "numba_threads_per_worker": max(1, (os.cpu_count() or 1) // processes),
+            "results": rows}
     (out / "planner_eval.json").write_text(json.dumps(meta, indent=2) + "\n")
     lines = ["# Planner agent through the environment", "",
              f"Command: `{meta['command']}` (wall {meta['wall_s']} s; stored cells are reused)", "",
+             f"{processes} worker process(es) on {meta['cpus']} CPUs, the planner's batched "
+             f"pushes on {meta['numba_threads_per_worker']} numba thread(s) each: decision times "
+             "are per decision with that share of the machine.", "",
              "Each row is `planner:<set>` under that same set, on seeds never used to tune it.", "",
              "| uncertainty | init | episodes | successes | rate | Wilson 95 % | mean pushes | "
              "decision ms median / max | non-robust decisions | agent errors |",

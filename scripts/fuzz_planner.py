@@ -24,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
+from agents.benchmark import share_cores
 from agents.planner import PlannerAgent
 from meso_gym.envs import ENV_ID
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
@@ -71,7 +72,9 @@ def main(argv=None) -> int:
         ap.error(f"unknown set(s) {unknown}" if unknown else "--observations must be >= 1")
     t0 = time.time()
     tasks = [(s, args.observations, args.seed) for s in sets]
-    with multiprocessing.get_context("spawn").Pool(min(args.workers, len(tasks))) as pool:
+    processes = min(args.workers, len(tasks))
+    with multiprocessing.get_context("spawn").Pool(processes, initializer=share_cores,
+                                                   initargs=(processes,)) as pool:
         rows = pool.map(fuzz, tasks)
     command = " ".join(["python", *sys.argv])
     out = Path(args.out)

@@ -124,3 +124,36 @@ def test_bad_batch_input_raises_clear_errors(kwargs, match):
             "pushers_um": [[3000.0, 0.0]] * 2, "speed_um_s": 140.0, "duration_s": 1.0, **kwargs}
     with pytest.raises(ValueError, match=match):
         simulate_pushes(args.pop("poses"), args.pop("params"), args.pop("pushers_um"), **args)
+
+
+def test_default_threads_follow_numba_thread_count(monkeypatch):
+    """``parallel=None`` runs threads only from :data:`PARALLEL_MIN_PUSHES` pushes and only
+    when numba may use more than one thread (a worker process limited to one gets the
+    serial kernel); the pushes are the same either way."""
+    import numba
+
+    from meso_gym import simulator
+    from meso_gym.planning import primitives as prim
+
+    launched = []
+    monkeypatch.setattr(simulator, "call_kernel",
+                        lambda kernel, *a: launched.append(kernel.__name__) or kernel(*a))
+    p = random_pushes(12, seed=5)
+    before = numba.get_num_threads()
+    runs = {}
+    try:
+        for threads in (1, 2) if numba.config.NUMBA_NUM_THREADS >= 2 else (1,):
+            numba.set_num_threads(threads)
+            assert simulator.use_threads(12) is (threads > 1)
+            assert not simulator.use_threads(simulator.PARALLEL_MIN_PUSHES - 1)
+            assert simulator.use_threads(2, prim.PLANNER_PARALLEL_MIN_PUSHES) is (threads > 1)
+            launched.clear()
+            runs[threads] = simulate_pushes(p["poses"], p["params"], p["pushers"], speed_um_s=p["speed"],
+                                            duration_s=p["duration"], arrangement=p["arrangement"],
+                                            stp_um=p["stp"], integrator="ode")
+            assert launched[-1] == ("push_batch" if threads > 1 else "push_batch_serial")
+    finally:
+        numba.set_num_threads(before)
+    for other in runs.values():
+        assert np.array_equal(runs[1].final_poses, other.final_poses)
+        assert np.array_equal(runs[1].n_steps, other.n_steps)

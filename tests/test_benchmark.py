@@ -313,3 +313,17 @@ def test_pymunk_test_sets_run_the_same_episodes_on_the_second_engine():
     oa, ia = qs.reset(seed=11)
     ob, ib = pm.reset(seed=11)
     assert np.array_equal(oa, ob) and ia["params"] == ib["params"]
+
+
+def test_share_cores_gives_each_worker_its_share_of_numba_threads(monkeypatch):
+    import numba
+
+    monkeypatch.setattr(bm.os, "cpu_count", lambda: 2)
+    before = numba.get_num_threads()
+    try:
+        assert bm.share_cores(2) == 1 and numba.get_num_threads() == 1
+        assert bm.share_cores(5) == 1
+        expect = min(2, numba.config.NUMBA_NUM_THREADS)
+        assert bm.share_cores(1) == expect and numba.get_num_threads() == expect
+    finally:
+        numba.set_num_threads(before)

@@ -76,11 +76,11 @@ from meso_gym.envs.peg_in_hole import (
 from meso_gym.model import ModelParams
 from meso_gym.simulator import (
     INTEGRATORS,
-    PARALLEL_MIN_PUSHES,
     SOLVERS,
     _param_row,
     call_kernel,
     run_tip_batch,
+    use_threads,
 )
 from meso_gym.task import (
     FOV_X_UM,
@@ -304,7 +304,7 @@ class EpisodeArrays:
         rngs = [envs[i].np_random for i in rows]
         uniform = not unc.worst_case
         draws = random_rows(rngs, 8) if uniform else unc.unit_draws_rows(rngs, 8, PUSH_DRAW_COUNTS)
-        step = push_step_parallel if len(rows) >= PARALLEL_MIN_PUSHES else push_step
+        step = push_step_parallel if use_threads(len(rows)) else push_step
         commands_arrays = (commands.speed_index, commands.push_um, commands.dtp_height_um,
                            commands.stp_height_um, commands.use_stp)
         code, obs, rewards, flags, floats, ints, true, sensed, backoff = call_kernel(

@@ -72,6 +72,8 @@ from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand,
 
 _EXACT = object()
 """The x translation cache's answer where a pose needs the exact prediction."""
+_MISSING = object()
+"""A push cache entry not computed yet (a cached None is a jam)."""
 
 
 def _best_first(score: tuple[float, float]) -> tuple[float, float]:
@@ -208,6 +210,8 @@ class Planner:
             if robust and self.fallback_dv_um < self.dv_um - 10.0 else [])
         self._corners = uset.param_corners() if robust else []
         self._rotation_cases = prim.rotation_check_cases(uset) if robust else []
+        self._nominal_case = prim.nominal_case(self.nominal)
+        self._params_cases: dict = {}
         self._x_cache: dict = {}
         self._x_command_cache: dict = {}
         self._t2_cache: dict = {}
@@ -417,7 +421,7 @@ class Planner:
             if cmd is None:
                 pose = self.x_translation_outcome(pose, params)
             else:
-                res = prim.execute(pose, cmd, prim.nominal_case(params), self.nominal,
+                res = prim.execute(pose, cmd, self._params_case(params), self.nominal,
                                    integrator=self.integrator)
                 pose = None if res.jammed else res.final_pose.copy()
             if pose is None:
@@ -498,7 +502,7 @@ class Planner:
         keys = list(keys)
         batch = prim.execute_batch([canon[q] for _, q in keys],
                                    [self._x_command_cache[q] for _, q in keys],
-                                   [prim.nominal_case(params) for params, _ in keys],
+                                   [self._params_case(params) for params, _ in keys],
                                    self.nominal, integrator=self.integrator, trajectories=True)
         for (params, q), res in zip(keys, batch.results, strict=True):
             both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
@@ -540,7 +544,7 @@ class Planner:
         todo = [j for j, end in enumerate(ends) if end is None]
         if todo:
             batch = prim.execute_batch(poses[todo], [commands[j] for j in todo],
-                                       [prim.nominal_case(params_seq[j]) for j in todo],
+                                       [self._params_case(params_seq[j]) for j in todo],
                                        self.nominal, integrator=self.integrator)
             for k, j in enumerate(todo):
                 ends[j] = (batch.final_poses[k].copy(), bool(batch.jammed[k]))
@@ -619,13 +623,25 @@ class Planner:
                                           in zip(candidates, keys, strict=True)])
                                 for sensed in poses])
         near = []  # (pose index, end pose, direction, command, k): ends within 12° of horizontal
+        cache, near_rad = self._push_cache, math.radians(12.0)
         for i, sensed in enumerate(poses):
+            x, y, theta = float(sensed[0]), float(sensed[1]), float(sensed[2])
+            q = round(theta / self.cache_quantum_rad)
             for k, (direction, _, _, cmd) in enumerate(candidates):
-                after = self.push_outcome(sensed, cmd, key=keys[k])
+                rel = cache.get((keys[k], None, q), _MISSING)  # push_outcome's, inlined
+                if rel is _MISSING:
+                    after = self.push_outcome(sensed, cmd, key=keys[k])
+                elif rel is None:
+                    continue
+                else:
+                    t = math.fmod(theta + rel[2], math.pi) % math.pi
+                    if min(t, math.pi - t) > near_rad:
+                        continue
+                    after = np.array([x + rel[0], y + rel[1], theta + rel[2]])
                 if after is None:
                     continue
                 t = math.fmod(after[2], math.pi) % math.pi
-                if min(t, math.pi - t) <= math.radians(12.0):
+                if min(t, math.pi - t) <= near_rad:
                     near.append((i, after, direction, cmd, k))
         ends = self.x_translation_outcomes([n[1] for n in near], [self.nominal] * len(near))
         ranked = [[] for _ in poses]
@@ -675,26 +691,38 @@ class Planner:
         (:attr:`cache_quantum_rad`): a push free of walls is invariant under translation.
         ``tests/test_planning_robustness.py`` bounds the cache's error (2 µm, 0.1° at
         the worst rounding)."""
-        sensed = np.asarray(sensed, float)
-        case = (prim.nominal_case(self.nominal) if case_index is None
-                else self._rotation_cases[case_index])
         if key is None:
+            sensed = np.asarray(sensed, float)
+            case = self._case_at(case_index)
             res = prim.execute(sensed - case.sensing, command, case, self.nominal,
                                integrator=self.integrator)
             return None if res.jammed else res.final_pose.copy()
         q = round(float(sensed[2]) / self.cache_quantum_rad)
         ckey = (key, case_index, q)
-        if ckey not in self._push_cache:
+        rel = self._push_cache.get(ckey, _MISSING)
+        if rel is _MISSING:
             if len(self._push_cache) >= self.cache_max_entries:
                 self._push_cache.clear()
+            case = self._case_at(case_index)
             canon = np.array([2000.0, 0.0, q * self.cache_quantum_rad])
             res = prim.execute(canon - case.sensing, command, case, self.nominal,
                                integrator=self.integrator)
-            self._push_cache[ckey] = None if res.jammed else res.final_pose - canon
-        rel = self._push_cache[ckey]
+            rel = self._push_cache[ckey] = None if res.jammed else res.final_pose - canon
         if rel is None:
             return None
         return np.array([sensed[0] + rel[0], sensed[1] + rel[1], sensed[2] + rel[2]])
+
+    def _case_at(self, case_index: int | None) -> prim.Case:
+        """Case ``case_index`` of :func:`~meso_gym.planning.primitives.rotation_check_cases`,
+        or the nominal case for None."""
+        return self._nominal_case if case_index is None else self._rotation_cases[case_index]
+
+    def _params_case(self, params) -> prim.Case:
+        """:func:`~meso_gym.planning.primitives.nominal_case` of ``params``, made once."""
+        case = self._params_cases.get(params)
+        if case is None:
+            case = self._params_cases[params] = prim.nominal_case(params)
+        return case
 
     def _end_poses(self, true_poses, commands, cases, jams_stop: bool = False) -> list:
         """The end pose of each ``(true pose, command, case)`` push, all in one batched call
@@ -710,7 +738,7 @@ class Planner:
     def nominal_outcomes(self, poses, commands, jams_stop: bool = False) -> list:
         """:meth:`push_outcome` (nominal, uncached) of each command from its sensed pose,
         all in one batched call (the same outcomes; ``jams_stop``: see :meth:`_end_poses`)."""
-        return self._end_poses(poses, commands, [prim.nominal_case(self.nominal)] * len(commands),
+        return self._end_poses(poses, commands, [self._nominal_case] * len(commands),
                                jams_stop=jams_stop)
 
     def push_outcomes(self, sensed, command, case_indices, key=None) -> list:
@@ -718,8 +746,7 @@ class Planner:
         pushes not yet cached simulated in one batched call
         (:func:`~meso_gym.planning.primitives.execute_batch`, the same outcomes)."""
         sensed = np.asarray(sensed, float)
-        cases = [prim.nominal_case(self.nominal) if i is None else self._rotation_cases[i]
-                 for i in case_indices]
+        cases = [self._case_at(i) for i in case_indices]
         if key is None:
             return self._end_poses([sensed - c.sensing for c in cases], [command] * len(cases),
                                    cases)
@@ -745,8 +772,7 @@ class Planner:
         if len(self._push_cache) + len(todo) > self.cache_max_entries:
             self._push_cache.clear()
             todo = missing()
-        cases = [prim.nominal_case(self.nominal) if i is None else self._rotation_cases[i]
-                 for _, i, _ in todo.values()]
+        cases = [self._case_at(i) for _, i, _ in todo.values()]
         canon = [np.array([2000.0, 0.0, q * self.cache_quantum_rad]) for *_, q in todo.values()]
         batch = prim.execute_batch([pose - c.sensing for pose, c in zip(canon, cases, strict=True)],
                                    [command for command, _, _ in todo.values()],
@@ -1022,7 +1048,7 @@ class Planner:
         in the nominal case and every case of
         :func:`~meso_gym.planning.primitives.rotation_check_cases`, all in one batch (a
         jam is an infinite miss, or with ``jams_stop`` where it stopped the push)."""
-        cases = [prim.nominal_case(self.nominal), *self._rotation_cases]
+        cases = [self._nominal_case, *self._rotation_cases]
         ends = self._end_poses([sensed - c.sensing for _ in commands for c in cases],
                                [cmd for cmd in commands for _ in cases],
                                [c for _ in commands for c in cases], jams_stop=jams_stop)

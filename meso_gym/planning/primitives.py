@@ -29,7 +29,7 @@ import numpy as np
 from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.planning import properties as props
-from meso_gym.simulator import PushBatch, PushResult, call_kernel, simulate_push, simulate_pushes
+from meso_gym.simulator import PushBatch, PushResult, call_kernel, simulate_push, simulate_pushes, use_threads
 from meso_gym.task import (
     DTP_HEIGHT_RANGE_UM,
     PROBE_STANDOFF_UM,
@@ -127,8 +127,16 @@ def rotation_check_cases(uset) -> list[Case]:
     return cases
 
 
+PLANNER_PARALLEL_MIN_PUSHES = 2
+""":func:`execute_batch` runs batches from this many pushes up on numba's threads (when it
+has more than one). The planner's pushes are long (rotations, x translations), so threads
+pay from two: under ``4x`` from wide (40 episodes from seed 987654, alone on 2 cores) the
+decision median was 39.4 ms with threads from 2 pushes, 43.3 ms from 8 and 50.9 ms
+serial."""
+
+
 def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
-                  parallel: bool = False, integrator: str = "fixed", record_um: float = 25.0,
+                  parallel: bool | None = None, integrator: str = "fixed", record_um: float = 25.0,
                   trajectories: bool = False) -> PushBatch:
     """:func:`execute` for ``N`` pushes in one call: the placement compiled
     (:func:`meso_gym._placement.place_batch`, the same operations) and the pushes
@@ -138,8 +146,11 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
 
     :param true_poses: true poses ``(x µm, y µm, θ rad)``, shape (N, 3).
     :param commands: N :class:`~meso_gym.task.PushCommand`; ``cases``: N :class:`Case`.
-    :param parallel: on all cores (numba threads); off by default, since the planner
-        runs in a benchmark's worker processes, one per core.
+    :param parallel: on all cores (numba threads); None (the default): from
+        :data:`PLANNER_PARALLEL_MIN_PUSHES` pushes up when the process has more than one
+        numba thread (:func:`~meso_gym.simulator.use_threads`), so serial in the
+        benchmark's and the evaluations' worker processes, which limit numba to one
+        thread each (the same pushes either way).
     :param integrator: the simulator's (:data:`~meso_gym.simulator.INTEGRATORS`).
     """
     true = np.asarray(true_poses, float)
@@ -155,6 +166,8 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
         np.array([c.stp_error_um for c in cases], dtype=float), float(PROBE_STANDOFF_UM))
     speed = np.array([SPEEDS_UM_S[c.speed_index] for c in commands])
     travel = np.array([c.push_um + case.overshoot_um for c, case in zip(commands, cases, strict=True)])
+    if parallel is None:
+        parallel = use_threads(len(commands), PLANNER_PARALLEL_MIN_PUSHES)
     return simulate_pushes(true, [c.params for c in cases], top, speed_um_s=speed,
                            duration_s=travel / speed,
                            arrangement=["dtp+stp" if c.use_stp else "dtp" for c in commands],
