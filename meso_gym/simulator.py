@@ -315,6 +315,8 @@ class PushBatch:
         was in mode ``m`` (:data:`MODE_NAMES`) during the push, shape (N,).
     :param results: each push's whole :class:`PushResult` when asked for
         (``trajectories=True``), else None.
+    :param records: with ``records=True``, the kernel's records ``(times s, poses,
+        modes, offsets, counts)`` behind :meth:`record`, else None.
     """
 
     final_poses: np.ndarray
@@ -324,9 +326,20 @@ class PushBatch:
     max_penetration_um: np.ndarray
     modes_seen_mask: np.ndarray
     results: list[PushResult] | None = None
+    records: tuple | None = None
 
     def __len__(self) -> int:
         return len(self.final_poses)
+
+    def record(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(times_s, poses, modes)`` of push ``index``'s record, the arrays of its
+        :class:`PushResult` (the same values; read-only views, nothing else built), for a
+        batch simulated with ``records=True``."""
+        if self.records is None:
+            raise ValueError("this batch kept no records: simulate it with records=True")
+        rec_t, rec_q, rec_modes, offsets, n_rec = self.records
+        rows = slice(offsets[index], offsets[index] + n_rec[index])
+        return rec_t[rows], rec_q[rows], rec_modes[rows]
 
     def modes_seen(self, index: int) -> set[str]:
         """Names of the contact modes push ``index`` went through, as
@@ -379,6 +392,7 @@ def simulate_pushes(
     record_um: float = DEFAULT_RECORD_UM,
     solver: str = "modes",
     trajectories: bool = False,
+    records: bool = False,
     parallel: bool | None = None,
     integrator: str = "fixed",
 ) -> PushBatch:
@@ -397,6 +411,9 @@ def simulate_pushes(
         ``"dtp+stp"`` (rows of the others are ignored and may be NaN).
     :param direction: unit push direction, shape (2,) or (N, 2).
     :param trajectories: also return every push's whole :class:`PushResult`.
+    :param records: keep the records without building a :class:`PushResult` per push
+        (read them with :meth:`PushBatch.record`; the same samples as ``trajectories``,
+        for callers that need only times, poses and modes).
     :param parallel: spread the pushes over the cores (numba threads); None: when
         :func:`use_threads` says so (at least :data:`PARALLEL_MIN_PUSHES` of them and
         more than one numba thread). Threads only contend in a process that shares the
@@ -451,9 +468,11 @@ def simulate_pushes(
         if stp.shape != (n, 2) or not np.isfinite(stp[use_stp]).all():
             raise ValueError(f"stp_um must be finite for the 'dtp+stp' pushes, shape ({n}, 2)")
 
-    rows = np.array([_param_row(p) for p in plist])  # (n, 6)
+    distinct = {id(p): p for p in plist}  # a batch shares a few params objects: hash each once
+    row_of = {key: _param_row(p) for key, p in distinct.items()}
+    rows = np.array([row_of[id(p)] for p in plist])  # (n, 6)
     offsets = np.zeros(n + 1, dtype=np.int64)
-    if trajectories:
+    if trajectories or records:
         travel = speed * duration
         steps = np.where(travel > 0.0, np.maximum(1, np.ceil(travel / step_um - 1e-9)), 0)
         offsets[1:] = np.cumsum(2 * steps.astype(np.int64) + 10)
@@ -479,8 +498,15 @@ def simulate_pushes(
                 normals=rec_normal[rows].copy(), tips0_um=tips0, tip_velocity_um_s=velocity[j].copy(),
                 params=p, arrangement=arrangements[j], jam=jam, n_steps=int(n_steps[j]),
                 max_penetration_um=float(max_pen[j]), step_um=float(step_um)))
+    kept = None
+    if records:
+        rec_t, rec_q, rec_modes = out[7], out[8], out[10]
+        for arr in (rec_t, rec_q, rec_modes):
+            arr.flags.writeable = False
+        kept = (rec_t, rec_q, rec_modes, offsets, n_rec)
     return PushBatch(final_poses=final_q, jammed=jammed, duration_s=elapsed, n_steps=n_steps,
-                     max_penetration_um=max_pen, modes_seen_mask=seen, results=results)
+                     max_penetration_um=max_pen, modes_seen_mask=seen, results=results,
+                     records=kept)
 
 
 def _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um,

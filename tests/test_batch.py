@@ -157,3 +157,22 @@ def test_default_threads_follow_numba_thread_count(monkeypatch):
     for other in runs.values():
         assert np.array_equal(runs[1].final_poses, other.final_poses)
         assert np.array_equal(runs[1].n_steps, other.n_steps)
+
+
+@pytest.mark.parametrize("integrator", ["fixed", "ode"])
+def test_records_are_the_trajectories_samples(integrator):
+    """``records=True`` keeps the samples of ``trajectories=True`` (the same times, poses
+    and modes, read-only) without building a PushResult per push."""
+    p = random_pushes(12, seed=11)
+    kw = dict(speed_um_s=p["speed"], duration_s=p["duration"], arrangement=p["arrangement"],
+              stp_um=p["stp"], integrator=integrator)
+    full = simulate_pushes(p["poses"], p["params"], p["pushers"], trajectories=True, **kw)
+    kept = simulate_pushes(p["poses"], p["params"], p["pushers"], records=True, **kw)
+    assert kept.results is None and np.array_equal(kept.final_poses, full.final_poses)
+    for j, res in enumerate(full.results):
+        times_s, poses, modes = kept.record(j)
+        assert np.array_equal(times_s, res.times_s) and np.array_equal(poses, res.poses)
+        assert np.array_equal(modes, res.modes) and np.array_equal(poses[-1], res.final_pose)
+        assert not poses.flags.writeable
+    with pytest.raises(ValueError, match="records=True"):
+        full.record(0)

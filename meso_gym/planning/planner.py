@@ -503,16 +503,17 @@ class Planner:
         batch = prim.execute_batch([canon[q] for _, q in keys],
                                    [self._x_command_cache[q] for _, q in keys],
                                    [self._params_case(params) for params, _ in keys],
-                                   self.nominal, integrator=self.integrator, trajectories=True)
-        for (params, q), res in zip(keys, batch.results, strict=True):
-            both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
-            if res.jammed or not both.size:
+                                   self.nominal, integrator=self.integrator, records=True)
+        for j, (params, q) in enumerate(keys):
+            _, poses, modes = batch.record(j)
+            both = np.flatnonzero(np.all(modes[:, :2] == props.MODE_STICK, axis=1))
+            if batch.jammed[j] or not both.size:
                 self._x_cache[(params, q)] = None     # no two-point phase: predict exactly
             else:
-                room = canon[q][0] - res.poses[both[0], 0]
+                room = canon[q][0] - poses[both[0], 0]
                 # the largest start x whose push still fits in the push range
                 reach = canon[q][0] + prim.MAX_PUSH_UM - 1.0 - self._x_command_cache[q].push_um
-                self._x_cache[(params, q)] = (res.final_pose.copy(), room, reach)
+                self._x_cache[(params, q)] = (poses[-1].copy(), room, reach)  # PushResult.final_pose
 
     def _x_translation_cached(self, pose: np.ndarray, params):
         """:meth:`x_translation_outcome` from the orientation cache, or ``_EXACT`` where

@@ -137,7 +137,7 @@ serial."""
 
 def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
                   parallel: bool | None = None, integrator: str = "fixed", record_um: float = 25.0,
-                  trajectories: bool = False) -> PushBatch:
+                  trajectories: bool = False, records: bool = False) -> PushBatch:
     """:func:`execute` for ``N`` pushes in one call: the placement compiled
     (:func:`meso_gym._placement.place_batch`, the same operations) and the pushes
     batched (:func:`~meso_gym.simulator.simulate_pushes`), so each final pose is
@@ -152,6 +152,8 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
         benchmark's and the evaluations' worker processes, which limit numba to one
         thread each (the same pushes either way).
     :param integrator: the simulator's (:data:`~meso_gym.simulator.INTEGRATORS`).
+    :param records: keep the records (:meth:`~meso_gym.simulator.PushBatch.record`)
+        without building the :class:`~meso_gym.simulator.PushResult` of each push.
     """
     true = np.asarray(true_poses, float)
     sensed = true + np.array([c.sensing for c in cases])
@@ -172,7 +174,7 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
                            duration_s=travel / speed,
                            arrangement=["dtp+stp" if c.use_stp else "dtp" for c in commands],
                            stp_um=stp, parallel=parallel, integrator=integrator,
-                           record_um=record_um, trajectories=trajectories)
+                           record_um=record_um, trajectories=trajectories, records=records)
 
 
 def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
@@ -296,15 +298,16 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
     case = nominal_case(nominal)
     probes = execute_batch(poses, [make_command(top, MAX_PUSH_UM, speed_index) for top in tops],
                            [case] * n, nominal, integrator=integrator, record_um=PROBE_RECORD_UM,
-                           trajectories=True)
+                           records=True)
     speed = SPEEDS_UM_S[speed_index]
     commands, slopes = [], []
-    for top, res in zip(tops, probes.results, strict=True):
-        both = np.flatnonzero(np.all(res.modes[:, :2] == props.MODE_STICK, axis=1))
-        push = (res.times_s[both[0]] * speed if both.size else 400.0) + extra_um
+    for j, top in enumerate(tops):
+        times_s, probe_poses, modes = probes.record(j)
+        both = np.flatnonzero(np.all(modes[:, :2] == props.MODE_STICK, axis=1))
+        push = (times_s[both[0]] * speed if both.size else 400.0) + extra_um
         slope = -1.0  # d(final x)/d(push): 1:1 in two-point sticking
         if target_x_um is not None:
-            at_target = _push_to_x_um(res, target_x_um, speed)
+            at_target = _push_to_x_um(times_s, probe_poses[:, 0], target_x_um, speed)
             if at_target is not None:
                 push, slope = at_target
         commands.append(make_command(top, push, speed_index))
@@ -338,19 +341,19 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
     return (commands, ends) if with_ends else commands
 
 
-def _push_to_x_um(res: PushResult, target_x_um: float,
+def _push_to_x_um(times_s: np.ndarray, x: np.ndarray, target_x_um: float,
                   speed_um_s: float) -> tuple[float, float] | None:
     """``(probe travel µm, d(x)/d(travel))`` where the centre of a recorded prediction
-    first reaches ``target_x_um``, interpolated linearly between the samples around it
-    (the slope clipped to :data:`SLOPE_RANGE`), at probe speed ``speed_um_s`` (µm/s);
-    None when it never gets there or is there already."""
-    x = res.poses[:, 0]
+    (sample times ``times_s`` s, centre x ``x`` µm) first reaches ``target_x_um``,
+    interpolated linearly between the samples around it (the slope clipped to
+    :data:`SLOPE_RANGE`), at probe speed ``speed_um_s`` (µm/s); None when it never gets
+    there or is there already."""
     past = np.flatnonzero(x <= target_x_um)
     if not past.size or past[0] == 0:
         return None
     k = int(past[0])
     x0, x1 = x[k - 1], x[k]
-    s0, s1 = res.times_s[k - 1] * speed_um_s, res.times_s[k] * speed_um_s
+    s0, s1 = times_s[k - 1] * speed_um_s, times_s[k] * speed_um_s
     if not (x1 < x0 and s1 > s0):
         return None
     slope = (x1 - x0) / (s1 - s0)
