@@ -385,6 +385,27 @@ def test_the_batched_look_ahead_equals_one_pose_at_a_time():
         (a.command, a.note, a.robust) for a in (Planner(uset)._align(p) for p in poses)]
 
 
+def test_a_full_cache_drops_its_oldest_entries_and_changes_no_decision():
+    """With a tiny :attr:`Planner.cache_max_entries` the caches keep within it (the older
+    entries dropped, the newest kept) and every decision is the unbounded planner's."""
+    uset = load_uncertainty_set("4x")
+    small, large = Planner(uset), Planner(uset)
+    small.cache_max_entries = 300
+    poses = [np.array([1900.0, -120.0, math.radians(96.0)]),
+             np.array([1500.0, 60.0, math.radians(84.0)]),
+             np.array([300.0, 20.0, math.radians(172.0)])]
+    for pose in poses:
+        a, b = small.decide(pose), large.decide(pose)
+        assert (a.command, a.step, a.note, a.robust) == (b.command, b.step, b.note, b.robust)
+        assert len(small._push_cache) <= 300 and len(small._x_cache) <= 300
+    assert len(large._push_cache) > 300
+    newest = list(large._push_cache)[-1]
+    assert newest in small._push_cache
+    cache = {k: k for k in range(300)}
+    assert small._make_room(cache, 10) and list(cache) == list(range(150, 300))
+    assert not small._make_room(cache, 150)
+
+
 @pytest.mark.parametrize("theta_deg", [168.0, 172.0, 176.5, 181.0, 185.0, 192.0, 3.0, 12.0])
 def test_the_x_translation_cache_agrees_with_the_exact_prediction(theta_deg):
     planner = Planner(load_uncertainty_set("paper"))

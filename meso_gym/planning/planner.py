@@ -59,6 +59,7 @@ task and says which fails.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -490,8 +491,7 @@ class Planner:
                     keys[key] = None
         if not keys:
             return
-        if len(self._x_cache) + len(keys) > self.cache_max_entries:
-            self._x_cache.clear()
+        self._make_room(self._x_cache, len(keys))
         canon = {q: np.array([self.x_cache_start_um, 0.0, q * self.x_cache_quantum_rad])
                  for _, q in keys}
         plan = [q for q in canon if q not in self._x_command_cache]
@@ -678,7 +678,20 @@ class Planner:
         return max(misses), sum(m <= self.search_accept_um for m in misses) / len(misses)
 
     cache_max_entries = 200_000
-    """Each cache is emptied when it reaches this many entries (a bound on memory)."""
+    """A bound on each cache's entries (memory: about 75 MB for the push cache when
+    full): on reaching it, the older half of the entries is dropped (:meth:`_make_room`)."""
+
+    def _make_room(self, cache: dict, needed: int) -> bool:
+        """Drop the oldest entries of ``cache`` (insertion order) until ``needed`` more fit
+        in :attr:`cache_max_entries` with half of it kept; True when any was dropped. An
+        entry is the same whenever it is computed (from its canonical pose), so dropping
+        one changes no prediction, only the time to the next."""
+        if len(cache) + needed <= self.cache_max_entries:
+            return False
+        keep = max(0, min(len(cache), self.cache_max_entries // 2, self.cache_max_entries - needed))
+        for key in list(itertools.islice(cache, len(cache) - keep)):
+            del cache[key]
+        return True
     cache_quantum_rad = 1e-3
     """Orientation quantum of :meth:`push_outcome`'s cache (rad, 0.057°)."""
 
@@ -702,8 +715,7 @@ class Planner:
         ckey = (key, case_index, q)
         rel = self._push_cache.get(ckey, _MISSING)
         if rel is _MISSING:
-            if len(self._push_cache) >= self.cache_max_entries:
-                self._push_cache.clear()
+            self._make_room(self._push_cache, 1)
             case = self._case_at(case_index)
             canon = np.array([2000.0, 0.0, q * self.cache_quantum_rad])
             res = prim.execute(canon - case.sensing, command, case, self.nominal,
@@ -770,8 +782,7 @@ class Planner:
         todo = missing()
         if not todo:
             return
-        if len(self._push_cache) + len(todo) > self.cache_max_entries:
-            self._push_cache.clear()
+        if self._make_room(self._push_cache, len(todo)):
             todo = missing()
         cases = [self._case_at(i) for _, i, _ in todo.values()]
         canon = [np.array([2000.0, 0.0, q * self.cache_quantum_rad]) for *_, q in todo.values()]
