@@ -629,21 +629,17 @@ class Planner:
             x, y, theta = float(sensed[0]), float(sensed[1]), float(sensed[2])
             q = round(theta / self.cache_quantum_rad)
             for k, (direction, _, _, cmd) in enumerate(candidates):
-                rel = cache.get((keys[k], None, q), _MISSING)  # push_outcome's, inlined
-                if rel is _MISSING:
-                    after = self.push_outcome(sensed, cmd, key=keys[k])
-                elif rel is None:
+                # push_outcome's answer, read from its cache (filled just above) inline
+                rel = cache.get((keys[k], None, q), _MISSING)
+                if rel is _MISSING:  # dropped to make room while filling: simulated again
+                    self.push_outcome(sensed, cmd, key=keys[k])
+                    rel = cache[(keys[k], None, q)]
+                if rel is None:  # it jams
                     continue
-                else:
-                    t = math.fmod(theta + rel[2], math.pi) % math.pi
-                    if min(t, math.pi - t) > near_rad:
-                        continue
-                    after = np.array([x + rel[0], y + rel[1], theta + rel[2]])
-                if after is None:
-                    continue
-                t = math.fmod(after[2], math.pi) % math.pi
+                t = math.fmod(theta + rel[2], math.pi) % math.pi
                 if min(t, math.pi - t) <= near_rad:
-                    near.append((i, after, direction, cmd, k))
+                    near.append((i, np.array([x + rel[0], y + rel[1], theta + rel[2]]), direction,
+                                 cmd, k))
         ends = self.x_translation_outcomes([n[1] for n in near], [self.nominal] * len(near))
         ranked = [[] for _ in poses]
         for (i, _, direction, cmd, k), end in zip(near, ends, strict=True):
@@ -692,6 +688,7 @@ class Planner:
         for key in list(itertools.islice(cache, len(cache) - keep)):
             del cache[key]
         return True
+
     cache_quantum_rad = 1e-3
     """Orientation quantum of :meth:`push_outcome`'s cache (rad, 0.057°)."""
 
