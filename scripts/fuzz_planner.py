@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import os
 import sys
 import time
 import traceback
@@ -81,8 +82,11 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "planner_fuzz.json").write_text(json.dumps(
         {"command": command, "wall_s": round(time.time() - t0, 1), "results": rows}, indent=2) + "\n")
+    threads = max(1, (os.cpu_count() or 1) // processes)
     lines = ["# Planner fuzzing: random observations from the whole observation space", "",
              f"Command: `{command}`", "",
+             f"{processes} worker process(es) on {os.cpu_count()} CPUs, the planner's batched "
+             f"pushes on {threads} numba thread(s) each.", "",
              "| set | observations | exceptions | actions outside the space "
              "| decision ms median / p90 / max |",
              "|---|---|---|---|---|"]
