@@ -56,6 +56,11 @@ def test_rotation_offset_range_keeps_the_dtp_inside_the_height_range():
         assert low < high
     with pytest.raises(ValueError, match="dtp_height_um"):
         prim.make_command(1200.5, 100.0)
+    with pytest.raises(ValueError, match=r"dtp_height_um = nan µm is outside"):
+        prim.make_command(math.nan, 100.0)
+    with pytest.raises(ValueError, match=r"stp_height_um = 5000.0 µm is outside the environment's"):
+        prim.make_command(0.0, 100.0, stp_height_um=5000.0)
+    assert prim.make_command(-1200.0, 2500.0, prim.SLOW, stp_height_um=0.0).push_um == prim.MAX_PUSH_UM
 
 
 def test_sticking_travel_to_an_unreachable_angle_is_a_clear_error():

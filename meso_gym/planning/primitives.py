@@ -208,15 +208,20 @@ def predict(sensed_pose, command: PushCommand, nominal: ModelParams, **kw) -> Pu
     return execute(sensed_pose, command, nominal_case(nominal), nominal, **kw)
 
 
+def _outside(name: str, value, bounds) -> None:
+    lo, hi = bounds
+    raise ValueError(f"{name} = {value!r} µm is outside the environment's [{lo}, {hi}]")
+
+
 def make_command(dtp_height_um: float, push_um: float, speed_index: int = FAST,
                  stp_height_um: float | None = None) -> PushCommand:
     """A push command inside the environment's action space: the push length clipped to
     ``[0, 2000]`` µm; heights outside ``±1200`` µm (or not finite) are a planning bug and
     raise ``ValueError`` instead of being moved silently."""
-    for name, value, (lo, hi) in (("dtp_height_um", dtp_height_um, DTP_HEIGHT_RANGE_UM),
-                                  ("stp_height_um", stp_height_um, STP_HEIGHT_RANGE_UM)):
-        if value is not None and not lo <= value <= hi:
-            raise ValueError(f"{name} = {value!r} µm is outside the environment's [{lo}, {hi}]")
+    if not DTP_HEIGHT_RANGE_UM[0] <= dtp_height_um <= DTP_HEIGHT_RANGE_UM[1]:
+        _outside("dtp_height_um", dtp_height_um, DTP_HEIGHT_RANGE_UM)
+    if stp_height_um is not None and not STP_HEIGHT_RANGE_UM[0] <= stp_height_um <= STP_HEIGHT_RANGE_UM[1]:
+        _outside("stp_height_um", stp_height_um, STP_HEIGHT_RANGE_UM)
     if not math.isfinite(push_um):
         raise ValueError(f"push_um = {push_um!r} is not finite")
     return PushCommand(speed_index=int(speed_index), dtp_height_um=float(dtp_height_um),
@@ -303,13 +308,14 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
     commands, slopes = [], []
     for j, top in enumerate(tops):
         times_s, probe_poses, modes = probes.record(j)
-        both = np.flatnonzero(np.all(modes[:, :2] == props.MODE_STICK, axis=1))
-        push = (times_s[both[0]] * speed if both.size else 400.0) + extra_um
         slope = -1.0  # d(final x)/d(push): 1:1 in two-point sticking
-        if target_x_um is not None:
-            at_target = _push_to_x_um(times_s, probe_poses[:, 0], target_x_um, speed)
-            if at_target is not None:
-                push, slope = at_target
+        at_target = (None if target_x_um is None
+                     else _push_to_x_um(times_s, probe_poses[:, 0], target_x_um, speed))
+        if at_target is not None:
+            push, slope = at_target
+        else:  # two-point contact plus extra_um (400 µm when it never gets there)
+            both = np.flatnonzero(np.all(modes[:, :2] == props.MODE_STICK, axis=1))
+            push = (times_s[both[0]] * speed if both.size else 400.0) + extra_um
         commands.append(make_command(top, push, speed_index))
         slopes.append(slope)
     active = list(range(n)) if target_x_um is not None else []
