@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
 
 STAMP_NAME = "numba-sources.sha256"
@@ -27,10 +28,15 @@ CACHE_SUFFIXES = (".nbi", ".nbc")
 """numba's index and data files."""
 
 
+_IMPORTS_NUMBA = re.compile(r"^\s*(import numba|from numba[ .])", re.MULTILINE)
+"""A line that imports numba (a file that only names it in its text is no compiled source)."""
+
+
 def compiled_sources(package_dir: Path) -> list[Path]:
-    """The package's Python files that use numba, sorted."""
+    """The package's Python files that import numba, sorted."""
     return sorted(p for p in package_dir.rglob("*.py")
-                  if "__pycache__" not in p.parts and "numba" in p.read_text(encoding="utf-8"))
+                  if "__pycache__" not in p.parts
+                  and _IMPORTS_NUMBA.search(p.read_text(encoding="utf-8")))
 
 
 def sources_hash(package_dir: Path, sources: list[Path] | None = None) -> str:

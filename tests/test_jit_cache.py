@@ -17,6 +17,7 @@ def _package(tmp_path: Path) -> Path:
     (pkg / "kernel.py").write_text("import numba\n")
     (pkg / "sub" / "batch.py").write_text("import numba  # calls kernel\n")
     (pkg / "plain.py").write_text("x = 1\n")
+    (pkg / "docs.py").write_text('"""Runs on numba\'s threads (imports none)."""\n')
     for name in ("kernel.f-1.py311.nbi", "kernel.f-1.py311.1.nbc"):
         (pkg / "__pycache__" / name).write_text("cached")
     (pkg / "sub" / "__pycache__" / "batch.g-3.py311.nbi").write_text("cached")
@@ -56,6 +57,8 @@ def test_an_edit_outside_the_compiled_sources_keeps_the_cache(tmp_path):
     _jit_cache.refresh(pkg)
     (pkg / "__pycache__" / "kernel.f-1.py311.nbi").write_text("cached")
     (pkg / "plain.py").write_text("x = 2\n")
+    assert _jit_cache.refresh(pkg) == []
+    (pkg / "docs.py").write_text('"""Names numba, edited."""\n')  # names numba, imports none
     assert _jit_cache.refresh(pkg) == []
 
 
