@@ -282,15 +282,23 @@ _WORKER_AGENTS: dict[str, object] = {}
 _WORKER_ENVS: dict[tuple[str, str], gym.Env] = {}
 
 
+def threads_per_worker(processes: int) -> int:
+    """Each of ``processes`` worker processes' share of numba's threads:
+    ``max(1, cores // processes)``, at most numba's own limit (``NUMBA_NUM_THREADS``)."""
+    import numba
+
+    return max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // max(processes, 1)))
+
+
 def share_cores(processes: int) -> int:
     """Limit numba's threads (the simulator's batched pushes,
     :func:`~meso_gym.simulator.use_threads`) to this process's share of the cores when
-    ``processes`` worker processes run at once: ``max(1, cores // processes)``, which is
-    returned. The pushes are the same with any number of threads; only contention
+    ``processes`` worker processes run at once (:func:`threads_per_worker`, which is
+    returned). The pushes are the same with any number of threads; only contention
     changes."""
     import numba
 
-    threads = max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // max(processes, 1)))
+    threads = threads_per_worker(processes)
     numba.set_num_threads(threads)
     return threads
 

@@ -26,6 +26,7 @@ import functools
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from meso_gym import _batch, _kernel
@@ -294,11 +295,7 @@ def use_threads(n: int, min_pushes: int = PARALLEL_MIN_PUSHES) -> bool:
     ``min_pushes`` pushes (default :data:`PARALLEL_MIN_PUSHES`) and more than one thread
     allowed (``numba.get_num_threads()``). The pushes are the same either way, bit for
     bit."""
-    if n < min_pushes:
-        return False
-    import numba
-
-    return numba.get_num_threads() > 1
+    return n >= min_pushes and numba.get_num_threads() > 1
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
-from agents.benchmark import share_cores, warm_up
+from agents.benchmark import share_cores, threads_per_worker, warm_up
 from agents.planner import PlannerAgent
 from agents.stats import wilson
 from meso_gym.envs.peg_in_hole import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, INIT_REGIONS
@@ -189,17 +189,16 @@ def main() -> None:
             else:
                 todo.append((name, init, args.episodes, args.seed, str(path)))
     todo.sort(key=lambda c: c[1] != "wide")  # the long (wide) cells first
+    processes = min(args.workers, len(todo) or args.workers)
     if todo:
         ctx = multiprocessing.get_context("spawn")
-        processes = min(args.workers, len(todo))
         with ctx.Pool(processes, initializer=share_cores, initargs=(processes,)) as pool:
             for row in pool.imap_unordered(_cell, todo):
                 rows[(row["uncertainty"], row["init"])] = row
     rows = [rows[(name, init)] for name in sets for init in ("paper", "wide")]
-    processes = max(1, min(args.workers, len(todo) or args.workers))
     meta = {"command": " ".join([Path(sys.executable).name, *sys.argv]),
             "wall_s": round(time.time() - t0, 1), "cpus": os.cpu_count(),
-            "numba_threads_per_worker": max(1, (os.cpu_count() or 1) // processes),
+            "numba_threads_per_worker": threads_per_worker(processes),
             "results": rows}
     (out / "planner_eval.json").write_text(json.dumps(meta, indent=2) + "\n")
     lines = ["# Planner agent through the environment", "",

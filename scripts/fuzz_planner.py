@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
-from agents.benchmark import share_cores
+from agents.benchmark import share_cores, threads_per_worker
 from agents.planner import PlannerAgent
 from meso_gym.envs import ENV_ID
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "planner_fuzz.json").write_text(json.dumps(
         {"command": command, "wall_s": round(time.time() - t0, 1), "results": rows}, indent=2) + "\n")
-    threads = max(1, (os.cpu_count() or 1) // processes)
+    threads = threads_per_worker(processes)
     lines = ["# Planner fuzzing: random observations from the whole observation space", "",
              f"Command: `{command}`", "",
              f"{processes} worker process(es) on {os.cpu_count()} CPUs, the planner's batched "

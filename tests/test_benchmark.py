@@ -322,6 +322,8 @@ def test_share_cores_gives_each_worker_its_share_of_numba_threads(monkeypatch):
     before = numba.get_num_threads()
     try:
         assert bm.share_cores(2) == 1 and numba.get_num_threads() == 1
+        assert bm.threads_per_worker(2) == 1
+        assert bm.threads_per_worker(1) == min(2, numba.config.NUMBA_NUM_THREADS)
         assert bm.share_cores(5) == 1
         expect = min(2, numba.config.NUMBA_NUM_THREADS)
         assert bm.share_cores(1) == expect and numba.get_num_threads() == expect

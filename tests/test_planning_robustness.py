@@ -554,3 +554,11 @@ def test_a_push_before_the_rotation_must_beat_rotating_now_by_the_gain():
     assert planner._push_first(clearly) < rotate_now
     robust = RotationPlan(40.0, "ccw", None, True, 1.0, False).key
     assert planner._push_first(robust) == robust
+
+
+def test_first_two_point_sample_finds_both_dtp_tips_sticking():
+    stick, slide, none = props.MODE_STICK, props.MODE_SLIDE, props.MODE_NONE
+    modes = np.array([[none, none, none], [stick, none, none], [stick, slide, none],
+                      [stick, stick, none], [stick, stick, stick]], dtype=np.int8)
+    assert prim.first_two_point_sample(modes) == 3
+    assert prim.first_two_point_sample(modes[:3]) is None

@@ -211,8 +211,8 @@ class Planner:
             if robust and self.fallback_dv_um < self.dv_um - 10.0 else [])
         self._corners = uset.param_corners() if robust else []
         self._rotation_cases = prim.rotation_check_cases(uset) if robust else []
-        self._nominal_case = prim.nominal_case(self.nominal)
         self._params_cases: dict = {}
+        self._nominal_case = self._params_case(self.nominal)
         self._x_cache: dict = {}
         self._x_command_cache: dict = {}
         self._t2_cache: dict = {}
@@ -506,11 +506,11 @@ class Planner:
                                    self.nominal, integrator=self.integrator, records=True)
         for j, (params, q) in enumerate(keys):
             _, poses, modes = batch.record(j)
-            both = np.flatnonzero(np.all(modes[:, :2] == props.MODE_STICK, axis=1))
-            if batch.jammed[j] or not both.size:
+            both = prim.first_two_point_sample(modes)
+            if batch.jammed[j] or both is None:
                 self._x_cache[(params, q)] = None     # no two-point phase: predict exactly
             else:
-                room = canon[q][0] - poses[both[0], 0]
+                room = canon[q][0] - poses[both, 0]
                 # the largest start x whose push still fits in the push range
                 reach = canon[q][0] + prim.MAX_PUSH_UM - 1.0 - self._x_command_cache[q].push_um
                 self._x_cache[(params, q)] = (poses[-1].copy(), room, reach)  # PushResult.final_pose
@@ -624,16 +624,12 @@ class Planner:
                                           in zip(candidates, keys, strict=True)])
                                 for sensed in poses])
         near = []  # (pose index, end pose, direction, command, k): ends within 12° of horizontal
-        cache, near_rad = self._push_cache, math.radians(12.0)
+        near_rad = math.radians(12.0)
         for i, sensed in enumerate(poses):
             x, y, theta = float(sensed[0]), float(sensed[1]), float(sensed[2])
             q = round(theta / self.cache_quantum_rad)
             for k, (direction, _, _, cmd) in enumerate(candidates):
-                # push_outcome's answer, read from its cache (filled just above) inline
-                rel = cache.get((keys[k], None, q), _MISSING)
-                if rel is _MISSING:  # dropped to make room while filling: simulated again
-                    self.push_outcome(sensed, cmd, key=keys[k])
-                    rel = cache[(keys[k], None, q)]
+                rel = self._push_rel(cmd, None, keys[k], q)  # push_outcome's, filled above
                 if rel is None:  # it jams
                     continue
                 t = math.fmod(theta + rel[2], math.pi) % math.pi
@@ -708,7 +704,15 @@ class Planner:
             res = prim.execute(sensed - case.sensing, command, case, self.nominal,
                                integrator=self.integrator)
             return None if res.jammed else res.final_pose.copy()
-        q = round(float(sensed[2]) / self.cache_quantum_rad)
+        rel = self._push_rel(command, case_index, key, round(float(sensed[2]) / self.cache_quantum_rad))
+        if rel is None:
+            return None
+        return np.array([sensed[0] + rel[0], sensed[1] + rel[1], sensed[2] + rel[2]])
+
+    def _push_rel(self, command, case_index: int | None, key, q: int):
+        """The cached outcome of :meth:`push_outcome` relative to the sensed pose, for the
+        orientation quantum ``q``: simulated from the canonical pose when missing; None
+        if it jams."""
         ckey = (key, case_index, q)
         rel = self._push_cache.get(ckey, _MISSING)
         if rel is _MISSING:
@@ -718,9 +722,7 @@ class Planner:
             res = prim.execute(canon - case.sensing, command, case, self.nominal,
                                integrator=self.integrator)
             rel = self._push_cache[ckey] = None if res.jammed else res.final_pose - canon
-        if rel is None:
-            return None
-        return np.array([sensed[0] + rel[0], sensed[1] + rel[1], sensed[2] + rel[2]])
+        return rel
 
     def _case_at(self, case_index: int | None) -> prim.Case:
         """Case ``case_index`` of :func:`~meso_gym.planning.primitives.rotation_check_cases`,

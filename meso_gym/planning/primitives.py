@@ -314,8 +314,8 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
         if at_target is not None:
             push, slope = at_target
         else:  # two-point contact plus extra_um (400 µm when it never gets there)
-            both = np.flatnonzero(np.all(modes[:, :2] == props.MODE_STICK, axis=1))
-            push = (times_s[both[0]] * speed if both.size else 400.0) + extra_um
+            both = first_two_point_sample(modes)
+            push = (times_s[both] * speed if both is not None else 400.0) + extra_um
         commands.append(make_command(top, push, speed_index))
         slopes.append(slope)
     active = list(range(n)) if target_x_um is not None else []
@@ -345,6 +345,13 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
                 ends[j] = (batch.final_poses[k].copy(), bool(batch.jammed[k]))
         active = still
     return (commands, ends) if with_ends else commands
+
+
+def first_two_point_sample(modes: np.ndarray) -> int | None:
+    """The first sample of a record's ``modes`` (rows of tip modes, the DTP's two tips
+    first) with both DTP tips sticking, two-point contact; None if there is none."""
+    both = np.flatnonzero(np.all(modes[:, :2] == props.MODE_STICK, axis=1))
+    return int(both[0]) if both.size else None
 
 
 def _push_to_x_um(times_s: np.ndarray, x: np.ndarray, target_x_um: float,
