@@ -350,12 +350,12 @@ def modes_from_mask(mask: int) -> set[str]:
             if any(mask >> (3 * slot + code) & 1 for slot in range(3))}
 
 
-_ARRANGEMENT_CODES = {"dtp": _batch.ARRANGEMENT_DTP, "dtp+stp": _batch.ARRANGEMENT_DTP_STP,
+ARRANGEMENT_CODES = {"dtp": _batch.ARRANGEMENT_DTP, "dtp+stp": _batch.ARRANGEMENT_DTP_STP,
                       "stp": _batch.ARRANGEMENT_STP}
 
 
 @functools.lru_cache(maxsize=4096)
-def _param_row(params: ModelParams) -> tuple[float, ...]:
+def param_row(params: ModelParams) -> tuple[float, ...]:
     """What the batched kernel reads of one push's parameters: ``(μ, e_x/e_θ (1/µm²),
     L/2 µm, W/2 µm, the DTP's bottom tip offset x, y µm)``. The offset comes from
     :func:`~meso_gym.model.dtp_bottom_offset_um` (``math.sin``/``cos``, the same bits as
@@ -455,7 +455,7 @@ def simulate_pushes(
     norm = np.hypot(dirs_x, dirs_y)
     if not (np.isfinite(norm) & (norm > 0.0)).all():
         raise ValueError("direction must be a non-zero (x, y) vector for every push")
-    codes = np.array([_ARRANGEMENT_CODES[a] for a in arrangements], dtype=np.int64)
+    codes = np.array([ARRANGEMENT_CODES[a] for a in arrangements], dtype=np.int64)
     use_stp = codes == _batch.ARRANGEMENT_DTP_STP
     stp = np.zeros((n, 2))
     if use_stp.any():
@@ -466,16 +466,11 @@ def simulate_pushes(
             raise ValueError(f"stp_um must be finite for the 'dtp+stp' pushes, shape ({n}, 2)")
 
     distinct = {id(p): p for p in plist}  # a batch shares a few params objects: hash each once
-    row_of = {key: _param_row(p) for key, p in distinct.items()}
+    row_of = {key: param_row(p) for key, p in distinct.items()}
     rows = np.array([row_of[id(p)] for p in plist])  # (n, 6)
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    if trajectories or records:
-        travel = speed * duration
-        steps = np.where(travel > 0.0, np.maximum(1, np.ceil(travel / step_um - 1e-9)), 0)
-        offsets[1:] = np.cumsum(2 * steps.astype(np.int64) + 10)
-    out, tips, present, velocity = _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x,
-                                           dirs_y, norm, step_um, record_um, SOLVERS[solver],
-                                           offsets, INTEGRATORS[integrator], parallel)
+    out, tips, present, velocity, offsets = _push_arrays(
+        q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um, record_um,
+        SOLVERS[solver], INTEGRATORS[integrator], parallel, trajectories or records)
     final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
     jammed = status == _kernel.STATUS_JAMMED
     results = None
@@ -495,15 +490,73 @@ def simulate_pushes(
                 normals=rec_normal[rows].copy(), tips0_um=tips0, tip_velocity_um_s=velocity[j].copy(),
                 params=p, arrangement=arrangements[j], jam=jam, n_steps=int(n_steps[j]),
                 max_penetration_um=float(max_pen[j]), step_um=float(step_um)))
+    return _push_batch(out, offsets, records, results)
+
+
+def simulate_rows(poses, param_rows, pushers_um, codes, stp_um, speed_um_s, duration_s, *,
+                  step_um: float = DEFAULT_STEP_UM, record_um: float = DEFAULT_RECORD_UM,
+                  records: bool = False, parallel: bool | None = None,
+                  integrator: str = "fixed") -> PushBatch:
+    """:func:`simulate_pushes` along −x with the ``"modes"`` solver for inputs already
+    built and checked as arrays (the planner's batched prediction,
+    :func:`meso_gym.planning.primitives.execute_batch`): no per-push Python, the same
+    kernel and the same bits.
+
+    :param poses: initial part poses ``(x µm, y µm, θ rad)``, finite, shape (N, 3).
+    :param param_rows: each push's parameters as the kernel reads them (the rows of
+        :func:`param_row`: μ, e_x/e_θ (1/µm²), L/2, W/2, the DTP bottom tip's offset, µm),
+        shape (N, 6).
+    :param pushers_um: the pushing probe's start (µm), finite, shape (N, 2).
+    :param codes: each push's arrangement code (``ARRANGEMENT_CODES``), int64, shape (N,).
+    :param stp_um: the still STP's tip (µm), shape (N, 2) (rows without the STP ignored).
+    :param speed_um_s: probe speeds (µm/s), > 0, shape (N,); ``duration_s`` (s), ≥ 0.
+    """
+    q0 = np.ascontiguousarray(poses, dtype=float)
+    out, _, _, _, offsets = _push_arrays(
+        q0, np.ascontiguousarray(param_rows, dtype=float), np.ascontiguousarray(pushers_um, dtype=float),
+        codes, np.ascontiguousarray(stp_um, dtype=float), speed_um_s, duration_s, _MINUS_X[0],
+        _MINUS_X[1], _MINUS_X_NORM, step_um, record_um, _kernel.SOLVER_MODES,
+        INTEGRATORS[integrator], parallel, records)
+    return _push_batch(out, offsets, records, None)
+
+
+_MINUS_X = np.array((-1.0, 0.0))
+_MINUS_X_NORM = np.hypot(_MINUS_X[0], _MINUS_X[1])
+"""The default push direction of :func:`simulate_pushes` and its norm, as it computes them."""
+
+
+def _push_arrays(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um,
+                 record_um, solver_code, integrator_code, parallel, keep_records):
+    """The compiled pushes of :func:`simulate_pushes` and :func:`simulate_rows`, with the
+    records' row offsets (room for every push's records when ``keep_records``).
+
+    :returns: ``(the kernel's outputs, tips, present, velocity, offsets)``.
+    """
+    n = q0.shape[0]
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    if keep_records:
+        travel = speed * duration
+        steps = np.where(travel > 0.0, np.maximum(1, np.ceil(travel / step_um - 1e-9)), 0)
+        offsets[1:] = np.cumsum(2 * steps.astype(np.int64) + 10)
+    out, tips, present, velocity = _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x,
+                                           dirs_y, norm, step_um, record_um, solver_code,
+                                           offsets, integrator_code, parallel)
+    return out, tips, present, velocity, offsets
+
+
+def _push_batch(out, offsets, records: bool, results) -> PushBatch:
+    """The :class:`PushBatch` of the kernel's outputs (the records kept, read-only, with
+    ``records``)."""
+    final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
     kept = None
     if records:
         rec_t, rec_q, rec_modes = out[7], out[8], out[10]
         for arr in (rec_t, rec_q, rec_modes):
             arr.flags.writeable = False
         kept = (rec_t, rec_q, rec_modes, offsets, n_rec)
-    return PushBatch(final_poses=final_q, jammed=jammed, duration_s=elapsed, n_steps=n_steps,
-                     max_penetration_um=max_pen, modes_seen_mask=seen, results=results,
-                     records=kept)
+    return PushBatch(final_poses=final_q, jammed=status == _kernel.STATUS_JAMMED,
+                     duration_s=elapsed, n_steps=n_steps, max_penetration_um=max_pen,
+                     modes_seen_mask=seen, results=results, records=kept)
 
 
 def _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um,

@@ -160,7 +160,7 @@ def test_before_pushes_and_run_tip_batch_equal_the_numpy_forms_and_simulate_push
     from meso_gym._kernel import STATUS_JAMMED
     from meso_gym._placement import place_batch
     from meso_gym.envs.peg_in_hole import make_config
-    from meso_gym.simulator import INTEGRATORS, SOLVERS, _param_row, run_tip_batch
+    from meso_gym.simulator import INTEGRATORS, SOLVERS, param_row, run_tip_batch
     from meso_gym.task import SPEEDS_UM_S
 
     config = make_config("2x")
@@ -171,7 +171,7 @@ def test_before_pushes_and_run_tip_batch_equal_the_numpy_forms_and_simulate_push
     sensed = true + unc.sensing_errors(rng.uniform(-1, 1, (n, 3)))
     params = [ModelParams(mu=float(m), beta=float(b)) for m, b in
               zip(rng.uniform(0.2, 0.4, n), rng.uniform(-0.01, 0.01, n), strict=True)]
-    rows = np.array([_param_row(p) for p in params])
+    rows = np.array([param_row(p) for p in params])
     geometry = np.array([[p.d4, p.beta, p.length, p.width] for p in params])
     nom = unc.nominal
     nominal = np.array([nom.d4, nom.beta, nom.length, nom.width])
@@ -369,7 +369,7 @@ def test_array_reset_equals_initial(uncertainty):
     generator's ``initial`` state, observation and info, bit for bit."""
     from meso_gym.envs.batched import EpisodeArrays
     from meso_gym.envs.peg_in_hole import PegInHoleEnv, initial, make_config, observation, step_info
-    from meso_gym.simulator import _param_row
+    from meso_gym.simulator import param_row
     from meso_gym.task import in_view, is_success
 
     uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
@@ -391,7 +391,7 @@ def test_array_reset_equals_initial(uncertainty):
         assert envs[i].np_random.bit_generator.state == rngs[i].bit_generator.state
         # the kernel's rows of the new episode (new_episodes), as _load would write them
         p = state.params
-        assert _same(arrays.param_rows[i], np.array(_param_row.__wrapped__(p)))
+        assert _same(arrays.param_rows[i], np.array(param_row.__wrapped__(p)))
         assert _same(arrays.geometry[i], np.array([p.d4, p.beta, p.length, p.width]))
         assert _same(arrays.true_pose[i], state.true_pose) and _same(arrays.sensed_pose[i], state.sensed_pose)
         assert arrays.pushes[i] == 0 and arrays.elapsed_s[i] == 0.0 and arrays.jams[i] == 0
@@ -423,7 +423,7 @@ def _push_step_set_up(n: int, seed: int):
     states and commands), as EpisodeArrays holds them."""
     from meso_gym.envs.batched import EpisodeArrays
     from meso_gym.envs.peg_in_hole import make_config
-    from meso_gym.simulator import _param_row
+    from meso_gym.simulator import param_row
     from meso_gym.task import FOV_X_UM, GOAL_POSE
 
     config = make_config("2x", max_pushes=3)
@@ -436,7 +436,7 @@ def _push_step_set_up(n: int, seed: int):
     arrays.jams[:] = rng.integers(0, 2, n)
     params = [ModelParams(mu=float(m), beta=float(b)) for m, b in
               zip(rng.uniform(0.2, 0.4, n), rng.uniform(-0.01, 0.01, n), strict=True)]
-    arrays.param_rows[:] = [_param_row(p) for p in params]
+    arrays.param_rows[:] = [param_row(p) for p in params]
     arrays.geometry[:] = [[p.d4, p.beta, p.length, p.width] for p in params]
     push_um = rng.uniform(0, 1500, n)
     arrays.true_pose[: n // 4] = GOAL_POSE  # short pushes at the goal: successes

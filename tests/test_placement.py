@@ -3,9 +3,11 @@ reference in :mod:`meso_gym.task`, bit for bit."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
+import pytest
 
 from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
@@ -61,16 +63,20 @@ def test_compiled_placement_equals_the_reference_bit_for_bit():
     assert backed > 20 and missed > 20  # both branches exercised
 
 
-def test_planner_batch_execution_equals_one_push_at_a_time():
-    """``primitives.execute_batch`` (the planner's batched look-ahead) gives
-    ``primitives.execute``'s final poses and jams, bit for bit, over a set's cases."""
+@pytest.mark.parametrize("integrator", ["fixed", "ode"])
+def test_planner_batch_execution_equals_one_push_at_a_time(integrator):
+    """``primitives.execute_batch`` (the planner's batched look-ahead, its inputs built as
+    arrays) gives ``primitives.execute``'s final poses and jams, bit for bit, over a set's
+    cases with placement errors and overshoots, and the same pushes as its
+    ``trajectories`` path (through ``simulate_pushes``)."""
     from meso_gym.planning import primitives as prim
     from meso_gym.uncertainty import load_uncertainty_set
 
     uset = load_uncertainty_set("2x")
-    cases = prim.rotation_check_cases(uset)
-    nominal = uset.nominal
     rng = np.random.default_rng(8)
+    cases = [dataclasses.replace(c, overshoot_um=float(rng.uniform(0.0, 40.0)))
+             for c in prim.extreme_cases(uset, full=True)[::7]]
+    nominal = uset.nominal
     poses, commands, picked = [], [], []
     for k in range(90):
         poses.append([rng.uniform(1200, 2200), rng.uniform(-300, 300),
@@ -78,10 +84,29 @@ def test_planner_batch_execution_equals_one_push_at_a_time():
         commands.append(PushCommand(int(rng.integers(3)), rng.uniform(-700, 700),
                                     rng.uniform(0, 2000), bool(k % 2), rng.uniform(-700, 700)))
         picked.append(cases[k % len(cases)])
-    batch = prim.execute_batch(poses, commands, picked, nominal)
+    batch = prim.execute_batch(poses, commands, picked, nominal, integrator=integrator)
+    full = prim.execute_batch(poses, commands, picked, nominal, integrator=integrator,
+                              trajectories=True)
+    assert np.array_equal(batch.final_poses, full.final_poses)
+    assert np.array_equal(batch.jammed, full.jammed)
     jams = 0
     for j in range(len(poses)):
-        one = prim.execute(poses[j], commands[j], picked[j], nominal)
+        one = prim.execute(poses[j], commands[j], picked[j], nominal, integrator=integrator)
         assert np.array_equal(batch.final_poses[j], one.final_pose) and batch.jammed[j] == one.jammed
         jams += one.jammed
     assert 0 < jams < len(poses)
+    assert len(prim.execute_batch([], [], [], nominal)) == 0
+
+
+def test_planner_batch_execution_refuses_bad_input():
+    """``execute_batch`` names what is wrong with its input instead of pushing."""
+    from meso_gym.planning import primitives as prim
+    from meso_gym.uncertainty import load_uncertainty_set
+
+    nominal = load_uncertainty_set("paper").nominal
+    case = prim.nominal_case(nominal)
+    command = PushCommand(0, 0.0, 100.0, False, 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        prim.execute_batch([[1500.0, math.nan, 1.5]], [command], [case], nominal)
+    with pytest.raises(ValueError, match="one true pose"):
+        prim.execute_batch([[1500.0, 0.0, 1.5]] * 2, [command], [case], nominal)

@@ -77,8 +77,8 @@ from meso_gym.model import ModelParams
 from meso_gym.simulator import (
     INTEGRATORS,
     SOLVERS,
-    _param_row,
     call_kernel,
+    param_row,
     run_tip_batch,
     use_threads,
 )
@@ -210,7 +210,7 @@ class EpisodeArrays:
         self.elapsed_s = np.zeros(n)
         self.jams = np.zeros(n, dtype=np.int64)
         self.params: list[_EpisodeParams | None] = [None] * n
-        self.param_rows = np.zeros((n, 6))  # simulator._param_row of each sub-env's params
+        self.param_rows = np.zeros((n, 6))  # simulator.param_row of each sub-env's params
         self.geometry = np.zeros((n, 4))  # d4 µm, β rad, L µm, W µm: what the placement reads
         self.params_info: list[dict[str, float] | None] = [None] * n
         self.ended = np.zeros(n, dtype=np.bool_)
@@ -283,7 +283,7 @@ class EpisodeArrays:
         params = state.params
         self.params[i] = _EpisodeParams(params=params)
         self.params_info[i] = params_info(params)
-        self.param_rows[i] = _param_row.__wrapped__(params)  # the episode's own, not the cache's
+        self.param_rows[i] = param_row.__wrapped__(params)  # the episode's own, not the cache's
         self.geometry[i] = (params.d4, params.beta, params.length, params.width)
         pose = state.true_pose[None, :]
         self.ended[i] = bool(successes(pose)[0] or not in_views(pose)[0]

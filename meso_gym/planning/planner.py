@@ -669,9 +669,13 @@ class Planner:
         misses = self._case_misses(sensed, command, key)
         return max(misses), sum(m <= self.search_accept_um for m in misses) / len(misses)
 
-    cache_max_entries = 200_000
-    """A bound on each cache's entries (memory: about 75 MB for the push cache when
-    full): on reaching it, the older half of the entries is dropped (:meth:`_make_room`)."""
+    cache_max_entries = 1_000_000
+    """A bound on each cache's entries (memory: about 270 bytes per push cache entry, so
+    about 270 MB when full): on reaching it, the older half of the entries is dropped
+    (:meth:`_make_room`). The push cache keeps filling over a long run: under ``4x`` from
+    wide (seeds from 5,000,000) it held 419,000 entries after 600 episodes, and the
+    median decision of episodes 500-600 was 19.6 ms unbounded against 26.0 ms with a
+    bound of 200,000 (which dropped half of it every 100 episodes or so)."""
 
     def _make_room(self, cache: dict, needed: int) -> bool:
         """Drop the oldest entries of ``cache`` (insertion order) until ``needed`` more fit

@@ -21,6 +21,7 @@ nominal prediction here is the environment's push without noise.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -29,7 +30,17 @@ import numpy as np
 from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.planning import properties as props
-from meso_gym.simulator import PushBatch, PushResult, call_kernel, simulate_push, simulate_pushes, use_threads
+from meso_gym.simulator import (
+    ARRANGEMENT_CODES,
+    PushBatch,
+    PushResult,
+    call_kernel,
+    param_row,
+    simulate_push,
+    simulate_pushes,
+    simulate_rows,
+    use_threads,
+)
 from meso_gym.task import (
     DTP_HEIGHT_RANGE_UM,
     PROBE_STANDOFF_UM,
@@ -72,6 +83,18 @@ class Case:
     stp_error_um: np.ndarray
     params: ModelParams
     overshoot_um: float = 0.0
+
+    @functools.cached_property
+    def batch_row(self) -> np.ndarray:
+        """The case as :func:`execute_batch` reads it, made once (the case's arrays are
+        not to be changed in place): ``sensing`` (3), the true ``(d4 µm, β rad, length
+        µm, width µm)``, ``dtp_error_um`` (2), ``stp_error_um`` (2), ``overshoot_um``,
+        then the kernel's row of the true parameters (6,
+        :func:`meso_gym.simulator.param_row`)."""
+        p = self.params
+        return np.array([*np.asarray(self.sensing, float), p.d4, p.beta, p.length, p.width,
+                         *np.asarray(self.dtp_error_um, float), *np.asarray(self.stp_error_um, float),
+                         self.overshoot_um, *param_row(p)])
 
 
 def nominal_case(params: ModelParams) -> Case:
@@ -155,7 +178,45 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
     :param records: keep the records (:meth:`~meso_gym.simulator.PushBatch.record`)
         without building the :class:`~meso_gym.simulator.PushResult` of each push.
     """
-    true = np.asarray(true_poses, float)
+    true = np.ascontiguousarray(true_poses, dtype=float)
+    if trajectories:
+        return _execute_batch_results(true, commands, cases, nominal, parallel, integrator,
+                                      record_um)
+    n = len(commands)
+    if n == 0:
+        true = true.reshape(0, 3)
+    if true.shape != (n, 3) or len(cases) != n:
+        raise ValueError(f"execute_batch needs one true pose (x, y, theta) and one case per "
+                         f"command ({n}), got poses of shape {true.shape} and {len(cases)} cases")
+    if not np.isfinite(true).all():
+        raise ValueError("poses must be finite")
+    rows = np.array([c.batch_row for c in cases]).reshape(n, 18)
+    heights = np.array([(c.dtp_height_um, c.stp_height_um, c.push_um) for c in commands],
+                       dtype=float).reshape(n, 3)
+    use_stp = np.array([c.use_stp for c in commands], dtype=np.bool_)
+    speed = _SPEEDS[np.array([c.speed_index for c in commands], dtype=np.int64)]
+    dtp_cmd, top, _, stp, _ = call_kernel(
+        place_batch, true + rows[:, 0:3], true, np.ascontiguousarray(heights[:, 0]),
+        np.ascontiguousarray(heights[:, 1]), use_stp,
+        np.array([nominal.d4, nominal.beta, nominal.length, nominal.width]),
+        np.ascontiguousarray(rows[:, 3:7]), np.ascontiguousarray(rows[:, 7:9]),
+        np.ascontiguousarray(rows[:, 9:11]), float(PROBE_STANDOFF_UM))
+    travel = heights[:, 2] + rows[:, 11]
+    if parallel is None:
+        parallel = use_threads(n, PLANNER_PARALLEL_MIN_PUSHES)
+    codes = np.where(use_stp, _DTP_STP, _DTP).astype(np.int64)
+    return simulate_rows(true, rows[:, 12:18], top, codes, stp, speed, travel / speed,
+                         records=records, parallel=parallel, integrator=integrator,
+                         record_um=record_um)
+
+
+_SPEEDS = np.array(SPEEDS_UM_S, dtype=float)
+_DTP, _DTP_STP = ARRANGEMENT_CODES["dtp"], ARRANGEMENT_CODES["dtp+stp"]
+
+
+def _execute_batch_results(true, commands, cases, nominal, parallel, integrator, record_um):
+    """:func:`execute_batch` with every push's :class:`~meso_gym.simulator.PushResult`,
+    through :func:`~meso_gym.simulator.simulate_pushes` (the same pushes)."""
     sensed = true + np.array([c.sensing for c in cases])
     dtp_cmd, top, _, stp, _ = call_kernel(
         place_batch,
@@ -174,7 +235,7 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
                            duration_s=travel / speed,
                            arrangement=["dtp+stp" if c.use_stp else "dtp" for c in commands],
                            stp_um=stp, parallel=parallel, integrator=integrator,
-                           record_um=record_um, trajectories=trajectories, records=records)
+                           record_um=record_um, trajectories=True)
 
 
 def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
