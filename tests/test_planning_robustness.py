@@ -562,3 +562,41 @@ def test_first_two_point_sample_finds_both_dtp_tips_sticking():
                       [stick, stick, none], [stick, stick, stick]], dtype=np.int8)
     assert prim.first_two_point_sample(modes) == 3
     assert prim.first_two_point_sample(modes[:3]) is None
+
+
+@pytest.mark.parametrize("integrator", ["fixed", "ode"])
+def test_probe_travels_equal_the_readable_probe_reading(integrator):
+    """The compiled reading of ``t2_commands``' probes (``_probe_kernel.probe_travels``)
+    gives, bit for bit, the travel and slope of ``_push_to_x_um`` where the probe's centre
+    crosses the target, and else the travel to two-point contact
+    (``first_two_point_sample``) plus the extra (400 µm when there is none), on probes
+    that cross, that never reach the target and that start past it."""
+    from meso_gym.planning._probe_kernel import probe_travels
+
+    rng = np.random.default_rng(11)
+    nominal = load_uncertainty_set("4x").nominal
+    n = 40
+    poses = np.column_stack([rng.uniform(-100.0, 2000.0, n), rng.uniform(-60.0, 60.0, n),
+                             np.radians(180.0 + rng.uniform(-15, 15, n))])
+    tops = rng.uniform(-300.0, 300.0, n)
+    probes = prim.execute_batch(poses, [prim.make_command(t, prim.MAX_PUSH_UM, prim.SLOW) for t in tops],
+                                [prim.nominal_case(nominal)] * n, nominal, integrator=integrator,
+                                record_um=prim.PROBE_RECORD_UM, records=True)
+    speed = prim.SPEEDS_UM_S[prim.SLOW]
+    crossed = fell_back = 0
+    for target in (None, 0.0, -1900.0):
+        travel, slope = probe_travels(*probes.records, 0.0 if target is None else target,
+                                      target is not None, speed, 30.0, props.MODE_STICK,
+                                      *prim.SLOPE_RANGE)
+        for j in range(n):
+            times_s, rec_poses, modes = probes.record(j)
+            at = None if target is None else prim._push_to_x_um(times_s, rec_poses[:, 0], target, speed)
+            if at is None:
+                both = prim.first_two_point_sample(modes)
+                want = ((times_s[both] * speed if both is not None else 400.0) + 30.0, -1.0)
+                fell_back += 1
+            else:
+                want = at
+                crossed += 1
+            assert (travel[j], slope[j]) == want, (target, j)
+    assert crossed > 20 and fell_back > n + 10

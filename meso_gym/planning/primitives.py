@@ -30,6 +30,7 @@ import numpy as np
 from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.planning import properties as props
+from meso_gym.planning._probe_kernel import probe_travels
 from meso_gym.simulator import (
     ARRANGEMENT_CODES,
     PushBatch,
@@ -47,6 +48,7 @@ from meso_gym.task import (
     SPEEDS_UM_S,
     STP_HEIGHT_RANGE_UM,
     PushCommand,
+    PushCommands,
     back_off_um,
     probe_commands,
 )
@@ -168,7 +170,9 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
     :class:`~meso_gym.simulator.PushResult` (sampled every ``record_um``) too.
 
     :param true_poses: true poses ``(x µm, y µm, θ rad)``, shape (N, 3).
-    :param commands: N :class:`~meso_gym.task.PushCommand`; ``cases``: N :class:`Case`.
+    :param commands: N :class:`~meso_gym.task.PushCommand`, or their rows as a
+        :class:`~meso_gym.task.PushCommands` (no command objects built); ``cases``: N
+        :class:`Case`.
     :param parallel: on all cores (numba threads); None (the default): from
         :data:`PLANNER_PARALLEL_MIN_PUSHES` pushes up when the process has more than one
         numba thread (:func:`~meso_gym.simulator.use_threads`), so serial in the
@@ -180,6 +184,8 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
     """
     true = np.ascontiguousarray(true_poses, dtype=float)
     if trajectories:
+        if isinstance(commands, PushCommands):
+            commands = [commands.command(j) for j in range(len(commands))]
         return _execute_batch_results(true, commands, cases, nominal, parallel, integrator,
                                       record_um)
     n = len(commands)
@@ -191,10 +197,16 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
     if not np.isfinite(true).all():
         raise ValueError("poses must be finite")
     rows = np.array([c.batch_row for c in cases]).reshape(n, 18)
-    heights = np.array([(c.dtp_height_um, c.stp_height_um, c.push_um) for c in commands],
-                       dtype=float).reshape(n, 3)
-    use_stp = np.array([c.use_stp for c in commands], dtype=np.bool_)
-    speed = _SPEEDS[np.array([c.speed_index for c in commands], dtype=np.int64)]
+    if isinstance(commands, PushCommands):
+        heights = np.column_stack([commands.dtp_height_um, commands.stp_height_um,
+                                   commands.push_um]).astype(float)
+        use_stp = np.asarray(commands.use_stp, dtype=np.bool_)
+        speed = _SPEEDS[np.asarray(commands.speed_index, dtype=np.int64)]
+    else:
+        heights = np.array([(c.dtp_height_um, c.stp_height_um, c.push_um) for c in commands],
+                           dtype=float).reshape(n, 3)
+        use_stp = np.array([c.use_stp for c in commands], dtype=np.bool_)
+        speed = _SPEEDS[np.array([c.speed_index for c in commands], dtype=np.int64)]
     dtp_cmd, top, _, stp, _ = call_kernel(
         place_batch, true + rows[:, 0:3], true, np.ascontiguousarray(heights[:, 0]),
         np.ascontiguousarray(heights[:, 1]), use_stp,
@@ -357,55 +369,66 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
     leads = [None] * n if leads is None else list(leads)
     if len(lead_offsets_um) != n or len(leads) != n:
         raise ValueError(f"t2_commands needs one offset and one lead per pose ({n})")
-    tops = []
-    for pose, offset, lead in zip(poses, lead_offsets_um, leads, strict=True):
+    tops = np.empty(n)
+    for j, (pose, offset, lead) in enumerate(zip(poses, lead_offsets_um, leads, strict=True)):
         lead = lead or t2_lead(edge_tilt(pose[2]), nominal.beta)
-        tops.append(offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta))
+        tops[j] = offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta)
+    bad = np.flatnonzero(~((DTP_HEIGHT_RANGE_UM[0] <= tops) & (tops <= DTP_HEIGHT_RANGE_UM[1])))
+    if bad.size:  # make_command's error
+        _outside("dtp_height_um", float(tops[bad[0]]), DTP_HEIGHT_RANGE_UM)
     case = nominal_case(nominal)
-    probes = execute_batch(poses, [make_command(top, MAX_PUSH_UM, speed_index) for top in tops],
-                           [case] * n, nominal, integrator=integrator, record_um=PROBE_RECORD_UM,
-                           records=True)
-    speed = SPEEDS_UM_S[speed_index]
-    commands, slopes = [], []
-    for j, top in enumerate(tops):
-        times_s, probe_poses, modes = probes.record(j)
-        slope = -1.0  # d(final x)/d(push): 1:1 in two-point sticking
-        at_target = (None if target_x_um is None
-                     else _push_to_x_um(times_s, probe_poses[:, 0], target_x_um, speed))
-        if at_target is not None:
-            push, slope = at_target
-        else:  # two-point contact plus extra_um (400 µm when it never gets there)
-            both = first_two_point_sample(modes)
-            push = (times_s[both] * speed if both is not None else 400.0) + extra_um
-        commands.append(make_command(top, push, speed_index))
-        slopes.append(slope)
-    active = list(range(n)) if target_x_um is not None else []
+
+    def rows(js, pushes):  # the t2 pushes of poses js as command arrays
+        return PushCommands(np.full(len(js), int(speed_index), dtype=np.int64), tops[js], pushes,
+                            np.zeros(len(js), dtype=np.bool_), np.zeros(len(js)))
+
+    everyone = np.arange(n)
+    probes = execute_batch(poses, rows(everyone, np.full(n, MAX_PUSH_UM)), [case] * n, nominal,
+                           integrator=integrator, record_um=PROBE_RECORD_UM, records=True)
+    rec_t, rec_q, rec_modes, offsets, n_rec = probes.records
+    pushes, slopes = call_kernel(
+        probe_travels, rec_t, rec_q, rec_modes, offsets, n_rec,
+        0.0 if target_x_um is None else float(target_x_um), target_x_um is not None,
+        float(SPEEDS_UM_S[speed_index]), float(extra_um), props.MODE_STICK, *SLOPE_RANGE)
+    pushes = _clipped_push(pushes)
+    active = everyone if target_x_um is not None else everyone[:0]
     ends = [None] * n
-    last = [None] * n  # (push µm, final x µm) of each pose's previous round
+    last_push = np.full(n, np.nan)  # each pose's previous round: push µm, final x µm
+    last_x = np.full(n, np.nan)
     for _ in range(3):
-        if not active:
+        if not active.size:
             break
-        batch = execute_batch(poses[active], [commands[j] for j in active],
-                              [case] * len(active), nominal, integrator=integrator)
-        still = []
-        for k, j in enumerate(active):
-            x_end, push = batch.final_poses[k, 0], commands[j].push_um
-            if abs(x_end - target_x_um) <= tol_um:
-                ends[j] = (batch.final_poses[k].copy(), bool(batch.jammed[k]))
-                continue
-            if last[j] is not None and last[j][0] != push:
-                secant = (x_end - last[j][1]) / (push - last[j][0])
-                if SLOPE_RANGE[0] <= secant <= SLOPE_RANGE[1]:  # else keep the slope
-                    slopes[j] = secant
-            last[j] = (push, x_end)
-            commands[j] = make_command(tops[j], push - (x_end - target_x_um) / slopes[j],
-                                       speed_index)
-            if commands[j].push_um != push:
-                still.append(j)
-            else:  # clipped to the push range: the command just predicted stays
-                ends[j] = (batch.final_poses[k].copy(), bool(batch.jammed[k]))
-        active = still
+        push = pushes[active]
+        batch = execute_batch(poses[active], rows(active, push), [case] * len(active), nominal,
+                              integrator=integrator)
+        x_end = batch.final_poses[:, 0]
+        done = np.abs(x_end - target_x_um) <= tol_um
+        go, k = active[~done], np.flatnonzero(~done)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            secant = (x_end[k] - last_x[go]) / (push[k] - last_push[go])
+        use = ((~np.isnan(last_push[go])) & (last_push[go] != push[k])
+               & (SLOPE_RANGE[0] <= secant) & (secant <= SLOPE_RANGE[1]))  # else keep the slope
+        slopes[go[use]] = secant[use]
+        last_push[go], last_x[go] = push[k], x_end[k]
+        pushes[go] = _clipped_push(push[k] - (x_end[k] - target_x_um) / slopes[go])
+        moved = pushes[go] != push[k]  # else clipped to the push range: the command stays
+        for i in np.flatnonzero(done):
+            ends[active[i]] = (batch.final_poses[i].copy(), bool(batch.jammed[i]))
+        for i in k[~moved]:
+            ends[active[i]] = (batch.final_poses[i].copy(), bool(batch.jammed[i]))
+        active = go[moved]
+    commands = [make_command(top, push, speed_index)
+                for top, push in zip(tops.tolist(), pushes.tolist(), strict=True)]
     return (commands, ends) if with_ends else commands
+
+
+def _clipped_push(push_um: np.ndarray) -> np.ndarray:
+    """:func:`make_command`'s push lengths for an array: clipped to ``[0, MAX_PUSH_UM]``;
+    one not finite raises its error."""
+    bad = np.flatnonzero(~np.isfinite(push_um))
+    if bad.size:
+        raise ValueError(f"push_um = {float(push_um[bad[0]])!r} is not finite")
+    return np.minimum(np.maximum(push_um, 0.0), MAX_PUSH_UM)
 
 
 def first_two_point_sample(modes: np.ndarray) -> int | None:
@@ -421,7 +444,9 @@ def _push_to_x_um(times_s: np.ndarray, x: np.ndarray, target_x_um: float,
     (sample times ``times_s`` s, centre x ``x`` µm) first reaches ``target_x_um``,
     interpolated linearly between the samples around it (the slope clipped to
     :data:`SLOPE_RANGE`), at probe speed ``speed_um_s`` (µm/s); None when it never gets
-    there or is there already."""
+    there or is there already. The readable form of what
+    :func:`~meso_gym.planning._probe_kernel.probe_travels` computes for a batch of
+    probes in :func:`t2_commands` (tested equal)."""
     past = np.flatnonzero(x <= target_x_um)
     if not past.size or past[0] == 0:
         return None
