@@ -600,3 +600,15 @@ def test_probe_travels_equal_the_readable_probe_reading(integrator):
                 crossed += 1
             assert (travel[j], slope[j]) == want, (target, j)
     assert crossed > 20 and fell_back > n + 10
+
+
+def test_clipped_push_is_make_commands_clip():
+    """``t2_commands``' array clip of its pushes gives ``make_command``'s push lengths,
+    signed zeros and both ends included, and its error for a push that is not finite."""
+    pushes = np.array([-5.0, -0.0, 0.0, 1e-300, 350.25, 2000.0, 2000.5, 1e9])
+    clipped = prim._clipped_push(pushes)
+    for value, got in zip(pushes, clipped, strict=True):
+        want = prim.make_command(0.0, float(value)).push_um
+        assert got == want and math.copysign(1.0, got) == math.copysign(1.0, want), value
+    with pytest.raises(ValueError, match="not finite"):
+        prim._clipped_push(np.array([1.0, math.nan]))

@@ -428,7 +428,8 @@ def _clipped_push(push_um: np.ndarray) -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(push_um))
     if bad.size:
         raise ValueError(f"push_um = {float(push_um[bad[0]])!r} is not finite")
-    return np.minimum(np.maximum(push_um, 0.0), MAX_PUSH_UM)
+    floored = np.where(push_um < 0.0, 0.0, push_um)  # as max(push, 0.0): −0.0 stays
+    return np.where(floored > MAX_PUSH_UM, MAX_PUSH_UM, floored)
 
 
 def first_two_point_sample(modes: np.ndarray) -> int | None:
