@@ -585,7 +585,7 @@ def test_probe_travels_equal_the_readable_probe_reading(integrator):
     speed = prim.SPEEDS_UM_S[prim.SLOW]
     crossed = fell_back = 0
     for target in (None, 0.0, -1900.0):
-        travel, slope = probe_travels(*probes.records, 0.0 if target is None else target,
+        travel, slope, crossing = probe_travels(*probes.records, 0.0 if target is None else target,
                                       target is not None, speed, 30.0, props.MODE_STICK,
                                       *prim.SLOPE_RANGE)
         for j in range(n):
@@ -599,6 +599,7 @@ def test_probe_travels_equal_the_readable_probe_reading(integrator):
                 want = at
                 crossed += 1
             assert (travel[j], slope[j]) == want, (target, j)
+            assert math.isnan(crossing[j]) == (at is None), (target, j)
     assert crossed > 20 and fell_back > n + 10
 
 
@@ -612,3 +613,32 @@ def test_clipped_push_is_make_commands_clip():
         assert got == want and math.copysign(1.0, got) == math.copysign(1.0, want), value
     with pytest.raises(ValueError, match="not finite"):
         prim._clipped_push(np.array([1.0, math.nan]))
+
+
+@pytest.mark.parametrize("extra_um", [prim.PROBE_CUT_EXTRA_UM, 50.0, 300.0])
+def test_a_cut_probe_gives_the_full_probes_commands(monkeypatch, extra_um):
+    """``t2_commands`` with the ODE integrator and a target probes only
+    ``PROBE_CUT_EXTRA_UM`` past the centre's distance to the target, and in full where
+    the crossing is not found before the probe's last longest step: the commands and
+    their predictions are the full-range probe's, bit for bit (a short extra makes most
+    poses fall back)."""
+    rng = np.random.default_rng(5)
+    nominal = load_uncertainty_set("4x").nominal
+    n = 48
+    poses = np.column_stack([rng.uniform(-80.0, 1900.0, n), rng.uniform(-60.0, 60.0, n),
+                             np.radians(180.0 + rng.uniform(-14, 14, n))])
+    offsets = list(rng.choice([200.0, -200.0], n))
+    leads = ["top" if o > 0 else "bottom" for o in offsets]
+
+    def plan(extra):
+        monkeypatch.setattr(prim, "PROBE_CUT_EXTRA_UM", extra)
+        return prim.t2_commands(poses, offsets, nominal, leads=leads, target_x_um=0.0,
+                                speed_index=prim.SLOW, integrator="ode", with_ends=True,
+                                tol_um=0.05)
+
+    full_commands, full_ends = plan(1e9)  # every probe the full range
+    commands, ends = plan(extra_um)
+    assert commands == full_commands
+    for end, want in zip(ends, full_ends, strict=True):
+        assert (end is None and want is None) or (np.array_equal(end[0], want[0])
+                                                  and end[1] == want[1])

@@ -15,16 +15,18 @@ import numpy as np
 @numba.njit(cache=True)
 def probe_travels(rec_t, rec_q, rec_modes, offsets, n_rec, target_x_um, has_target, speed_um_s,
                   extra_um, stick_code, slope_low, slope_high):
-    """``(travel µm, slope d(x)/d(travel))`` of each probe's records (rows ``offsets[j] …
+    """``(travel µm, slope d(x)/d(travel), crossing s)`` of each probe's records (rows ``offsets[j] …
     offsets[j] + n_rec[j]`` of ``rec_t`` s, ``rec_q`` poses, ``rec_modes``): with
     ``has_target``, where the centre first reaches ``target_x_um``, interpolated linearly
     between the samples around it, the slope clipped to ``[slope_low, slope_high]``;
     without, or where it never gets there or is there already, the travel at the first
     sample with both DTP tips in ``stick_code`` (400 µm when none) plus ``extra_um``, the
-    slope −1 (1:1 in two-point sticking)."""
+    slope −1 (1:1 in two-point sticking). ``crossing`` is the time of the first sample at
+    or past the target where the travel was interpolated there, NaN where not."""
     n = n_rec.shape[0]
     travel = np.empty(n)
     slope = np.empty(n)
+    crossing = np.full(n, np.nan)
     for j in range(n):
         start, count = offsets[j], n_rec[j]
         if has_target:
@@ -40,6 +42,7 @@ def probe_travels(rec_t, rec_q, rec_modes, offsets, n_rec, target_x_um, has_targ
                     m = (x1 - x0) / (s1 - s0)
                     travel[j] = s0 + (target_x_um - x0) / m
                     slope[j] = min(max(m, slope_low), slope_high)
+                    crossing[j] = rec_t[start + k]
                     continue
         both = -1
         for i in range(count):
@@ -48,4 +51,4 @@ def probe_travels(rec_t, rec_q, rec_modes, offsets, n_rec, target_x_um, has_targ
                 break
         travel[j] = (rec_t[start + both] * speed_um_s if both >= 0 else 400.0) + extra_um
         slope[j] = -1.0
-    return travel, slope
+    return travel, slope, crossing

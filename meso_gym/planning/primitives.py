@@ -27,12 +27,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from meso_gym._ode_kernel import MAX_STEP_PER_STEP_UM
 from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.planning import properties as props
 from meso_gym.planning._probe_kernel import probe_travels
 from meso_gym.simulator import (
     ARRANGEMENT_CODES,
+    DEFAULT_STEP_UM,
     PushBatch,
     PushResult,
     call_kernel,
@@ -61,6 +63,13 @@ PROBE_RECORD_UM = 50.0
 its contact-mode changes: in two-point sticking the centre moves 1:1 with the probe, so
 the samples around a target there bracket a straight line, and before it (one-point
 contact, the part turning) they are close enough for the secant steps to start near."""
+PROBE_CUT_EXTRA_UM = 600.0
+""":func:`t2_commands`' probe with the ODE integrator and a target x pushes this much past
+the travel the centre's distance to the target (µm) before falling back to the full
+range: enough for the probe's tips to reach the part and turn it into contact."""
+_ODE_LAST_STEP_UM = 1.01 * MAX_STEP_PER_STEP_UM * DEFAULT_STEP_UM
+"""Probe travel at the end of an ODE push whose steps may depend on its duration (µm):
+its longest step, with the kernel's margin for a last step stretched to the end."""
 SLOPE_RANGE = (-1.5, -0.05)
 """:func:`t2_commands`' range of the final x's slope against the push (µm/µm): a secant
 outside it crosses a kink (a mode change), and the slope in use stays."""
@@ -383,13 +392,28 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
                             np.zeros(len(js), dtype=np.bool_), np.zeros(len(js)))
 
     everyone = np.arange(n)
-    probes = execute_batch(poses, rows(everyone, np.full(n, MAX_PUSH_UM)), [case] * n, nominal,
-                           integrator=integrator, record_um=PROBE_RECORD_UM, records=True)
-    rec_t, rec_q, rec_modes, offsets, n_rec = probes.records
-    pushes, slopes = call_kernel(
-        probe_travels, rec_t, rec_q, rec_modes, offsets, n_rec,
-        0.0 if target_x_um is None else float(target_x_um), target_x_um is not None,
-        float(SPEEDS_UM_S[speed_index]), float(extra_um), props.MODE_STICK, *SLOPE_RANGE)
+    speed = float(SPEEDS_UM_S[speed_index])
+
+    def probe(js, lengths_um):  # (travel, slope, crossing s) of each pose's probe
+        batch = execute_batch(poses[js], rows(js, lengths_um), [case] * len(js), nominal,
+                              integrator=integrator, record_um=PROBE_RECORD_UM, records=True)
+        return call_kernel(probe_travels, *batch.records,
+                           0.0 if target_x_um is None else float(target_x_um),
+                           target_x_um is not None, speed, float(extra_um), props.MODE_STICK,
+                           *SLOPE_RANGE)
+
+    if integrator == "ode" and target_x_um is not None:
+        # a probe cut short: the ODE's steps do not depend on the push's duration but in
+        # its last longest step, so its samples up to there are the full probe's, bit for
+        # bit; a pose whose crossing is not found before that is probed in full
+        lengths = np.clip(poses[:, 0] - target_x_um + PROBE_CUT_EXTRA_UM, 0.0, MAX_PUSH_UM)
+        pushes, slopes, crossing = probe(everyone, lengths)
+        safe = (lengths >= MAX_PUSH_UM) | (crossing * speed <= lengths - _ODE_LAST_STEP_UM)
+        redo = everyone[~safe]
+        if redo.size:
+            pushes[redo], slopes[redo], _ = probe(redo, np.full(redo.size, MAX_PUSH_UM))
+    else:
+        pushes, slopes, _ = probe(everyone, np.full(n, MAX_PUSH_UM))
     pushes = _clipped_push(pushes)
     active = everyone if target_x_um is not None else everyone[:0]
     ends = [None] * n
