@@ -64,12 +64,15 @@ its contact-mode changes: in two-point sticking the centre moves 1:1 with the pr
 the samples around a target there bracket a straight line, and before it (one-point
 contact, the part turning) they are close enough for the secant steps to start near."""
 PROBE_CUT_EXTRA_UM = 600.0
-""":func:`t2_commands`' probe with the ODE integrator and a target x pushes this much past
-the travel the centre's distance to the target (µm) before falling back to the full
-range: enough for the probe's tips to reach the part and turn it into contact."""
+""":func:`t2_commands`' probe with the ODE integrator and a target x travels the centre's
+distance to the target plus this much (µm), and the full range only where it finds no
+crossing before its last longest step (:data:`_ODE_LAST_STEP_UM`): the rest covers the
+tips' way to the part and its turn into contact. On 10,492 exact x translations of the
+look-ahead (4x) 400–600 µm were equally fast, 300 µm slower (more poses probed twice)."""
 _ODE_LAST_STEP_UM = 1.01 * MAX_STEP_PER_STEP_UM * DEFAULT_STEP_UM
-"""Probe travel at the end of an ODE push whose steps may depend on its duration (µm):
-its longest step, with the kernel's margin for a last step stretched to the end."""
+"""Probe travel at the end of an ODE push (at the default ``step_um``, as
+:func:`execute_batch` runs it) whose steps may depend on its duration (µm): its longest
+step, with the kernel's margin for a last step stretched to the end."""
 SLOPE_RANGE = (-1.5, -0.05)
 """:func:`t2_commands`' range of the final x's slope against the push (µm/µm): a secant
 outside it crosses a kink (a mode change), and the slope in use stays."""
