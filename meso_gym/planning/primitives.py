@@ -195,11 +195,6 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
         without building the :class:`~meso_gym.simulator.PushResult` of each push.
     """
     true = np.ascontiguousarray(true_poses, dtype=float)
-    if trajectories:
-        if isinstance(commands, PushCommands):
-            commands = [commands.command(j) for j in range(len(commands))]
-        return _execute_batch_results(true, commands, cases, nominal, parallel, integrator,
-                                      record_um)
     n = len(commands)
     if n == 0:
         true = true.reshape(0, 3)
@@ -219,47 +214,29 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
                            dtype=float).reshape(n, 3)
         use_stp = np.array([c.use_stp for c in commands], dtype=np.bool_)
         speed = _SPEEDS[np.array([c.speed_index for c in commands], dtype=np.int64)]
-    dtp_cmd, top, _, stp, _ = call_kernel(
+    _, top, _, stp, _ = call_kernel(
         place_batch, true + rows[:, 0:3], true, np.ascontiguousarray(heights[:, 0]),
         np.ascontiguousarray(heights[:, 1]), use_stp,
         np.array([nominal.d4, nominal.beta, nominal.length, nominal.width]),
         np.ascontiguousarray(rows[:, 3:7]), np.ascontiguousarray(rows[:, 7:9]),
         np.ascontiguousarray(rows[:, 9:11]), float(PROBE_STANDOFF_UM))
-    travel = heights[:, 2] + rows[:, 11]
+    duration = (heights[:, 2] + rows[:, 11]) / speed  # the command's travel plus the overshoot
     if parallel is None:
         parallel = use_threads(n, PLANNER_PARALLEL_MIN_PUSHES)
+    if trajectories:  # every push's PushResult, through simulate_pushes (the same pushes)
+        return simulate_pushes(true, [c.params for c in cases], top, speed_um_s=speed,
+                               duration_s=duration,
+                               arrangement=["dtp+stp" if u else "dtp" for u in use_stp],
+                               stp_um=stp, parallel=parallel, integrator=integrator,
+                               record_um=record_um, trajectories=True)
     codes = np.where(use_stp, _DTP_STP, _DTP).astype(np.int64)
-    return simulate_rows(true, rows[:, 12:18], top, codes, stp, speed, travel / speed,
+    return simulate_rows(true, rows[:, 12:18], top, codes, stp, speed, duration,
                          records=records, parallel=parallel, integrator=integrator,
                          record_um=record_um)
 
 
 _SPEEDS = np.array(SPEEDS_UM_S, dtype=float)
 _DTP, _DTP_STP = ARRANGEMENT_CODES["dtp"], ARRANGEMENT_CODES["dtp+stp"]
-
-
-def _execute_batch_results(true, commands, cases, nominal, parallel, integrator, record_um):
-    """:func:`execute_batch` with every push's :class:`~meso_gym.simulator.PushResult`,
-    through :func:`~meso_gym.simulator.simulate_pushes` (the same pushes)."""
-    sensed = true + np.array([c.sensing for c in cases])
-    dtp_cmd, top, _, stp, _ = call_kernel(
-        place_batch,
-        sensed, true, np.array([c.dtp_height_um for c in commands], dtype=float),
-        np.array([c.stp_height_um for c in commands], dtype=float),
-        np.array([c.use_stp for c in commands], dtype=np.bool_),
-        np.array([nominal.d4, nominal.beta, nominal.length, nominal.width]),
-        np.array([[c.params.d4, c.params.beta, c.params.length, c.params.width] for c in cases]),
-        np.array([c.dtp_error_um for c in cases], dtype=float),
-        np.array([c.stp_error_um for c in cases], dtype=float), float(PROBE_STANDOFF_UM))
-    speed = np.array([SPEEDS_UM_S[c.speed_index] for c in commands])
-    travel = np.array([c.push_um + case.overshoot_um for c, case in zip(commands, cases, strict=True)])
-    if parallel is None:
-        parallel = use_threads(len(commands), PLANNER_PARALLEL_MIN_PUSHES)
-    return simulate_pushes(true, [c.params for c in cases], top, speed_um_s=speed,
-                           duration_s=travel / speed,
-                           arrangement=["dtp+stp" if c.use_stp else "dtp" for c in commands],
-                           stp_um=stp, parallel=parallel, integrator=integrator,
-                           record_um=record_um, trajectories=True)
 
 
 def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *,
