@@ -471,10 +471,10 @@ def simulate_pushes(
     out, tips, present, velocity, offsets = _push_arrays(
         q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um, record_um,
         SOLVERS[solver], INTEGRATORS[integrator], parallel, trajectories or records)
-    final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
-    jammed = status == _kernel.STATUS_JAMMED
     results = None
     if trajectories:
+        jammed = out[1] == _kernel.STATUS_JAMMED
+        n_steps, max_pen, n_rec = out[3], out[4], out[6]
         rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal = out[7:]
         results = []
         for j in range(n):

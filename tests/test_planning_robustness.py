@@ -630,14 +630,29 @@ def test_a_cut_probe_gives_the_full_probes_commands(monkeypatch, extra_um):
     offsets = list(rng.choice([200.0, -200.0], n))
     leads = ["top" if o > 0 else "bottom" for o in offsets]
 
+    probes = []  # the probe lengths of each probe batch (the batches that keep records)
+    execute_batch = prim.execute_batch
+
+    def recording(poses_, commands_, *args, **kw):
+        if kw.get("records"):
+            probes.append(np.asarray(commands_.push_um).copy())
+        return execute_batch(poses_, commands_, *args, **kw)
+
+    monkeypatch.setattr(prim, "execute_batch", recording)
+
     def plan(extra):
         monkeypatch.setattr(prim, "PROBE_CUT_EXTRA_UM", extra)
+        probes.clear()
         return prim.t2_commands(poses, offsets, nominal, leads=leads, target_x_um=0.0,
                                 speed_index=prim.SLOW, integrator="ode", with_ends=True,
                                 tol_um=0.05)
 
     full_commands, full_ends = plan(1e9)  # every probe the full range
+    assert len(probes) == 1 and (probes[0] == prim.MAX_PUSH_UM).all()
     commands, ends = plan(extra_um)
+    assert (probes[0] < prim.MAX_PUSH_UM).sum() > n // 3  # most probes were cut short
+    if extra_um < 100.0:  # too short for most crossings: those poses probed again in full
+        assert len(probes) == 2 and (probes[1] == prim.MAX_PUSH_UM).all() and probes[1].size > n // 3
     assert commands == full_commands
     for end, want in zip(ends, full_ends, strict=True):
         assert (end is None and want is None) or (np.array_equal(end[0], want[0])

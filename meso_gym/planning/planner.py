@@ -721,11 +721,8 @@ class Planner:
         rel = self._push_cache.get(ckey, _MISSING)
         if rel is _MISSING:
             self._make_room(self._push_cache, 1)
-            case = self._case_at(case_index)
-            canon = np.array([2000.0, 0.0, q * self.cache_quantum_rad])
-            res = prim.execute(canon - case.sensing, command, case, self.nominal,
-                               integrator=self.integrator)
-            rel = self._push_cache[ckey] = None if res.jammed else res.final_pose - canon
+            self._cache_pushes({ckey: (command, case_index, q)})
+            rel = self._push_cache[ckey]
         return rel
 
     def _case_at(self, case_index: int | None) -> prim.Case:
@@ -787,6 +784,12 @@ class Planner:
             return
         if self._make_room(self._push_cache, len(todo)):
             todo = missing()
+        self._cache_pushes(todo)
+
+    def _cache_pushes(self, todo: dict) -> None:
+        """Simulate each ``cache key -> (command, case index, orientation quantum)`` of
+        ``todo`` from its canonical pose (x = 2000 µm, y = 0, the quantum's θ), in one
+        batched call, and cache its outcome relative to that pose (None: it jams)."""
         cases = [self._case_at(i) for _, i, _ in todo.values()]
         canon = [np.array([2000.0, 0.0, q * self.cache_quantum_rad]) for *_, q in todo.values()]
         batch = prim.execute_batch([pose - c.sensing for pose, c in zip(canon, cases, strict=True)],

@@ -105,10 +105,15 @@ class Case:
         µm, width µm)``, ``dtp_error_um`` (2), ``stp_error_um`` (2), ``overshoot_um``,
         then the kernel's row of the true parameters (6,
         :func:`meso_gym.simulator.param_row`)."""
-        p = self.params
+        p = self.params  # the columns named by _SENSING … _PARAM_ROW
         return np.array([*np.asarray(self.sensing, float), p.d4, p.beta, p.length, p.width,
                          *np.asarray(self.dtp_error_um, float), *np.asarray(self.stp_error_um, float),
                          self.overshoot_um, *param_row(p)])
+
+
+_SENSING, _GEOMETRY, _DTP_ERROR, _STP_ERROR = slice(0, 3), slice(3, 7), slice(7, 9), slice(9, 11)
+_OVERSHOOT, _PARAM_ROW, _ROW_WIDTH = 11, slice(12, 18), 18
+"""The columns of :attr:`Case.batch_row`."""
 
 
 def nominal_case(params: ModelParams) -> Case:
@@ -203,7 +208,7 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
                          f"command ({n}), got poses of shape {true.shape} and {len(cases)} cases")
     if not np.isfinite(true).all():
         raise ValueError("poses must be finite")
-    rows = np.array([c.batch_row for c in cases]).reshape(n, 18)
+    rows = np.array([c.batch_row for c in cases]).reshape(n, _ROW_WIDTH)
     if isinstance(commands, PushCommands):
         heights = np.column_stack([commands.dtp_height_um, commands.stp_height_um,
                                    commands.push_um]).astype(float)
@@ -215,12 +220,12 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
         use_stp = np.array([c.use_stp for c in commands], dtype=np.bool_)
         speed = _SPEEDS[np.array([c.speed_index for c in commands], dtype=np.int64)]
     _, top, _, stp, _ = call_kernel(
-        place_batch, true + rows[:, 0:3], true, np.ascontiguousarray(heights[:, 0]),
+        place_batch, true + rows[:, _SENSING], true, np.ascontiguousarray(heights[:, 0]),
         np.ascontiguousarray(heights[:, 1]), use_stp,
         np.array([nominal.d4, nominal.beta, nominal.length, nominal.width]),
-        np.ascontiguousarray(rows[:, 3:7]), np.ascontiguousarray(rows[:, 7:9]),
-        np.ascontiguousarray(rows[:, 9:11]), float(PROBE_STANDOFF_UM))
-    duration = (heights[:, 2] + rows[:, 11]) / speed  # the command's travel plus the overshoot
+        np.ascontiguousarray(rows[:, _GEOMETRY]), np.ascontiguousarray(rows[:, _DTP_ERROR]),
+        np.ascontiguousarray(rows[:, _STP_ERROR]), float(PROBE_STANDOFF_UM))
+    duration = (heights[:, 2] + rows[:, _OVERSHOOT]) / speed  # the command's travel plus the overshoot
     if parallel is None:
         parallel = use_threads(n, PLANNER_PARALLEL_MIN_PUSHES)
     if trajectories:  # every push's PushResult, through simulate_pushes (the same pushes)
@@ -230,7 +235,7 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
                                stp_um=stp, parallel=parallel, integrator=integrator,
                                record_um=record_um, trajectories=True)
     codes = np.where(use_stp, _DTP_STP, _DTP).astype(np.int64)
-    return simulate_rows(true, rows[:, 12:18], top, codes, stp, speed, duration,
+    return simulate_rows(true, rows[:, _PARAM_ROW], top, codes, stp, speed, duration,
                          records=records, parallel=parallel, integrator=integrator,
                          record_um=record_um)
 
