@@ -234,11 +234,14 @@ def time_pusht(args: Args) -> dict | None:
 
 
 class _TimedVecEnv(VecEnvWrapper):
-    """Counts the seconds spent inside the wrapped VecEnv (steps and resets)."""
+    """Counts the seconds spent inside the wrapped VecEnv (steps and resets), and keeps
+    the actions and rewards of every step (for :func:`_replay`)."""
 
     def __init__(self, venv):
         super().__init__(venv)
         self.env_s = 0.0
+        self.actions: list[np.ndarray] = []
+        self.rewards: list[np.ndarray] = []
 
     def reset(self):
         start = time.perf_counter()
@@ -247,6 +250,7 @@ class _TimedVecEnv(VecEnvWrapper):
         return obs
 
     def step_async(self, actions):
+        self.actions.append(np.array(actions))
         start = time.perf_counter()
         self.venv.step_async(actions)
         self.env_s += time.perf_counter() - start
@@ -255,7 +259,43 @@ class _TimedVecEnv(VecEnvWrapper):
         start = time.perf_counter()
         out = self.venv.step_wait()
         self.env_s += time.perf_counter() - start
+        self.rewards.append(np.array(out[1]))
         return out
+
+
+def _warm_up(venv, n_envs: int, seed: int) -> None:
+    """Seed, reset and step ``venv`` 20 times with sampled actions (loads the compiled
+    kernels before anything is timed)."""
+    venv.seed(seed)
+    venv.reset()
+    for _ in range(20):
+        venv.step(np.stack([venv.action_space.sample() for _ in range(n_envs)]))
+
+
+def _replay(make, n_envs: int, seed: int, timed: _TimedVecEnv) -> dict:
+    """The steps of a PPO run again, alone: a fresh env seeded and reset as PPO's was,
+    stepped back to back with the actions PPO sent (best of 3). Its rewards are checked
+    equal to PPO's, so these are the same pushes; what differs is only that no policy
+    pass or update runs between the steps."""
+    best = np.inf
+    for _ in range(3):
+        venv = make()
+        _warm_up(venv, n_envs, seed)
+        venv.seed(seed)  # what PPO's constructor and learn() do
+        venv.reset()
+        env_s, rewards = 0.0, []
+        for actions in timed.actions:
+            start = time.perf_counter()
+            out = venv.step(actions)
+            env_s += time.perf_counter() - start
+            rewards.append(np.array(out[1]))
+        venv.close()
+        same = len(rewards) == len(timed.rewards) and all(
+            np.array_equal(a, b) for a, b in zip(rewards, timed.rewards, strict=True))
+        if not same:
+            raise RuntimeError("the replayed steps' rewards differ from PPO's: not the same pushes")
+        best = min(best, env_s)
+    return {"env_alone_us_per_frame": 1e6 * best / (len(timed.actions) * n_envs)}
 
 
 def _single(uncertainty: str):
@@ -303,13 +343,13 @@ def time_ppo_vecenvs(args: Args) -> dict:
     }
     out = {}
     jobs = [(name, ppo) for name in kinds for ppo in ("sb3-default", "project")]
+    default_threads = torch.get_num_threads()
     for name, ppo in tqdm(jobs, desc="PPO over vector envs", leave=False):
         n_envs, make = kinds[name]
+        threads = _torch_threads(ppo, default_threads)
+        torch.set_num_threads(threads)
         venv = make()
-        venv.seed(args.seed)
-        venv.reset()
-        for _ in range(20):  # warm-up: load the compiled kernels
-            venv.step(np.stack([venv.action_space.sample() for _ in range(n_envs)]))
+        _warm_up(venv, n_envs, args.seed)
         env = _TimedVecEnv(venv)
         env.seed(args.seed)
         model = PPO("MlpPolicy", env, seed=args.seed, device="cpu", **_ppo_settings(ppo, n_envs))
@@ -317,12 +357,27 @@ def time_ppo_vecenvs(args: Args) -> dict:
         start = time.perf_counter()
         model.learn(total_timesteps=total)
         wall = time.perf_counter() - start
-        out[f"{name}, {ppo} PPO"] = {
-            "vector_env": name, "num_envs": n_envs, "ppo": ppo, "frames_per_s": total / wall,
-            "env_share_of_wall": env.env_s / wall, "env_us_per_frame": 1e6 * env.env_s / total,
-            "frames": total}
+        other_us = 1e6 * (wall - env.env_s) / total
+        row = {"vector_env": name, "num_envs": n_envs, "ppo": ppo, "torch_threads": threads,
+               "frames_per_s": total / wall, "env_share_of_wall": env.env_s / wall,
+               "env_us_per_frame": 1e6 * env.env_s / total, "frames": total,
+               "other_us_per_frame": other_us, "env_budget_us_per_frame": other_us / 9.0}
         env.close()
+        if name.startswith("PegInHoleVecEnv"):
+            row.update(_replay(make, n_envs, args.seed, env))
+        out[f"{name}, {ppo} PPO"] = row
+    torch.set_num_threads(default_threads)
     return out
+
+
+def _torch_threads(ppo: str, default: int) -> int:
+    """torch's threads in a PPO timing: the machine's for SB3's defaults, the training
+    config's ``torch_threads`` (what ``scripts/train.py`` sets) for the project's."""
+    if ppo == "sb3-default":
+        return default
+    from agents.training import load_config
+
+    return load_config(ROOT / "configs" / "ppo" / "paper.yaml").torch_threads
 
 
 def make_ppo(args: Args):
@@ -412,9 +467,12 @@ def main() -> None:
             per = ", ".join(f"N={k}: {v:,.0f}" for k, v in row[key].items())
             print(f"{key} ({kind}): {per}; one call per push {row['one_call_per_push_per_s']:,.0f}")
     for kind, row in ppo_vec.items():
+        alone = (f", {row['env_alone_us_per_frame']:.0f} alone"
+                 if "env_alone_us_per_frame" in row else "")
         print(f"PPO over {kind:60s} {row['frames_per_s']:7.0f} frames/s, env "
               f"{100 * row['env_share_of_wall']:.0f}% of the wall time, "
-              f"{row['env_us_per_frame']:.0f} µs per frame")
+              f"{row['env_us_per_frame']:.0f} µs per frame{alone} "
+              f"(10% budget {row['env_budget_us_per_frame']:.0f})")
     for name, ok in targets.items():
         print(f"target {name}: {'met' if ok else 'NOT met'}")
     markdown = _markdown(results)
@@ -439,11 +497,20 @@ def _markdown(r: dict) -> str:
               "Rollouts of 2048 samples; `sb3-default`: SB3's PPO defaults (minibatch 64, 64×64 "
               "net); `project`: the hyperparameters of `configs/ppo/paper.yaml` (minibatch 256, "
               "128×128 net), a lighter update per sample, so the env's share is larger.", "",
-              "| vector env | PPO | frames/s | env share of wall time | env µs per frame |",
-              "|---|---|---|---|---|"]
+              "`torch threads`: the machine's for SB3's defaults, the training config's "
+              "`torch_threads` (what `scripts/train.py` sets) for the project's. `10% budget`: "
+              "the rest of PPO's wall time per frame / 9, what the env may take for a share "
+              "under 10%. `env alone`: the same steps replayed back to back with PPO's actions "
+              "(rewards checked equal), with no policy pass or update between them (best of 3).",
+              "",
+              "| vector env | PPO | torch threads | frames/s | env share of wall time | "
+              "env µs per frame | 10% budget µs per frame | env alone µs per frame |",
+              "|---|---|---|---|---|---|---|---|"]
     for row in r["ppo_over_vector_envs"].values():
-        lines.append(f"| {row['vector_env']} | {row['ppo']} | {row['frames_per_s']:,.0f} | "
-                     f"{100 * row['env_share_of_wall']:.0f}% | {row['env_us_per_frame']:.0f} |")
+        alone = f"{row['env_alone_us_per_frame']:.0f}" if "env_alone_us_per_frame" in row else "—"
+        lines.append(f"| {row['vector_env']} | {row['ppo']} | {row['torch_threads']} | "
+                     f"{row['frames_per_s']:,.0f} | {100 * row['env_share_of_wall']:.0f}% | "
+                     f"{row['env_us_per_frame']:.0f} | {row['env_budget_us_per_frame']:.0f} | {alone} |")
     pusht = (f"{r['gym_pusht_steps_per_s']:,.0f} steps/s (gym-pusht {r['gym_pusht_version']}, "
              "state observations, random actions, the same rounds)"
              if r["gym_pusht_steps_per_s"] else "not measured (pass --pusht-python)")
