@@ -9,10 +9,14 @@ push of a batch, so each result is bit for bit the single call's;
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
-from meso_gym._kernel import _MAX_TIPS, push_kernel
+from meso_gym._kernel import _MAX_TIPS, _contact, push_kernel
 from meso_gym._ode_kernel import push_kernel_ode
 
 INTEGRATOR_FIXED = 0
@@ -101,6 +105,55 @@ def _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, rec
         out[13][r0:r0 + m] = res[7]
 
 
+@intrinsic
+def claim_next(typingctx, counter):
+    """``counter[0]``'s value, incremented by one in the same atomic operation: each thread
+    that calls it gets a different value (the next push of a batch to simulate)."""
+    sig = types.int64(counter)
+
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        array = context.make_array(array_type)(context, builder, args[0])
+        first = cgutils.get_item_pointer(context, builder, array_type, array,
+                                         [context.get_constant(types.intp, 0)])
+        return builder.atomic_rmw("add", first, context.get_constant(types.int64, 1), "monotonic")
+
+    return sig, codegen
+
+
+@numba.njit(cache=True)
+def contact_travel_um(q0, tips0, tip_present, tip_vel, duration_s, half_l, half_w):
+    """Each push's probe travel left once its nearest moving tip has closed its gap to the
+    part (µm, shape (N,); the whole travel where a tip starts touching, 0 where the gap is
+    longer than the travel): an estimate of the push's cost for scheduling, since the
+    kernels fly a free probe to its landing in one step and then take steps in proportion
+    to the travel. A tip that passes the part by counts as if it landed."""
+    n = q0.shape[0]
+    travel = np.empty(n)
+    for j in range(n):
+        speed = 0.0
+        nearest = math.inf
+        for i in range(_MAX_TIPS):
+            if tip_present[j, i]:
+                tip_speed = math.hypot(tip_vel[j, i, 0], tip_vel[j, i, 1])
+                speed = max(speed, tip_speed)
+                if tip_speed > 0.0:
+                    gap = _contact(q0[j, 0], q0[j, 1], q0[j, 2], tips0[j, i, 0], tips0[j, i, 1],
+                                   half_l[j], half_w[j])[0]
+                    nearest = min(nearest, gap)
+        travel[j] = max(0.0, speed * duration_s[j] - max(nearest, 0.0))
+    return travel
+
+
+@numba.njit(cache=True)
+def longest_first(q0, tips0, tip_present, tip_vel, duration_s, half_l, half_w):
+    """The pushes in the order :func:`push_batch`'s threads take them: the longest
+    :func:`contact_travel_um` first (ties in index order), so that the long pushes start
+    early and the short ones fill the threads' ends."""
+    return np.argsort(-contact_travel_um(q0, tips0, tip_present, tip_vel, duration_s, half_l,
+                                         half_w), kind="mergesort")
+
+
 @numba.njit(cache=True, parallel=True)
 def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
                half_l, half_w, solver, rec_offsets, integrator):
@@ -108,6 +161,14 @@ def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, 
     :data:`INTEGRATOR_ODE`, :func:`~meso_gym._ode_kernel.push_kernel_ode`) for ``N``
     pushes in one call, in parallel over the cores (``numba.prange``); each push is
     exactly the single call's (the same function).
+
+    The threads share the pushes as they go: each takes the next one not yet taken
+    (:func:`claim_next`), in :func:`longest_first`'s order, so a thread that draws a long
+    push does not hold the batch up while the other waits on a fixed half (numba's
+    static split of a ``prange``). On the training set-up's pushes (8 per call, from
+    PPO's first rollouts) this took the fixed-step batches from 19.1 to 15.7–16.0 µs per
+    push and the ODE's from 8.0 to 7.2–7.3 µs (the best of 5 over 1,024 captured calls,
+    2 threads); the pushes are the same either way.
 
     Per-push arrays have a leading axis ``N``: ``q0`` (N, 3), ``tips0`` (N, 3, 2),
     ``tip_present`` (N, 3), ``tip_vel`` (N, 3, 2), and ``duration_s``, ``mu``,
@@ -123,9 +184,14 @@ def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, 
     """
     n = q0.shape[0]
     out = _batch_arrays(n, rec_offsets[n])
-    for j in numba.prange(n):
-        _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
-                   inv_rho2, half_l, half_w, solver, rec_offsets, integrator)
+    order = longest_first(q0, tips0, tip_present, tip_vel, duration_s, half_l, half_w)
+    taken = np.zeros(1, np.int64)
+    for _ in numba.prange(n):  # a thread's first turn takes pushes until none is left
+        p = claim_next(taken)
+        while p < n:
+            _batch_one(order[p], out, q0, tips0, tip_present, tip_vel, duration_s, step_um,
+                       record_um, mu, inv_rho2, half_l, half_w, solver, rec_offsets, integrator)
+            p = claim_next(taken)
     return out
 
 

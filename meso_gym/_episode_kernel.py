@@ -27,6 +27,8 @@ from meso_gym._batch import (
     ARRANGEMENT_DTP_STP,
     _batch_arrays,
     _batch_one,
+    claim_next,
+    longest_first,
     push_batch_serial,
     tips_batch,
 )
@@ -437,7 +439,7 @@ def push_step(idx, commands, draws, uniform, state, episode, setup, outcome):
 @numba.njit(cache=True, parallel=True)
 def push_step_parallel(idx, commands, draws, uniform, state, episode, setup, outcome):
     """:func:`push_step` with the pushes on all cores (:func:`~meso_gym._batch.push_batch`'s
-    loop: a cached function may not call a parallel one)."""
+    loop and schedule: a cached function may not call a parallel one)."""
     finite, unit, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(
         idx, commands, draws, uniform, state, episode, setup)
     m = idx.shape[0]
@@ -448,9 +450,14 @@ def push_step_parallel(idx, commands, draws, uniform, state, episode, setup, out
     no_records = np.zeros(m + 1, np.int64)
     pushed = _batch_arrays(m, 0)
     mu, inv_rho2, half_l, half_w = rows[0], rows[1], rows[2], rows[3]
-    for j in numba.prange(m):
-        _batch_one(j, pushed, true0, tips, present, velocity, duration, step_um, record_um, mu,
-                   inv_rho2, half_l, half_w, solver, no_records, integrator)
+    order = longest_first(true0, tips, present, velocity, duration, half_l, half_w)
+    taken = np.zeros(1, np.int64)
+    for _ in numba.prange(m):  # a thread's first turn takes pushes until none is left
+        p = claim_next(taken)
+        while p < m:
+            _batch_one(order[p], pushed, true0, tips, present, velocity, duration, step_um,
+                       record_um, mu, inv_rho2, half_l, half_w, solver, no_records, integrator)
+            p = claim_next(taken)
     return _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed)
 
 

@@ -176,3 +176,50 @@ def test_records_are_the_trajectories_samples(integrator):
         assert not poses.flags.writeable
     with pytest.raises(ValueError, match="records=True"):
         full.record(0)
+
+
+def test_contact_travel_is_the_travel_past_the_nearest_moving_gap():
+    """The threads' cost estimate (:func:`~meso_gym._batch.contact_travel_um`) against the
+    geometry worked by hand: an upright 1000 × 500 µm part (half-sizes 500, 250) at the
+    origin, probes moving in -x at 100 µm/s for 3 s (300 µm of travel)."""
+    from meso_gym._batch import contact_travel_um, longest_first
+
+    q0 = np.zeros((5, 3))
+    tips = np.zeros((5, 3, 2))
+    present = np.zeros((5, 3), np.bool_)
+    vel = np.zeros((5, 3, 2))
+    duration = np.full(5, 3.0)
+    half_l, half_w = np.full(5, 500.0), np.full(5, 250.0)
+    # 0: one tip 120 µm off the +x face; 1: touching it; 2: 400 µm off (never lands);
+    # 3: 120 µm off and a still tip touching (still tips do not count);
+    # 4: two moving tips 200 and 50 µm off a corner's faces (the nearer counts)
+    for j, (x, y) in enumerate([(620.0, 0.0), (500.0, 0.0), (900.0, 0.0), (620.0, 0.0), (700.0, 0.0)]):
+        tips[j, 0] = x, y
+        present[j, 0] = True
+        vel[j, 0] = -100.0, 0.0
+    tips[3, 2] = -500.0, 0.0
+    present[3, 2] = True
+    tips[4, 1] = 0.0, 300.0
+    present[4, 1] = True
+    vel[4, 1] = -100.0, 0.0
+    travel = contact_travel_um(q0, tips, present, vel, duration, half_l, half_w)
+    assert np.allclose(travel, [180.0, 300.0, 0.0, 180.0, 250.0], rtol=0, atol=1e-9)
+    assert longest_first(q0, tips, present, vel, duration, half_l, half_w).tolist() == [1, 4, 0, 3, 2]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 17])
+def test_threads_take_every_push_once(n):
+    """The threads share a batch push by push (:func:`~meso_gym._batch.claim_next`): for
+    batches smaller and larger than the thread count, every push is simulated once, into
+    its own row (the serial kernel's outputs, bit for bit; rows left unwritten would hold
+    whatever the uninitialised outputs held)."""
+    p = random_pushes(n, seed=11 + n)
+    kwargs = dict(speed_um_s=p["speed"], duration_s=p["duration"], arrangement=p["arrangement"],
+                  stp_um=p["stp"])
+    for integrator in ("fixed", "ode"):
+        threads = simulate_pushes(p["poses"], p["params"], p["pushers"], integrator=integrator,
+                                  parallel=True, **kwargs)
+        serial = simulate_pushes(p["poses"], p["params"], p["pushers"], integrator=integrator,
+                                 parallel=False, **kwargs)
+        for name in ("final_poses", "jammed", "duration_s", "n_steps", "max_penetration_um"):
+            assert np.array_equal(getattr(threads, name), getattr(serial, name)), (integrator, name)
