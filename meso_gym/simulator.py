@@ -276,18 +276,19 @@ def simulate_push(
     )
 
 
-PARALLEL_MIN_PUSHES = 8
+PARALLEL_MIN_PUSHES = 4
 """Batches of at least this many pushes run on all cores by default (:func:`simulate_pushes`,
-the vector envs' step). From 8 up the threads paid when the threshold was set (at
-785eb10, before the fixed-step kernel was made twice as fast): the training set-up (8
-sub-envs, the goal-frame codec, SB3's PPO) spent 59 µs per frame in the env with them
-against 75 serial, 8 fixed-step sub-envs 72 against 88; with the faster kernel the
-training set-up's vector env alone still steps in 31–33 µs per frame with them against
-36–38 serial. A process that
-shares the cores with others (parallel training runs, a benchmark's workers) should limit
-numba to one thread (``numba.set_num_threads(1)``, or ``NUMBA_NUM_THREADS=1`` before numba
-is imported), as the benchmark's and the planner evaluation's workers do: with one thread
-the default is the serial kernel (:func:`use_threads`)."""
+the vector envs' step). The threads share a batch push by push
+(:func:`meso_gym._batch.push_batch`), and from 4 up that pays: the training set-up's
+vector env alone (the goal-frame codec, actions drawn with PPO's initial spread, 2
+threads, best of 3 at 12c939e) stepped 4 sub-envs in 32.6 µs per frame with threads
+against 39.8 serial, 8 in 23.9 against 34.8, and 2 in 48.8 against 48.3; with
+``integrator="ode"`` 21.5 against 23.4 (4), 15.0 against 18.9 (8) and 32.7 against 31.3
+(2). A process that shares the cores with others (parallel training runs, a benchmark's
+workers) should limit numba to one thread (``numba.set_num_threads(1)``, or
+``NUMBA_NUM_THREADS=1`` before numba is imported), as the benchmark's and the planner
+evaluation's workers do: with one thread the default is the serial kernel
+(:func:`use_threads`)."""
 
 
 def use_threads(n: int, min_pushes: int = PARALLEL_MIN_PUSHES) -> bool:

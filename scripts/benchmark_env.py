@@ -60,8 +60,9 @@ class Args:
     the two share a 2-core machine, and one round alone varies by ±15 %)"""
     batch_sizes: tuple[int, ...] = (1, 8, 64, 256, 1024)
     """batch sizes of the batched-push timing"""
-    ppo_rounds: int = 3
-    """PPO rollouts (of 2048 samples each) timed per vector env kind and PPO setting"""
+    ppo_rounds: int = 6
+    """PPO rollouts (of 2048 samples each) timed per vector env kind and PPO setting (with
+    3, the training set-up's project row read 19–21 % in five runs of the same code)"""
     ppo_big_envs: int = 64
     """sub-envs of the larger batched VecEnv in the PPO timing"""
     pusht_python: str = ""
