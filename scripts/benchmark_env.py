@@ -62,7 +62,7 @@ class Args:
     """batch sizes of the batched-push timing"""
     ppo_rounds: int = 6
     """PPO rollouts (of 2048 samples each) timed per vector env kind and PPO setting (with
-    3, the training set-up's project row read 19–21 % in five runs of the same code)"""
+    3, two runs of the training set-up's project row at 12c939e read 19 % and 21 %)"""
     ppo_big_envs: int = 64
     """sub-envs of the larger batched VecEnv in the PPO timing"""
     pusht_python: str = ""
