@@ -154,6 +154,19 @@ def longest_first(q0, tips0, tip_present, tip_vel, duration_s, half_l, half_w):
                                          half_w), kind="mergesort")
 
 
+@numba.njit(cache=True)
+def take_pushes(taken, order, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um,
+                mu, inv_rho2, half_l, half_w, solver, rec_offsets, integrator):
+    """One thread's share of a batch in :func:`push_batch`'s loop: the next push of
+    ``order`` not yet taken (``taken``, :func:`claim_next`), until none is left."""
+    n = order.shape[0]
+    p = claim_next(taken)
+    while p < n:
+        _batch_one(order[p], out, q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um,
+                   mu, inv_rho2, half_l, half_w, solver, rec_offsets, integrator)
+        p = claim_next(taken)
+
+
 @numba.njit(cache=True, parallel=True)
 def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
                half_l, half_w, solver, rec_offsets, integrator):
@@ -187,11 +200,8 @@ def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, 
     order = longest_first(q0, tips0, tip_present, tip_vel, duration_s, half_l, half_w)
     taken = np.zeros(1, np.int64)
     for _ in numba.prange(n):  # a thread's first turn takes pushes until none is left
-        p = claim_next(taken)
-        while p < n:
-            _batch_one(order[p], out, q0, tips0, tip_present, tip_vel, duration_s, step_um,
-                       record_um, mu, inv_rho2, half_l, half_w, solver, rec_offsets, integrator)
-            p = claim_next(taken)
+        take_pushes(taken, order, out, q0, tips0, tip_present, tip_vel, duration_s, step_um,
+                    record_um, mu, inv_rho2, half_l, half_w, solver, rec_offsets, integrator)
     return out
 
 

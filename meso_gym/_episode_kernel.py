@@ -26,10 +26,9 @@ from meso_gym._batch import (
     ARRANGEMENT_DTP,
     ARRANGEMENT_DTP_STP,
     _batch_arrays,
-    _batch_one,
-    claim_next,
     longest_first,
     push_batch_serial,
+    take_pushes,
     tips_batch,
 )
 from meso_gym._kernel import STATUS_BAD_START, STATUS_JAMMED
@@ -453,11 +452,8 @@ def push_step_parallel(idx, commands, draws, uniform, state, episode, setup, out
     order = longest_first(true0, tips, present, velocity, duration, half_l, half_w)
     taken = np.zeros(1, np.int64)
     for _ in numba.prange(m):  # a thread's first turn takes pushes until none is left
-        p = claim_next(taken)
-        while p < m:
-            _batch_one(order[p], pushed, true0, tips, present, velocity, duration, step_um,
-                       record_um, mu, inv_rho2, half_l, half_w, solver, no_records, integrator)
-            p = claim_next(taken)
+        take_pushes(taken, order, pushed, true0, tips, present, velocity, duration, step_um,
+                    record_um, mu, inv_rho2, half_l, half_w, solver, no_records, integrator)
     return _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed)
 
 
