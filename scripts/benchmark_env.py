@@ -203,7 +203,7 @@ def time_pushes(args: Args) -> dict:
 
 
 _PUSHT_SNIPPET = """
-import json, sys, time
+import importlib.metadata, json, sys, time
 import gymnasium as gym
 import gym_pusht  # noqa: F401
 env = gym.make("gym_pusht/PushT-v0", obs_type="state")
@@ -217,7 +217,7 @@ for a in actions:
     if term or trunc:
         env.reset()
 print(json.dumps({"steps_per_s": steps / (time.perf_counter() - start),
-                  "gym_pusht": getattr(gym_pusht, "__version__", "?")}))
+                  "gym_pusht": importlib.metadata.version("gym-pusht")}))
 """
 
 
