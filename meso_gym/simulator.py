@@ -531,6 +531,10 @@ def _push_arrays(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y,
     """The compiled pushes of :func:`simulate_pushes` and :func:`simulate_rows`, with the
     records' row offsets (room for every push's records when ``keep_records``).
 
+    The tips are placed (:func:`meso_gym._batch.tips_batch`), then pushed
+    (:func:`run_tip_batch`); a push whose tip starts inside the part raises
+    ``ValueError`` naming it.
+
     :returns: ``(the kernel's outputs, tips, present, velocity, offsets)``.
     """
     n = q0.shape[0]
@@ -539,9 +543,13 @@ def _push_arrays(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y,
         travel = speed * duration
         steps = np.where(travel > 0.0, np.maximum(1, np.ceil(travel / step_um - 1e-9)), 0)
         offsets[1:] = np.cumsum(2 * steps.astype(np.int64) + 10)
-    out, tips, present, velocity = _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x,
-                                           dirs_y, norm, step_um, record_um, solver_code,
-                                           offsets, integrator_code, parallel)
+    unit = np.empty((n, 2))
+    unit[:, 0] = speed * dirs_x / norm
+    unit[:, 1] = speed * dirs_y / norm
+    tips, present, velocity = _batch.tips_batch(pushers, np.ascontiguousarray(rows[:, 4:6]), codes,
+                                                stp, unit)
+    out = run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,
+                        offsets, integrator_code, parallel)
     return out, tips, present, velocity, offsets
 
 
@@ -558,25 +566,6 @@ def _push_batch(out, offsets, records: bool, results) -> PushBatch:
     return PushBatch(final_poses=final_q, jammed=status == _kernel.STATUS_JAMMED,
                      duration_s=elapsed, n_steps=n_steps, max_penetration_um=max_pen,
                      modes_seen_mask=seen, results=results, records=kept)
-
-
-def _launch(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um,
-            record_um, solver_code, offsets, integrator_code, parallel):
-    """The compiled batch of checked inputs (:func:`simulate_pushes`,
-    the batched env step): the tips, then the pushes; a push whose tip starts
-    inside the part raises ``ValueError`` naming it.
-
-    :returns: ``(the kernel's outputs, tips, present, velocity)``.
-    """
-    n = q0.shape[0]
-    unit = np.empty((n, 2))
-    unit[:, 0] = speed * dirs_x / norm
-    unit[:, 1] = speed * dirs_y / norm
-    tips, present, velocity = _batch.tips_batch(pushers, np.ascontiguousarray(rows[:, 4:6]), codes,
-                                                stp, unit)
-    out = run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,
-                        offsets, integrator_code, parallel)
-    return out, tips, present, velocity
 
 
 def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,

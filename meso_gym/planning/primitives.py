@@ -421,9 +421,7 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
         last_push[go], last_x[go] = push[k], x_end[k]
         pushes[go] = _clipped_push(push[k] - (x_end[k] - target_x_um) / slopes[go])
         moved = pushes[go] != push[k]  # else clipped to the push range: the command stays
-        for i in np.flatnonzero(done):
-            ends[active[i]] = (batch.final_poses[i].copy(), bool(batch.jammed[i]))
-        for i in k[~moved]:
+        for i in np.concatenate([np.flatnonzero(done), k[~moved]]):
             ends[active[i]] = (batch.final_poses[i].copy(), bool(batch.jammed[i]))
         active = go[moved]
     commands = [make_command(top, push, speed_index)
