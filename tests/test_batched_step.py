@@ -8,6 +8,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from reference_env import reference
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import meso_gym  # noqa: F401
@@ -82,7 +83,7 @@ def test_array_step_equals_single_envs_bit_for_bit(uncertainty, integrator, init
     make_codec = GoalFrameCodec if codec == "goal" else FlatBoxCodec
     ours = PegInHoleVecEnv(num_envs=n, action_format=make_codec(), **kwargs)
     assert ours._episodes is not None  # the array step serves this config
-    ref = VecMonitor(DummyVecEnv([lambda: CodecAction(gym.make(ENV_ID, **kwargs), make_codec())
+    ref = VecMonitor(DummyVecEnv([lambda: reference(CodecAction(gym.make(ENV_ID, **kwargs), make_codec()))
                                   for _ in range(n)]))
     ours.seed(3)
     ref.seed(3)
@@ -111,7 +112,7 @@ def test_a_state_set_from_outside_is_read_back_before_the_next_step():
     n = 4
     kwargs = {"uncertainty": "paper", "init": "wide", "record_trajectory": False, "integrator": "ode"}
     ours = PegInHoleVecEnv(num_envs=n, **kwargs)
-    ref = DummyVecEnv([lambda: FlatBoxAction(gym.make(ENV_ID, **kwargs)) for _ in range(n)])
+    ref = DummyVecEnv([lambda: reference(FlatBoxAction(gym.make(ENV_ID, **kwargs))) for _ in range(n)])
     ours.seed(8)
     ref.seed(8)
     ours.reset()
@@ -289,6 +290,8 @@ def test_gymnasium_vector_env_array_step_equals_sync_vector_env(integrator):
     ours = gym.make_vec(ENV_ID, num_envs=n, **kwargs)
     assert ours.unwrapped._episodes is not None
     ref = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", **kwargs)
+    for env in ref.envs:
+        reference(env)
     o1, i1 = ours.reset(seed=9)
     o2, i2 = ref.reset(seed=9)
     assert _same(o1, o2) and _same_batched_info(i1, i2)
@@ -576,3 +579,92 @@ def test_a_pending_state_is_built_once_per_step_and_moves_on_with_the_steps():
     venv.envs[1].state = venv.envs[1].state  # set from outside: read back, then pending again
     venv.step(short)
     assert venv.envs[1].state.pushes == 3 and venv.envs[0].state.pushes == 3
+
+
+@pytest.mark.parametrize("uncertainty, integrator, codec", [
+    ("paper", "fixed", "box"), ("worst", "ode", "goal"), ("4x", "fixed", "goal")])
+def test_single_env_array_step_equals_the_state_functions(uncertainty, integrator, codec):
+    """A single env on its own one-row arrays (what ``gym.make`` gives for the
+    quasi-static backend without trajectories) equals the state functions' path step for
+    step: observations, rewards and flags (types included), infos, states, the
+    generator's position; across episode ends, resets with and without options, a state
+    set from outside, and a step after the end (refused by both)."""
+    uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
+    kwargs = {"uncertainty": uset, "init": "wide", "max_pushes": 4, "record_trajectory": False,
+              "integrator": integrator}
+    make_codec = GoalFrameCodec if codec == "goal" else FlatBoxCodec
+    ours = CodecAction(gym.make(ENV_ID, **kwargs), make_codec())
+    ref = reference(CodecAction(gym.make(ENV_ID, **kwargs), make_codec()))
+    assert ours.unwrapped._own_arrays() is not None and ref.unwrapped._own_arrays() is None
+    assert _same(ours.reset(seed=11), ref.reset(seed=11))
+    rng = np.random.default_rng(12)
+    ends = 0
+    for step in range(60):
+        action = rng.uniform(-1.0, 1.0, size=5).astype(np.float32)
+        if step % 2:
+            action[2] = rng.uniform(-1.0, -0.5)  # a short push: longer episodes
+        out1, out2 = ours.step(action), ref.step(action)
+        assert all(_same(x, y) for x, y in zip(out1, out2, strict=True)), step
+        assert type(out1[1]) is float and type(out1[2]) is bool and type(out1[3]) is bool
+        if step % 4 == 0:
+            assert _same_state(ours.unwrapped.state, ref.unwrapped.state)
+        assert ours.unwrapped.np_random.bit_generator.state == ref.unwrapped.np_random.bit_generator.state
+        if not (out1[2] or out1[3]):
+            continue
+        ends += 1
+        for env in (ours, ref):
+            with pytest.raises(gym.error.ResetNeeded, match="ended"):
+                env.step(action)
+        if ends % 3 == 1:
+            options = {"pose": (1200.0, 150.0 * (ends % 2), 0.4)}
+            assert _same(ours.reset(options=options), ref.reset(options=options))
+        elif ends % 3 == 2:
+            assert _same(ours.reset(), ref.reset())
+            for env in (ours, ref):  # a state set from outside, read back at the next step
+                state = env.unwrapped.state
+                env.unwrapped.state = PegInHoleState(true_pose=np.array([900.0, -200.0, 0.3]),
+                                                     sensed_pose=state.sensed_pose.copy(),
+                                                     params=state.params)
+        else:
+            assert _same(ours.reset(seed=ends), ref.reset(seed=ends))
+    assert ends >= 6
+
+
+def test_a_sub_env_stepped_by_itself_and_by_its_vector_env_keeps_one_state():
+    """A vector env's sub-env stepped directly (on its own arrays) between the vector
+    env's steps: each steps from the state the other left, as single envs do. (The two
+    runs go one after the other: the reference's state updates would otherwise tell the
+    array steps that some state was set.)"""
+    kwargs = {"uncertainty": "paper", "init": "wide", "max_pushes": 50, "record_trajectory": False}
+    rng = np.random.default_rng(2)
+    batches = [rng.uniform(-1.0, 1.0, size=(2, 5)).astype(np.float32) for _ in range(4)]
+    for actions in batches:
+        actions[:, 2] = -0.9  # short pushes: the episodes go on
+
+    def run(venv, sub_env_step):
+        venv.seed(2)
+        outs = [venv.reset()]
+        for actions in batches:
+            outs.append(venv.step(actions)[:3])
+            outs.append(tuple(_untimed(x) if isinstance(x, dict) else x
+                              for x in sub_env_step(FlatBoxCodec().decode(actions[0]))))
+        return outs
+
+    ours = PegInHoleVecEnv(num_envs=2, **kwargs)
+    got = run(ours, ours.envs[0].step)
+    assert ours.envs[0]._own_arrays() is not None
+    ref = DummyVecEnv([lambda: reference(FlatBoxAction(gym.make(ENV_ID, **kwargs))) for _ in range(2)])
+    want = run(ref, ref.envs[0].unwrapped.step)
+    assert all(_same(a, b) for a, b in zip(got, want, strict=True))
+    assert not any(out[2].any() for out in got[1::2])
+    for env, wrapped in zip(ours.envs, ref.envs, strict=True):
+        assert _same_state(env.state, wrapped.unwrapped.state)
+
+
+def test_the_single_env_array_step_serves_only_the_quasi_static_env_without_records():
+    from meso_gym.envs.peg_in_hole import PegInHoleEnv
+
+    assert PegInHoleEnv(record_trajectory=False)._own_arrays() is not None
+    assert PegInHoleEnv()._own_arrays() is None  # record_trajectory=True by default
+    assert PegInHoleEnv(record_trajectory=False, render_mode="rgb_array")._own_arrays() is None
+    assert PegInHoleEnv(record_trajectory=False, backend="pymunk")._own_arrays() is None

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from recording_codec import RecordingCodec
+from reference_env import reference
 from stable_baselines3 import PPO
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
@@ -33,7 +34,7 @@ def test_make_vec_uses_the_vector_entry_point():
 def test_vector_env_matches_single_envs_resets_included(num_envs):
     """Next-step autoreset: the step after an episode's end resets that env."""
     vec = gym.make_vec(ENV_ID, num_envs=num_envs, **KWARGS)
-    singles = [gym.make(ENV_ID, max_episode_steps=3, **KWARGS) for _ in range(num_envs)]
+    singles = [reference(gym.make(ENV_ID, max_episode_steps=3, **KWARGS)) for _ in range(num_envs)]
     vobs, vinfo = vec.reset(seed=11)
     for i, env in enumerate(singles):
         obs, info = env.reset(seed=11 + i)
@@ -90,7 +91,8 @@ def test_sb3_vecenv_matches_dummy_vec_env(wrapper, fmt):
     """Same-step autoreset, terminal_observation and TimeLimit.truncated as DummyVecEnv."""
     n = 3
     ours = PegInHoleVecEnv(num_envs=n, action_format=fmt, **KWARGS)
-    ref = DummyVecEnv([lambda: wrapper(gym.make(ENV_ID, max_episode_steps=3, **KWARGS)) for _ in range(n)])
+    ref = DummyVecEnv([lambda: reference(wrapper(gym.make(ENV_ID, max_episode_steps=3, **KWARGS)))
+                       for _ in range(n)])
     ours.seed(21)
     ref.seed(21)
     assert np.array_equal(ours.reset(), ref.reset())
@@ -292,7 +294,8 @@ def test_make_vec_with_wrappers_needs_sync_mode():
 def test_sb3_vecenv_fills_episode_statistics_like_vec_monitor():
     n = 3
     ours = PegInHoleVecEnv(num_envs=n, action_format="box", **KWARGS)
-    ref = VecMonitor(DummyVecEnv([lambda: FlatBoxAction(gym.make(ENV_ID, **KWARGS)) for _ in range(n)]))
+    ref = VecMonitor(DummyVecEnv([lambda: reference(FlatBoxAction(gym.make(ENV_ID, **KWARGS)))
+                                  for _ in range(n)]))
     ours.seed(2)
     ref.seed(2)
     ours.reset()
@@ -373,7 +376,7 @@ def test_batched_step_of_many_sub_envs_equals_single_envs(record, uncertainty, i
     kwargs = {"uncertainty": uset, "init": "wide", "record_trajectory": record,
               "integrator": integrator}
     ours = PegInHoleVecEnv(num_envs=n, action_format="box", **kwargs)
-    ref = DummyVecEnv([lambda: FlatBoxAction(gym.make(ENV_ID, **kwargs)) for _ in range(n)])
+    ref = DummyVecEnv([lambda: reference(FlatBoxAction(gym.make(ENV_ID, **kwargs))) for _ in range(n)])
     ours.seed(5)
     ref.seed(5)
     assert np.array_equal(ours.reset(), ref.reset())

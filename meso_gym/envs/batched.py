@@ -375,6 +375,10 @@ class EpisodeArrays:
         """
         unc = self.config.uncertainty
         rows = idx.tolist()
+        origins = self._origins
+        for i in rows:  # a sub-env this object did not leave its state: it now takes it on
+            if origins[i] is None or envs[i]._state_origin is not origins[i]:
+                self._unarmed.add(i)
         n_params = len(PARAM_FIELDS)
         rngs = [envs[i].np_random for i in rows]
         if unc.worst_case:

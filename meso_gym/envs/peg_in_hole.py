@@ -60,6 +60,7 @@ from meso_gym.task import (  # noqa: F401  (re-exported: importable from here as
     SPEEDS_UM_S,
     STP_HEIGHT_RANGE_UM,
     PushCommand,
+    PushCommands,
     angle_error_pi_rad,
     angle_errors_pi_rad,
     back_off_um,
@@ -80,6 +81,9 @@ from meso_gym.task import (  # noqa: F401  (re-exported: importable from here as
     x_extent_at_height,
 )
 from meso_gym.uncertainty import PARAM_FIELDS, UncertaintySet, load_uncertainty_set
+
+_FIRST_ROW = np.zeros(1, dtype=np.int64)
+"""The one row of an env's own :class:`~meso_gym.envs.batched.EpisodeArrays`."""
 
 _inside = point_in_part
 """Old name of :func:`meso_gym.task.point_in_part`."""
@@ -1106,6 +1110,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         self.observation_space = observation_space()
         self.state = None
         self._viewer = None
+        self._arrays = None  # the env's own one-row EpisodeArrays, made at its first step there
 
     @property
     def state(self) -> PegInHoleState | None:
@@ -1135,6 +1140,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         self._state = None
         self._pending_state = pending
         self._state_origin = pending
+        PegInHoleEnv._states_set += 1  # another batched step that held this env must look again
 
     @property
     def uncertainty(self) -> UncertaintySet:
@@ -1155,6 +1161,11 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
             unknown parameter name or an invalid value; the env is then left as it was.
         """
         pose, params = parse_reset_options(options, self.config.uncertainty)
+        arrays = self._own_arrays() if pose is None and params is None else None
+        if arrays is not None:  # initial()'s draws and state, as arrays (the same bits, tested)
+            super().reset(seed=seed)
+            obs, infos = arrays.reset((self,), _FIRST_ROW)
+            return obs[0], infos[0]
         return self._reset(seed, pose, params)
 
     def _reset(self, seed: int | None, pose, params):
@@ -1186,8 +1197,33 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
             raise gym.error.ResetNeeded(f"the episode has ended ({ended} after {self.state.pushes} "
                                         "pushes); call reset() before step()")
 
+    def _own_arrays(self):
+        """The env's own one-row :class:`~meso_gym.envs.batched.EpisodeArrays`, which
+        steps and resets it in one compiled call each where it serves the env (the
+        quasi-static backend, no trajectories kept, no render mode); else None."""
+        if self._arrays is None:
+            from meso_gym.envs.batched import EpisodeArrays, fast_path_serves
+
+            if not fast_path_serves(self.config, self.render_mode):
+                self._arrays = False
+            else:
+                self._arrays = EpisodeArrays(self.config, 1)
+        return self._arrays or None
+
     def _step_command(self, command: PushCommand):
-        """:meth:`step` with a parsed command (the vector envs' entry)."""
+        """:meth:`step` with a parsed command. Where the env's own
+        :class:`~meso_gym.envs.batched.EpisodeArrays` serves it, the push goes through
+        them (the same bits as :func:`transition` and :func:`step_outcomes`, tested), and
+        the state is built only when read."""
+        arrays = self._own_arrays()
+        if arrays is not None:
+            envs = (self,)
+            arrays.sync(envs)  # raises ResetNeeded before the first reset
+            if arrays.ended[0]:
+                self._check_steppable()  # raises the episode's end
+            obs, rewards, terminated, truncated_, infos = arrays.step(
+                envs, _FIRST_ROW, PushCommands.from_commands((command,)))
+            return obs[0], rewards.item(), terminated.item(), truncated_.item(), infos[0]
         self._check_steppable()
         state = self.state
         next_state = transition(self.config, state, command, self.np_random)
