@@ -12,12 +12,14 @@ under 10 % of PPO's training wall time over the batched ``PegInHoleVecEnv``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
 import shlex
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -65,6 +67,11 @@ class Args:
     3, two runs of the training set-up's project row at 12c939e read 19 % and 21 %)"""
     ppo_big_envs: int = 64
     """sub-envs of the larger batched VecEnv in the PPO timing"""
+    train_steps: int = -1
+    """timesteps of the project's own training run that is timed (``agents.training.train``
+    with ``configs/ppo/paper.yaml``, as ``scripts/train.py`` runs it: VecNormalize,
+    evaluations and checkpoints every 50,000 steps); -1: the config's ``n_timesteps``,
+    0: skip"""
     pusht_python: str = ""
     """a Python with gym-pusht installed, to time its env.step in the same run ("": skip)"""
     out: str = "results/benchmark_env.json"
@@ -85,9 +92,11 @@ def parse_args() -> Args:
     return Args(**ns)
 
 
-def time_single(args: Args) -> float:
-    """Steps/s of ``gym.make`` (with its default wrappers) under random native actions."""
-    env = gym.make(ENV_ID, uncertainty=args.uncertainty)
+def time_single(args: Args, record_trajectory: bool = True) -> float:
+    """Steps/s of ``gym.make`` (with its default wrappers) under random native actions;
+    by default it keeps each push's trajectory (``info["trajectory"]``), without it the
+    env steps on its own one-row arrays (:mod:`meso_gym.envs.batched`)."""
+    env = gym.make(ENV_ID, uncertainty=args.uncertainty, record_trajectory=record_trajectory)
     env.action_space.seed(args.seed)
     actions = [env.action_space.sample() for _ in range(args.steps)]
     env.reset(seed=args.seed)
@@ -317,6 +326,118 @@ def _ppo_settings(name: str, n_envs: int) -> dict:
     return kwargs
 
 
+class _TimedEnv:
+    """A single env whose ``reset`` and ``step`` seconds and steps are counted (the
+    training run's evaluation env)."""
+
+    def __init__(self, env, watch: dict):
+        self.env, self.watch = env, watch
+
+    def reset(self, **kwargs):
+        start = time.perf_counter()
+        out = self.env.reset(**kwargs)
+        self.watch["eval_env_s"] += time.perf_counter() - start
+        return out
+
+    def step(self, action):
+        start = time.perf_counter()
+        out = self.env.step(action)
+        self.watch["eval_env_s"] += time.perf_counter() - start
+        self.watch["eval_frames"] += 1
+        return out
+
+
+@contextlib.contextmanager
+def _patched(owner, name: str, make):
+    """``owner.name`` replaced by ``make(original)`` inside the block, restored after."""
+    original = getattr(owner, name)
+    setattr(owner, name, make(original))
+    try:
+        yield
+    finally:
+        setattr(owner, name, original)
+
+
+def time_training(args: Args) -> dict | None:
+    """The env's share of the project's own training run (``agents.training.train`` with
+    ``configs/ppo/paper.yaml``, into a temporary folder): the seconds inside the training
+    VecEnv's steps and resets, and inside the evaluation env's, against the run's wall
+    time. ``VecNormalize``, the policy, the updates, the evaluations' policy passes and the
+    checkpoints are the rest. None when ``train_steps`` is 0."""
+    if args.train_steps == 0:
+        return None
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents import training
+
+    config_path = ROOT / "configs" / "ppo" / "paper.yaml"
+    config = training.load_config(config_path)
+    steps = config.n_timesteps if args.train_steps < 0 else args.train_steps
+    watch = {"train_env_s": 0.0, "train_step_s": 0.0, "train_frames": 0, "eval_env_s": 0.0,
+             "eval_frames": 0, "normalize_s": 0.0}
+
+    def timed_step_wait(original):
+        def step_wait(self):
+            start = time.perf_counter()
+            out = original(self)
+            seconds = time.perf_counter() - start
+            watch["train_env_s"] += seconds
+            watch["train_step_s"] += seconds
+            watch["train_frames"] += self.num_envs
+            return out
+        return step_wait
+
+    def timed_reset(original):
+        def reset(self):
+            start = time.perf_counter()
+            out = original(self)
+            watch["train_env_s"] += time.perf_counter() - start
+            return out
+        return reset
+
+    def timed_normalize(original):
+        def step_wait(self):
+            start = time.perf_counter()
+            out = original(self)
+            watch["normalize_s"] += time.perf_counter() - start  # the env's step included
+            return out
+        return step_wait
+
+    def timed_evaluation(original):
+        def evaluate(predict, env, seeds):
+            return original(predict, _TimedEnv(env, watch), seeds)
+        return evaluate
+
+    threads = torch.get_num_threads()
+    with (tempfile.TemporaryDirectory() as tmp,
+          _patched(PegInHoleVecEnv, "step_wait", timed_step_wait),
+          _patched(PegInHoleVecEnv, "reset", timed_reset),
+          _patched(VecNormalize, "step_wait", timed_normalize),
+          _patched(training, "evaluate_policy_episodes", timed_evaluation)):
+        start = time.perf_counter()
+        summary = training.train(config_path, out_dir=Path(tmp) / "run", n_timesteps=steps, progress=True)
+        wall = time.perf_counter() - start
+    torch.set_num_threads(threads)
+    frames = summary["timesteps"]
+    if watch["train_frames"] != frames:
+        raise RuntimeError(f"the training stepped {frames} frames, {watch['train_frames']} of them "
+                           "through PegInHoleVecEnv: it did not train over the batched VecEnv")
+    env_s = watch["train_env_s"] + watch["eval_env_s"]
+    return {"config": str(config_path.relative_to(ROOT)), "timesteps": frames,
+            "n_envs": config.n_envs, "torch_threads": config.torch_threads, "wall_s": wall,
+            "frames_per_s": frames / wall, "train_env_s": watch["train_env_s"],
+            "eval_env_s": watch["eval_env_s"], "eval_frames": watch["eval_frames"],
+            "normalize_s": watch["normalize_s"] - watch["train_step_s"],
+            "env_share_of_wall": watch["train_env_s"] / wall,
+            "env_share_with_evaluation": env_s / wall,
+            "env_us_per_frame": 1e6 * watch["train_env_s"] / frames,
+            "env_with_evaluation_us_per_frame": 1e6 * env_s / frames,
+            "eval_env_us_per_eval_frame": 1e6 * watch["eval_env_s"] / max(watch["eval_frames"], 1),
+            "other_us_per_frame": 1e6 * (wall - env_s) / frames,
+            "env_budget_us_per_frame": 1e6 * (wall - env_s) / frames / 9.0,
+            "final_success_rate": summary["success_rate"]}
+
+
 def time_ppo_vecenvs(args: Args) -> dict:
     """PPO's training frames/s (``learn`` of ``ppo_rounds`` rollouts of 2048 samples) over
     each kind of vector env, with SB3's default PPO and with the project's, and the share
@@ -403,9 +524,10 @@ def main() -> None:
     args = parse_args()
     torch.set_num_threads(max(os.cpu_count() or 1, 1))
     model, collect_s = make_ppo(args)
-    singles, updates, pushts = [], [], []
+    singles, lean_singles, updates, pushts = [], [], [], []
     for _ in tqdm(range(args.rounds), desc="rounds (single env, gym-pusht, PPO update)", leave=False):
         singles.append(time_single(args))
+        lean_singles.append(time_single(args, record_trajectory=False))
         pusht = time_pusht(args)
         if pusht is not None:
             pushts.append(pusht)
@@ -416,6 +538,7 @@ def main() -> None:
     sb3_vec = time_sb3_vecenv(args)
     pushes = time_pushes(args)
     ppo_vec = time_ppo_vecenvs(args)
+    run = time_training(args)
     targets = {}
     for integ, key in (("fixed", "batched_pushes_per_s"), ("ode", "batched_ode_pushes_per_s")):
         targets[f"{integ}: random pushes/s at N=256 >= 30000"] = \
@@ -425,11 +548,16 @@ def main() -> None:
     for name, row in ppo_vec.items():
         if name.startswith("PegInHoleVecEnv"):
             targets[f"env share of PPO wall time < 10%: {name}"] = row["env_share_of_wall"] < 0.10
+    if run is not None:
+        name = "env share of the project's training run's wall time < 10% (its evaluations' env included)"
+        targets[name] = run["env_share_with_evaluation"] < 0.10
     results = {
         "command": "python " + shlex.join(sys.argv),
         "args": asdict(args),
         "single_env_steps_per_s": single,
         "single_env_steps_per_s_rounds": singles,
+        "single_env_no_trajectory_steps_per_s": float(np.median(lean_singles)),
+        "single_env_no_trajectory_steps_per_s_rounds": lean_singles,
         "ppo_update_s_per_sample_rounds": updates,
         "gymnasium_vector_env_steps_per_s": vector,
         "sb3_vecenv_steps_per_s": sb3_vec,
@@ -445,6 +573,7 @@ def main() -> None:
         "gym_pusht_version": pushts[0]["gym_pusht"] if pushts else None,
         "batched_pushes": pushes,
         "ppo_over_vector_envs": ppo_vec,
+        "training_run": run,
         "batched_targets_met": targets,
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(),
@@ -455,6 +584,8 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     print(f"single env            {single:9.0f} steps/s  ({1e3 / single:.3f} ms/step)")
+    lean = results["single_env_no_trajectory_steps_per_s"]
+    print(f"single env, no trajectory {lean:5.0f} steps/s  ({1e3 / lean:.3f} ms/step)")
     if results["gym_pusht_steps_per_s"]:
         print(f"gym-pusht env.step    {results['gym_pusht_steps_per_s']:9.0f} steps/s")
     print(f"gymnasium vector env  {vector:9.0f} steps/s  ({args.num_envs} envs)")
@@ -474,6 +605,12 @@ def main() -> None:
               f"{100 * row['env_share_of_wall']:.0f}% of the wall time, "
               f"{row['env_us_per_frame']:.0f} µs per frame{alone} "
               f"(10% budget {row['env_budget_us_per_frame']:.0f})")
+    if run is not None:
+        print(f"the project's training run ({run['config']}, {run['timesteps']:,} steps): "
+              f"{run['frames_per_s']:.0f} frames/s, the training env {100 * run['env_share_of_wall']:.1f}% "
+              f"of the wall time, {100 * run['env_share_with_evaluation']:.1f}% with the evaluation env "
+              f"({run['env_with_evaluation_us_per_frame']:.0f} µs per frame, 10% budget "
+              f"{run['env_budget_us_per_frame']:.0f})")
     for name, ok in targets.items():
         print(f"target {name}: {'met' if ok else 'NOT met'}")
     markdown = _markdown(results)
@@ -512,11 +649,32 @@ def _markdown(r: dict) -> str:
         lines.append(f"| {row['vector_env']} | {row['ppo']} | {row['torch_threads']} | "
                      f"{row['frames_per_s']:,.0f} | {100 * row['env_share_of_wall']:.0f}% | "
                      f"{row['env_us_per_frame']:.0f} | {row['env_budget_us_per_frame']:.0f} | {alone} |")
+    run = r.get("training_run")
+    if run is not None:
+        lines += ["", "## The project's training run", "",
+                  f"`agents.training.train` with `{run['config']}` ({run['timesteps']:,} steps, "
+                  f"{run['n_envs']} sub-envs, {run['torch_threads']} torch thread(s)), what "
+                  "`scripts/train.py` runs: the batched VecEnv under `VecNormalize`, held-out "
+                  "evaluations (100 episodes on one env) and checkpoints every 50,000 steps. The "
+                  "env's seconds are those inside the training VecEnv's steps and resets; the "
+                  "evaluation env's are counted apart.", "",
+                  f"- {run['frames_per_s']:,.0f} frames/s ({run['wall_s']:.0f} s)",
+                  f"- the training env: {100 * run['env_share_of_wall']:.1f}% of the wall time, "
+                  f"{run['env_us_per_frame']:.1f} µs per frame",
+                  f"- with the evaluation env ({run['eval_frames']:,} steps, "
+                  f"{run['eval_env_us_per_eval_frame']:.0f} µs each): "
+                  f"{100 * run['env_share_with_evaluation']:.1f}%, "
+                  f"{run['env_with_evaluation_us_per_frame']:.1f} µs per training frame; the 10% "
+                  f"budget (the rest / 9) is {run['env_budget_us_per_frame']:.1f}",
+                  f"- `VecNormalize` on top of the env: {run['normalize_s']:.1f} s",
+                  f"- the final held-out success rate: {100 * run['final_success_rate']:.0f}%"]
     pusht = (f"{r['gym_pusht_steps_per_s']:,.0f} steps/s (gym-pusht {r['gym_pusht_version']}, "
              "state observations, random actions, the same rounds)"
              if r["gym_pusht_steps_per_s"] else "not measured (pass --pusht-python)")
     lines += ["", "## Single env", "",
               f"- `gym.make` env: {r['single_env_steps_per_s']:,.0f} steps/s",
+              f"- `gym.make` env with `record_trajectory=False` (on its own one-row arrays): "
+              f"{r['single_env_no_trajectory_steps_per_s']:,.0f} steps/s",
               f"- gym-pusht's `env.step`: {pusht}",
               f"- gymnasium vector env: {r['gymnasium_vector_env_steps_per_s']:,.0f} steps/s",
               f"- SB3 VecEnv: {r['sb3_vecenv_steps_per_s']:,.0f} steps/s", "", "## Targets", ""]
