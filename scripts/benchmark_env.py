@@ -376,32 +376,21 @@ def time_training(args: Args) -> dict | None:
     watch = {"train_env_s": 0.0, "train_step_s": 0.0, "train_frames": 0, "eval_env_s": 0.0,
              "eval_frames": 0, "normalize_s": 0.0}
 
-    def timed_step_wait(original):
-        def step_wait(self):
-            start = time.perf_counter()
-            out = original(self)
-            seconds = time.perf_counter() - start
-            watch["train_env_s"] += seconds
-            watch["train_step_s"] += seconds
-            watch["train_frames"] += self.num_envs
-            return out
-        return step_wait
-
-    def timed_reset(original):
-        def reset(self):
-            start = time.perf_counter()
-            out = original(self)
-            watch["train_env_s"] += time.perf_counter() - start
-            return out
-        return reset
-
-    def timed_normalize(original):
-        def step_wait(self):
-            start = time.perf_counter()
-            out = original(self)
-            watch["normalize_s"] += time.perf_counter() - start  # the env's step included
-            return out
-        return step_wait
+    def timed(*keys: str, frames: bool = False):
+        """A method wrapper adding its seconds to each of ``watch[keys]`` (and, with
+        ``frames``, the VecEnv's sub-envs to the training frames)."""
+        def wrap(original):
+            def method(self):
+                start = time.perf_counter()
+                out = original(self)
+                seconds = time.perf_counter() - start
+                for key in keys:
+                    watch[key] += seconds
+                if frames:
+                    watch["train_frames"] += self.num_envs
+                return out
+            return method
+        return wrap
 
     def timed_evaluation(original):
         def evaluate(predict, env, seeds):
@@ -410,9 +399,9 @@ def time_training(args: Args) -> dict | None:
 
     threads = torch.get_num_threads()
     with (tempfile.TemporaryDirectory() as tmp,
-          _patched(PegInHoleVecEnv, "step_wait", timed_step_wait),
-          _patched(PegInHoleVecEnv, "reset", timed_reset),
-          _patched(VecNormalize, "step_wait", timed_normalize),
+          _patched(PegInHoleVecEnv, "step_wait", timed("train_env_s", "train_step_s", frames=True)),
+          _patched(PegInHoleVecEnv, "reset", timed("train_env_s")),
+          _patched(VecNormalize, "step_wait", timed("normalize_s")),  # the env's step included
           _patched(training, "evaluate_policy_episodes", timed_evaluation)):
         start = time.perf_counter()
         summary = training.train(config_path, out_dir=Path(tmp) / "run", n_timesteps=steps, progress=True)
