@@ -220,7 +220,6 @@ class EpisodeArrays:
         self._all_rows = list(range(n))
         self._latest_row = self._all_rows.copy()
         self._pending = [_Latest(self, i) for i in range(n)]
-        self._unarmed: set[int] = set()  # sub-envs whose pending state is not their _Latest
         self._states_set = -1  # PegInHoleEnv._states_set when sync last found every state its own
         nom = config.uncertainty.nominal
         self._nominal_geometry = np.array([nom.d4, nom.beta, nom.length, nom.width])
@@ -271,7 +270,6 @@ class EpisodeArrays:
                 origin = object()
                 env._state_origin = origin
                 origins[i] = origin
-                self._unarmed.add(i)
         self._states_set = states_set
 
     def _load(self, i: int, state: PegInHoleState) -> None:
@@ -341,12 +339,11 @@ class EpisodeArrays:
             for j, i in enumerate(rows):
                 latest_record[i] = record
                 latest_row[i] = j
-        if self._unarmed:
-            for i in rows:
-                if i in self._unarmed:
-                    envs[i]._defer_state(self._pending[i])
-                    self._origins[i] = self._pending[i]
-                    self._unarmed.discard(i)
+        pending, origins = self._pending, self._origins
+        for i in rows:  # one whose state is not its _Latest (read back, or never held) takes it on
+            if envs[i]._state_origin is not pending[i]:
+                envs[i]._defer_state(pending[i])
+                origins[i] = pending[i]
 
     def _raise_bad_start(self, idx, speed_index, push_um, dtp_height_um, stp_height_um, use_stp, unit):
         """Raise :func:`~meso_gym.simulator.run_tip_batch`'s error for the step that
@@ -375,10 +372,6 @@ class EpisodeArrays:
         """
         unc = self.config.uncertainty
         rows = idx.tolist()
-        origins = self._origins
-        for i in rows:  # a sub-env this object did not leave its state: it now takes it on
-            if origins[i] is None or envs[i]._state_origin is not origins[i]:
-                self._unarmed.add(i)
         n_params = len(PARAM_FIELDS)
         rngs = [envs[i].np_random for i in rows]
         if unc.worst_case:
