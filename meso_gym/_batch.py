@@ -16,7 +16,7 @@ import numpy as np
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from meso_gym._kernel import _MAX_TIPS, _contact, push_kernel
+from meso_gym._kernel import _MAX_TIPS, _contact_cs, push_kernel
 from meso_gym._ode_kernel import push_kernel_ode
 
 INTEGRATOR_FIXED = 0
@@ -133,13 +133,14 @@ def contact_travel_um(q0, tips0, tip_present, tip_vel, duration_s, half_l, half_
     for j in range(n):
         speed = 0.0
         nearest = math.inf
+        c, s = math.cos(q0[j, 2]), math.sin(q0[j, 2])  # one pair for the push's tips
         for i in range(_MAX_TIPS):
             if tip_present[j, i]:
                 tip_speed = math.hypot(tip_vel[j, i, 0], tip_vel[j, i, 1])
                 speed = max(speed, tip_speed)
                 if tip_speed > 0.0:
-                    gap = _contact(q0[j, 0], q0[j, 1], q0[j, 2], tips0[j, i, 0], tips0[j, i, 1],
-                                   half_l[j], half_w[j])[0]
+                    gap = _contact_cs(q0[j, 0], q0[j, 1], c, s, tips0[j, i, 0], tips0[j, i, 1],
+                                      half_l[j], half_w[j])[0]
                     nearest = min(nearest, gap)
         travel[j] = max(0.0, speed * duration_s[j] - max(nearest, 0.0))
     return travel
