@@ -99,8 +99,25 @@ Trials file (JSON)
       ]
     }
 
-``model`` gives the geometry the fit holds fixed (defaults: :class:`ModelParams`'s).
-Angles in the file are radians; ``beta_deg`` is the one parameter given in degrees.
+``model`` gives the geometry the fit holds fixed (keys :data:`MODEL_KEYS`, defaults:
+:class:`ModelParams`'s). ``units`` is optional; each quantity left out has the unit shown,
+and :data:`TRIAL_UNITS` lists the others accepted (``"µm"``; ``"deg"`` for the angles of
+``pose0``, ``poses`` and ``true_pose0``; ``"ms"`` for ``times_s`` and ``duration_s``;
+``"um/ms"`` for ``speed_um_s``): the loader converts them, whatever the keys' suffixes say.
+Any other unit is refused by name. ``beta_deg`` is always in degrees.
+
+:func:`load_trials` checks everything before it returns, and names the file and the key or
+the trial: the blocks' types and numbers, each trial's arrays (no text, no ragged rows),
+frame times increasing within ``[0, duration_s + FRAME_TIME_TOLERANCE_S]``, unique trial
+names, and no tip that starts inside the part (:func:`check_trials`).
+
+Outcome
+-------
+:func:`fit_parameters` is a success (:attr:`FitResult.success`) only when Nelder–Mead
+converged, no estimate sits at a search bound (:attr:`FitResult.at_bound`: the optimum may
+lie beyond it), and the trials carry information on every parameter at the start
+(:func:`information_um`; a parameter they do not is held at the start and named in
+:attr:`FitResult.not_identifiable`; with none, nothing is searched).
 """
 
 from __future__ import annotations
@@ -116,6 +133,7 @@ import numpy as np
 from scipy.optimize import minimize
 from tqdm import tqdm
 
+from meso_gym._kernel import START_TOLERANCE_UM
 from meso_gym.model import E_THETA_UNIT_UM2, ModelParams, dtp_tips, long_edge_point, rotation
 from meso_gym.simulator import PushResult, simulate_push
 
@@ -137,6 +155,24 @@ TRIALS_VERSION = 1
 """The ``version`` of the trials file format this module writes and reads."""
 TRIAL_ARRANGEMENTS = ("stp", "dtp")
 """Probe arrangements a trial may use."""
+TRIAL_UNITS: dict[str, dict[str, float]] = {
+    "position": {"um": 1.0, "µm": 1.0},
+    "angle": {"rad": 1.0, "deg": math.pi / 180.0},
+    "time": {"s": 1.0, "ms": 1.0e-3},
+    "speed": {"um/s": 1.0, "µm/s": 1.0, "um/ms": 1.0e3, "µm/ms": 1.0e3},
+}
+"""Units a trials file's ``units`` block may name per quantity, each with its factor to the
+units the code works in (µm, rad, s, µm/s); the first of each is the default."""
+MODEL_KEYS = ("d4_um", "length_um", "width_um")
+"""Keys of a trials file's ``model`` block (µm)."""
+FRAME_TIME_TOLERANCE_S = 0.1
+"""How far (s) frame times may run past a trial's ``duration_s`` (three frames at 30 Hz)."""
+NO_INFORMATION_UM = 1.0e-6
+"""A parameter whose :data:`SENSITIVITY_STEPS` change moves the fit trials' predicted frames
+by less than this (pooled weighted RMS, µm) is not identifiable from them."""
+AT_BOUND_FRACTION = 1.0e-3
+"""An estimate within this fraction of its bound interval (in search units) of a bound is
+reported as at that bound."""
 FIT_PARAMETERS = ("mu", "e_theta_over_e_x", "beta_deg")
 """What kinematics identify: ``μ``, ``e_θ/e_x`` (µm²) and ``β`` (degrees)."""
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
@@ -291,8 +327,17 @@ class Trial:
     true_pose0: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ValueError(f"trial name must be a non-empty string, got {self.name!r}")
+
+        def array(value, what: str) -> np.ndarray:
+            try:
+                return _float_array(value)
+            except ValueError as exc:
+                raise ValueError(f"trial {self.name!r}: {what} {exc}") from None
+
         def vec(value, n: int, what: str) -> np.ndarray:
-            arr = np.array(value, dtype=float)
+            arr = array(value, what)
             if arr.shape != (n,) or not np.all(np.isfinite(arr)):
                 raise ValueError(f"trial {self.name!r}: {what} must be {n} finite numbers, got {value!r}")
             return arr
@@ -316,8 +361,8 @@ class Trial:
         if self.speed_um_s <= 0.0 or self.duration_s < 0.0:
             raise ValueError(f"trial {self.name!r}: need speed_um_s > 0 and duration_s >= 0, "
                              f"got {self.speed_um_s}, {self.duration_s}")
-        times = np.array(self.times_s, dtype=float)
-        poses = np.array(self.poses, dtype=float)
+        times = array(self.times_s, "times_s")
+        poses = array(self.poses, "poses")
         if times.ndim != 1 or times.size == 0 or poses.shape != (times.size, 3):
             raise ValueError(f"trial {self.name!r}: times_s must be (m,) and poses (m, 3) with m >= 1, "
                              f"got {times.shape} and {poses.shape}")
@@ -325,8 +370,32 @@ class Trial:
             raise ValueError(f"trial {self.name!r}: times_s and poses must be finite")
         if times[0] < 0.0 or np.any(np.diff(times) <= 0.0):
             raise ValueError(f"trial {self.name!r}: times_s must be >= 0 and strictly increasing")
+        if times[-1] > self.duration_s + FRAME_TIME_TOLERANCE_S:
+            raise ValueError(f"trial {self.name!r}: frame times run to {times[-1]:g} s, past the push's "
+                             f"duration_s = {self.duration_s:g} s by more than {FRAME_TIME_TOLERANCE_S:g} s "
+                             "(frame times in another unit than duration_s, e.g. ms?)")
         object.__setattr__(self, "times_s", times)
         object.__setattr__(self, "poses", poses)
+
+
+def _float_array(value) -> np.ndarray:
+    """``value``, a number or nested lists of numbers, as a float array.
+
+    :raises ValueError: with the reason (text, ``None`` or a boolean where a number should be,
+        rows of unequal lengths), to be prefixed with what ``value`` is.
+    """
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        return value.astype(float)
+    try:
+        cells = np.array(value, dtype=object)
+    except ValueError:
+        raise ValueError("has rows of unequal lengths") from None
+    for cell in cells.flat:
+        if isinstance(cell, list | tuple | np.ndarray):
+            raise ValueError("has rows of unequal lengths")
+        if isinstance(cell, bool | np.bool_) or not isinstance(cell, int | float | np.integer | np.floating):
+            raise ValueError(f"holds {cell!r}, which is not a number")
+    return cells.astype(float)
 
 
 @dataclass(frozen=True, eq=False)
@@ -383,8 +452,13 @@ def save_trials(path: str | Path, trial_set: TrialSet) -> Path:
 def load_trials(path: str | Path) -> TrialSet:
     """Read and check a trials file (JSON, see the module docstring).
 
+    Everything is checked before anything is returned: the ``units`` block (values converted
+    to µm, rad, s, µm/s), the ``model`` and ``true_params`` blocks, every trial
+    (:class:`Trial`'s checks), and :func:`check_trials` at the file's nominal model.
+
     :raises ValueError: if the file is missing or unreadable, is not a trials file of
-        :data:`TRIALS_VERSION`, or a trial is malformed (the message names it).
+        :data:`TRIALS_VERSION`, names a unit not in :data:`TRIAL_UNITS`, or has a malformed
+        block or trial; the message names the file, and the key or the trial.
     """
     path = Path(path)
     if not path.is_file():
@@ -398,31 +472,134 @@ def load_trials(path: str | Path) -> TrialSet:
     if doc.get("version") != TRIALS_VERSION:
         raise ValueError(f"{str(path)!r}: trials file version {doc.get('version')!r} is not supported "
                          f"(this code reads version {TRIALS_VERSION})")
-    model = doc.get("model", {})
-    base = ModelParams().replace(**{k: float(model[f"{k}_um"]) for k in ("d4", "length", "width")
-                                    if f"{k}_um" in model})
-    true_params = None
-    if "true_params" in doc:
-        tp = doc["true_params"]
-        if not isinstance(tp, dict) or set(tp) - set(TRUE_KEYS):
-            raise ValueError(f"{str(path)!r}: \"true_params\" must be a mapping with keys from "
-                             f"{list(TRUE_KEYS)}")
-        changes = {k: float(v) for k, v in tp.items() if k != "beta_deg"}
-        if "beta_deg" in tp:
-            changes["beta"] = math.radians(float(tp["beta_deg"]))
-        true_params = base.replace(**changes)
-    rows = doc.get("trials")
+    try:
+        factors = _unit_factors(doc.get("units", {}))
+        base = _model_params(doc.get("model", {}))
+        true_params = _true_params(doc["true_params"], base) if "true_params" in doc else None
+        trials = _trials(doc.get("trials"), factors)
+        check_trials(trials, base)
+    except ValueError as exc:
+        raise ValueError(f"{str(path)!r}: {exc}") from None
+    return TrialSet(trials=trials, base_params=base, true_params=true_params, noise=doc.get("noise"))
+
+
+def _finite_number(value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{what} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _unit_factors(units) -> dict[str, float]:
+    """Factors to µm, rad, s, µm/s for a ``units`` block (a quantity left out has its default)."""
+    if not isinstance(units, dict):
+        raise ValueError(f"\"units\" must be an object with keys from {list(TRIAL_UNITS)}, got {units!r}")
+    unknown = sorted(set(units) - set(TRIAL_UNITS))
+    if unknown:
+        raise ValueError(f"\"units\" has unknown key(s) {unknown}; expected keys from {list(TRIAL_UNITS)}")
+    factors = {}
+    for quantity, accepted in TRIAL_UNITS.items():
+        unit = units.get(quantity, next(iter(accepted)))
+        if not isinstance(unit, str) or unit not in accepted:
+            raise ValueError(f"\"units\": {quantity} unit {unit!r} is not supported; "
+                             f"use one of {list(accepted)}")
+        factors[quantity] = accepted[unit]
+    return factors
+
+
+def _model_params(model) -> ModelParams:
+    """The nominal model with a ``model`` block's geometry."""
+    if not isinstance(model, dict):
+        raise ValueError(f"\"model\" must be an object with keys from {list(MODEL_KEYS)}, got {model!r}")
+    unknown = sorted(set(model) - set(MODEL_KEYS))
+    if unknown:
+        raise ValueError(f"\"model\" has unknown key(s) {unknown}; expected keys from {list(MODEL_KEYS)}")
+    changes = {}
+    for key, value in model.items():
+        number = _finite_number(value, f"\"model\" {key}")
+        if number <= 0.0:
+            raise ValueError(f"\"model\" {key} must be > 0 µm, got {number}")
+        changes[key.removesuffix("_um")] = number
+    return ModelParams().replace(**changes)
+
+
+def _true_params(values, base: ModelParams) -> ModelParams:
+    """``base`` with a ``true_params`` block's values (keys :data:`TRUE_KEYS`)."""
+    if not isinstance(values, dict) or set(values) - set(TRUE_KEYS):
+        raise ValueError(f"\"true_params\" must be an object with keys from {list(TRUE_KEYS)}, "
+                         f"got {values!r}")
+    numbers = {k: _finite_number(v, f"\"true_params\" {k}") for k, v in values.items()}
+    changes = {k: v for k, v in numbers.items() if k != "beta_deg"}
+    if "beta_deg" in numbers:
+        changes["beta"] = math.radians(numbers["beta_deg"])
+    try:
+        return base.replace(**changes)
+    except ValueError as exc:
+        raise ValueError(f"\"true_params\": {exc}") from None
+
+
+_TRIAL_KEYS = ("name", "arrangement", "pose0", "probe_start_um", "speed_um_s", "direction",
+               "duration_s", "times_s", "poses")
+
+
+def _trials(rows, factors: Mapping[str, float]) -> list[Trial]:
+    """The ``trials`` list as :class:`Trial` objects, converted by the unit ``factors``."""
     if not isinstance(rows, list) or not rows:
-        raise ValueError(f"{str(path)!r}: \"trials\" must be a non-empty list")
-    required = ("name", "arrangement", "pose0", "probe_start_um", "speed_um_s", "direction",
-                "duration_s", "times_s", "poses")
+        raise ValueError("\"trials\" must be a non-empty list")
     trials = []
     for i, row in enumerate(rows):
-        missing = [k for k in required if not isinstance(row, dict) or k not in row]
+        if not isinstance(row, dict):
+            raise ValueError(f"trial {i} must be an object, got {row!r}")
+        missing = [k for k in _TRIAL_KEYS if k not in row]
         if missing:
-            raise ValueError(f"{str(path)!r}: trial {i} lacks {missing}")
-        trials.append(Trial(**{k: row[k] for k in required}, true_pose0=row.get("true_pose0")))
-    return TrialSet(trials=trials, base_params=base, true_params=true_params, noise=doc.get("noise"))
+            raise ValueError(f"trial {i} ({row.get('name')!r}) lacks {missing}")
+        fields = {k: row[k] for k in _TRIAL_KEYS} | {"true_pose0": row.get("true_pose0")}
+        for key, factor, column in (("pose0", factors["angle"], 2), ("true_pose0", factors["angle"], 2),
+                                    ("poses", factors["angle"], 2), ("times_s", factors["time"], None),
+                                    ("duration_s", factors["time"], None),
+                                    ("speed_um_s", factors["speed"], None)):
+            fields[key] = _scaled(fields[key], factor, column)
+        try:
+            trials.append(Trial(**fields))
+        except ValueError as exc:  # Trial's messages name the trial, unless its name is the problem
+            named = isinstance(row["name"], str) and row["name"].strip()
+            raise ValueError(str(exc) if named else f"trial {i}: {exc}") from None
+    return trials
+
+
+def _scaled(value, factor: float, column: int | None):
+    """``value`` times ``factor`` (only its last axis's ``column``, if given), or ``value``
+    itself where it is not numbers of that shape (:class:`Trial` then names the problem)."""
+    if factor == 1.0 or value is None:
+        return value
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return value * factor if column is None else value
+    try:
+        arr = _float_array(value)
+    except ValueError:
+        return value
+    if column is None:
+        return arr * factor
+    if arr.ndim == 0 or arr.shape[-1] <= column:
+        return value
+    arr[..., column] *= factor
+    return arr
+
+
+def check_trials(trials: Sequence[Trial], params: ModelParams) -> None:
+    """Refuse trials that no fit can use: names given twice, and probe tips that start
+    inside the part with ``params`` (a DTP's bottom tip moves with ``β``).
+
+    :raises ValueError: naming every such trial.
+    """
+    names = [t.name for t in trials]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"trial names must be unique; given more than once: {repeated}")
+    inside = {t.name: depth for t in trials if (depth := _start_depth_um(t, params)) > START_TOLERANCE_UM}
+    if inside:
+        listed = ", ".join(f"{name!r} ({depth:.3g} µm deep)" for name, depth in inside.items())
+        raise ValueError(f"a probe tip starts inside the part in trial(s) {listed} (with β = "
+                         f"{math.degrees(params.beta):g}°): check their pose0 and probe_start_um")
 
 
 # --- prediction and error --------------------------------------------------------------
@@ -663,14 +840,24 @@ def split_trials(trials: Sequence[Trial], holdout: float, seed: int) -> tuple[li
 class FitResult:
     """The outcome of :func:`fit_parameters`.
 
-    :param estimates: the fitted kinematics.
+    :param estimates: the fitted kinematics (a parameter in ``not_identifiable`` keeps its
+        ``initial`` value).
     :param initial: where the search started.
     :param rms: RMS errors of the estimates on the fit trials.
     :param n_evaluations: objective evaluations (each re-simulates every fit trial).
     :param n_iterations: Nelder–Mead iterations.
-    :param success: scipy's convergence flag.
-    :param message: scipy's message.
+    :param success: ``converged``, no estimate in ``at_bound`` and nothing in ``not_identifiable``.
+    :param message: what happened, in words (scipy's message and what spoils a success).
     :param wall_s: time the search took (s).
+    :param converged: scipy's convergence flag (``False`` when nothing was identifiable).
+    :param at_bound: the parameters whose estimate is at a search bound (within
+        :data:`AT_BOUND_FRACTION` of the bound interval): the optimum may lie beyond it.
+    :param not_identifiable: the parameters the fit trials carry no information on at
+        ``initial`` (:data:`NO_INFORMATION_UM`); held at ``initial``, not searched.
+    :param uninformative_trials: fit trials whose predictions depend on no parameter (no
+        contact, or a part that does not move).
+    :param information_um: per parameter, the pooled weighted RMS change (µm) of the fit
+        trials' predicted frames for a :data:`SENSITIVITY_STEPS` change at ``initial``.
     """
 
     estimates: Kinematics
@@ -681,26 +868,52 @@ class FitResult:
     success: bool
     message: str
     wall_s: float
+    converged: bool
+    at_bound: tuple[str, ...]
+    not_identifiable: tuple[str, ...]
+    uninformative_trials: tuple[str, ...]
+    information_um: dict[str, float]
+
+
+def _bound_vectors(bounds: Mapping[str, tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds in the search coordinates ``u`` of :meth:`Kinematics.to_vector`."""
+    lo_r, hi_r = bounds["e_theta_over_e_x"]
+    return (np.array([bounds["mu"][0], math.log(lo_r), bounds["beta_deg"][0]]),
+            np.array([bounds["mu"][1], math.log(hi_r), bounds["beta_deg"][1]]))
 
 
 def _outside_bounds(k: Kinematics, bounds: Mapping[str, tuple[float, float]]) -> float:
     """Distance outside the bounds, in search units (0 inside)."""
-    lo_r, hi_r = bounds["e_theta_over_e_x"]
+    lo, hi = _bound_vectors(bounds)
     u = k.to_vector()
-    lo = np.array([bounds["mu"][0], math.log(lo_r), bounds["beta_deg"][0]])
-    hi = np.array([bounds["mu"][1], math.log(hi_r), bounds["beta_deg"][1]])
     return float(np.sum(np.maximum(lo - u, 0.0) + np.maximum(u - hi, 0.0)))
 
 
-def _starts_inside(trial: Trial, params: ModelParams) -> bool:
-    """Whether a tip starts strictly inside the part (a DTP's bottom tip moves with ``β``)."""
+def at_bounds(k: Kinematics, bounds: Mapping[str, tuple[float, float]],
+              names: Sequence[str] = FIT_PARAMETERS) -> tuple[str, ...]:
+    """The ``names`` whose value in ``k`` is at a bound: within :data:`AT_BOUND_FRACTION` of
+    the bound interval of it, in search units."""
+    lo, hi = _bound_vectors(bounds)
+    u = k.to_vector()
+    near = AT_BOUND_FRACTION * (hi - lo)
+    return tuple(n for i, n in enumerate(FIT_PARAMETERS)
+                 if n in names and (u[i] - lo[i] <= near[i] or hi[i] - u[i] <= near[i]))
+
+
+def _start_depth_um(trial: Trial, params: ModelParams) -> float:
+    """How deep (µm) the deepest tip starts inside the part; ≤ 0 when all start outside."""
     if trial.arrangement == "dtp":
         tips = dtp_tips(trial.probe_start_um, params)
     else:
         tips = trial.probe_start_um[None]
     local = (tips - trial.pose0[:2]) @ rotation(trial.pose0[2])  # rows: Rᵀ (tip − c)
-    inside = (np.abs(local[:, 0]) < 0.5 * params.length) & (np.abs(local[:, 1]) < 0.5 * params.width)
-    return bool(np.any(inside))
+    depth = np.minimum(0.5 * params.length - np.abs(local[:, 0]), 0.5 * params.width - np.abs(local[:, 1]))
+    return float(np.max(depth))
+
+
+def _starts_inside(trial: Trial, params: ModelParams) -> bool:
+    """Whether a tip starts inside the part deeper than the simulator tolerates."""
+    return _start_depth_um(trial, params) > START_TOLERANCE_UM
 
 
 def make_objective(trials: Sequence[Trial], base_params: ModelParams,
@@ -727,25 +940,39 @@ def fit_parameters(trials: Sequence[Trial], base_params: ModelParams, initial: K
                    max_evaluations: int = 2000, progress: bool = False) -> FitResult:
     """Fit ``μ``, ``e_θ/e_x`` and ``β`` to ``trials`` by Nelder–Mead on the RMS error.
 
+    Before any search it checks the trials (:func:`check_trials` at ``initial``) and which
+    parameters they carry information on (:func:`information_um`): a parameter they do not
+    is held at ``initial`` and reported in :attr:`FitResult.not_identifiable`, and with no
+    information at all nothing is searched. An estimate at a bound is reported in
+    :attr:`FitResult.at_bound`; either makes :attr:`FitResult.success` false.
+
     :param base_params: fixed geometry, and ``e_x`` (not identifiable: only ``e_θ`` moves).
     :param initial: start of the search (default: ``base_params``' kinematics).
     :param xatol: convergence tolerance on the simplex in ``u = (μ, ln ratio, β°)``.
     :param fatol: convergence tolerance on the objective (µm).
     :param max_evaluations: cap on objective evaluations.
-    :raises ValueError: with no trials, or an ``initial`` outside the bounds.
+    :raises ValueError: with no trials, an ``initial`` outside the bounds, or trials that
+        :func:`check_trials` refuses.
     """
     if not trials:
         raise ValueError("fit_parameters needs at least one trial")
     initial = initial or Kinematics.from_params(base_params)
     if _outside_bounds(initial, bounds) > 0.0:
         raise ValueError(f"initial guess {initial.as_dict()} is outside the bounds {dict(bounds)}")
+    start = initial.to_params(base_params)
+    check_trials(trials, start)
+    information, per_trial = information_um(trials, start, angle_length_um)
+    not_identifiable = tuple(n for n in FIT_PARAMETERS if information[n] < NO_INFORMATION_UM)
+    uninformative = tuple(name for name, s in per_trial.items() if max(s.values()) < NO_INFORMATION_UM)
+    free = [i for i, n in enumerate(FIT_PARAMETERS) if n not in not_identifiable]
     objective = make_objective(trials, base_params, bounds, angle_length_um)
     u0 = initial.to_vector()
-    simplex = np.vstack([u0, u0 + np.diag(SIMPLEX_STEPS)])
     bar = tqdm(total=max_evaluations, desc="Nelder-Mead", unit="eval", disable=not progress, leave=False)
     best = [math.inf]
 
-    def counted(u: np.ndarray) -> float:
+    def counted(v: np.ndarray) -> float:
+        u = u0.copy()
+        u[free] = v
         value = objective(u)
         best[0] = min(best[0], value)
         bar.update(1)
@@ -753,18 +980,51 @@ def fit_parameters(trials: Sequence[Trial], base_params: ModelParams, initial: K
         return value
 
     t0 = time.perf_counter()
+    estimates, n_evaluations, n_iterations, converged = initial, 0, 0, False
+    scipy_message = "nothing to search"
     try:
-        out = minimize(counted, u0, method="Nelder-Mead",
-                       options={"initial_simplex": simplex, "xatol": xatol, "fatol": fatol,
-                                "maxfev": max_evaluations, "maxiter": max_evaluations})
+        if free:
+            simplex = np.vstack([u0[free], u0[free] + np.diag(np.asarray(SIMPLEX_STEPS)[free])])
+            out = minimize(counted, u0[free], method="Nelder-Mead",
+                           options={"initial_simplex": simplex, "xatol": xatol, "fatol": fatol,
+                                    "maxfev": max_evaluations, "maxiter": max_evaluations})
+            u = u0.copy()
+            u[free] = out.x
+            searched = Kinematics.from_vector(u).as_dict()
+            estimates = Kinematics(**{n: searched[n] if i in free else getattr(initial, n)
+                                      for i, n in enumerate(FIT_PARAMETERS)})
+            n_evaluations, n_iterations = int(out.nfev), int(out.nit)
+            converged, scipy_message = bool(out.success), str(out.message)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
-    estimates = Kinematics.from_vector(out.x)
+    at_bound = at_bounds(estimates, bounds, [FIT_PARAMETERS[i] for i in free])
     return FitResult(estimates=estimates, initial=initial,
                      rms=rms_error(trials, estimates.to_params(base_params), angle_length_um),
-                     n_evaluations=int(out.nfev), n_iterations=int(out.nit), success=bool(out.success),
-                     message=str(out.message), wall_s=wall)
+                     n_evaluations=n_evaluations, n_iterations=n_iterations,
+                     success=converged and not at_bound and not not_identifiable,
+                     message=_fit_message(scipy_message, estimates, bounds, at_bound, not_identifiable,
+                                          uninformative),
+                     wall_s=wall, converged=converged, at_bound=at_bound, not_identifiable=not_identifiable,
+                     uninformative_trials=uninformative, information_um=information)
+
+
+def _fit_message(scipy_message: str, estimates: Kinematics, bounds: Mapping[str, tuple[float, float]],
+                 at_bound: Sequence[str], not_identifiable: Sequence[str],
+                 uninformative: Sequence[str]) -> str:
+    """:attr:`FitResult.message`: scipy's message, then what spoils the fit, if anything."""
+    parts = [scipy_message.rstrip(".")]
+    values = estimates.as_dict()
+    for name in at_bound:
+        parts.append(f"{name} = {values[name]:.6g} is at its search bound {list(bounds[name])}: the optimum "
+                     "may lie beyond it")
+    if not_identifiable:
+        parts.append(f"not identifiable from these trials: {', '.join(not_identifiable)} (the predicted "
+                     "frames do not change with it at the start, where it is held)")
+    if uninformative:
+        parts.append(f"trial(s) {list(uninformative)} carry no information (no contact, or the part does "
+                     "not move)")
+    return "; ".join(parts)
 
 
 # --- identifiability ------------------------------------------------------------------
@@ -786,11 +1046,12 @@ def push_kind(trial: Trial, result: PushResult) -> str:
 
 
 def trial_sensitivity(trial: Trial, params: ModelParams, angle_length_um: float = ANGLE_LENGTH_UM,
-                      record_um: float = SYSID_RECORD_UM) -> dict[str, float]:
+                      record_um: float = SYSID_RECORD_UM,
+                      names: Sequence[str] = (*FIT_PARAMETERS, "scale")) -> dict[str, float]:
     """Weighted RMS change (µm) of ``trial``'s predicted trajectory per :data:`SENSITIVITY_STEPS`.
 
     Central differences: ``μ ± 0.005``, ratio ``× e^{±0.05}`` (≈ 10 % in all), ``β ± 0.05°``;
-    ``scale``: ``(e_x, e_θ)`` against ``(2 e_x, 2 e_θ)``.
+    ``scale``: ``(e_x, e_θ)`` against ``(2 e_x, 2 e_θ)``. Only the ``names`` asked for.
     """
     k = Kinematics.from_params(params)
     h = SENSITIVITY_STEPS
@@ -803,13 +1064,32 @@ def trial_sensitivity(trial: Trial, params: ModelParams, angle_length_um: float 
     }
     out = {}
     for name, (lo, hi) in pairs.items():
+        if name not in names:
+            continue
         traj = [predict_poses(trial, Kinematics(**{**k.as_dict(), name: v}).to_params(params), record_um)
                 for v in (lo, hi)]
         out[name] = trajectory_change_um(traj[0], traj[1], angle_length_um)
-    scaled = params.replace(e_x=h["scale"] * params.e_x, e_theta=h["scale"] * params.e_theta)
-    out["scale"] = trajectory_change_um(predict_poses(trial, params, record_um),
-                                        predict_poses(trial, scaled, record_um), angle_length_um)
+    if "scale" in names:
+        scaled = params.replace(e_x=h["scale"] * params.e_x, e_theta=h["scale"] * params.e_theta)
+        out["scale"] = trajectory_change_um(predict_poses(trial, params, record_um),
+                                            predict_poses(trial, scaled, record_um), angle_length_um)
     return out
+
+
+def information_um(trials: Sequence[Trial], params: ModelParams, angle_length_um: float = ANGLE_LENGTH_UM
+                   ) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+    """What ``trials`` can tell about each of :data:`FIT_PARAMETERS` near ``params``.
+
+    :returns: the pooled weighted RMS change (µm) over all frames of the trials' predictions
+        per :data:`SENSITIVITY_STEPS` change, ``sqrt(Σ m_i s_i² / Σ m_i)`` for trials of
+        ``m_i`` frames and :func:`trial_sensitivity` ``s_i``; and each trial's ``s_i`` by name.
+    """
+    per_trial = {t.name: trial_sensitivity(t, params, angle_length_um, names=FIT_PARAMETERS) for t in trials}
+    frames = np.array([t.times_s.size for t in trials], dtype=float)
+    pooled = {n: math.sqrt(float(np.sum(frames * np.array([s[n] for s in per_trial.values()]) ** 2)
+                                 / np.sum(frames)))
+              for n in FIT_PARAMETERS}
+    return pooled, per_trial
 
 
 def noise_rms_um(position_um: float = SENSING_POSITION_UM, angle_rad: float = SENSING_ANGLE_RAD,

@@ -175,6 +175,18 @@ def sensitivity_markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def outcome(report: dict) -> str:
+    """Whether the fit is a success, and if not, why (from ``fit.json``'s fields)."""
+    if report["success"]:
+        return "success"
+    reasons = [f"estimate at a search bound: {', '.join(report['at_bound'])}"] if report["at_bound"] else []
+    if report["not_identifiable"]:
+        reasons.append(f"not identifiable from these trials: {', '.join(report['not_identifiable'])}")
+    if not report["converged"] and report["n_evaluations"] > 0:
+        reasons.append("the search did not converge")
+    return f"NOT a success ({'; '.join(reasons)})"
+
+
 def readme_markdown(report: dict) -> str:
     est, true, init = report["estimates"], report["true"] or {}, report["initial"]
     err, derived = report["errors"] or {}, report["derived"]
@@ -196,6 +208,7 @@ def readme_markdown(report: dict) -> str:
              f"(angle × {report['weights']['angle_length_um']:g} µm), {report['n_evaluations']} evaluations "
              f"in {report['timing_s']['fit']:.2f} s ({report['message']}). Method, file format and what is "
              "identifiable: [`docs/sysid.md`](../../docs/sysid.md).", "",
+             f"Outcome: {outcome(report)}.", "",
              "| parameter | true | initial | estimate | error |", "|---|---|---|---|---|",
              row("μ", "mu", ".4f", "mu", "+.4f"),
              row("e_θ/e_x (µm²)", "e_theta_over_e_x", ".4g", "e_theta_over_e_x_relative", "+.2%"),
@@ -251,6 +264,7 @@ def recovery_study(truth: ModelParams, args: argparse.Namespace, initial: sysid.
         fitted = result.estimates.to_params(trial_set.base_params)
         rows.append({"seed": seed, "errors": recovery_errors(result.estimates, truth),
                      "n_evaluations": result.n_evaluations, "success": result.success,
+                     "converged": result.converged,
                      "rms_fit_um": result.rms.weighted_um,
                      "rms_holdout_um": sysid.rms_error(held, fitted).weighted_um if held else None})
     names = list(rows[0]["errors"])
@@ -260,7 +274,8 @@ def recovery_study(truth: ModelParams, args: argparse.Namespace, initial: sysid.
             "rms": dict(zip(names, np.sqrt(np.mean(errors**2, axis=0)).tolist(), strict=True)),
             "mean": dict(zip(names, errors.mean(axis=0).tolist(), strict=True)),
             "max_evaluations": int(max(r["n_evaluations"] for r in rows)),
-            "all_converged": all(r["success"] for r in rows)}
+            "all_converged": all(r["converged"] for r in rows),
+            "all_success": all(r["success"] for r in rows)}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -282,9 +297,15 @@ def main(argv: list[str] | None = None) -> dict:
         initial = sysid.Kinematics.from_params(base)
         if args.initial is not None:
             initial = sysid.parse_kinematics(args.initial, initial)
+        # every trial, held-out ones included, before any fitting: nothing is half-written
+        try:
+            sysid.check_trials(trial_set.trials, initial.to_params(base))
+        except ValueError as exc:
+            source = "synthetic trials" if args.synthetic else repr(str(args.trials_file))
+            raise ValueError(f"{source}, at the fit's start {initial.as_dict()}: {exc}") from None
+        fit_trials, held = sysid.split_trials(trial_set.trials, args.holdout, args.seed)
     except ValueError as exc:
         parser.error(str(exc))
-    fit_trials, held = sysid.split_trials(trial_set.trials, args.holdout, args.seed)
     result = sysid.fit_parameters(fit_trials, base, initial, progress=progress)
     timing["fit"] = result.wall_s
     fitted = result.estimates.to_params(base)
@@ -311,6 +332,11 @@ def main(argv: list[str] | None = None) -> dict:
         "n_evaluations": result.n_evaluations,
         "n_iterations": result.n_iterations,
         "success": result.success,
+        "converged": result.converged,
+        "at_bound": list(result.at_bound),
+        "not_identifiable": list(result.not_identifiable),
+        "uninformative_trials": list(result.uninformative_trials),
+        "information_um": result.information_um,
         "message": result.message,
         "trials": {"fit": [t.name for t in fit_trials], "holdout": [t.name for t in held],
                    "holdout_fraction": args.holdout, "split_seed": args.seed},
@@ -348,6 +374,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     print(f"estimates: mu={est.mu:.4f}, e_theta/e_x={est.e_theta_over_e_x:.5g} µm², beta={est.beta_deg:.4f}°"
           f" ({result.n_evaluations} evaluations, {result.wall_s:.2f} s)")
+    print(f"fit: {outcome(report)}: {result.message}")
     if report["errors"] is not None:
         e = report["errors"]
         print(f"errors: mu {e['mu']:+.4f}, ratio {e['e_theta_over_e_x_relative']:+.2%}, "

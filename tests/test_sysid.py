@@ -388,12 +388,14 @@ def test_script_end_to_end_and_refit_from_its_file(tmp_path):
     fit = json.loads((out / "fit.json").read_text())
     assert set(fit["estimates"]) == {"mu", "e_theta_over_e_x", "beta_deg"}
     assert fit["n_evaluations"] == report["n_evaluations"] > 0
+    assert fit["success"] is True and fit["at_bound"] == [] and fit["not_identifiable"] == []
+    assert all(fit["information_um"][n] > 0.1 for n in sysid.FIT_PARAMETERS)
     assert fit["command"].endswith("scripts/identify.py " + " ".join(argv))
     assert fit["true"]["mu"] == 0.34 and fit["true"]["beta_deg"] == pytest.approx(-0.2)
     assert fit["rms_holdout"]["n_frames"] > 0 and len(fit["trials"]["holdout"]) == 2
     assert all(r["max_um"]["scale"] == 0.0 for r in fit["sensitivity"]["by_kind"])
     readme = (out / "README.md").read_text()
-    assert fit["command"] in readme and "Recovery study" in readme
+    assert fit["command"] in readme and "Recovery study" in readme and "Outcome: success." in readme
     study = fit["recovery_study"]
     assert [r["seed"] for r in study["per_seed"]] == [0, 1]
     assert study["per_seed"][0]["errors"] == fit["errors"]  # seed 0 is the main fit
@@ -417,3 +419,242 @@ def test_docs_examples_run_and_the_documented_file_loads(tmp_path, capsys):
     assert loaded.true_params.beta == pytest.approx(math.radians(0.5))
     # the module docstring documents the same format tag and version
     assert f'"format": "{sysid.TRIALS_FORMAT}"' in sysid.__doc__ and '"version": 1' in sysid.__doc__
+
+
+# --- bad input (issue 26): a clear error naming the problem, before any fitting --------
+
+
+def _no_contact_trial() -> sysid.Trial:
+    """An STP push that stops 50 µm short of the part: its poses depend on no parameter."""
+    return dataclasses.replace(_trial(**{**STICK, "travel_um": -50.0}, standoff_um=100.0), name="short")
+
+
+@pytest.fixture(scope="module")
+def trials_doc(tmp_path_factory) -> dict:
+    """A valid trials file's content: a sticking STP push ("stp+300") and a DTP push ("dtp+300")."""
+    trial_set = sysid.TrialSet(trials=[_trial(**STICK), _trial(**DTP)])
+    path = sysid.save_trials(tmp_path_factory.mktemp("sysid") / "trials.json", trial_set)
+    return json.loads(path.read_text())
+
+
+def _write(tmp_path: Path, doc: dict, mutate=None, name: str = "trials.json") -> Path:
+    d = json.loads(json.dumps(doc))
+    if mutate is not None:
+        mutate(d)
+    path = tmp_path / name
+    path.write_text(json.dumps(d))
+    return path
+
+
+def _refuse(path: Path, *fragments: str) -> str:
+    """load_trials raises a ValueError whose message names the file and every fragment."""
+    with pytest.raises(ValueError) as exc:
+        sysid.load_trials(path)
+    message = str(exc.value)
+    for fragment in (str(path), *fragments):
+        assert fragment in message, f"{fragment!r} not in {message!r}"
+    return message
+
+
+def _no_fit(*args, **kwargs):
+    raise AssertionError("the fit ran on bad input")
+
+
+def test_tip_inside_the_part_is_refused_before_any_fit(tmp_path, trials_doc, monkeypatch, capsys):
+    def inside(d):  # the STP tip at the part's centre, 418 µm deep
+        d["trials"][0]["probe_start_um"] = d["trials"][0]["pose0"][:2]
+
+    path = _write(tmp_path, trials_doc, inside)
+    message = _refuse(path, "'stp+300'", "inside the part")
+    assert "dtp+300" not in message  # only the bad trial is named
+    bad = dataclasses.replace(_trial(**STICK), probe_start_um=(2000.0, 0.0))
+    monkeypatch.setattr(sysid, "minimize", _no_fit)
+    with pytest.raises(ValueError, match=r"'stp\+300' \(418 µm deep\)"):
+        sysid.fit_parameters([bad], NOMINAL)
+    script = _script()
+    monkeypatch.setattr(sysid, "fit_parameters", _no_fit)
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:
+        script.main(["--trials-file", str(path), "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "error:" in err and "'stp+300'" in err and str(path) in err
+    assert not out.exists()
+
+
+def test_a_start_that_puts_a_dtp_tip_inside_is_refused_before_any_fit(tmp_path, monkeypatch, capsys):
+    """The DTP's bottom tip starts 9.9 µm from the edge at the nominal β = 0.2°, 12.9 µm inside
+    at β = −2°: the file loads, but a fit started at β = −2° is refused, held-out trials included."""
+    near = _trial("dtp", (2000.0, 0.0, math.pi / 2 + math.radians(6.0)), 300.0, 500.0, standoff_um=10.0)
+    trial_set = sysid.TrialSet(trials=[_trial(**STICK), near])
+    path = sysid.save_trials(tmp_path / "near.json", trial_set)
+    assert len(sysid.load_trials(path).trials) == 2
+    monkeypatch.setattr(sysid, "fit_parameters", _no_fit)
+    with pytest.raises(SystemExit) as exc:
+        _script().main(["--trials-file", str(path), "--initial", "beta_deg=-2", "--holdout", "0",
+                        "--out", str(tmp_path / "out"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and str(path) in err and "'dtp+300' (12.9 µm deep)" in err
+    assert "β = -2°" in err and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("units,fragments", [
+    ({"position": "furlong"}, ["position", "'furlong'"]),
+    ({"angle": "grad"}, ["angle", "'grad'"]),
+    ({"time": "min"}, ["time", "'min'"]),
+    ({"speed": "mph"}, ["speed", "'mph'"]),
+    ({"angle": None}, ["angle", "None"]),
+    ({"length": "um"}, ["unknown key", "'length'"]),
+    (None, ['"units" must be an object']),
+    ("um", ['"units" must be an object']),
+], ids=["furlong", "grad", "min", "mph", "null-unit", "unknown-key", "null", "string"])
+def test_units_other_than_the_documented_ones_are_refused(tmp_path, trials_doc, units, fragments):
+    _refuse(_write(tmp_path, trials_doc, lambda d: d.update(units=units)), *fragments)
+
+
+def test_units_deg_ms_and_um_per_ms_are_converted(tmp_path, trials_doc):
+    reference = sysid.load_trials(_write(tmp_path, trials_doc, name="reference.json"))
+
+    def to_deg_ms(d):
+        d["units"] = {"position": "µm", "angle": "deg", "time": "ms", "speed": "um/ms"}
+        for row in d["trials"]:
+            row["pose0"][2] = math.degrees(row["pose0"][2])
+            row["poses"] = [[x, y, math.degrees(theta)] for x, y, theta in row["poses"]]
+            row["times_s"] = [1000.0 * t for t in row["times_s"]]
+            row["duration_s"] *= 1000.0
+            row["speed_um_s"] /= 1000.0
+
+    converted = sysid.load_trials(_write(tmp_path, trials_doc, to_deg_ms))
+    assert converted.trials[0].speed_um_s == pytest.approx(140.0, rel=1e-12)
+    for a, b in zip(reference.trials, converted.trials, strict=True):
+        for attr in ("pose0", "poses", "times_s", "probe_start_um"):
+            np.testing.assert_allclose(getattr(b, attr), getattr(a, attr), rtol=1e-12, atol=1e-12)
+        assert b.duration_s == pytest.approx(a.duration_s, rel=1e-12)
+    # a file without a units block reads as µm, rad, s, µm/s
+    bare = sysid.load_trials(_write(tmp_path, trials_doc, lambda d: d.pop("units"), name="bare.json"))
+    np.testing.assert_array_equal(bare.trials[1].poses, reference.trials[1].poses)
+
+
+def test_frame_times_must_lie_within_the_push(tmp_path, trials_doc):
+    def in_ms(d):  # the issue's case: frame times in ms, duration_s in s
+        d["trials"][1]["times_s"] = [1000.0 * t for t in d["trials"][1]["times_s"]]
+
+    _refuse(_write(tmp_path, trials_doc, in_ms), "'dtp+300'", "duration_s", "ms?")
+    last = trials_doc["trials"][0]["times_s"][-1]
+    for past_s, ok in ((0.05, True), (0.2, False)):
+        path = _write(tmp_path, trials_doc, lambda d, p=past_s: d["trials"][0].update(duration_s=last - p))
+        if ok:
+            assert sysid.load_trials(path).trials[0].duration_s == pytest.approx(last - past_s)
+        else:
+            _refuse(path, "'stp+300'", "past the push's duration_s")
+    with pytest.raises(ValueError, match="'late'.*past the push's duration_s"):
+        sysid.Trial(name="late", arrangement="stp", pose0=(0, 0, 0), probe_start_um=(900, 0), speed_um_s=1.0,
+                    direction=(-1, 0), duration_s=1.0, times_s=[0.0, 1.5], poses=np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("key,value,fragments", [
+    ("model", None, ['"model" must be an object']),
+    ("model", [600.0], ['"model" must be an object']),
+    ("model", {"d4_um": None}, ['"model" d4_um must be a finite number', "None"]),
+    ("model", {"d4_um": "600"}, ['"model" d4_um must be a finite number', "'600'"]),
+    ("model", {"width_um": -5.0}, ['"model" width_um must be > 0']),
+    ("model", {"depth_um": 3.0}, ["unknown key", "'depth_um'"]),
+    ("true_params", None, ['"true_params" must be an object']),
+    ("true_params", {"mu": None}, ['"true_params" mu must be a finite number']),
+    ("true_params", {"mu": "0.3"}, ['"true_params" mu must be a finite number', "'0.3'"]),
+    ("true_params", {"e_x": -1.0}, ['"true_params"', "e_x must be > 0"]),
+], ids=["model-null", "model-list", "model-null-value", "model-text", "model-negative", "model-unknown",
+        "true-null", "true-null-value", "true-text", "true-negative"])
+def test_model_and_true_params_values_are_checked(tmp_path, trials_doc, key, value, fragments):
+    _refuse(_write(tmp_path, trials_doc, lambda d: d.update({key: value})), *fragments)
+
+
+def test_script_exits_2_on_a_null_model(tmp_path, trials_doc, capsys):
+    path = _write(tmp_path, trials_doc, lambda d: d.update(model=None))
+    with pytest.raises(SystemExit) as exc:
+        _script().main(["--trials-file", str(path), "--out", str(tmp_path / "out"), "--no-progress"])
+    assert exc.value.code == 2 and '"model" must be an object' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("field,value,fragments", [
+    ("poses", "ragged", ["'dtp+300'", "poses has rows of unequal lengths"]),
+    ("poses", "abc", ["'dtp+300'", "poses holds 'abc', which is not a number"]),
+    ("poses", "text cell", ["'dtp+300'", "poses holds '1.0', which is not a number"]),
+    ("pose0", "abc", ["'dtp+300'", "pose0 holds 'abc'"]),
+    ("times_s", "null cell", ["'dtp+300'", "times_s holds None"]),
+    ("direction", [True, 0], ["'dtp+300'", "direction holds True"]),
+    ("name", 3, ["trial 1", "name must be a non-empty string, got 3"]),
+], ids=["ragged", "string", "text-cell", "pose0-string", "null-time", "bool-direction", "number-name"])
+def test_malformed_trial_arrays_name_the_trial(tmp_path, trials_doc, field, value, fragments):
+    def mutate(d):
+        row = d["trials"][1]
+        if value == "ragged":
+            row["poses"][1] = row["poses"][1][:2]
+        elif value == "text cell":
+            row["poses"][2][0] = "1.0"
+        elif value == "null cell":
+            row["times_s"][3] = None
+        else:
+            row[field] = value
+
+    _refuse(_write(tmp_path, trials_doc, mutate), *fragments)
+
+
+def test_duplicate_trial_names_are_refused(tmp_path, trials_doc):
+    _refuse(_write(tmp_path, trials_doc, lambda d: d["trials"][1].update(name="stp+300")),
+            "more than once", "['stp+300']")
+    with pytest.raises(ValueError, match="more than once"):
+        sysid.fit_parameters([_trial(**STICK), _trial(**STICK)], NOMINAL)
+
+
+def test_trials_without_information_are_not_a_success(monkeypatch):
+    short = _no_contact_trial()
+    monkeypatch.setattr(sysid, "minimize", _no_fit)  # nothing to search: no search
+    result = sysid.fit_parameters([short], NOMINAL, FAR_START)
+    assert not result.success and not result.converged and result.n_evaluations == 0
+    assert result.not_identifiable == sysid.FIT_PARAMETERS and result.estimates == FAR_START
+    assert result.uninformative_trials == ("short",) and "not identifiable" in result.message
+    assert result.information_um == {"mu": 0.0, "e_theta_over_e_x": 0.0, "beta_deg": 0.0}
+    monkeypatch.undo()
+    # a sticking STP push identifies the ratio only: μ and β are held at the start, not wandered
+    stick = _trial(**STICK)
+    result = sysid.fit_parameters([stick, short], NOMINAL, FAR_START)
+    assert result.not_identifiable == ("mu", "beta_deg") and result.uninformative_trials == ("short",)
+    assert (result.estimates.mu, result.estimates.beta_deg) == (FAR_START.mu, FAR_START.beta_deg)
+    k = sysid.Kinematics.from_params(NOMINAL)
+    assert abs(result.estimates.e_theta_over_e_x / k.e_theta_over_e_x - 1.0) < 1e-4
+    assert result.converged and not result.success
+
+
+def test_estimate_at_a_search_bound_is_flagged_by_fit_and_script(tmp_path, capsys):
+    """True β = 3° lies outside the ±2° bounds: the estimate stops at 2° and is flagged."""
+    tilted = NOMINAL.replace(beta=math.radians(3.0))
+    trial_set = sysid.TrialSet(trials=[_trial(**DTP, params=tilted)], true_params=tilted)
+    path = sysid.save_trials(tmp_path / "tilted.json", trial_set)
+    out = tmp_path / "out"
+    report = _script().main(["--trials-file", str(path), "--out", str(out), "--no-progress"])
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["estimates"]["beta_deg"] == pytest.approx(2.0, abs=1e-3)
+    assert fit["at_bound"] == ["beta_deg"] and fit["success"] is False and fit["converged"] is True
+    assert report["at_bound"] == ["beta_deg"]
+    printed = capsys.readouterr().out
+    assert "fit: NOT a success (estimate at a search bound: beta_deg" in printed
+    assert "is at its search bound [-2.0, 2.0]" in printed
+    assert "Outcome: NOT a success (estimate at a search bound: beta_deg" in (out / "README.md").read_text()
+    k = sysid.Kinematics(mu=0.3, e_theta_over_e_x=4e5, beta_deg=0.0)
+    assert sysid.at_bounds(k, sysid.DEFAULT_BOUNDS) == ()
+    assert sysid.at_bounds(dataclasses.replace(k, mu=0.001), sysid.DEFAULT_BOUNDS) == ("mu",)
+    assert sysid.at_bounds(dataclasses.replace(k, e_theta_over_e_x=9.99e6), sysid.DEFAULT_BOUNDS) \
+        == ("e_theta_over_e_x",)
+    assert sysid.at_bounds(dataclasses.replace(k, beta_deg=-2.0), sysid.DEFAULT_BOUNDS, ["mu"]) == ()
+
+
+def test_script_reports_trials_without_information(tmp_path, capsys):
+    path = sysid.save_trials(tmp_path / "short.json", sysid.TrialSet(trials=[_no_contact_trial()]))
+    out = tmp_path / "out"
+    _script().main(["--trials-file", str(path), "--out", str(out), "--no-progress"])
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["success"] is False and fit["n_evaluations"] == 0
+    assert fit["not_identifiable"] == list(sysid.FIT_PARAMETERS) and fit["uninformative_trials"] == ["short"]
+    printed = capsys.readouterr().out
+    assert "fit: NOT a success (not identifiable from these trials: mu, e_theta_over_e_x, beta_deg)" \
+        in printed
