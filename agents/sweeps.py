@@ -60,9 +60,20 @@ a trial whose heartbeat is older than ``grace_s`` is marked FAIL and a copy with
 parameters is queued (Optuna's ``RetryHeartbeatStaleTrialCallback``), which the next
 worker to ask runs. A worker that reaches the cap keeps watching the trials still
 running elsewhere until they finish or are retried, so the last worker standing also runs
-the retries. Optuna's journal file storage (the one-machine default) has no heartbeat:
-there a trial of a killed worker stays RUNNING. Ctrl-C marks the trial in progress FAIL and
-queues its retry at once, so running the same command again continues the study.
+the retries. Optuna's journal file storage (the one-machine default) has no heartbeat;
+instead each trial records its worker's host, PID and process start time (user attribute
+``process``), and a worker, when it starts and after each trial, marks FAIL every RUNNING
+trial whose worker ran on this host and is gone (no such PID, a zombie, or a new process
+under a reused PID), and queues its retry the same way. At the cap, a journal worker waits
+for the trials that live workers on this host still run, so it also runs their retries.
+A worker killed between starting a trial and recording itself (milliseconds) leaves a
+RUNNING trial that no worker can judge; ``--report`` lists every RUNNING trial and whether
+its worker is alive. Ctrl-C (or SIGTERM) marks the trial in progress FAIL and queues its
+retry at once, so running the same command again continues the study.
+
+**Run folders** belong to the study's trials: a worker refuses to start when
+``<output_dir>/<study>/`` holds a ``trial_<n>`` folder that the study has no trial for (left
+by an earlier study of the same name whose storage was deleted), naming what to delete.
 """
 
 from __future__ import annotations
@@ -582,6 +593,97 @@ def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
+def _process_stat(pid: int) -> tuple[str, int] | None:
+    """``(state, start_ticks)`` of a process from ``/proc/<pid>/stat`` (fields 3 and 22:
+    its state letter and its start time in clock ticks since boot), or None where there is
+    no such file (no such process, or no ``/proc``)."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) ", comm may hold spaces
+    return fields[0], int(fields[19])
+
+
+def process_record(number: int) -> dict:
+    """What a trial records of the worker that runs it (user attribute ``process``):
+    ``host``, ``pid``, ``start_ticks`` (the process's start in clock ticks since boot, to
+    tell a reused PID; None without ``/proc``) and ``trial``, the trial's number (a retry
+    inherits its failed trial's attributes, so a record counts only on its own trial)."""
+    stat = _process_stat(os.getpid())
+    return {
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "start_ticks": stat[1] if stat is not None else None,
+        "trial": int(number),
+    }
+
+
+def _pid_alive(pid: int, start_ticks: int | None) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # it exists, under another user
+    stat = _process_stat(pid)
+    if stat is None:
+        return True  # no /proc to look further
+    state, ticks = stat
+    return state not in ("Z", "X") and (start_ticks is None or ticks == start_ticks)
+
+
+WORKER_STATES = {
+    "alive": "its worker is alive on this host",
+    "gone": "its worker is gone (the next worker started on this host marks it FAIL and queues it again)",
+    "elsewhere": "its worker ran on another host (not checked from here)",
+    "unrecorded": "no worker recorded (killed as the trial started?)",
+}
+"""What :func:`worker_state` says of a RUNNING trial's worker, in words (for reports)."""
+
+
+def worker_state(trial: optuna.trial.FrozenTrial) -> str:
+    """A key of :data:`WORKER_STATES`: whether the worker that runs ``trial`` is alive."""
+    record = trial.user_attrs.get("process")
+    if not isinstance(record, Mapping) or record.get("trial") != trial.number:
+        return "unrecorded"
+    if record.get("host") != socket.gethostname():
+        return "elsewhere"
+    return "alive" if _pid_alive(int(record["pid"]), record.get("start_ticks")) else "gone"
+
+
+def recover_lost_trials(
+    study: optuna.Study, heartbeat: Mapping, log: Callable[[str], None] | None = None
+) -> list[int]:
+    """Mark FAIL each RUNNING trial whose worker ran on this host and is gone, and queue its
+    retry (as a stale heartbeat does: a WAITING copy whose ``failed_trial`` names it, at most
+    ``heartbeat['max_retry']`` times). Of several workers that find the same trial, only the
+    one whose FAIL the storage takes queues it.
+
+    :returns: the numbers of the trials marked FAIL.
+    """
+    failed = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        if worker_state(t) != "gone":
+            continue
+        try:
+            # the storage itself, as optuna.storages.fail_stale_trials does: study.tell would
+            # also run the sampler's after_trial, which may stop an optimize loop (GridSampler)
+            study._storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+        except optuna.exceptions.UpdateFinishedTrialError:
+            continue  # another worker failed it first
+        frozen = _frozen(study, t.number)
+        _retry_callback(heartbeat)(study, copy.deepcopy(frozen))
+        failed.append(t.number)
+        if log is not None:
+            record = t.user_attrs["process"]
+            log(
+                f"trial {t.number}: its worker {record['host']}:{record['pid']} is gone; "
+                "marked FAIL and queued again"
+            )
+    return failed
+
+
 def make_sampler(config: SweepConfig) -> optuna.samplers.BaseSampler:
     """The config's sampler. A given seed is mixed with this worker's ``host:pid`` so that
     workers of one study draw different points (same seeds would repeat each other's)."""
@@ -764,6 +866,37 @@ def _check_study(study: optuna.Study, config: SweepConfig) -> optuna.Study:
     return study
 
 
+def check_run_folders(study: optuna.Study, study_dir: Path, storage_url: str) -> None:
+    """Refuse run folders ``<study_dir>/trial_<n>`` that none of the study's trials wrote
+    (left by an earlier study of the same name whose storage was deleted): each trial
+    would fail on its non-empty folder.
+
+    :raises ValueError: naming the folders to delete.
+    """
+    if not study_dir.is_dir():
+        return
+    owned = {
+        t.number
+        for t in study.get_trials(deepcopy=False)
+        if Path(t.user_attrs.get("out_dir") or "").name == f"trial_{t.number}"
+    }
+    folders = sorted(
+        (p for p in study_dir.glob("trial_*") if p.is_dir() and p.name[len("trial_") :].isdigit()),
+        key=lambda p: int(p.name[len("trial_") :]),
+    )
+    foreign = [p for p in folders if int(p.name[len("trial_") :]) not in owned]
+    if not foreign:
+        return
+    what = f"{study_dir}/trial_*" if len(foreign) == len(folders) else " ".join(str(p) for p in foreign)
+    raise ValueError(
+        f"{study_dir}/ holds {len(foreign)} run folder(s) that study {study.study_name!r} in "
+        f"{safe_url(storage_url)} has no trial of ({', '.join(p.name for p in foreign[:5])}"
+        f"{', ...' if len(foreign) > 5 else ''}): left by an earlier study of that name whose "
+        f"storage was deleted? Delete them (rm -r {what}) or move them away, or run under "
+        "another --study name"
+    )
+
+
 # ---- the objective ---------------------------------------------------------------------------
 def _frozen(study: optuna.Study, number: int, trials: list | None = None) -> optuna.trial.FrozenTrial:
     """The study's trial of that number."""
@@ -810,6 +943,7 @@ class TrialObjective:
 
     def __call__(self, trial: optuna.Trial) -> float:
         self.current = trial.number
+        trial.set_user_attr("process", process_record(trial.number))  # first: see recover_lost_trials
         self._check_cap(trial)
         cfg = self.config
         values = {p.name: p.suggest(trial) for p in cfg.params}
@@ -929,27 +1063,39 @@ def run_worker(
     storage = open_storage(storage_url, config.heartbeat)
     study = load_study(config, storage, name, create=create)
     study_dir = Path(config.output_dir) / name
+    check_run_folders(study, study_dir, storage_url)
     objective = TrialObjective(config, cap, study_dir, train_fn=train_fn, log=print)
     bar = _ProgressCallback(study, cap, progress)
-    callbacks = [optuna.study.MaxTrialsCallback(cap, states=COUNTED_STATES), bar]
+
+    def recover(study: optuna.Study, trial: optuna.trial.FrozenTrial | None = None) -> None:
+        recover_lost_trials(study, config.heartbeat, log=bar.bar.write)
+
+    callbacks = [recover, optuna.study.MaxTrialsCallback(cap, states=COUNTED_STATES), bar]
     heartbeat = is_rdb_url(storage_url)  # workers open RDB storages with a heartbeat
     poll = poll_s if poll_s is not None else (config.heartbeat["interval_s"] if heartbeat else 1.0)
     try:
         while True:
+            recover(study)
             counted = study.get_trials(deepcopy=False, states=COUNTED_STATES)
             if len(counted) < cap or any(t.state == TrialState.WAITING for t in counted):
                 # MaxTrialsCallback counts waiting trials too: come back for each of them
                 study.optimize(objective, callbacks=callbacks, catch=(_OverCap,), gc_after_trial=True)
                 continue
-            if not heartbeat:
+            # the cap is reached: watch the trials still running elsewhere until they end, or
+            # their workers die and they are retried (a stale heartbeat; a PID gone on this host)
+            if heartbeat:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                    optuna.storages.fail_stale_trials(study)
+            pending = [
+                t
+                for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING))
+                # without a heartbeat only a live worker on this host can be watched
+                if heartbeat or t.state == TrialState.WAITING or worker_state(t) == "alive"
+            ]
+            if not pending:
                 break
-            # the cap is reached: watch the trials still running elsewhere until they end or go stale
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                optuna.storages.fail_stale_trials(study)
-            if not study.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)):
-                break
-            if not study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+            if not any(t.state == TrialState.WAITING for t in pending):
                 time.sleep(poll)
     except KeyboardInterrupt:
         requeued = None
@@ -1031,6 +1177,18 @@ def trial_rows(study: optuna.Study) -> tuple[list[dict], list[str]]:
     return rows, columns
 
 
+def running_trials(study: optuna.Study) -> list[str]:
+    """One line per RUNNING trial: its number, worker and whether the worker is alive."""
+    lines = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        state = worker_state(t)
+        record = t.user_attrs["process"] if state != "unrecorded" else None
+        worker = f"{record['host']}:{record['pid']}" if record is not None else None
+        started = f", started {t.datetime_start:%Y-%m-%d %H:%M:%S}" if t.datetime_start else ""
+        lines.append(f"trial {t.number} (worker {worker or '?'}{started}): {state}, {WORKER_STATES[state]}")
+    return lines
+
+
 def best_config(study: optuna.Study) -> tuple[dict, optuna.trial.FrozenTrial]:
     """The base training config with the best trial's values, its own evaluation block and
     full ``n_timesteps`` (a ready ``configs/ppo`` file), and the best trial."""
@@ -1056,12 +1214,21 @@ def write_report(
     storage_url: str,
     out_root: str | os.PathLike = "results/sweeps",
     command: str | None = None,
+    log: Callable[[str], None] | None = print,
 ) -> Path:
     """Write ``<out_root>/<study>/``: ``trials.csv``, ``trials.md``, ``best_config.yaml``,
     ``optimization_history.png``, ``param_importances.png`` and ``README.md``.
 
-    :raises ValueError: when the storage has no such study.
+    :param log: where to say which trials are RUNNING and whether their workers are alive
+        (also written to the README).
+    :raises ValueError: when the storage has no such study (a missing journal file is not
+        created).
     """
+    if not is_rdb_url(storage_url) and not Path(storage_url).is_file():
+        raise ValueError(
+            f"no study {study_name!r}: its storage, the journal file {storage_url!r}, does not exist "
+            "(a sweep's journal is <output_dir>/<study>/optuna.journal; name another with --storage)"
+        )
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1096,6 +1263,14 @@ def write_report(
         "Trials by state: " + ", ".join(f"{k} {v}" for k, v in states.items() if v) + ".",
         "",
     ]
+    running = running_trials(study)
+    if running:
+        lines += [f"{len(running)} trial(s) RUNNING, as of this report:", ""]
+        lines += [f"- {line}" for line in running] + [""]
+        if log is not None:
+            log(f"{len(running)} trial(s) of study {study_name!r} RUNNING:")
+            for line in running:
+                log(f"  {line}")
     if sweep is not None:
         seeds = sweep["train_seeds"]
         lines += [

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -311,6 +312,144 @@ def test_report_with_one_trial_has_no_importances(tmp_path):
     assert not (out / "param_importances.png").exists() and (out / "optimization_history.png").is_file()
     best = load_config(yaml.safe_load((out / "best_config.yaml").read_text()))
     assert best.evaluation["episodes"] == 5 and best.n_timesteps == load_config(SMOKE_BASE).n_timesteps
+
+
+# ---- dead workers, restarted studies (stand-in train) ----------------------------------------------
+def _dead_pid() -> int:
+    """The PID of a process that has ended (and been reaped)."""
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    assert proc.wait() == 0
+    return proc.pid
+
+
+def _running_trial(study: optuna.Study, record: dict | None) -> optuna.trial.FrozenTrial:
+    """A RUNNING trial of ``study`` (with sampled params) whose worker record is ``record``."""
+    trial = study.ask({"learning_rate": optuna.distributions.FloatDistribution(1e-4, 1e-3, log=True)})
+    if record is not None:
+        trial.set_user_attr("process", {**record, "trial": trial.number})
+        trial.set_user_attr("worker", f"{record['host']}:{record['pid']}")
+    return sweeps._frozen(study, trial.number)
+
+
+def test_worker_state_tells_dead_reused_and_foreign_pids(tmp_path):
+    config = sweeps.load_sweep_config(sweep_dict(tmp_path))
+    study = sweeps.create_study(config, sweeps.open_storage(str(tmp_path / "j.log")))
+    me = sweeps.process_record(0)
+    assert me["pid"] == os.getpid() and me["start_ticks"] is not None  # Linux: /proc
+    cases = {
+        "alive": me,
+        "gone": {**me, "pid": _dead_pid(), "start_ticks": None},
+        # this PID, but a process started at another time: the PID was reused
+        "reused": {**me, "start_ticks": me["start_ticks"] - 1},
+        "elsewhere": {**me, "host": me["host"] + "-other"},
+        "unrecorded": None,
+    }
+    trials = {name: _running_trial(study, record) for name, record in cases.items()}
+    states = {name: sweeps.worker_state(t) for name, t in trials.items()}
+    assert states == {
+        "alive": "alive",
+        "gone": "gone",
+        "reused": "gone",
+        "elsewhere": "elsewhere",
+        "unrecorded": "unrecorded",
+    }
+    # a retry inherits its failed trial's record, which does not count for the retry
+    inherited = study.ask()
+    inherited.set_user_attr("process", {**me, "pid": _dead_pid(), "trial": trials["alive"].number})
+    assert sweeps.worker_state(sweeps._frozen(study, inherited.number)) == "unrecorded"
+
+
+def test_lost_trial_on_the_journal_is_failed_and_retried_once(tmp_path):
+    config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=2))
+    storage = str(tmp_path / "j.log")
+    study = sweeps.create_study(config, sweeps.open_storage(storage))
+    lost = _running_trial(study, {**sweeps.process_record(0), "pid": _dead_pid(), "start_ticks": None})
+    # the report flags it, and changes nothing
+    said = []
+    out = sweeps.write_report("smoke", storage, tmp_path / "results", command="test", log=said.append)
+    readme = (out / "README.md").read_text()
+    assert f"trial {lost.number} (worker {lost.user_attrs['worker']}" in readme and "gone" in readme
+    assert said[0] == "1 trial(s) of study 'smoke' RUNNING:" and "gone" in said[1]
+    assert sweeps._frozen(study, lost.number).state == TrialState.RUNNING
+    # a second process's storage fails it first: this one finds nothing to do
+    other = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    assert sweeps.recover_lost_trials(other, config.heartbeat) == [lost.number]
+    assert sweeps.recover_lost_trials(study, config.heartbeat) == []
+    waiting = study.get_trials(states=(TrialState.WAITING,))
+    assert [t.system_attrs["failed_trial"] for t in waiting] == [lost.number]
+    assert waiting[0].params == lost.params
+    # a worker then runs the retry and the one trial left, and nothing twice
+    stand_in = StandIn(lambda hp, s: 0.5)
+    study = sweeps.run_worker(config, storage, create=True, train_fn=stand_in, progress=False)
+    done = check_exactly_once(study, 2)
+    assert done[lost.number].user_attrs["retry_of"] == lost.number
+    assert len(stand_in.calls) == 2
+
+
+def test_worker_at_the_cap_recovers_a_trial_lost_meanwhile(tmp_path):
+    # a stand-in whose first call leaves a RUNNING trial of a dead worker behind, as a worker
+    # killed beside this one does: this worker must retry it, not stop at the cap
+    config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=2))
+    storage = str(tmp_path / "j.log")
+    dead = {**sweeps.process_record(0), "pid": _dead_pid(), "start_ticks": None}
+    lost = []
+    inner = StandIn(lambda hp, s: 0.5)
+
+    def stand_in(config, **kwargs):
+        if not lost:
+            study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+            lost.append(_running_trial(study, dead).number)
+        return inner(config, **kwargs)
+
+    study = sweeps.run_worker(config, storage, create=True, train_fn=stand_in, progress=False)
+    done = check_exactly_once(study, 2)
+    assert done[lost[0]].user_attrs["retry_of"] == lost[0] and len(inner.calls) == 2
+
+
+def test_restarted_study_with_old_run_folders_is_one_clear_error(tmp_path):
+    path = write_sweep(tmp_path, n_trials=1)
+    config = sweeps.load_sweep_config(path)
+    storage = tmp_path / "runs" / "smoke" / "optuna.journal"
+    sweeps.run_worker(config, str(storage), create=True, train_fn=StandIn(lambda hp, s: 0.5), progress=False)
+    storage.unlink()  # the study is deleted, its run folders stay
+    with pytest.raises(ValueError, match="has no trial of") as info:
+        sweeps.run_worker(
+            config, str(storage), create=True, train_fn=StandIn(lambda hp, s: 0.5), progress=False
+        )
+    study_dir = tmp_path / "runs" / "smoke"
+    assert "(trial_0): left by an earlier study" in str(info.value)
+    assert f"rm -r {study_dir}/trial_*" in str(info.value)
+    # the script says the same, once, with no traceback (each worker used to crash in train)
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), str(path), "--no-progress"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert f"rm -r {study_dir}/trial_*" in done.stderr
+    # once they are deleted the study runs; a study's own folders are no obstacle to resuming it
+    shutil.rmtree(study_dir / "trial_0")
+    study = sweeps.run_worker(
+        config, str(storage), create=True, train_fn=StandIn(lambda hp, s: 0.5), progress=False
+    )
+    check_exactly_once(study, 1)
+    sweeps.check_run_folders(study, study_dir, str(storage))
+
+
+def test_report_of_a_missing_study_creates_nothing(tmp_path):
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--report", "nosuch"], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert done.returncode == 2, done.stderr
+    assert "no study 'nosuch'" in done.stderr and "runs/sweeps/nosuch/optuna.journal" in done.stderr
+    assert list(tmp_path.iterdir()) == []
+    # a journal that exists but holds another study: named, and nothing written
+    storage = str(tmp_path / "j.log")
+    sweeps.create_study(sweeps.load_sweep_config(sweep_dict(tmp_path)), sweeps.open_storage(storage))
+    with pytest.raises(ValueError, match=r"no study 'nosuch' in .*j\.log; it holds \['smoke'\]"):
+        sweeps.write_report("nosuch", storage, tmp_path / "results")
+    assert not (tmp_path / "results").exists()
 
 
 # ---- storage -----------------------------------------------------------------------------------------
