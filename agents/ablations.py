@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from agents.observations import check_observations
 from agents.planner import PlannerAgent, sensed_pose_from_observation
 from meso_gym.envs import DEFAULT_MAX_PUSHES
 from meso_gym.planning import primitives as prim
@@ -116,10 +117,10 @@ class OpenLoopPlannerAgent(PlannerAgent):
         return decision
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.asarray(observation)
+        rows, batched = check_observations(observation, self.name)
         starts = (None if episode_start is None else np.atleast_1d(episode_start))
-        if obs.ndim == 2:
-            if len(obs) != 1:
-                raise ValueError("the open-loop agent keeps one plan: one observation at a time")
-            return [self.decide(obs[0], None if starts is None else starts[0]).command.as_action()], state
-        return self.decide(obs, None if starts is None else starts[0]).command.as_action(), state
+        if batched and len(rows) != 1:
+            raise ValueError(f"{self.name}: the open-loop agent keeps one plan: one observation at a "
+                             f"time, got a batch of {len(rows)}")
+        action = self.decide(rows[0], None if starts is None else starts[0]).command.as_action()
+        return ([action] if batched else action), state

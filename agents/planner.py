@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from agents.observations import check_observations
 from meso_gym.planning.planner import Decision, Planner
 from meso_gym.task import OBS_POSITION_SCALE_UM
 from meso_gym.uncertainty import load_uncertainty_set
@@ -27,12 +28,16 @@ class PlannerAgent:
     """``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``.
 
     :param uncertainty: the uncertainty set (name, path or object) the planner is built for.
+
+    ``name`` (what an error about an observation names; :func:`agents.load_agent` sets it
+    to the spec) defaults to the class and the set.
     """
 
     def __init__(self, uncertainty="paper"):
         self.uncertainty = load_uncertainty_set(uncertainty)
         self.planner = Planner(self.uncertainty)
         self.last_decision: Decision | None = None
+        self.name = f"{type(self).__name__}({self.uncertainty.name!r})"
 
     def decide(self, obs) -> Decision:
         """The planner's decision (command, step name, note) for one observation."""
@@ -40,8 +45,11 @@ class PlannerAgent:
         return self.last_decision
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """One native action per observation (a list of them for a batch), and ``state``."""
-        obs = np.asarray(observation)
-        if obs.ndim == 2:
-            return [self.decide(o).command.as_action() for o in obs], state
-        return self.decide(obs).command.as_action(), state
+        """One native action per observation (a list of them for a batch), and ``state``.
+
+        :raises ValueError: an observation of the wrong shape or with non-finite entries.
+        """
+        rows, batched = check_observations(observation, self.name)
+        if batched:
+            return [self.decide(o).command.as_action() for o in rows], state
+        return self.decide(rows[0]).command.as_action(), state

@@ -9,7 +9,13 @@ action, exactly like :class:`agents.planner.PlannerAgent`. The policy sees the
 observation only.
 
 Committed runs live in ``models/ppo/<train_set>/seed<k>/``; ``models/ppo/<train_set>/best.json``
-names the seed with the best held-out evaluation (written by ``scripts/select_models.py``).
+names the seed with the best training-time held-out evaluation (``summary.json``'s
+``best_success_rate``, then mean return). ``scripts/evaluate_ppo.py`` writes it
+(``select_best``) before it tests every seed on fresh episodes.
+
+Any other run folder loads too (:func:`load_ppo_run`, the spec ``ppo:<run folder>``), so
+one's own run is benchmarked without copying it among the committed models;
+:func:`model_files` lists the files a spec loads (what decides its episodes).
 """
 
 from __future__ import annotations
@@ -22,8 +28,15 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from agents.observations import check_observations
+
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models" / "ppo"
 """Where committed PPO runs live: ``models/ppo/<train_set>/seed<k>/``."""
+RUN_FILES = {
+    "best": ("best_model.zip", "best_vecnormalize.pkl"),
+    "final": ("model.zip", "vecnormalize.pkl"),
+}
+"""``which`` model of a run folder: its model file and the normalizer saved beside it."""
 
 
 def _codec_of(env):
@@ -41,6 +54,10 @@ class PPOAgent:
 
     :param run_dir: a run folder of :func:`agents.training.train`.
     :param which: ``"best"`` (the best held-out evaluation during training) or ``"final"``.
+    :raises FileNotFoundError: no such folder, or no ``config.yaml`` or model in it.
+
+    ``name`` (what an error about an observation names; :func:`agents.load_agent` sets it
+    to the spec) defaults to the class and the folder.
     """
 
     def __init__(self, run_dir: str | os.PathLike, which: str = "best"):
@@ -49,16 +66,9 @@ class PPOAgent:
         from agents.training import load_config, load_normalizer, make_env
 
         run_dir = Path(run_dir)
-        names = {
-            "best": ("best_model.zip", "best_vecnormalize.pkl"),
-            "final": ("model.zip", "vecnormalize.pkl"),
-        }
-        if which not in names:
-            raise ValueError(f"which must be 'best' or 'final', got {which!r}")
-        model_name, norm_name = names[which]
-        if not (run_dir / model_name).is_file():
-            raise FileNotFoundError(f"no {model_name} in {str(run_dir)!r}: not a finished training run")
+        model_path, norm_path = (run_dir / f for f in _run_files(run_dir, which)[1:])
         self.run_dir = run_dir
+        self.name = f"PPOAgent({str(run_dir)!r})"
         self.config = load_config(yaml.safe_load((run_dir / "config.yaml").read_text()))
         env = make_env(self.config.env_id, self.config.env_kwargs, self.config.hyperparams.get("env_wrapper"))
         self.codec = _codec_of(env)
@@ -68,8 +78,8 @@ class PPOAgent:
                 f"the config in {str(run_dir)!r} has no action wrapper with a codec; PPOAgent "
                 "needs one to return native actions"
             )
-        self.model = PPO.load(run_dir / model_name, device="cpu")
-        self.normalize = load_normalizer(run_dir / norm_name)
+        self.model = PPO.load(model_path, device="cpu")
+        self.normalize = load_normalizer(norm_path)
 
     def _one(self, obs: np.ndarray, deterministic: bool):
         o = obs.astype(np.float32)[None]
@@ -86,13 +96,36 @@ class PPOAgent:
         return self.codec.decode(flat)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """One native action per observation (a list of them for a batch), and ``state``."""
-        obs = np.asarray(observation, dtype=np.float32)
-        if obs.ndim == 2:
-            return [self._one(o, deterministic) for o in obs], state
-        if obs.shape != (5,):
-            raise ValueError(f"an observation has shape (5,) (or (n, 5) for a batch), got {obs.shape}")
-        return self._one(obs, deterministic), state
+        """One native action per observation (a list of them for a batch), and ``state``.
+
+        :raises ValueError: an observation of the wrong shape or with non-finite entries.
+        """
+        rows, batched = check_observations(observation, self.name)
+        rows = rows.astype(np.float32)
+        if batched:
+            return [self._one(o, deterministic) for o in rows], state
+        return self._one(rows[0], deterministic), state
+
+
+def _run_files(run_dir: Path, which: str = "best") -> tuple[str, str, str]:
+    """``(config, model, normalizer)`` file names of ``which`` model in ``run_dir``, once
+    the folder, its config and its model are there."""
+    if which not in RUN_FILES:
+        raise ValueError(f"which must be 'best' or 'final', got {which!r}")
+    model_name, norm_name = RUN_FILES[which]
+    shown = str(run_dir.absolute())
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"no run folder {shown!r}: "
+                                + ("it is a file" if run_dir.exists() else "it does not exist"))
+    if not (run_dir / model_name).is_file():
+        hint = (" (an unfinished run keeps its latest model in checkpoints/; continue it with "
+                "scripts/train.py --resume)") if (run_dir / "checkpoints").is_dir() else ""
+        raise FileNotFoundError(f"no {model_name} in {shown!r}: not a finished training run "
+                                f"of scripts/train.py{hint}")
+    if not (run_dir / "config.yaml").is_file():
+        raise FileNotFoundError(f"no config.yaml in {shown!r}: a run folder holds the config it "
+                                f"was trained with beside {model_name}")
+    return "config.yaml", model_name, norm_name
 
 
 def committed_seeds(train_set: str, models_dir: str | os.PathLike = MODELS_DIR) -> list[int]:
@@ -107,11 +140,11 @@ def committed_seeds(train_set: str, models_dir: str | os.PathLike = MODELS_DIR) 
     return sorted(seeds)
 
 
-def load_ppo_agent(
+def committed_run(
     train_set: str, seed: int | None = None, models_dir: str | os.PathLike = MODELS_DIR
-) -> PPOAgent:
-    """The committed PPO policy trained on ``train_set``: seed ``seed``, or the best seed
-    (``best.json``) when ``seed`` is None.
+) -> Path:
+    """The folder of the committed run trained on ``train_set``: seed ``seed``, or the best
+    seed (``best.json``) when ``seed`` is None.
 
     :raises FileNotFoundError: when no such model is committed.
     """
@@ -126,9 +159,59 @@ def load_ppo_agent(
         best = folder / "best.json"
         if not best.is_file():
             raise FileNotFoundError(
-                f"{str(best)!r} is missing: run scripts/select_models.py to pick the best seed"
+                f"{str(best)!r} is missing: scripts/evaluate_ppo.py --sets {train_set} writes it "
+                "(select_best: the seed with the best training-time evaluation)"
             )
         seed = int(json.loads(best.read_text())["seed"])
     if seed not in seeds:
         raise FileNotFoundError(f"no committed PPO run {train_set!r} seed {seed}; committed seeds: {seeds}")
-    return PPOAgent(folder / f"seed{seed}")
+    return folder / f"seed{seed}"
+
+
+def load_ppo_agent(
+    train_set: str, seed: int | None = None, models_dir: str | os.PathLike = MODELS_DIR
+) -> PPOAgent:
+    """The committed PPO policy trained on ``train_set``: seed ``seed``, or the best seed
+    (``best.json``) when ``seed`` is None.
+
+    :raises FileNotFoundError: when no such model is committed.
+    """
+    return PPOAgent(committed_run(train_set, seed, models_dir))
+
+
+def load_ppo_run(run_dir: str | os.PathLike) -> PPOAgent:
+    """The best model of a run folder of ``scripts/train.py`` (as for committed runs).
+
+    :raises FileNotFoundError: no such folder, or no ``config.yaml`` or ``best_model.zip`` in it.
+    """
+    return PPOAgent(Path(run_dir).expanduser())
+
+
+def spec_run(spec: str, models_dir: str | os.PathLike = MODELS_DIR) -> Path:
+    """The run folder a PPO spec loads: ``ppo:<set>``, ``ppo:<set>:seed<k>`` (committed),
+    ``ppo:<run folder>`` or a bare run folder.
+
+    :raises ValueError: a spec that is not a PPO spec.
+    :raises FileNotFoundError: no such run.
+    """
+    from agents.registry import parse_spec, run_folder
+
+    kind, train_set, seed = parse_spec(spec)
+    if kind != "ppo":
+        raise ValueError(f"agent spec {spec!r} is not a PPO spec (its kind is {kind!r})")
+    folder = run_folder(spec)
+    if folder is None:
+        return committed_run(train_set, seed, models_dir)
+    return folder.expanduser()
+
+
+def model_files(spec: str, models_dir: str | os.PathLike = MODELS_DIR) -> list[Path]:
+    """The files that the agent of PPO spec ``spec`` loads, hence what decides its actions:
+    its run's ``config.yaml``, ``best_model.zip`` and ``best_vecnormalize.pkl`` (when the
+    run normalizes observations). A benchmark fingerprints them.
+
+    :raises ValueError: a spec that is not a PPO spec.
+    :raises FileNotFoundError: no such run, or a run folder without its config or model.
+    """
+    run_dir = spec_run(spec, models_dir)
+    return [run_dir / name for name in _run_files(run_dir, "best") if (run_dir / name).is_file()]

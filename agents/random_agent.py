@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.observations import check_observations
 from meso_gym.envs.peg_in_hole import action_space
 
 
 class RandomAgent:
     """``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``
-    with a uniform sample of the native ``Dict`` action space, whatever the observation.
+    with a uniform sample of the native ``Dict`` action space, whatever the (well-formed)
+    observation.
 
     Reproducible: the draws come from a generator seeded with ``seed``, and
     :meth:`reset` re-seeds it per episode from ``(seed, episode seed)``, so an episode's
@@ -21,6 +23,7 @@ class RandomAgent:
 
     def __init__(self, seed: int = 0):
         self.seed = int(seed)
+        self.name = f"RandomAgent(seed={self.seed})"
         self.action_space = action_space()
         self.action_space.seed(self.seed)
 
@@ -30,8 +33,12 @@ class RandomAgent:
         self.action_space.seed(int(np.random.SeedSequence(words).generate_state(1)[0]))
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """One sampled native action per observation (a list of them for a batch), and ``state``."""
-        obs = np.asarray(observation)
-        if obs.ndim == 2:
-            return [self.action_space.sample() for _ in obs], state
+        """One sampled native action per observation (a list of them for a batch), and ``state``.
+
+        :raises ValueError: an observation of the wrong shape or with non-finite entries (it
+            is not read, but a bad one is a caller's bug the other agents would reject).
+        """
+        rows, batched = check_observations(observation, self.name)
+        if batched:
+            return [self.action_space.sample() for _ in rows], state
         return self.action_space.sample(), state

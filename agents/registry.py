@@ -10,6 +10,10 @@ spec                     agent
 ``ppo:<set>``            the committed PPO policy trained on that set (its best seed),
                          from ``agents.ppo_agent.load_ppo_agent``
 ``ppo:<set>:seed<k>``    the committed PPO policy of training seed ``k``
+``ppo:<run folder>``     the best model of any run folder of ``scripts/train.py``
+                         (``agents.ppo_agent.load_ppo_run``); ``<run folder>`` alone
+                         says the same. A folder is written with a ``/`` in it (or
+                         starting with ``~`` or ``.``): ``ppo:./myrun``, ``runs/ppo/x/seed0``
 ``random``               :class:`agents.random_agent.RandomAgent` (seeded, reproducible)
 ``planner:<set>:fixed-t2`` ablation: t2 offsets fixed, no Lemma 3 search
                          (:class:`agents.ablations.FixedT2Planner`)
@@ -25,42 +29,72 @@ spec                     agent
 
 ``<set>`` is one of :data:`meso_gym.uncertainty.UNCERTAINTY_SET_NAMES`. Every agent has
 ``predict(obs, state=None, episode_start=None, deterministic=True) -> (native Dict
-action, state)`` on the env's native observation.
+action, state)`` on the env's native observation, which it checks
+(:func:`agents.observations.check_observations`: a ``ValueError`` naming the agent's
+spec for a wrong shape or a non-finite entry).
 """
 
 from __future__ import annotations
 
+import os
 import re
+from pathlib import Path
 
 from agents.planner import PlannerAgent
 from agents.random_agent import RandomAgent
 from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
-SPEC_FORMS = ("planner:<set>", "nominal-planner", "ppo:<set>", "ppo:<set>:seed<k>", "random",
-              "planner:<set>:fixed-t2", "planner:<set>:open-loop", "planner:<set>:narrower", "paper-plan",
-              "paper-plan:corrected-dv")
+SPEC_FORMS = ("planner:<set>", "nominal-planner", "ppo:<set>", "ppo:<set>:seed<k>", "ppo:<run folder>",
+              "<run folder>", "random", "planner:<set>:fixed-t2", "planner:<set>:open-loop",
+              "planner:<set>:narrower", "paper-plan", "paper-plan:corrected-dv")
+"""The forms :func:`load_agent` accepts."""
 PLANNER_ABLATIONS = ("fixed-t2", "open-loop", "narrower")
 """The variants of ``planner:<set>:<variant>``; their kind is ``planner-<variant>``."""
 KINDS = ("planner", "ppo", "nominal-planner", "random", "planner-fixed-t2", "planner-open-loop",
          "planner-narrower", "paper-plan", "paper-plan-corrected-dv")
 """The kinds :func:`parse_spec` returns."""
-"""The forms :func:`load_agent` accepts."""
 
 _PPO_SEED = re.compile(r"seed(\d+)")
+_NAMED_AGENTS = ("planner", "nominal-planner", "ppo", "random", "paper-plan")
+"""The first words of the specs that are not a bare run folder."""
 
 
 def _spec_error(spec: str, why: str) -> ValueError:
     return ValueError(f"bad agent spec {spec!r}: {why}; valid forms are {', '.join(SPEC_FORMS)} "
-                      f"with <set> one of {', '.join(UNCERTAINTY_SET_NAMES)} and <k> a "
-                      f"non-negative integer")
+                      f"with <set> one of {', '.join(UNCERTAINTY_SET_NAMES)}, <k> a "
+                      f"non-negative integer and <run folder> a path with a '/' in it (e.g. ./myrun)")
+
+
+def _is_path(text: str) -> bool:
+    return "/" in text or os.sep in text or text.startswith(("~", "."))
+
+
+def run_folder(spec: str) -> Path | None:
+    """The run folder a ``ppo:<run folder>`` or bare ``<run folder>`` spec names (``~`` not
+    expanded), None for any other spec. It need not exist: :func:`load_agent` says so."""
+    if not isinstance(spec, str):
+        return None
+    text = spec.strip()
+    if text.startswith("ppo:") and _is_path(text[len("ppo:"):]):
+        return Path(text[len("ppo:"):])
+    if text.split(":")[0] not in _NAMED_AGENTS and _is_path(text):
+        return Path(text)
+    return None
 
 
 def parse_spec(spec: str) -> tuple[str, str | None, int | None]:
     """``(kind, set, seed)`` of an agent spec, kind one of :data:`KINDS`; a ``ValueError``
-    naming the spec and the valid forms otherwise."""
+    naming the spec and the valid forms otherwise.
+
+    A run folder (``ppo:<run folder>`` or ``<run folder>``) is ``("ppo", None, None)``:
+    the set it was trained on is in its config, which parsing does not read;
+    :func:`run_folder` gives the folder.
+    """
     if not isinstance(spec, str):
         raise _spec_error(repr(spec), "a spec is a string")
+    if run_folder(spec) is not None:
+        return "ppo", None, None
     parts = spec.strip().split(":")
     kind = parts[0]
     if kind in ("random", "nominal-planner"):
@@ -97,8 +131,15 @@ def load_agent(spec: str):
     """The agent named by ``spec`` (see the module docstring).
 
     :raises ValueError: an unknown spec or set name (the message lists the valid forms).
-    :raises FileNotFoundError: ``ppo:...`` with no committed model for it.
+    :raises FileNotFoundError: ``ppo:...`` with no committed model for it, or a run folder
+        that is missing or holds no finished run.
     """
+    agent = _load(spec)
+    agent.name = spec.strip()
+    return agent
+
+
+def _load(spec: str):
     kind, uset, seed = parse_spec(spec)
     if kind == "random":
         return RandomAgent(seed=0)
@@ -119,15 +160,11 @@ def load_agent(spec: str):
             return ablations.AblationPlannerAgent(uset, ablations.FixedT2Planner)
         return ablations.AblationPlannerAgent("paper", lambda u: ablations.PaperPlanPlanner(
             u, corrected_dv=kind == "paper-plan-corrected-dv"))
+    from agents import ppo_agent
+
+    folder = run_folder(spec)
     try:
-        from agents.ppo_agent import load_ppo_agent
-    except ModuleNotFoundError as exc:
-        if exc.name != "agents.ppo_agent":
-            raise
-        raise FileNotFoundError(f"agent {spec!r}: no PPO agent can be loaded, agents/ppo_agent.py "
-                                f"(load_ppo_agent) is not in this checkout") from exc
-    try:
-        return load_ppo_agent(uset, seed)
+        return ppo_agent.load_ppo_agent(uset, seed) if folder is None else ppo_agent.load_ppo_run(folder)
     except FileNotFoundError as exc:
         raise FileNotFoundError(f"agent {spec!r}: {exc}") from exc
 
