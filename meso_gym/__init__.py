@@ -1,7 +1,8 @@
 """meso_gym: meso-scale peg-in-hole pushing under uncertainty.
 
 ``import meso_gym`` registers :data:`meso_gym.envs.ENV_ID` (``meso_gym/PegInHole-v1``),
-without a ``TimeLimit``: the env ends its episodes itself after ``max_pushes`` pushes.
+without a ``TimeLimit``: the env ends its episodes itself after ``max_pushes`` pushes,
+which ``gym.make(..., max_episode_steps=N)`` sets to ``N`` where ``max_pushes`` is not given.
 """
 
 from gymnasium.envs.registration import register

@@ -8,6 +8,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from recording_codec import RecordingCodec
 from reference_env import reference
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
@@ -15,12 +16,12 @@ import meso_gym  # noqa: F401
 from meso_gym.action_frames import GoalFrameCodec
 from meso_gym.envs import ENV_ID
 from meso_gym.envs.peg_in_hole import PegInHoleState, params_info
-from meso_gym.envs.vector import PegInHoleVecEnv
+from meso_gym.envs.vector import PegInHoleVecEnv, PegInHoleVectorEnv
 from meso_gym.model import ModelParams
 from meso_gym.simulator import simulate_pushes
 from meso_gym.task import PushCommand, PushCommands, parse_action
 from meso_gym.uncertainty import load_uncertainty_set
-from meso_gym.wrappers import CodecAction, FlatBoxAction, FlatBoxCodec
+from meso_gym.wrappers import CodecAction, FlatBoxAction, FlatBoxCodec, MultiDiscreteCodec
 
 
 def _same(a, b) -> bool:
@@ -148,9 +149,78 @@ def test_stepping_an_ended_state_set_from_outside_raises_reset_needed():
 
 
 def test_array_step_leaves_trajectories_and_render_modes_to_the_state_step():
-    assert PegInHoleVecEnv(num_envs=2)._episodes is None  # record_trajectory=True by default
-    assert PegInHoleVecEnv(num_envs=2, record_trajectory=False, render_mode="rgb_array")._episodes is None
-    assert PegInHoleVecEnv(num_envs=2, record_trajectory=False)._episodes is not None
+    for vector_env in (PegInHoleVecEnv, PegInHoleVectorEnv):
+        assert vector_env(num_envs=2).fast_path  # issue 26: record_trajectory=False by default
+        assert vector_env(num_envs=2)._episodes is not None
+        assert not vector_env(num_envs=2).config.record_trajectory
+        assert not vector_env(num_envs=2, record_trajectory=True).fast_path
+        assert not vector_env(num_envs=2, render_mode="rgb_array").fast_path
+        assert not vector_env(num_envs=2, backend="pymunk").fast_path
+
+
+@pytest.mark.parametrize("action_format", ["box", "multidiscrete", "goal", "needs-observation"])
+def test_every_action_format_takes_the_fast_path_by_default_with_single_envs_bits(action_format):
+    """Issue 26: ``PegInHoleVecEnv(num_envs, action_format)`` with its defaults keeps no
+    trajectory and steps through the array step in every action format (``"box"`` and
+    the goal-frame codec decode as arrays, ``"multidiscrete"`` and a codec that needs the
+    observation row by row), with the bits of single envs without trajectories."""
+    codec = {"box": FlatBoxCodec, "multidiscrete": MultiDiscreteCodec, "goal": GoalFrameCodec,
+             "needs-observation": RecordingCodec}[action_format]
+    n = 6
+    kwargs = {"uncertainty": "paper", "init": "wide", "max_pushes": 4}
+    named = action_format in ("box", "multidiscrete")  # make_codec's names
+    ours = PegInHoleVecEnv(num_envs=n, action_format=action_format if named else codec(), **kwargs)
+    assert ours.fast_path
+    ref = VecMonitor(DummyVecEnv([lambda: reference(CodecAction(
+        gym.make(ENV_ID, record_trajectory=False, **kwargs), codec())) for _ in range(n)]))
+    ours.seed(6)
+    ref.seed(6)
+    assert _same(ours.reset(), ref.reset())
+    ours.action_space.seed(2)
+    ends = 0
+    for step in range(10):
+        actions = np.stack([ours.action_space.sample() for _ in range(n)])
+        o1, r1, d1, i1 = ours.step(actions)
+        o2, r2, d2, i2 = ref.step(actions)
+        assert _same(o1, o2) and _same(r1, r2) and _same(d1, d2)
+        for a, b in zip(i1, i2, strict=True):
+            assert "trajectory" not in a
+            assert _same(_untimed(a), _untimed(b)), (step, [k for k in b if not _same(a.get(k), b[k])])
+        ends += int(d1.sum())
+    assert ends >= n
+
+
+def test_the_gymnasium_vector_env_takes_the_fast_path_by_default_with_single_envs_bits():
+    """Issue 26: ``gym.make_vec``'s env with its defaults keeps no trajectory and steps
+    native actions through the array step, with the bits of single envs (next-step
+    autoreset)."""
+    n = 4
+    kwargs = {"uncertainty": "paper", "init": "wide", "max_pushes": 3}
+    ours = gym.make_vec(ENV_ID, num_envs=n, **kwargs)
+    assert ours.unwrapped.fast_path
+    singles = [reference(gym.make(ENV_ID, record_trajectory=False, **kwargs)) for _ in range(n)]
+    obs, infos = ours.reset(seed=9)
+    for i, env in enumerate(singles):
+        assert _same(obs[i], env.reset(seed=9 + i)[0])
+    ours.action_space.seed(0)
+    done = [False] * n
+    resets = 0
+    for _ in range(8):
+        actions = ours.action_space.sample()
+        obs, rewards, terms, truncs, infos = ours.step(actions)
+        assert "trajectory" not in infos
+        for i, env in enumerate(singles):
+            if done[i]:
+                expected, info = env.reset()
+                reward, term, trunc = 0.0, False, False
+                resets += 1
+            else:
+                expected, reward, term, trunc, info = env.step({k: v[i] for k, v in actions.items()})
+            assert _same(obs[i], expected) and rewards[i] == reward
+            assert terms[i] == term and truncs[i] == trunc
+            assert _same(infos["true_pose"][i], info["true_pose"]) and infos["pushes"][i] == info["pushes"]
+            done[i] = term or trunc
+    assert resets >= n
 
 
 def test_before_pushes_and_run_tip_batch_equal_the_numpy_forms_and_simulate_pushes():

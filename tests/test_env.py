@@ -316,11 +316,46 @@ def test_render_rgb_array_draws_the_scene():
     assert first.shape == second.shape and np.mean(first != second) > 0.01
 
 
-def test_human_render_without_display_is_a_clear_error():
-    if display_available():
-        pytest.skip("a display is available here")
-    with pytest.raises(ValueError, match="needs a display"):
-        PegInHoleEnv(render_mode="human")
+def _headless(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    assert not display_available()
+
+
+def test_human_render_without_display_falls_back_with_a_warning(monkeypatch):
+    """Issue 26: headless, ``render_mode="human"`` warns once when made and shows nothing."""
+    _headless(monkeypatch)
+    with pytest.warns(UserWarning, match=r"render_mode='human' needs a display.*shows nothing"):
+        env = gym.make(ENV_ID, render_mode="human")
+    assert env.render_mode == "human"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # warned once, when made
+        env.reset(seed=0)
+        env.step(act(push=300.0))
+        assert env.render() is None
+    assert env.unwrapped._viewer is None  # no window, no frame drawn
+    env.close()
+
+
+def test_check_env_passes_headless(monkeypatch):
+    """Issue 26: gymnasium's ``check_env`` remakes the env in every listed render mode
+    ("human" included) and SB3's renders it; neither needs a display or
+    ``skip_render_check=True``."""
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    from meso_gym.wrappers import FlatBoxAction
+
+    _headless(monkeypatch)
+    assert "human" in PegInHoleEnv.metadata["render_modes"]
+    for render_mode in (None, "rgb_array", "human"):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            env = gym.make(ENV_ID, render_mode=render_mode)
+            check_env(env.unwrapped)
+            sb3_check_env(FlatBoxAction(gym.make(ENV_ID, render_mode=render_mode)), skip_render_check=False)
+        messages = [str(w.message) for w in caught]
+        assert messages and all("render_mode='human' needs a display" in m for m in messages), messages
 
 
 # ---- issue 7: the environment's rough edges ----------------------------------------------
@@ -351,6 +386,35 @@ def test_max_pushes_sets_the_length_of_gym_make_and_obs4_is_true(make_kwargs, le
     assert [float(o[4]) for o in observations] == pytest.approx(
         [1.0 - k / max_pushes for k in range(length + 1)], abs=1e-7)
     assert observations[-1][4] == 0.0
+
+
+@pytest.mark.parametrize("steps", [4, 25])  # shorter and longer than the default 10
+def test_gym_make_max_episode_steps_sets_the_episode_length(steps):
+    """Issue 26: ``gym.make(id, max_episode_steps=N)`` gives episodes of N pushes, which the
+    env itself truncates (``obs[4]`` reaches 0, ``info["pushes"] == N``) at the step where
+    the ``TimeLimit`` does; the spec says N and remakes the same env."""
+    env = gym.make(ENV_ID, uncertainty="paper", max_episode_steps=steps)
+    assert env.unwrapped.config.max_pushes == steps and env.spec.max_episode_steps == steps
+    observations = [env.reset(seed=0)[0]]
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.unwrapped.step(act(push=0.0))  # below the TimeLimit
+        observations.append(obs)
+    assert truncated and not terminated and info["pushes"] == steps
+    assert [float(o[4]) for o in observations] == pytest.approx([1.0 - k / steps for k in range(steps + 1)],
+                                                                abs=1e-7)
+    observations, _, truncated = _run_to_the_end(env, act(push=0.0))
+    assert len(observations) == steps + 1 and truncated and observations[-1][4] == 0.0
+    for remade in (gym.make(env.spec), env.unwrapped.spec.make()):
+        assert remade.unwrapped.config.max_pushes == steps
+
+
+def test_gym_make_refuses_a_max_episode_steps_shorter_than_max_pushes():
+    with pytest.raises(ValueError, match=r"max_episode_steps=5 is shorter than max_pushes=20.*"
+                                         r"max_pushes=5 or max_episode_steps=5 alone"):
+        gym.make(ENV_ID, max_pushes=20, max_episode_steps=5)
+    with pytest.raises(ValueError, match="max_episode_steps must be a positive integer or -1, got 2.5"):
+        gym.make(ENV_ID, max_episode_steps=2.5)
+    assert gym.make(ENV_ID, max_pushes=20, max_episode_steps=-1).unwrapped.config.max_pushes == 20
 
 
 def test_gym_make_adds_no_time_limit():
@@ -480,14 +544,12 @@ def test_params_outside_the_sets_bounds_warn(uncertainty, params, outside):
         assert next(iter(params)) in messages[0]
 
 
-def test_human_render_headless_is_the_envs_own_error(monkeypatch):
-    monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr("sys.platform", "linux")
-    assert "human" in PegInHoleEnv.metadata["render_modes"]
+def test_human_render_headless_keeps_gym_make_from_wrapping(monkeypatch):
+    _headless(monkeypatch)
     # gym.make must not swap in gymnasium's HumanRendering (which asks for pygame)
-    with pytest.raises(ValueError, match=r"render_mode='human' needs a display"):
-        gym.make(ENV_ID, render_mode="human")
+    with pytest.warns(UserWarning, match=r"render_mode='human' needs a display"):
+        env = gym.make(ENV_ID, render_mode="human")
+    assert type(env.unwrapped) is PegInHoleEnv and "HumanRendering" not in str(env)
 
 
 def test_info_does_not_alias_the_envs_state():
@@ -616,3 +678,30 @@ def test_batched_step_outcomes_equal_the_scalar_functions():
     assert any(terminated) and any(truncated) and not all(terminated)
     over = core.episodes_over(cfg, nexts)
     assert over.tolist() == [core.episode_over(cfg, n) is not None for n in nexts]
+
+
+def _python_blocks(name: str) -> list[str]:
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / name).read_text(encoding="utf-8")
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+def test_the_docs_show_slot_true_where_it_works():
+    """Issue 26: ``slot=True`` is an argument of the pymunk functions, not of the env: the
+    guide's example of it runs and gives the insertion it prints, and no example passes it
+    to ``gym.make``."""
+    import re
+
+    examples = [code for code in _python_blocks("docs/environment.md") if "slot=True" in code]
+    assert len(examples) == 1
+    namespace: dict = {}
+    exec(compile(examples[0], "docs/environment.md", "exec"), namespace)
+    assert namespace["check"].inserted and namespace["check"].success
+    assert namespace["push"].final_pose[0] < 1300.0 and not namespace["push"].jammed
+    for name in ("README.md", "docs/environment.md"):
+        for code in _python_blocks(name):
+            assert not re.search(r"gym\.make\([^)]*slot=", code), name
+    with pytest.raises(TypeError, match=r"unknown environment argument\(s\) \['slot'\]"):
+        gym.make(ENV_ID, backend="pymunk", slot=True)

@@ -204,11 +204,38 @@ def _one(batched):
 ])
 def test_vector_forms_refuse_a_time_limit_shorter_than_max_pushes(make):
     with pytest.raises(ValueError, match=r"max_episode_steps=5 is shorter than max_pushes=10.*max_pushes=5"):
-        make(max_episode_steps=5)
-    for steps in (None, -1, 10, 50):  # no effect
-        assert make(max_episode_steps=steps).unwrapped.config.max_pushes == 10
+        make(max_pushes=10, max_episode_steps=5)
+    for steps, length in ((None, 10), (-1, 10), (10, 10), (5, 5), (50, 50)):  # issue 26: N sets it
+        assert make(max_episode_steps=steps).unwrapped.config.max_pushes == length
+    assert make(max_pushes=4, max_episode_steps=50).unwrapped.config.max_pushes == 4  # never binds
     with pytest.raises(ValueError, match="positive integer or -1"):
         make(max_episode_steps=0)
+
+
+@pytest.mark.parametrize("steps", [4, 20])  # shorter and longer than the default 10
+@pytest.mark.parametrize("make", [
+    lambda **kw: gym.make_vec(ENV_ID, num_envs=2, **kw),
+    lambda **kw: gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", **kw),
+    lambda **kw: PegInHoleVectorEnv(num_envs=2, **kw),
+], ids=["make_vec", "make_vec-sync", "PegInHoleVectorEnv"])
+def test_max_episode_steps_sets_the_length_of_every_gymnasium_vector_form(make, steps):
+    """Issue 26: ``max_episode_steps=N`` alone gives episodes of N pushes, ``obs[4]``
+    counting them (the sync form's TimeLimit and its sub-envs agree)."""
+    column = _gymnasium_episode(make(uncertainty="paper", max_episode_steps=steps), 2)
+    assert len(column) == steps + 1
+    assert column[:, 0] == pytest.approx([1.0 - k / steps for k in range(steps + 1)], abs=1e-7)
+    assert np.all(column[-1] == 0.0)
+
+
+def test_max_episode_steps_sets_the_length_of_the_sb3_vecenv():
+    vec = PegInHoleVecEnv(num_envs=2, action_format="box", uncertainty="paper", max_episode_steps=13)
+    action = np.tile(FlatBoxCodec().encode(_one(_no_push(1))), (2, 1))
+    vec.reset()
+    lengths = []
+    while not lengths:
+        _, _, dones, infos = vec.step(action)
+        lengths = [info["episode"]["l"] for info in infos if "episode" in info]
+    assert lengths == [13, 13] and dones.all() and infos[0]["terminal_observation"][4] == 0.0
 
 
 def test_reset_mask_first_reset_all_false_and_types():

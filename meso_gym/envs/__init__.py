@@ -10,7 +10,8 @@ ENV_ID = "meso_gym/PegInHole-v1"
 longer registered)."""
 DEFAULT_MAX_PUSHES = 10
 """Default episode length (pushes), ``max_pushes``; the env truncates itself there (the
-id is registered without a ``TimeLimit``)."""
+id is registered without a ``TimeLimit``). ``max_episode_steps=N`` of ``gym.make`` or
+``gym.make_vec`` sets it to ``N`` where ``max_pushes`` is not given."""
 
 __all__ = ["DEFAULT_MAX_PUSHES", "ENV_ID", "PegInHoleEnv", "PegInHoleVecEnv", "PegInHoleVectorEnv"]
 

@@ -15,6 +15,7 @@ The task's own definitions (goal, field of view, controls, probe placement) live
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -858,6 +859,47 @@ def display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def episode_length(max_pushes: Any, max_episode_steps: Any) -> Any:
+    """The episode length (pushes) of an env made with ``max_pushes`` (None: not given)
+    under a time limit of ``max_episode_steps`` steps (``gym.make``'s and ``make_vec``'s
+    keyword; None or -1: none): the limit sets the length where ``max_pushes`` is not
+    given. Given both, the limit may be longer (it never binds: the env truncates first)
+    but not shorter, since it would cut episodes while ``obs[4]`` still counts towards
+    ``max_pushes``. ``max_pushes`` itself is validated by :func:`make_config`.
+
+    :raises ValueError: naming both numbers, or a limit that is not a positive integer.
+    """
+    steps = None if max_episode_steps is None else integer_scalar(max_episode_steps)
+    if max_episode_steps is None or steps == -1:
+        return DEFAULT_MAX_PUSHES if max_pushes is None else max_pushes
+    if steps is None or steps < 1:
+        raise ValueError(f"max_episode_steps must be a positive integer or -1, got {max_episode_steps!r}")
+    if max_pushes is None:
+        return steps
+    given = integer_scalar(max_pushes)
+    if given is not None and steps < given:
+        raise ValueError(f"max_episode_steps={steps} is shorter than max_pushes={given}; the episode "
+                         "length is max_pushes (obs[4] counts the pushes left of it), so pass "
+                         f"max_pushes={steps} or max_episode_steps={steps} alone")
+    return max_pushes
+
+
+def _make_time_limit(frame) -> int | None:
+    """The ``TimeLimit`` (steps) that ``gymnasium.make`` is about to put around the env,
+    read from ``frame`` if it is ``make``'s own (where it sets ``env.unwrapped.spec``,
+    just before it adds the ``TimeLimit``, by the same rule); None where ``frame`` is
+    not ``make``'s or ``make`` adds none. Gymnasium gives the env no other way to see its
+    ``max_episode_steps`` (the env's own spec has ``max_episode_steps=None``)."""
+    from gymnasium.envs import registration
+
+    if frame is None or frame.f_code is not registration.make.__code__:
+        return None
+    steps = frame.f_locals.get("max_episode_steps")
+    if steps is None:
+        steps = getattr(frame.f_locals.get("env_spec"), "max_episode_steps", None)
+    return None if steps is None or steps == -1 else steps
+
+
 def parse_reset_options(options: Mapping | None,
                         uncertainty: UncertaintySet | None = None) -> tuple[Any, Any]:
     """Validated ``(pose, params)`` from reset options (each None when not given);
@@ -1005,11 +1047,13 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     * **Truncated**: ``max_pushes`` pushes done (default 10). This one number sets the
       length everywhere: the id is registered without a ``TimeLimit`` (the env
       truncates itself), ``gym.make_vec`` and both vector envs take it too.
-      ``gym.make(..., max_episode_steps=N)`` adds Gymnasium's ``TimeLimit`` *outside*
-      the env, which the env cannot see: with ``N >= max_pushes`` it changes nothing;
-      with ``N < max_pushes`` it cuts the episode while ``obs[4]`` still counts towards
-      ``max_pushes``, so pass ``max_pushes=N`` instead (the vector envs refuse such an
-      ``N``).
+      ``gym.make(..., max_episode_steps=N)`` (and ``make_vec``'s) sets it as well: the
+      env reads the ``TimeLimit`` that ``gym.make`` adds, so without ``max_pushes`` the
+      episodes are ``N`` pushes long, truncated by the env and the ``TimeLimit`` at the
+      same step, ``obs[4]`` counting towards ``N``, and ``env.spec.kwargs`` says
+      ``max_pushes=N``. Given both, ``N`` may be longer than ``max_pushes`` (it never
+      binds) but not shorter: that is a ``ValueError``
+      (:func:`episode_length`).
 
     After an episode ends (terminated or truncated), ``step`` raises
     ``gymnasium.error.ResetNeeded`` until ``reset``: the part is not pushed on and no
@@ -1038,9 +1082,9 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     | `uncertainty` | `"paper"` | `"nominal"`, `"paper"`, `"2x"`, `"4x"`, a set file, an `UncertaintySet` |
     | `init` | `"paper"` | `"paper"`, `"wide"` or `{"low": ..., "high": ...}` |
     | `max_pushes` | `10` | pushes per episode (the episode length) |
-    | `render_mode` | `None` | `"rgb_array"`, or `"human"` (needs a display) |
+    | `render_mode` | `None` | `"rgb_array"`, or `"human"` (a window; shows nothing without a display) |
     | `standoff_um` | `20.0` | probe start gap from the sensed part (µm) |
-    | `record_trajectory` | `True` | put the push trajectory in `info` |
+    | `record_trajectory` | `True` | put the push trajectory in `info` (the vector envs' default: `False`) |
     | `backend` | `"quasi-static"` | push engine: the stepper, or `"pymunk"` (about 100× slower) |
     | `integrator` | `"fixed"` | the stepper's integrator: `"fixed"` steps, or `"ode"` (3–8× faster) |
 
@@ -1056,18 +1100,31 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     and a side panel with a ×7.5 inset around the part's centre (true against sensed
     centre, the sensing bound, the goal circle), a gauge of the orientation error
     against the ±5° tolerance (true against sensed), and the legend; a status line
-    below. ``render_mode="human"`` shows the frames in a matplotlib window.
+    below. ``render_mode="human"`` shows the frames in a matplotlib window. Without a
+    display (no ``DISPLAY`` or ``WAYLAND_DISPLAY`` on Linux) it falls back with one
+    warning when the env is made: the env runs and ``render()`` returns None, showing
+    nothing, so ``check_env`` (Gymnasium's, which remakes the env in every listed
+    render mode, and SB3's) passes headless without ``skip_render_check=True``.
 
     ## Vectorized environment
 
     ``gym.make_vec("meso_gym/PegInHole-v1", num_envs=N)`` gives
     :class:`meso_gym.envs.vector.PegInHoleVectorEnv` (next-step autoreset), and
     :class:`meso_gym.envs.vector.PegInHoleVecEnv` is a stable-baselines3 ``VecEnv``; both
-    step ``PegInHoleEnv`` instances seeded like single envs. With ``wrappers=[...]``,
+    step ``PegInHoleEnv`` instances seeded like single envs. They keep no trajectories
+    unless asked (``record_trajectory=False`` by default) and then step all sub-envs in
+    one compiled call, in every action format (``fast_path``). With ``wrappers=[...]``,
     ``make_vec`` needs ``vectorization_mode="sync"``.
 
     ## Version History
 
+    * v1, later (issue 26; no episode's bits change): ``gym.make(...,
+      max_episode_steps=N)`` sets the episode length where ``max_pushes`` is not given
+      (before, the env ended at its default 10 whatever ``N``, and a shorter ``N`` cut
+      episodes with ``obs[4] > 0``), and a shorter ``N`` than a given ``max_pushes`` is
+      a ``ValueError``; ``render_mode="human"`` without a display warns and shows nothing
+      (it was a ``ValueError``, which failed ``check_env`` headless); the vector envs'
+      ``record_trajectory`` defaults to False (``info["trajectory"]`` only when asked).
     * v1: the episode length is ``max_pushes`` on every path (v0 was registered with a
       ``TimeLimit`` of 10 steps, which cut ``max_pushes=20`` at 10 with ``obs[4] = 0.5``);
       ``step`` after the episode's end raises ``ResetNeeded`` (v0 pushed on and paid the
@@ -1100,10 +1157,11 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; available are "
                              f"{self.metadata['render_modes']}")
-        if render_mode == "human" and not display_available():
-            raise ValueError("render_mode='human' needs a display, and none was found (no DISPLAY "
-                             "or WAYLAND_DISPLAY); use render_mode='rgb_array' and save or show "
-                             "the frames yourself")
+        self._shows_frames = render_mode == "human" and display_available()
+        if render_mode == "human" and not self._shows_frames:
+            gym.logger.warn("render_mode='human' needs a display, and none was found (no DISPLAY or "
+                            "WAYLAND_DISPLAY): the env runs, but render() shows nothing; use "
+                            "render_mode='rgb_array' to get the frames")
         self.config = config
         self.render_mode = render_mode
         self.action_space = action_space()
@@ -1141,6 +1199,26 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         self._pending_state = pending
         self._state_origin = pending
         PegInHoleEnv._states_set += 1  # another batched step that held this env must look again
+
+    _spec = None
+
+    @property
+    def spec(self):
+        """The env's ``EnvSpec`` (None unless made by ``gym.make``)."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec) -> None:
+        # gym.make sets the spec right before it adds its TimeLimit: the limit sets the episode
+        # length (episode_length), and the spec's kwargs say it, so that spec.make() remakes it
+        limit = _make_time_limit(sys._getframe(1))
+        if limit is not None and spec is not None:
+            length = episode_length(spec.kwargs.get("max_pushes"), limit)
+            if length != self.config.max_pushes:
+                self.config = dataclasses.replace(self.config, max_pushes=length)
+                self._arrays = None
+            spec = dataclasses.replace(spec, kwargs={**spec.kwargs, "max_pushes": self.config.max_pushes})
+        self._spec = spec
 
     @property
     def uncertainty(self) -> UncertaintySet:
@@ -1238,8 +1316,8 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
 
         :returns: with ``render_mode="rgb_array"`` an RGB frame, ``uint8`` of shape
             ``(544, 934, 3)`` (see the class docstring's Rendering); with ``"human"``
-            None, after drawing the frame in a window; with no render mode None and a
-            warning.
+            None, after drawing the frame in a window (without a display, drawing
+            nothing: warned when made); with no render mode None and a warning.
         :raises gymnasium.error.ResetNeeded: before the first ``reset``.
         """
         if self.render_mode is None:
@@ -1248,6 +1326,8 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
             return None
         if self.state is None:
             raise gym.error.ResetNeeded("call reset() before render()")
+        if self.render_mode == "human" and not self._shows_frames:
+            return None  # no display (warned when made)
         frame = render_state(self.config, self.state)
         if self.render_mode == "rgb_array":
             return frame

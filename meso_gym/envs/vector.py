@@ -19,13 +19,16 @@
 Sub-env ``i`` *is* a :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv` (unwrapped, over
 the vector env's one config) reset with seed ``s + i`` by ``reset(seed=s)``, as in
 ``SyncVectorEnv`` and ``DummyVecEnv``, so a vector env agrees step for step with ``N``
-single envs. Both step the quasi-static backend without trajectories (the training
-set-up) through :class:`~meso_gym.envs.batched.EpisodeArrays`: the sub-envs' states kept
-as arrays, the same bits, each sub-env's state object built only when read; with
-trajectories (or a render mode, or pymunk) they step through :func:`step_envs`.
-Both take the single env's arguments; ``max_pushes`` sets the episode
-length (``max_episode_steps``, which ``make_vec`` passes on, may only be ``None``, -1 or
-at least ``max_pushes``, where it changes nothing).
+single envs. Both take the single env's arguments, with one default changed:
+**``record_trajectory=False``** (the single env's is True), so that a vector env keeps no
+push's trajectory unless asked. Both then step the quasi-static backend through
+:class:`~meso_gym.envs.batched.EpisodeArrays`, whatever the action format (``fast_path``
+is True): the sub-envs' states kept as arrays, the same bits, each sub-env's state
+object built only when read; with ``record_trajectory=True`` (or a render mode, or
+pymunk) they step through :func:`step_envs`. ``max_pushes`` sets the episode length, or
+``max_episode_steps`` (which ``make_vec`` passes on) where ``max_pushes`` is not given;
+given both, ``max_episode_steps`` may not be shorter
+(:func:`~meso_gym.envs.peg_in_hole.episode_length`).
 """
 
 from __future__ import annotations
@@ -40,13 +43,13 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env import VecEnv
 
-from meso_gym.envs import DEFAULT_MAX_PUSHES
 from meso_gym.envs.batched import EpisodeArrays, fast_path_serves
 from meso_gym.envs.peg_in_hole import (
     PegInHoleConfig,
     PegInHoleEnv,
     PegInHoleState,
     action_space,
+    episode_length,
     episodes_over,
     make_config,
     observation_space,
@@ -106,28 +109,14 @@ def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
     return seeds
 
 
-def _check_max_episode_steps(max_episode_steps, max_pushes: int) -> None:
-    """``max_episode_steps`` may be None, -1 or ``>= max_pushes`` (it then changes nothing)."""
-    if max_episode_steps is None:
-        return
-    steps = integer_scalar(max_episode_steps)
-    if steps == -1:
-        return
-    if steps is None or steps < 1:
-        raise ValueError(f"max_episode_steps must be a positive integer or -1, got {max_episode_steps!r}")
-    if steps < max_pushes:
-        raise ValueError(f"max_episode_steps={steps} is shorter than max_pushes={max_pushes}; the "
-                         "episode length is max_pushes (obs[4] counts the pushes left of it), so "
-                         f"pass max_pushes={steps} instead")
-
-
 class PegInHoleVectorEnv(VectorEnv):
     """``num_envs`` peg-in-hole episodes as one Gymnasium ``VectorEnv``.
 
-    Takes :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv`'s arguments, plus
-    ``max_episode_steps`` (what ``make_vec`` passes on from its own keyword; it may not
-    be shorter than ``max_pushes``, the episode length). Only ``render_mode="rgb_array"``
-    is offered; ``render()`` returns a tuple of frames.
+    Takes :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv`'s arguments, with
+    ``record_trajectory=False`` by default (pass True to get ``info["trajectory"]``), plus
+    ``max_episode_steps`` (what ``make_vec`` passes on from its own keyword): the episode
+    length where ``max_pushes`` is not given, else no shorter than it. Only
+    ``render_mode="rgb_array"`` is offered; ``render()`` returns a tuple of frames.
 
     ``reset(options=...)`` passes ``pose``/``params`` to every sub-env reset, and honours
     ``options["reset_mask"]`` (a boolean array of shape ``(num_envs,)`` with at least one
@@ -142,14 +131,14 @@ class PegInHoleVectorEnv(VectorEnv):
                 "render_fps": PegInHoleEnv.metadata["render_fps"]}
 
     def __init__(self, num_envs: int = 1, uncertainty: str | UncertaintySet = "paper",
-                 init: str | Mapping = "paper", max_pushes: int = DEFAULT_MAX_PUSHES,
+                 init: str | Mapping = "paper", max_pushes: int | None = None,
                  render_mode: str | None = None, max_episode_steps: int | None = None,
                  **config_overrides: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r} for the vector env; available "
                              f"are {self.metadata['render_modes']}")
-        config = make_config(uncertainty, init, max_pushes, **config_overrides)
-        _check_max_episode_steps(max_episode_steps, config.max_pushes)
+        config = make_config(uncertainty, init, episode_length(max_pushes, max_episode_steps),
+                             **{"record_trajectory": False, **config_overrides})
         self.envs = _make_envs(num_envs, config, render_mode)
         self.config = config
         self.num_envs = len(self.envs)
@@ -167,6 +156,12 @@ class PegInHoleVectorEnv(VectorEnv):
     def states(self) -> list[PegInHoleState | None]:
         """The sub-envs' states (read only)."""
         return [env.state for env in self.envs]
+
+    @property
+    def fast_path(self) -> bool:
+        """Whether the steps go through :class:`~meso_gym.envs.batched.EpisodeArrays` (the
+        quasi-static backend, no trajectories kept, no render mode), not :func:`step_envs`."""
+        return self._episodes is not None
 
     def _reset_mask(self, mask) -> np.ndarray:
         if mask is None:
@@ -321,7 +316,14 @@ class PegInHoleVecEnv(VecEnv):
         True gets each sub-env's current native observation in ``decode``.
     :param env_kwargs: :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv`'s arguments
         (``uncertainty``, ``init``, ``max_pushes``, ``render_mode`` (None or
-        ``"rgb_array"``), ...).
+        ``"rgb_array"``), ...), with ``record_trajectory=False`` by default, and
+        ``max_episode_steps`` as :class:`PegInHoleVectorEnv` takes it.
+
+    Every action format steps through :class:`~meso_gym.envs.batched.EpisodeArrays`
+    (``fast_path``) unless trajectories are kept or frames rendered: ``"box"`` decodes
+    its batch as one array, a codec with ``decode_command_arrays`` (or, needing the
+    observation, ``decode_command_arrays_at``) likewise, any other codec row by row
+    with ``decode`` into the same batched step.
 
     Agrees step for step with ``VecMonitor(DummyVecEnv(...))`` over the wrapped single
     envs with the same seeds (``seed(s)`` then ``reset()`` seeds sub-env ``i`` with
@@ -346,9 +348,10 @@ class PegInHoleVecEnv(VecEnv):
         render_mode = env_kwargs.pop("render_mode", None)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r} for the VecEnv; use 'rgb_array'")
-        max_episode_steps = env_kwargs.pop("max_episode_steps", None)
-        config = make_config(**{"uncertainty": "paper", **env_kwargs})
-        _check_max_episode_steps(max_episode_steps, config.max_pushes)
+        max_pushes = episode_length(env_kwargs.pop("max_pushes", None),
+                                    env_kwargs.pop("max_episode_steps", None))
+        config = make_config(**{"uncertainty": "paper", "record_trajectory": False, **env_kwargs},
+                             max_pushes=max_pushes)
         self.config = config
         self.envs = _make_envs(num_envs, config, render_mode)
         self._episodes = (EpisodeArrays(config, len(self.envs)) if fast_path_serves(config, render_mode)
@@ -368,6 +371,12 @@ class PegInHoleVecEnv(VecEnv):
     def states(self) -> list[PegInHoleState | None]:
         """The sub-envs' states (read only)."""
         return [env.state for env in self.envs]
+
+    @property
+    def fast_path(self) -> bool:
+        """Whether the steps go through :class:`~meso_gym.envs.batched.EpisodeArrays` (the
+        quasi-static backend, no trajectories kept, no render mode), not :func:`step_envs`."""
+        return self._episodes is not None
 
     def reset(self) -> np.ndarray:
         """Reset every sub-env (with the seeds of :meth:`seed` and options of
