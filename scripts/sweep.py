@@ -15,8 +15,12 @@ The report (``results/sweeps/<study>/``: trials table, best config, plots)::
     .venv/bin/python scripts/sweep.py --report STUDY [--storage URL]
 
 Each trial trains with :func:`agents.training.train` (what ``scripts/train.py`` runs) into
-``<output_dir>/<study>/trial_<n>/seed<k>/``. Ctrl-C stops cleanly: the trial in progress
-is queued again, and the same command continues the study. See :mod:`agents.sweeps`.
+``<output_dir>/<study>/trial_<n>/seed<k>/``. Ctrl-C (or SIGTERM) stops cleanly: the trial
+in progress is queued again, and the same command continues the study. A worker killed
+outright (SIGKILL, a crash) leaves its trial RUNNING until a worker on the same machine
+starts or ends a trial: that one marks it FAIL and queues it again (on PostgreSQL the
+heartbeat does the same across machines); ``--report`` lists RUNNING trials and whether
+their workers are alive. See :mod:`agents.sweeps`.
 """
 
 from __future__ import annotations

@@ -23,6 +23,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -454,8 +455,6 @@ def test_report_of_a_missing_study_creates_nothing(tmp_path):
 
 # ---- storage -----------------------------------------------------------------------------------------
 def _closed_port() -> int:
-    import socket
-
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -570,9 +569,11 @@ def _wait_mid_trial(study: optuna.Study, proc: subprocess.Popen, timeout: float 
         time.sleep(0.1)
 
 
-def test_ctrl_c_stops_a_worker_cleanly(tmp_path):
-    # a trial long enough that the interrupt lands inside it (the first evaluation comes
-    # at 512 steps, the trial would run on to 16384)
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_stops_a_worker_cleanly(tmp_path, signum):
+    # a trial long enough that the signal lands inside it (the first evaluation comes
+    # at 512 steps, the trial would run on to 16384); the study is left resumable: the
+    # trial FAIL, its retry waiting
     path = write_sweep(tmp_path, n_trials=2, n_timesteps=16384, evaluation={"episodes": 3, "freq": 512})
     storage = str(tmp_path / "j.log")
     worker = _worker(path, storage, tmp_path)
@@ -582,7 +583,7 @@ def test_ctrl_c_stops_a_worker_cleanly(tmp_path):
         time.sleep(0.1)
     study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
     number = _wait_mid_trial(study, worker)
-    worker.send_signal(signal.SIGINT)
+    worker.send_signal(signum)
     out, _ = worker.communicate(timeout=60)
     assert worker.returncode == 130, out
     assert f"trial {number} is queued again" in out and "Traceback" not in out
@@ -591,6 +592,50 @@ def test_ctrl_c_stops_a_worker_cleanly(tmp_path):
     assert [t.system_attrs.get("failed_trial") for t in study.trials if t.state == TrialState.WAITING] == [
         number
     ]
+
+
+def test_killed_worker_trial_is_retried_on_the_journal(tmp_path):
+    path = write_sweep(tmp_path, n_trials=2, **FAST)
+    storage = str(tmp_path / "runs" / "smoke" / "optuna.journal")
+    victim = _worker(path, storage, tmp_path)
+    deadline = time.monotonic() + 120
+    while not Path(storage).exists():
+        assert time.monotonic() < deadline and victim.poll() is None
+        time.sleep(0.1)
+    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    killed = _wait_mid_trial(study, victim)
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.wait(timeout=30)
+    assert victim.returncode == -signal.SIGKILL
+    # the report flags the trial left RUNNING, and its worker gone
+    report = subprocess.run(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--report",
+            "smoke",
+            "--storage",
+            storage,
+            "--out",
+            str(tmp_path / "r"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert report.returncode == 0, report.stderr
+    assert f"trial {killed} (worker {socket.gethostname()}:{victim.pid}" in report.stdout
+    assert "gone" in report.stdout and "RUNNING" in (tmp_path / "r" / "smoke" / "README.md").read_text()
+    # a worker started again marks it FAIL, queues it and runs it: every trial once
+    survivor = _worker(path, storage, tmp_path)
+    out = _finish(survivor)
+    assert f"trial {killed}: its worker {socket.gethostname()}:{victim.pid} is gone" in out
+    done = check_exactly_once(study, 2)
+    trials = study.get_trials(deepcopy=False)
+    assert [t.number for t in trials if t.state == TrialState.FAIL] == [killed]
+    retry = done[killed]
+    assert retry.user_attrs["retry_of"] == killed and retry.params == trials[killed].params
+    assert retry.user_attrs["worker"].endswith(f":{survivor.pid}")
 
 
 def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
