@@ -17,7 +17,8 @@ It is :func:`~meso_gym.envs.peg_in_hole.transition_batch`,
 numbers, so every observation, reward, flag, info and state has the same bits (tested
 against single envs), and every sub-env draws from its own generator in the same
 order. It serves the quasi-static backend without trajectories (no render mode, no
-``record_trajectory``); the vector envs step the others through ``transition_batch``.
+``record_trajectory``: the vector envs' defaults, in every action format, their
+``fast_path``); the vector envs step the others through ``transition_batch``.
 A sub-env whose state was set from outside (its own ``reset`` or ``step``, ``set_attr``)
 is read back into the arrays before the next step (:meth:`EpisodeArrays.sync`).
 """
