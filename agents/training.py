@@ -26,13 +26,18 @@ the block). Beside it, blocks that only our scripts read:
 :func:`train` writes a run folder::
 
     config.yaml          the config as run (seed filled in)
-    tb/                  tensorboard events: rollout/*, train/*, eval/* (success_rate, ...)
+    tb/                  tensorboard events: rollout/*, train/* (one per update, at its
+                         step), eval/* (success_rate, ...)
     evaluations.jsonl    one line per periodic evaluation
     checkpoints/         the latest checkpoint (model, normalizer, state) for --resume
-    model.zip            final model;  vecnormalize.pkl   its observation normalizer
+    model.zip            final model;  vecnormalize.pkl   its normalizer (VecNormalize.save)
     best_model.zip       best by eval/success_rate;  best_vecnormalize.pkl
     summary.json         final and best evaluation, timesteps, wall time
     curve.png            the learning curve, rendered from the event files
+
+:func:`load_config` checks every key by type and range before :func:`train` writes
+anything, and ``train(..., resume=True)`` continues a run from its last checkpoint, or
+starts it afresh when it stopped before one.
 
 Evaluation runs ``episodes`` single-env episodes on the fixed seeds
 ``seed_start + i`` with the deterministic policy and the normalizer frozen; those seeds
@@ -41,6 +46,7 @@ are far from the training seeds (``seed + i`` per sub-env) and from the benchmar
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import importlib
 import inspect
@@ -48,6 +54,9 @@ import json
 import math
 import os
 import pickle
+import shutil
+import signal
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -72,30 +81,10 @@ ENV_BLOCK_KEYS = {
     "policy_kwargs",
 }
 """Keys of the env-id block besides PPO's own keyword arguments."""
-PPO_KEYS = {
-    "learning_rate",
-    "n_steps",
-    "batch_size",
-    "n_epochs",
-    "gamma",
-    "gae_lambda",
-    "clip_range",
-    "clip_range_vf",
-    "normalize_advantage",
-    "ent_coef",
-    "vf_coef",
-    "max_grad_norm",
-    "use_sde",
-    "sde_sample_freq",
-    "target_kl",
-    "stats_window_size",
-}
-"""PPO keyword arguments a config may set."""
 TOP_LEVEL_KEYS = {"evaluation", "checkpoint", "torch_threads"}
 """Top-level keys besides the env-id block."""
 EVALUATION_DEFAULTS = {"episodes": 100, "seed_start": 900_000_000, "freq": 50_000}
 CHECKPOINT_DEFAULTS = {"freq": 50_000}
-NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 
 
@@ -135,21 +124,70 @@ class TrainConfig:
         return dict(self.hyperparams.get("env_kwargs") or {})
 
 
+# ---- checks of single values -----------------------------------------------------------------
 def _fail(key: str, message: str) -> None:
     raise ValueError(f"config key {key!r}: {message}")
 
 
-def _positive_int(block: Mapping, key: str, where: str, default=None) -> int:
-    value = block.get(key, default)
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _yaml_hint(value) -> str:
+    """What a string that reads as a number was meant to be: YAML 1.1 (PyYAML) reads
+    ``2e3`` and ``3e-4`` as strings, and only ``2.0e3`` and ``3.0e-4`` as numbers."""
+    if not isinstance(value, str):
+        return ""
+    try:
+        number = float(value)
+    except ValueError:
+        return ""
+    if not math.isfinite(number):
+        return ""
+    meant = int(number) if number.is_integer() else number
+    return (
+        f" (YAML reads {value} as a string: did you mean {meant}? A YAML number needs a dot"
+        " and a signed exponent: 2.0e+3, 3.0e-4)"
+    )
+
+
+def _integer(key: str, value, low: int = 1) -> int:
+    """``value`` as an integer ``>= low``; an integral float such as ``1.0e6`` counts."""
     if isinstance(value, float) and value.is_integer():
         value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        _fail(f"{where}{key}", f"must be a positive integer, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        what = "a positive integer" if low == 1 else f"an integer >= {low}"
+        _fail(key, f"must be {what}, got {value!r}{_yaml_hint(value)}")
     return value
 
 
+def _real(key: str, value, *, gt: float | None = None, ge: float | None = None, le: float | None = None):
+    """``value`` as a finite float with ``value > gt``, ``>= ge``, ``<= le`` (the bounds given)."""
+    bounds = [f"{op} {bound}" for op, bound in ((">", gt), (">=", ge), ("<=", le)) if bound is not None]
+    if not (
+        _is_number(value)
+        and (gt is None or value > gt)
+        and (ge is None or value >= ge)
+        and (le is None or value <= le)
+    ):
+        what = " and ".join(["a finite number", *bounds]).replace("number and", "number", 1)
+        _fail(key, f"must be {what}, got {value!r}{_yaml_hint(value)}")
+    return float(value)
+
+
+def _flag(key: str, value) -> bool:
+    if not isinstance(value, bool):
+        _fail(key, f"must be true or false, got {value!r}")
+    return value
+
+
+def _optional(check: Callable):
+    """``check``, or None for a YAML ``null`` (SB3's "off", e.g. ``target_kl``, ``clip_range_vf``)."""
+    return lambda key, value: None if value is None else check(key, value)
+
+
 def parse_schedule(key: str, value):
-    """A float, or ``"lin_<v>"`` (RL Zoo's linear schedule from ``v`` to 0) as a callable."""
+    """A positive number, or ``"lin_<v>"`` (RL Zoo's linear schedule from ``v`` to 0) as a callable."""
     if isinstance(value, str) and value.startswith("lin_"):
         try:
             start = float(value[4:])
@@ -158,8 +196,8 @@ def parse_schedule(key: str, value):
         if not math.isfinite(start) or start <= 0:
             _fail(key, f"a schedule must start at a positive number, got {value!r}")
         return _LinearSchedule(start)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        _fail(key, f"must be a finite number or 'lin_<number>', got {value!r}")
+    if not _is_number(value) or value <= 0:
+        _fail(key, f"must be a positive number or 'lin_<number>', got {value!r}{_yaml_hint(value)}")
     return float(value)
 
 
@@ -171,6 +209,40 @@ class _LinearSchedule:
 
     def __call__(self, progress_remaining: float) -> float:
         return progress_remaining * self.start
+
+
+PPO_RULES: dict[str, Callable] = {
+    "learning_rate": parse_schedule,
+    "n_steps": _integer,
+    "batch_size": _integer,
+    "n_epochs": _integer,
+    "gamma": lambda key, value: _real(key, value, gt=0.0, le=1.0),
+    "gae_lambda": lambda key, value: _real(key, value, ge=0.0, le=1.0),
+    "clip_range": parse_schedule,
+    "clip_range_vf": _optional(parse_schedule),
+    "normalize_advantage": _flag,
+    "ent_coef": lambda key, value: _real(key, value, ge=0.0),
+    "vf_coef": lambda key, value: _real(key, value, ge=0.0),
+    "max_grad_norm": lambda key, value: _real(key, value, gt=0.0),
+    "use_sde": _flag,
+    "sde_sample_freq": lambda key, value: _integer(key, value, low=-1),
+    "target_kl": _optional(lambda key, value: _real(key, value, gt=0.0)),
+    "stats_window_size": _integer,
+}
+"""PPO's keyword arguments a config may set, each with its check ``rule(key, value) ->
+value as PPO takes it`` (a schedule as a callable); ``ValueError`` naming the key."""
+PPO_KEYS = set(PPO_RULES)
+"""PPO keyword arguments a config may set."""
+NORMALIZE_RULES: dict[str, Callable] = {
+    "norm_obs": _flag,
+    "norm_reward": _flag,
+    "clip_obs": lambda key, value: _real(key, value, gt=0.0),
+    "clip_reward": lambda key, value: _real(key, value, gt=0.0),
+    "gamma": lambda key, value: _real(key, value, gt=0.0, le=1.0),
+    "epsilon": lambda key, value: _real(key, value, gt=0.0),
+}
+"""``VecNormalize`` arguments a config's ``normalize`` mapping may set, with their checks."""
+NORMALIZE_KEYS = set(NORMALIZE_RULES)
 
 
 def _import_object(path: str, key: str):
@@ -205,42 +277,53 @@ def wrapper_specs(value, key: str = "env_wrapper") -> list[tuple[str, dict]]:
     return specs
 
 
-def policy_kwargs_from(value) -> dict:
-    """``policy_kwargs`` with ``activation_fn`` given by name (``tanh``, ``relu``, ...)."""
+def _net_arch(key: str, value):
+    layers = list(value.values()) if isinstance(value, Mapping) else [value]
+    if isinstance(value, Mapping) and not (value and set(value) <= {"pi", "vf"}):
+        _fail(key, f"a mapping must have the keys 'pi' and/or 'vf', got {sorted(value)}")
+    for layer in layers:
+        if not isinstance(layer, list) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in layer
+        ):
+            _fail(key, f"must be a list of positive layer sizes (or {{pi: [...], vf: [...]}}), got {value!r}")
+    return value
+
+
+def _activation(key: str, name):
+    if name not in ACTIVATIONS:
+        _fail(key, f"must be one of {sorted(ACTIVATIONS)}, got {name!r}")
+    import torch.nn as nn
+
+    return getattr(nn, ACTIVATIONS[name])
+
+
+POLICY_RULES: dict[str, Callable] = {
+    "net_arch": _net_arch,
+    "activation_fn": _activation,
+    "ortho_init": _flag,
+    "log_std_init": _real,
+    "squash_output": _flag,
+    "share_features_extractor": _flag,
+    "full_std": _flag,
+}
+"""``MlpPolicy`` arguments a config's ``policy_kwargs`` may set, with their checks."""
+
+
+def _checked(block: Mapping, rules: Mapping[str, Callable], where: str) -> dict:
+    """``block`` with each of its keys checked and converted by its rule."""
+    unknown = sorted(set(block) - set(rules))
+    if unknown:
+        _fail(f"{where}{unknown[0]}", f"unknown key; valid keys are {sorted(rules)}")
+    return {key: rules[key](f"{where}{key}", value) for key, value in block.items()}
+
+
+def policy_kwargs_from(value, where: str = "") -> dict:
+    """``policy_kwargs`` checked, with ``activation_fn`` given by name (``tanh``, ``relu``, ...)."""
     if value is None:
         return {}
     if not isinstance(value, Mapping):
-        _fail("policy_kwargs", f"must be a mapping, got {value!r}")
-    out = dict(value)
-    allowed = {
-        "net_arch",
-        "activation_fn",
-        "ortho_init",
-        "log_std_init",
-        "squash_output",
-        "share_features_extractor",
-        "full_std",
-    }
-    unknown = sorted(set(out) - allowed)
-    if unknown:
-        _fail(f"policy_kwargs.{unknown[0]}", f"unknown policy argument; valid are {sorted(allowed)}")
-    if "activation_fn" in out:
-        name = out["activation_fn"]
-        if name not in ACTIVATIONS:
-            _fail("policy_kwargs.activation_fn", f"must be one of {sorted(ACTIVATIONS)}, got {name!r}")
-        import torch.nn as nn
-
-        out["activation_fn"] = getattr(nn, ACTIVATIONS[name])
-    arch = out.get("net_arch")
-    if arch is not None:
-        layers = [arch] if not isinstance(arch, Mapping) else list(arch.values())
-        for layer in layers:
-            if not isinstance(layer, list) or not all(isinstance(n, int) and n > 0 for n in layer):
-                _fail(
-                    "policy_kwargs.net_arch",
-                    f"must be a list of positive layer sizes (or {{pi: [...], vf: [...]}}), got {arch!r}",
-                )
-    return out
+        _fail(f"{where}policy_kwargs", f"must be a mapping, got {value!r}")
+    return _checked(value, POLICY_RULES, f"{where}policy_kwargs.")
 
 
 def read_yaml(path: str | os.PathLike, what: str):
@@ -254,20 +337,29 @@ def read_yaml(path: str | os.PathLike, what: str):
         raise ValueError(f"{what} {str(path)!r} is not valid YAML: {exc}") from None
 
 
+# ---- the config ------------------------------------------------------------------------------
 def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfig:
-    """Read and validate a training config (see the module docstring).
+    """Read and validate a training config (see the module docstring): every key by type
+    and range, PPO's and ``VecNormalize``'s arguments included, so that a bad value fails
+    here, before :func:`train` writes anything.
 
     :param source: a YAML path, the YAML's mapping, or a :class:`TrainConfig`.
-    :raises ValueError: naming the bad key.
+    :raises ValueError: naming the bad key (and the file, for a path).
     """
     if isinstance(source, TrainConfig):
         return source
     if isinstance(source, str | os.PathLike):
         raw = read_yaml(source, "config file")
-    elif isinstance(source, Mapping):
-        raw = copy.deepcopy(dict(source))
-    else:
-        raise ValueError(f"a config is a YAML path or a mapping, got {type(source).__name__}")
+        try:
+            return _validate(raw)
+        except ValueError as exc:
+            raise ValueError(f"config file {str(source)!r}: {exc}") from None
+    if isinstance(source, Mapping):
+        return _validate(copy.deepcopy(dict(source)))
+    raise ValueError(f"a config is a YAML path or a mapping, got {type(source).__name__}")
+
+
+def _validate(raw) -> TrainConfig:
     if not isinstance(raw, Mapping):
         raise ValueError(f"a config must be a mapping with one environment-id block, got {raw!r}")
     raw = dict(raw)
@@ -285,96 +377,84 @@ def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfi
     if not isinstance(block, Mapping):
         _fail(env_id, f"must be a mapping of hyperparameters, got {block!r}")
     block = dict(block)
+    _validate_env_block(env_id, block)
+    raw[env_id] = block
+    sections = {}
+    for name, defaults in (("evaluation", EVALUATION_DEFAULTS), ("checkpoint", CHECKPOINT_DEFAULTS)):
+        given = raw.get(name) or {}
+        if not isinstance(given, Mapping):
+            _fail(name, f"must be a mapping with keys {sorted(defaults)}, got {given!r}")
+        bad = sorted(set(given) - set(defaults))
+        if bad:
+            _fail(f"{name}.{bad[0]}", f"unknown key; valid are {sorted(defaults)}")
+        sections[name] = {
+            key: _integer(f"{name}.{key}", value, low=0 if key == "seed_start" else 1)
+            for key, value in {**defaults, **given}.items()
+        }
+    return TrainConfig(
+        env_id=env_id,
+        hyperparams=block,
+        evaluation=sections["evaluation"],
+        checkpoint=sections["checkpoint"],
+        torch_threads=_integer("torch_threads", raw.get("torch_threads", 1)),
+        raw=raw,
+    )
+
+
+def _validate_env_block(env_id: str, block: dict) -> None:
+    """Check the env-id block in place (``n_timesteps`` made an int); ``ValueError`` naming the key."""
+    where = f"{env_id}."
     unknown = sorted(set(block) - ENV_BLOCK_KEYS - PPO_KEYS)
     if unknown:
-        _fail(f"{env_id}.{unknown[0]}", f"unknown key; valid keys are {sorted(ENV_BLOCK_KEYS | PPO_KEYS)}")
+        _fail(f"{where}{unknown[0]}", f"unknown key; valid keys are {sorted(ENV_BLOCK_KEYS | PPO_KEYS)}")
     if "n_timesteps" not in block:
-        _fail(f"{env_id}.n_timesteps", "is required")
-    where = f"{env_id}."
-    block["n_timesteps"] = _positive_int(block, "n_timesteps", where)
-    _positive_int(block, "n_envs", where, 8)
-    seed = block.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        _fail(f"{where}seed", f"must be a non-negative integer, got {seed!r}")
+        _fail(f"{where}n_timesteps", "is required")
+    block["n_timesteps"] = _integer(f"{where}n_timesteps", block["n_timesteps"])
+    n_envs = _integer(f"{where}n_envs", block.get("n_envs", 8))
+    _integer(f"{where}seed", block.get("seed", 0), low=0)
     if block.get("policy", "MlpPolicy") != "MlpPolicy":
         _fail(f"{where}policy", f"only 'MlpPolicy' fits this env's Box observation, got {block['policy']!r}")
     normalize = block.get("normalize", False)
     if isinstance(normalize, Mapping):
-        bad = sorted(set(normalize) - NORMALIZE_KEYS)
-        if bad:
-            _fail(
-                f"{where}normalize.{bad[0]}",
-                f"unknown VecNormalize argument; valid are {sorted(NORMALIZE_KEYS)}",
-            )
+        _checked(normalize, NORMALIZE_RULES, f"{where}normalize.")
     elif not isinstance(normalize, bool):
         _fail(
             f"{where}normalize",
             f"must be true/false or a mapping of VecNormalize arguments, got {normalize!r}",
         )
+    ppo = _checked({k: v for k, v in block.items() if k in PPO_KEYS}, PPO_RULES, where)
+    policy = policy_kwargs_from(block.get("policy_kwargs"), where)
+    # the checks across keys that PPO makes with an assert, or not at all
+    n_steps, batch = ppo.get("n_steps", 2048), ppo.get("batch_size", 64)
+    if n_steps * n_envs < 2:
+        _fail(f"{where}n_steps", f"the rollout n_steps × n_envs = {n_steps * n_envs} must be at least 2")
+    if batch > n_steps * n_envs:
+        _fail(f"{where}batch_size", f"{batch} exceeds the rollout size n_steps × n_envs = {n_steps * n_envs}")
+    if batch < 2 and ppo.get("normalize_advantage", True):
+        _fail(f"{where}batch_size", "must be at least 2 with normalize_advantage (a batch's std)")
+    if policy.get("squash_output") and not ppo.get("use_sde", False):
+        _fail(f"{where}policy_kwargs.squash_output", "needs use_sde: true (SB3 squashes gSDE actions only)")
     env_kwargs = block.get("env_kwargs") or {}
     if not isinstance(env_kwargs, Mapping):
         _fail(f"{where}env_kwargs", f"must be a mapping, got {env_kwargs!r}")
-    for path, _kwargs in wrapper_specs(block.get("env_wrapper"), f"{where}env_wrapper"):
-        cls = _import_object(path, f"{where}env_wrapper")
-        if not (isinstance(cls, type) and issubclass(cls, gym.Wrapper)):
-            _fail(f"{where}env_wrapper", f"{path!r} is not a gymnasium Wrapper class")
-    policy_kwargs_from(block.get("policy_kwargs"))
-    for key in ("learning_rate", "clip_range"):
-        if key in block:
-            parse_schedule(f"{where}{key}", block[key])
-    for key in ("n_steps", "batch_size", "n_epochs"):
-        if key in block:
-            _positive_int(block, key, where)
-    for key in ("gamma", "gae_lambda"):
-        if key in block and not (isinstance(block[key], int | float) and 0.0 < block[key] <= 1.0):
-            _fail(f"{where}{key}", f"must be in (0, 1], got {block[key]!r}")
-    for key in ("ent_coef", "vf_coef", "max_grad_norm"):
-        if key in block and not (
-            isinstance(block[key], int | float)
-            and not isinstance(block[key], bool)
-            and math.isfinite(block[key])
-            and block[key] >= 0.0
-        ):
-            _fail(f"{where}{key}", f"must be a non-negative number, got {block[key]!r}")
-    n_steps, n_envs = int(block.get("n_steps", 2048)), int(block.get("n_envs", 8))
-    batch = int(block.get("batch_size", 64))
-    if batch > n_steps * n_envs:
-        _fail(f"{where}batch_size", f"{batch} exceeds the rollout size n_steps × n_envs = {n_steps * n_envs}")
-    # make the env once: the env validates its own keyword arguments
+    # make the env once: the env and its wrappers check their own keyword arguments
     try:
-        make_env(env_id, env_kwargs, block.get("env_wrapper")).close()
+        env = gym.make(env_id, **env_kwargs)
     except (TypeError, ValueError) as exc:
         _fail(f"{where}env_kwargs", str(exc))
-
-    evaluation = {**EVALUATION_DEFAULTS, **(raw.get("evaluation") or {})}
-    bad = sorted(set(evaluation) - set(EVALUATION_DEFAULTS))
-    if bad:
-        _fail(f"evaluation.{bad[0]}", f"unknown key; valid are {sorted(EVALUATION_DEFAULTS)}")
-    for key in EVALUATION_DEFAULTS:
-        if key == "seed_start":
-            if (
-                isinstance(evaluation[key], bool)
-                or not isinstance(evaluation[key], int)
-                or evaluation[key] < 0
-            ):
-                _fail(f"evaluation.{key}", f"must be a non-negative integer, got {evaluation[key]!r}")
-        else:
-            _positive_int(evaluation, key, "evaluation.")
-    checkpoint = {**CHECKPOINT_DEFAULTS, **(raw.get("checkpoint") or {})}
-    bad = sorted(set(checkpoint) - set(CHECKPOINT_DEFAULTS))
-    if bad:
-        _fail(f"checkpoint.{bad[0]}", f"unknown key; valid are {sorted(CHECKPOINT_DEFAULTS)}")
-    _positive_int(checkpoint, "freq", "checkpoint.")
-    threads = _positive_int(raw, "torch_threads", "", 1)
-    raw[env_id] = block
-    return TrainConfig(
-        env_id=env_id,
-        hyperparams=block,
-        evaluation=evaluation,
-        checkpoint=checkpoint,
-        torch_threads=threads,
-        raw=raw,
-    )
+    try:
+        for path, kwargs in wrapper_specs(block.get("env_wrapper"), f"{where}env_wrapper"):
+            cls = _import_object(path, f"{where}env_wrapper")
+            if not (isinstance(cls, type) and issubclass(cls, gym.Wrapper)):
+                _fail(f"{where}env_wrapper", f"{path!r} is not a gymnasium Wrapper class")
+            try:
+                env = cls(env, **kwargs)
+            except (TypeError, ValueError) as exc:
+                _fail(f"{where}env_wrapper", f"{path}: {exc}")
+        if ppo.get("use_sde", False) and not isinstance(env.action_space, gym.spaces.Box):
+            _fail(f"{where}use_sde", f"gSDE needs a Box action space, the env's is {env.action_space}")
+    finally:
+        env.close()
 
 
 # ---- environments ---------------------------------------------------------------------------
@@ -495,33 +575,110 @@ def _atomic_write(path: Path, data: bytes) -> None:
 def _save_model(model, venv, model_path: Path, norm_path: Path) -> None:
     from stable_baselines3.common.vec_env import VecNormalize
 
-    tmp = model_path.with_name(model_path.stem + ".tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, model_path)
-    if isinstance(venv, VecNormalize):
-        _atomic_write(norm_path, pickle.dumps(_normalizer_state(venv)))
+    with _signals_deferred():  # a Ctrl-C or SIGTERM lands after the pair is written
+        tmp = model_path.with_name(model_path.stem + ".tmp.zip")
+        model.save(tmp)
+        os.replace(tmp, model_path)
+        if isinstance(venv, VecNormalize):
+            tmp = norm_path.with_name(norm_path.name + ".tmp")
+            venv.save(tmp)
+            os.replace(tmp, norm_path)
 
 
-def _normalizer_state(venv) -> dict:
-    """The part of a ``VecNormalize`` that evaluation and resume need (picklable, no envs)."""
-    return {
-        "obs_rms": copy.deepcopy(venv.obs_rms),
-        "ret_rms": copy.deepcopy(venv.ret_rms),
-        "clip_obs": venv.clip_obs,
-        "clip_reward": venv.clip_reward,
-        "epsilon": venv.epsilon,
-        "norm_obs": venv.norm_obs,
-        "norm_reward": venv.norm_reward,
-        "gamma": venv.gamma,
-    }
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT and SIGTERM back while a checkpoint's files are written, so that an
+    interrupt never leaves a model beside the state of an older one: a signal that arrives
+    meanwhile is handled, by the handler it would have met, once the block is done.
+
+    (Blocking them with ``pthread_sigmask`` would not do: the kernel hands a process's
+    signal to any thread not blocking it, such as TensorBoard's writer.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread may set handlers, and only it runs them
+        return
+    caught: list[int] = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    previous = {signum: signal.signal(signum, lambda signum, frame: caught.append(signum)) for signum in held}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        for signum in caught[:1]:
+            handler = previous[signum]
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(signum)
+
+
+NORMALIZER_FIELDS = (
+    "obs_rms",
+    "ret_rms",
+    "clip_obs",
+    "clip_reward",
+    "epsilon",
+    "norm_obs",
+    "norm_reward",
+    "gamma",
+)
+"""What a normalizer file holds that evaluation and resume need; older runs wrote a
+``vecnormalize.pkl`` of just these as a dict instead of SB3's own ``VecNormalize.save``."""
+
+
+def read_normalizer(path: str | os.PathLike) -> dict:
+    """The statistics and settings of a saved normalizer: ``obs_rms``, ``ret_rms``,
+    ``clip_obs``, ``clip_reward``, ``epsilon``, ``norm_obs``, ``norm_reward``, ``gamma``.
+
+    Reads SB3's own ``VecNormalize.save`` (what :func:`train` writes) and the plain dict
+    of those fields that older runs wrote (:func:`convert_normalizer` rewrites one).
+    """
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    path = Path(path)
+    with open(path, "rb") as fh:
+        saved = pickle.load(fh)
+    if isinstance(saved, VecNormalize):
+        return {key: getattr(saved, key) for key in NORMALIZER_FIELDS}
+    if isinstance(saved, dict) and set(NORMALIZER_FIELDS) <= set(saved):
+        return {key: saved[key] for key in NORMALIZER_FIELDS}
+    raise ValueError(f"{str(path)!r} is neither a VecNormalize save nor an older run's normalizer dict")
+
+
+def convert_normalizer(path: str | os.PathLike, config) -> bool:
+    """Rewrite an older run's normalizer dict at ``path`` as SB3's own ``VecNormalize``
+    save (loadable by ``VecNormalize.load(path, venv)``), the statistics unchanged bit for
+    bit; ``config`` is the run's (its ``config.yaml``), which gives the observation space.
+
+    :returns: whether the file was rewritten (False: it already was a ``VecNormalize`` save).
+    """
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    path = Path(path)
+    with open(path, "rb") as fh:
+        if isinstance(pickle.load(fh), VecNormalize):
+            return False
+    state = read_normalizer(path)
+    cfg = load_config(config)
+    venv = make_vec_env(cfg, cfg.seed)
+    if not isinstance(venv, VecNormalize):
+        raise ValueError(f"{str(path)!r}: its run's config does not normalize (no 'normalize' key)")
+    for key, value in state.items():
+        setattr(venv, key, copy.deepcopy(value))
+    tmp = path.with_name(path.name + ".tmp")
+    venv.save(tmp)
+    os.replace(tmp, path)
+    venv.close()
+    return True
 
 
 def load_normalizer(path: str | os.PathLike) -> Callable[[np.ndarray], np.ndarray] | None:
-    """The observation normalizer saved beside a model (None when the file is absent)."""
+    """The observation normalizer saved beside a model (None when the file is absent or
+    does not normalize observations); either format of :func:`read_normalizer`."""
     path = Path(path)
     if not path.is_file():
         return None
-    state = pickle.loads(path.read_bytes())
+    state = read_normalizer(path)
     if not state["norm_obs"]:
         return None
     rms, clip, eps = state["obs_rms"], state["clip_obs"], state["epsilon"]
@@ -544,6 +701,9 @@ class _RunCallback(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self.run.on_update_done(self.model)
+
+    def _on_training_end(self) -> None:
+        self.logger.dump(self.model.num_timesteps)  # the last update's train/*
 
     def _on_step(self) -> bool:
         self.run.on_step(self.locals)
@@ -591,12 +751,19 @@ class _Run:
         self.jams = self.pushes = self.exits = self.episodes = 0
 
     def on_update_done(self, model) -> None:
-        """After each update (at the next rollout's start): evaluate, then checkpoint, when due."""
+        """After each update (at the next rollout's start): write its ``train/*`` at this
+        step, evaluate and checkpoint when due.
+
+        SB3 records ``train/*`` after its per-rollout dump, so without this dump they would
+        wait for the next rollout's (one update late) or an evaluation's (two updates at once).
+        """
         t = model.num_timesteps
         metrics = None
         if t >= self.state["next_eval"]:
-            metrics = self.evaluate(model, notify=False)
+            metrics = self.evaluate(model, notify=False)  # dumps train/* with eval/*
             self.state["next_eval"] = t + self.config.evaluation["freq"]
+        else:
+            model.logger.dump(t)
         if t >= self.state["next_checkpoint"]:
             self.state["next_checkpoint"] = t + self.config.checkpoint["freq"]
             self.checkpoint(model)
@@ -645,14 +812,15 @@ class _Run:
     def checkpoint(self, model) -> None:
         ck = self.out / "checkpoints"
         ck.mkdir(exist_ok=True)
-        _save_model(model, model.get_env(), ck / "model.zip", ck / "vecnormalize.pkl")
         state = {
             **self.state,
             "num_timesteps": int(model.num_timesteps),
             "wall_s": self.state["wall_s"] + time.time() - self.state["t0"],
         }
         state.pop("t0")
-        _atomic_write(ck / "state.json", json.dumps(state).encode())
+        with _signals_deferred():  # the model, its normalizer and the state of one moment
+            _save_model(model, model.get_env(), ck / "model.zip", ck / "vecnormalize.pkl")
+            _atomic_write(ck / "state.json", json.dumps(state).encode())
 
     def _report(self) -> None:
         if self.bar is not None and self.state["evaluations"]:
@@ -671,10 +839,7 @@ def ppo_kwargs(config: TrainConfig) -> dict:
     """PPO's keyword arguments from a config: its PPO keys, schedules parsed, the policy's
     arguments resolved (:func:`policy_kwargs_from`)."""
     hp = config.hyperparams
-    kwargs = {k: hp[k] for k in PPO_KEYS if k in hp}
-    for key in ("learning_rate", "clip_range"):
-        if key in kwargs:
-            kwargs[key] = parse_schedule(key, kwargs[key])
+    kwargs = _checked({k: v for k, v in hp.items() if k in PPO_KEYS}, PPO_RULES, "")
     kwargs["policy_kwargs"] = policy_kwargs_from(hp.get("policy_kwargs"))
     return kwargs
 
@@ -694,7 +859,9 @@ def train(
     :param config: a YAML path, mapping or :class:`TrainConfig`.
     :param out_dir: the run folder (created; must be empty unless ``resume``).
     :param seed: the training seed (default: the config's ``seed``).
-    :param resume: continue from ``out_dir/checkpoints`` to the same total steps.
+    :param resume: continue the run in ``out_dir`` as it was started (its ``config.yaml``)
+        to the same total steps: from ``checkpoints/``, or afresh when it stopped before
+        its first checkpoint (its files are cleared; a folder holding anything else is refused).
     :param n_timesteps: override the config's ``n_timesteps`` (sweeps' budgets).
     :param on_eval: called as ``on_eval(timesteps, metrics)`` after each evaluation; an
         exception it raises stops training and propagates.
@@ -714,34 +881,25 @@ def train(
         if isinstance(n_timesteps, bool) or not isinstance(n_timesteps, int) or n_timesteps < 1:
             raise ValueError(f"n_timesteps must be a positive integer, got {n_timesteps!r}")
         cfg.hyperparams["n_timesteps"] = n_timesteps
-    seed, total = cfg.seed, cfg.n_timesteps
     out = Path(out_dir)
     ck = out / "checkpoints"
-    if resume:
-        if not (ck / "state.json").is_file():
-            raise FileNotFoundError(
-                f"nothing to resume in {str(out)!r}: no checkpoints/state.json (start it without --resume)"
-            )
-        saved = load_config(yaml.safe_load((out / "config.yaml").read_text()))
-        if n_timesteps is None:
-            total = saved.n_timesteps
-        saved.hyperparams["n_timesteps"] = total
-        cfg, seed = saved, saved.seed
-    elif out.exists() and any(out.iterdir()):
-        raise FileExistsError(
-            f"run folder {str(out)!r} is not empty; pass resume=True (--resume) to "
-            "continue it, or choose another folder"
-        )
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(yaml.safe_dump(cfg.raw, sort_keys=False))
+    from_checkpoint = resume and (ck / "state.json").is_file()
+    if resume and (out / "config.yaml").is_file():
+        # the run as it was started (its config and seed), to the same total unless overridden
+        saved = load_config(out / "config.yaml")
+        if n_timesteps is not None:
+            saved.hyperparams["n_timesteps"] = n_timesteps
+        cfg = saved
+    stale = [] if from_checkpoint else _unstarted_run_files(out, resume)
+    seed = cfg.seed
     torch.set_num_threads(cfg.torch_threads)
 
     venv = make_vec_env(cfg, seed)
-    if resume:
+    if from_checkpoint:
         state = json.loads((ck / "state.json").read_text())
         model = PPO.load(ck / "model.zip", env=venv, device="cpu")
         if (ck / "vecnormalize.pkl").is_file():
-            saved_norm = pickle.loads((ck / "vecnormalize.pkl").read_bytes())
+            saved_norm = read_normalizer(ck / "vecnormalize.pkl")
             venv.obs_rms, venv.ret_rms = saved_norm["obs_rms"], saved_norm["ret_rms"]
         # new episodes after the restart: seed the sub-envs apart from the first run's
         venv.seed(seed + 1_000_003 * (1 + state["num_timesteps"]))
@@ -765,6 +923,15 @@ def train(
             verbose=0,
             **ppo_kwargs(cfg),
         )
+    # the folder is written only once the model stands, so a config PPO refuses leaves none
+    for path in stale:
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg.raw, sort_keys=False))
+    total = cfg.n_timesteps
     state["t0"] = time.time()
     model.set_logger(configure(str(out / "tb"), ["tensorboard"]))
     run = _Run(cfg, out, total, on_eval, progress, state)
@@ -803,6 +970,49 @@ def train(
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     plot_learning_curve(out)
     return summary
+
+
+RUN_FILES = frozenset(
+    {
+        "config.yaml",
+        "tb",
+        "evaluations.jsonl",
+        "checkpoints",
+        "model.zip",
+        "model.tmp.zip",
+        "vecnormalize.pkl",
+        "vecnormalize.pkl.tmp",
+        "best_model.zip",
+        "best_model.tmp.zip",
+        "best_vecnormalize.pkl",
+        "best_vecnormalize.pkl.tmp",
+        "best_episodes.json",
+        "summary.json",
+        "curve.png",
+    }
+)
+"""What :func:`train` writes in a run folder."""
+
+
+def _unstarted_run_files(out: Path, resume: bool) -> list[Path]:
+    """The files of a run folder that has no checkpoint, to clear before the run starts
+    (afresh) in it: none for a missing or empty folder; ``FileExistsError`` for a folder
+    holding files without ``resume``, or files a run does not write."""
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"run folder {str(out)!r} is a file")
+    present = sorted(out.iterdir()) if out.exists() else []
+    if present and not resume:
+        raise FileExistsError(
+            f"run folder {str(out)!r} is not empty; pass resume=True (--resume) to "
+            "continue it, or choose another folder"
+        )
+    foreign = [p.name for p in present if p.name not in RUN_FILES]
+    if foreign:
+        raise FileExistsError(
+            f"run folder {str(out)!r} has no checkpoint to resume from (checkpoints/state.json), "
+            f"and it holds {foreign}, which a training run does not write; choose another folder"
+        )
+    return present
 
 
 # ---- the learning curve from the event files -------------------------------------------------

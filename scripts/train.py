@@ -2,19 +2,25 @@
 
     python scripts/train.py configs/ppo/paper.yaml --seed 0 --out models/ppo/paper/seed0
     python scripts/train.py configs/ppo/paper.yaml --seed 0 --out models/ppo/paper/seed0 --resume
+    python scripts/train.py configs/ppo/smoke.yaml --out /tmp/run --n-timesteps 4096
 
 The run folder holds the config as run, tensorboard events (``tensorboard --logdir``),
-checkpoints, the final and best models with their observation normalizers, the held-out
-evaluations, ``summary.json`` and ``curve.png``. ``--resume`` continues a killed run from
-its last checkpoint to the same total steps.
+checkpoints, the final and best models with their observation normalizers (SB3's own
+``VecNormalize`` saves), the held-out evaluations, ``summary.json`` and ``curve.png``.
+Ctrl-C, ``kill -INT`` and ``kill -TERM`` stop a run with exit status 130 and print the
+command that continues it; ``--resume`` continues it from its last checkpoint to the same
+total steps, or starts it afresh when it stopped before its first checkpoint.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
+import inspect
 import json
+import signal
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from agents.training import load_config, train
@@ -29,35 +35,73 @@ class Args:
     out: str | None
     """run folder (default: ``runs/ppo/<config name>/seed<seed>``)"""
     resume: bool
-    """continue the run in ``--out`` from its last checkpoint"""
+    """continue the run in ``--out`` as it was started (its config.yaml): from its last
+    checkpoint, or afresh when it stopped before its first"""
     n_timesteps: int | None
-    """override the config's ``n_timesteps``"""
+    """total environment steps, overriding the config's ``n_timesteps`` (also with ``--resume``)"""
     no_progress: bool
     """no progress bar"""
 
 
+def field_docs(cls) -> dict[str, str]:
+    """The docstring under each field of a dataclass, on one line (the ``--help`` text)."""
+    body = ast.parse(inspect.getsource(cls)).body[0].body
+    docs = {}
+    for field_node, doc in zip(body, body[1:], strict=False):
+        if (
+            isinstance(field_node, ast.AnnAssign)
+            and isinstance(doc, ast.Expr)
+            and isinstance(doc.value, ast.Constant)
+            and isinstance(doc.value.value, str)
+        ):
+            docs[field_node.target.id] = " ".join(doc.value.value.replace("``", "").split())
+    missing = [f.name for f in fields(cls) if f.name not in docs]
+    if missing:
+        raise RuntimeError(f"{cls.__name__} fields without a docstring: {missing}")
+    return docs
+
+
 def parse_args(argv=None) -> Args:
+    helps = field_docs(Args)
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("config")
-    parser.add_argument("--seed", type=int, default=None)
-    parser.add_argument("--out", default=None)
-    parser.add_argument("--resume", action="store_true")
-    parser.add_argument("--n-timesteps", type=int, default=None)
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("config", help=helps["config"])
+    parser.add_argument("--seed", type=int, default=None, help=helps["seed"])
+    parser.add_argument("--out", default=None, help=helps["out"])
+    parser.add_argument("--resume", action="store_true", help=helps["resume"])
+    parser.add_argument("--n-timesteps", type=int, default=None, help=helps["n_timesteps"])
+    parser.add_argument("--no-progress", action="store_true", help=helps["no_progress"])
     return Args(**vars(parser.parse_args(argv)))
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    # SIGTERM (kill, a scheduler's stop) stops a run as Ctrl-C does; and a run started in
+    # the background of a non-interactive shell (`cmd &`) inherits SIGINT ignored, so
+    # restore Python's handler for Ctrl-C and `kill -INT` (as scripts/sweep.py does)
+    signal.signal(signal.SIGTERM, _sigterm)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         config = load_config(args.config)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 130
     seed = config.seed if args.seed is None else args.seed
     out = Path(args.out) if args.out else Path("runs/ppo") / Path(args.config).stem / f"seed{seed}"
+    if args.resume and not (out / "checkpoints" / "state.json").is_file():
+        print(f"no checkpoint in {out} yet: starting the run afresh", file=sys.stderr)
+    resume_cmd = " ".join(
+        ["python scripts/train.py", args.config, "--out", str(out), "--resume"]
+        + (["--seed", str(args.seed)] if args.seed is not None else [])
+        + (["--n-timesteps", str(args.n_timesteps)] if args.n_timesteps is not None else [])
+    )
     try:
         summary = train(
             config,
@@ -71,27 +115,10 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(
-            f"\ninterrupted; continue with: python scripts/train.py {args.config} --out {out} --resume",
-            file=sys.stderr,
-        )
+        print(f"\ninterrupted; continue with: {resume_cmd}", file=sys.stderr)
         return 130
-    print(
-        json.dumps(
-            {
-                k: summary[k]
-                for k in (
-                    "out_dir",
-                    "timesteps",
-                    "wall_s",
-                    "success_rate",
-                    "mean_return",
-                    "best_success_rate",
-                )
-            },
-            indent=2,
-        )
-    )
+    keys = ("out_dir", "timesteps", "wall_s", "success_rate", "mean_return", "best_success_rate")
+    print(json.dumps({k: summary[k] for k in keys}, indent=2))
     return 0
 
 

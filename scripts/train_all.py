@@ -5,15 +5,17 @@
 
 Each run is ``scripts/train.py configs/ppo/<set>.yaml --seed k --out models/ppo/<set>/seed<k>``
 in its own process (one torch thread each, so ``--jobs`` runs use ``--jobs`` cores). A run
-with a ``summary.json`` is skipped, one with a checkpoint is continued with ``--resume``,
-so an interrupted campaign restarts where it stopped. Each run's output goes to its
-``models/ppo/<set>/seed<k>.log``.
+with a ``summary.json`` is skipped, one with a folder is continued with ``--resume`` (from
+its checkpoint, or afresh when it stopped before one), so an interrupted campaign restarts
+where it stopped. Each run's output goes to its ``models/ppo/<set>/seed<k>.log``. Ctrl-C,
+``kill -INT`` and ``kill -TERM`` stop the runs (each leaves its folder resumable).
 """
 
 from __future__ import annotations
 
 import argparse
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -54,18 +56,33 @@ def command(train_set: str, seed: int) -> list[str] | None:
         str(out),
         "--no-progress",
     ]
-    if (out / "checkpoints" / "state.json").is_file():
-        cmd.append("--resume")
+    if out.is_dir() and any(out.iterdir()):
+        cmd.append("--resume")  # from its checkpoint, or afresh if it stopped before one
     return cmd
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--runs", default=DEFAULT_RUNS)
-    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument(
+        "--runs",
+        default=DEFAULT_RUNS,
+        help="runs to train, <set>:<seed> or <set>:<first>-<last>, comma-separated "
+        "(default: the committed campaign)",
+    )
+    parser.add_argument(
+        "--jobs", type=int, default=2, help="runs trained at once, one process and one core each"
+    )
     args = parser.parse_args(argv)
+    # as scripts/train.py: SIGTERM stops the campaign as Ctrl-C does, and SIGINT works
+    # even when started in the background of a non-interactive shell (`cmd &`)
+    signal.signal(signal.SIGTERM, _sigterm)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         runs = parse_runs(args.runs)
     except ValueError as exc:
@@ -94,7 +111,12 @@ def main(argv=None) -> int:
                     bar.set_postfix(last=f"{train_set}:{seed}", failed=len(failed))
     except KeyboardInterrupt:
         for *_, proc in running:
-            proc.terminate()
+            proc.terminate()  # SIGTERM: each run stops as on Ctrl-C
+        for *_, proc in running:
+            try:
+                proc.wait(timeout=120)  # its last checkpoint or model being written
+            except subprocess.TimeoutExpired:
+                proc.kill()
         print("\ninterrupted; rerun the same command to continue (runs resume from their checkpoints)")
         return 130
     finally:

@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
+import os
 import pickle
+import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -14,7 +21,17 @@ import yaml
 
 import meso_gym  # noqa: F401
 from agents.ppo_agent import PPOAgent, load_ppo_agent
-from agents.training import PPO_KEYS, load_config, ppo_signature_keys, read_scalars, train
+from agents.training import (
+    PPO_KEYS,
+    convert_normalizer,
+    load_config,
+    load_normalizer,
+    make_vec_env,
+    ppo_signature_keys,
+    read_normalizer,
+    read_scalars,
+    train,
+)
 from meso_gym.action_frames import GoalFrameAction, GoalFrameCodec
 from meso_gym.envs import ENV_ID
 from meso_gym.task import OBS_POSITION_SCALE_UM
@@ -42,29 +59,128 @@ def test_ppo_keys_are_ppo_arguments():
     assert PPO_KEYS <= ppo_signature_keys()
 
 
-@pytest.mark.parametrize(
-    "edit, key",
-    [
-        (lambda raw, b: b.update(learning_rat=1e-3), "learning_rat"),
-        (lambda raw, b: b.update(n_steps=0), "n_steps"),
-        (lambda raw, b: b.update(batch_size=10_000), "batch_size"),
-        (lambda raw, b: b.update(gamma=1.5), "gamma"),
-        (lambda raw, b: b.update(learning_rate="fast"), "learning_rate"),
-        (lambda raw, b: b.update(env_wrapper=["meso_gym.nowhere.Wrapper"]), "env_wrapper"),
-        (lambda raw, b: b.update(env_kwargs={"uncertainty": "8x"}), "env_kwargs"),
-        (lambda raw, b: b.update(policy_kwargs={"net_arch": [64, "x"]}), "net_arch"),
-        (lambda raw, b: b.update(policy_kwargs={"activation_fn": "sigmoid"}), "activation_fn"),
-        (lambda raw, b: b.update(normalize={"norm_ob": True}), "norm_ob"),
-        (lambda raw, b: b.pop("n_timesteps"), "n_timesteps"),
-        (lambda raw, b: raw.update(evaluation={"episode": 3}), "evaluation.episode"),
-        (lambda raw, b: raw.update(checkpoint={"freq": -1}), "checkpoint.freq"),
-    ],
-)
-def test_a_bad_config_names_its_key(edit, key):
+def test_ppo_keys_are_every_ppo_argument_a_config_sets():
+    """Each keyword PPO takes is checked by a rule, but those a config does not set (the
+    env, the policy and its ``policy_kwargs`` block, the run's seed, device and logging)."""
+    not_config = {"self", "policy", "env", "policy_kwargs", "seed", "device", "verbose", "tensorboard_log",
+                  "_init_setup_model", "rollout_buffer_class", "rollout_buffer_kwargs"}
+    assert PPO_KEYS == ppo_signature_keys() - not_config
+
+
+def set_key(key, value):
+    """An edit of the smoke config: ``key`` (``a.b`` inside the env block, ``/a.b`` at the top) := value."""
+
+    def edit(raw, block):
+        where, path = (raw, key[1:]) if key.startswith("/") else (block, key)
+        *parents, last = path.split(".")
+        for name in parents:
+            where = where.setdefault(name, {})
+        where[last] = value
+
+    return edit
+
+
+BAD_VALUES = [
+    # (edit, what the message must name)
+    (lambda raw, b: b.update(learning_rat=1e-3), "learning_rat"),
+    (lambda raw, b: b.pop("n_timesteps"), "n_timesteps"),
+    (lambda raw, b: b.update(env_wrapper=["meso_gym.nowhere.Wrapper"]), "env_wrapper"),
+    (lambda raw, b: b.update(env_wrapper=[{"meso_gym.action_frames.GoalFrameAction": {"scale": 1}}]),
+     "env_wrapper"),
+    (lambda raw, b: b.update(env_kwargs={"uncertainty": "8x"}), "env_kwargs"),
+    (lambda raw, b: b.update(normalize={"norm_ob": True}), "norm_ob"),
+    (lambda raw, b: raw.update(evaluation={"episode": 3}), "evaluation.episode"),
+    (lambda raw, b: raw.update(evaluation=[5]), "evaluation"),
+    (set_key("/checkpoint.freq", -1), "checkpoint.freq"),
+    (set_key("/torch_threads", 0), "torch_threads"),
+    (set_key("n_timesteps", "2e3"), r"n_timesteps.*did you mean 2000\?"),
+    (set_key("n_timesteps", 0), "n_timesteps"),
+    (set_key("n_envs", 0), "n_envs"),
+    (set_key("seed", -1), "seed"),
+    (set_key("policy", "CnnPolicy"), "policy"),
+    (set_key("learning_rate", "fast"), "learning_rate"),
+    (set_key("learning_rate", 0.0), "learning_rate"),
+    (set_key("learning_rate", "3e-4"), r"learning_rate.*did you mean 0.0003\?"),
+    (set_key("learning_rate", "lin_-1"), "learning_rate"),
+    (set_key("n_steps", 0), "n_steps"),
+    (set_key("n_steps", 2.5), "n_steps"),
+    (set_key("batch_size", 10_000), "batch_size"),
+    (set_key("batch_size", 1), "batch_size"),
+    (set_key("n_epochs", True), "n_epochs"),
+    (set_key("gamma", 1.5), "gamma"),
+    (set_key("gamma", True), "gamma"),
+    (set_key("gae_lambda", -0.1), "gae_lambda"),
+    (set_key("clip_range", 0.0), "clip_range"),
+    (set_key("clip_range", "lin_x"), "clip_range"),
+    (set_key("clip_range_vf", -1.0), "clip_range_vf"),
+    (set_key("normalize_advantage", "true"), "normalize_advantage"),
+    (set_key("ent_coef", -0.01), "ent_coef"),
+    (set_key("vf_coef", "half"), "vf_coef"),
+    (set_key("max_grad_norm", 0.0), "max_grad_norm"),
+    (set_key("max_grad_norm", math.inf), "max_grad_norm"),
+    (set_key("use_sde", "yes"), "use_sde"),
+    (set_key("sde_sample_freq", -2), "sde_sample_freq"),
+    (set_key("target_kl", "abc"), "target_kl"),
+    (set_key("target_kl", 0.0), "target_kl"),
+    (set_key("stats_window_size", 0), "stats_window_size"),
+    (set_key("policy_kwargs.net_arch", [64, "x"]), "net_arch"),
+    (set_key("policy_kwargs.net_arch", [64, True]), "net_arch"),
+    (set_key("policy_kwargs.net_arch", {"pi": [8], "q": [8]}), "net_arch"),
+    (set_key("policy_kwargs.activation_fn", "sigmoid"), "activation_fn"),
+    (set_key("policy_kwargs.log_std_init", "a"), "log_std_init"),
+    (set_key("policy_kwargs.ortho_init", "no"), "ortho_init"),
+    (set_key("policy_kwargs.squash_output", True), "squash_output"),
+    (set_key("policy_kwargs.features_extractor_class", "x"), "features_extractor_class"),
+    (set_key("normalize.norm_obs", "yes"), "normalize.norm_obs"),
+    (set_key("normalize.clip_obs", 0.0), "normalize.clip_obs"),
+    (set_key("normalize.gamma", 2.0), "normalize.gamma"),
+    (lambda raw, b: b.update(use_sde=True, env_wrapper=["meso_gym.wrappers.MultiDiscreteAction"]), "use_sde"),
+]
+
+
+@pytest.mark.parametrize("edit, key", BAD_VALUES)
+def test_a_bad_config_names_its_key_and_makes_no_run_folder(edit, key, tmp_path):
     raw = smoke_raw()
     edit(raw, env_block(raw))
     with pytest.raises(ValueError, match=key):
         load_config(raw)
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match=key):
+        train(raw, out_dir=out, progress=False)
+    assert not out.exists()
+
+
+def test_a_bad_config_file_is_named_and_yaml_exponents_get_a_hint(tmp_path):
+    """PyYAML (YAML 1.1) reads ``2e3`` as the string '2e3': the message says what was meant."""
+    text = SMOKE.read_text().replace("n_timesteps: 2048", "n_timesteps: 2e3")
+    assert text != SMOKE.read_text()
+    path = tmp_path / "typo.yaml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=r"typo\.yaml.*n_timesteps.*did you mean 2000\?"):
+        load_config(path)
+    path.write_text(SMOKE.read_text().replace("n_timesteps: 2048", "n_timesteps: 2.0e+3"))
+    assert load_config(path).n_timesteps == 2000
+
+
+def test_every_ppo_value_a_config_allows_builds_ppo(tmp_path):
+    """The other side of the checks: the edge values they let through are ones PPO takes
+    (schedules, nulls, gSDE on the Box action), and train would not fail on them later."""
+    from stable_baselines3 import PPO
+
+    from agents.training import ppo_kwargs
+
+    raw = smoke_raw()
+    env_block(raw).update(learning_rate="lin_1e-3", clip_range="lin_0.2", clip_range_vf=None, target_kl=None,
+                          gae_lambda=0.0, ent_coef=0.0, use_sde=True, sde_sample_freq=-1, n_epochs=1.0,
+                          policy_kwargs={"net_arch": {"pi": [8], "vf": [8]}, "squash_output": True,
+                                         "activation_fn": "relu", "log_std_init": -1})
+    cfg = load_config(raw)
+    kwargs = ppo_kwargs(cfg)
+    assert callable(kwargs["learning_rate"]) and kwargs["learning_rate"](0.5) == pytest.approx(5e-4)
+    venv = make_vec_env(cfg, 0)
+    model = PPO("MlpPolicy", venv, device="cpu", **kwargs)
+    assert model.use_sde and model.clip_range_vf is None
+    venv.close()
 
 
 def test_config_needs_one_registered_env_block(tmp_path):
@@ -122,9 +238,16 @@ def test_goal_frame_zero_target_puts_a_horizontal_part_at_the_slot():
 
 
 # ---- a run end to end ------------------------------------------------------------------------
-def test_training_run_writes_its_folder_and_a_loadable_agent(tmp_path):
-    out = tmp_path / "run"
-    summary = train(SMOKE, out_dir=out, progress=False)
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    """One finished run of the smoke config (2 envs × 256 steps per update, 4 updates);
+    the tests that read it must not change it (copy it first)."""
+    out = tmp_path_factory.mktemp("smoke") / "run"
+    return out, train(SMOKE, out_dir=out, progress=False)
+
+
+def test_training_run_writes_its_folder_and_a_loadable_agent(smoke_run):
+    out, summary = smoke_run
     for name in (
         "config.yaml",
         "model.zip",
@@ -162,6 +285,79 @@ def test_training_run_writes_its_folder_and_a_loadable_agent(tmp_path):
     assert len(batch) == 2 and all(env.action_space.contains(a) for a in batch)
 
 
+def test_train_scalars_are_logged_once_per_update_at_its_step(smoke_run):
+    """Every ``train/*`` tag has one event per PPO update, at ``n_envs × n_steps × k``
+    (read from the event files themselves: :func:`read_scalars` keeps one value a step)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out, _ = smoke_run
+    steps: dict[str, list[int]] = {}
+    for events in sorted((out / "tb").rglob("events.out.tfevents.*")):
+        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            steps.setdefault(tag, []).extend(int(e.step) for e in acc.Scalars(tag))
+    hp = load_config(SMOKE).hyperparams
+    per_update = hp["n_envs"] * hp["n_steps"]
+    updates = [per_update * k for k in range(1, hp["n_timesteps"] // per_update + 1)]
+    train_tags = [tag for tag in steps if tag.startswith("train/")]
+    assert {"train/loss", "train/approx_kl", "train/learning_rate"} <= set(train_tags)
+    for tag in train_tags:
+        assert sorted(steps[tag]) == updates, tag
+    assert sorted(steps["eval/success_rate"]) == [0, 1024, 2048]
+
+
+def test_a_runs_normalizer_is_sb3s_own_vecnormalize_save(smoke_run):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    out, _ = smoke_run
+    cfg = load_config(out / "config.yaml")
+    # the best model may be the one at step 0, whose normalizer has seen the first reset only
+    for name, seen in (("vecnormalize.pkl", 2048), ("checkpoints/vecnormalize.pkl", 2048),
+                       ("best_vecnormalize.pkl", 1)):
+        venv = make_vec_env(cfg, seed=0)
+        loaded = VecNormalize.load(str(out / name), venv.venv)
+        assert loaded.norm_obs and not loaded.norm_reward and loaded.obs_rms.count > seen, name
+        obs = np.random.default_rng(0).normal(size=(7, loaded.observation_space.shape[0])).astype(np.float32)
+        loaded.training = False
+        assert np.array_equal(load_normalizer(out / name)(obs), loaded.normalize_obs(obs)), name
+        venv.close()
+
+
+def test_an_older_runs_normalizer_dict_converts_and_acts_identically(smoke_run, tmp_path):
+    """:func:`convert_normalizer` turns the dict older runs saved into SB3's save: the same
+    statistics bit for bit, the same normalized observations and agent actions."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run[0], run)
+    state = read_normalizer(run / "best_vecnormalize.pkl")
+    (run / "best_vecnormalize.pkl").write_bytes(pickle.dumps(dict(state)))  # the older format
+    env = gym.make(ENV_ID, **load_config(SMOKE).env_kwargs)
+    observations = [env.reset(seed=s)[0] for s in range(20)]
+    old_agent = PPOAgent(run)
+    before = [old_agent.predict(o, deterministic=True)[0] for o in observations]
+    norm_before = load_normalizer(run / "best_vecnormalize.pkl")(np.stack(observations))
+
+    assert convert_normalizer(run / "best_vecnormalize.pkl", run / "config.yaml")
+    assert not convert_normalizer(run / "best_vecnormalize.pkl", run / "config.yaml")  # already
+    venv = make_vec_env(load_config(run / "config.yaml"), seed=0)
+    loaded = VecNormalize.load(str(run / "best_vecnormalize.pkl"), venv.venv)
+    for key in ("obs_rms", "ret_rms"):
+        a, b = state[key], getattr(loaded, key)
+        assert a.mean.tobytes() == b.mean.tobytes() and a.var.tobytes() == b.var.tobytes()
+        assert a.count == b.count
+    assert np.array_equal(load_normalizer(run / "best_vecnormalize.pkl")(np.stack(observations)), norm_before)
+    new_agent = PPOAgent(run)
+    after = [new_agent.predict(o, deterministic=True)[0] for o in observations]
+    for a, b in zip(before, after, strict=True):
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+    venv.close()
+    with pytest.raises(ValueError, match="neither a VecNormalize save"):
+        (run / "junk.pkl").write_bytes(pickle.dumps({"mean": 0}))
+        read_normalizer(run / "junk.pkl")
+
+
 class Interrupt(Exception):
     pass
 
@@ -177,9 +373,7 @@ def test_resume_after_an_interruption_reaches_the_same_steps(tmp_path):
         train(SMOKE, out_dir=out, progress=False, on_eval=stop_at_1024)
     state = json.loads((out / "checkpoints" / "state.json").read_text())
     assert state["num_timesteps"] == 1024
-    count_at_checkpoint = pickle.loads((out / "checkpoints" / "vecnormalize.pkl").read_bytes())[
-        "obs_rms"
-    ].count
+    count_at_checkpoint = read_normalizer(out / "checkpoints" / "vecnormalize.pkl")["obs_rms"].count
     with pytest.raises(FileExistsError):
         train(SMOKE, out_dir=out, progress=False)
     summary = train(SMOKE, out_dir=out, resume=True, progress=False)
@@ -187,10 +381,117 @@ def test_resume_after_an_interruption_reaches_the_same_steps(tmp_path):
     evals = [json.loads(line)["timesteps"] for line in (out / "evaluations.jsonl").read_text().splitlines()]
     assert evals == [0, 1024, 2048]
     # the normalizer went on from the checkpoint's statistics instead of starting again
-    final_count = pickle.loads((out / "vecnormalize.pkl").read_bytes())["obs_rms"].count
+    final_count = read_normalizer(out / "vecnormalize.pkl")["obs_rms"].count
     assert final_count >= count_at_checkpoint + 1024
-    with pytest.raises(FileNotFoundError, match="nothing to resume"):
-        train(SMOKE, out_dir=tmp_path / "empty", resume=True, progress=False)
+
+
+def test_resume_before_the_first_checkpoint_starts_afresh(tmp_path):
+    """A run stopped before its first checkpoint is neither refused by --resume nor left
+    half-written: it starts again in its folder, from its own config.yaml and seed."""
+    out = tmp_path / "run"
+
+    def stop_at_0(t, metrics):
+        raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train(SMOKE, out_dir=out, seed=4, progress=False, on_eval=stop_at_0)
+    assert (out / "evaluations.jsonl").is_file() and not (out / "checkpoints").exists()
+    with pytest.raises(FileExistsError, match="not empty"):
+        train(SMOKE, out_dir=out, progress=False)
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="notes.txt"):
+        train(SMOKE, out_dir=out, resume=True, progress=False)
+    assert (out / "evaluations.jsonl").is_file()  # nothing was cleared
+    (out / "notes.txt").unlink()
+    summary = train(SMOKE, out_dir=out, resume=True, n_timesteps=1024, progress=False)
+    assert summary["timesteps"] == 1024 and summary["seed"] == 4
+    evals = [json.loads(line)["timesteps"] for line in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert evals == [0, 1024]  # the stale evaluation at 0 is gone
+    # a folder that does not exist yet is a run not started: --resume starts it
+    summary = train(SMOKE, out_dir=tmp_path / "new", resume=True, n_timesteps=512, progress=False)
+    assert summary["timesteps"] == 512
+
+
+def test_a_signal_during_a_checkpoint_lands_after_it():
+    from agents.training import _signals_deferred
+
+    def raise_interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, raise_interrupt)
+    written = []
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with _signals_deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)
+                written.append("state.json")
+        assert written == ["state.json"]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+# ---- scripts/train.py ------------------------------------------------------------------------
+def load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # a dataclass looks its module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_train_help_describes_each_option(capsys):
+    script = load_script("train")
+    with pytest.raises(SystemExit):
+        script.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    docs = script.field_docs(script.Args)
+    for name in ("config", "seed", "out", "resume", "n_timesteps", "no_progress"):
+        flag = name if name == "config" else "--" + name.replace("_", "-")
+        assert f" {flag} " in text and docs[name] in text, name
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_train_script_stops_on_sigterm_and_on_sigint_ignored_by_its_shell(signum, tmp_path):
+    """A background run (``cmd &`` in a script inherits SIGINT ignored) still stops on
+    ``kill -INT``, and ``kill -TERM`` stops it as Ctrl-C does: exit 130, the resume command
+    printed, the folder resumable."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "scripts/train.py", str(SMOKE), "--out", str(out), "--no-progress",
+           "--n-timesteps", "100000000"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        deadline = time.monotonic() + 180
+        while not (out / "checkpoints" / "state.json").is_file():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the run wrote no checkpoint in 180 s"
+            time.sleep(0.2)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    assert f"--out {out} --resume" in err
+    if signum == signal.SIGTERM:
+        state = json.loads((out / "checkpoints" / "state.json").read_text())
+        done = state["num_timesteps"]
+        summary = train(SMOKE, out_dir=out, resume=True, n_timesteps=done + 512, progress=False)
+        assert summary["timesteps"] == done + 512
+
+
+def test_train_all_resumes_every_started_run(tmp_path, monkeypatch):
+    script = load_script("train_all")
+    monkeypatch.setattr(script, "MODELS", tmp_path)
+    assert "--resume" not in script.command("smoke", 0)
+    (tmp_path / "smoke" / "seed0").mkdir(parents=True)
+    assert "--resume" not in script.command("smoke", 0)  # empty: a plain start
+    (tmp_path / "smoke" / "seed0" / "config.yaml").write_text("{}")
+    assert script.command("smoke", 0)[-1] == "--resume"  # stopped before its first checkpoint
+    (tmp_path / "smoke" / "seed0" / "summary.json").write_text("{}")
+    assert script.command("smoke", 0) is None
 
 
 # ---- committed agents ------------------------------------------------------------------------
@@ -239,6 +540,24 @@ def test_committed_paper_policy_loads_and_acts_inside_the_action_space():
             assert env.action_space.contains(action), (spec, action)
     best = json.loads((ROOT / "models" / "ppo" / "paper" / "best.json").read_text())
     assert load_ppo_agent("paper").run_dir.name == f"seed{best['seed']}"
+
+
+def test_committed_normalizers_are_vecnormalize_saves_that_normalize_as_before():
+    """Every committed ``*vecnormalize.pkl`` loads with SB3's ``VecNormalize.load`` (they
+    were converted from the older dict by scripts/convert_vecnormalize.py, which checked
+    the statistics bit for bit and the agents' actions), and normalizes as our reader does."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    files = sorted((ROOT / "models" / "ppo").glob("*/seed*/*vecnormalize.pkl"))
+    assert len(files) >= 2 * 14
+    venv = make_vec_env(load_config(ROOT / "configs" / "ppo" / "paper.yaml"), seed=0)
+    obs = np.random.default_rng(0).uniform(-1, 1, (50, venv.observation_space.shape[0])).astype(np.float32)
+    for path in files:
+        loaded = VecNormalize.load(str(path), venv.venv)
+        loaded.training = False
+        assert loaded.norm_obs and loaded.obs_rms.count > 1000, path
+        assert np.array_equal(loaded.normalize_obs(obs), load_normalizer(path)(obs)), path
+    venv.close()
 
 
 def test_best_seed_is_chosen_by_the_training_time_evaluation_only(tmp_path):
