@@ -6,12 +6,16 @@ agent of a cell plays the same seeds, so the episode's parameters, sensing, plac
 and initial-pose draws (all from the env's seeded generator) are the same for all of
 them, and outcomes can be paired (:func:`mcnemar_exact`).
 
-* :func:`run_episode` plays one episode and returns its row (:data:`EPISODE_FIELDS`);
-  an exception of the agent (or of the env on the agent's action) ends the episode as a
-  failure with its traceback in ``error``, it does not stop the run.
-* :func:`run_cells` runs the cells not yet stored under ``DIR/cells/`` (one CSV per
-  cell, written when the cell is complete), in worker processes by chunks of episodes,
-  with a progress bar; a rerun skips the stored cells.
+* :func:`run_episode` plays one episode and returns its row (:data:`EPISODE_FIELDS`).
+  Only the agent's own failures are the episode's outcome: an exception raised in its
+  ``predict``, or an action outside the env's action space, ends the episode as an
+  ``agent_error`` with the traceback in ``error``. Anything else (the env's reset or
+  step on a valid action, loading or warming up the agent, a worker, the store) is a
+  :class:`HarnessError` and stops the run: a harness failure is never a result.
+* :func:`run_cells` warms up (compiles) each agent once, then runs the cells not yet
+  stored under ``DIR/cells/`` (one CSV per cell, written when the cell is complete), in
+  worker processes by chunks of episodes, with a progress bar; a rerun skips the stored
+  cells, so a run stopped by an error or a signal goes on where it stopped.
 * :func:`summarize`, :func:`pairwise_mcnemar`, :func:`train_test_matrix`,
   :func:`write_outputs`: the statistics, ``summary.json``, ``episodes.csv``,
   ``report.md`` and the plots.
@@ -30,10 +34,12 @@ import json
 import math
 import multiprocessing
 import os
+import re
 import signal
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,6 +74,12 @@ the initial true pose; ``decision_ms``: each ``predict`` call's wall time, ``;``
 TIMING_FIELDS = ("decision_ms", "episode_s", "episode_cpu_s")
 """Measured columns, which differ between two runs of the same cell."""
 OUTCOMES = ("success", "fov_exit", "out_of_pushes", "agent_error")
+
+
+class HarnessError(RuntimeError):
+    """A failure of the benchmark itself (the env, a worker, the compile, the warm-up, the
+    store), not of the agent under test: it stops the run, naming the cell, with the
+    original traceback chained (``__cause__``) and, from a worker, in the message."""
 _INT_FIELDS = {"seed", "success", "pushes", "jams", "decisions"}
 _STR_FIELDS = {"agent", "test_set", "init", "outcome", "params", "decision_ms", "error"}
 
@@ -125,6 +137,15 @@ def _reraise_interrupt(exc: BaseException) -> None:
         exc, seen = exc.__context__ or exc.__cause__, seen + 1
 
 
+def _in_space(space: gym.Space, action) -> bool:
+    """Whether ``action`` is an element of ``space`` (a malformed action that ``contains``
+    cannot even compare counts as outside)."""
+    try:
+        return bool(space.contains(action))
+    except Exception:  # noqa: BLE001  (e.g. a dict action with the wrong keys)
+        return False
+
+
 def make_env(test_set: str, init: str) -> gym.Env:
     """The benchmark's env for a cell (no trajectories recorded in ``info``)."""
     uset, backend = split_test_set(test_set)
@@ -141,7 +162,11 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
     t_episode, cpu_episode = time.perf_counter(), time.process_time()
     if hasattr(agent, "reset"):
         agent.reset(seed)
-    obs, info = env.reset(seed=seed)
+    try:
+        obs, info = env.reset(seed=seed)
+    except Exception as exc:
+        _reraise_interrupt(exc)
+        raise HarnessError(f"env.reset failed in {test_set}/{init}, seed {seed}: {exc!r}") from exc
     x0, y0, theta0 = (float(v) for v in info["true_pose"])
     params = dict(info["params"])
     decision_ms: list[float] = []
@@ -159,12 +184,15 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
         finally:
             decision_ms.append(1000.0 * (time.perf_counter() - t0))
         first = False
+        if not _in_space(env.action_space, action):
+            error = f"agent.predict returned an action outside the action space: {action!r}"
+            break
         try:
             obs, _, terminated, truncated, info = env.step(action)
-        except Exception as exc:  # noqa: BLE001  (an invalid action is the agent's failure)
+        except Exception as exc:
             _reraise_interrupt(exc)
-            error = "env.step(agent's action): " + _traceback()
-            break
+            raise HarnessError(f"env.step failed on a valid action of {spec!r} in {test_set}/{init}, "
+                               f"seed {seed}: {exc!r}") from exc
     x, y, theta = (float(v) for v in info["true_pose"])  # the last state the env reached
     success = not error and bool(info["is_success"])
     if error:
@@ -211,7 +239,10 @@ class Cell:
         """The cell's file under ``DIR/cells/``; it names the fingerprint, so a cell stored
         by other code or other models is not taken for this one."""
         tag = f"__f{self.fingerprint}" if self.fingerprint else ""
-        return (f"{self.agent.replace(':', '-')}__{self.test_set}__{self.init}"
+        agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", self.agent).strip("-.")  # a run folder's path too
+        if agent != self.agent.replace(":", "-"):
+            agent += "-" + hashlib.sha256(self.agent.encode()).hexdigest()[:8]
+        return (f"{agent}__{self.test_set}__{self.init}"
                 f"__s{self.seed_start}_n{self.episodes}{tag}.csv")
 
 
@@ -247,15 +278,12 @@ def agent_fingerprint(spec: str) -> str:
     digest = hashlib.sha256()
     _hash_paths(digest, _ENV_SOURCES)
     if kind == "ppo":
-        from agents.ppo_agent import MODELS_DIR
+        from agents.ppo_agent import model_files
 
-        root = Path(MODELS_DIR) / uset
-        for f in sorted(root.rglob("*")) if root.is_dir() else []:
-            if f.is_file() and "checkpoints" not in f.parts and "tb" not in f.parts \
-                    and f.suffix in (".zip", ".pkl", ".json", ".yaml"):
-                digest.update(str(f.relative_to(root)).encode())
-                digest.update(f.read_bytes())
-        _hash_paths(digest, ("agents/ppo_agent.py",))
+        for f in model_files(spec):  # names and bytes, not paths: the same on every machine
+            digest.update(f.name.encode())
+            digest.update(f.read_bytes())
+        _hash_paths(digest, ("agents/ppo_agent.py", "agents/observations.py"))
     elif kind == "random":
         _hash_paths(digest, ("agents/random_agent.py",))
     else:
@@ -304,39 +332,92 @@ def share_cores(processes: int) -> int:
 
 
 def _worker_init() -> None:
-    # one thread per worker process: the workers are the parallelism
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    """Start a worker process: one thread each (the workers are the parallelism), SIGINT
+    left to the main process.
+
+    numba's thread count is set through :func:`numba.set_num_threads` only, never through
+    ``NUMBA_NUM_THREADS``: numba was imported before this runs, re-reads its environment
+    at every compile, and refuses a changed thread count once its threads have started
+    (every worker's first compile on an empty cache then failed). The BLAS and OpenMP
+    variables only reach libraries loaded after this (torch, loaded with a PPO agent).
+    """
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
-    share_cores(os.cpu_count() or 1)  # numba was imported before this ran: set it, too
+    share_cores(os.cpu_count() or 1)
     # Ctrl-C reaches the whole process group: the main process handles it (stores nothing
     # partial, stops the workers)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def warm_up(agent, env: gym.Env) -> None:
-    """One untimed decision and push, so that loading compiled code (numba's cache, torch)
-    is not counted in the first episode's decision time. Agents keep no hidden state
-    between decisions (the benchmark's agents return it as ``state``), and every episode
-    starts with ``env.reset(seed=...)``, so this changes no row."""
+    """One untimed decision and push, so that compiling or loading compiled code (numba's
+    cache, torch) is not counted in the first episode's decision time. Agents keep no
+    hidden state between decisions (the benchmark's agents return it as ``state``), and
+    every episode starts with ``env.reset(seed=...)``, so this changes no row.
+
+    Errors are not swallowed: an agent that cannot make one decision, or an env that
+    cannot take it, is a broken set-up, raised as it is."""
     obs, _ = env.reset(seed=0)
-    try:
-        action, _ = agent.predict(obs, deterministic=True)
-        env.step(action)
-    except Exception:  # noqa: BLE001  (an agent that fails fails again, recorded, in its episode)
-        pass
+    action, _ = agent.predict(obs, deterministic=True)
+    env.step(action)
 
 
-def run_chunk(spec: str, test_set: str, init: str, seeds: Sequence[int]) -> list[dict]:
-    """Rows of the episodes ``seeds`` of one cell; agents and envs are cached per process."""
+def _cell_name(spec: str, test_set: str, init: str, seeds: Sequence[int] = ()) -> str:
+    where = f"cell {spec} / {test_set} / {init}"
+    return where + (f", seeds {seeds[0]}-{seeds[-1]}" if len(seeds) else "")
+
+
+def prepare(spec: str, test_set: str, init: str) -> tuple[object, gym.Env]:
+    """The agent and env of a cell, cached per process, warmed up (:func:`warm_up`) the
+    first time each pair is made.
+
+    :raises HarnessError: loading the agent, making the env or warming them up failed.
+    """
     agent = _WORKER_AGENTS.get(spec)
     env = _WORKER_ENVS.get((test_set, init))
-    if agent is None or env is None:
+    if agent is not None and env is not None:
+        return agent, env
+    try:
         if agent is None:
             agent = _WORKER_AGENTS[spec] = load_agent(spec)
         if env is None:
             env = _WORKER_ENVS[(test_set, init)] = make_env(test_set, init)
         warm_up(agent, env)
+    except Exception as exc:
+        _reraise_interrupt(exc)
+        _WORKER_AGENTS.pop(spec, None)
+        raise HarnessError(f"{_cell_name(spec, test_set, init)}: loading or warming up failed: "
+                           f"{exc!r}") from exc
+    return agent, env
+
+
+def run_chunk(spec: str, test_set: str, init: str, seeds: Sequence[int]) -> list[dict]:
+    """Rows of the episodes ``seeds`` of one cell; agents and envs are cached per process
+    (:func:`prepare`). From a worker process, an exception reaches the main process with
+    the worker's traceback as its ``__cause__`` (``concurrent.futures``' own)."""
+    agent, env = prepare(spec, test_set, init)
     return [run_episode(agent, env, s, spec=spec, test_set=test_set, init=init) for s in seeds]
+
+
+def warm_up_agents(cells: Sequence[Cell], log: Callable[[str], None] = print) -> float:
+    """Load and warm up each agent of ``cells`` once in this process (on its first cell's
+    env), before any worker starts: numba compiles each function once, here, into its
+    on-disk cache, which the workers then load instead of compiling the same functions
+    side by side. Returns the seconds it took (the compile, on an empty cache).
+
+    :raises HarnessError: an agent or env that cannot be loaded or warmed up.
+    """
+    t0 = time.perf_counter()
+    firsts = {}
+    for cell in cells:
+        firsts.setdefault(cell.agent, cell)
+    for cell in firsts.values():
+        prepare(cell.agent, cell.test_set, cell.init)
+    seconds = time.perf_counter() - t0
+    if seconds > 5:
+        log(f"compiled and warmed up {len(firsts)} agent(s) in {seconds:.0f} s (numba's cache "
+            "was empty or stale: later runs load it)")
+    return seconds
 
 
 def read_cell(path: Path) -> list[dict]:
@@ -402,7 +483,7 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
     """
     cells_dir = Path(cells_dir)
     results: dict[Cell, list[dict]] = {}
-    pending = []
+    pending: list[Cell] = []
     for cell in cells:
         rows = stored_rows(cell, cells_dir)
         if rows is None:
@@ -413,6 +494,7 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
         log(f"{len(results)} of {len(cells)} cells already stored in {cells_dir}, skipped")
     if not pending:
         return {cell: results[cell] for cell in cells}
+    warm_up_agents(pending, log)
     total = sum(c.episodes for c in pending)
     bar = tqdm(total=total, desc=f"benchmark: {len(pending)} cells", unit="ep", disable=not progress,
                smoothing=0.05)
@@ -426,8 +508,12 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
         done[cell].extend(rows)
         bar.update(len(rows))
         if len(done[cell]) == cell.episodes:
-            write_rows(cells_dir / cell.filename, sorted(done[cell], key=lambda r: r["seed"]))
-            results[cell] = read_cell(cells_dir / cell.filename)  # as a resumed run reads it
+            try:
+                write_rows(cells_dir / cell.filename, sorted(done[cell], key=lambda r: r["seed"]))
+                results[cell] = read_cell(cells_dir / cell.filename)  # as a resumed run reads it
+            except OSError as exc:
+                raise HarnessError(f"{_cell_name(cell.agent, cell.test_set, cell.init)}: storing "
+                                   f"it in {cells_dir} failed: {exc!r}") from exc
 
     try:
         if workers <= 1:
@@ -438,12 +524,23 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
             ctx = multiprocessing.get_context("spawn")
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                         initializer=_worker_init) as pool:
-                futures = {pool.submit(run_chunk, cell.agent, cell.test_set, cell.init, seeds): cell
-                           for cell in pending for seeds in chunks[cell]}
+                futures = {pool.submit(run_chunk, cell.agent, cell.test_set, cell.init, seeds):
+                           (cell, seeds) for cell in pending for seeds in chunks[cell]}
                 try:
                     for future in cf.as_completed(futures):
-                        finish(futures[future], future.result())
-                except BaseException:  # Ctrl-C or a worker's crash: drop the queued chunks
+                        cell, seeds = futures[future]
+                        try:
+                            rows = future.result()
+                        except HarnessError:
+                            raise
+                        except BrokenProcessPool as exc:
+                            raise HarnessError(f"{_cell_name(cell.agent, cell.test_set, cell.init, seeds)}"
+                                               f": a worker process died: {exc}") from exc
+                        except Exception as exc:  # a worker's error outside any episode
+                            raise HarnessError(f"{_cell_name(cell.agent, cell.test_set, cell.init, seeds)}"
+                                               f": {exc!r}") from exc
+                        finish(cell, rows)
+                except BaseException:  # Ctrl-C, SIGTERM or a harness error: drop the queued chunks
                     # and stop the running ones (no public API for it before Python 3.14's
                     # terminate_workers); their cells are not stored
                     processes = list((getattr(pool, "_processes", None) or {}).values())
@@ -484,14 +581,20 @@ def _median(values) -> float | None:
 def summarize(cell: Cell, rows: Sequence[dict]) -> dict:
     """The cell's statistics: success rate with its Wilson 95 % interval, pushes and
     elapsed time of the successes, jams, field-of-view exits, errors, final errors and
-    decision times."""
+    decision times.
+
+    ``status`` is ``"ok"``, or ``"error"`` when every episode ended in an agent error:
+    such a cell measured nothing, so its ``rate`` and ``ci95`` are None, never 0 %.
+    """
     n = len(rows)
     k = sum(r["success"] for r in rows)
     wins = [r for r in rows if r["success"]]
     decisions = [float(t) for r in rows for t in r["decision_ms"].split(";") if t]
+    errored = n > 0 and all(r["outcome"] == "agent_error" for r in rows)
     return {
         "agent": cell.agent, "test_set": cell.test_set, "init": cell.init, "episodes": n,
-        "seed_start": cell.seed_start, "successes": k, "rate": k / n, "ci95": list(wilson(k, n)),
+        "seed_start": cell.seed_start, "status": "error" if errored else "ok", "successes": k,
+        "rate": None if errored else k / n, "ci95": None if errored else list(wilson(k, n)),
         "mean_pushes": _mean([r["pushes"] for r in wins]),
         "median_pushes": _median([r["pushes"] for r in wins]),
         "mean_elapsed_s": _mean([r["elapsed_s"] for r in wins]),
@@ -510,21 +613,28 @@ def summarize(cell: Cell, rows: Sequence[dict]) -> dict:
     }
 
 
+def errored_cell(rows: Sequence[dict]) -> bool:
+    """Whether every episode of a cell ended in an agent error (:func:`summarize`'s
+    ``status == "error"``)."""
+    return bool(rows) and all(r["outcome"] == "agent_error" for r in rows)
+
+
 def pairwise_mcnemar(results: dict[Cell, list[dict]]) -> list[dict]:
-    """Exact McNemar tests on the paired outcomes of each ``planner:*`` agent against each
-    other agent of the same test set and init (common seeds): ``a_only`` episodes the
-    planner solved and the other did not, ``b_only`` the reverse."""
+    """Exact McNemar tests on the paired outcomes of every pair of agents of the same test
+    set and init (common seeds), each pair once, ``a`` before ``b`` in the report's
+    agent order (planners first): ``a_only`` episodes ``a`` solved and ``b`` did not,
+    ``b_only`` the reverse. Cells that only errored take part in no test."""
     by_key: dict[tuple[str, str], dict[str, list[dict]]] = {}
     for cell, rows in results.items():
-        by_key.setdefault((cell.test_set, cell.init), {})[cell.agent] = rows
+        if not errored_cell(rows):
+            by_key.setdefault((cell.test_set, cell.init), {})[cell.agent] = rows
     tests = []
     for (test_set, init), agents in by_key.items():
-        for a, rows_a in agents.items():
-            if not a.startswith("planner:"):
-                continue
-            for b, rows_b in agents.items():
-                if b == a or (b.startswith("planner:") and b < a):
-                    continue
+        order = sorted(agents, key=_agent_order)
+        for i, a in enumerate(order):
+            rows_a = agents[a]
+            for b in order[i + 1:]:
+                rows_b = agents[b]
                 pairs = dict((r["seed"], r["success"]) for r in rows_b)
                 common = [(r["success"], pairs[r["seed"]]) for r in rows_a if r["seed"] in pairs]
                 a_only = sum(1 for x, y in common if x and not y)
@@ -543,10 +653,11 @@ def train_test_matrix(summary: Sequence[dict], kind: str) -> dict:
     built for (its spec) against the set it is tested on. PPO rows are the ``ppo:<set>``
     agents (the selected seeds), or the per-seed agents where no such agent ran."""
     out: dict = {}
-    plain = any(parse_spec(s["agent"])[0] == kind and parse_spec(s["agent"])[2] is None for s in summary)
+    plain = any(parse_spec(s["agent"])[0] == kind and parse_spec(s["agent"])[1] is not None
+                and parse_spec(s["agent"])[2] is None for s in summary)
     for s in summary:
-        spec_kind, _, seed = parse_spec(s["agent"])
-        if spec_kind != kind or (plain and seed is not None):
+        spec_kind, uset, seed = parse_spec(s["agent"])
+        if spec_kind != kind or uset is None or (plain and seed is not None):
             continue
         out.setdefault(s["init"], {}).setdefault(s["agent"], {})[s["test_set"]] = {
             "rate": s["rate"], "ci95": s["ci95"], "episodes": s["episodes"]}
@@ -561,7 +672,8 @@ def seed_spread(summary: Sequence[dict]) -> list[dict]:
     for s in summary:
         kind, train, seed = parse_spec(s["agent"])
         if kind == "ppo" and seed is not None:
-            groups.setdefault((train, s["test_set"], s["init"]), {})[seed] = s["rate"]
+            if s["rate"] is not None:
+                groups.setdefault((train, s["test_set"], s["init"]), {})[seed] = s["rate"]
     out = []
     for (train, test_set, init), rates in groups.items():
         if len(rates) < 2:
@@ -576,7 +688,7 @@ def seed_spread(summary: Sequence[dict]) -> list[dict]:
 def _agent_order(agent: str) -> tuple:
     kind, uset, seed = parse_spec(agent)
     return (KINDS.index(kind), UNCERTAINTY_SET_NAMES.index(uset) if uset else -1,
-            -1 if seed is None else seed)
+            -1 if seed is None else seed, agent)
 
 
 # ---- outputs -------------------------------------------------------------------------------
@@ -591,9 +703,11 @@ def cell_table(summary: Sequence[dict]) -> list[str]:
              "| agent errors | decision ms (median / max) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
+        rate, ci = ("**error**", "every episode an agent error") if s["rate"] is None else (
+            f"{s['rate']:.3f}", f"[{s['ci95'][0]:.3f}, {s['ci95'][1]:.3f}]")
         lines.append(
             f"| {s['agent']} | {s['test_set']} | {s['init']} | {s['episodes']} | {s['successes']} | "
-            f"{s['rate']:.3f} | [{s['ci95'][0]:.3f}, {s['ci95'][1]:.3f}] | "
+            f"{rate} | {ci} | "
             f"{_fmt(s['mean_pushes'])} / {_fmt(s['median_pushes'], '.1f')} | "
             f"{_fmt(s['median_elapsed_s'], '.1f')} | {s['jams']} | {s['fov_exits']} | "
             f"{s['out_of_pushes']} | {s['agent_errors']} | "
@@ -622,6 +736,11 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
               ""]
     if meta.get("notes"):
         lines += [f"* {n}" for n in meta["notes"]] + [""]
+    errored = [s for s in summary if s["rate"] is None]
+    if errored:
+        lines += [f"**{len(errored)} cell(s) measured nothing: every episode ended in an agent error** "
+                  "(see Agent errors below): " + ", ".join(
+                      f"`{s['agent']}` on {s['test_set']}/{s['init']}" for s in errored) + ".", ""]
     lines += ["## Success by cell", "",
               "Rates with Wilson 95 % intervals; pushes and elapsed time over the successes; "
               "`jams`: jammed pushes; decision time: wall time of each `predict` call, measured "
@@ -652,7 +771,9 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
                       "|---|" + "---|" * len(tests_seen)]
             for agent in sorted(rows, key=_agent_order):
                 lines.append(f"| {agent} | " + " | ".join(
-                    f"{rows[agent][t]['rate']:.3f}" if t in rows[agent] else "-" for t in tests_seen) + " |")
+                    ("-" if t not in rows[agent] else "error" if rows[agent][t]["rate"] is None
+                     else f"{rows[agent][t]['rate']:.3f}")
+                    for t in tests_seen) + " |")
             lines.append("")
         if "train_test.png" in plots:
             lines += ["![train_test.png](train_test.png)", ""]
@@ -711,7 +832,7 @@ def _plot_rates(summary: Sequence[dict], path: Path) -> None:
             for i, t in enumerate(tests):
                 s = next((s for s in summary if (s["agent"], s["test_set"], s["init"]) == (agent, t, init)),
                          None)
-                if s is None:
+                if s is None or s["rate"] is None:  # an errored cell has no rate to draw
                     continue
                 xs.append(i - 0.4 + width * (j + 0.5))
                 ys.append(100 * s["rate"])
@@ -757,7 +878,7 @@ def _plot_matrices(matrices: dict, path: Path) -> bool:
         grid = np.full((len(agents), len(tests)), np.nan)
         for i, a in enumerate(agents):
             for j, t in enumerate(tests):
-                if t in rows[a]:
+                if t in rows[a] and rows[a][t]["rate"] is not None:
                     grid[i, j] = 100 * rows[a][t]["rate"]
         ax.imshow(grid, vmin=0, vmax=100, cmap="viridis", aspect="auto")
         for i in range(len(agents)):

@@ -21,11 +21,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
+import traceback
 from pathlib import Path
 
 from agents.benchmark import (
+    HarnessError,
     cell_table,
     check_inits,
     check_test_sets,
@@ -67,7 +70,16 @@ def committed_ppo(sets, every_seed: bool = False) -> tuple[list[str], list[str]]
     return found, notes
 
 
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main(argv=None) -> int:
+    # SIGTERM (timeout, kill, a CI cancel) stops the run as Ctrl-C does: the workers are
+    # stopped and the stored cells kept. A run started in the background of a
+    # non-interactive shell (`cmd &`) inherits SIGINT ignored: restore Ctrl-C and kill -INT.
+    signal.signal(signal.SIGTERM, _sigterm)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--agents", help="comma-separated agent specs: planner:<set>, nominal-planner, "
                     "ppo:<set>, ppo:<set>:seed<k>, random (default: " + ",".join(DEFAULT_AGENTS)
@@ -98,8 +110,10 @@ def main(argv=None) -> int:
         test_sets = check_test_sets(args.test_sets.split(",") if args.test_sets else
                                     (UNCERTAINTY_SET_NAMES if args.full else ["paper"]))
         inits = check_inits(args.init.split(",") if args.init else ["paper", "wide"])
-        if args.agents:
+        if args.agents is not None:
             agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+            if not agents:
+                raise ValueError(f"--agents {args.agents!r} names no agent")
             for spec in agents:
                 parse_spec(spec)
         elif args.full:
@@ -120,7 +134,8 @@ def main(argv=None) -> int:
                 return 2
     for note in notes:
         print(f"note: {note}", file=sys.stderr)
-    episodes = args.episodes or (FULL_EPISODES if args.full else DEFAULT_EPISODES)
+    episodes = args.episodes if args.episodes is not None else (FULL_EPISODES if args.full
+                                                                else DEFAULT_EPISODES)
     out = Path(args.out or ("results/benchmark_full" if args.full else "results/benchmark"))
     try:
         cells = make_cells(agents, test_sets, inits, episodes, args.seed_start)
@@ -144,6 +159,13 @@ def main(argv=None) -> int:
         print(f"\ninterrupted: {stored} of {len(cells)} cells are stored in {cells_dir}; run the same "
               "command again to go on", file=sys.stderr)
         return 130
+    except HarnessError as exc:  # the benchmark broke, not an agent: no result is written
+        stored = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
+        print("".join(traceback.format_exception(exc)), file=sys.stderr)
+        print(f"\nerror: {exc}\nThe benchmark stopped ({stored} of {len(cells)} cells are stored in "
+              f"{cells_dir}); no report was written. Fix the cause and run the same command again "
+              "to go on.", file=sys.stderr)
+        return 1
     command = " ".join([Path(sys.executable).name, "scripts/benchmark.py",
                         *(sys.argv[1:] if argv is None else argv)])
     meta = {"command": command, "env_id": ENV_ID, "wall_s": round(time.time() - t0, 1),
@@ -153,7 +175,8 @@ def main(argv=None) -> int:
     doc = write_outputs(out, results, meta, plots=not args.no_plots,
                         gzip_episodes=args.gzip_episodes or args.full)
     print("\n".join(cell_table(doc["cells"])))
-    shown = [t for t in doc["mcnemar"] if t["b"].startswith("ppo:") or t["b"] == "nominal-planner"]
+    shown = [t for t in doc["mcnemar"] if t["a"].startswith("planner:")
+             and (t["b"].startswith("ppo:") or t["b"] == "nominal-planner")]
     if shown:
         print("\nexact McNemar on common seeds, each planner (a) against PPO and the nominal planner (b); "
               "every pair in report.md:")
@@ -165,6 +188,12 @@ def main(argv=None) -> int:
     episodes_file = "episodes.csv.gz" if args.gzip_episodes or args.full else "episodes.csv"
     print(f"\nwrote {out}/summary.json, {episodes_file}, report.md"
           + ("" if args.no_plots else ", " + ", ".join(doc["plots"])) + f" in {time.time() - t0:.0f} s")
+    errored = [c for c in doc["cells"] if c["status"] == "error"]
+    if errored:
+        print(f"error: {len(errored)} cell(s) measured nothing, every episode an agent error: "
+              + ", ".join(f"{c['agent']} on {c['test_set']}/{c['init']}" for c in errored)
+              + f" (tracebacks in {out}/report.md and {episodes_file})", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -7,8 +7,10 @@ import gzip
 import importlib.util
 import json
 import math
+import os
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from scipy.stats import binomtest
@@ -155,8 +157,117 @@ def test_agent_exceptions_are_failed_episodes_with_their_traceback():
     assert "Traceback" in row["error"] and "ZeroDivisionError: planner divided by zero" in row["error"]
     assert row["pushes"] == 1
     row = bm.run_episode(BadAction(), env, 0)
-    assert row["outcome"] == "agent_error" and row["error"].startswith("env.step")
-    assert "must be finite" in row["error"]
+    assert row["outcome"] == "agent_error" and "outside the action space" in row["error"]
+    assert "'dtp_height_um': nan" in row["error"] and row["pushes"] == 0
+
+
+class _EnvBreaksAt(gym.Wrapper):
+    """An env whose ``step`` raises on a valid action from seed ``bad_seed`` on: a bug of the
+    env, not of the agent."""
+
+    def __init__(self, env, bad_seed):
+        super().__init__(env)
+        self.bad_seed, self.seed = bad_seed, None
+
+    def reset(self, *, seed=None, options=None):
+        self.seed = seed
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        if self.seed is not None and self.seed >= self.bad_seed:
+            raise RuntimeError("the env broke")
+        return self.env.step(action)
+
+
+def test_an_env_failure_stops_the_run_and_keeps_the_stored_cells(tmp_path, monkeypatch):
+    env = _EnvBreaksAt(bm.make_env("paper", "paper"), bad_seed=5)
+    with pytest.raises(bm.HarnessError, match=r"env.step failed on a valid action of 'random' in "
+                       r"paper/paper, seed 5: RuntimeError\('the env broke'\)") as caught:
+        bm.run_episode(load_agent("random"), env, 5, spec="random", test_set="paper", init="paper")
+    assert isinstance(caught.value.__cause__, RuntimeError)
+
+    real_make_env = bm.make_env
+    monkeypatch.setattr(bm, "make_env", lambda t, i: _EnvBreaksAt(real_make_env(t, i), 5)
+                        if i == "wide" else real_make_env(t, i))
+    monkeypatch.setattr(bm, "_WORKER_ENVS", {})
+    cells = bm.make_cells(["random"], ["paper"], ["paper", "wide"], 3, 3)
+    with pytest.raises(bm.HarnessError, match="wide"):
+        bm.run_cells(cells, tmp_path, progress=False, chunk_size=1)
+    assert [p.name for p in tmp_path.iterdir()] == [cells[0].filename]  # the complete cell only
+    assert bm.stored_rows(cells[0], tmp_path) is not None
+
+
+def test_warm_up_does_not_swallow_errors(monkeypatch):
+    class Broken:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            raise ImportError("no such model")
+
+    env = bm.make_env("paper", "paper")
+    with pytest.raises(ImportError, match="no such model"):
+        bm.warm_up(Broken(), env)
+    monkeypatch.setattr(bm, "load_agent", lambda spec: Broken())
+    monkeypatch.setattr(bm, "_WORKER_AGENTS", {})
+    with pytest.raises(bm.HarnessError, match="cell broken / paper / paper: loading or warming up failed"):
+        bm.prepare("broken", "paper", "paper")
+    assert "broken" not in bm._WORKER_AGENTS  # a later try loads it again
+
+
+def test_a_cell_where_every_episode_errored_is_an_error_not_a_rate(tmp_path, monkeypatch, script, capsys):
+    class FailsAfterWarmUp:
+        calls = 0
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            self.calls += 1
+            if self.calls > 1:
+                raise RuntimeError("agent broke")
+            return load_agent("random").predict(obs)
+
+    real_load = bm.load_agent
+    monkeypatch.setattr(bm, "load_agent", lambda spec: FailsAfterWarmUp() if spec == "nominal-planner"
+                        else real_load(spec))
+    monkeypatch.setattr(bm, "_WORKER_AGENTS", {})
+    out = tmp_path / "bench"
+    rc = script.main(["--agents", "nominal-planner,random", "--episodes", "3", "--init", "paper",
+                      "--workers", "1", "--no-plots", "--out", str(out)])
+    assert rc == 1
+    printed = capsys.readouterr()
+    assert "error: 1 cell(s) measured nothing" in printed.err
+    assert "nominal-planner on paper/paper" in printed.err
+    assert "| nominal-planner | paper | paper | 3 | 0 | **error** |" in printed.out
+    doc = json.loads((out / "summary.json").read_text())
+    bad, good = doc["cells"]
+    assert (bad["status"], bad["rate"], bad["ci95"], bad["agent_errors"]) == ("error", None, None, 3)
+    assert (good["status"], good["agent"]) == ("ok", "random") and good["rate"] is not None
+    assert doc["mcnemar"] == []  # an errored cell takes part in no paired test
+    assert "measured nothing" in (out / "report.md").read_text()
+
+
+def test_paired_tests_cover_every_pair_of_agents():
+    rows = {
+        "random": [_row(s, int(s < 2), 2, agent="random") for s in range(6)],
+        "nominal-planner": [_row(s, int(s < 5), 2, agent="nominal-planner") for s in range(6)],
+        "ppo:paper": [_row(s, int(s % 2 == 0), 2, agent="ppo:paper") for s in range(6)],
+    }
+    results = {bm.Cell(a, "paper", "paper", 6, 0): r for a, r in rows.items()}
+    tests = {(t["a"], t["b"]): t for t in bm.pairwise_mcnemar(results)}
+    assert set(tests) == {("ppo:paper", "nominal-planner"), ("ppo:paper", "random"),
+                          ("nominal-planner", "random")}
+    t = tests[("nominal-planner", "random")]
+    assert (t["pairs"], t["both"], t["a_only"], t["b_only"], t["neither"]) == (6, 2, 3, 0, 1)
+    assert t["p_value"] == pytest.approx(binomtest(3, 3, 0.5).pvalue)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--episodes", "0"], "episodes must be >= 1, got 0"),
+    (["--agents", ","], "--agents ',' names no agent"),
+    (["--agents", " "], "names no agent"),
+])
+def test_script_rejects_empty_runs(script, argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_:
+        script.main([*argv, "--out", str(tmp_path / "out")])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -329,3 +440,114 @@ def test_share_cores_gives_each_worker_its_share_of_numba_threads(monkeypatch):
         assert bm.share_cores(1) == expect and numba.get_num_threads() == expect
     finally:
         numba.set_num_threads(before)
+
+
+# ---- the script as a user runs it: worker failures and signals ------------------------------
+REPO = SCRIPT.parent.parent
+
+_BREAK_ENV = '''
+import os
+if os.environ.get("BREAK_ENV_AT_SEED"):
+    import meso_gym.envs.peg_in_hole as _m
+    _bad, _reset = int(os.environ["BREAK_ENV_AT_SEED"]), _m.PegInHoleEnv.reset
+    def _broken_reset(self, *, seed=None, options=None):
+        if seed == _bad:
+            raise RuntimeError("injected env failure")
+        return _reset(self, seed=seed, options=options)
+    _m.PegInHoleEnv.reset = _broken_reset
+'''
+
+
+def _run_script(args, env=None, **kwargs):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=600, env=env, **kwargs)
+
+
+def test_a_worker_harness_failure_stops_the_run_loudly_and_resumes(tmp_path):
+    """An env failure inside a worker process (injected by a ``sitecustomize`` that every
+    process of the run imports) stops the run with exit 1, the cell and the worker's
+    traceback, writing no report; the cell stored before stays valid and a rerun goes on
+    from it."""
+    (tmp_path / "inject").mkdir()
+    (tmp_path / "inject" / "sitecustomize.py").write_text(_BREAK_ENV)
+    out = tmp_path / "bench"
+    base = ["--agents", "random", "--test-sets", "paper", "--episodes", "6", "--seed-start", "1000",
+            "--workers", "2", "--chunk-size", "2", "--no-plots", "--out", str(out)]
+    first = _run_script([*base, "--init", "wide"])
+    assert first.returncode == 0, first.stderr[-3000:]
+    report = (out / "report.md").read_text()
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "inject"), "BREAK_ENV_AT_SEED": "1003"}
+    broken = _run_script([*base, "--init", "wide,paper"], env=env)
+    assert broken.returncode == 1, broken.stderr[-3000:]
+    assert "1 of 2 cells already stored" in broken.stderr
+    assert "error: env.reset failed in paper/paper, seed 1003: RuntimeError('injected env failure')" \
+        in broken.stderr
+    assert "_broken_reset" in broken.stderr  # the worker's own traceback
+    assert "1 of 2 cells are stored" in broken.stderr and (out / "report.md").read_text() == report
+    again = _run_script([*base, "--init", "wide,paper"])
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "1 of 2 cells already stored" in again.stderr
+    doc = json.loads((out / "summary.json").read_text())
+    assert [(c["init"], c["episodes"], c["agent_errors"]) for c in doc["cells"]] == [("wide", 6, 0),
+                                                                                     ("paper", 6, 0)]
+
+
+def _children(pid):
+    import subprocess
+
+    found = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+    return [int(p) for p in found]
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("signame, ignore_sigint", [("SIGTERM", False), ("SIGINT", True)])
+def test_a_signal_stops_the_run_and_its_workers(tmp_path, signame, ignore_sigint):
+    """SIGTERM, and SIGINT in a run that inherited it ignored (``cmd &`` in a script), stop
+    the run as Ctrl-C does: exit 130, the workers and the resource tracker gone, the
+    stored cells kept."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    def preexec():
+        if ignore_sigint:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    out = tmp_path / "bench"
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "--agents", "planner:paper", "--test-sets",
+                             "paper", "--init", "wide", "--episodes", "2000", "--workers", "2",
+                             "--no-plots", "--out", str(out)], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=preexec, start_new_session=True)
+    try:
+        deadline, workers = time.monotonic() + 300, []
+        while time.monotonic() < deadline and proc.poll() is None:
+            workers = [p for p in _children(proc.pid)
+                       if "multiprocessing" in open(f"/proc/{p}/cmdline").read()]
+            if len([p for p in workers if "spawn_main" in open(f"/proc/{p}/cmdline").read()]) >= 2:
+                break
+            time.sleep(0.5)
+        assert proc.poll() is None and len(workers) >= 3, "the workers did not start"  # 2 + the tracker
+        time.sleep(3.0)
+        proc.send_signal(getattr(signal, signame))
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err[-3000:]
+        assert "interrupted: 0 of 1 cells are stored" in err
+        deadline = time.monotonic() + 10
+        while any(map(_alive, workers)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(map(_alive, workers)), "a worker or the resource tracker outlived the run"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
