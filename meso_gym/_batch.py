@@ -19,8 +19,11 @@ from numba.extending import intrinsic
 from meso_gym._kernel import _MAX_TIPS, _contact_cs, push_kernel
 from meso_gym._ode_kernel import push_kernel_ode
 
-INTEGRATOR_FIXED = 0
-"""The fixed-step kernel, :func:`~meso_gym._kernel.push_kernel`."""
+INTEGRATOR_FIXED = None
+"""The fixed-step kernel, :func:`~meso_gym._kernel.push_kernel`. It is ``None``, not a
+number, so that numba prunes :func:`_batch_one`'s ODE branch by the argument's type
+before typing it: a fixed-step caller never compiles the ODE kernel (about half of an
+empty cache's first compile)."""
 INTEGRATOR_ODE = 1
 """The event-driven ODE kernel, :func:`~meso_gym._ode_kernel.push_kernel_ode`."""
 
@@ -79,12 +82,12 @@ def _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, rec
                inv_rho2, half_l, half_w, solver, rec_offsets, integrator):
     """Push ``j`` of a batch, its results written into ``out`` (:func:`_batch_arrays`)."""
     keep = rec_offsets[q0.shape[0]] > 0
-    if integrator == INTEGRATOR_ODE:
-        res = push_kernel_ode(q0[j], tips0[j], tip_present[j], tip_vel[j], duration_s[j], step_um,
-                              record_um, mu[j], inv_rho2[j], half_l[j], half_w[j], solver, keep)
-    else:
+    if integrator is None:  # INTEGRATOR_FIXED: the other branch is pruned, never compiled
         res = push_kernel(q0[j], tips0[j], tip_present[j], tip_vel[j], duration_s[j], step_um,
                           record_um, mu[j], inv_rho2[j], half_l[j], half_w[j], solver, keep)
+    else:
+        res = push_kernel_ode(q0[j], tips0[j], tip_present[j], tip_vel[j], duration_s[j], step_um,
+                              record_um, mu[j], inv_rho2[j], half_l[j], half_w[j], solver, keep)
     m = res[0]
     final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
     final_q[j, 0], final_q[j, 1], final_q[j, 2] = res[2][m - 1, 0], res[2][m - 1, 1], res[2][m - 1, 2]
