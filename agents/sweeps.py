@@ -956,6 +956,8 @@ class TrialObjective:
         retried = _frozen(trial.study, trial.number).system_attrs.get("failed_trial")
         if retried is not None:
             trial.set_user_attr("retry_of", int(retried))
+        from agents.training import signals_deferred
+
         train = self.train_fn
         if train is None:
             from agents.training import train
@@ -965,10 +967,15 @@ class TrialObjective:
             evals = [0]  # evaluations so far of this seed's run
 
             def on_eval(timesteps: int, metrics: dict, k=k, evals=evals) -> None:
-                trial.report(float(metrics["success_rate"]), k * stride + min(evals[0], stride - 1))
+                # a Ctrl-C or SIGTERM inside a storage write (the journal file's lock) would
+                # leave the storage locked: it lands after the write
+                with signals_deferred():
+                    trial.report(float(metrics["success_rate"]), k * stride + min(evals[0], stride - 1))
+                    prune = trial.should_prune()
+                    if prune:
+                        trial.set_user_attr("pruned_at", {"seed": seeds[k], "timesteps": int(timesteps)})
                 evals[0] += 1
-                if trial.should_prune():
-                    trial.set_user_attr("pruned_at", {"seed": seeds[k], "timesteps": int(timesteps)})
+                if prune:
                     raise optuna.TrialPruned(
                         f"eval/success_rate {metrics['success_rate']:.3f} at "
                         f"{timesteps} steps of seed {seeds[k]}"

@@ -575,7 +575,7 @@ def _atomic_write(path: Path, data: bytes) -> None:
 def _save_model(model, venv, model_path: Path, norm_path: Path) -> None:
     from stable_baselines3.common.vec_env import VecNormalize
 
-    with _signals_deferred():  # a Ctrl-C or SIGTERM lands after the pair is written
+    with signals_deferred():  # a Ctrl-C or SIGTERM lands after the pair is written
         tmp = model_path.with_name(model_path.stem + ".tmp.zip")
         model.save(tmp)
         os.replace(tmp, model_path)
@@ -586,10 +586,11 @@ def _save_model(model, venv, model_path: Path, norm_path: Path) -> None:
 
 
 @contextlib.contextmanager
-def _signals_deferred():
-    """Hold SIGINT and SIGTERM back while a checkpoint's files are written, so that an
-    interrupt never leaves a model beside the state of an older one: a signal that arrives
-    meanwhile is handled, by the handler it would have met, once the block is done.
+def signals_deferred():
+    """Hold SIGINT and SIGTERM back while a checkpoint's files (or a sweep's record in its
+    storage) are written, so that an interrupt never leaves a model beside the state of an
+    older one, or a storage lock held: a signal that arrives meanwhile is handled, by the
+    handler it would have met, once the block is done.
 
     (Blocking them with ``pthread_sigmask`` would not do: the kernel hands a process's
     signal to any thread not blocking it, such as TensorBoard's writer.)"""
@@ -818,7 +819,7 @@ class _Run:
             "wall_s": self.state["wall_s"] + time.time() - self.state["t0"],
         }
         state.pop("t0")
-        with _signals_deferred():  # the model, its normalizer and the state of one moment
+        with signals_deferred():  # the model, its normalizer and the state of one moment
             _save_model(model, model.get_env(), ck / "model.zip", ck / "vecnormalize.pkl")
             _atomic_write(ck / "state.json", json.dumps(state).encode())
 

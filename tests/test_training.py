@@ -413,7 +413,7 @@ def test_resume_before_the_first_checkpoint_starts_afresh(tmp_path):
 
 
 def test_a_signal_during_a_checkpoint_lands_after_it():
-    from agents.training import _signals_deferred
+    from agents.training import signals_deferred
 
     def raise_interrupt(signum, frame):
         raise KeyboardInterrupt
@@ -422,7 +422,7 @@ def test_a_signal_during_a_checkpoint_lands_after_it():
     written = []
     try:
         with pytest.raises(KeyboardInterrupt):
-            with _signals_deferred():
+            with signals_deferred():
                 os.kill(os.getpid(), signal.SIGTERM)
                 time.sleep(0.05)
                 written.append("state.json")
