@@ -562,6 +562,20 @@ def mcnemar_exact(b: int, c: int) -> float:
     return float(binomtest(b, b + c, 0.5).pvalue)
 
 
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm–Bonferroni adjusted p-values of one family of tests, in the given order:
+    with ``p_(1) ≤ … ≤ p_(m)`` sorted, ``p̃_(i) = max_{j ≤ i} min(1, (m − j + 1) p_(j))``.
+    Rejecting every test with ``p̃ ≤ α`` is Holm's step-down procedure at family-wise
+    error rate ``α``."""
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    adjusted, running = [1.0] * m, 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * float(p_values[i])))
+        adjusted[i] = running
+    return adjusted
+
+
 def _stats(values: Sequence[float]) -> dict:
     if not len(values):
         return {"median": None, "mean": None, "p90": None, "max": None}
@@ -601,6 +615,7 @@ def summarize(cell: Cell, rows: Sequence[dict]) -> dict:
         "median_elapsed_s": _median([r["elapsed_s"] for r in wins]),
         "jams": sum(r["jams"] for r in rows),
         "jammed_episodes": sum(r["jams"] > 0 for r in rows),
+        "jam_free_successes": sum(r["success"] and r["jams"] == 0 for r in rows),
         "fov_exits": sum(r["outcome"] == "fov_exit" for r in rows),
         "out_of_pushes": sum(r["outcome"] == "out_of_pushes" for r in rows),
         "agent_errors": sum(r["outcome"] == "agent_error" for r in rows),
@@ -623,7 +638,10 @@ def pairwise_mcnemar(results: dict[Cell, list[dict]]) -> list[dict]:
     """Exact McNemar tests on the paired outcomes of every pair of agents of the same test
     set and init (common seeds), each pair once, ``a`` before ``b`` in the report's
     agent order (planners first): ``a_only`` episodes ``a`` solved and ``b`` did not,
-    ``b_only`` the reverse. Cells that only errored take part in no test."""
+    ``b_only`` the reverse. Cells that only errored take part in no test.
+
+    The tests of one call are one family: ``p_holm`` is each test's Holm–Bonferroni
+    adjusted p-value over all of them (:func:`holm`), which is what to compare with α."""
     by_key: dict[tuple[str, str], dict[str, list[dict]]] = {}
     for cell, rows in results.items():
         if not errored_cell(rows):
@@ -644,6 +662,8 @@ def pairwise_mcnemar(results: dict[Cell, list[dict]]) -> list[dict]:
                               "a_only": a_only, "b_only": b_only,
                               "neither": sum(1 for x, y in common if not x and not y),
                               "p_value": mcnemar_exact(a_only, b_only)})
+    for t, adjusted in zip(tests, holm([t["p_value"] for t in tests]), strict=True):
+        t["p_holm"] = adjusted
     return tests
 
 
@@ -699,9 +719,10 @@ def _fmt(v, spec: str = ".2f") -> str:
 def cell_table(summary: Sequence[dict]) -> list[str]:
     """The markdown table of every cell (what the script prints)."""
     lines = ["| agent | test set | init | episodes | successes | rate | Wilson 95 % | pushes (mean / "
-             "median, successes) | elapsed s (median, successes) | jams | FOV exits | out of pushes "
+             "median, successes) | elapsed s (median, successes) | jams | jam-free successes | FOV exits "
+             "| out of pushes "
              "| agent errors | decision ms (median / max) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
         rate, ci = ("**error**", "every episode an agent error") if s["rate"] is None else (
             f"{s['rate']:.3f}", f"[{s['ci95'][0]:.3f}, {s['ci95'][1]:.3f}]")
@@ -709,7 +730,8 @@ def cell_table(summary: Sequence[dict]) -> list[str]:
             f"| {s['agent']} | {s['test_set']} | {s['init']} | {s['episodes']} | {s['successes']} | "
             f"{rate} | {ci} | "
             f"{_fmt(s['mean_pushes'])} / {_fmt(s['median_pushes'], '.1f')} | "
-            f"{_fmt(s['median_elapsed_s'], '.1f')} | {s['jams']} | {s['fov_exits']} | "
+            f"{_fmt(s['median_elapsed_s'], '.1f')} | {s['jams']} | {s.get('jam_free_successes', '-')} | "
+            f"{s['fov_exits']} | "
             f"{s['out_of_pushes']} | {s['agent_errors']} | "
             f"{_fmt(s['decision_ms']['median'], '.1f')} / {_fmt(s['decision_ms']['max'], '.0f')} |")
     return lines
@@ -748,15 +770,17 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
     lines += [f"![{p}]({p})" for p in plots if p == "rates.png"] + [""]
     if tests:
         lines += ["## Paired comparisons (exact McNemar)", "",
-                  "On the common seeds of a cell: `a only` episodes solved by the planner `a` "
-                  "and not by `b`, `b only` the reverse; two-sided exact McNemar test "
-                  "(`binomtest(a_only, a_only + b_only, 0.5)`).", "",
-                  "| test set | init | a | b | pairs | both | a only | b only | neither | p |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "On the common seeds of a cell: `a only` episodes solved by `a` and not by "
+                  "`b`, `b only` the reverse; two-sided exact McNemar test "
+                  f"(`binomtest(a_only, a_only + b_only, 0.5)`). The {len(tests)} tests of this "
+                  "report are one family: `p (Holm)` is the Holm–Bonferroni adjusted p-value, the "
+                  "one to compare with α (the raw `p` of one test among many is not).", "",
+                  "| test set | init | a | b | pairs | both | a only | b only | neither | p | p (Holm) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for t in tests:
             lines.append(f"| {t['test_set']} | {t['init']} | {t['a']} | {t['b']} | {t['pairs']} | "
                          f"{t['both']} | {t['a_only']} | {t['b_only']} | {t['neither']} | "
-                         f"{t['p_value']:.3g} |")
+                         f"{t['p_value']:.3g} | {t['p_holm']:.3g} |")
         lines.append("")
     for kind, title in (("ppo", "PPO by training set"),
                         ("planner", "the planner by the set it is built for")):

@@ -182,7 +182,8 @@ def main(argv=None) -> int:
               "every pair in report.md:")
         for t in shown:
             print(f"  {t['test_set']}/{t['init']}: {t['a']} vs {t['b']}: a only {t['a_only']}, "
-                  f"b only {t['b_only']}, p = {t['p_value']:.3g}")
+                  f"b only {t['b_only']}, p = {t['p_value']:.3g} (Holm over the report's "
+                  f"{len(doc['mcnemar'])} tests: {t['p_holm']:.3g})")
     for note in notes:
         print(f"note: {note}")
     episodes_file = "episodes.csv.gz" if args.gzip_episodes or args.full else "episodes.csv"

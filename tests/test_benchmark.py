@@ -551,3 +551,31 @@ def test_a_signal_stops_the_run_and_its_workers(tmp_path, signame, ignore_sigint
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def _holm_rejections(p_values, alpha):
+    """Holm's step-down procedure as defined: sort, reject while ``p_(k) ≤ α / (m − k + 1)``."""
+    m, rejected = len(p_values), set()
+    for k, i in enumerate(sorted(range(m), key=lambda i: p_values[i]), start=1):
+        if p_values[i] > alpha / (m - k + 1):
+            break
+        rejected.add(i)
+    return rejected
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_holm_adjusted_p_values_reject_what_holms_procedure_rejects(seed):
+    rng = np.random.default_rng(seed)
+    p = list(rng.uniform(0, 0.2, size=int(rng.integers(1, 12))) ** 2)
+    adjusted = bm.holm(p)
+    assert all(a >= q for a, q in zip(adjusted, p, strict=True)) and max(adjusted) <= 1.0
+    for alpha in np.linspace(0.001, 0.2, 60):
+        assert {i for i, a in enumerate(adjusted) if a <= alpha} == _holm_rejections(p, alpha)
+    assert bm.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])  # worked by hand
+
+
+def test_the_paired_tests_carry_their_holm_adjusted_p_values():
+    rows = {a: [_row(s, int(s < k), 2, agent=a) for s in range(20)]
+            for a, k in (("planner:paper", 19), ("nominal-planner", 8), ("random", 1))}
+    tests = bm.pairwise_mcnemar({bm.Cell(a, "paper", "paper", 20, 0): r for a, r in rows.items()})
+    assert [t["p_holm"] for t in tests] == pytest.approx(bm.holm([t["p_value"] for t in tests]))
