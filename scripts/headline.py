@@ -1,0 +1,105 @@
+"""The README's headline table, written from the committed benchmark's ``summary.json``.
+
+The table between ``<!-- headline:start -->`` and ``<!-- headline:end -->`` in
+``README.md`` is generated, never typed: each agent's success from both starts with its
+Wilson 95 % interval, the successes without a jammed push, the episodes with one, and the
+median time of a success, with the command that produced the figures. ``tests/test_docs.py``
+fails when the README's table differs from what this script writes, so a figure cannot
+go stale.
+
+    python scripts/headline.py           # rewrite the README's table from results/benchmark/
+    python scripts/headline.py --check   # exit 1 when the README's table is not the current one
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+START, END = "<!-- headline:start -->", "<!-- headline:end -->"
+SUMMARY = ROOT / "results" / "benchmark" / "summary.json"
+
+
+def _success(cell: dict) -> str:
+    if cell["rate"] is None:
+        return "**error** (every episode an agent error)"
+    lo, hi = cell["ci95"]
+    return f"{cell['successes']}/{cell['episodes']} [{100 * lo:.1f}, {100 * hi:.1f}] %"
+
+
+def _jams(cell: dict) -> str:
+    free = cell.get("jam_free_successes")
+    free_text = "-" if free is None else f"{free}/{cell['episodes']}"
+    return f"{free_text} ({cell['jammed_episodes']} jammed)"
+
+
+def headline_lines(doc: dict, source: str) -> list[str]:
+    """The markdown of the headline: one row per agent, the starts as column groups."""
+    cells = doc["cells"]
+    inits = list(dict.fromkeys(c["init"] for c in cells))
+    agents = list(dict.fromkeys(c["agent"] for c in cells))
+    sets = sorted({c["test_set"] for c in cells})
+    by = {(c["agent"], c["init"]): c for c in cells}
+    head = ["agent"]
+    for init in inits:
+        head += [f"start `{init}`: success, Wilson 95 %", f"`{init}`: jam-free successes"]
+    head.append("median time of a success (s), " + " / ".join(f"`{i}`" for i in inits))
+    lines = [f"Test set {', '.join(f'`{s}`' for s in sets)}, {doc['episodes']} episodes a cell on common "
+             f"seeds from {doc['seed_start']:,}; written by `python scripts/headline.py` from "
+             f"[`{source}`]({source}) (`{doc['command']}`). A jam (the part wedged between the probes) "
+             "does not end a v1 episode: jam-free successes count the successes of episodes without one.",
+             "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for agent in agents:
+        row = [f"`{agent}`"]
+        for init in inits:
+            cell = by.get((agent, init))
+            row += ["-", "-"] if cell is None else [_success(cell), _jams(cell)]
+        times = [by.get((agent, i), {}).get("median_elapsed_s") for i in inits]
+        row.append(" / ".join("-" if t is None else f"{t:.0f}" for t in times))
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def render(readme: str, doc: dict, source: str) -> str:
+    """``readme`` with its headline block replaced by :func:`headline_lines`."""
+    if readme.count(START) != 1 or readme.count(END) != 1 or readme.index(START) > readme.index(END):
+        raise ValueError(f"README.md needs exactly one {START} … {END} block")
+    before, rest = readme.split(START)
+    _, after = rest.split(END)
+    return before + START + "\n" + "\n".join(headline_lines(doc, source)) + "\n" + END + after
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--check", action="store_true", help="only check: exit 1 when the README's table "
+                    "differs from the one the summary gives")
+    ap.add_argument("--summary", default=str(SUMMARY), help="the benchmark's summary.json "
+                    "(default results/benchmark/summary.json)")
+    ap.add_argument("--readme", default=str(ROOT / "README.md"), help="the README to update")
+    args = ap.parse_args(argv)
+    summary, readme_path = Path(args.summary), Path(args.readme)
+    try:
+        doc = json.loads(summary.read_text(encoding="utf-8"))
+        source = summary.resolve().relative_to(ROOT).as_posix() if summary.resolve().is_relative_to(ROOT) \
+            else str(summary)
+        readme = readme_path.read_text(encoding="utf-8")
+        new = render(readme, doc, source)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.check:
+        if new != readme:
+            print(f"{readme_path}'s headline table is not the one {summary} gives: run "
+                  "python scripts/headline.py", file=sys.stderr)
+            return 1
+        return 0
+    readme_path.write_text(new, encoding="utf-8")
+    print(f"wrote the headline table of {readme_path} from {summary}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
