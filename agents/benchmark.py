@@ -331,6 +331,10 @@ def share_cores(processes: int) -> int:
     return threads
 
 
+_WORKER_THREADS = 1
+"""numba threads of each worker process (:func:`_worker_init`)."""
+
+
 def _worker_init() -> None:
     """Start a worker process: one thread each (the workers are the parallelism), SIGINT
     left to the main process.
@@ -342,8 +346,10 @@ def _worker_init() -> None:
     variables only reach libraries loaded after this (torch, loaded with a PPO agent).
     """
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = "1"
-    share_cores(os.cpu_count() or 1)
+        os.environ[var] = str(_WORKER_THREADS)
+    import numba
+
+    numba.set_num_threads(_WORKER_THREADS)
     # Ctrl-C reaches the whole process group: the main process handles it (stores nothing
     # partial, stops the workers)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -399,20 +405,32 @@ def run_chunk(spec: str, test_set: str, init: str, seeds: Sequence[int]) -> list
     return [run_episode(agent, env, s, spec=spec, test_set=test_set, init=init) for s in seeds]
 
 
-def warm_up_agents(cells: Sequence[Cell], log: Callable[[str], None] = print) -> float:
+def warm_up_agents(cells: Sequence[Cell], log: Callable[[str], None] = print,
+                   threads: int | None = None) -> float:
     """Load and warm up each agent of ``cells`` once in this process (on its first cell's
     env), before any worker starts: numba compiles each function once, here, into its
     on-disk cache, which the workers then load instead of compiling the same functions
     side by side. Returns the seconds it took (the compile, on an empty cache).
 
+    :param threads: numba threads to warm up with, the workers' own (one each), so that
+        what compiles here is what they run (a batch of pushes takes the threaded kernels
+        only with more than one thread); None keeps this process's.
     :raises HarnessError: an agent or env that cannot be loaded or warmed up.
     """
+    import numba
+
     t0 = time.perf_counter()
     firsts = {}
     for cell in cells:
         firsts.setdefault(cell.agent, cell)
-    for cell in firsts.values():
-        prepare(cell.agent, cell.test_set, cell.init)
+    before = numba.get_num_threads()
+    try:
+        if threads is not None:
+            numba.set_num_threads(threads)
+        for cell in firsts.values():
+            prepare(cell.agent, cell.test_set, cell.init)
+    finally:
+        numba.set_num_threads(before)
     seconds = time.perf_counter() - t0
     if seconds > 5:
         log(f"compiled and warmed up {len(firsts)} agent(s) in {seconds:.0f} s (numba's cache "
@@ -494,7 +512,7 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
         log(f"{len(results)} of {len(cells)} cells already stored in {cells_dir}, skipped")
     if not pending:
         return {cell: results[cell] for cell in cells}
-    warm_up_agents(pending, log)
+    warm_up_agents(pending, log, threads=None if workers <= 1 else _WORKER_THREADS)
     total = sum(c.episodes for c in pending)
     bar = tqdm(total=total, desc=f"benchmark: {len(pending)} cells", unit="ep", disable=not progress,
                smoothing=0.05)
