@@ -74,7 +74,7 @@ def _batch_arrays(n, total):
             np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64),
             np.empty(total), np.empty((total, 3)), np.empty((total, 3)),
             np.empty((total, _MAX_TIPS), np.int8), np.empty((total, _MAX_TIPS)),
-            np.empty((total, _MAX_TIPS)), np.empty((total, _MAX_TIPS, 2)))
+            np.empty((total, _MAX_TIPS)), np.empty((total, _MAX_TIPS, 2)), np.empty(n))
 
 
 @numba.njit(cache=True)
@@ -97,6 +97,7 @@ def _batch_one(j, out, q0, tips0, tip_present, tip_vel, duration_s, step_um, rec
     max_pen[j] = res[10]
     seen[j] = res[12]
     n_rec[j] = m
+    out[14][j] = res[13]  # the largest normal force / e_x
     if keep:
         r0 = rec_offsets[j]
         out[7][r0:r0 + m] = res[1]
@@ -197,7 +198,9 @@ def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, 
 
     :returns: ``(final_q (N, 3), status, elapsed_s, n_steps, max_penetration_um,
         modes_seen, n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt,
-        rec_normal)``, the record arrays concatenated over the pushes.
+        rec_normal, max_normal_force)``, the record arrays concatenated over the pushes,
+        and each push's largest normal force divided by ``e_x`` (µm/s; the kernels' 14th
+        element).
     """
     n = q0.shape[0]
     out = _batch_arrays(n, rec_offsets[n])

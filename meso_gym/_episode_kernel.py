@@ -35,6 +35,9 @@ from meso_gym._kernel import STATUS_BAD_START, STATUS_JAMMED
 from meso_gym._placement import place_batch
 from meso_gym.model import E_THETA_UNIT_UM2
 
+JAM_FREE, JAM_PENALTY, JAM_FAIL = 0, 1, 2
+"""The codes of the env's ``jam`` modes (:data:`meso_gym.task.JAM_MODES`, in its order)."""
+
 
 @numba.njit(cache=True, inline="always")
 def _wrap_pi(theta_rad):
@@ -55,7 +58,7 @@ def _angle_error(theta_rad, goal_rad):
 @numba.njit(cache=True)
 def after_pushes(true0, true1, dist0_um, dist1_um, unit_sensing, sensing_scale, duration_s,
                  push_overhead_s, elapsed0_s, pushes0, jams0, jammed, goal, fov, obs_scale_um,
-                 obs_limit, rewards, max_pushes):
+                 obs_limit, rewards, max_pushes, jam_mode):
     """The outcomes of ``M`` pushes that took the parts from ``true0`` to ``true1`` (N, 3).
 
     :param dist0_um: goal distances of ``true0`` (``meso_gym.task.goal_distances_um``).
@@ -67,7 +70,10 @@ def after_pushes(true0, true1, dist0_um, dist1_um, unit_sensing, sensing_scale, 
     :param fov: ``(x_low, x_high, y_low, y_high)`` of the field of view (µm).
     :param obs_scale_um: the observation's position scales, ``obs_limit`` its clip.
     :param rewards: ``(progress_position_um, progress_angle_rad, push_cost,
-        time_cost_per_s, success_reward, failure_reward)``.
+        time_cost_per_s, success_reward, failure_reward, jam_penalty)``.
+    :param jam_mode: :data:`JAM_FREE`, :data:`JAM_PENALTY` (a jammed push costs
+        ``jam_penalty``) or :data:`JAM_FAIL` (a jammed push ends the episode as a
+        failure: never a success, ``failure_reward`` added once).
     :returns: ``(sensed (M, 3), push_time_s, elapsed_s, pushes, jams, reward, success,
         in_view, terminated, truncated, observations (M, 5) float32 with columns 2 and 3
         left 0)``.
@@ -84,7 +90,7 @@ def after_pushes(true0, true1, dist0_um, dist1_um, unit_sensing, sensing_scale, 
     terminated = np.empty(m, np.bool_)
     truncated = np.empty(m, np.bool_)
     obs = np.zeros((m, 5), np.float32)
-    ppu, par, push_cost, time_cost, success_reward, failure_reward = rewards
+    ppu, par, push_cost, time_cost, success_reward, failure_reward, jam_penalty = rewards
     for j in range(m):
         for k in range(3):
             sensed[j, k] = true1[j, k] + sensing_scale[k] * unit_sensing[j, k]
@@ -95,19 +101,22 @@ def after_pushes(true0, true1, dist0_um, dist1_um, unit_sensing, sensing_scale, 
         jams1[j] = jams0[j] + (1 if jammed[j] else 0)
         angle0 = _angle_error(true0[j, 2], goal[2])
         angle1 = _angle_error(true1[j, 2], goal[2])
-        ok = dist1_um[j] <= goal[3] and angle1 <= goal[4]
+        failed = jam_mode == JAM_FAIL and jammed[j]
+        ok = dist1_um[j] <= goal[3] and angle1 <= goal[4] and not failed
         seen = fov[0] <= true1[j, 0] <= fov[1] and fov[2] <= true1[j, 1] <= fov[3]
         old_potential = -(dist0_um[j] / ppu + angle0 / par)
         new_potential = -(dist1_um[j] / ppu + angle1 / par)
         value = new_potential - old_potential - push_cost - time_cost * (elapsed1[j] - elapsed0_s[j])
         if ok:
             value = value + success_reward
-        elif not seen:
+        elif failed or not seen:
             value = value + failure_reward
+        if jam_mode == JAM_PENALTY and jammed[j]:
+            value = value - jam_penalty
         reward[j] = value
         success[j] = ok
         view[j] = seen
-        terminated[j] = ok or not seen
+        terminated[j] = ok or not seen or failed
         truncated[j] = pushes1[j] >= max_pushes
         obs[j, 0] = min(max(sensed[j, 0] / obs_scale_um[0], -obs_limit), obs_limit)
         obs[j, 1] = min(max(sensed[j, 1] / obs_scale_um[1], -obs_limit), obs_limit)
@@ -267,10 +276,11 @@ def python_hypot(x, y):
 
 # The columns of push_step's record tables (what a sub-env's state is built from).
 TRUE, SENSED, FINAL, TRAVEL, DTP_COMMAND, DTP_TOP, STP_COMMAND, STP, BACKOFF = 0, 3, 6, 9, 10, 12, 14, 16, 18
-DURATION, PUSH_TIME, ELAPSED, N_FLOATS = 20, 21, 22, 23
+DURATION, PUSH_TIME, ELAPSED, MAX_FORCE, N_FLOATS = 20, 21, 22, 23, 24
 """Float columns: the true and sensed poses after the push, the kernel's final pose (3
 each), the travel, the DTP's commanded and real top tip, the STP's commanded and real tip
-(NaN without STP), the back-offs (2 each), the time pushed, the push's time, the episode time."""
+(NaN without STP), the back-offs (2 each), the time pushed, the push's time, the episode
+time, the push's largest tip normal force divided by ``e_x`` (µm/s, the kernel's)."""
 PUSHES, JAMS, MODES_SEEN, N_STEPS, N_INTS = 0, 1, 2, 3, 4
 """Integer columns: the episode's pushes and jams, the push's modes-seen mask and steps."""
 SUCCESS, IN_VIEW, TERMINATED, TRUNCATED, JAMMED, N_FLAGS = 0, 1, 2, 3, 4, 5
@@ -342,9 +352,11 @@ def _store_poses(obs, j, true_pose, sensed_pose, i, true, sensed):
 def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, placed, pushed):
     """:func:`push_step` after the pushes (``pushed``, the batch kernel's outputs)."""
     true_pose, sensed_pose, elapsed_s, pushes, jams, ended = state
-    sensing_scale, push_overhead_s, goal, fov, obs_scale_um, obs_limit, rewards, max_pushes = outcome
+    (sensing_scale, push_overhead_s, goal, fov, obs_scale_um, obs_limit, rewards, max_pushes,
+     jam_mode) = outcome
     travel, (dtp_cmd, dtp_top, stp_cmd, stp, backoff) = placed[1], placed[3:8]
     final, status, duration, n_steps, seen = pushed[0], pushed[1], pushed[2], pushed[3], pushed[5]
+    max_force = pushed[14]
     m = idx.shape[0]
     flags = np.zeros((m, N_FLAGS), np.bool_)
     floats = np.empty((m, N_FLOATS))
@@ -361,7 +373,7 @@ def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, pla
     (sensed1, push_time, elapsed1, pushes1, jams1, reward, success, view, terminated, truncated,
      obs) = after_pushes(true0, final, dist0, dist1, np.ascontiguousarray(unit[:, 5:]), sensing_scale,
                          duration, push_overhead_s, elapsed0, pushes0, jams0, jammed, goal, fov,
-                         obs_scale_um, obs_limit, rewards, max_pushes)
+                         obs_scale_um, obs_limit, rewards, max_pushes, jam_mode)
     for j in range(m):
         i = idx[j]
         _store_poses(obs, j, true_pose, sensed_pose, i, final, sensed1)
@@ -383,6 +395,7 @@ def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, pla
         floats[j, DURATION] = duration[j]
         floats[j, PUSH_TIME] = push_time[j]
         floats[j, ELAPSED] = elapsed1[j]
+        floats[j, MAX_FORCE] = max_force[j]
         ints[j, PUSHES] = pushes1[j]
         ints[j, JAMS] = jams1[j]
         ints[j, MODES_SEEN] = seen[j]
@@ -418,7 +431,7 @@ def push_step(idx, commands, draws, uniform, state, episode, setup, outcome):
     :param setup: ``(speeds_um_s, actuation_um, stop_latency_s, nominal geometry,
         standoff_um, step_um, record_um, solver, integrator)``.
     :param outcome: :func:`after_pushes`' ``(sensing_scale, push_overhead_s, goal, fov,
-        obs_scale_um, obs_limit, rewards, max_pushes)``.
+        obs_scale_um, obs_limit, rewards, max_pushes, jam_mode)``.
     :returns: ``(code, observations (M, 5) float32, rewards (M,), flags (M, N_FLAGS),
         floats (M, N_FLOATS), ints (M, N_INTS), and for the infos copies of the true and
         sensed poses (M, 3) and the back-offs (M, 2))``, the tables' columns named above.

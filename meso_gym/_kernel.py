@@ -317,12 +317,15 @@ def push_kernel(
     :func:`push_batch` uses when no trajectory is asked for).
 
     :returns: ``(n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal,
-        status, n_steps, max_penetration_um, lemke_fallbacks, modes_seen)`` where
+        status, n_steps, max_penetration_um, lemke_fallbacks, modes_seen, max_normal_force)`` where
         ``rec_pn``/``rec_pt`` are the normal and tangential contact forces divided by
         ``e_x`` (µm/s), ``rec_normal`` the contact normals (into the part) of touching
         tips, and ``modes_seen`` has bit ``3 i + m`` set when tip slot ``i`` was in mode
         ``m`` during a step (what the record's ``modes`` hold; absent tips are
-        :data:`MODE_NONE`).
+        :data:`MODE_NONE`), and ``max_normal_force`` is the largest normal force of any tip
+        over the push's accepted steps, divided by ``e_x`` (µm/s) as ``rec_pn`` (every step's,
+        recorded or not: the record's largest with every step recorded, ``record_um <=
+        step_um``; 0 without contact).
     """
     speed = _max_tip_speed(tip_present, tip_vel)
     travel = speed * duration_s
@@ -336,12 +339,13 @@ def push_kernel(
     n_rec = 1
     status = STATUS_DONE
     max_pen = 0.0
+    max_force = 0.0
     if _starts_inside(q, tips0, tip_present, half_l, half_w):
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN)
+                rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN, max_force)
     if n_steps == 0:
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0, _NONE_SEEN)
+                rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0, _NONE_SEEN, max_force)
 
     inc_tip = np.empty(_MAX_TIPS, np.int64)
     Wn = np.zeros((_MAX_TIPS, 3))
@@ -559,6 +563,8 @@ def push_kernel(
             status = STATUS_JAMMED
             break
         hs_cap = math.inf
+        for a in range(k):  # the step's forces, as the record stores them
+            max_force = max(max_force, pn[a] / hs)
         for i in range(_MAX_TIPS):
             if step_modes[i] == MODE_NONE:
                 prev_tip_mode[i] = 0
@@ -640,4 +646,4 @@ def push_kernel(
         seen = _NONE_SEEN
     return (n_rec, rec_t[:n_rec], rec_q[:n_rec], rec_qdot[:n_rec], rec_modes[:n_rec],
             rec_pn[:n_rec], rec_pt[:n_rec], rec_normal[:n_rec], status, steps_done, max_pen,
-            lemke_fallbacks, seen)
+            lemke_fallbacks, seen, max_force)

@@ -1,6 +1,6 @@
 """Event-driven ODE integrator of a push: a drop-in for :func:`meso_gym._kernel.push_kernel`.
 
-:func:`push_kernel_ode` has the signature and the 13-element return of
+:func:`push_kernel_ode` has the signature and the 14-element return of
 :func:`meso_gym._kernel.push_kernel` and simulates the same quasi-static model, but
 takes large, high-order steps where the motion is smooth (about 7 steps instead of 300
 for a typical push; ``scripts/benchmark_ode.py`` measures it).
@@ -65,7 +65,9 @@ the dense output, with the velocity and forces evaluated there) and at the end; 
 not change the motion. Velocities and forces in the record are instantaneous values
 (``push_kernel`` stores those of the step ending at a sample). ``n_steps`` counts
 accepted ODE steps, short LCP steps and flights; ``modes_seen`` is the set of the
-records' modes.
+records' modes; ``max_normal_force`` is the largest normal force at the ends of the
+segments (ODE steps, events, short LCP steps), where the forces are evaluated whether
+a record is kept or not (the record's dense samples inside an ODE step are not counted).
 
 Implementation: the hot helpers share two workspace arrays and are compiled without
 reference counting (numba's ``_nrt=False``; an array argument otherwise costs two atomic
@@ -174,7 +176,7 @@ _WQA = _WQ + 2  # the pose at the valid end of an event's bracket
 _WK = _WQ + 3  # the step's 7 stage derivatives
 _WTAB = _WK + 7  # the Dormand–Prince tableau (15 rows, 7 columns, see _tableau_array)
 _WGEO = _WTAB + 15  # per tip slot, in a short LCP step: gap, normal, arm at its start
-_WST = _WGEO + 3  # the integrator's float state: t, t_rec, hs_cap, h_ode, max_pen
+_WST = _WGEO + 3  # the integrator's float state: t, t_rec, hs_cap, h_ode, max_pen, max_force
 _WROWS = _WST + 1
 _WCOLS = 7
 # int rows (9 columns):
@@ -1135,6 +1137,7 @@ def _run(ws, iw, stats, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_n
     last_modes = iw[_ILAST]
     saved_modes = iw[_ISAVE]
     t, t_rec, hs_cap, h_ode, max_pen = ws[_WST, 0], ws[_WST, 1], ws[_WST, 2], ws[_WST, 3], ws[_WST, 4]
+    max_force = ws[_WST, 5]
     need_lcp = iw[_IST, 0] != 0  # take a short LCP step next
     ode_ready = iw[_IST, 1] != 0  # the mode set is established, slot _S0 holds the state
     status = iw[_IST, 2]
@@ -1335,6 +1338,8 @@ def _run(ws, iw, stats, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_n
         n_steps += 1
         for i in range(_MAX_TIPS):
             seen |= 1 << (3 * i + smodes[i])
+            if smodes[i] != MODE_NONE:  # the segment end's forces, as _put stores them
+                max_force = max(max_force, ws[o0 + _LN, i])
             if ws[_WTIP + i, 4] != 0.0:
                 gap, _, _, _, _ = _contact(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t1,
                                            ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t1, half_l, half_w)
@@ -1362,6 +1367,7 @@ def _run(ws, iw, stats, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_n
         first = False
         t = t1
     ws[_WST, 0], ws[_WST, 1], ws[_WST, 2], ws[_WST, 3], ws[_WST, 4] = t, t_rec, hs_cap, h_ode, max_pen
+    ws[_WST, 5] = max_force
     iw[_IST, 0] = 1 if need_lcp else 0
     iw[_IST, 1] = 1 if ode_ready else 0
     iw[_IST, 2] = status
@@ -1377,8 +1383,21 @@ def _run(ws, iw, stats, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_n
 @numba.njit(**_JIT)
 def push_kernel_ode_stats(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu,
                           inv_rho2, half_l, half_w, solver, keep_records=True):
-    """:func:`push_kernel_ode` plus its work counters: returns the same 13 elements and
-    a 14th, an int64 array of the counters named in :data:`STAT_NAMES`."""
+    """:func:`push_kernel_ode`'s first 13 elements and a 14th, an int64 array of the work
+    counters named in :data:`STAT_NAMES`."""
+    keep = True if keep_records else False  # a bool, also where the argument is omitted
+    (n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal, status, n_steps,
+     max_pen, fallbacks, seen, _, stats) = _push_ode(
+        q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2, half_l,
+        half_w, solver, keep)
+    return (n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal, status, n_steps,
+            max_pen, fallbacks, seen, stats)
+
+
+@numba.njit(**_JIT)
+def _push_ode(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
+              half_l, half_w, solver, keep_records):
+    """:func:`push_kernel_ode`'s 14 elements and a 15th, the work counters."""
     stats = np.zeros(_N_STATS, np.int64)
     speed = _max_tip_speed(tip_present, tip_vel)
     travel = speed * duration_s
@@ -1392,10 +1411,10 @@ def push_kernel_ode_stats(q0, tips0, tip_present, tip_vel, duration_s, step_um, 
     max_pen = 0.0
     if _starts_inside(q, tips0, tip_present, half_l, half_w):
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN, stats)
+                rec_pt[:1], rec_normal[:1], STATUS_BAD_START, 0, max_pen, 0, _NONE_SEEN, 0.0, stats)
     if not travel > 0.0:
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
-                rec_pt[:1], rec_normal[:1], STATUS_DONE, 0, max_pen, 0, _NONE_SEEN, stats)
+                rec_pt[:1], rec_normal[:1], STATUS_DONE, 0, max_pen, 0, _NONE_SEEN, 0.0, stats)
 
     ws = np.zeros((_WROWS, _WCOLS))
     iw = np.zeros((_IROWS, _ICOLS), np.int64)
@@ -1429,6 +1448,7 @@ def push_kernel_ode_stats(q0, tips0, tip_present, tip_vel, duration_s, step_um, 
             rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal)
     t = ws[_WST, 0]
     max_pen = ws[_WST, 4]
+    max_force = ws[_WST, 5]
     status = iw[_IST, 2]
     n_steps = iw[_IST, 3]
     lemke_fallbacks = iw[_IST, 4]
@@ -1447,7 +1467,7 @@ def push_kernel_ode_stats(q0, tips0, tip_present, tip_vel, duration_s, step_um, 
         seen = _NONE_SEEN
     return (n_rec, rec_t[:n_rec], rec_q[:n_rec], rec_qdot[:n_rec], rec_modes[:n_rec],
             rec_pn[:n_rec], rec_pt[:n_rec], rec_normal[:n_rec], status, n_steps, max_pen,
-            lemke_fallbacks, seen, stats)
+            lemke_fallbacks, seen, max_force, stats)
 
 
 @numba.njit(**_JIT)
@@ -1469,14 +1489,16 @@ def push_kernel_ode(q0, tips0, tip_present, tip_vel, duration_s, step_um, record
     :param solver: the short LCP steps' solver (``SOLVER_MODES`` or ``SOLVER_LEMKE``).
     :param keep_records: ``False`` keeps only the first two samples and the last.
     :returns: ``(n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal,
-        status, n_steps, max_penetration_um, lemke_fallbacks, modes_seen)`` as
-        :func:`meso_gym._kernel.push_kernel`; ``n_steps`` counts ODE steps, short LCP
-        steps and flights, and the record's velocities and forces are instantaneous.
+        status, n_steps, max_penetration_um, lemke_fallbacks, modes_seen, max_normal_force)``
+        as :func:`meso_gym._kernel.push_kernel`; ``n_steps`` counts ODE steps, short LCP
+        steps and flights, the record's velocities and forces are instantaneous, and
+        ``max_normal_force`` (divided by ``e_x``, µm/s) is taken at the segments' ends
+        (module docstring).
     """
     keep = True if keep_records else False  # a bool, also where the argument is omitted
     (n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal, status, n_steps,
-     max_pen, fallbacks, seen, _) = push_kernel_ode_stats(
+     max_pen, fallbacks, seen, max_force, _) = _push_ode(
         q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2, half_l,
         half_w, solver, keep)
     return (n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal, status, n_steps,
-            max_pen, fallbacks, seen)
+            max_pen, fallbacks, seen, max_force)

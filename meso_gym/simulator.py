@@ -91,6 +91,11 @@ class PushResult:
     :param step_um: probe travel per time step (µm).
     :param lemke_fallback_steps: with ``solver="lemke"``, steps where Lemke ended on a ray
         and the complete mode search answered instead (0 for a pure-Lemke run).
+    :param max_normal_force_uN: the largest normal force of any tip during the push, in
+        the unit of ``normal_force_uN`` (``e_x`` × µm/s), over every step the kernel took
+        (recorded or not: the fixed-step kernel's every step, the ODE kernel's segment
+        ends), so at least the record's largest; None where the engine does not report
+        it (the pymunk backend).
     """
 
     times_s: np.ndarray
@@ -109,6 +114,7 @@ class PushResult:
     max_penetration_um: float = 0.0
     step_um: float = DEFAULT_STEP_UM
     lemke_fallback_steps: int = 0
+    max_normal_force_uN: float | None = None
 
     @property
     def jammed(self) -> bool:
@@ -262,7 +268,7 @@ def simulate_push(
                 raise ValueError(f"tip {TIP_NAMES[slot]} at {tips[slot].tolist()} µm starts "
                                  f"{-gap:.3g} µm inside the part")
     tips0 = np.where(present[:, None], tips, np.nan)
-    n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen, fallbacks, _ = out
+    n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen, fallbacks, _, max_force = out
     jam = None
     if status == _kernel.STATUS_JAMMED:
         jam = Jam(time_s=float(t[-1]), pose=q[-1].copy(),
@@ -272,7 +278,7 @@ def simulate_push(
         normal_force_uN=pn * params.e_x, tangential_force_uN=pt * params.e_x, normals=normals,
         tips0_um=tips0, tip_velocity_um_s=velocity, params=params, arrangement=arrangement,
         jam=jam, n_steps=int(n_steps), max_penetration_um=float(max_pen), step_um=float(step_um),
-        lemke_fallback_steps=int(fallbacks),
+        lemke_fallback_steps=int(fallbacks), max_normal_force_uN=float(max_force) * params.e_x,
     )
 
 
@@ -311,6 +317,9 @@ class PushBatch:
     :param max_penetration_um: deepest tip penetration after any step (µm), shape (N,).
     :param modes_seen_mask: bit ``3 i + m`` set when tip slot ``i`` (:data:`TIP_NAMES`)
         was in mode ``m`` (:data:`MODE_NAMES`) during the push, shape (N,).
+    :param max_normal_force_uN: each push's largest tip normal force
+        (:attr:`PushResult.max_normal_force_uN`), shape (N,); None from
+        :func:`simulate_rows`, whose parameter rows do not carry ``e_x``.
     :param results: each push's whole :class:`PushResult` when asked for
         (``trajectories=True``), else None.
     :param records: with ``records=True``, the kernel's records ``(times s, poses,
@@ -325,6 +334,7 @@ class PushBatch:
     modes_seen_mask: np.ndarray
     results: list[PushResult] | None = None
     records: tuple | None = None
+    max_normal_force_uN: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.final_poses)
@@ -473,10 +483,13 @@ def simulate_pushes(
         q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y, norm, step_um, record_um,
         SOLVERS[solver], INTEGRATORS[integrator], parallel, trajectories or records)
     results = None
+    e_x = np.array([p.e_x for p in plist])
+    max_force = out[14] * e_x
     if trajectories:
         jammed = out[1] == _kernel.STATUS_JAMMED
         n_steps, max_pen, n_rec = out[3], out[4], out[6]
-        rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal = out[7:]
+        rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal = out[7:14]
+        max_force_list = max_force.tolist()
         results = []
         for j in range(n):
             rows = slice(offsets[j], offsets[j] + n_rec[j])
@@ -490,8 +503,9 @@ def simulate_pushes(
                 normal_force_uN=rec_pn[rows] * p.e_x, tangential_force_uN=rec_pt[rows] * p.e_x,
                 normals=rec_normal[rows].copy(), tips0_um=tips0, tip_velocity_um_s=velocity[j].copy(),
                 params=p, arrangement=arrangements[j], jam=jam, n_steps=int(n_steps[j]),
-                max_penetration_um=float(max_pen[j]), step_um=float(step_um)))
-    return _push_batch(out, offsets, records, results)
+                max_penetration_um=float(max_pen[j]), step_um=float(step_um),
+                max_normal_force_uN=max_force_list[j]))
+    return _push_batch(out, offsets, records, results, max_force)
 
 
 def simulate_rows(poses, param_rows, pushers_um, codes, stp_um, speed_um_s, duration_s, *,
@@ -518,7 +532,7 @@ def simulate_rows(poses, param_rows, pushers_um, codes, stp_um, speed_um_s, dura
         codes, np.ascontiguousarray(stp_um, dtype=float), speed_um_s, duration_s, _MINUS_X[0],
         _MINUS_X[1], _MINUS_X_NORM, step_um, record_um, _kernel.SOLVER_MODES,
         INTEGRATORS[integrator], parallel, records)
-    return _push_batch(out, offsets, records, None)
+    return _push_batch(out, offsets, records, None, None)
 
 
 _MINUS_X = np.array((-1.0, 0.0))
@@ -553,7 +567,7 @@ def _push_arrays(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y,
     return out, tips, present, velocity, offsets
 
 
-def _push_batch(out, offsets, records: bool, results) -> PushBatch:
+def _push_batch(out, offsets, records: bool, results, max_force) -> PushBatch:
     """The :class:`PushBatch` of the kernel's outputs (the records kept, read-only, with
     ``records``)."""
     final_q, status, elapsed, n_steps, max_pen, seen, n_rec = out[:7]
@@ -565,7 +579,7 @@ def _push_batch(out, offsets, records: bool, results) -> PushBatch:
         kept = (rec_t, rec_q, rec_modes, offsets, n_rec)
     return PushBatch(final_poses=final_q, jammed=status == _kernel.STATUS_JAMMED,
                      duration_s=elapsed, n_steps=n_steps, max_penetration_um=max_pen,
-                     modes_seen_mask=seen, results=results, records=kept)
+                     modes_seen_mask=seen, results=results, records=kept, max_normal_force_uN=max_force)
 
 
 def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,

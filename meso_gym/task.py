@@ -74,6 +74,31 @@ BACKOFF_MARGIN_UM = 0.1
 PUSH_OVERHEAD_S = 3.0
 """Time per push besides the travel (s): lifting, moving and lowering the probes and
 grabbing the image. An assumption of ours (the paper gives no number)."""
+JAM_MODES = ("free", "penalty", "fail")
+"""What a jammed push (the part wedged between probes, no rigid solution) does to its
+episode, the env's ``jam`` field: ``"free"`` nothing but its time (v1), ``"penalty"``
+costs ``jam_penalty`` reward and the episode goes on, ``"fail"`` ends the episode as a
+failure (v2's default)."""
+OUTCOMES = ("running", "success", "jammed", "fov_exit", "out_of_pushes")
+"""The values of ``info["outcome"]``: the episode goes on; or it ended with the part at
+the goal, with a jam (``jam="fail"``), with the part's centre out of the field of view,
+or with ``max_pushes`` used up (truncated)."""
+
+
+def episode_outcome(success: bool, in_view_: bool, jam_failed: bool, truncated: bool) -> str:
+    """``info["outcome"]`` (:data:`OUTCOMES`) of a state: its success (never with a jam
+    that fails), whether its centre is in view, whether its last push jammed under
+    ``jam="fail"``, and whether the push limit is reached. A terminal outcome comes before
+    truncation, and a jam before leaving the view."""
+    if success:
+        return "success"
+    if jam_failed:
+        return "jammed"
+    if not in_view_:
+        return "fov_exit"
+    return "out_of_pushes" if truncated else "running"
+
+
 ACTION_KEYS = ("speed", "dtp_height_um", "push_um", "stp", "stp_height_um")
 """The native action's keys in their **canonical order**: the order of the env's
 ``Dict`` action space (so of ``gymnasium.spaces.flatten``), of every codec's flat

@@ -379,10 +379,13 @@ def test_gymnasium_vector_env_array_step_equals_sync_vector_env(integrator):
         assert _same_state(env.state, wrapped.unwrapped.state)
 
 
-def test_after_pushes_equals_outcome_arrays_and_the_state_update():
+@pytest.mark.parametrize("jam", ["free", "penalty", "fail"])
+def test_after_pushes_equals_outcome_arrays_and_the_state_update(jam):
     """The compiled outcomes of the array step against ``outcome_arrays`` and the numpy
-    update they replace, on poses at the goal, out of view and in between."""
+    update they replace, on poses at the goal, out of view and in between, jammed or
+    not, in each jam mode."""
     from meso_gym._episode_kernel import after_pushes
+    from meso_gym.envs.batched import _JAM_CODES
     from meso_gym.envs.peg_in_hole import make_config, outcome_arrays
     from meso_gym.task import (
         FOV_X_UM,
@@ -396,7 +399,7 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update():
         wrap_angles_pi,
     )
 
-    config = make_config("2x", max_pushes=4, push_cost=0.03, success_reward=7.0)
+    config = make_config("2x", max_pushes=4, push_cost=0.03, success_reward=7.0, jam=jam, jam_penalty=0.7)
     unc = config.uncertainty
     rng = np.random.default_rng(6)
     m = 400
@@ -413,7 +416,7 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update():
     jams0 = rng.integers(0, 3, m)
     jammed = rng.random(m) < 0.2
     terms = (config.progress_position_um, config.progress_angle_rad, config.push_cost,
-             config.time_cost_per_s, config.success_reward, config.failure_reward)
+             config.time_cost_per_s, config.success_reward, config.failure_reward, config.jam_penalty)
     scale = np.array([unc.sensing_position_um, unc.sensing_position_um, unc.sensing_angle_rad])
     dist0, dist1 = goal_distances_um(true0), goal_distances_um(true1)
     (sensed, push_time, elapsed1, pushes1, jams1, reward, success, view, terminated, truncated,
@@ -421,19 +424,29 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update():
                          elapsed0, pushes0, jams0, jammed,
                          np.array([*GOAL_POSE, GOAL_POSITION_TOL_UM, GOAL_ANGLE_TOL_RAD]),
                          np.array([*FOV_X_UM, *FOV_Y_UM]), np.array(OBS_POSITION_SCALE_UM),
-                         OBS_POSITION_LIMIT, terms, config.max_pushes)
+                         OBS_POSITION_LIMIT, terms, config.max_pushes, _JAM_CODES[jam])
     ref_sensed = true1 + unc.sensing_errors(unit)
     ref_sensed[:, 2] = wrap_angles_pi(ref_sensed[:, 2])
     ref_time = duration + config.push_overhead_s
     assert _same(sensed, ref_sensed) and _same(push_time, ref_time)
     assert _same(elapsed1, elapsed0 + ref_time) and _same(pushes1, pushes0 + 1)
     assert _same(jams1, jams0 + jammed)
-    ref = outcome_arrays(config, true0, true1, elapsed0, elapsed0 + ref_time, pushes0 + 1, ref_sensed)
-    ref_obs, ref_reward, ref_success, ref_view, ref_truncated = ref
+    ref = outcome_arrays(config, true0, true1, elapsed0, elapsed0 + ref_time, pushes0 + 1, ref_sensed,
+                         jammed)
+    ref_obs, ref_reward, ref_success, ref_view, ref_truncated, ref_failed = ref
     assert _same(reward, ref_reward) and _same(success, ref_success) and _same(view, ref_view)
-    assert _same(truncated, ref_truncated) and _same(terminated, ref_success | ~ref_view)
+    assert _same(truncated, ref_truncated) and _same(terminated, ref_success | ~ref_view | ref_failed)
+    assert _same(ref_failed, jammed & (jam == "fail"))
     assert _same(obs[:, [0, 1, 4]], ref_obs[:, [0, 1, 4]])
     assert success.sum() > 5 and (~view).sum() > 5 and truncated.sum() > 5
+    assert (success & jammed).any() == (jam != "fail")  # a jam that fails is never a success
+    free = make_config("2x", max_pushes=4, push_cost=0.03, success_reward=7.0)
+    free_reward = outcome_arrays(free, true0, true1, elapsed0, elapsed0 + ref_time, pushes0 + 1,
+                                 ref_sensed, jammed)[1]
+    calm = ~jammed
+    assert _same(reward[calm], free_reward[calm]) and (jam == "free") == _same(reward, free_reward)
+    if jam == "penalty":
+        assert _same(reward[jammed], free_reward[jammed] - 0.7)
 
 
 @pytest.mark.parametrize("uncertainty", ["paper", "4x", "worst"])
@@ -491,7 +504,7 @@ def test_python_hypot_equals_math_hypot():
         assert got == ref or (math.isnan(got) and math.isnan(ref)), (x, y, got, ref)
 
 
-def _push_step_set_up(n: int, seed: int):
+def _push_step_set_up(n: int, seed: int, jam: str = "free"):
     """``n`` sub-envs' state arrays and push_step's other arguments (2x set, random
     states and commands), as EpisodeArrays holds them."""
     from meso_gym.envs.batched import EpisodeArrays
@@ -499,7 +512,7 @@ def _push_step_set_up(n: int, seed: int):
     from meso_gym.simulator import param_row
     from meso_gym.task import FOV_X_UM, GOAL_POSE
 
-    config = make_config("2x", max_pushes=3)
+    config = make_config("2x", max_pushes=3, jam=jam)
     arrays = EpisodeArrays(config, n)
     rng = np.random.default_rng(seed)
     arrays.true_pose[:] = np.column_stack([rng.uniform(-300, 2000, n), rng.uniform(-600, 600, n),
@@ -521,8 +534,9 @@ def _push_step_set_up(n: int, seed: int):
     return arrays, commands, rng.uniform(-1, 1, (n, 8))
 
 
-@pytest.mark.parametrize("integrator", ["fixed", "ode"])
-def test_push_step_equals_its_parts(integrator):
+@pytest.mark.parametrize("integrator, jam", [("fixed", "free"), ("ode", "free"), ("fixed", "fail"),
+                                             ("ode", "penalty")])
+def test_push_step_equals_its_parts(integrator, jam):
     """``push_step`` and ``push_step_parallel`` (one call) equal the forms they fuse:
     ``before_pushes``, ``run_tip_batch``, ``goal_distances_um``, ``after_pushes`` and
     ``math.cos``/``sin`` of the doubled sensed angle, then the state rows' update, bit
@@ -535,7 +549,7 @@ def test_push_step_equals_its_parts(integrator):
     from meso_gym.task import SPEEDS_UM_S, goal_distances_um
 
     for step in (ek.push_step, ek.push_step_parallel):
-        arrays, c, unit = _push_step_set_up(80, 3)
+        arrays, c, unit = _push_step_set_up(80, 3, jam)
         arrays._setup = (*arrays._setup[:8], INTEGRATORS[integrator])
         unc = arrays.config.uncertainty
         idx = np.arange(1, 80, 2)
@@ -555,10 +569,11 @@ def test_push_step_equals_its_parts(integrator):
             float(unc.stop_latency_s), sensed0, true0, c.dtp_height_um[idx], c.stp_height_um[idx],
             c.use_stp[idx], arrays._nominal_geometry, arrays.geometry[idx], float(arrays.config.standoff_um),
             np.ascontiguousarray(rows[:, 4:6]))
-        final, status, duration, n_steps, _, seen = run_tip_batch(
+        pushed = run_tip_batch(
             true0, rows, tips, present, velocity, command_s, arrays.config.step_um,
             arrays.config.record_um, SOLVERS["modes"], np.zeros(len(idx) + 1, dtype=np.int64),
-            INTEGRATORS[integrator], None)[:6]
+            INTEGRATORS[integrator], None)
+        final, status, duration, n_steps, _, seen = pushed[:6]
         jammed = status == STATUS_JAMMED
         (sensed1, push_time, elapsed1, pushes1, jams1, ref_rewards, success, view, terminated,
          truncated, ref_obs) = ek.after_pushes(
@@ -577,7 +592,7 @@ def test_push_step_equals_its_parts(integrator):
                             (ek.STP, stp), (ek.BACKOFF, backoff)):
             assert _same(floats[:, column:column + ref.shape[1]], ref)
         for column, ref in ((ek.TRAVEL, travel), (ek.DURATION, duration), (ek.PUSH_TIME, push_time),
-                            (ek.ELAPSED, elapsed1)):
+                            (ek.ELAPSED, elapsed1), (ek.MAX_FORCE, pushed[14])):
             assert _same(floats[:, column], ref)
         for column, ref in ((ek.PUSHES, pushes1), (ek.JAMS, jams1), (ek.MODES_SEEN, seen),
                             (ek.N_STEPS, n_steps)):

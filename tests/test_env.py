@@ -354,7 +354,8 @@ def test_check_env_passes_headless(monkeypatch):
             env = gym.make(ENV_ID, render_mode=render_mode)
             check_env(env.unwrapped)
             sb3_check_env(FlatBoxAction(gym.make(ENV_ID, render_mode=render_mode)), skip_render_check=False)
-        messages = [str(w.message) for w in caught]
+        # (gymnasium's notice that v1 is not the latest version aside)
+        messages = [str(w.message) for w in caught if "is out of date" not in str(w.message)]
         assert messages and all("render_mode='human' needs a display" in m for m in messages), messages
 
 

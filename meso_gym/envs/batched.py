@@ -39,8 +39,12 @@ from meso_gym._episode_kernel import (
     ELAPSED,
     FINAL,
     IN_VIEW,
+    JAM_FAIL,
+    JAM_FREE,
+    JAM_PENALTY,
     JAMMED,
     JAMS,
+    MAX_FORCE,
     MODES_SEEN,
     N_STEPS,
     PUSH_TIME,
@@ -71,6 +75,7 @@ from meso_gym.envs.peg_in_hole import (
     _sorted_modes,
     _to_key_units,
     in_views,
+    jam_failed,
     params_info,
     successes,
 )
@@ -89,14 +94,18 @@ from meso_gym.task import (
     GOAL_ANGLE_TOL_RAD,
     GOAL_POSE,
     GOAL_POSITION_TOL_UM,
+    JAM_MODES,
     OBS_POSITION_LIMIT,
     OBS_POSITION_SCALE_UM,
     SPEEDS_UM_S,
     PushCommands,
+    episode_outcome,
 )
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS, random_rows
 
 _SPEEDS_UM_S = np.array(SPEEDS_UM_S)
+_JAM_CODES = dict(zip(JAM_MODES, (JAM_FREE, JAM_PENALTY, JAM_FAIL), strict=True))
+_E_X_FIELD = PARAM_FIELDS.index("e_x")
 _BETA_KEY = next(key for key, name in PARAM_KEYS.items() if name == "beta")
 _BETA_FIELD = PARAM_FIELDS.index("beta")
 """info["params"]'s one key in other units than its field's (params_info), and the field's index."""
@@ -142,9 +151,9 @@ class _StepRecord:
     trajectories)."""
 
     def __init__(self, commands: PushCommands, floats: np.ndarray, ints: np.ndarray,
-                 jammed: np.ndarray, params: list[_EpisodeParams]):
+                 jammed: np.ndarray, params: list[_EpisodeParams], max_forces: list[float]):
         self.commands, self.floats, self.ints = commands, floats, ints
-        self.jammed, self.params = jammed, params
+        self.jammed, self.params, self.max_forces = jammed, params, max_forces
         self._lists = None
 
     def state(self, j: int) -> PegInHoleState:
@@ -155,7 +164,7 @@ class _StepRecord:
         command = self.commands.command(j)
         summary = PushSummary(final_pose=table[FINAL:FINAL + 3], duration_s=row[DURATION],
                               jammed=jammed[j], modes_seen=_modes_of_mask(counts[MODES_SEEN]),
-                              n_steps=counts[N_STEPS])
+                              n_steps=counts[N_STEPS], max_normal_force_uN=self.max_forces[j])
         use_stp = command.use_stp
         record = PushRecord(result=summary, command=command, travel_um=row[TRAVEL],
                             dtp_top_command_um=table[DTP_COMMAND:DTP_COMMAND + 2],
@@ -210,6 +219,7 @@ class EpisodeArrays:
         self.pushes = np.zeros(n, dtype=np.int64)
         self.elapsed_s = np.zeros(n)
         self.jams = np.zeros(n, dtype=np.int64)
+        self.e_x = np.zeros(n)  # each episode's e_x: the kernel's forces are divided by it
         self.params: list[_EpisodeParams | None] = [None] * n
         self.param_rows = np.zeros((n, 6))  # simulator.param_row of each sub-env's params
         self.geometry = np.zeros((n, 4))  # d4 µm, β rad, L µm, W µm: what the placement reads
@@ -239,7 +249,9 @@ class EpisodeArrays:
         self._obs_scale_um = np.array(OBS_POSITION_SCALE_UM)
         self._reward_terms = (float(config.progress_position_um), float(config.progress_angle_rad),
                               float(config.push_cost), float(config.time_cost_per_s),
-                              float(config.success_reward), float(config.failure_reward))
+                              float(config.success_reward), float(config.failure_reward),
+                              float(config.jam_penalty))
+        self._jam_fails = config.jam == "fail"
         # push_step's arguments that stay the same (the arrays are written in place)
         self._state_arrays = (self.true_pose, self.sensed_pose, self.elapsed_s, self.pushes, self.jams,
                               self.ended)
@@ -249,7 +261,7 @@ class EpisodeArrays:
                        float(config.record_um), SOLVERS["modes"], INTEGRATORS[config.integrator])
         self._outcome = (self._sensing_scale, float(config.push_overhead_s), self._goal, self._fov,
                          self._obs_scale_um, float(OBS_POSITION_LIMIT), self._reward_terms,
-                         config.max_pushes)
+                         config.max_pushes, _JAM_CODES[config.jam])
 
     # ---- keeping the arrays in step with the sub-envs -----------------------------------
     def sync(self, envs: Sequence[PegInHoleEnv]) -> None:
@@ -282,11 +294,12 @@ class EpisodeArrays:
         params = state.params
         self.params[i] = _EpisodeParams(params=params)
         self.params_info[i] = params_info(params)
+        self.e_x[i] = params.e_x
         self.param_rows[i] = param_row.__wrapped__(params)  # the episode's own, not the cache's
         self.geometry[i] = (params.d4, params.beta, params.length, params.width)
         pose = state.true_pose[None, :]
         self.ended[i] = bool(successes(pose)[0] or not in_views(pose)[0]
-                             or state.pushes >= self.config.max_pushes)
+                             or state.pushes >= self.config.max_pushes or jam_failed(self.config, state))
 
     # ---- one push in some sub-envs -----------------------------------------------------
     def step(self, envs: Sequence[PegInHoleEnv], idx: np.ndarray, commands: PushCommands):
@@ -314,16 +327,21 @@ class EpisodeArrays:
         if code == STEP_BAD_START:
             self._raise_bad_start(idx, *commands_arrays, -1.0 + 2.0 * draws if uniform else draws)
         params = self.params
-        record = _StepRecord(commands, floats, ints, flags[:, JAMMED], [params[i] for i in rows])
+        max_forces = (floats[:, MAX_FORCE] * self.e_x[idx]).tolist()  # simulate_push's product
+        record = _StepRecord(commands, floats, ints, flags[:, JAMMED], [params[i] for i in rows], max_forces)
         pinfo = self.params_info
         flag, count = flags.T.tolist(), ints.T.tolist()
-        columns = zip(true, sensed, flag[SUCCESS], flag[IN_VIEW], floats[:, ELAPSED].tolist(), count[PUSHES],
-                      count[JAMS], [pinfo[i] for i in rows], flag[JAMMED], count[MODES_SEEN],
-                      floats[:, PUSH_TIME].tolist(), floats[:, TRAVEL].tolist(), backoff, strict=True)
-        infos = [{"true_pose": t, "sensed_pose": s, "is_success": ok, "in_view": seen, "elapsed_s": el,
-                  "pushes": pu, "jams": ja, "params": pi.copy(), "jammed": jm,
+        fails = self._jam_fails
+        columns = zip(true, sensed, flag[SUCCESS], flag[IN_VIEW], flag[TRUNCATED],
+                      floats[:, ELAPSED].tolist(), count[PUSHES], count[JAMS], [pinfo[i] for i in rows],
+                      flag[JAMMED], max_forces,
+                      count[MODES_SEEN], floats[:, PUSH_TIME].tolist(), floats[:, TRAVEL].tolist(), backoff,
+                      strict=True)
+        infos = [{"true_pose": t, "sensed_pose": s, "is_success": ok, "in_view": seen,
+                  "outcome": episode_outcome(ok, seen, fails and jm, tc), "elapsed_s": el,
+                  "pushes": pu, "jams": ja, "params": pi.copy(), "jammed": jm, "max_tip_force": mf,
                   "contact_modes": _contact_modes(mask), "push_time_s": pt, "travel_um": tr, "backoff_um": b}
-                 for t, s, ok, seen, el, pu, ja, pi, jm, mask, pt, tr, b in columns]
+                 for t, s, ok, seen, tc, el, pu, ja, pi, jm, mf, mask, pt, tr, b in columns]
         self._defer(envs, rows, record)
         return obs, rewards, flags[:, TERMINATED], flags[:, TRUNCATED], infos
 
@@ -386,6 +404,7 @@ class EpisodeArrays:
             self._episode_arrays, self._sensing_scale, self._fov, self._goal, self._obs_scale_um,
             float(OBS_POSITION_LIMIT))
         value_rows = values.tolist()
+        self.e_x[idx] = values[:, _E_X_FIELD]
         params = [_EpisodeParams(values=row) for row in value_rows]
         record = _ResetRecord(poses, params)
         true, sensed = poses[:, :3].copy(), poses[:, 3:].copy()
@@ -398,7 +417,8 @@ class EpisodeArrays:
             info_params[_BETA_KEY] = _to_key_units("beta", value_row[_BETA_FIELD])
             params_infos[i] = info_params
             infos.append({"true_pose": t, "sensed_pose": s, "is_success": ok, "in_view": seen,
-                          "elapsed_s": 0.0, "pushes": 0, "jams": 0, "params": dict(info_params)})
+                          "outcome": episode_outcome(ok, seen, False, False), "elapsed_s": 0.0,
+                          "pushes": 0, "jams": 0, "params": dict(info_params)})
         self._defer(envs, rows, record)
         return obs, infos
 

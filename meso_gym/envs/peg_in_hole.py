@@ -52,6 +52,7 @@ from meso_gym.task import (  # noqa: F401  (re-exported: importable from here as
     GOAL_POSE,
     GOAL_POSITION_TOL_UM,
     INIT_REGIONS,
+    JAM_MODES,
     OBS_POSITION_LIMIT,
     OBS_POSITION_SCALE_UM,
     PAPER_START_POSE,
@@ -67,6 +68,7 @@ from meso_gym.task import (  # noqa: F401  (re-exported: importable from here as
     back_off_um,
     encode_observation,
     encode_observations,
+    episode_outcome,
     goal_distances_um,
     half_x_extent_um,
     in_view,
@@ -139,7 +141,14 @@ class PegInHoleConfig:
     :param push_cost: reward cost of each push, ≥ 0.
     :param time_cost_per_s: reward cost of each second of elapsed time (1/s), ≥ 0.
     :param success_reward: reward added on success.
-    :param failure_reward: reward added on leaving the field of view (negative by default).
+    :param failure_reward: reward added on a failure: leaving the field of view, or a jam
+        with ``jam="fail"`` (negative by default).
+    :param jam: what a jammed push does to its episode (:data:`~meso_gym.task.JAM_MODES`):
+        ``"free"`` nothing but its time (v1's physics of reward), ``"penalty"`` costs
+        ``jam_penalty`` and the episode goes on, ``"fail"`` ends the episode (terminated)
+        as a failure: ``failure_reward`` added, never a success (v2's default).
+    :param jam_penalty: reward subtracted from a jammed push's reward with
+        ``jam="penalty"`` (reward units, those of ``success_reward``), ≥ 0.
 
     Every number must be finite (a Python or NumPy number, not a bool or a string).
 
@@ -163,12 +172,14 @@ class PegInHoleConfig:
     time_cost_per_s: float = 0.001
     success_reward: float = 10.0
     failure_reward: float = -10.0
+    jam: str = "free"
+    jam_penalty: float = 1.0
 
     _NUMBERS = {  # field: (lowest value, whether the lowest is allowed); None: any finite
         "standoff_um": (0.0, True), "push_overhead_s": (0.0, True), "step_um": (0.0, False),
         "record_um": (0.0, False), "progress_position_um": (0.0, False),
         "progress_angle_rad": (0.0, False), "push_cost": (0.0, True), "time_cost_per_s": (0.0, True),
-        "success_reward": None, "failure_reward": None,
+        "success_reward": None, "failure_reward": None, "jam_penalty": (0.0, True),
     }
 
     def __post_init__(self) -> None:
@@ -203,6 +214,8 @@ class PegInHoleConfig:
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"unknown integrator {self.integrator!r}; expected one of "
                              f"{tuple(INTEGRATORS)}")
+        if not isinstance(self.jam, str) or self.jam not in JAM_MODES:
+            raise ValueError(f"unknown jam mode {self.jam!r}; expected one of {JAM_MODES}")
         for name, rule in self._NUMBERS.items():
             raw = getattr(self, name)
             value = real_scalar(raw)
@@ -506,6 +519,8 @@ class PushSummary:
     :param jammed: whether the push stopped early on a jam.
     :param modes_seen: names of the contact modes that occurred.
     :param n_steps: time steps taken.
+    :param max_normal_force_uN: the largest tip normal force of the push
+        (:attr:`~meso_gym.simulator.PushResult.max_normal_force_uN`).
     """
 
     final_pose: np.ndarray
@@ -513,6 +528,7 @@ class PushSummary:
     jammed: bool
     modes_seen: frozenset[str]
     n_steps: int
+    max_normal_force_uN: float = 0.0
 
 
 def place_probes(config: PegInHoleConfig, state: PegInHoleState, command: PushCommand,
@@ -639,6 +655,7 @@ def transition_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
     sensed = true_poses + unc.sensing_errors(unit[:, 5:])
     sensed[:, 2] = [wrap_angle_pi(v) for v in sensed[:, 2].tolist()]
     durations, jammed, steps = batch.duration_s.tolist(), batch.jammed.tolist(), batch.n_steps.tolist()
+    max_forces = batch.max_normal_force_uN.tolist()
     out = []
     for i, (state, setup) in enumerate(zip(states, setups, strict=True)):
         if trajectories:
@@ -646,7 +663,7 @@ def transition_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
         else:
             result = PushSummary(final_pose=batch.final_poses[i], duration_s=durations[i],
                                  jammed=jammed[i], modes_seen=_modes_of_mask(int(batch.modes_seen_mask[i])),
-                                 n_steps=steps[i])
+                                 n_steps=steps[i], max_normal_force_uN=max_forces[i])
         out.append(_finish(config, state, setup, result, true_poses[i], sensed[i]))
     return out
 
@@ -663,9 +680,20 @@ def observation(config: PegInHoleConfig, state: PegInHoleState) -> np.ndarray:
     return encode_observation(state.sensed_pose, left)
 
 
+def jammed_last(state: PegInHoleState) -> bool:
+    """Whether the push that led to ``state`` jammed (False right after reset)."""
+    return state.last_push is not None and bool(state.last_push.result.jammed)
+
+
+def jam_failed(config: PegInHoleConfig, state: PegInHoleState) -> bool:
+    """Whether ``state`` ends its episode by a jam: its push jammed under ``jam="fail"``."""
+    return config.jam == "fail" and jammed_last(state)
+
+
 def terminal(config: PegInHoleConfig, state: PegInHoleState) -> bool:
-    """Success (true pose at the goal) or failure (true centre out of the field of view)."""
-    return is_success(state.true_pose) or not in_view(state.true_pose)
+    """Success (true pose at the goal) or failure (true centre out of the field of view,
+    or with ``jam="fail"`` a jammed push)."""
+    return is_success(state.true_pose) or not in_view(state.true_pose) or jam_failed(config, state)
 
 
 def truncated(config: PegInHoleConfig, state: PegInHoleState) -> bool:
@@ -685,8 +713,11 @@ def episode_over(config: PegInHoleConfig, state: PegInHoleState) -> str | None:
 def episodes_over(config: PegInHoleConfig, states: Sequence[PegInHoleState]) -> np.ndarray:
     """Whether each state ends its episode (:func:`episode_over` is not None), shape (N,)."""
     poses = np.array([s.true_pose for s in states])
-    return (successes(poses) | ~in_views(poses)
+    over = (successes(poses) | ~in_views(poses)
             | (np.array([s.pushes for s in states]) >= config.max_pushes))
+    if config.jam == "fail":
+        over |= np.array([jammed_last(s) for s in states], dtype=np.bool_)
+    return over
 
 
 def potential(config: PegInHoleConfig, pose) -> float:
@@ -697,28 +728,35 @@ def potential(config: PegInHoleConfig, pose) -> float:
 
 def reward(config: PegInHoleConfig, state: PegInHoleState, next_state: PegInHoleState) -> float:
     """Progress in :func:`potential`, minus the push and time costs, plus the success
-    or failure term (see the env's docstring)."""
+    or failure term, minus the jam penalty (see the env's docstring)."""
     push_time_s = next_state.elapsed_s - state.elapsed_s
     value = (potential(config, next_state.true_pose) - potential(config, state.true_pose)
              - config.push_cost - config.time_cost_per_s * push_time_s)
-    if is_success(next_state.true_pose):
+    failed = jam_failed(config, next_state)
+    if is_success(next_state.true_pose) and not failed:
         value += config.success_reward
-    elif not in_view(next_state.true_pose):
+    elif failed or not in_view(next_state.true_pose):
         value += config.failure_reward
+    if config.jam == "penalty" and jammed_last(next_state):
+        value -= config.jam_penalty
     return float(value)
 
 
 def step_info(config: PegInHoleConfig, state: PegInHoleState) -> dict[str, Any]:
     """The ``info`` dict for ``state`` (see the env's docstring)."""
-    return _info(config, state, is_success(state.true_pose), in_view(state.true_pose))
+    failed = jam_failed(config, state)
+    return _info(config, state, is_success(state.true_pose) and not failed, in_view(state.true_pose),
+                 failed)
 
 
-def _info(config: PegInHoleConfig, state: PegInHoleState, success: bool, view: bool) -> dict[str, Any]:
+def _info(config: PegInHoleConfig, state: PegInHoleState, success: bool, view: bool,
+          failed: bool) -> dict[str, Any]:
     info: dict[str, Any] = {
         "true_pose": state.true_pose.copy(),
         "sensed_pose": state.sensed_pose.copy(),
         "is_success": success,
         "in_view": view,
+        "outcome": episode_outcome(success, view, failed, state.pushes >= config.max_pushes),
         "elapsed_s": float(state.elapsed_s),
         "pushes": int(state.pushes),
         "jams": int(state.jams),
@@ -727,6 +765,7 @@ def _info(config: PegInHoleConfig, state: PegInHoleState, success: bool, view: b
     push = state.last_push
     if push is not None:
         info["jammed"] = push.result.jammed
+        info["max_tip_force"] = max_tip_force(push.result)
         info["contact_modes"] = _sorted_modes(frozenset(push.result.modes_seen))
         info["push_time_s"] = float(push.push_time_s)
         info["travel_um"] = float(push.travel_um)
@@ -734,6 +773,16 @@ def _info(config: PegInHoleConfig, state: PegInHoleState, success: bool, view: b
         if config.record_trajectory:
             info["trajectory"] = PushTrajectory(push.result)
     return info
+
+
+def max_tip_force(result: PushResult | PushSummary) -> float:
+    """``info["max_tip_force"]``: the push's largest tip normal force (the unit of
+    :attr:`~meso_gym.simulator.PushResult.normal_force_uN`), the simulator's, or where an
+    engine reports none (pymunk) the largest in its record."""
+    value = result.max_normal_force_uN
+    if value is None:
+        return float(np.max(result.normal_force_uN, initial=0.0))
+    return float(value)
 
 
 @functools.lru_cache(maxsize=512)
@@ -760,39 +809,45 @@ def step_outcomes(config: PegInHoleConfig, states: Sequence[PegInHoleState],
     :returns: ``(observations (N, 5) float32, rewards, terminated, truncated, infos)``,
         the last four lists of Python floats, bools and dicts.
     """
-    obs, value, success, view, truncated_ = outcome_arrays(
+    obs, value, success, view, truncated_, failed = outcome_arrays(
         config, np.array([s.true_pose for s in states]), np.array([s.true_pose for s in next_states]),
         np.array([s.elapsed_s for s in states]), np.array([s.elapsed_s for s in next_states]),
-        np.array([s.pushes for s in next_states]), np.array([s.sensed_pose for s in next_states]))
-    success_list, view_list = success.tolist(), view.tolist()
-    infos = [_info(config, s, ok, seen) for s, ok, seen in zip(next_states, success_list, view_list,
-                                                                strict=True)]
-    terminated = [ok or not seen for ok, seen in zip(success_list, view_list, strict=True)]
+        np.array([s.pushes for s in next_states]), np.array([s.sensed_pose for s in next_states]),
+        np.array([jammed_last(s) for s in next_states], dtype=np.bool_))
+    success_list, view_list, failed_list = success.tolist(), view.tolist(), failed.tolist()
+    infos = [_info(config, s, ok, seen, jam) for s, ok, seen, jam
+             in zip(next_states, success_list, view_list, failed_list, strict=True)]
+    terminated = [ok or not seen or jam for ok, seen, jam in zip(success_list, view_list, failed_list,
+                                                                 strict=True)]
     return obs, value.tolist(), terminated, truncated_.tolist(), infos
 
 
 def outcome_arrays(config: PegInHoleConfig, old_poses: np.ndarray, new_poses: np.ndarray,
                    old_elapsed_s: np.ndarray, new_elapsed_s: np.ndarray, pushes: np.ndarray,
-                   sensed_poses: np.ndarray):
+                   sensed_poses: np.ndarray, jammed: np.ndarray):
     """:func:`step_outcomes` of steps given as arrays: true poses before and after
     ``(x µm, y µm, θ rad)`` (N, 3), episode times before and after (s) (N,), pushes done
-    after (N,) and the sensed poses after (N, 3).
+    after (N,), the sensed poses after (N, 3) and whether each push jammed (N,).
 
     :returns: ``(observations (N, 5) float32, rewards (N,), success (N,), in view (N,),
-        truncated (N,))``.
+        truncated (N,), jam failures (N,))``; a jam failure (``jam="fail"``) is never a
+        success.
     """
     dist = goal_distances_um(new_poses)
     angle = angle_errors_pi_rad(new_poses[:, 2], GOAL_POSE[2])
-    success, view = successes(new_poses, dist, angle), in_views(new_poses)
+    failed = jammed & (config.jam == "fail")
+    success, view = successes(new_poses, dist, angle) & ~failed, in_views(new_poses)
     old_potential = -(goal_distances_um(old_poses) / config.progress_position_um
                       + angle_errors_pi_rad(old_poses[:, 2], GOAL_POSE[2]) / config.progress_angle_rad)
     new_potential = -(dist / config.progress_position_um + angle / config.progress_angle_rad)
     push_time_s = new_elapsed_s - old_elapsed_s
     value = new_potential - old_potential - config.push_cost - config.time_cost_per_s * push_time_s
     value = np.where(success, value + config.success_reward,
-                     np.where(view, value, value + config.failure_reward))
+                     np.where(view & ~failed, value, value + config.failure_reward))
+    if config.jam == "penalty":
+        value = np.where(jammed, value - config.jam_penalty, value)
     obs = encode_observations(sensed_poses, np.maximum(config.max_pushes - pushes, 0) / config.max_pushes)
-    return obs, value, success, view, pushes >= config.max_pushes
+    return obs, value, success, view, pushes >= config.max_pushes, failed
 
 
 # ---- spaces ----------------------------------------------------------------------------------
@@ -1018,8 +1073,12 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     With the true poses ``q → q'`` of a push and ``Φ(q) = −(|p|/1000 µm + Δθ/(π/2))``
     (``Δθ`` the orientation error modulo π, in [0, π/2]):
     ``r = Φ(q') − Φ(q) − 0.01 − 0.001/s × push time`` plus **+10** on success and
-    **−10** on leaving the field of view. Slow pushes cost time (a 1000 µm push costs
-    0.010 at 140 µm/s and 0.138 at 7.4 µm/s, overhead included).
+    **−10** (``failure_reward``) on a failure: leaving the field of view, or a jam with
+    ``jam="fail"`` (v2's default; a jammed push is then never a success). With
+    ``jam="penalty"`` a jammed push costs ``jam_penalty`` (default 1.0, in reward units)
+    and the episode goes on; with ``jam="free"`` (v1) a jam costs only its time. Slow
+    pushes cost time (a 1000 µm push costs 0.010 at 140 µm/s and 0.138 at 7.4 µm/s,
+    overhead included).
 
     ## Starting State
 
@@ -1043,7 +1102,8 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
 
     * **Terminated, success**: the true centre within 76 µm of the origin and the true
       orientation within 5° of 0 modulo π (``info["is_success"]``).
-    * **Terminated, failure**: the true centre leaves the field of view.
+    * **Terminated, failure**: the true centre leaves the field of view, or (with
+      ``jam="fail"``, v2's default) a push jams.
     * **Truncated**: ``max_pushes`` pushes done (default 10). This one number sets the
       length everywhere: the id is registered without a ``TimeLimit`` (the env
       truncates itself), ``gym.make_vec`` and both vector envs take it too.
@@ -1059,21 +1119,41 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     ``gymnasium.error.ResetNeeded`` until ``reset``: the part is not pushed on and no
     reward is paid twice.
 
-    A push that jams (the part wedged between probes, no rigid solution) stops there and
-    ends the step normally with ``info["jammed"] = True``; it is not an error.
+    A push that jams (the part wedged between probes, no rigid solution: on a real plate a
+    crushed part, a bent probe or a part that flips out) stops there with
+    ``info["jammed"] = True``; it is never an error. What it does to the episode is the
+    ``jam`` argument's: ``"fail"`` (v2) ends it, terminated, as a failure;
+    ``"penalty"`` charges ``jam_penalty``; ``"free"`` (v1) only counts it.
+
+    ``info["outcome"]`` names where the episode stands, at reset and every step:
+    ``"running"``, or at its end ``"success"``, ``"jammed"`` (``jam="fail"``),
+    ``"fov_exit"`` or ``"out_of_pushes"`` (truncated; :data:`meso_gym.task.OUTCOMES`).
 
     ## Information
 
     ``true_pose`` (θ continuous, *not* wrapped: any real number, as the simulator
     integrated it; ``wrap_angle_pi`` gives the [0, π) value), ``sensed_pose`` (θ in
     [0, π), what the observation encodes), ``is_success``, ``in_view``, ``elapsed_s``
-    (episode time), ``pushes``, ``jams``, ``params`` (this episode's true parameters,
-    named as in the reset options, β as ``beta_deg``); after a push also ``jammed``,
-    ``contact_modes`` (sorted names seen), ``push_time_s``, ``travel_um``,
+    (episode time), ``outcome`` (see Episode End), ``pushes``, ``jams``, ``params`` (this
+    episode's true parameters, named as in the reset options, β as ``beta_deg``); after
+    a push also ``jammed`` (this push jammed), ``max_tip_force`` (this push's largest
+    tip normal force, see below), ``contact_modes`` (sorted names seen), ``push_time_s``, ``travel_um``,
     ``backoff_um`` (DTP, STP) and ``trajectory``, a :class:`PushTrajectory` with
     ``times_s``, ``poses``, ``tip_positions_um`` and ``modes`` (read-only copies).
     ``true_pose``, ``sensed_pose`` and ``backoff_um`` are the caller's own copies:
     nothing in ``info`` shares memory with the env's state.
+
+    ``max_tip_force`` is in the model's force unit, that of
+    :attr:`~meso_gym.simulator.PushResult.normal_force_uN`: ``e_x`` (the paper's 160.89)
+    × µm/s, the balance ``E q̇ = Σ w λ`` with ``q̇`` in µm/s (the paper's units of
+    ``E`` are not consistent, so read it as relative, not as µN). It is the largest over
+    the simulator's steps (the ``"ode"`` integrator's segment ends), with or without a
+    kept trajectory, and as large as any sample of the trajectory's forces (with fixed
+    steps and every step recorded, ``record_um <= step_um``, their largest). Issue 27
+    measured ~4e5 for the planner's largest push against ~1e10 where PPO's pushes
+    wedged the part; a jam met at first contact (two tips squeezing the part on one
+    line) can stop at ordinary forces (2.2e4): ``jammed`` says whether a push jammed,
+    and ``max_tip_force`` lets a user set a force limit of their own.
 
     ## Arguments
 
@@ -1086,9 +1166,14 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     | `standoff_um` | `20.0` | probe start gap from the sensed part (µm) |
     | `record_trajectory` | `True` | put the push trajectory in `info` (the vector envs' default: `False`) |
     | `backend` | `"quasi-static"` | push engine: the stepper, or `"pymunk"` (about 100× slower) |
-    | `integrator` | `"fixed"` | the stepper's integrator: `"fixed"` steps, or `"ode"` (3–8× faster) |
+    | `integrator` | `"fixed"` (v2 `"ode"`) | the integrator: `"fixed"` steps, or `"ode"` (3–8× faster) |
+    | `jam` | `"free"` (v2 `"fail"`) | a jam: costs its time, `"penalty"`: `jam_penalty`, `"fail"`: ends it |
+    | `jam_penalty` | `1.0` | reward cost of a jammed push with `jam="penalty"` (reward units) |
 
-    Other :class:`PegInHoleConfig` fields (reward weights, simulator step) are accepted
+    The defaults are v1's; ``gym.make("meso_gym/PegInHole-v2")`` passes v2's
+    (:data:`meso_gym.envs.ENV_DEFAULTS`), which a directly built env or
+    :class:`~meso_gym.envs.vector.PegInHoleVecEnv` takes as keywords. Other
+    :class:`PegInHoleConfig` fields (reward weights, simulator step) are accepted
     as keywords too; every value is checked when the env is made (``ValueError``), an
     unknown name is a ``TypeError``.
 
@@ -1118,6 +1203,23 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
 
     ## Version History
 
+    * v2 (issue 27): **jams are an outcome**. ``jam="fail"`` is the default: a jammed
+      push ends the episode (terminated) as a failure, ``failure_reward`` added, never a
+      success, ``info["outcome"] == "jammed"``. v1 charged a jam only its time, which
+      rewarded policies for using jams as a brake (PPO jammed in 3–17 % of its pushes).
+      ``jam="penalty"`` (cost ``jam_penalty``, the episode goes on) and ``jam="free"``
+      (v1) remain. **The default integrator is ``"ode"``** (event-driven), not
+      ``"fixed"`` 2 µm steps: against a fixed-step reference at 0.25 µm (``.venv/bin/python
+      scripts/benchmark_ode.py``, ``results/benchmark_ode.md``) its final poses are within
+      0.0675 µm / 0.0129° on the paper's primitives (fixed steps: 0.462 µm / 0.109°),
+      0.343 µm / 0.044° on 300 random pushes (fixed: 1.59 µm / 0.414°) and 0.262 µm /
+      0.0416° on 100 contact-rich ones (fixed: 2.69 µm / 0.443°), the worst case of the
+      pushes within 1 µm / 0.05° (the 4 beyond it are the reference's own error, by finer
+      references), both finding the same 134 jams; and its pushes are 2.9–8.0× faster.
+      So v2 episodes differ from v1's in every push's last bits, and in jams. v1 stays
+      registered with its defaults (``jam="free"``, ``"fixed"``), bit for bit, for the
+      published v1 figures; both versions report ``info["outcome"]`` and
+      ``info["max_tip_force"]`` (no v1 episode's bits change).
     * v1, later (issue 26; no episode's bits change): ``gym.make(...,
       max_episode_steps=N)`` sets the episode length where ``max_pushes`` is not given
       (before, the env ended at its default 10 whatever ``N``, and a shorter ``N`` cut
@@ -1334,7 +1436,8 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         if self._viewer is None:
             from meso_gym import rendering
 
-            self._viewer = rendering.HumanViewer(fps=self.metadata["render_fps"], title=ENV_ID)
+            self._viewer = rendering.HumanViewer(fps=self.metadata["render_fps"],
+                                                 title=self.spec.id if self.spec else ENV_ID)
         self._viewer.show(frame)
         return None
 
