@@ -51,7 +51,7 @@ from tqdm import tqdm
 import meso_gym  # noqa: F401  (registers the env)
 from agents.registry import KINDS, load_agent, parse_spec
 from agents.stats import wilson
-from meso_gym.envs import ENV_ID
+from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
 from meso_gym.envs.peg_in_hole import (
     GOAL_ANGLE_TOL_RAD,
     GOAL_POSITION_TOL_UM,
@@ -66,14 +66,15 @@ EPISODE_FIELDS = (
     "final_x_um", "final_y_um", "final_theta_deg", "position_error_um", "angle_error_deg",
     "decisions", "decision_ms", "episode_s", "episode_cpu_s", "error",
 )
-"""Columns of an episode row. ``outcome``: ``success``, ``fov_exit`` (the part left the
-field of view), ``out_of_pushes`` (truncated) or ``agent_error``; ``jams``: jammed
-pushes; ``params``: the episode's true parameters (``info["params"]`` as JSON); ``x0_um`` …:
+"""Columns of an episode row. ``outcome``: ``success``, ``jammed`` (v2: a push jammed,
+which ends the episode as a failure), ``fov_exit`` (the part left the field of view),
+``out_of_pushes`` (truncated) or ``agent_error``; ``jams``: jammed pushes; ``params``: the
+episode's true parameters (``info["params"]`` as JSON); ``x0_um`` …:
 the initial true pose; ``decision_ms``: each ``predict`` call's wall time, ``;``-joined;
 ``episode_s``, ``episode_cpu_s``: the episode's wall and CPU time (the worker's process)."""
 TIMING_FIELDS = ("decision_ms", "episode_s", "episode_cpu_s")
 """Measured columns, which differ between two runs of the same cell."""
-OUTCOMES = ("success", "fov_exit", "out_of_pushes", "agent_error")
+OUTCOMES = ("success", "jammed", "fov_exit", "out_of_pushes", "agent_error")
 
 
 class HarnessError(RuntimeError):
@@ -146,10 +147,16 @@ def _in_space(space: gym.Space, action) -> bool:
         return False
 
 
-def make_env(test_set: str, init: str) -> gym.Env:
+ENV_IDS = {"v1": ENV_ID_V1, "v2": ENV_ID_V2}
+"""The env versions a benchmark runs on, by name. v2 (the default) ends an episode as a
+failure when a push jams; v1 (jams cost only their time) remakes the published v1 figures."""
+DEFAULT_ENV_ID = ENV_ID_V2
+
+
+def make_env(test_set: str, init: str, env_id: str = DEFAULT_ENV_ID) -> gym.Env:
     """The benchmark's env for a cell (no trajectories recorded in ``info``)."""
     uset, backend = split_test_set(test_set)
-    return gym.make(ENV_ID, uncertainty=uset, init=init, record_trajectory=False, backend=backend)
+    return gym.make(env_id, uncertainty=uset, init=init, record_trajectory=False, backend=backend)
 
 
 def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str = "",
@@ -199,6 +206,8 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
         outcome = "agent_error"
     elif success:
         outcome = "success"
+    elif info.get("outcome") == "jammed":  # v2: a jam ended the episode
+        outcome = "jammed"
     elif not info["in_view"]:
         outcome = "fov_exit"
     else:
@@ -229,6 +238,8 @@ class Cell:
     seed_start: int
     fingerprint: str = ""
     """:func:`agent_fingerprint` of the agent and the env when the cell was made ("": none)."""
+    env_id: str = DEFAULT_ENV_ID
+    """The env the episodes run on (:data:`ENV_IDS`)."""
 
     @property
     def seeds(self) -> range:
@@ -242,7 +253,8 @@ class Cell:
         agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", self.agent).strip("-.")  # a run folder's path too
         if agent != self.agent.replace(":", "-"):
             agent += "-" + hashlib.sha256(self.agent.encode()).hexdigest()[:8]
-        return (f"{agent}__{self.test_set}__{self.init}"
+        version = self.env_id.rsplit("-", 1)[-1]
+        return (f"{agent}__{self.test_set}__{self.init}__{version}"
                 f"__s{self.seed_start}_n{self.episodes}{tag}.csv")
 
 
@@ -292,8 +304,11 @@ def agent_fingerprint(spec: str) -> str:
 
 
 def make_cells(agents: Sequence[str], test_sets: Sequence[str], inits: Sequence[str],
-               episodes: int, seed_start: int) -> list[Cell]:
-    """Every agent × test set × init, in that order (specs and names checked)."""
+               episodes: int, seed_start: int, env_id: str = DEFAULT_ENV_ID) -> list[Cell]:
+    """Every agent × test set × init, in that order (specs and names checked), on
+    ``env_id``."""
+    if env_id not in ENV_IDS.values():
+        raise ValueError(f"unknown env {env_id!r}; valid are {', '.join(ENV_IDS.values())}")
     for spec in agents:
         parse_spec(spec)
     if episodes < 1:
@@ -302,12 +317,12 @@ def make_cells(agents: Sequence[str], test_sets: Sequence[str], inits: Sequence[
         raise ValueError(f"seed_start must be >= 0, got {seed_start}")
     test_sets, inits = check_test_sets(test_sets), check_inits(inits)
     prints = {a: agent_fingerprint(a) for a in agents}
-    return [Cell(a, t, i, episodes, seed_start, prints[a])
+    return [Cell(a, t, i, episodes, seed_start, prints[a], env_id)
             for a in agents for t in test_sets for i in inits]
 
 
 _WORKER_AGENTS: dict[str, object] = {}
-_WORKER_ENVS: dict[tuple[str, str], gym.Env] = {}
+_WORKER_ENVS: dict[tuple[str, str, str], gym.Env] = {}
 
 
 def threads_per_worker(processes: int) -> int:
@@ -373,21 +388,21 @@ def _cell_name(spec: str, test_set: str, init: str, seeds: Sequence[int] = ()) -
     return where + (f", seeds {seeds[0]}-{seeds[-1]}" if len(seeds) else "")
 
 
-def prepare(spec: str, test_set: str, init: str) -> tuple[object, gym.Env]:
+def prepare(spec: str, test_set: str, init: str, env_id: str = DEFAULT_ENV_ID) -> tuple[object, gym.Env]:
     """The agent and env of a cell, cached per process, warmed up (:func:`warm_up`) the
     first time each pair is made.
 
     :raises HarnessError: loading the agent, making the env or warming them up failed.
     """
     agent = _WORKER_AGENTS.get(spec)
-    env = _WORKER_ENVS.get((test_set, init))
+    env = _WORKER_ENVS.get((env_id, test_set, init))
     if agent is not None and env is not None:
         return agent, env
     try:
         if agent is None:
             agent = _WORKER_AGENTS[spec] = load_agent(spec)
         if env is None:
-            env = _WORKER_ENVS[(test_set, init)] = make_env(test_set, init)
+            env = _WORKER_ENVS[(env_id, test_set, init)] = make_env(test_set, init, env_id)
         warm_up(agent, env)
     except Exception as exc:
         _reraise_interrupt(exc)
@@ -397,11 +412,12 @@ def prepare(spec: str, test_set: str, init: str) -> tuple[object, gym.Env]:
     return agent, env
 
 
-def run_chunk(spec: str, test_set: str, init: str, seeds: Sequence[int]) -> list[dict]:
+def run_chunk(spec: str, test_set: str, init: str, seeds: Sequence[int],
+              env_id: str = DEFAULT_ENV_ID) -> list[dict]:
     """Rows of the episodes ``seeds`` of one cell; agents and envs are cached per process
     (:func:`prepare`). From a worker process, an exception reaches the main process with
     the worker's traceback as its ``__cause__`` (``concurrent.futures``' own)."""
-    agent, env = prepare(spec, test_set, init)
+    agent, env = prepare(spec, test_set, init, env_id)
     return [run_episode(agent, env, s, spec=spec, test_set=test_set, init=init) for s in seeds]
 
 
@@ -428,7 +444,7 @@ def warm_up_agents(cells: Sequence[Cell], log: Callable[[str], None] = print,
         if threads is not None:
             numba.set_num_threads(threads)
         for cell in firsts.values():
-            prepare(cell.agent, cell.test_set, cell.init)
+            prepare(cell.agent, cell.test_set, cell.init, cell.env_id)
     finally:
         numba.set_num_threads(before)
     seconds = time.perf_counter() - t0
@@ -537,12 +553,12 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
         if workers <= 1:
             for cell in pending:
                 for seeds in chunks[cell]:
-                    finish(cell, run_chunk(cell.agent, cell.test_set, cell.init, seeds))
+                    finish(cell, run_chunk(cell.agent, cell.test_set, cell.init, seeds, cell.env_id))
         else:
             ctx = multiprocessing.get_context("spawn")
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                         initializer=_worker_init) as pool:
-                futures = {pool.submit(run_chunk, cell.agent, cell.test_set, cell.init, seeds):
+                futures = {pool.submit(run_chunk, cell.agent, cell.test_set, cell.init, seeds, cell.env_id):
                            (cell, seeds) for cell in pending for seeds in chunks[cell]}
                 try:
                     for future in cf.as_completed(futures):
@@ -634,6 +650,7 @@ def summarize(cell: Cell, rows: Sequence[dict]) -> dict:
         "jams": sum(r["jams"] for r in rows),
         "jammed_episodes": sum(r["jams"] > 0 for r in rows),
         "jam_free_successes": sum(r["success"] and r["jams"] == 0 for r in rows),
+        "jam_failures": sum(r["outcome"] == "jammed" for r in rows),
         "fov_exits": sum(r["outcome"] == "fov_exit" for r in rows),
         "out_of_pushes": sum(r["outcome"] == "out_of_pushes" for r in rows),
         "agent_errors": sum(r["outcome"] == "agent_error" for r in rows),
@@ -768,7 +785,11 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
              f"initial-pose draws for every agent). Success: the true centre within "
              f"{GOAL_POSITION_TOL_UM:.0f} µm and the orientation within "
              f"{math.degrees(GOAL_ANGLE_TOL_RAD):.0f}° of the slot, in at most the env's push limit.",
-             ""]
+             "", f"Env `{meta.get('env_id', DEFAULT_ENV_ID)}`: " + (
+                 "a jammed push ends the episode as a failure (`jammed`)." if meta.get(
+                     "env_id", DEFAULT_ENV_ID) == ENV_ID_V2 else
+                 "a jam costs only its time (v1); `jam-free successes` count the successes of "
+                 "episodes without one."), ""]
     n_episodes = sum(s["episodes"] for s in summary)
     cpu_s = sum(s["episode_cpu_s"]["mean"] * s["episodes"] for s in summary)
     lines += [f"CPU time of the episodes {cpu_s:.0f} s ({1000 * cpu_s / max(1, n_episodes):.0f} ms "

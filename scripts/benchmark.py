@@ -28,6 +28,8 @@ import traceback
 from pathlib import Path
 
 from agents.benchmark import (
+    DEFAULT_ENV_ID,
+    ENV_IDS,
     HarnessError,
     cell_table,
     check_inits,
@@ -38,7 +40,6 @@ from agents.benchmark import (
     write_outputs,
 )
 from agents.registry import load_agent, parse_spec
-from meso_gym.envs import ENV_ID
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 DEFAULT_AGENTS = ("planner:paper", "ppo:paper", "nominal-planner", "random")
@@ -99,6 +100,11 @@ def main(argv=None) -> int:
     ap.add_argument("--full", action="store_true", help="the full run: every planner, every committed "
                     "PPO model (the selected seed and each training seed), nominal-planner and random, "
                     f"on every set and init, {FULL_EPISODES} episodes")
+    ap.add_argument("--env", choices=sorted(ENV_IDS), default=next(k for k, v in ENV_IDS.items()
+                                                                   if v == DEFAULT_ENV_ID),
+                    help="the env version: v2 (default: a jammed push ends the episode as a failure, "
+                    "the event-driven integrator) or v1 (jams cost only their time, fixed steps: the "
+                    "published v1 figures)")
     ap.add_argument("--fresh", action="store_true", help="run every cell again, ignoring stored ones")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--gzip-episodes", action="store_true", help="write episodes.csv.gz instead of "
@@ -138,7 +144,7 @@ def main(argv=None) -> int:
                                                                 else DEFAULT_EPISODES)
     out = Path(args.out or ("results/benchmark_full" if args.full else "results/benchmark"))
     try:
-        cells = make_cells(agents, test_sets, inits, episodes, args.seed_start)
+        cells = make_cells(agents, test_sets, inits, episodes, args.seed_start, ENV_IDS[args.env])
     except ValueError as exc:
         ap.error(str(exc))
     if args.workers < 1:
@@ -147,7 +153,8 @@ def main(argv=None) -> int:
     if args.fresh:
         for cell in cells:
             (cells_dir / cell.filename).unlink(missing_ok=True)
-    print(f"{len(agents)} agents ({', '.join(agents)}) x test sets {', '.join(test_sets)} x init "
+    print(f"{ENV_IDS[args.env]}: {len(agents)} agents ({', '.join(agents)}) x test sets "
+          f"{', '.join(test_sets)} x init "
           f"{', '.join(inits)}: {len(cells)} cells of {episodes} episodes from seed {args.seed_start}, "
           f"{args.workers} worker(s)", file=sys.stderr)
     resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
@@ -168,7 +175,7 @@ def main(argv=None) -> int:
         return 1
     command = " ".join([Path(sys.executable).name, "scripts/benchmark.py",
                         *(sys.argv[1:] if argv is None else argv)])
-    meta = {"command": command, "env_id": ENV_ID, "wall_s": round(time.time() - t0, 1),
+    meta = {"command": command, "env_id": ENV_IDS[args.env], "wall_s": round(time.time() - t0, 1),
             "workers": args.workers, "cells_run": len(cells) - resumed, "cells_resumed": resumed,
             "agents": agents, "test_sets": test_sets, "inits": inits,
             "episodes": episodes, "seed_start": args.seed_start, "notes": notes}

@@ -187,8 +187,8 @@ def test_an_env_failure_stops_the_run_and_keeps_the_stored_cells(tmp_path, monke
     assert isinstance(caught.value.__cause__, RuntimeError)
 
     real_make_env = bm.make_env
-    monkeypatch.setattr(bm, "make_env", lambda t, i: _EnvBreaksAt(real_make_env(t, i), 5)
-                        if i == "wide" else real_make_env(t, i))
+    monkeypatch.setattr(bm, "make_env", lambda t, i, e: _EnvBreaksAt(real_make_env(t, i, e), 5)
+                        if i == "wide" else real_make_env(t, i, e))
     monkeypatch.setattr(bm, "_WORKER_ENVS", {})
     cells = bm.make_cells(["random"], ["paper"], ["paper", "wide"], 3, 3)
     with pytest.raises(bm.HarnessError, match="wide"):
@@ -303,11 +303,11 @@ def test_a_resumed_run_equals_a_fresh_one(tmp_path, monkeypatch):
 
     real_chunk, calls = bm.run_chunk, []
 
-    def interrupted(spec, test_set, init, seeds):
+    def interrupted(spec, test_set, init, seeds, env_id):
         if (spec, test_set) == ("planner:paper", "nominal"):
             raise KeyboardInterrupt
         calls.append((spec, test_set))
-        return real_chunk(spec, test_set, init, seeds)
+        return real_chunk(spec, test_set, init, seeds, env_id)
 
     monkeypatch.setattr(bm, "run_chunk", interrupted)
     with pytest.raises(KeyboardInterrupt):
@@ -579,3 +579,22 @@ def test_the_paired_tests_carry_their_holm_adjusted_p_values():
             for a, k in (("planner:paper", 19), ("nominal-planner", 8), ("random", 1))}
     tests = bm.pairwise_mcnemar({bm.Cell(a, "paper", "paper", 20, 0): r for a, r in rows.items()})
     assert [t["p_holm"] for t in tests] == pytest.approx(bm.holm([t["p_value"] for t in tests]))
+
+
+def test_a_jam_ends_a_v2_episode_as_its_own_outcome_and_v1_cells_are_apart():
+    v2 = bm.make_env("paper", "wide")
+    assert v2.spec.id == bm.ENV_IDS["v2"] == bm.DEFAULT_ENV_ID
+    agent = load_agent("random")
+    rows = [bm.run_episode(agent, v2, s, spec="random", test_set="paper", init="wide") for s in range(6)]
+    jammed = [r for r in rows if r["outcome"] == "jammed"]
+    assert jammed, "random pushes jam often; none did in 6 episodes"
+    assert all(r["jams"] == 1 and r["success"] == 0 for r in jammed)
+    summary = bm.summarize(bm.Cell("random", "paper", "wide", 6, 0), rows)
+    assert summary["jam_failures"] == len(jammed)
+    v1 = bm.make_env("paper", "wide", bm.ENV_IDS["v1"])
+    row = bm.run_episode(agent, v1, jammed[0]["seed"], spec="random", test_set="paper", init="wide")
+    assert row["outcome"] != "jammed"  # v1: a jam costs only its time
+    (c1,), (c2,) = (bm.make_cells(["random"], ["paper"], ["wide"], 3, 0, bm.ENV_IDS[v]) for v in ("v1", "v2"))
+    assert c1.filename != c2.filename and "__v1__" in c1.filename and "__v2__" in c2.filename
+    with pytest.raises(ValueError, match="unknown env 'meso_gym/PegInHole-v9'"):
+        bm.make_cells(["random"], ["paper"], ["wide"], 3, 0, "meso_gym/PegInHole-v9")
