@@ -11,6 +11,11 @@
 * :class:`OpenLoopPlannerAgent` (``planner:<set>:open-loop``): the planner's first plan,
   predicted on the nominal model from the first observation, executed without looking
   at another observation: separates feedback from robustness.
+
+Their reference is ``margin-planner`` (:class:`agents.registry.MarginPlannerAgent`, the
+planner's primitives at the robust closed-form separation, no robust search and no corner
+checks) as well as ``planner:<set>``: what an ingredient buys is what it adds beyond that
+one margin (``results/benchmark_ablations_margin/``).
 """
 
 from __future__ import annotations

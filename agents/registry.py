@@ -4,9 +4,14 @@
 spec                     agent
 ======================== ==========================================================
 ``planner:<set>``        :class:`agents.planner.PlannerAgent` built for that set
-``nominal-planner``      the same planner on the nominal model alone
+``nominal-planner``      the same planner on the nominal model alone, zero margin
                          (:class:`NominalPlannerAgent`: no robust search, no
-                         parameter-corner checks, no placement-error margins)
+                         parameter-corner checks, no placement-error margins, the
+                         rotation separation jam-free at the nominal μ only)
+``margin-planner[:<set>]`` the nominal planner with one margin: the rotation separation
+                         at the robust closed form for the set's μ range (default set
+                         ``paper``: 901.6 µm) (:class:`MarginPlannerAgent`: still no
+                         robust search, no corner checks, no other placement margins)
 ``ppo:<set>``            the committed PPO policy trained on that set (its best seed),
                          from ``agents.ppo_agent.load_ppo_agent``
 ``ppo:<set>:seed<k>``    the committed PPO policy of training seed ``k``
@@ -42,21 +47,22 @@ from pathlib import Path
 
 from agents.planner import PlannerAgent
 from agents.random_agent import RandomAgent
+from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
-SPEC_FORMS = ("planner:<set>", "nominal-planner", "ppo:<set>", "ppo:<set>:seed<k>", "ppo:<run folder>",
-              "<run folder>", "random", "planner:<set>:fixed-t2", "planner:<set>:open-loop",
-              "planner:<set>:narrower", "paper-plan", "paper-plan:corrected-dv")
+SPEC_FORMS = ("planner:<set>", "nominal-planner", "margin-planner", "margin-planner:<set>", "ppo:<set>",
+              "ppo:<set>:seed<k>", "ppo:<run folder>", "<run folder>", "random", "planner:<set>:fixed-t2",
+              "planner:<set>:open-loop", "planner:<set>:narrower", "paper-plan", "paper-plan:corrected-dv")
 """The forms :func:`load_agent` accepts."""
 PLANNER_ABLATIONS = ("fixed-t2", "open-loop", "narrower")
 """The variants of ``planner:<set>:<variant>``; their kind is ``planner-<variant>``."""
-KINDS = ("planner", "ppo", "nominal-planner", "random", "planner-fixed-t2", "planner-open-loop",
-         "planner-narrower", "paper-plan", "paper-plan-corrected-dv")
+KINDS = ("planner", "ppo", "margin-planner", "nominal-planner", "random", "planner-fixed-t2",
+         "planner-open-loop", "planner-narrower", "paper-plan", "paper-plan-corrected-dv")
 """The kinds :func:`parse_spec` returns."""
 
 _PPO_SEED = re.compile(r"seed(\d+)")
-_NAMED_AGENTS = ("planner", "nominal-planner", "ppo", "random", "paper-plan")
+_NAMED_AGENTS = ("planner", "nominal-planner", "margin-planner", "ppo", "random", "paper-plan")
 """The first words of the specs that are not a bare run folder."""
 
 
@@ -89,7 +95,8 @@ def parse_spec(spec: str) -> tuple[str, str | None, int | None]:
 
     A run folder (``ppo:<run folder>`` or ``<run folder>``) is ``("ppo", None, None)``:
     the set it was trained on is in its config, which parsing does not read;
-    :func:`run_folder` gives the folder.
+    :func:`run_folder` gives the folder. A bare ``margin-planner`` is
+    ``("margin-planner", "paper", None)``, the set it is built for.
     """
     if not isinstance(spec, str):
         raise _spec_error(repr(spec), "a spec is a string")
@@ -107,6 +114,12 @@ def parse_spec(spec: str) -> tuple[str, str | None, int | None]:
         if len(parts) == 2 and parts[1] == "corrected-dv":
             return "paper-plan-corrected-dv", None, None
         raise _spec_error(spec, "'paper-plan' takes nothing or ':corrected-dv'")
+    if kind == "margin-planner":
+        if len(parts) == 1:
+            return kind, "paper", None
+        if len(parts) == 2 and parts[1] in UNCERTAINTY_SET_NAMES:
+            return kind, parts[1], None
+        raise _spec_error(spec, "'margin-planner' takes nothing or one uncertainty set")
     if kind not in ("planner", "ppo"):
         raise _spec_error(spec, f"unknown agent {kind!r}")
     if len(parts) < 2 or parts[1] not in UNCERTAINTY_SET_NAMES:
@@ -145,6 +158,8 @@ def _load(spec: str):
         return RandomAgent(seed=0)
     if kind == "nominal-planner":
         return NominalPlannerAgent("paper")
+    if kind == "margin-planner":
+        return MarginPlannerAgent(uset)
     if kind == "planner":
         return PlannerAgent(uset)
     if kind == "planner-narrower":
@@ -170,12 +185,13 @@ def _load(spec: str):
 
 
 class NominalPlannerAgent(PlannerAgent):
-    """The planner's primitives planned on the nominal model alone
+    """The planner's primitives planned on the nominal model alone, with zero margin
     (:class:`~meso_gym.planning.planner.Planner` with ``robust=False``): t2 offsets checked
     at the nominal parameters and the sensed tilt only, rotations ranked by their nominal
-    miss with no parameter-corner check, the rotation separation from the nominal μ with
-    no placement-error margin. Against ``planner:<set>`` it measures what the robust
-    search and the corner checks buy.
+    miss with no parameter-corner check, and the rotation separation jam-free at the
+    nominal μ only (``d_w √(1 + μ²) + 2`` µm, 883.4 µm) with no placement-error margin. A
+    part whose true μ is above the nominal one can jam in its rotation. Against
+    :class:`MarginPlannerAgent` it measures what one margin on the separation buys.
 
     :param uncertainty: the set whose nominal parameters it plans with (its bounds are
         ignored).
@@ -184,3 +200,27 @@ class NominalPlannerAgent(PlannerAgent):
     def __init__(self, uncertainty="paper"):
         super().__init__(uncertainty)
         self.planner = Planner(self.uncertainty, robust=False)
+
+
+class MarginPlannerAgent(PlannerAgent):
+    """The nominal planner (:class:`NominalPlannerAgent`) with one margin, the simplest fix
+    for its rotation jams: the rotation separation at the robust closed form
+    :func:`~meso_gym.planning.primitives.rotation_separation`, the corrected eq. 6 bound
+    ``d_w √(1 + μ_max²)`` at the set's largest μ plus both probes' placement errors and
+    2 µm (901.6 µm under ``paper``, 959.8 µm under ``4x``).
+
+    It is *not* the robust planner: no robust search (t2 offsets checked by Lemma 3 at the
+    nominal parameters and the sensed tilt only), no parameter-corner or sensing-corner
+    checks of any push, no placement-error margins anywhere but in that separation, no
+    fall-back rotations. Everything but the separation is the nominal planner's, so
+    against ``nominal-planner`` it measures that margin, and against ``planner:<set>``
+    and its ablations what the robust search and the checks buy beyond it.
+
+    :param uncertainty: the set whose μ range and placement error size the separation
+        and whose nominal parameters it plans with (its other bounds are ignored).
+    """
+
+    def __init__(self, uncertainty="paper"):
+        super().__init__(uncertainty)
+        self.planner = Planner(self.uncertainty, robust=False,
+                               dv_um=prim.rotation_separation(self.uncertainty))

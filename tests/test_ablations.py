@@ -60,3 +60,60 @@ def test_open_loop_replays_its_first_plan_whatever_it_observes():
     # a new episode plans again
     again, _ = agent.predict(obs, episode_start=np.array([True]))
     assert again == plan[0] and agent._next == 1
+
+
+# ---- the margin-only baseline against the zero-margin nominal planner --------------------------
+def rotation_separation_of(command, nominal) -> float:
+    """The tips' vertical separation of an STP/DTP rotation command (µm): from the DTP's pushing
+    tip (its bottom tip for a counter-clockwise set-up, the STP below; its top tip for a
+    clockwise one, the STP above) to the STP."""
+    top, stp = command.dtp_height_um, command.stp_height_um
+    if stp < top:
+        return top - nominal.d4 * math.cos(nominal.beta) - stp
+    return stp - top
+
+
+def test_margin_planner_differs_from_the_nominal_planner_only_in_its_separation():
+    margin, nominal = load_agent("margin-planner"), load_agent("nominal-planner")
+    nom = nominal.planner.nominal
+    assert margin.planner.nominal == nom and not margin.planner.robust and not nominal.planner.robust
+    assert margin.planner.dv_um == pytest.approx(prim.rotation_separation(margin.uncertainty))
+    assert margin.planner.dv_um - nominal.planner.dv_um == pytest.approx(18.19, abs=0.01)
+    env = gym.make(ENV_ID, uncertainty="paper", init="wide")
+    rotations = same = 0
+    for seed in range(6):
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:   # the nominal planner's episode; both decide on each of its observations
+            ours, theirs = margin.decide(obs), nominal.decide(obs)
+            if prim.pushed_edge(theirs_theta := float(0.5 * math.atan2(obs[3], obs[2]) % math.pi)) == "short":
+                assert ours.command == theirs.command, theirs_theta  # x translations: no rotation
+                same += 1
+            for d, dv in ((ours, margin.planner.dv_um), (theirs, nominal.planner.dv_um)):
+                if d.step.startswith("rotation"):
+                    rotations += 1
+                    assert rotation_separation_of(d.command, nom) >= dv - 1e-6
+            obs, _, term, trunc, _ = env.step(theirs.command.as_action())
+            done = term or trunc
+    assert same and rotations
+
+
+def test_margin_planner_succeeds_where_the_nominal_planner_jams():
+    """Seeds of the ``paper`` set whose true μ is high enough to jam the nominal planner's
+    rotation (found by running both): the margin planner solves each without a jam."""
+    env = gym.make(ENV_ID, uncertainty="paper", init="paper")
+
+    def play(agent, seed):
+        obs, info = env.reset(seed=seed)
+        done = False
+        while not done:
+            action, _ = agent.predict(obs)
+            obs, _, term, trunc, info = env.step(action)
+            done = term or trunc
+        return bool(info["is_success"]), int(info["jams"]), float(info["params"]["mu"])
+
+    margin, nominal = load_agent("margin-planner"), load_agent("nominal-planner")
+    for seed in (0, 4, 7, 13):
+        ok, jams, mu = play(nominal, seed)
+        assert not ok and jams >= 1 and mu > nominal.planner.nominal.mu
+        assert play(margin, seed)[:2] == (True, 0)

@@ -78,3 +78,59 @@ def test_agent_solves_wide_starts_out_of_the_paper_rotation_reach(pose):
             if term or trunc:
                 break
         assert info["is_success"], (pose, seed, info["true_pose"])
+
+
+# ---- the margin-only baseline's separation (Planner(robust=False, dv_um=...)) --------------
+def jam_free_separation_by_root(width_um: float, mu: float) -> float:
+    """The smallest tip separation ``d`` at which the rotation's friction cones no longer face
+    each other, solved numerically: the along-edge separation ``√(d² − d_w²)`` of the tips
+    (normal distance ``d_w``) reaches ``μ d_w``."""
+    from scipy.optimize import brentq
+
+    return brentq(lambda d: math.sqrt(d * d - width_um ** 2) - mu * width_um, width_um, 3.0 * width_um,
+                  xtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["paper", "2x", "4x"])
+def test_margin_separation_is_the_robust_closed_form(name):
+    from agents.registry import MarginPlannerAgent
+
+    uset = load_uncertainty_set(name)
+    mu_max = uset.param_bounds["mu"][1]
+    expected = jam_free_separation_by_root(uset.nominal.width, mu_max) + 2.0 * uset.actuation_um + 2.0
+    agent = MarginPlannerAgent(name)
+    assert agent.planner.dv_um == pytest.approx(expected, abs=1e-6)
+    assert agent.planner.dv_um == pytest.approx(prim.rotation_separation(uset))
+    assert not agent.planner.robust
+    if name == "paper":
+        assert agent.planner.dv_um == pytest.approx(901.59, abs=0.01)
+
+
+def test_margin_separation_keeps_the_worst_mu_rotation_jam_free():
+    """At the set's largest μ, the paper's centred rotation at the margin separation less both
+    placement errors (the closest the tips can come) runs; at the nominal planner's
+    separation it jams."""
+    uset = load_uncertainty_set("paper")
+    worst = uset.nominal.replace(mu=uset.param_bounds["mu"][1])
+    pose = np.array([2060.0, 0.0, 0.5 * math.pi + worst.beta])
+    margin = prim.rotation_separation(uset) - 2.0 * uset.actuation_um
+    nominal = Planner(uset, robust=False).dv_um
+    assert not prim.predict(pose, prim.rotation_command(0.0, margin, worst), worst).jammed
+    assert prim.predict(pose, prim.rotation_command(0.0, nominal, worst), worst).jammed
+
+
+def test_dv_um_is_the_only_thing_it_sets():
+    uset = load_uncertainty_set("paper")
+    default = Planner(uset, robust=False)
+    same = Planner(uset, robust=False, dv_um=default.dv_um)
+    wider = Planner(uset, robust=False, dv_um=prim.rotation_separation(uset))
+    assert [c[3] for c in same._rotations] == [c[3] for c in default._rotations]
+    assert [c[3] for c in wider._rotations] == [c[3] for c in prim.rotation_candidates(wider.dv_um,
+                                                                                         uset.nominal)]
+    assert not wider._corners and not wider._rotation_cases and not wider._fallback_rotations
+    for pose in ([2060.0, 40.0, 0.5 * math.pi + uset.nominal.beta], [2400.0, -300.0, 1.9],
+                 [900.0, 20.0, math.pi - 0.05]):
+        assert same.decide(np.array(pose)).command == default.decide(np.array(pose)).command
+    for bad in (0.0, -5.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="dv_um must be a positive finite separation"):
+            Planner(uset, dv_um=bad)

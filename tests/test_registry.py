@@ -17,7 +17,14 @@ import meso_gym  # noqa: F401
 from agents.planner import PlannerAgent
 from agents.ppo_agent import MODELS_DIR, PPOAgent, model_files
 from agents.random_agent import RandomAgent
-from agents.registry import SPEC_FORMS, NominalPlannerAgent, load_agent, parse_spec, run_folder
+from agents.registry import (
+    SPEC_FORMS,
+    MarginPlannerAgent,
+    NominalPlannerAgent,
+    load_agent,
+    parse_spec,
+    run_folder,
+)
 from meso_gym.envs import ENV_ID
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
@@ -31,6 +38,8 @@ def test_load_agent_is_reexported():
 @pytest.mark.parametrize("spec, cls, uset", [
     ("random", RandomAgent, None),
     ("nominal-planner", NominalPlannerAgent, "paper"),
+    ("margin-planner", MarginPlannerAgent, "paper"),
+    ("margin-planner:4x", MarginPlannerAgent, "4x"),
     *[(f"planner:{s}", PlannerAgent, s) for s in UNCERTAINTY_SET_NAMES],
 ])
 def test_specs_give_agents_with_native_actions(spec, cls, uset):
@@ -56,6 +65,8 @@ def test_specs_give_agents_with_native_actions(spec, cls, uset):
     ("planner:paper:open-loop", ("planner-open-loop", "paper", None)),
     ("paper-plan", ("paper-plan", None, None)),
     ("paper-plan:corrected-dv", ("paper-plan-corrected-dv", None, None)),
+    ("margin-planner", ("margin-planner", "paper", None)),
+    ("margin-planner:2x", ("margin-planner", "2x", None)),
 ])
 def test_parse_spec(spec, parsed):
     assert parse_spec(spec) == parsed
@@ -64,7 +75,8 @@ def test_parse_spec(spec, parsed):
 @pytest.mark.parametrize("spec", ["", "planner", "planner:5x", "planner:paper:seed1", "ppo", "ppo:8x",
                                   "ppo:paper:3", "ppo:paper:seed", "ppo:paper:seed-1",
                                   "ppo:paper:seed1:x", "random:1", "nominal-planner:paper", "sac:paper",
-                                  "planner:paper:closed-loop", "paper-plan:paper"])
+                                  "planner:paper:closed-loop", "paper-plan:paper", "margin-planner:5x",
+                                  "margin-planner:paper:fixed-t2"])
 def test_bad_specs_name_the_spec_and_the_valid_forms(spec):
     with pytest.raises(ValueError) as err:
         load_agent(spec)

@@ -175,6 +175,11 @@ class Planner:
         under ``4x`` (100 episodes per start, seeds from 987654): 2 levels raise the
         paper start from 59 to 78 successes and lower the wide start from 95 to 87, so it
         is a variant (``planner:<set>:narrower``), not the default.
+    :param dv_um: the rotation's tip separation (µm), overriding the default one (the
+        robust closed form :func:`~meso_gym.planning.primitives.rotation_separation` when
+        ``robust``, the nominal μ's jam-free bound plus 2 µm otherwise); the margin-only
+        baseline is ``Planner(uset, robust=False, dv_um=rotation_separation(uset))``. A
+        :attr:`narrower` planner uses its own set's default.
     """
 
     align_tol_rad = math.radians(1.5)
@@ -189,7 +194,7 @@ class Planner:
     the narrower set's robust push; None: every step."""
 
     def __init__(self, uset, robust: bool = True, fallback_levels: int = 0,
-                 integrator: str = "ode"):
+                 integrator: str = "ode", dv_um: float | None = None):
         if fallback_levels < 0:
             raise ValueError(f"fallback_levels must be >= 0, got {fallback_levels}")
         if integrator not in INTEGRATORS:
@@ -200,8 +205,13 @@ class Planner:
         self.fallback_levels = fallback_levels if robust else 0
         self._narrower: Planner | None = None
         self.nominal = uset.nominal
-        self.dv_um = (prim.rotation_separation(uset) if robust
-                      else props.existence_separation(self.nominal) + 2.0)
+        if dv_um is None:
+            dv_um = (prim.rotation_separation(uset) if robust
+                     else props.existence_separation(self.nominal) + 2.0)
+        elif not (math.isfinite(dv_um) and dv_um > 0.0):
+            raise ValueError(f"dv_um must be a positive finite separation (µm), got {dv_um!r}")
+        self.dv_um = float(dv_um)
+        """The rotation's tip separation (µm)."""
         self._beta_bounds = uset.param_bounds.get("beta", (self.nominal.beta, self.nominal.beta))
         self._rotations = prim.rotation_candidates(self.dv_um, self.nominal)
         self.fallback_dv_um = props.existence_separation(self.nominal) + 2.0
