@@ -6,7 +6,28 @@ update costs per sample; batched pushes (:func:`meso_gym.simulator.simulate_push
 reach 30,000/s with random actions and 10,000/s contact-rich at N = 256; the env takes
 under 10 % of PPO's training wall time over the batched ``PegInHoleVecEnv``.
 
-    .venv/bin/python scripts/benchmark_env.py
+    .venv/bin/python scripts/benchmark_env.py                  # the committed results
+    .venv/bin/python scripts/benchmark_env.py --smoke     # seconds after the compile, into /tmp
+
+Every field of ``Args`` below is an option (``--num-envs 8``; tuples take several values:
+``--batch-sizes 1 8``). The PPO timings over the vector envs take the longest (by default
+rollouts of 2,048 samples over 7 vector-env kinds, each with two PPO settings, plus the
+project's whole training run); these options make them small:
+
+* ``--ppo-rollout N``: samples per PPO rollout in those timings (each kind's ``n_steps``
+  is ``N // sub-envs``, at least 2); default 2048, SB3's ``n_steps``;
+* ``--ppo-kinds K [K ...]``: which vector-env kinds are timed, of ``batched``,
+  ``batched-ode``, ``batched-big``, ``batched-ode-big`` (``--ppo-big-envs`` sub-envs),
+  ``goal-frame`` (the training set-up), ``dummy`` (``DummyVecEnv``), ``subproc``
+  (``SubprocVecEnv``); default all of them;
+* ``--train-steps 0``: no training run;
+* ``--torch-threads 1``: one torch thread where the machine's would be used (on a busy
+  machine, torch's threads wait on each other: 100 times slower updates);
+* ``--smoke``: every size at its smallest (``SMOKE``: 16 steps, 2 sub-envs, one round,
+  batch sizes 1 and 2, 64-sample rollouts over ``batched``, ``goal-frame`` and
+  ``subproc``, no training run, one torch thread, the results in the temporary folder),
+  for a first run that checks the script works; options given beside it win. Its figures
+  are not benchmarks.
 """
 
 from __future__ import annotations
@@ -63,8 +84,12 @@ class Args:
     batch_sizes: tuple[int, ...] = (1, 8, 64, 256, 1024)
     """batch sizes of the batched-push timing"""
     ppo_rounds: int = 6
-    """PPO rollouts (of 2048 samples each) timed per vector env kind and PPO setting (with
-    3, two runs of the training set-up's project row at 12c939e read 19 % and 21 %)"""
+    """PPO rollouts (of ``ppo_rollout`` samples each) timed per vector env kind and PPO
+    setting (with 3, two runs of the training set-up's project row at 12c939e read 19 % and
+    21 %)"""
+    ppo_rollout: int = 2048
+    """samples per PPO rollout over the vector envs (``n_steps`` = this // sub-envs), SB3's
+    default ``n_steps``"""
     ppo_big_envs: int = 64
     """sub-envs of the larger batched VecEnv in the PPO timing"""
     train_steps: int = -1
@@ -76,20 +101,42 @@ class Args:
     """a Python with gym-pusht installed, to time its env.step in the same run ("": skip)"""
     out: str = "results/benchmark_env.json"
     """where the results go"""
+    ppo_kinds: tuple[str, ...] = ("batched", "batched-ode", "batched-big", "batched-ode-big",
+                                  "goal-frame", "dummy", "subproc")
+    """vector-env kinds of the PPO timing (:func:`ppo_vecenv_kinds`)"""
+    torch_threads: int = 0
+    """torch threads of the PPO update timing and of SB3's default PPO over the vector envs
+    (0: the machine's CPUs; the project's PPO takes its config's)"""
+    smoke: bool = False
+    """every size at its smallest (``SMOKE``), for a quick first run; given options win"""
 
 
-def parse_args() -> Args:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+SMOKE = {"steps": 16, "num_envs": 2, "rounds": 1, "batch_sizes": (1, 2), "ppo_n_steps": 64,
+         "ppo_rounds": 1, "ppo_rollout": 64, "ppo_big_envs": 2, "train_steps": 0, "torch_threads": 1,
+         "ppo_kinds": ("batched", "goal-frame", "subproc"),
+         "out": str(Path(tempfile.gettempdir()) / "benchmark_env_smoke.json")}
+"""What ``--smoke`` sets: seconds after the compile (a test runs it on an empty numba cache);
+its results go to the temporary folder, not over the committed ones, unless ``--out`` says."""
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in fields(Args):
-        if isinstance(f.default, tuple):
-            parser.add_argument(f"--{f.name.replace('_', '-')}", type=int, nargs="+",
-                                default=f.default)
+        flag = f"--{f.name.replace('_', '-')}"
+        if isinstance(f.default, bool):
+            parser.add_argument(flag, action="store_true")
+        elif isinstance(f.default, tuple):
+            parser.add_argument(flag, type=type(f.default[0]), nargs="+", default=f.default)
         else:
-            parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default),
-                                default=f.default)
-    ns = vars(parser.parse_args())
-    ns["batch_sizes"] = tuple(ns["batch_sizes"])
-    return Args(**ns)
+            parser.add_argument(flag, type=type(f.default), default=f.default)
+    if parser.parse_args(argv).smoke:
+        parser.set_defaults(**SMOKE)
+    ns = vars(parser.parse_args(argv))
+    unknown = sorted(set(ns["ppo_kinds"]) - set(Args.ppo_kinds))
+    if unknown:
+        parser.error(f"unknown --ppo-kinds {unknown}; choose from {list(Args.ppo_kinds)}")
+    return Args(**{k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()})
 
 
 def time_single(args: Args, record_trajectory: bool = True) -> float:
@@ -312,16 +359,16 @@ def _single(uncertainty: str):
     return FlatBoxAction(gym.make(ENV_ID, uncertainty=uncertainty, record_trajectory=False))
 
 
-def _ppo_settings(name: str, n_envs: int) -> dict:
+def _ppo_settings(name: str, n_envs: int, rollout: int = 2048) -> dict:
     """PPO's keywords for a timing: ``"sb3-default"`` (SB3's defaults: minibatch 64, 64×64
     net) or ``"project"`` (``configs/ppo/paper.yaml``: minibatch 256, 128×128 net), each
-    with rollouts of 2048 samples over ``n_envs`` sub-envs."""
+    with rollouts of ``rollout`` samples over ``n_envs`` sub-envs."""
     if name == "sb3-default":
-        return {"n_steps": max(2048 // n_envs, 2)}
+        return {"n_steps": max(rollout // n_envs, 2)}
     from agents.training import load_config, ppo_kwargs
 
     kwargs = ppo_kwargs(load_config(ROOT / "configs" / "ppo" / "paper.yaml"))
-    kwargs["n_steps"] = max(2048 // n_envs, 2)
+    kwargs["n_steps"] = max(rollout // n_envs, 2)
     kwargs["batch_size"] = min(kwargs.get("batch_size", 64), kwargs["n_steps"] * n_envs)
     return kwargs
 
@@ -427,43 +474,54 @@ def time_training(args: Args) -> dict | None:
             "final_success_rate": summary["success_rate"]}
 
 
-def time_ppo_vecenvs(args: Args) -> dict:
-    """PPO's training frames/s (``learn`` of ``ppo_rounds`` rollouts of 2048 samples) over
-    each kind of vector env, with SB3's default PPO and with the project's, and the share
-    of that wall time spent inside the env (after a warm-up, so that loading compiled
-    kernels is not counted)."""
+def ppo_vecenv_kinds(args: Args) -> dict[str, tuple[int, object]]:
+    """The vector envs of ``args.ppo_kinds`` (in ``Args.ppo_kinds``' order), by the name
+    the results give them: ``(sub-envs, a function that makes one)``. Two kinds of the same
+    name (``batched`` and ``batched-big`` when ``ppo_big_envs == num_envs``) are one."""
     n, big = args.num_envs, args.ppo_big_envs
 
     def single():
         return _single(args.uncertainty)
 
-    kinds = {
-        f"PegInHoleVecEnv (batched), {n} envs": (n, lambda: PegInHoleVecEnv(
-            num_envs=n, uncertainty=args.uncertainty, record_trajectory=False)),
-        f"PegInHoleVecEnv (batched, ODE), {n} envs": (n, lambda: PegInHoleVecEnv(
-            num_envs=n, uncertainty=args.uncertainty, record_trajectory=False, integrator="ode")),
-        f"PegInHoleVecEnv (batched), {big} envs": (big, lambda: PegInHoleVecEnv(
-            num_envs=big, uncertainty=args.uncertainty, record_trajectory=False)),
-        f"PegInHoleVecEnv (batched, ODE), {big} envs": (big, lambda: PegInHoleVecEnv(
-            num_envs=big, uncertainty=args.uncertainty, record_trajectory=False, integrator="ode")),
-        f"PegInHoleVecEnv (batched, goal-frame codec: the training set-up), {n} envs": (
-            n, lambda: PegInHoleVecEnv(num_envs=n, action_format=GoalFrameCodec(),
-                                       uncertainty=args.uncertainty, record_trajectory=False)),
-        f"DummyVecEnv, {n} envs": (n, lambda: VecMonitor(DummyVecEnv([single] * n))),
-        f"SubprocVecEnv, {n} envs": (n, lambda: VecMonitor(SubprocVecEnv([single] * n))),
+    def batched(num_envs: int, **kwargs):
+        return lambda: PegInHoleVecEnv(num_envs=num_envs, uncertainty=args.uncertainty,
+                                       record_trajectory=False, **kwargs)
+
+    every = {
+        "batched": (f"PegInHoleVecEnv (batched), {n} envs", n, batched(n)),
+        "batched-ode": (f"PegInHoleVecEnv (batched, ODE), {n} envs", n, batched(n, integrator="ode")),
+        "batched-big": (f"PegInHoleVecEnv (batched), {big} envs", big, batched(big)),
+        "batched-ode-big": (f"PegInHoleVecEnv (batched, ODE), {big} envs", big,
+                            batched(big, integrator="ode")),
+        "goal-frame": (f"PegInHoleVecEnv (batched, goal-frame codec: the training set-up), {n} envs", n,
+                       batched(n, action_format=GoalFrameCodec())),
+        "dummy": (f"DummyVecEnv, {n} envs", n, lambda: VecMonitor(DummyVecEnv([single] * n))),
+        "subproc": (f"SubprocVecEnv, {n} envs", n, lambda: VecMonitor(SubprocVecEnv([single] * n))),
     }
+    return {name: (n_envs, make) for kind, (name, n_envs, make) in every.items() if kind in args.ppo_kinds}
+
+
+def time_ppo_vecenvs(args: Args) -> dict:
+    """PPO's training frames/s (``learn`` of ``ppo_rounds`` rollouts of ``ppo_rollout``
+    samples) over each kind of vector env of ``ppo_kinds``, with SB3's default PPO and with
+    the project's, and the share of that wall time spent inside the env (after a warm-up,
+    so that loading compiled kernels is not counted)."""
+    kinds = ppo_vecenv_kinds(args)
     out = {}
     jobs = [(name, ppo) for name in kinds for ppo in ("sb3-default", "project")]
     default_threads = torch.get_num_threads()
+    # not torch's count of now alone: the batched pushes' numba threads may have reset it
+    machine_threads = args.torch_threads or default_threads
     for name, ppo in tqdm(jobs, desc="PPO over vector envs", leave=False):
         n_envs, make = kinds[name]
-        threads = _torch_threads(ppo, default_threads)
+        threads = _torch_threads(ppo, machine_threads)
         torch.set_num_threads(threads)
         venv = make()
         _warm_up(venv, n_envs, args.seed)
         env = _TimedVecEnv(venv)
         env.seed(args.seed)
-        model = PPO("MlpPolicy", env, seed=args.seed, device="cpu", **_ppo_settings(ppo, n_envs))
+        model = PPO("MlpPolicy", env, seed=args.seed, device="cpu",
+                    **_ppo_settings(ppo, n_envs, args.ppo_rollout))
         total = args.ppo_rounds * model.n_steps * n_envs
         start = time.perf_counter()
         model.learn(total_timesteps=total)
@@ -511,7 +569,7 @@ def time_ppo_update(model, args: Args) -> float:
 
 def main() -> None:
     args = parse_args()
-    torch.set_num_threads(max(os.cpu_count() or 1, 1))
+    torch.set_num_threads(args.torch_threads or max(os.cpu_count() or 1, 1))
     model, collect_s = make_ppo(args)
     singles, lean_singles, updates, pushts = [], [], [], []
     for _ in tqdm(range(args.rounds), desc="rounds (single env, gym-pusht, PPO update)", leave=False):
@@ -621,7 +679,8 @@ def _markdown(r: dict) -> str:
             lines.append(f"| {kind}, {integ} ({100 * row['touching_fraction']:.0f}% touch the part) | "
                          f"{cells} | {row['one_call_per_push_per_s']:,.0f} |")
     lines += ["", "## PPO over vector envs", "",
-              "Rollouts of 2048 samples; `sb3-default`: SB3's PPO defaults (minibatch 64, 64×64 "
+              f"Rollouts of {r['args'].get('ppo_rollout', 2048)} samples; `sb3-default`: SB3's PPO "
+              "defaults (minibatch 64, 64×64 "
               "net); `project`: the hyperparameters of `configs/ppo/paper.yaml` (minibatch 256, "
               "128×128 net), a lighter update per sample, so the env's share is larger.", "",
               "`torch threads`: the machine's for SB3's defaults, the training config's "
