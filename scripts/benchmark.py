@@ -1,15 +1,17 @@
 """The benchmark: the paper's planner against PPO and baselines, success rates side by side.
 
-Every agent (an ``agents.load_agent`` spec) plays every test set and initial region on
-common seeds (episode ``i`` of each agent uses seed ``seed_start + i``); the script
-writes ``summary.json`` (one entry per cell), ``episodes.csv``, ``report.md`` and plots
-into ``--out`` and prints the table. Finished cells are kept under ``OUT/cells/`` and a
-rerun skips them (``--fresh`` runs them again).
+Every agent (an ``agents.load_agent`` spec) plays every test set and initial region of
+``meso_gym/PegInHole-v2`` (a jammed push ends the episode as a failure; ``--env v1`` for
+the published v1 figures) on common seeds (episode ``i`` of each agent uses seed
+``seed_start + i``); the script writes ``summary.json`` (one entry per cell),
+``episodes.csv``, ``report.md`` and plots into ``--out`` and prints the table. Finished
+cells are kept under ``OUT/cells/`` and a rerun skips them (``--fresh`` runs them again).
 
 Run:
 
 * ``.venv/bin/python scripts/benchmark.py``: the small default (the README's main
-  command): the committed models on the ``paper`` set, both inits, 300 episodes per cell;
+  command): the planner, the committed PPO model, the margin and nominal planners and
+  random on the ``paper`` set, both inits, 300 episodes per cell;
 * ``.venv/bin/python scripts/benchmark.py --full``: every planner, every committed PPO
   model (its selected seed and each training seed) and the baselines on every set and
   init, 1,000 episodes per cell, into ``results/benchmark_full/``;
@@ -42,7 +44,7 @@ from agents.benchmark import (
 from agents.registry import load_agent, parse_spec
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
-DEFAULT_AGENTS = ("planner:paper", "ppo:paper", "nominal-planner", "random")
+DEFAULT_AGENTS = ("planner:paper", "ppo:paper", "margin-planner", "nominal-planner", "random")
 """The default run's agents; ``ppo:paper`` is left out, with a note, while no PPO model is committed."""
 DEFAULT_EPISODES = 300
 """Episodes per cell of the default run: Wilson 95 % intervals of at most ±5.6 points
@@ -82,9 +84,9 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, _sigterm)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--agents", help="comma-separated agent specs: planner:<set>, nominal-planner, "
-                    "ppo:<set>, ppo:<set>:seed<k>, random (default: " + ",".join(DEFAULT_AGENTS)
-                    + ", ppo:paper only if a model is committed)")
+    ap.add_argument("--agents", help="comma-separated agent specs: planner:<set>, margin-planner[:<set>], "
+                    "nominal-planner, ppo:<set>, ppo:<set>:seed<k>, ppo:<run folder>, random (default: "
+                    + ",".join(DEFAULT_AGENTS) + ", ppo:paper only if a model is committed)")
     ap.add_argument("--test-sets", help="comma-separated test sets, of " + ", ".join(UNCERTAINTY_SET_NAMES)
                     + ", each also as <set>@pymunk (the same episodes on the pymunk engine) "
                     "(default: paper; --full: all quasi-static sets)")
@@ -98,7 +100,8 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-size", type=int, help="episodes per worker task (default: automatic)")
     ap.add_argument("--out", help="output folder (default results/benchmark; --full: results/benchmark_full)")
     ap.add_argument("--full", action="store_true", help="the full run: every planner, every committed "
-                    "PPO model (the selected seed and each training seed), nominal-planner and random, "
+                    "PPO model (the selected seed and each training seed), every margin planner, "
+                    "nominal-planner and random, "
                     f"on every set and init, {FULL_EPISODES} episodes")
     ap.add_argument("--env", choices=sorted(ENV_IDS), default=next(k for k, v in ENV_IDS.items()
                                                                    if v == DEFAULT_ENV_ID),
@@ -124,7 +127,9 @@ def main(argv=None) -> int:
                 parse_spec(spec)
         elif args.full:
             ppo, notes = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=True)
-            agents = [f"planner:{s}" for s in UNCERTAINTY_SET_NAMES] + ppo + ["nominal-planner", "random"]
+            agents = ([f"planner:{s}" for s in UNCERTAINTY_SET_NAMES] + ppo
+                      + [f"margin-planner:{s}" for s in UNCERTAINTY_SET_NAMES]
+                      + ["nominal-planner", "random"])
         else:
             ppo, notes = committed_ppo(["paper"])
             agents = [a for a in DEFAULT_AGENTS if not a.startswith("ppo:")]
