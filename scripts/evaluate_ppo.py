@@ -1,23 +1,26 @@
 """Evaluate every committed PPO run on fresh seeds and pick each set's best seed.
 
     python scripts/evaluate_ppo.py                       # all sets, 1,000 episodes per cell
-    python scripts/evaluate_ppo.py --sets paper --episodes 200
+    python scripts/evaluate_ppo.py --sets paper --episodes 200 --out /tmp/ppo_eval
 
 For each training set with runs in ``models/ppo/<set>/seed<k>/``:
 
-* **selection** (``models/ppo/<set>/best.json``): the seed whose *training-time*
-  held-out evaluation (``summary.json``: ``best_success_rate`` on the config's evaluation
-  seeds, mean return as the tie-break) is best. The test episodes below play no part in
-  it, so the reported test rate of the selected seed is not cherry-picked;
+* **selection** (``<out>/<set>/best.json``): the seed whose *training-time* held-out
+  evaluation (``summary.json``: ``best_success_rate`` on the config's evaluation seeds,
+  mean return as the tie-break) is best. The test episodes below play no part in it, so
+  the reported test rate of the selected seed is not cherry-picked. The committed
+  selection, ``models/ppo/<set>/best.json`` (what ``load_agent("ppo:<set>")`` loads), is
+  rewritten only by the committed evaluation (the default ``--out``) or with
+  ``--write-selection``; ``--no-write-selection`` leaves it alone there too;
 * **test**: every seed on its own training set, ``init="paper"`` and ``init="wide"``,
   ``--episodes`` episodes on seeds ``--seed-start + i`` (apart from training, seeds
   ``0…``, and from the training evaluation, ``9e8…``), through the benchmark's episode
   runner (:mod:`agents.benchmark`): success rates with Wilson 95 % intervals, and the
   median over seeds beside the best.
 
-Writes ``results/ppo/evaluation.json`` and ``results/ppo/README.md`` (with each run's
-timesteps, wall time and the command that trained it). Cells are stored under
-``results/ppo/evaluation_cells/`` and a rerun skips those already done.
+Writes ``<out>/evaluation.json`` and ``<out>/README.md`` (with each run's timesteps, wall
+time and the command that trained it; ``<out>`` is ``results/ppo`` by default). Cells are
+stored under ``<out>/evaluation_cells/`` and a rerun skips those already done.
 """
 
 from __future__ import annotations
@@ -33,12 +36,17 @@ from agents.benchmark import make_cells, run_cells, summarize
 from agents.ppo_agent import MODELS_DIR, committed_seeds
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
+ROOT = Path(__file__).resolve().parents[1]
 OUT = Path("results/ppo")
+"""The committed evaluation's folder (from the repository root)."""
 SEED_START = 800_000_000
 
 
-def select_best(train_set: str, models_dir: Path = MODELS_DIR) -> dict:
-    """The seed with the best training-time evaluation; writes ``best.json``."""
+def choose_best(train_set: str, models_dir: Path = MODELS_DIR) -> dict:
+    """The seed with the best training-time evaluation of ``train_set``'s runs in
+    ``models_dir``, with the rule and the candidates (the content of ``best.json``).
+
+    :raises FileNotFoundError: when no run of ``train_set`` is there."""
     ranked = []
     for seed in committed_seeds(train_set, models_dir):
         summary = json.loads((models_dir / train_set / f"seed{seed}" / "summary.json").read_text())
@@ -54,8 +62,40 @@ def select_best(train_set: str, models_dir: Path = MODELS_DIR) -> dict:
         "return); the test seeds of scripts/evaluate_ppo.py are not used",
         "candidates": sorted(s for *_, s in ranked),
     }
-    (models_dir / train_set / "best.json").write_text(json.dumps(choice, indent=2) + "\n")
     return choice
+
+
+def write_selection(choice: dict, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(choice, indent=2) + "\n")
+
+
+def select_best(train_set: str, models_dir: Path = MODELS_DIR) -> dict:
+    """:func:`choose_best`, written as the committed selection ``models_dir/<set>/best.json``."""
+    choice = choose_best(train_set, models_dir)
+    write_selection(choice, models_dir / train_set / "best.json")
+    return choice
+
+
+def commits_selection(out: Path, write: bool | None) -> bool:
+    """Whether a run into ``out`` rewrites ``models/ppo/<set>/best.json``: ``write`` when
+    given (``--write-selection`` / ``--no-write-selection``), else only when ``out`` is the
+    committed evaluation's folder."""
+    if write is not None:
+        return write
+    return Path(out).resolve() == (ROOT / OUT).resolve()
+
+
+def save_selection(choice: dict, train_set: str, out: Path, commit: bool,
+                   models_dir: Path = MODELS_DIR) -> list[Path]:
+    """Writes ``choice`` as ``out/<set>/best.json`` and, with ``commit``, as the committed
+    ``models_dir/<set>/best.json``; the paths written."""
+    paths = [Path(out) / train_set / "best.json"]
+    if commit:
+        paths.append(Path(models_dir) / train_set / "best.json")
+    for path in paths:
+        write_selection(choice, path)
+    return paths
 
 
 def run_info(train_set: str, seed: int, models_dir: Path = MODELS_DIR) -> dict:
@@ -82,6 +122,9 @@ def main(argv=None) -> int:
     parser.add_argument("--seed-start", type=int, default=SEED_START)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--write-selection", action=argparse.BooleanOptionalAction, default=None,
+                        help="rewrite the committed models/ppo/<set>/best.json (default: only when "
+                        "--out is the committed results/ppo)")
     args = parser.parse_args(argv)
     sets = [s for s in args.sets.split(",") if s]
     unknown = [s for s in sets if s not in UNCERTAINTY_SET_NAMES]
@@ -94,9 +137,11 @@ def main(argv=None) -> int:
         return 2
     inits = [i for i in args.inits.split(",") if i]
     args.out.mkdir(parents=True, exist_ok=True)
+    commit = commits_selection(args.out, args.write_selection)
     report = {"episodes": args.episodes, "seed_start": args.seed_start, "sets": {}}
     for train_set in sets:
-        best = select_best(train_set)
+        best = choose_best(train_set)
+        save_selection(best, train_set, args.out, commit)
         specs = [f"ppo:{train_set}:seed{s}" for s in committed_seeds(train_set)]
         cells = make_cells(specs, [train_set], inits, args.episodes, args.seed_start)
         results = run_cells(cells, args.out / "evaluation_cells", workers=args.workers)

@@ -30,8 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 FIRST_COMPILE_TIMEOUT_S = 900
 """Generous: the first test compiles every kernel the agents use (about 150 s on 2 cores)."""
 TIMEOUT_S = 600
-EXPENSIVE_TIMEOUT_S = 1800
-"""``scripts/benchmark_env.py``: minutes of PPO timings, after the compile when it runs alone."""
+EXPENSIVE_TIMEOUT_S = 900
+"""``scripts/benchmark_env.py --smoke``: what it compiles beyond the first test, when it runs alone."""
 
 
 @dataclass
@@ -119,16 +119,50 @@ def test_evaluate_planner(first_run, tmp_path):
 
 def test_evaluate_ppo_on_the_committed_models(first_run, tmp_path):
     best = ROOT / "models" / "ppo" / "paper" / "best.json"
-    committed = best.read_bytes()
+    committed, written_ns = best.read_bytes(), best.stat().st_mtime_ns
     run_script(first_run, "evaluate_ppo.py", "--sets", "paper", "--inits", "paper", "--episodes", 2,
                "--workers", 1, "--out", tmp_path)
-    # it rewrites the committed selection (models/ppo/<set>/best.json): to the same bytes
-    assert best.read_bytes() == committed
+    # another --out leaves the committed selection alone; its own is the same seed
+    assert best.read_bytes() == committed and best.stat().st_mtime_ns == written_ns
+    assert (tmp_path / "paper" / "best.json").read_bytes() == committed
     report = json.loads((tmp_path / "evaluation.json").read_text())
     runs = report["sets"]["paper"]["runs"]
     assert runs and all(r["paper"]["episodes"] == 2 and r["paper"]["agent_errors"] == 0 for r in runs)
     assert sum(r["paper"]["successes"] for r in runs) >= 0.75 * 2 * len(runs)
     assert (tmp_path / "README.md").is_file()
+
+
+def test_evaluate_ppo_writes_the_selection_into_out_and_the_committed_one_only_when_told(tmp_path):
+    """In-process, no episodes: where ``scripts/evaluate_ppo.py`` writes each set's ``best.json``."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("evaluate_ppo", ROOT / "scripts" / "evaluate_ppo.py")
+    evaluate_ppo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(evaluate_ppo)
+    models, out = tmp_path / "models", tmp_path / "out"
+    for seed, rate in ((0, 0.9), (1, 0.95)):
+        (models / "paper" / f"seed{seed}").mkdir(parents=True)
+        (models / "paper" / f"seed{seed}" / "best_model.zip").write_bytes(b"")
+        (models / "paper" / f"seed{seed}" / "summary.json").write_text(
+            json.dumps({"best_success_rate": rate, "best_mean_return": 1.0}))
+    choice = evaluate_ppo.choose_best("paper", models)
+    assert choice["seed"] == 1 and not (models / "paper" / "best.json").exists()  # choosing writes nothing
+
+    committed_out = ROOT / "results" / "ppo"
+    assert not evaluate_ppo.commits_selection(out, None)
+    assert evaluate_ppo.commits_selection(committed_out, None)  # the committed evaluation
+    assert evaluate_ppo.commits_selection(out, True)  # --write-selection
+    assert not evaluate_ppo.commits_selection(committed_out, False)  # --no-write-selection
+
+    written = evaluate_ppo.save_selection(choice, "paper", out, commit=False, models_dir=models)
+    assert written == [out / "paper" / "best.json"] and not (models / "paper" / "best.json").exists()
+    assert json.loads(written[0].read_text()) == choice
+    written = evaluate_ppo.save_selection(choice, "paper", out, commit=True, models_dir=models)
+    assert written[1] == models / "paper" / "best.json"
+    assert json.loads(written[1].read_text())["seed"] == 1  # what load_agent("ppo:paper") reads
+    from agents.ppo_agent import committed_run
+
+    assert committed_run("paper", models_dir=models) == models / "paper" / "seed1"
 
 
 # ---- training and sweeps -------------------------------------------------------------------------
@@ -210,12 +244,19 @@ def test_benchmark_vector_formats(first_run):
 
 
 @pytest.mark.expensive
-def test_benchmark_env(first_run, tmp_path):
-    # no small option: its PPO timings learn fixed 2,048-sample rollouts over 7 vector envs,
-    # twice each (several minutes on 2 cores)
+def test_benchmark_env_smoke(first_run, tmp_path):
+    # --smoke: about 20 s on a warm cache, but 130 s after the first test's compile alone
+    # (what that test did not compile; 320 s on its own) on 2 loaded cores: still expensive
     out = tmp_path / "benchmark_env.json"
-    run_script(first_run, "benchmark_env.py", "--steps", 16, "--num-envs", 2, "--rounds", 1,
-               "--batch-sizes", 1, 2, "--ppo-n-steps", 64, "--ppo-rounds", 1, "--ppo-big-envs", 2,
-               "--train-steps", 0, "--out", out, timeout=EXPENSIVE_TIMEOUT_S)
+    run_script(first_run, "benchmark_env.py", "--smoke", "--out", out, timeout=EXPENSIVE_TIMEOUT_S)
     report = json.loads(out.read_text())
-    assert report["single_env_steps_per_s"] > 0 and report["ppo_over_vector_envs"]
+    assert report["args"]["smoke"] and report["args"]["ppo_rollout"] == 64
+    assert report["single_env_steps_per_s"] > 0 and report["training_run"] is None
+    rows = report["ppo_over_vector_envs"]
+    assert {(r["vector_env"], r["ppo"]) for r in rows.values()} == {
+        (env, ppo) for env in ("PegInHoleVecEnv (batched), 2 envs",
+                               "PegInHoleVecEnv (batched, goal-frame codec: the training set-up), 2 envs",
+                               "SubprocVecEnv, 2 envs")
+        for ppo in ("sb3-default", "project")}
+    assert all(r["frames"] == 64 and r["frames_per_s"] > 0 for r in rows.values())
+    assert "Rollouts of 64 samples" in out.with_suffix(".md").read_text()
