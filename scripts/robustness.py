@@ -1,0 +1,196 @@
+"""The robustness sweep: success against each uncertainty parameter, inside and outside the set.
+
+Each agent (unchanged: built or trained for its own set) plays episodes whose true μ,
+β or e_θ/e_x is pinned at a value, or whose sensing bound, placement bound or every
+bound at once is set to a multiple of the ``paper`` set's, everything else drawn as in
+the ``paper`` set (``agents/robustness.py`` says how each value is built). It writes
+``summary.json`` (one entry per agent and value: ``agent``, ``parameter``, ``value``,
+``in_range``, ``episodes``, ``successes``, ``jam_free_successes``, ``ci95``, ...),
+``episodes.csv.gz``, ``report.md`` and one plot per parameter into ``--out``. Finished
+cells are kept under ``OUT/cells/`` and a rerun skips them (``--fresh`` runs them again).
+
+Run:
+
+* ``.venv/bin/python scripts/robustness.py``: ``planner:paper``, ``margin-planner`` and
+  every committed ``ppo:paper`` seed, every parameter on its default grid, 100 episodes a
+  point, into ``results/robustness/``;
+* the pymunk subset: ``--engine pymunk --parameters mu,scale`` (into
+  ``results/robustness/pymunk/``);
+* or choose: ``--agents planner:paper,ppo:paper:seed0 --parameters mu,scale
+  --values mu=0.3,0.4,0.5 --values scale=0,1,2 --episodes 40 --workers 1 --out DIR``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, HarnessError, stored_rows
+from agents.registry import load_agent, parse_spec
+from agents.robustness import AXES, ENGINES, check_axis, make_sweep_cells, run_sweep, write_outputs
+
+DEFAULT_EPISODES = 100
+"""Episodes per cell: Wilson 95 % intervals of at most ±9.6 points."""
+DEFAULT_SEED_START = 100_000_000
+"""The benchmark's: the ``scale = 1`` cells are the benchmark's ``paper`` cells."""
+DEFAULT_AGENTS = ("planner:paper", "margin-planner")
+"""The default agents, with every committed ``ppo:paper:seed<k>`` after them."""
+
+
+def default_agents() -> tuple[list[str], list[str]]:
+    """The default agents that load here, and a note for each that does not."""
+    from agents.ppo_agent import committed_seeds
+
+    found, notes = [], []
+    for spec in [*DEFAULT_AGENTS, *(f"ppo:paper:seed{k}" for k in committed_seeds("paper"))]:
+        try:
+            load_agent(spec)
+        except (ValueError, FileNotFoundError) as exc:  # e.g. margin-planner before it is registered
+            notes.append(f"{spec} not run: {exc}")
+            continue
+        found.append(spec)
+    if not any(parse_spec(a)[0] == "ppo" for a in found):
+        notes.append("no ppo:paper seed is committed (models/ppo/paper/seed<k>/best_model.zip)")
+    return found, notes
+
+
+def parse_values(items: list[str] | None) -> dict[str, list[float]]:
+    """``--values PARAM=v1,v2,...`` (repeatable) as ``{parameter: values}``."""
+    out: dict[str, list[float]] = {}
+    for item in items or []:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"--values {item!r}: write PARAM=v1,v2,... (e.g. mu=0.3,0.4)")
+        check_axis(name.strip())
+        try:
+            out[name.strip()] = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"--values {item!r}: the values must be numbers") from None
+        if not out[name.strip()]:
+            raise ValueError(f"--values {item!r} gives no value")
+    return out
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(argv=None) -> int:
+    # SIGTERM stops the run as Ctrl-C does (workers stopped, stored cells kept); restore
+    # Ctrl-C in a run started in the background of a non-interactive shell
+    signal.signal(signal.SIGTERM, _sigterm)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--agents", help="comma-separated agent specs (default: " + ", ".join(DEFAULT_AGENTS)
+                    + " and every committed ppo:paper:seed<k>)")
+    ap.add_argument("--parameters", help="comma-separated parameters, of " + ", ".join(AXES)
+                    + " (default: all)")
+    ap.add_argument("--values", action="append", metavar="PARAM=v1,v2,...",
+                    help="the values of one parameter (repeatable; default: its grid in "
+                    "agents/robustness.py)")
+    ap.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
+                    help=f"episodes per cell (default {DEFAULT_EPISODES})")
+    ap.add_argument("--seed-start", type=int, default=DEFAULT_SEED_START,
+                    help=f"seed of episode 0 (default {DEFAULT_SEED_START})")
+    ap.add_argument("--init", default="paper", help="the initial region, paper (default) or wide")
+    ap.add_argument("--env", choices=sorted(ENV_IDS), default=next(k for k, v in ENV_IDS.items()
+                                                                   if v == DEFAULT_ENV_ID),
+                    help="v2 (default: a jammed push ends the episode as a failure) or v1 (jams cost "
+                    "only their time; jam_free_successes then differ from successes)")
+    ap.add_argument("--engine", choices=ENGINES, default="quasi-static",
+                    help="the push engine (default quasi-static; pymunk: the sim-to-sim subset)")
+    ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 8),
+                    help="worker processes (default: the CPU count, at most 8; 1: no subprocess)")
+    ap.add_argument("--chunk-size", type=int, help="episodes per worker task (default: automatic)")
+    ap.add_argument("--out", help="output folder (default results/robustness; with --engine pymunk "
+                    "results/robustness/pymunk)")
+    ap.add_argument("--fresh", action="store_true", help="run every cell again, ignoring stored ones")
+    ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    notes: list[str] = []
+    try:
+        parameters = [check_axis(p.strip()).name for p in args.parameters.split(",") if p.strip()] \
+            if args.parameters else list(AXES)
+        if not parameters:
+            raise ValueError(f"--parameters {args.parameters!r} names no parameter")
+        values = parse_values(args.values)
+        extra = sorted(set(values) - set(parameters))
+        if extra:
+            raise ValueError(f"--values given for {', '.join(extra)}, which --parameters leaves out")
+        grid = {p: values.get(p, list(AXES[p].values)) for p in parameters}
+        if args.agents is not None:
+            agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+            if not agents:
+                raise ValueError(f"--agents {args.agents!r} names no agent")
+            for spec in agents:
+                parse_spec(spec)
+        else:
+            agents, notes = default_agents()
+        if args.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {args.workers}")
+        cells = make_sweep_cells(agents, grid, args.init, args.episodes, args.seed_start, ENV_IDS[args.env],
+                                 args.engine)
+    except ValueError as exc:
+        ap.error(str(exc))
+    if args.agents:
+        for spec in agents:  # an explicit agent that cannot load is an error, before any work
+            try:
+                load_agent(spec)
+            except FileNotFoundError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    out = Path(args.out or ("results/robustness/pymunk" if args.engine == "pymunk" else "results/robustness"))
+    cells_dir = out / "cells"
+    if args.fresh:
+        for cell in cells:
+            (cells_dir / cell.filename).unlink(missing_ok=True)
+    print(f"{ENV_IDS[args.env]} ({args.engine}): {len(agents)} agents ({', '.join(agents)}) x "
+          + ", ".join(f"{p} ({len(v)} values)" for p, v in grid.items())
+          + f": {len(cells)} cells of {args.episodes} episodes from seed {args.seed_start}, "
+          f"init {args.init}, {args.workers} worker(s)", file=sys.stderr)
+    resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
+    try:
+        results = run_sweep(cells, cells_dir, workers=args.workers, chunk_size=args.chunk_size,
+                            log=lambda m: print(m, file=sys.stderr))
+    except KeyboardInterrupt:
+        stored = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
+        print(f"\ninterrupted: {stored} of {len(cells)} cells are stored in {cells_dir}; run the same "
+              "command again to go on", file=sys.stderr)
+        return 130
+    except HarnessError as exc:  # the sweep broke, not an agent: no result is written
+        stored = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
+        print("".join(traceback.format_exception(exc)), file=sys.stderr)
+        print(f"\nerror: {exc}\nThe sweep stopped ({stored} of {len(cells)} cells are stored in "
+              f"{cells_dir}); no report was written. Fix the cause and run the same command again to go on.",
+              file=sys.stderr)
+        return 1
+    command = " ".join([Path(sys.executable).name, "scripts/robustness.py",
+                        *(sys.argv[1:] if argv is None else argv)])
+    meta = {"command": command, "env_id": ENV_IDS[args.env], "engine": args.engine, "init": args.init,
+            "episodes": args.episodes, "seed_start": args.seed_start, "wall_s": round(time.time() - t0, 1),
+            "workers": args.workers, "cells_run": len(cells) - resumed, "cells_resumed": resumed,
+            "agents": agents, "grid": grid, "notes": notes}
+    doc = write_outputs(out, results, meta, plots=not args.no_plots)
+    print("\n".join(line for line in (out / "report.md").read_text().splitlines()
+                    if line.startswith(("|", "## "))))
+    print(f"\nwrote {out}/summary.json, episodes.csv.gz, report.md"
+          + ("" if args.no_plots else ", " + ", ".join(doc["plots"])) + f" in {time.time() - t0:.0f} s")
+    errored = [c for c in doc["cells"] if c["status"] == "error"]
+    if errored:
+        print(f"error: {len(errored)} cell(s) measured nothing, every episode an agent error: "
+              + ", ".join(f"{c['agent']} at {c['parameter']} = {c['value']:g}" for c in errored),
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
