@@ -30,7 +30,9 @@ def _success(cell: dict) -> str:
     return f"{cell['successes']}/{cell['episodes']} [{100 * lo:.1f}, {100 * hi:.1f}] %"
 
 
-def _jams(cell: dict) -> str:
+def _jams(cell: dict, v2: bool) -> str:
+    if v2:  # a jam ended the episode: every success is jam-free
+        return f"{cell.get('jam_failures', cell['jammed_episodes'])}/{cell['episodes']}"
     free = cell.get("jam_free_successes")
     free_text = "-" if free is None else f"{free}/{cell['episodes']}"
     return f"{free_text} ({cell['jammed_episodes']} jammed)"
@@ -43,20 +45,25 @@ def headline_lines(doc: dict, source: str) -> list[str]:
     agents = list(dict.fromkeys(c["agent"] for c in cells))
     sets = sorted({c["test_set"] for c in cells})
     by = {(c["agent"], c["init"]): c for c in cells}
+    env_id = doc.get("env_id", "meso_gym/PegInHole-v1")
+    v2 = env_id.endswith("-v2")
     head = ["agent"]
     for init in inits:
-        head += [f"start `{init}`: success, Wilson 95 %", f"`{init}`: jam-free successes"]
+        head += [f"start `{init}`: success, Wilson 95 %",
+                 f"`{init}`: " + ("episodes ended by a jam" if v2 else "jam-free successes")]
     head.append("median time of a success (s), " + " / ".join(f"`{i}`" for i in inits))
-    lines = [f"Test set {', '.join(f'`{s}`' for s in sets)}, {doc['episodes']} episodes a cell on common "
-             f"seeds from {doc['seed_start']:,}; written by `python scripts/headline.py` from "
-             f"[`{source}`]({source}) (`{doc['command']}`). A jam (the part wedged between the probes) "
-             "does not end a v1 episode: jam-free successes count the successes of episodes without one.",
+    jam_rule = ("a jam (the part wedged between the probes) ends the episode as a failure" if v2 else
+                "a jam (the part wedged between the probes) does not end a v1 episode: jam-free successes "
+                "count the successes of episodes without one")
+    lines = [f"`{env_id}`, test set {', '.join(f'`{s}`' for s in sets)}, {doc['episodes']} episodes a "
+             f"cell on common seeds from {doc['seed_start']:,}; {jam_rule}. Written by "
+             f"`python scripts/headline.py` from [`{source}`]({source}) (`{doc['command']}`).",
              "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for agent in agents:
         row = [f"`{agent}`"]
         for init in inits:
             cell = by.get((agent, init))
-            row += ["-", "-"] if cell is None else [_success(cell), _jams(cell)]
+            row += ["-", "-"] if cell is None else [_success(cell), _jams(cell, v2)]
         times = [by.get((agent, i), {}).get("median_elapsed_s") for i in inits]
         row.append(" / ".join("-" if t is None else f"{t:.0f}" for t in times))
         lines.append("| " + " | ".join(row) + " |")
