@@ -15,8 +15,9 @@ For each training set with runs in ``models/ppo/<set>/seed<k>/``:
 * **test**: every seed on its own training set, ``init="paper"`` and ``init="wide"``,
   ``--episodes`` episodes on seeds ``--seed-start + i`` (apart from training, seeds
   ``0…``, and from the training evaluation, ``9e8…``), through the benchmark's episode
-  runner (:mod:`agents.benchmark`): success rates with Wilson 95 % intervals, and the
-  median over seeds beside the best.
+  runner (:mod:`agents.benchmark`) on ``--env`` (v2 by default, where a jam fails the
+  episode): success rates with Wilson 95 % intervals, and the median over seeds beside
+  the best.
 
 Writes ``<out>/evaluation.json`` and ``<out>/README.md`` (with each run's timesteps, wall
 time and the command that trained it; ``<out>`` is ``results/ppo`` by default). Cells are
@@ -32,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.benchmark import make_cells, run_cells, summarize
+from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, make_cells, run_cells, summarize
 from agents.ppo_agent import MODELS_DIR, committed_seeds
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
@@ -122,6 +123,10 @@ def main(argv=None) -> int:
     parser.add_argument("--seed-start", type=int, default=SEED_START)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--env", choices=sorted(ENV_IDS),
+                        default=next(k for k, v in ENV_IDS.items() if v == DEFAULT_ENV_ID),
+                        help="the env version the episodes run on: v2 (default: a jammed push ends "
+                        "the episode as a failure) or v1 (jams cost only their time)")
     parser.add_argument("--write-selection", action=argparse.BooleanOptionalAction, default=None,
                         help="rewrite the committed models/ppo/<set>/best.json (default: only when "
                         "--out is the committed results/ppo)")
@@ -138,12 +143,13 @@ def main(argv=None) -> int:
     inits = [i for i in args.inits.split(",") if i]
     args.out.mkdir(parents=True, exist_ok=True)
     commit = commits_selection(args.out, args.write_selection)
-    report = {"episodes": args.episodes, "seed_start": args.seed_start, "sets": {}}
+    report = {"env_id": ENV_IDS[args.env], "episodes": args.episodes, "seed_start": args.seed_start,
+              "sets": {}}
     for train_set in sets:
         best = choose_best(train_set)
         save_selection(best, train_set, args.out, commit)
         specs = [f"ppo:{train_set}:seed{s}" for s in committed_seeds(train_set)]
-        cells = make_cells(specs, [train_set], inits, args.episodes, args.seed_start)
+        cells = make_cells(specs, [train_set], inits, args.episodes, args.seed_start, ENV_IDS[args.env])
         results = run_cells(cells, args.out / "evaluation_cells", workers=args.workers)
         runs = []
         for seed in committed_seeds(train_set):
@@ -193,7 +199,8 @@ def write_readme(report: dict, inits: list[str], path: Path) -> None:
         "`best_model.zip` + `best_vecnormalize.pkl` (what `load_agent('ppo:<set>[:seed<k>]')` loads), "
         "`model.zip` (final), `summary.json`, `evaluations.jsonl`, `curve.png`, `tb/` events). "
         f"Test: {report['episodes']} episodes per cell on seeds {report['seed_start']}+i of the "
-        "run's own uncertainty set, success rate with its Wilson 95% interval. The seed marked ★ is "
+        f"run's own uncertainty set on `{report.get('env_id', 'meso_gym/PegInHole-v1')}`, success "
+        "rate with its Wilson 95% interval. The seed marked ★ is "
         "`ppo:<set>`, chosen by the training-time evaluation only (`best.json`).",
         "",
     ]

@@ -121,7 +121,7 @@ def test_evaluate_ppo_on_the_committed_models(first_run, tmp_path):
     best = ROOT / "models" / "ppo" / "paper" / "best.json"
     committed, written_ns = best.read_bytes(), best.stat().st_mtime_ns
     run_script(first_run, "evaluate_ppo.py", "--sets", "paper", "--inits", "paper", "--episodes", 2,
-               "--workers", 1, "--out", tmp_path)
+               "--workers", 1, "--out", tmp_path, "--env", "v1")  # the env the models trained on
     # another --out leaves the committed selection alone; its own is the same seed
     assert best.read_bytes() == committed and best.stat().st_mtime_ns == written_ns
     assert (tmp_path / "paper" / "best.json").read_bytes() == committed
