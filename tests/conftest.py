@@ -23,6 +23,13 @@ def postgres_server():
         server.stop()
 
 
+def pytest_collection_modifyitems(session, config, items):
+    """The first-run tests first (stable order otherwise): in a fresh clone they compile
+    into the checkout's empty cache as a new user's first run does, and every later test
+    loads it (see tests/test_first_run.py)."""
+    items.sort(key=lambda item: item.path.name != "test_first_run.py")
+
+
 _databases = itertools.count()
 
 

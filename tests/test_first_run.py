@@ -8,10 +8,16 @@ repository root, with ``PYTHONPATH`` at this checkout) with tiny arguments and i
 in ``tmp_path``, and must exit 0 and write sane figures: a planner mostly succeeds,
 random mostly fails, no agent errors.
 
-The tests share one ``NUMBA_CACHE_DIR``, empty when the first test starts, so that the
-compile is paid once in the file. They run in file order: the two-worker benchmark (the
-run that failed) first, on the empty cache; the others then compile only what it did not
-(the sysid, ODE and timing code) and load the rest.
+The tests share one compile cache, empty when the first test starts, so that the compile
+is paid once in the file. They run in file order: the two-worker benchmark (the run that
+failed) first, on the empty cache; the others then compile only what it did not (the
+sysid, ODE and timing code) and load the rest.
+
+In a checkout where nothing was compiled yet (a fresh clone, as in CI) that cache is the
+checkout's own, numba's default next to the sources, and ``tests/conftest.py`` runs this
+file first: the first run is then exactly a new user's, and the rest of the suite loads
+what it compiled instead of compiling it again. Anywhere else it is an empty
+``NUMBA_CACHE_DIR`` of its own.
 """
 
 from __future__ import annotations
@@ -47,14 +53,20 @@ def cached_files(cache: Path) -> list[Path]:
     return [p for p in cache.rglob("*") if p.suffix in (".nbi", ".nbc")]
 
 
+PACKAGE = ROOT / "meso_gym"
+"""Where numba keeps the checkout's own cache (``__pycache__`` beside each source)."""
+
+
 @pytest.fixture(scope="module")
 def first_run(tmp_path_factory) -> FirstRun:
-    cache = tmp_path_factory.mktemp("numba_cache")
     path = os.environ.get("PYTHONPATH")
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
+    env = dict(os.environ, PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
                # this checkout's packages, also where another one is installed editable
                PYTHONPATH=os.pathsep.join([str(ROOT), path]) if path else str(ROOT))
-    return FirstRun(cache, env)
+    if not os.environ.get("NUMBA_CACHE_DIR") and not cached_files(PACKAGE):  # a fresh clone
+        return FirstRun(PACKAGE, env)
+    cache = tmp_path_factory.mktemp("numba_cache")
+    return FirstRun(cache, dict(env, NUMBA_CACHE_DIR=str(cache)))
 
 
 def run_script(first_run: FirstRun, script: str, *args,
