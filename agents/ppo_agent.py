@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -69,8 +70,13 @@ class PPOAgent:
         model_path, norm_path = (run_dir / f for f in _run_files(run_dir, which)[1:])
         self.run_dir = run_dir
         self.name = f"PPOAgent({str(run_dir)!r})"
-        self.config = load_config(yaml.safe_load((run_dir / "config.yaml").read_text()))
-        env = make_env(self.config.env_id, self.config.env_kwargs, self.config.hyperparams.get("env_wrapper"))
+        # a run trained on v1 makes its env only to check its config and read its codec: the
+        # agent acts on whatever env it is given, so gymnasium's "v1 is out of date" is noise
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider upgrading")
+            self.config = load_config(yaml.safe_load((run_dir / "config.yaml").read_text()))
+            env = make_env(self.config.env_id, self.config.env_kwargs,
+                           self.config.hyperparams.get("env_wrapper"))
         self.codec = _codec_of(env)
         env.close()
         if self.codec is None:
