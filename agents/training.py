@@ -81,7 +81,7 @@ ENV_BLOCK_KEYS = {
     "policy_kwargs",
 }
 """Keys of the env-id block besides PPO's own keyword arguments."""
-TOP_LEVEL_KEYS = {"evaluation", "checkpoint", "torch_threads"}
+TOP_LEVEL_KEYS = {"evaluation", "checkpoint", "torch_threads", "init_from"}
 """Top-level keys besides the env-id block."""
 EVALUATION_DEFAULTS = {"episodes": 100, "seed_start": 900_000_000, "freq": 50_000}
 CHECKPOINT_DEFAULTS = {"freq": 50_000}
@@ -94,10 +94,14 @@ class TrainConfig:
 
     :param env_id: the environment id the block is keyed by.
     :param hyperparams: the env-id block (a plain dict, as in the file).
-    :param evaluation: ``episodes``, ``seed_start``, ``freq`` (timesteps).
+    :param evaluation: ``episodes``, ``seed_start``, ``freq`` (timesteps) and, optionally,
+        ``env_kwargs``: keywords of the evaluation env over the training env's.
     :param checkpoint: ``freq`` (timesteps).
     :param torch_threads: torch threads of the learner (one per run; run seeds in parallel).
     :param raw: the whole config as a plain dict (what :func:`train` writes back).
+    :param init_from: a run folder whose best model's weights and observation statistics
+        start the run (RL Zoo's ``--trained-agent``), ``{seed}`` replaced by the run's
+        seed; relative paths from the working directory; None: from scratch.
     """
 
     env_id: str
@@ -106,6 +110,7 @@ class TrainConfig:
     checkpoint: dict
     torch_threads: int
     raw: dict
+    init_from: str | None = None
 
     @property
     def seed(self) -> int:
@@ -123,10 +128,29 @@ class TrainConfig:
     def env_kwargs(self) -> dict:
         return dict(self.hyperparams.get("env_kwargs") or {})
 
+    @property
+    def eval_env_kwargs(self) -> dict:
+        """The held-out evaluation env's keywords: the training env's, with
+        ``evaluation.env_kwargs`` over them (e.g. train with ``jam: penalty``, evaluate and
+        select the best model with ``jam: fail``)."""
+        return {**self.env_kwargs, **dict(self.evaluation.get("env_kwargs") or {})}
+
 
 # ---- checks of single values -----------------------------------------------------------------
 def _fail(key: str, message: str) -> None:
     raise ValueError(f"config key {key!r}: {message}")
+
+
+def _eval_env_kwargs(env_id: str, block: Mapping, value) -> dict:
+    """``evaluation.env_kwargs``, checked by making the evaluation env it gives."""
+    if not isinstance(value, Mapping):
+        _fail("evaluation.env_kwargs", f"must be a mapping of env keywords, got {value!r}")
+    merged = {**dict(block.get("env_kwargs") or {}), **dict(value)}
+    try:
+        gym.make(env_id, **merged).close()
+    except Exception as exc:  # noqa: BLE001  (any refusal of the env is the config's error)
+        _fail("evaluation.env_kwargs", f"the evaluation env {env_id} refuses {dict(value)!r}: {exc}")
+    return dict(value)
 
 
 def _is_number(value) -> bool:
@@ -384,13 +408,19 @@ def _validate(raw) -> TrainConfig:
         given = raw.get(name) or {}
         if not isinstance(given, Mapping):
             _fail(name, f"must be a mapping with keys {sorted(defaults)}, got {given!r}")
+        given = dict(given)
+        extra = ({"env_kwargs": given.pop("env_kwargs")}
+                 if name == "evaluation" and "env_kwargs" in given else {})
+        valid = sorted(defaults) + (["env_kwargs"] if name == "evaluation" else [])
         bad = sorted(set(given) - set(defaults))
         if bad:
-            _fail(f"{name}.{bad[0]}", f"unknown key; valid are {sorted(defaults)}")
+            _fail(f"{name}.{bad[0]}", f"unknown key; valid are {valid}")
         sections[name] = {
             key: _integer(f"{name}.{key}", value, low=0 if key == "seed_start" else 1)
             for key, value in {**defaults, **given}.items()
         }
+        if extra:
+            sections[name]["env_kwargs"] = _eval_env_kwargs(env_id, block, extra["env_kwargs"])
     return TrainConfig(
         env_id=env_id,
         hyperparams=block,
@@ -398,7 +428,21 @@ def _validate(raw) -> TrainConfig:
         checkpoint=sections["checkpoint"],
         torch_threads=_integer("torch_threads", raw.get("torch_threads", 1)),
         raw=raw,
+        init_from=_init_from(raw.get("init_from")),
     )
+
+
+def _init_from(value) -> str | None:
+    """``init_from``: None, or a non-empty path text (``{seed}`` its only placeholder)."""
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip():
+        _fail("init_from", f"must be a run folder's path, got {value!r}")
+    try:
+        value.format(seed=0)
+    except (KeyError, IndexError, ValueError) as exc:
+        _fail("init_from", f"{value!r}: only {{seed}} may be filled in ({exc!r})")
+    return value
 
 
 def _validate_env_block(env_id: str, block: dict) -> None:
@@ -719,7 +763,7 @@ class _Run:
         self.config, self.out, self.total = config, out, total
         self.on_eval, self.progress = on_eval, progress
         self.state = state  # next_eval, next_checkpoint, best_success_rate, best_return, evaluations
-        self.eval_env = make_env(config.env_id, config.env_kwargs, config.hyperparams.get("env_wrapper"))
+        self.eval_env = make_env(config.env_id, config.eval_env_kwargs, config.hyperparams.get("env_wrapper"))
         ev = config.evaluation
         self.eval_seeds = [ev["seed_start"] + i for i in range(ev["episodes"])]
         self.bar = None
@@ -845,6 +889,29 @@ def ppo_kwargs(config: TrainConfig) -> dict:
     return kwargs
 
 
+def _start_from(model, venv, run_dir: Path) -> None:
+    """Load ``run_dir``'s best model weights into ``model`` and its observation (and return)
+    statistics into ``venv`` when it normalizes: the start of a fine-tuning run."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    model_path, norm_path = run_dir / "best_model.zip", run_dir / "best_vecnormalize.pkl"
+    if not model_path.is_file():
+        raise FileNotFoundError(f"init_from: no {model_path.name} in {str(run_dir)!r}")
+    try:
+        model.set_parameters(str(model_path), exact_match=True, device="cpu")
+    except Exception as exc:  # noqa: BLE001  (shapes or keys that do not match: the config's error)
+        raise ValueError(f"init_from: {str(model_path)!r} does not fit this config's policy: {exc}") from exc
+    if isinstance(venv, VecNormalize):
+        if not norm_path.is_file():
+            raise FileNotFoundError(f"init_from: no {norm_path.name} in {str(run_dir)!r}, and this "
+                                    "config normalizes observations")
+        saved = read_normalizer(norm_path)
+        if saved["obs_rms"].mean.shape != venv.obs_rms.mean.shape:
+            raise ValueError(f"init_from: {str(norm_path)!r} normalizes observations of shape "
+                             f"{saved['obs_rms'].mean.shape}, this env's are {venv.obs_rms.mean.shape}")
+        venv.obs_rms, venv.ret_rms = saved["obs_rms"], saved["ret_rms"]
+
+
 def train(
     config,
     *,
@@ -924,6 +991,8 @@ def train(
             verbose=0,
             **ppo_kwargs(cfg),
         )
+        if cfg.init_from is not None:
+            _start_from(model, venv, Path(cfg.init_from.format(seed=seed)))
     # the folder is written only once the model stands, so a config PPO refuses leaves none
     for path in stale:
         if path.is_dir():

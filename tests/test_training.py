@@ -612,3 +612,64 @@ def test_training_vec_env_is_the_batched_one_and_steps_as_dummy_vec_env():
     assert ends > 0
     stacked = [{"meso_gym.wrappers.FlatBoxAction": {}}, "gymnasium.wrappers.RecordEpisodeStatistics"]
     assert batched_vec_env(cfg.env_id, cfg.env_kwargs, stacked, 2) is None
+
+
+# ---- fine-tuning from a run (init_from) and a separate evaluation env ------------------------
+def test_init_from_starts_from_the_runs_weights_and_statistics(smoke_run, tmp_path):
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.training import _start_from, make_vec_env, ppo_kwargs, read_normalizer
+
+    src, _ = smoke_run
+    raw = smoke_raw()
+    raw["init_from"] = str(src)
+    cfg = load_config(raw)
+    assert cfg.init_from == str(src)
+    venv = make_vec_env(cfg, 0)
+    model = PPO("MlpPolicy", venv, seed=5, device="cpu", verbose=0, **ppo_kwargs(cfg))
+    fresh = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    _start_from(model, venv, src)
+    want = PPO.load(src / "best_model.zip", device="cpu").policy.state_dict()
+    got = model.policy.state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want)
+    assert not all(torch.equal(fresh[k], want[k]) for k in want)  # the load changed something
+    saved = read_normalizer(src / "best_vecnormalize.pkl")["obs_rms"]
+    assert np.array_equal(venv.obs_rms.mean, saved.mean) and np.array_equal(venv.obs_rms.var, saved.var)
+    venv.close()
+    with pytest.raises(FileNotFoundError, match="init_from: no best_model.zip"):
+        _start_from(model, venv, tmp_path)
+
+
+def test_a_fine_tuning_run_records_where_it_started(smoke_run, tmp_path):
+    src, _ = smoke_run
+    raw = smoke_raw()
+    raw["init_from"] = str(src.parent / "{seed}")
+    (src.parent / "0").symlink_to(src)  # the run of seed 0, named by the seed
+    summary = train(raw, out_dir=tmp_path / "tuned", n_timesteps=512, progress=False)
+    assert summary["timesteps"] == 512
+    assert yaml.safe_load((tmp_path / "tuned" / "config.yaml").read_text())["init_from"] == raw["init_from"]
+
+
+@pytest.mark.parametrize("value, message", [
+    (3, "must be a run folder's path"), ("", "must be a run folder's path"),
+    ("runs/{sed}", "only {seed} may be filled in"),
+])
+def test_bad_init_from_is_a_clear_error(value, message):
+    raw = smoke_raw()
+    raw["init_from"] = value
+    with pytest.raises(ValueError, match=message):
+        load_config(raw)
+
+
+def test_the_evaluation_env_takes_its_own_keywords(tmp_path):
+    raw = smoke_raw()
+    raw["evaluation"] = {**raw["evaluation"], "env_kwargs": {"init": "wide"}}
+    cfg = load_config(raw)
+    assert cfg.eval_env_kwargs == {**cfg.env_kwargs, "init": "wide"} and cfg.env_kwargs["init"] == "paper"
+    raw["evaluation"]["env_kwargs"] = {"init": "nowhere"}
+    with pytest.raises(ValueError, match="'evaluation.env_kwargs'.*refuses"):
+        load_config(raw)
+    raw["evaluation"]["env_kwargs"] = ["init"]
+    with pytest.raises(ValueError, match="must be a mapping of env keywords"):
+        load_config(raw)
