@@ -245,6 +245,15 @@ class Cell:
     def seeds(self) -> range:
         return range(self.seed_start, self.seed_start + self.episodes)
 
+    def env_key(self) -> tuple:
+        """What decides this cell's env: cells with the same key share one env per process."""
+        return (self.env_id, self.test_set, self.init)
+
+    def make_env(self) -> gym.Env:
+        """The env this cell's episodes run on (:func:`make_env`); a cell of another kind
+        (a robustness sweep's value) builds its own."""
+        return make_env(self.test_set, self.init, self.env_id)
+
     @property
     def filename(self) -> str:
         """The cell's file under ``DIR/cells/``; it names the fingerprint, so a cell stored
@@ -322,7 +331,7 @@ def make_cells(agents: Sequence[str], test_sets: Sequence[str], inits: Sequence[
 
 
 _WORKER_AGENTS: dict[str, object] = {}
-_WORKER_ENVS: dict[tuple[str, str, str], gym.Env] = {}
+_WORKER_ENVS: dict[tuple, gym.Env] = {}
 
 
 def threads_per_worker(processes: int) -> int:
@@ -388,37 +397,37 @@ def _cell_name(spec: str, test_set: str, init: str, seeds: Sequence[int] = ()) -
     return where + (f", seeds {seeds[0]}-{seeds[-1]}" if len(seeds) else "")
 
 
-def prepare(spec: str, test_set: str, init: str, env_id: str = DEFAULT_ENV_ID) -> tuple[object, gym.Env]:
-    """The agent and env of a cell, cached per process, warmed up (:func:`warm_up`) the
-    first time each pair is made.
+def prepare(cell: Cell) -> tuple[object, gym.Env]:
+    """The agent and env of a cell (:meth:`Cell.make_env`), cached per process, warmed up
+    (:func:`warm_up`) the first time each pair is made.
 
     :raises HarnessError: loading the agent, making the env or warming them up failed.
     """
-    agent = _WORKER_AGENTS.get(spec)
-    env = _WORKER_ENVS.get((env_id, test_set, init))
+    spec, key = cell.agent, cell.env_key()
+    agent, env = _WORKER_AGENTS.get(spec), _WORKER_ENVS.get(key)
     if agent is not None and env is not None:
         return agent, env
     try:
         if agent is None:
             agent = _WORKER_AGENTS[spec] = load_agent(spec)
         if env is None:
-            env = _WORKER_ENVS[(env_id, test_set, init)] = make_env(test_set, init, env_id)
+            env = _WORKER_ENVS[key] = cell.make_env()
         warm_up(agent, env)
     except Exception as exc:
         _reraise_interrupt(exc)
         _WORKER_AGENTS.pop(spec, None)
-        raise HarnessError(f"{_cell_name(spec, test_set, init)}: loading or warming up failed: "
+        raise HarnessError(f"{_cell_name(spec, cell.test_set, cell.init)}: loading or warming up failed: "
                            f"{exc!r}") from exc
     return agent, env
 
 
-def run_chunk(spec: str, test_set: str, init: str, seeds: Sequence[int],
-              env_id: str = DEFAULT_ENV_ID) -> list[dict]:
+def run_chunk(cell: Cell, seeds: Sequence[int]) -> list[dict]:
     """Rows of the episodes ``seeds`` of one cell; agents and envs are cached per process
     (:func:`prepare`). From a worker process, an exception reaches the main process with
     the worker's traceback as its ``__cause__`` (``concurrent.futures``' own)."""
-    agent, env = prepare(spec, test_set, init, env_id)
-    return [run_episode(agent, env, s, spec=spec, test_set=test_set, init=init) for s in seeds]
+    agent, env = prepare(cell)
+    return [run_episode(agent, env, s, spec=cell.agent, test_set=cell.test_set, init=cell.init)
+            for s in seeds]
 
 
 def warm_up_agents(cells: Sequence[Cell], log: Callable[[str], None] = print,
@@ -444,7 +453,7 @@ def warm_up_agents(cells: Sequence[Cell], log: Callable[[str], None] = print,
         if threads is not None:
             numba.set_num_threads(threads)
         for cell in firsts.values():
-            prepare(cell.agent, cell.test_set, cell.init, cell.env_id)
+            prepare(cell)
     finally:
         numba.set_num_threads(before)
     seconds = time.perf_counter() - t0
@@ -507,7 +516,8 @@ def chunk_seeds(seeds: Sequence[int], size: int) -> list[list[int]]:
 
 
 def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_size: int | None = None,
-              progress: bool = True, log: Callable[[str], None] = print) -> dict[Cell, list[dict]]:
+              progress: bool = True, log: Callable[[str], None] = print,
+              desc: str = "benchmark") -> dict[Cell, list[dict]]:
     """Rows of every cell: stored cells are read back, the others run and stored.
 
     :param workers: worker processes (``spawn``ed, so torch-based agents are safe); 1 runs
@@ -530,7 +540,7 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
         return {cell: results[cell] for cell in cells}
     warm_up_agents(pending, log, threads=None if workers <= 1 else _WORKER_THREADS)
     total = sum(c.episodes for c in pending)
-    bar = tqdm(total=total, desc=f"benchmark: {len(pending)} cells", unit="ep", disable=not progress,
+    bar = tqdm(total=total, desc=f"{desc}: {len(pending)} cells", unit="ep", disable=not progress,
                smoothing=0.05)
     chunks: dict[Cell, list[list[int]]] = {}
     for cell in pending:
@@ -553,13 +563,13 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
         if workers <= 1:
             for cell in pending:
                 for seeds in chunks[cell]:
-                    finish(cell, run_chunk(cell.agent, cell.test_set, cell.init, seeds, cell.env_id))
+                    finish(cell, run_chunk(cell, seeds))
         else:
             ctx = multiprocessing.get_context("spawn")
             with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                         initializer=_worker_init) as pool:
-                futures = {pool.submit(run_chunk, cell.agent, cell.test_set, cell.init, seeds, cell.env_id):
-                           (cell, seeds) for cell in pending for seeds in chunks[cell]}
+                futures = {pool.submit(run_chunk, cell, seeds): (cell, seeds)
+                           for cell in pending for seeds in chunks[cell]}
                 try:
                     for future in cf.as_completed(futures):
                         cell, seeds = futures[future]

@@ -36,22 +36,18 @@ named test sets only.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import hashlib
 import inspect
 import json
 import math
-import multiprocessing
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
 
 import agents.benchmark as bm
 from agents.registry import parse_spec
@@ -260,8 +256,15 @@ class SweepCell(bm.Cell):
 
     @property
     def base_test_set(self) -> str:
-        """The benchmark's test set that the agent is warmed up on."""
+        """The benchmark's test set this value's env varies."""
         return BASE_SET + (bm.PYMUNK_SUFFIX if self.engine == "pymunk" else "")
+
+    def env_key(self) -> tuple:
+        return (self.env_id, self.parameter, self.value, self.init, self.engine)
+
+    def make_env(self) -> gym.Env:
+        """The env of this value (:func:`make_sweep_env`)."""
+        return make_sweep_env(self.parameter, self.value, self.init, self.env_id, self.engine)
 
 
 def sweep_fingerprint(spec: str) -> str:
@@ -269,7 +272,7 @@ def sweep_fingerprint(spec: str) -> str:
     value's env and plays its episodes here: a stored cell is reused only while neither the
     agent, the env nor the way a value is built changed (the report's code may)."""
     source = "".join(inspect.getsource(f) for f in (_check_value, sweep_uncertainty, PinParams,
-                                                     make_sweep_env, run_sweep_chunk))
+                                                     make_sweep_env, SweepCell))
     return hashlib.sha256(bm.agent_fingerprint(spec).encode() + source.encode()).hexdigest()[:10]
 
 
@@ -300,104 +303,13 @@ def make_sweep_cells(agents: Sequence[str], grid: Mapping[str, Sequence[float]],
     return cells
 
 
-_ENVS: dict[tuple, gym.Env] = {}
-"""This process's envs, by (env id, axis, value, init, engine)."""
-
-
-def _env(cell: SweepCell) -> gym.Env:
-    key = (cell.env_id, cell.parameter, cell.value, cell.init, cell.engine)
-    if key not in _ENVS:
-        try:
-            _ENVS[key] = make_sweep_env(cell.parameter, cell.value, cell.init, cell.env_id, cell.engine)
-        except Exception as exc:
-            bm._reraise_interrupt(exc)
-            raise bm.HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: making the env "
-                                  f"failed: {exc!r}") from exc
-    return _ENVS[key]
-
-
-def run_sweep_chunk(cell: SweepCell, seeds: Sequence[int]) -> list[dict]:
-    """Rows of the episodes ``seeds`` of one cell (:func:`agents.benchmark.run_episode`); the
-    agent comes from :func:`agents.benchmark.prepare` (loaded and warmed up once per process)."""
-    agent, _ = bm.prepare(cell.agent, cell.base_test_set, cell.init, cell.env_id)
-    env = _env(cell)
-    return [bm.run_episode(agent, env, s, spec=cell.agent, test_set=cell.test_set, init=cell.init)
-            for s in seeds]
-
-
 def run_sweep(cells: Sequence[SweepCell], cells_dir: Path, workers: int = 1, chunk_size: int | None = None,
               progress: bool = True, log: Callable[[str], None] = print) -> dict[SweepCell, list[dict]]:
-    """Rows of every cell, as :func:`agents.benchmark.run_cells` gives them: stored cells
-    read back, the others run by chunks of episodes (in ``workers`` spawned processes
-    when more than one) and stored when complete."""
-    cells_dir = Path(cells_dir)
-    results: dict[SweepCell, list[dict]] = {}
-    pending = []
-    for cell in cells:
-        rows = bm.stored_rows(cell, cells_dir)
-        if rows is None:
-            pending.append(cell)
-        else:
-            results[cell] = rows
-    if results:
-        log(f"{len(results)} of {len(cells)} cells already stored in {cells_dir}, skipped")
-    if not pending:
-        return {cell: results[cell] for cell in cells}
-    firsts = {c.agent: bm.Cell(c.agent, c.base_test_set, c.init, 1, 0, env_id=c.env_id) for c in pending}
-    bm.warm_up_agents(list(firsts.values()), log, threads=None if workers <= 1 else bm._WORKER_THREADS)
-    size = {c: chunk_size or max(1, min(25, math.ceil(c.episodes / (4 * max(workers, 1))))) for c in pending}
-    tasks = [(c, seeds) for c in pending for seeds in bm.chunk_seeds(c.seeds, size[c])]
-    done: dict[SweepCell, list[dict]] = {c: [] for c in pending}
-    bar = tqdm(total=sum(c.episodes for c in pending), desc=f"robustness: {len(pending)} cells", unit="ep",
-               disable=not progress, smoothing=0.05)
-
-    def finish(cell: SweepCell, rows: list[dict]) -> None:
-        done[cell].extend(rows)
-        bar.update(len(rows))
-        if len(done[cell]) == cell.episodes:
-            try:
-                bm.write_rows(cells_dir / cell.filename, sorted(done[cell], key=lambda r: r["seed"]))
-                results[cell] = bm.read_cell(cells_dir / cell.filename)  # as a resumed run reads it
-            except OSError as exc:
-                raise bm.HarnessError(f"cell {cell.agent} / {cell.test_set}: storing it in {cells_dir} "
-                                      f"failed: {exc!r}") from exc
-
-    try:
-        if workers <= 1:
-            for cell, seeds in tasks:
-                finish(cell, run_sweep_chunk(cell, seeds))
-        else:
-            _run_pool(tasks, workers, finish)
-    finally:
-        bar.close()
-    return {cell: results[cell] for cell in cells}
-
-
-def _run_pool(tasks, workers: int, finish) -> None:
-    """The chunks in ``workers`` spawned processes (the benchmark's initializer and its
-    handling of errors and interrupts: queued chunks dropped, running ones stopped)."""
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=bm._worker_init) as pool:
-        futures = {pool.submit(run_sweep_chunk, cell, seeds): (cell, seeds) for cell, seeds in tasks}
-        try:
-            for future in cf.as_completed(futures):
-                cell, seeds = futures[future]
-                where = f"cell {cell.agent} / {cell.test_set} / {cell.init}, seeds {seeds[0]}-{seeds[-1]}"
-                try:
-                    rows = future.result()
-                except bm.HarnessError:
-                    raise
-                except BrokenProcessPool as exc:
-                    raise bm.HarnessError(f"{where}: a worker process died: {exc}") from exc
-                except Exception as exc:  # a worker's error outside any episode
-                    raise bm.HarnessError(f"{where}: {exc!r}") from exc
-                finish(cell, rows)
-        except BaseException:
-            processes = list((getattr(pool, "_processes", None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for process in processes:
-                process.terminate()
-            raise
+    """Rows of every cell: :func:`agents.benchmark.run_cells` itself (stored cells read back,
+    the others run by chunks of episodes, in ``workers`` spawned processes when more than
+    one, and stored when complete), each cell on its own env (:meth:`SweepCell.make_env`)."""
+    return bm.run_cells(cells, cells_dir, workers=workers, chunk_size=chunk_size, progress=progress,
+                        log=log, desc="robustness")
 
 
 # ---- statistics and outputs -------------------------------------------------------------------

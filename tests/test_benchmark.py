@@ -208,7 +208,7 @@ def test_warm_up_does_not_swallow_errors(monkeypatch):
     monkeypatch.setattr(bm, "load_agent", lambda spec: Broken())
     monkeypatch.setattr(bm, "_WORKER_AGENTS", {})
     with pytest.raises(bm.HarnessError, match="cell broken / paper / paper: loading or warming up failed"):
-        bm.prepare("broken", "paper", "paper")
+        bm.prepare(bm.Cell("broken", "paper", "paper", 1, 0))
     assert "broken" not in bm._WORKER_AGENTS  # a later try loads it again
 
 
@@ -303,11 +303,11 @@ def test_a_resumed_run_equals_a_fresh_one(tmp_path, monkeypatch):
 
     real_chunk, calls = bm.run_chunk, []
 
-    def interrupted(spec, test_set, init, seeds, env_id):
-        if (spec, test_set) == ("planner:paper", "nominal"):
+    def interrupted(cell, seeds):
+        if (cell.agent, cell.test_set) == ("planner:paper", "nominal"):
             raise KeyboardInterrupt
-        calls.append((spec, test_set))
-        return real_chunk(spec, test_set, init, seeds, env_id)
+        calls.append((cell.agent, cell.test_set))
+        return real_chunk(cell, seeds)
 
     monkeypatch.setattr(bm, "run_chunk", interrupted)
     with pytest.raises(KeyboardInterrupt):
@@ -316,7 +316,8 @@ def test_a_resumed_run_equals_a_fresh_one(tmp_path, monkeypatch):
     assert stored == sorted(c.filename for c in cells if c.agent == "random")  # complete cells only
 
     calls.clear()
-    monkeypatch.setattr(bm, "run_chunk", lambda *a: (calls.append(a[:2]), real_chunk(*a))[1])
+    monkeypatch.setattr(bm, "run_chunk", lambda cell, seeds: (calls.append((cell.agent, cell.test_set)),
+                                                             real_chunk(cell, seeds))[1])
     resumed = bm.run_cells(cells, tmp_path / "resumed" / "cells", progress=False, log=lambda m: None)
     assert set(calls) == {("planner:paper", "nominal"), ("planner:paper", "paper")}   # stored cells skipped
     assert list(resumed) == cells

@@ -132,7 +132,7 @@ def test_the_rows_are_the_benchmarks_on_an_equivalently_built_env(tmp_path):
                 expected.append(bm.run_episode(agent, env_pinned, s, spec=cell.agent, test_set="mu=0.45",
                                                init="paper"))
         else:
-            benchmark = bm.run_chunk(cell.agent, "paper", "paper", seeds)
+            benchmark = bm.run_chunk(bm.Cell(cell.agent, "paper", "paper", len(seeds), seeds[0]), seeds)
             expected = [dict(r, test_set="scale=1") for r in benchmark]
         assert _without_timing(results[cell]) == _without_timing(bm.read_cell(_store(tmp_path, expected)))
 
@@ -147,8 +147,8 @@ def test_a_resume_skips_stored_cells_and_runs_the_missing_one(tmp_path, monkeypa
     cells = rb.make_sweep_cells(["random"], {"mu": [0.3, 0.5], "placement": [2.0]}, "wide", 3, 50)
     first = rb.run_sweep(cells, tmp_path, progress=False, log=lambda m: None)
     (tmp_path / cells[1].filename).unlink()
-    real, calls = rb.run_sweep_chunk, []
-    monkeypatch.setattr(rb, "run_sweep_chunk", lambda cell, seeds: (calls.append(cell), real(cell, seeds))[1])
+    real, calls = bm.run_chunk, []
+    monkeypatch.setattr(bm, "run_chunk", lambda cell, seeds: (calls.append(cell), real(cell, seeds))[1])
     logs = []
     again = rb.run_sweep(cells, tmp_path, progress=False, log=logs.append)
     assert set(calls) == {cells[1]} and "2 of 3 cells already stored" in logs[0]
