@@ -416,8 +416,8 @@ def prepare(cell: Cell) -> tuple[object, gym.Env]:
     except Exception as exc:
         _reraise_interrupt(exc)
         _WORKER_AGENTS.pop(spec, None)
-        raise HarnessError(f"{_cell_name(spec, cell.test_set, cell.init)}: loading or warming up failed: "
-                           f"{exc!r}") from exc
+        raise HarnessError(f"{_cell_name(spec, cell.test_set, cell.init)}: loading the agent, making the env "
+                           f"or warming them up failed: {exc!r}") from exc
     return agent, env
 
 

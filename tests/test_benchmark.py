@@ -207,7 +207,8 @@ def test_warm_up_does_not_swallow_errors(monkeypatch):
         bm.warm_up(Broken(), env)
     monkeypatch.setattr(bm, "load_agent", lambda spec: Broken())
     monkeypatch.setattr(bm, "_WORKER_AGENTS", {})
-    with pytest.raises(bm.HarnessError, match="cell broken / paper / paper: loading or warming up failed"):
+    with pytest.raises(bm.HarnessError, match="cell broken / paper / paper: loading the agent, making "
+                       "the env or warming them up failed"):
         bm.prepare(bm.Cell("broken", "paper", "paper", 1, 0))
     assert "broken" not in bm._WORKER_AGENTS  # a later try loads it again
 

@@ -168,9 +168,10 @@ def test_a_harness_failure_stops_the_run_and_keeps_the_stored_cells(tmp_path, mo
         return real(parameter, value, *args)
 
     monkeypatch.setattr(rb, "make_sweep_env", broken)
-    monkeypatch.setattr(rb, "_ENVS", {})
+    monkeypatch.setattr(bm, "_WORKER_ENVS", {})
     cells = rb.make_sweep_cells(["random"], {"mu": [0.3, 0.5]}, "paper", 2, 0)
-    with pytest.raises(bm.HarnessError, match=r"mu=0.5 / paper: making the env failed: RuntimeError"):
+    with pytest.raises(bm.HarnessError, match=r"mu=0.5 / paper: loading the agent, making the env or "
+                       r"warming them up failed: RuntimeError\('no such env'\)"):
         rb.run_sweep(cells, tmp_path, progress=False, log=lambda m: None)
     assert [p.name for p in tmp_path.iterdir()] == [cells[0].filename]
 
