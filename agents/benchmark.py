@@ -36,6 +36,7 @@ import multiprocessing
 import os
 import re
 import signal
+import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -595,6 +596,29 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
     finally:
         bar.close()
     return {cell: results[cell] for cell in cells}
+
+
+def run_cells_for_script(cells: Sequence[Cell], cells_dir: Path, what: str = "benchmark",
+                         run: Callable[..., dict] | None = None, **kwargs) -> dict[Cell, list[dict]] | int:
+    """:func:`run_cells` (or ``run``) as a script runs it: the rows, or the exit status with
+    the message printed to stderr: 130 on Ctrl-C or SIGTERM (the stored cells kept, the same
+    command goes on), 1 on a :class:`HarnessError` (its traceback, the cell; no report)."""
+    run = run or run_cells
+
+    def stored() -> str:
+        done = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
+        return f"{done} of {len(cells)} cells are stored in {cells_dir}"
+
+    try:
+        return run(cells, cells_dir, log=lambda m: print(m, file=sys.stderr), **kwargs)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {stored()}; run the same command again to go on", file=sys.stderr)
+        return 130
+    except HarnessError as exc:  # the harness broke, not an agent: no result is written
+        print("".join(traceback.format_exception(exc)), file=sys.stderr)
+        print(f"\nerror: {exc}\nThe {what} stopped ({stored()}); no report was written. Fix the cause "
+              "and run the same command again to go on.", file=sys.stderr)
+        return 1
 
 
 # ---- statistics ----------------------------------------------------------------------------

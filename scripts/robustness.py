@@ -27,10 +27,9 @@ import os
 import signal
 import sys
 import time
-import traceback
 from pathlib import Path
 
-from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, HarnessError, stored_rows
+from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, run_cells_for_script, stored_rows
 from agents.registry import load_agent, parse_spec
 from agents.robustness import AXES, ENGINES, check_axis, make_sweep_cells, run_sweep, write_outputs
 
@@ -157,21 +156,10 @@ def main(argv=None) -> int:
           + f": {len(cells)} cells of {args.episodes} episodes from seed {args.seed_start}, "
           f"init {args.init}, {args.workers} worker(s)", file=sys.stderr)
     resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
-    try:
-        results = run_sweep(cells, cells_dir, workers=args.workers, chunk_size=args.chunk_size,
-                            log=lambda m: print(m, file=sys.stderr))
-    except KeyboardInterrupt:
-        stored = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
-        print(f"\ninterrupted: {stored} of {len(cells)} cells are stored in {cells_dir}; run the same "
-              "command again to go on", file=sys.stderr)
-        return 130
-    except HarnessError as exc:  # the sweep broke, not an agent: no result is written
-        stored = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
-        print("".join(traceback.format_exception(exc)), file=sys.stderr)
-        print(f"\nerror: {exc}\nThe sweep stopped ({stored} of {len(cells)} cells are stored in "
-              f"{cells_dir}); no report was written. Fix the cause and run the same command again to go on.",
-              file=sys.stderr)
-        return 1
+    results = run_cells_for_script(cells, cells_dir, what="sweep", run=run_sweep, workers=args.workers,
+                                   chunk_size=args.chunk_size)
+    if isinstance(results, int):
+        return results
     command = " ".join([Path(sys.executable).name, "scripts/robustness.py",
                         *(sys.argv[1:] if argv is None else argv)])
     meta = {"command": command, "env_id": ENV_IDS[args.env], "engine": args.engine, "init": args.init,
