@@ -1,7 +1,8 @@
 """The README's headline table, written from the committed benchmark's ``summary.json``.
 
 The table between ``<!-- headline:start -->`` and ``<!-- headline:end -->`` in
-``README.md`` is generated, never typed: each agent's success from both starts with its
+``README.md``, and the line after ``<!-- first-run -->`` (from ``results/first_run.json``,
+by ``scripts/time_first_run.py``), are generated, never typed: each agent's success from both starts with its
 Wilson 95 % interval, the successes without a jammed push, the episodes with one, and the
 median time of a success, with the command that produced the figures. ``tests/test_docs.py``
 fails when the README's table differs from what this script writes, so a figure cannot
@@ -21,6 +22,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 START, END = "<!-- headline:start -->", "<!-- headline:end -->"
 SUMMARY = ROOT / "results" / "benchmark" / "summary.json"
+FIRST_RUN_MARKER = "<!-- first-run -->"
+"""The README line after it says how long the first run takes, from :data:`FIRST_RUN`."""
+FIRST_RUN = ROOT / "results" / "first_run.json"
 
 
 def _success(cell: dict) -> str:
@@ -70,13 +74,33 @@ def headline_lines(doc: dict, source: str) -> list[str]:
     return lines
 
 
-def render(readme: str, doc: dict, source: str) -> str:
-    """``readme`` with its headline block replaced by :func:`headline_lines`."""
+def first_run_line(first_run: dict) -> str:
+    """The README's sentence on the first run, from ``scripts/time_first_run.py``'s JSON."""
+    runs = {r["run"]: r for r in first_run["runs"]}
+    first, second = runs["first"], runs.get("second")
+    compile_s = f", {first['compile_s']:.0f} s of it numba's first compile" if first.get("compile_s") else ""
+    again = f"; the same command again takes {second['wall_s']:.0f} s" if second else ""
+    return (f"Measured in a fresh clone on {first_run['cpus']} CPUs, the main command's first run "
+            f"takes {first['wall_s']:.0f} s, the install included{compile_s}{again} "
+            "([results/first_run.md](results/first_run.md), by `python scripts/time_first_run.py`).")
+
+
+def render(readme: str, doc: dict, source: str, first_run: dict | None = None) -> str:
+    """``readme`` with its headline block replaced by :func:`headline_lines` and, given
+    ``first_run``, the line after :data:`FIRST_RUN_MARKER` by :func:`first_run_line`."""
     if readme.count(START) != 1 or readme.count(END) != 1 or readme.index(START) > readme.index(END):
         raise ValueError(f"README.md needs exactly one {START} … {END} block")
     before, rest = readme.split(START)
     _, after = rest.split(END)
-    return before + START + "\n" + "\n".join(headline_lines(doc, source)) + "\n" + END + after
+    readme = before + START + "\n" + "\n".join(headline_lines(doc, source)) + "\n" + END + after
+    if first_run is not None:
+        lines = readme.split("\n")
+        at = [i for i, line in enumerate(lines) if line.strip() == FIRST_RUN_MARKER]
+        if len(at) != 1 or at[0] + 1 >= len(lines):
+            raise ValueError(f"README.md needs exactly one {FIRST_RUN_MARKER} line with a line after it")
+        lines[at[0] + 1] = first_run_line(first_run)
+        readme = "\n".join(lines)
+    return readme
 
 
 def main(argv=None) -> int:
@@ -93,7 +117,8 @@ def main(argv=None) -> int:
         source = summary.resolve().relative_to(ROOT).as_posix() if summary.resolve().is_relative_to(ROOT) \
             else str(summary)
         readme = readme_path.read_text(encoding="utf-8")
-        new = render(readme, doc, source)
+        first_run = json.loads(FIRST_RUN.read_text(encoding="utf-8")) if FIRST_RUN.is_file() else None
+        new = render(readme, doc, source, first_run)
     except (OSError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

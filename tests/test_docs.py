@@ -17,8 +17,6 @@ ROOT = Path(__file__).resolve().parents[1]
 RUN_EXAMPLES = ("README.md", "docs/environment.md", "docs/simulator.md", "docs/planner.md")
 """The files whose every ``python`` block runs in a fresh process (docs/sysid.md's runs in
 tests/test_sysid.py)."""
-PENDING = {"results/first_run.md"}
-"""Link targets written by a script but not committed yet (``scripts/time_first_run.py``)."""
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
 
@@ -105,8 +103,6 @@ def test_relative_links_resolve(name):
             continue
         target, _, anchor = link.partition("#")
         path = (base / target).resolve()
-        if path.relative_to(ROOT).as_posix() in PENDING:
-            continue
         if not path.exists() or (anchor and path.suffix == ".md" and anchor not in _anchors(path)):
             broken.append(link)
     assert broken == [], f"{name}: links to nothing: {broken}"
