@@ -238,6 +238,7 @@ def test_gymnasium_forms_agree_step_for_step_in_each_jam_mode(jam):
     for vec in vectors:
         vec.reset(seed=30)
     rng = np.random.default_rng(7)
+    slow[0].action_space.seed(7)  # _actions samples it: unseeded, the outcomes seen would vary
     done = [False] * n
     seen = set()
     for _ in range(14):

@@ -50,9 +50,12 @@ def env_block(raw: dict) -> dict:
 
 # ---- configs ---------------------------------------------------------------------------------
 def test_every_shipped_config_validates():
+    """Every shipped config loads; those named ``*-v2`` train PegInHole-v2, the others v1
+    (the committed v1 runs)."""
     for path in sorted((ROOT / "configs" / "ppo").glob("*.yaml")):
         cfg = load_config(path)
-        assert cfg.env_id == ENV_ID, f"{path.name} trains {cfg.env_id}, not the current {ENV_ID}"
+        want = "meso_gym/PegInHole-v2" if path.stem.endswith("-v2") else ENV_ID
+        assert cfg.env_id == want, f"{path.name} trains {cfg.env_id}, not {want}"
 
 
 def test_ppo_keys_are_ppo_arguments():
