@@ -767,11 +767,28 @@ def seed_spread(summary: Sequence[dict]) -> list[dict]:
     for (train, test_set, init), rates in groups.items():
         if len(rates) < 2:
             continue
-        values = np.array([rates[k] for k in sorted(rates)])
-        out.append({"train_set": train, "test_set": test_set, "init": init, "seeds": sorted(rates),
-                    "rates": values.tolist(), "median": float(np.median(values)),
-                    "min": float(values.min()), "max": float(values.max())})
+        out.append({"train_set": train, "test_set": test_set, "init": init, **spread(rates)})
     return out
+
+
+def spread(rates: dict[int, float]) -> dict:
+    """A rate's spread over training seeds: ``seeds`` (sorted), their ``rates``, the
+    ``median``, ``min`` and ``max``."""
+    values = np.array([rates[k] for k in sorted(rates)])
+    return {"seeds": sorted(rates), "rates": values.tolist(), "median": float(np.median(values)),
+            "min": float(values.min()), "max": float(values.max())}
+
+
+def check_agents_load(agents: Sequence[str]) -> bool:
+    """Load each of ``agents`` once (an explicit agent that cannot load is an error before
+    any work): False, with the error printed to stderr, when one cannot."""
+    for spec in agents:
+        try:
+            load_agent(spec)
+        except FileNotFoundError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return False
+    return True
 
 
 def _agent_order(agent: str) -> tuple:

@@ -344,10 +344,7 @@ def ppo_seed_medians(summary: Sequence[dict]) -> list[dict]:
     for (train, parameter, value), rates in groups.items():
         if len(seeds_per_set[train]) < 2:
             continue
-        values = np.array([rates[k] for k in sorted(rates)])
-        out.append({"train_set": train, "parameter": parameter, "value": value, "seeds": sorted(rates),
-                    "rates": values.tolist(), "median": float(np.median(values)),
-                    "min": float(values.min()), "max": float(values.max())})
+        out.append({"train_set": train, "parameter": parameter, "value": value, **bm.spread(rates)})
     return out
 
 

@@ -32,6 +32,7 @@ from agents.benchmark import (
     DEFAULT_ENV_ID,
     ENV_IDS,
     cell_table,
+    check_agents_load,
     check_inits,
     check_test_sets,
     make_cells,
@@ -134,13 +135,8 @@ def main(argv=None) -> int:
             agents[1:1] = ppo
     except ValueError as exc:
         ap.error(str(exc))
-    if args.agents:
-        for spec in agents:  # an explicit agent that cannot load is an error, before any work
-            try:
-                load_agent(spec)
-            except FileNotFoundError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
+    if args.agents and not check_agents_load(agents):
+        return 2
     for note in notes:
         print(f"note: {note}", file=sys.stderr)
     episodes = args.episodes if args.episodes is not None else (FULL_EPISODES if args.full

@@ -29,7 +29,7 @@ import sys
 import time
 from pathlib import Path
 
-from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, run_cells_for_script, stored_rows
+from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, check_agents_load, run_cells_for_script, stored_rows
 from agents.registry import load_agent, parse_spec
 from agents.robustness import AXES, ENGINES, check_axis, make_sweep_cells, run_sweep, write_outputs
 
@@ -137,13 +137,8 @@ def main(argv=None) -> int:
                                  args.engine)
     except ValueError as exc:
         ap.error(str(exc))
-    if args.agents:
-        for spec in agents:  # an explicit agent that cannot load is an error, before any work
-            try:
-                load_agent(spec)
-            except FileNotFoundError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
+    if args.agents and not check_agents_load(agents):
+        return 2
     for note in notes:
         print(f"note: {note}", file=sys.stderr)
     out = Path(args.out or ("results/robustness/pymunk" if args.engine == "pymunk" else "results/robustness"))
