@@ -2,12 +2,15 @@
 
     python scripts/train_all.py --jobs 2                       # what models/ppo/ holds
     python scripts/train_all.py --runs paper:0-4,2x:0-2 --jobs 2
+    python scripts/train_all.py --env v2 --runs 2x:0-2,4x:0-2 --jobs 1   # what models/ppo_v2/ holds
 
 Each run is ``scripts/train.py configs/ppo/<set>.yaml --seed k --out models/ppo/<set>/seed<k>``
 in its own process (one torch thread each, so ``--jobs`` runs use ``--jobs`` cores). A run
 with a ``summary.json`` is skipped, one with a folder is continued with ``--resume`` (from
 its checkpoint, or afresh when it stopped before one), so an interrupted campaign restarts
-where it stopped. Each run's output goes to its ``models/ppo/<set>/seed<k>.log``. Ctrl-C,
+where it stopped. Each run's output goes to its ``models/ppo/<set>/seed<k>.log``. With
+``--env v2`` the runs are ``configs/ppo/<set>-v2.yaml`` into ``models/ppo_v2/<set>/seed<k>``
+(PegInHole-v2, where a jam fails the episode: the v1 run of the same seed fine-tuned). Ctrl-C,
 ``kill -INT`` and ``kill -TERM`` stop the runs (each leaves its folder resumable).
 """
 
@@ -25,7 +28,9 @@ from tqdm import tqdm
 
 DEFAULT_RUNS = "paper:0-1,nominal:0,2x:0,4x:0,paper:2-4,nominal:1-2,2x:1-2,4x:1-2"
 """The committed campaign, most needed first: 5 seeds of ``paper``, 3 of each other set."""
-MODELS = Path("models/ppo")
+CAMPAIGNS = {"v1": ("", Path("models/ppo")), "v2": ("-v2", Path("models/ppo_v2"))}
+"""Env version → (config-name suffix, models folder)."""
+SUFFIX, MODELS = CAMPAIGNS["v1"]
 
 
 def parse_runs(text: str) -> list[tuple[str, int]]:
@@ -36,8 +41,8 @@ def parse_runs(text: str) -> list[tuple[str, int]]:
         if not m:
             raise ValueError(f"bad run {item!r}; expected <set>:<seed> or <set>:<first>-<last>")
         first, last = int(m.group(2)), int(m.group(3) or m.group(2))
-        if not Path(f"configs/ppo/{m.group(1)}.yaml").is_file():
-            raise ValueError(f"no config configs/ppo/{m.group(1)}.yaml for run {item!r}")
+        if not Path(f"configs/ppo/{m.group(1)}{SUFFIX}.yaml").is_file():
+            raise ValueError(f"no config configs/ppo/{m.group(1)}{SUFFIX}.yaml for run {item!r}")
         runs += [(m.group(1), s) for s in range(first, last + 1)]
     return runs
 
@@ -49,7 +54,7 @@ def command(train_set: str, seed: int) -> list[str] | None:
     cmd = [
         sys.executable,
         "scripts/train.py",
-        f"configs/ppo/{train_set}.yaml",
+        f"configs/ppo/{train_set}{SUFFIX}.yaml",
         "--seed",
         str(seed),
         "--out",
@@ -78,7 +83,16 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--jobs", type=int, default=2, help="runs trained at once, one process and one core each"
     )
+    parser.add_argument(
+        "--env",
+        choices=sorted(CAMPAIGNS),
+        default="v1",
+        help="v1: configs/ppo/<set>.yaml into models/ppo/; v2: configs/ppo/<set>-v2.yaml "
+        "into models/ppo_v2/ (default v1)",
+    )
     args = parser.parse_args(argv)
+    global SUFFIX, MODELS
+    SUFFIX, MODELS = CAMPAIGNS[args.env]
     # as scripts/train.py: SIGTERM stops the campaign as Ctrl-C does, and SIGINT works
     # even when started in the background of a non-interactive shell (`cmd &`)
     signal.signal(signal.SIGTERM, _sigterm)
@@ -122,7 +136,7 @@ def main(argv=None) -> int:
     finally:
         bar.close()
     if failed:
-        print("failed: " + ", ".join(failed) + " (see models/ppo/<set>/seed<k>.log)", file=sys.stderr)
+        print("failed: " + ", ".join(failed) + f" (see {MODELS}/<set>/seed<k>.log)", file=sys.stderr)
         return 1
     return 0
 
