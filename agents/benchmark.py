@@ -50,7 +50,7 @@ from scipy.stats import binomtest
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
-from agents.registry import KINDS, load_agent, parse_spec
+from agents.registry import KINDS, PPO_KINDS, load_agent, parse_spec
 from agents.stats import wilson
 from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
 from meso_gym.envs.peg_in_hole import (
@@ -299,7 +299,7 @@ def agent_fingerprint(spec: str) -> str:
     kind, uset, _ = parse_spec(spec)
     digest = hashlib.sha256()
     _hash_paths(digest, _ENV_SOURCES)
-    if kind == "ppo":
+    if kind in PPO_KINDS:
         from agents.ppo_agent import model_files
 
         for f in model_files(spec):  # names and bytes, not paths: the same on every machine
@@ -760,14 +760,15 @@ def seed_spread(summary: Sequence[dict]) -> list[dict]:
     groups: dict[tuple[str, str, str], dict[int, float]] = {}
     for s in summary:
         kind, train, seed = parse_spec(s["agent"])
-        if kind == "ppo" and seed is not None:
+        if kind in PPO_KINDS and seed is not None:
             if s["rate"] is not None:
-                groups.setdefault((train, s["test_set"], s["init"]), {})[seed] = s["rate"]
+                groups.setdefault((kind, train, s["test_set"], s["init"]), {})[seed] = s["rate"]
     out = []
-    for (train, test_set, init), rates in groups.items():
+    for (kind, train, test_set, init), rates in groups.items():
         if len(rates) < 2:
             continue
-        out.append({"train_set": train, "test_set": test_set, "init": init, **spread(rates)})
+        out.append({"agent": f"{kind}:{train}", "train_set": train, "test_set": test_set, "init": init,
+                    **spread(rates)})
     return out
 
 
@@ -894,12 +895,13 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
     spread = seed_spread(summary)
     if spread:
         lines += ["## PPO across training seeds", "",
-                  "Success of each committed training seed (`ppo:<set>:seed<k>`), with the "
+                  "Success of each committed training seed (`ppo:<set>:seed<k>`, "
+                  "`ppo-v2:<set>:seed<k>`), with the "
                   "median and range over seeds.", "",
-                  "| trained on | test set | init | seeds | rates | median | range |",
+                  "| agent (trained on) | test set | init | seeds | rates | median | range |",
                   "|---|---|---|---|---|---|---|"]
         for g in spread:
-            lines.append(f"| {g['train_set']} | {g['test_set']} | {g['init']} | "
+            lines.append(f"| {g.get('agent', 'ppo:' + g['train_set'])} | {g['test_set']} | {g['init']} | "
                          f"{', '.join(map(str, g['seeds']))} | "
                          f"{', '.join(f'{r:.3f}' for r in g['rates'])} | {g['median']:.3f} | "
                          f"[{g['min']:.3f}, {g['max']:.3f}] |")

@@ -33,6 +33,11 @@ from agents.observations import check_observations
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models" / "ppo"
 """Where committed PPO runs live: ``models/ppo/<train_set>/seed<k>/``."""
+MODELS_DIR_V2 = MODELS_DIR.parent / "ppo_v2"
+"""Where committed PPO runs trained on PegInHole-v2 (a jam fails the episode) live:
+``models/ppo_v2/<train_set>/seed<k>/`` (``configs/ppo/<set>-v2.yaml``)."""
+PPO_MODELS = {"ppo": MODELS_DIR, "ppo-v2": MODELS_DIR_V2}
+"""PPO spec kind → the folder its committed runs live in."""
 RUN_FILES = {
     "best": ("best_model.zip", "best_vecnormalize.pkl"),
     "final": ("model.zip", "vecnormalize.pkl"),
@@ -193,9 +198,10 @@ def load_ppo_run(run_dir: str | os.PathLike) -> PPOAgent:
     return PPOAgent(Path(run_dir).expanduser())
 
 
-def spec_run(spec: str, models_dir: str | os.PathLike = MODELS_DIR) -> Path:
-    """The run folder a PPO spec loads: ``ppo:<set>``, ``ppo:<set>:seed<k>`` (committed),
-    ``ppo:<run folder>`` or a bare run folder.
+def spec_run(spec: str, models_dir: str | os.PathLike | None = None) -> Path:
+    """The run folder a PPO spec loads: ``ppo:<set>``, ``ppo:<set>:seed<k>`` (committed,
+    in ``models_dir``, by default :data:`MODELS_DIR`), ``ppo-v2:<set>[:seed<k>]`` (by
+    default in :data:`MODELS_DIR_V2`), ``ppo:<run folder>`` or a bare run folder.
 
     :raises ValueError: a spec that is not a PPO spec.
     :raises FileNotFoundError: no such run.
@@ -203,15 +209,15 @@ def spec_run(spec: str, models_dir: str | os.PathLike = MODELS_DIR) -> Path:
     from agents.registry import parse_spec, run_folder
 
     kind, train_set, seed = parse_spec(spec)
-    if kind != "ppo":
+    if kind not in PPO_MODELS:
         raise ValueError(f"agent spec {spec!r} is not a PPO spec (its kind is {kind!r})")
     folder = run_folder(spec)
     if folder is None:
-        return committed_run(train_set, seed, models_dir)
+        return committed_run(train_set, seed, PPO_MODELS[kind] if models_dir is None else models_dir)
     return folder.expanduser()
 
 
-def model_files(spec: str, models_dir: str | os.PathLike = MODELS_DIR) -> list[Path]:
+def model_files(spec: str, models_dir: str | os.PathLike | None = None) -> list[Path]:
     """The files that the agent of PPO spec ``spec`` loads, hence what decides its actions:
     its run's ``config.yaml``, ``best_model.zip`` and ``best_vecnormalize.pkl`` (when the
     run normalizes observations). A benchmark fingerprints them.

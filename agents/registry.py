@@ -15,6 +15,8 @@ spec                     agent
 ``ppo:<set>``            the committed PPO policy trained on that set (its best seed),
                          from ``agents.ppo_agent.load_ppo_agent``
 ``ppo:<set>:seed<k>``    the committed PPO policy of training seed ``k``
+``ppo-v2:<set>[:seed<k>]`` the same for the runs trained on PegInHole-v2, where a jam
+                         fails the episode (``models/ppo_v2/``, ``configs/ppo/<set>-v2.yaml``)
 ``ppo:<run folder>``     the best model of any run folder of ``scripts/train.py``
                          (``agents.ppo_agent.load_ppo_run``); ``<run folder>`` alone
                          says the same. A folder is written with a ``/`` in it (or
@@ -52,17 +54,20 @@ from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 SPEC_FORMS = ("planner:<set>", "nominal-planner", "margin-planner", "margin-planner:<set>", "ppo:<set>",
-              "ppo:<set>:seed<k>", "ppo:<run folder>", "<run folder>", "random", "planner:<set>:fixed-t2",
+              "ppo:<set>:seed<k>", "ppo-v2:<set>", "ppo-v2:<set>:seed<k>", "ppo:<run folder>",
+              "<run folder>", "random", "planner:<set>:fixed-t2",
               "planner:<set>:open-loop", "planner:<set>:narrower", "paper-plan", "paper-plan:corrected-dv")
 """The forms :func:`load_agent` accepts."""
 PLANNER_ABLATIONS = ("fixed-t2", "open-loop", "narrower")
 """The variants of ``planner:<set>:<variant>``; their kind is ``planner-<variant>``."""
-KINDS = ("planner", "ppo", "margin-planner", "nominal-planner", "random", "planner-fixed-t2",
+KINDS = ("planner", "ppo", "ppo-v2", "margin-planner", "nominal-planner", "random", "planner-fixed-t2",
          "planner-open-loop", "planner-narrower", "paper-plan", "paper-plan-corrected-dv")
 """The kinds :func:`parse_spec` returns."""
+PPO_KINDS = ("ppo", "ppo-v2")
+"""The kinds of committed PPO runs (``models/ppo/``, ``models/ppo_v2/``) and run folders."""
 
 _PPO_SEED = re.compile(r"seed(\d+)")
-_NAMED_AGENTS = ("planner", "nominal-planner", "margin-planner", "ppo", "random", "paper-plan")
+_NAMED_AGENTS = ("planner", "nominal-planner", "margin-planner", "ppo", "ppo-v2", "random", "paper-plan")
 """The first words of the specs that are not a bare run folder."""
 
 
@@ -120,7 +125,7 @@ def parse_spec(spec: str) -> tuple[str, str | None, int | None]:
         if len(parts) == 2 and parts[1] in UNCERTAINTY_SET_NAMES:
             return kind, parts[1], None
         raise _spec_error(spec, "'margin-planner' takes nothing or one uncertainty set")
-    if kind not in ("planner", "ppo"):
+    if kind not in ("planner", *PPO_KINDS):
         raise _spec_error(spec, f"unknown agent {kind!r}")
     if len(parts) < 2 or parts[1] not in UNCERTAINTY_SET_NAMES:
         got = parts[1] if len(parts) > 1 else None
@@ -136,7 +141,7 @@ def parse_spec(spec: str) -> tuple[str, str | None, int | None]:
         return kind, parts[1], None
     match = _PPO_SEED.fullmatch(parts[2]) if len(parts) == 3 else None
     if match is None:
-        raise _spec_error(spec, "a PPO seed is written 'seed<k>', e.g. 'ppo:paper:seed0'")
+        raise _spec_error(spec, f"a PPO seed is written 'seed<k>', e.g. '{kind}:paper:seed0'")
     return kind, parts[1], int(match.group(1))
 
 
@@ -179,7 +184,9 @@ def _load(spec: str):
 
     folder = run_folder(spec)
     try:
-        return ppo_agent.load_ppo_agent(uset, seed) if folder is None else ppo_agent.load_ppo_run(folder)
+        if folder is None:
+            return ppo_agent.load_ppo_agent(uset, seed, ppo_agent.PPO_MODELS[kind])
+        return ppo_agent.load_ppo_run(folder)
     except FileNotFoundError as exc:
         raise FileNotFoundError(f"agent {spec!r}: {exc}") from exc
 

@@ -50,7 +50,7 @@ import gymnasium as gym
 import numpy as np
 
 import agents.benchmark as bm
-from agents.registry import parse_spec
+from agents.registry import PPO_KINDS, parse_spec
 from meso_gym.envs import ENV_ID_V2
 from meso_gym.uncertainty import PARAM_FIELDS, UncertaintySet, load_uncertainty_set
 
@@ -335,17 +335,23 @@ def ppo_seed_medians(summary: Sequence[dict]) -> list[dict]:
     groups: dict[tuple, dict[int, float]] = {}
     for s in summary:
         kind, train, seed = parse_spec(s["agent"])
-        if kind == "ppo" and seed is not None and s["rate"] is not None:
-            groups.setdefault((train, s["parameter"], s["value"]), {})[seed] = s["rate"]
-    seeds_per_set: dict[str, set[int]] = {}
-    for (train, _, _), rates in groups.items():
-        seeds_per_set.setdefault(train, set()).update(rates)
+        if kind in PPO_KINDS and seed is not None and s["rate"] is not None:
+            groups.setdefault((kind, train, s["parameter"], s["value"]), {})[seed] = s["rate"]
+    seeds_per_set: dict[tuple[str, str], set[int]] = {}
+    for (kind, train, _, _), rates in groups.items():
+        seeds_per_set.setdefault((kind, train), set()).update(rates)
     out = []
-    for (train, parameter, value), rates in groups.items():
-        if len(seeds_per_set[train]) < 2:
+    for (kind, train, parameter, value), rates in groups.items():
+        if len(seeds_per_set[kind, train]) < 2:
             continue
-        out.append({"train_set": train, "parameter": parameter, "value": value, **bm.spread(rates)})
+        out.append({"agent": f"{kind}:{train}", "train_set": train, "parameter": parameter,
+                    "value": value, **bm.spread(rates)})
     return out
+
+
+def _median_agent(median: dict) -> str:
+    """``ppo:<set>`` or ``ppo-v2:<set>``, the seeds' agent of a ``ppo_seed_medians`` entry."""
+    return median.get("agent", f"ppo:{median['train_set']}")
 
 
 def design_ranges(agents: Sequence[str], parameters: Sequence[str]) -> dict[str, dict[str, list | None]]:
@@ -362,7 +368,7 @@ def design_ranges(agents: Sequence[str], parameters: Sequence[str]) -> dict[str,
 
 def agent_order(agent: str) -> tuple:
     """The report's order: the planners and baselines, then PPO (the benchmark's order within)."""
-    return (parse_spec(agent)[0] == "ppo", bm._agent_order(agent))
+    return (parse_spec(agent)[0] in PPO_KINDS, bm._agent_order(agent))
 
 
 def _pct(s: dict, v1: bool) -> str:
@@ -394,7 +400,7 @@ def report_lines(doc: dict) -> list[str]:
              + "; `*`: the value lies in the agent's design set. PPO seeds: their median in the last "
              "column.", ""]
     lines += [f"* {n}" for n in doc.get("notes", [])] + ([""] if doc.get("notes") else [])
-    medians = {(m["train_set"], m["parameter"], m["value"]): m for m in doc["ppo_seed_medians"]}
+    medians = {(_median_agent(m), m["parameter"], m["value"]): m for m in doc["ppo_seed_medians"]}
     for parameter in doc["parameters"]:
         axis = AXES[parameter]
         cells = [s for s in summary if s["parameter"] == parameter]
@@ -406,7 +412,7 @@ def report_lines(doc: dict) -> list[str]:
                            for s, r in doc["design_ranges"][parameter].items())
         lines += [f"## {parameter}: {axis.label}", "",
                   f"{axis.description[0].upper()}{axis.description[1:]}; design ranges: {ranges}.", "",
-                  "| value | " + " | ".join(agents) + "".join(f" | ppo:{t} median" for t in trains) + " |",
+                  "| value | " + " | ".join(agents) + "".join(f" | {t} median" for t in trains) + " |",
                   "|---|" + "---|" * (len(agents) + len(trains))]
         for value in sorted(dict.fromkeys(s["value"] for s in cells)):
             row = {s["agent"]: s for s in cells if s["value"] == value}
@@ -439,7 +445,7 @@ def _plot_axis(doc: dict, parameter: str, path: Path) -> None:
     groups: dict[str, list[str]] = {}
     for a in agents:
         kind, train, seed = parse_spec(a)
-        key = f"ppo:{train}" if kind == "ppo" and seed is not None else a
+        key = f"{kind}:{train}" if kind in PPO_KINDS and seed is not None else a
         groups.setdefault(key, []).append(a)
     for j, (key, members) in enumerate(groups.items()):
         color = colors(j % 10)
@@ -448,7 +454,7 @@ def _plot_axis(doc: dict, parameter: str, path: Path) -> None:
             for a in members:
                 pts = sorted((s["value"], 100 * s["rate"]) for s in cells if s["agent"] == a)
                 ax.plot([x + offset for x, _ in pts], [y for _, y in pts], color=color, lw=0.7, alpha=0.45)
-            med = [m for m in doc["ppo_seed_medians"] if f"ppo:{m['train_set']}" == key
+            med = [m for m in doc["ppo_seed_medians"] if _median_agent(m) == key
                    and m["parameter"] == parameter]
             med.sort(key=lambda m: m["value"])
             ax.plot([m["value"] + offset for m in med], [100 * m["median"] for m in med], "o-", color=color,

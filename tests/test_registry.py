@@ -154,14 +154,24 @@ def test_ppo_specs_dispatch_to_load_ppo_agent(monkeypatch):
     import agents.ppo_agent
 
     calls = []
-    def fake_load(train_set, seed):
-        calls.append((train_set, seed))
+    def fake_load(train_set, seed, models_dir):
+        calls.append((train_set, seed, models_dir.name))
         return types.SimpleNamespace()
 
     monkeypatch.setattr(agents.ppo_agent, "load_ppo_agent", fake_load)
     assert load_agent(" ppo:paper").name == "ppo:paper"
     load_agent("ppo:2x:seed3")
-    assert calls == [("paper", None), ("2x", 3)]
+    load_agent("ppo-v2:4x:seed1")
+    assert calls == [("paper", None, "ppo"), ("2x", 3, "ppo"), ("4x", 1, "ppo_v2")]
+
+
+def test_ppo_v2_specs_load_the_runs_trained_on_v2():
+    assert parse_spec("ppo-v2:paper") == ("ppo-v2", "paper", None)
+    assert parse_spec("ppo-v2:paper:seed2") == ("ppo-v2", "paper", 2)
+    agent = load_agent("ppo-v2:paper:seed0")
+    assert agent.run_dir == ROOT / "models" / "ppo_v2" / "paper" / "seed0"
+    with pytest.raises(ValueError, match="seed<k>"):
+        parse_spec("ppo-v2:paper:3")
 
 
 # ---- run folders ------------------------------------------------------------------------------
