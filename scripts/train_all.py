@@ -5,7 +5,10 @@
     python scripts/train_all.py --env v2 --runs 2x:0-2,4x:0-2 --jobs 1   # what models/ppo_v2/ holds
 
 Each run is ``scripts/train.py configs/ppo/<set>.yaml --seed k --out models/ppo/<set>/seed<k>``
-in its own process (one torch thread each, so ``--jobs`` runs use ``--jobs`` cores). A run
+in its own process (one torch thread each, and the machine's cores shared out among the
+runs' numba threads, so ``--jobs`` runs use the cores without oversubscribing them: two
+runs of two numba threads each on two cores train 4 to 12 times slower, the threaded
+push step waiting on its descheduled threads). A run
 with a ``summary.json`` is skipped, one with a folder is continued with ``--resume`` (from
 its checkpoint, or afresh when it stopped before one), so an interrupted campaign restarts
 where it stopped. Each run's output goes to its ``models/ppo/<set>/seed<k>.log``. With
@@ -17,6 +20,7 @@ where it stopped. Each run's output goes to its ``models/ppo/<set>/seed<k>.log``
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import signal
 import subprocess
@@ -66,6 +70,15 @@ def command(train_set: str, seed: int) -> list[str] | None:
     return cmd
 
 
+def child_env(jobs: int, cores: int | None = None) -> dict[str, str]:
+    """The environment of each run: ``NUMBA_NUM_THREADS`` set to its share of the cores
+    (at least 1), unless the caller set it."""
+    env = dict(os.environ)
+    if "NUMBA_NUM_THREADS" not in env:
+        env["NUMBA_NUM_THREADS"] = str(max(1, (cores or os.cpu_count() or 1) // max(1, jobs)))
+    return env
+
+
 def _sigterm(signum, frame):
     raise KeyboardInterrupt
 
@@ -113,7 +126,8 @@ def main(argv=None) -> int:
                 train_set, seed, cmd = todo.pop(0)
                 (MODELS / train_set).mkdir(parents=True, exist_ok=True)
                 log = open(MODELS / train_set / f"seed{seed}.log", "a")  # noqa: SIM115
-                running.append((train_set, seed, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)))
+                running.append((train_set, seed, subprocess.Popen(
+                    cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env(args.jobs))))
             time.sleep(5)
             for item in list(running):
                 train_set, seed, proc = item

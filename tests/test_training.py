@@ -497,6 +497,26 @@ def test_train_all_resumes_every_started_run(tmp_path, monkeypatch):
     assert script.command("smoke", 0) is None
 
 
+def test_train_all_shares_the_cores_among_the_runs_numba_threads(monkeypatch):
+    script = load_script("train_all")
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    assert script.child_env(2, cores=2)["NUMBA_NUM_THREADS"] == "1"
+    assert script.child_env(1, cores=2)["NUMBA_NUM_THREADS"] == "2"
+    assert script.child_env(3, cores=2)["NUMBA_NUM_THREADS"] == "1"
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "4")
+    assert script.child_env(2, cores=2)["NUMBA_NUM_THREADS"] == "4"  # the caller's choice stands
+
+
+def test_train_all_v2_campaign_names_the_v2_configs(tmp_path, monkeypatch):
+    script = load_script("train_all")
+    monkeypatch.setattr(script, "SUFFIX", "-v2")
+    monkeypatch.setattr(script, "MODELS", tmp_path)
+    assert script.parse_runs("paper:0-1") == [("paper", 0), ("paper", 1)]
+    assert "configs/ppo/paper-v2.yaml" in script.command("paper", 0)
+    with pytest.raises(ValueError, match="smoke-v2.yaml"):
+        script.parse_runs("smoke:0")
+
+
 # ---- committed agents ------------------------------------------------------------------------
 def test_load_ppo_agent_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="no PPO model trained on 'paper'"):
