@@ -53,12 +53,7 @@ import meso_gym  # noqa: F401  (registers the env)
 from agents.registry import KINDS, PPO_KINDS, load_agent, parse_spec
 from agents.stats import wilson
 from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
-from meso_gym.envs.peg_in_hole import (
-    GOAL_ANGLE_TOL_RAD,
-    GOAL_POSITION_TOL_UM,
-    INIT_REGIONS,
-    angle_error_pi_rad,
-)
+from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, INIT_REGIONS, angle_error_pi_rad
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 EPISODE_FIELDS = (

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.observations import check_observations
-from meso_gym.envs.peg_in_hole import action_space
+from meso_gym.envs.spaces import action_space
 
 
 class RandomAgent:

@@ -57,7 +57,7 @@ import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
 from meso_gym.action_frames import GoalFrameCodec
 from meso_gym.envs import ENV_ID
-from meso_gym.envs.peg_in_hole import place_probes
+from meso_gym.envs.core import place_probes
 from meso_gym.envs.vector import PegInHoleVecEnv
 from meso_gym.simulator import modes_from_mask, simulate_push, simulate_pushes
 from meso_gym.task import parse_action

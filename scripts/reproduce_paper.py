@@ -31,11 +31,11 @@ from tqdm import tqdm
 import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
 from agents.stats import wilson
-from meso_gym.envs.peg_in_hole import PAPER_START_POSE, SPEEDS_UM_S
 from meso_gym.planning import lipschitz as lip
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
 from meso_gym.planning.planner import Planner
+from meso_gym.task import PAPER_START_POSE, SPEEDS_UM_S
 from meso_gym.uncertainty import load_uncertainty_set
 
 
@@ -288,8 +288,8 @@ def spread_runs(uset, rng, draws, kind: str, offset: float):
     start = np.array(FIG9_START)
     grid = np.linspace(0.0, 1000.0, 201)
     trajs = []
-    from meso_gym.envs.peg_in_hole import PROBE_STANDOFF_UM, probe_commands
     from meso_gym.simulator import simulate_push
+    from meso_gym.task import PROBE_STANDOFF_UM, probe_commands
     for _ in range(draws):
         case = random_case(uset, rng, SPEEDS_UM_S[prim.FAST])
         sensed = start + case.sensing

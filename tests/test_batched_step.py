@@ -15,7 +15,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 import meso_gym  # noqa: F401
 from meso_gym.action_frames import GoalFrameCodec
 from meso_gym.envs import ENV_ID
-from meso_gym.envs.peg_in_hole import PegInHoleState, params_info
+from meso_gym.envs.core import PegInHoleState, params_info
 from meso_gym.envs.vector import PegInHoleVecEnv, PegInHoleVectorEnv
 from meso_gym.model import ModelParams
 from meso_gym.simulator import simulate_pushes
@@ -230,7 +230,7 @@ def test_before_pushes_and_run_tip_batch_equal_the_numpy_forms_and_simulate_push
     from meso_gym._episode_kernel import before_pushes
     from meso_gym._kernel import STATUS_JAMMED
     from meso_gym._placement import place_batch
-    from meso_gym.envs.peg_in_hole import make_config
+    from meso_gym.envs.config import make_config
     from meso_gym.simulator import INTEGRATORS, SOLVERS, param_row, run_tip_batch
     from meso_gym.task import SPEEDS_UM_S
 
@@ -386,7 +386,8 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update(jam):
     not, in each jam mode."""
     from meso_gym._episode_kernel import after_pushes
     from meso_gym.envs.batched import _JAM_CODES
-    from meso_gym.envs.peg_in_hole import make_config, outcome_arrays
+    from meso_gym.envs.config import make_config
+    from meso_gym.envs.core import outcome_arrays
     from meso_gym.task import (
         FOV_X_UM,
         FOV_Y_UM,
@@ -454,7 +455,9 @@ def test_array_reset_equals_initial(uncertainty):
     """``EpisodeArrays.reset`` (draws in one call, ``initial_arrays``) gives each
     generator's ``initial`` state, observation and info, bit for bit."""
     from meso_gym.envs.batched import EpisodeArrays
-    from meso_gym.envs.peg_in_hole import PegInHoleEnv, initial, make_config, observation, step_info
+    from meso_gym.envs.config import make_config
+    from meso_gym.envs.core import initial, observation, step_info
+    from meso_gym.envs.peg_in_hole import PegInHoleEnv
     from meso_gym.simulator import param_row
     from meso_gym.task import in_view, is_success
 
@@ -508,7 +511,7 @@ def _push_step_set_up(n: int, seed: int, jam: str = "free"):
     """``n`` sub-envs' state arrays and push_step's other arguments (2x set, random
     states and commands), as EpisodeArrays holds them."""
     from meso_gym.envs.batched import EpisodeArrays
-    from meso_gym.envs.peg_in_hole import make_config
+    from meso_gym.envs.config import make_config
     from meso_gym.simulator import param_row
     from meso_gym.task import FOV_X_UM, GOAL_POSE
 

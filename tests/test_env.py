@@ -12,17 +12,10 @@ from gymnasium.utils.env_checker import check_env
 
 import meso_gym  # noqa: F401  (registers the env)
 from meso_gym.envs import ENV_ID
-from meso_gym.envs.peg_in_hole import (
-    FOV_X_UM,
-    PAPER_START_POSE,
-    PUSH_OVERHEAD_S,
-    SPEEDS_UM_S,
-    PegInHoleEnv,
-    display_available,
-    x_extent_at_height,
-)
+from meso_gym.envs.peg_in_hole import PegInHoleEnv, display_available
 from meso_gym.model import ModelParams
 from meso_gym.simulator import simulate_push
+from meso_gym.task import FOV_X_UM, PAPER_START_POSE, PUSH_OVERHEAD_S, SPEEDS_UM_S, x_extent_at_height
 from meso_gym.uncertainty import load_uncertainty_set
 
 RENDER_MODES = [None, "rgb_array", *(["human"] if display_available() else [])]
@@ -647,7 +640,7 @@ def test_batched_step_outcomes_equal_the_scalar_functions():
     and on hand-made ends: success, leaving the view, the push limit."""
     import dataclasses
 
-    from meso_gym.envs import peg_in_hole as core
+    from meso_gym.envs import core
 
     env = PegInHoleEnv(uncertainty="2x", init="wide", max_pushes=6, record_trajectory=False)
     env.action_space.seed(3)

@@ -12,27 +12,40 @@ import pytest
 import meso_gym.envs.peg_in_hole as env_module
 from meso_gym import task
 
-# every name the task's users imported from meso_gym.envs.peg_in_hole before task.py existed
-OLD_NAMES = [
-    "ACTION_KEYS", "BACKOFF_MARGIN_UM", "DEFAULT_MAX_PUSHES", "DTP_HEIGHT_RANGE_UM", "FOV_X_UM",
-    "FOV_Y_UM", "GOAL_ANGLE_TOL_RAD", "GOAL_POSE", "GOAL_POSITION_TOL_UM", "INIT_REGIONS",
-    "OBS_POSITION_LIMIT", "OBS_POSITION_SCALE_UM", "PAPER_START_POSE", "PARAM_FIELDS",
-    "PROBE_STANDOFF_UM", "PUSH_OVERHEAD_S", "PUSH_RANGE_UM", "PegInHoleConfig", "PegInHoleEnv",
-    "PegInHoleState", "PushCommand", "PushRecord", "PushTrajectory", "SPEEDS_UM_S",
-    "STP_HEIGHT_RANGE_UM", "_back_off", "_box_corners", "_inside", "action_space",
-    "angle_error_pi_rad", "check_params", "check_pose", "display_available", "half_x_extent_um",
-    "in_view", "initial", "is_success", "make_config", "observation", "observation_space",
-    "parse_action", "parse_reset_options", "potential", "probe_commands", "reward", "sense",
-    "step_info", "terminal", "transition", "truncated", "wrap_angle_pi", "x_extent_at_height",
-]
+# every name the task's users imported from meso_gym.envs.peg_in_hole before task.py existed,
+# and its one home now (the env module re-exports none of them)
+HOMES = {
+    "meso_gym.task": [
+        "ACTION_KEYS", "BACKOFF_MARGIN_UM", "DTP_HEIGHT_RANGE_UM", "FOV_X_UM", "FOV_Y_UM",
+        "GOAL_ANGLE_TOL_RAD", "GOAL_POSE", "GOAL_POSITION_TOL_UM", "INIT_REGIONS", "OBS_POSITION_LIMIT",
+        "OBS_POSITION_SCALE_UM", "PAPER_START_POSE", "PROBE_STANDOFF_UM", "PUSH_OVERHEAD_S",
+        "PUSH_RANGE_UM", "PushCommand", "SPEEDS_UM_S", "STP_HEIGHT_RANGE_UM", "angle_error_pi_rad",
+        "half_x_extent_um", "in_view", "is_success", "parse_action", "probe_commands", "wrap_angle_pi",
+        "x_extent_at_height"],
+    "meso_gym.envs": ["DEFAULT_MAX_PUSHES"],
+    "meso_gym.uncertainty": ["PARAM_FIELDS"],
+    "meso_gym.envs.config": ["PegInHoleConfig", "_box_corners", "make_config"],
+    "meso_gym.envs.core": [
+        "PegInHoleState", "PushRecord", "PushTrajectory", "check_params", "check_pose", "initial",
+        "observation", "potential", "reward", "sense", "step_info", "terminal", "transition",
+        "truncated"],
+    "meso_gym.envs.spaces": ["action_space", "observation_space"],
+    "meso_gym.envs.peg_in_hole": ["PegInHoleEnv", "display_available", "parse_reset_options"],
+}
 
 
-def test_old_names_stay_importable_from_the_env_module():
-    missing = [name for name in OLD_NAMES if not hasattr(env_module, name)]
-    assert missing == []
-    for name in ("PushCommand", "probe_commands", "parse_action", "is_success", "GOAL_POSE",
-                 "SPEEDS_UM_S", "INIT_REGIONS", "ACTION_KEYS", "OBS_POSITION_SCALE_UM"):
-        assert getattr(env_module, name) is getattr(task, name)
+@pytest.mark.parametrize("module", sorted(HOMES))
+def test_old_names_live_in_one_module_each(module):
+    import importlib
+
+    mod = importlib.import_module(module)
+    assert [name for name in HOMES[module] if not hasattr(mod, name)] == []
+
+
+def test_the_env_module_exports_the_env_only():
+    assert set(env_module.__all__) <= {"PegInHoleEnv", "display_available", "episode_length",
+                                       "parse_reset_options", "render_state"}
+    assert not set(env_module.__all__) & set(vars(task))
 
 
 def test_planner_wrappers_and_renderer_use_the_task_not_the_env():

@@ -40,7 +40,8 @@ def test_null_env_has_the_real_spaces_and_fixed_episodes():
 def test_limit_is_measured_on_both_envs():
     out = ts.measure_limit(ROOT / "configs" / "ppo" / "smoke.yaml", frames=64, rounds=1)
     assert out["env_frames_per_s_median"] > 0 and out["null_frames_per_s_median"] > 0
-    assert out["share_of_limit"] == pytest.approx(out["env_frames_per_s_median"] / out["null_frames_per_s_median"])
+    ratio = out["env_frames_per_s_median"] / out["null_frames_per_s_median"]
+    assert out["share_of_limit"] == pytest.approx(ratio)
 
 
 def test_a_run_stops_at_its_first_solved_evaluation():

@@ -14,7 +14,7 @@ from stable_baselines3.common.logger import configure
 
 import meso_gym  # noqa: F401
 from meso_gym.envs import ENV_ID
-from meso_gym.envs.peg_in_hole import parse_action
+from meso_gym.task import parse_action
 from meso_gym.wrappers import (
     CodecAction,
     FlatBoxAction,

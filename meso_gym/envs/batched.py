@@ -64,20 +64,15 @@ from meso_gym._episode_kernel import (
     push_step,
     push_step_parallel,
 )
-from meso_gym.envs.peg_in_hole import (
-    PARAM_KEYS,
-    PegInHoleConfig,
-    PegInHoleEnv,
+from meso_gym.envs.config import PARAM_KEYS, PegInHoleConfig, _to_key_units
+from meso_gym.envs.core import (
     PegInHoleState,
     PushRecord,
     PushSummary,
     _modes_of_mask,
     _sorted_modes,
-    _to_key_units,
-    in_views,
     jam_failed,
     params_info,
-    successes,
 )
 from meso_gym.model import ModelParams
 from meso_gym.simulator import (
@@ -100,10 +95,27 @@ from meso_gym.task import (
     SPEEDS_UM_S,
     PushCommands,
     episode_outcome,
+    in_views,
+    successes,
 )
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS, random_rows
 
 _SPEEDS_UM_S = np.array(SPEEDS_UM_S)
+class _StatesSet:
+    """How many env states have been set so far, by every env (each
+    :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv` state assignment or deferral bumps
+    it): a batched step whose count is unchanged since it last looked knows that it left
+    every state (:meth:`EpisodeArrays.sync`)."""
+
+    count = 0
+
+    def bump(self) -> None:
+        self.count += 1
+
+
+STATES_SET = _StatesSet()
+"""The process's one count of states set (:class:`_StatesSet`)."""
+
 _JAM_CODES = dict(zip(JAM_MODES, (JAM_FREE, JAM_PENALTY, JAM_FAIL), strict=True))
 _E_X_FIELD = PARAM_FIELDS.index("e_x")
 _BETA_KEY = next(key for key, name in PARAM_KEYS.items() if name == "beta")
@@ -231,7 +243,7 @@ class EpisodeArrays:
         self._all_rows = list(range(n))
         self._latest_row = self._all_rows.copy()
         self._pending = [_Latest(self, i) for i in range(n)]
-        self._states_set = -1  # PegInHoleEnv._states_set when sync last found every state its own
+        self._states_set = -1  # STATES_SET.count when sync last found every state its own
         nom = config.uncertainty.nominal
         self._nominal_geometry = np.array([nom.d4, nom.beta, nom.length, nom.width])
         self._init_low = np.asarray(config.init_low)
@@ -264,13 +276,13 @@ class EpisodeArrays:
                          config.max_pushes, _JAM_CODES[config.jam])
 
     # ---- keeping the arrays in step with the sub-envs -----------------------------------
-    def sync(self, envs: Sequence[PegInHoleEnv]) -> None:
+    def sync(self, envs: Sequence[gym.Env]) -> None:
         """Read back into the arrays the state of every sub-env whose state is not the one
         this object left (set from outside since).
 
         :raises gymnasium.error.ResetNeeded: when a sub-env was never reset.
         """
-        states_set = PegInHoleEnv._states_set
+        states_set = STATES_SET.count
         if states_set == self._states_set:  # no state set anywhere since the last look
             return
         origins = self._origins
@@ -302,7 +314,7 @@ class EpisodeArrays:
                              or state.pushes >= self.config.max_pushes or jam_failed(self.config, state))
 
     # ---- one push in some sub-envs -----------------------------------------------------
-    def step(self, envs: Sequence[PegInHoleEnv], idx: np.ndarray, commands: PushCommands):
+    def step(self, envs: Sequence[gym.Env], idx: np.ndarray, commands: PushCommands):
         """One push in each sub-env ``idx[j]`` with command row ``j`` (after :meth:`sync`;
         none of them may have ended: the caller checks :attr:`ended`).
 
@@ -345,7 +357,7 @@ class EpisodeArrays:
         self._defer(envs, rows, record)
         return obs, rewards, flags[:, TERMINATED], flags[:, TRUNCATED], infos
 
-    def _defer(self, envs: Sequence[PegInHoleEnv], rows: list[int], record) -> None:
+    def _defer(self, envs: Sequence[gym.Env], rows: list[int], record) -> None:
         """Make row ``j`` of ``record`` sub-env ``rows[j]``'s state, built when read (its
         :class:`_Latest`, made its pending state where a state was set since)."""
         if rows == self._all_rows:
@@ -382,7 +394,7 @@ class EpisodeArrays:
         raise AssertionError("push_step found a bad start that run_tip_batch does not")
 
     # ---- new episodes in some sub-envs --------------------------------------------------
-    def reset(self, envs: Sequence[PegInHoleEnv], idx: np.ndarray):
+    def reset(self, envs: Sequence[gym.Env], idx: np.ndarray):
         """A new episode in each sub-env ``idx[j]``, from its generator's stream (what
         ``env._reset(None, None, None)`` does: :func:`~meso_gym.envs.peg_in_hole.initial`'s
         draws, in its order).

@@ -44,19 +44,10 @@ from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env import VecEnv
 
 from meso_gym.envs.batched import EpisodeArrays, fast_path_serves
-from meso_gym.envs.peg_in_hole import (
-    PegInHoleConfig,
-    PegInHoleEnv,
-    PegInHoleState,
-    action_space,
-    episode_length,
-    episodes_over,
-    make_config,
-    observation_space,
-    parse_reset_options,
-    step_outcomes,
-    transition_batch,
-)
+from meso_gym.envs.config import PegInHoleConfig, make_config
+from meso_gym.envs.core import PegInHoleState, episodes_over, step_outcomes, transition_batch
+from meso_gym.envs.peg_in_hole import PegInHoleEnv, episode_length, parse_reset_options
+from meso_gym.envs.spaces import action_space, observation_space
 from meso_gym.task import ACTION_KEYS, PushCommand, PushCommands, integer_scalar, parse_action
 from meso_gym.uncertainty import UncertaintySet
 
