@@ -5,7 +5,7 @@ placement, the tips), after them (:func:`after_pushes`) and for new episodes
 step in one call: those, the pushes, the goal distances and the observation's
 ``cos 2θ``, ``sin 2θ``, writing the sub-envs' state arrays in place.
 
-:func:`after_pushes` is :func:`~meso_gym.envs.peg_in_hole.outcome_arrays` (rewards,
+:func:`after_pushes` is :func:`~meso_gym.envs.core.outcome_arrays` (rewards,
 ends, the observation's positions and pushes left) and the state's update (sensed pose,
 episode time, pushes, jams) written element by element with the same floating point
 operations in the same order, so it gives the same bits (``tests/test_batched_step.py``
@@ -129,7 +129,7 @@ def after_pushes(true0, true1, dist0_um, dist1_um, unit_sensing, sensing_scale, 
 def initial_arrays(unit_params, pose_u, unit_sensing, param_low, param_high, init_low, init_span,
                    sensing_scale, fov, goal_theta_rad, obs_scale_um, obs_limit):
     """New episodes from their draws: :meth:`~meso_gym.uncertainty.UncertaintySet.sample_params`'
-    values, :func:`~meso_gym.envs.peg_in_hole.initial`'s pose and sensed pose, and what
+    values, :func:`~meso_gym.envs.core.initial`'s pose and sensed pose, and what
     the first observation and info read of them.
 
     :param unit_params: the parameters' draws in [-1, 1], shape (M, P); ``param_low``,

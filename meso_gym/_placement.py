@@ -5,7 +5,7 @@ the probes from the sensed pose) and :func:`meso_gym.task.back_off_um` (a probe 
 would land inside the true part is slid out along x), written with the same floating
 point operations in the same order, so the two give the same bits
 (``tests/test_vector.py`` checks it on random poses and commands). The env's
-:func:`~meso_gym.envs.peg_in_hole.place_probes` and the vector envs' batched step both
+:func:`~meso_gym.envs.core.place_probes` and the vector envs' batched step both
 call :func:`place_batch`, so a vector env and ``N`` single envs agree step for step by
 construction. Lengths in µm, angles in rad.
 """
@@ -17,7 +17,8 @@ import math
 import numba
 import numpy as np
 
-from meso_gym.task import BACKOFF_MARGIN_UM
+BACKOFF_MARGIN_UM = 0.1
+"""Gap (µm) left after a probe that would land inside the true part is backed off."""
 
 
 @numba.njit(cache=True, inline="always")

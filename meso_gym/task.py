@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from meso_gym._placement import BACKOFF_MARGIN_UM
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
 
 # ---- the goal, the field of view, the start ------------------------------------------------
@@ -69,8 +70,6 @@ PUSH_RANGE_UM = (0.0, 2000.0)
 """Range of the commanded probe travel per push (µm)."""
 PROBE_STANDOFF_UM = 20.0
 """Gap (µm) along x between each probe's start and the sensed part (see placement)."""
-BACKOFF_MARGIN_UM = 0.1
-"""Gap (µm) left after a probe that would land inside the true part is backed off."""
 PUSH_OVERHEAD_S = 3.0
 """Time per push besides the travel (s): lifting, moving and lowering the probes and
 grabbing the image. An assumption of ours (the paper gives no number)."""

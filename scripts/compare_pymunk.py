@@ -27,12 +27,15 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from meso_gym import pymunk_backend as pb
-from meso_gym.model import ModelParams, dtp_top_from_bottom
-from meso_gym.simulator import simulate_push
+from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point
+from meso_gym.planning.primitives import rotation_separation
+from meso_gym.simulator import PushResult, simulate_push
+from meso_gym.uncertainty import load_uncertainty_set
 
 SPEEDS_UM_S = (7.4, 140.0)
 """The paper's slow and fast probe speeds (µm/s)."""
@@ -43,6 +46,67 @@ TOL_THETA_DEG = 0.05
 """Stated agreement tolerance on orientation, final and along the path (°)."""
 SENSING_UM = CONTROL_UM = 5.0
 """The paper set's sensing and actuation errors (µm), for eq. (6)'s minimum separation."""
+
+
+# ---- the compared cases -------------------------------------------------------------------
+def agreement_primitives(params: ModelParams | None = None) -> dict[str, dict[str, Any]]:
+    """The paper's primitives the two engines are compared on (here and in
+    ``tests/test_pymunk_backend.py``): keyword arguments of :func:`simulate_push` (less the
+    speed and duration) and the probe travel ``travel_um`` (µm).
+
+    * ``stp_stick``: one-point STP push that sticks throughout (eq. 1–4, Lemma 1), θ = π/2,
+      ``d2`` = 250 µm, 600 µm.
+    * ``stp_stick_slide``: one-point push that sticks and then slides, ``d2`` = 300 µm, 1000 µm.
+    * ``stp_slide``: one-point push that starts sliding (``μ`` = 0.30, ``d2`` = 600 µm), 600 µm.
+    * ``dtp_two_point``: two-point sticking translation (eq. 5, Lemma 2), edge parallel to
+      the tips, 5 µm standoff, 800 µm.
+    * ``dtp_t2``: the "to-two-contact" motion (eq. 8, Lemma 3) from the paper's start,
+      tilted 6°, 40 µm standoff, 600 µm.
+    * ``rotation``: DTP plus still STP at the jam-free separation
+      :func:`meso_gym.planning.primitives.rotation_separation` of the ``paper`` set, 1900 µm.
+    """
+    p = ModelParams() if params is None else params
+    upright = np.array([0.0, 0.0, 0.5 * math.pi])
+    parallel = np.array([0.0, 0.0, 0.5 * math.pi + p.beta])
+    tilted = np.array([2060.4, -9.2, 0.5 * math.pi - math.radians(6.0)])
+    dv = rotation_separation(load_uncertainty_set("paper"))
+    return {
+        "stp_stick": dict(pose=upright, params=p, pusher_um=long_edge_point(upright, 250.0, p),
+                          arrangement="stp", travel_um=600.0),
+        "stp_stick_slide": dict(pose=upright, params=p, pusher_um=long_edge_point(upright, 300.0, p),
+                                arrangement="stp", travel_um=1000.0),
+        "stp_slide": dict(pose=upright, params=p.replace(mu=0.30),
+                          pusher_um=long_edge_point(upright, 600.0, p), arrangement="stp",
+                          travel_um=600.0),
+        "dtp_two_point": dict(pose=parallel, params=p,
+                              pusher_um=long_edge_point(parallel, 300.0, p, standoff_um=5.0),
+                              arrangement="dtp", travel_um=800.0),
+        "dtp_t2": dict(pose=tilted, params=p, pusher_um=long_edge_point(tilted, 250.0, p, standoff_um=40.0),
+                       arrangement="dtp", travel_um=600.0),
+        "rotation": dict(pose=upright, params=p,
+                         pusher_um=dtp_top_from_bottom(np.array([0.5 * p.width, 0.5 * dv]), p),
+                         arrangement="dtp+stp", stp_um=np.array([-0.5 * p.width, -0.5 * dv]),
+                         travel_um=1900.0),
+    }
+
+
+def path_deviation(reference: PushResult, other: PushResult) -> dict[str, float]:
+    """Final-pose and largest path deviation of ``other`` from ``reference``, comparing
+    poses at ``other``'s samples with ``reference`` interpolated linearly in time.
+
+    :returns: ``final_xy_um``, ``final_theta_deg``, ``max_xy_um``, ``max_theta_deg`` (µm, °).
+    """
+    t_ref = reference.times_s
+    ref_q = np.stack([np.interp(other.times_s, t_ref, reference.poses[:, k]) for k in range(3)], axis=1)
+    d = other.poses - ref_q
+    final = other.final_pose - reference.final_pose
+    return {
+        "final_xy_um": float(math.hypot(final[0], final[1])),
+        "final_theta_deg": float(abs(math.degrees(final[2]))),
+        "max_xy_um": float(np.max(np.hypot(d[:, 0], d[:, 1]))),
+        "max_theta_deg": float(np.max(np.abs(np.degrees(d[:, 2])))),
+    }
+
 
 
 @dataclass
@@ -71,7 +135,7 @@ def mode_agreement(ref, other) -> float:
 
 def compare_primitives(args: Args) -> tuple[dict, dict]:
     rows, traces = {}, {}
-    for name, case in pb.agreement_primitives().items():
+    for name, case in agreement_primitives().items():
         kw = dict(case)
         travel = kw.pop("travel_um")
         for speed in SPEEDS_UM_S:
@@ -80,7 +144,7 @@ def compare_primitives(args: Args) -> tuple[dict, dict]:
                                step_um=args.ref_step_um, record_um=1.0)
             pm, pm_s = timed(pb.simulate_push_pymunk, **kw, speed_um_s=speed, duration_s=duration,
                              record_um=args.record_um)
-            dev = pb.path_deviation(ref, pm)
+            dev = path_deviation(ref, pm)
             within = (dev["max_xy_um"] <= TOL_XY_UM and dev["max_theta_deg"] <= TOL_THETA_DEG
                       and dev["final_xy_um"] <= TOL_XY_UM and dev["final_theta_deg"] <= TOL_THETA_DEG)
             rows[f"{name}@{speed:g}"] = {
@@ -126,7 +190,7 @@ def compare_jams() -> list[dict]:
 def sensitivity(args: Args) -> list[dict]:
     """How the largest path deviation moves with the substep, τ_i and the iterations."""
     tau0 = pb.TIME_CONSTANT_S
-    cases = pb.agreement_primitives()
+    cases = agreement_primitives()
     out = []
     for name in ("stp_stick_slide", "rotation"):
         kw = dict(cases[name])
@@ -147,7 +211,7 @@ def sensitivity(args: Args) -> list[dict]:
                 out.append({"primitive": name, "speed_um_s": speed, "variant": label,
                             "tau_over_duration": tau / (travel / speed),
                             "substep_travel_um": pm.step_um, "substeps": pm.n_steps, "wall_s": wall,
-                            "jammed": pm.jammed, **pb.path_deviation(ref, pm)})
+                            "jammed": pm.jammed, **path_deviation(ref, pm)})
     return out
 
 
@@ -279,7 +343,7 @@ def write_markdown(report: dict, path: Path) -> None:
 
 def main(args: Args) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
-    warm = pb.agreement_primitives()["stp_stick"]
+    warm = agreement_primitives()["stp_stick"]
     simulate_push(warm["pose"], warm["params"], warm["pusher_um"], speed_um_s=140.0, duration_s=0.1,
                   arrangement="stp")  # compile or load the reference's kernel before timing
     t0 = time.perf_counter()

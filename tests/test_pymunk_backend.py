@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
 import inspect
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,12 +20,18 @@ from meso_gym import pymunk_backend as pb  # noqa: E402
 from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point  # noqa: E402
 from meso_gym.simulator import PushResult, simulate_push  # noqa: E402
 
+_SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "compare_pymunk.py"
+_spec = importlib.util.spec_from_file_location("compare_pymunk", _SCRIPT)
+compare = importlib.util.module_from_spec(_spec)
+sys.modules["compare_pymunk"] = compare  # its dataclasses look their module up there
+_spec.loader.exec_module(compare)  # the compared cases live with the comparison, not the engine
+
 PI = math.pi
 SLOW, FAST = 7.4, 140.0
 TOL_XY_UM, TOL_THETA_DEG = 1.0, 0.05
 """The stated agreement at the paper's speeds (measured: ≤ 0.34 µm and ≤ 0.013°, see
 results/pymunk/agreement.md); the quasi-static stepper's own step-halving bound."""
-PRIMITIVES = pb.agreement_primitives()
+PRIMITIVES = compare.agreement_primitives()
 
 
 def _pair(name: str, speed: float, **kw) -> tuple[PushResult, PushResult]:
@@ -36,7 +45,7 @@ def _pair(name: str, speed: float, **kw) -> tuple[PushResult, PushResult]:
 @pytest.mark.parametrize("name", list(PRIMITIVES))
 def test_paper_primitives_agree_with_the_quasi_static_model_at_slow_speed(name):
     ref, pm = _pair(name, SLOW)
-    dev = pb.path_deviation(ref, pm)
+    dev = compare.path_deviation(ref, pm)
     assert dev["final_xy_um"] < TOL_XY_UM and dev["final_theta_deg"] < TOL_THETA_DEG, dev
     assert dev["max_xy_um"] < TOL_XY_UM and dev["max_theta_deg"] < TOL_THETA_DEG, dev
     assert pm.modes_seen == ref.modes_seen
@@ -50,7 +59,7 @@ def test_fast_speed_runs_without_blowing_up_and_stays_close(name):
     ref, pm = _pair(name, FAST)
     assert np.all(np.isfinite(pm.poses)) and np.all(np.isfinite(pm.normal_force_uN))
     assert pm.max_penetration_um < 0.2  # one substep's travel (0.14 µm) plus the slop
-    dev = pb.path_deviation(ref, pm)
+    dev = compare.path_deviation(ref, pm)
     assert dev["max_xy_um"] < TOL_XY_UM and dev["max_theta_deg"] < TOL_THETA_DEG, dev
     assert pm.modes_seen == ref.modes_seen
 

@@ -14,7 +14,7 @@ ENV_ID_V2 = "meso_gym/PegInHole-v2"
 """``meso_gym/PegInHole-v2``: a jam ends the episode as a failure, event-driven integrator
 (:data:`ENV_DEFAULTS`)."""
 ENV_DEFAULTS = {ENV_ID_V1: {}, ENV_ID_V2: {"jam": "fail", "integrator": "ode"}}
-"""Each registered id's defaults over :class:`~meso_gym.envs.peg_in_hole.PegInHoleConfig`'s
+"""Each registered id's defaults over :class:`~meso_gym.envs.config.PegInHoleConfig`'s
 (which are v1's): what ``gym.make`` and ``gym.make_vec`` pass, and what to pass a directly
 built env, e.g. ``PegInHoleVecEnv(8, **ENV_DEFAULTS[ENV_ID_V2])``."""
 DEFAULT_MAX_PUSHES = 10

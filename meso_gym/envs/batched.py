@@ -6,14 +6,14 @@ poses, pushes, episode times, jams, the parameters' kernel rows) as arrays, step
 :func:`~meso_gym._episode_kernel.push_step`) and autoresets them
 (:meth:`EpisodeArrays.reset`) with whole-batch calls, and builds each sub-env's info
 dict directly from the arrays.
-Each sub-env's :class:`~meso_gym.envs.peg_in_hole.PegInHoleState` (with its
-:class:`~meso_gym.envs.peg_in_hole.PushRecord`) is left pending
+Each sub-env's :class:`~meso_gym.envs.core.PegInHoleState` (with its
+:class:`~meso_gym.envs.core.PushRecord`) is left pending
 (:meth:`~meso_gym.envs.peg_in_hole.PegInHoleEnv._defer_state`) and built only when
 something reads ``env.state``.
 
-It is :func:`~meso_gym.envs.peg_in_hole.transition_batch`,
-:func:`~meso_gym.envs.peg_in_hole.step_outcomes` and
-:func:`~meso_gym.envs.peg_in_hole.initial` with the same operations on the same
+It is :func:`~meso_gym.envs.core.transition_batch`,
+:func:`~meso_gym.envs.core.step_outcomes` and
+:func:`~meso_gym.envs.core.initial` with the same operations on the same
 numbers, so every observation, reward, flag, info and state has the same bits (tested
 against single envs), and every sub-env draws from its own generator in the same
 order. It serves the quasi-static backend without trajectories (no render mode, no
@@ -159,7 +159,7 @@ class _Latest:
 class _StepRecord:
     """One batched step's outcomes for the sub-envs it stepped, as
     :func:`~meso_gym._episode_kernel.push_step`'s tables; row ``j``'s state is what
-    :func:`~meso_gym.envs.peg_in_hole.transition_batch` gives (its ``_finish`` without
+    :func:`~meso_gym.envs.core.transition_batch` gives (its ``_finish`` without
     trajectories)."""
 
     def __init__(self, commands: PushCommands, floats: np.ndarray, ints: np.ndarray,
@@ -191,7 +191,7 @@ class _StepRecord:
 
 class _ResetRecord:
     """One batched autoreset's new episodes; row ``j``'s state is what
-    :func:`~meso_gym.envs.peg_in_hole.initial` gives."""
+    :func:`~meso_gym.envs.core.initial` gives."""
 
     def __init__(self, poses: np.ndarray, params: list[_EpisodeParams]):
         self.poses, self.params = poses, params
@@ -319,7 +319,7 @@ class EpisodeArrays:
         none of them may have ended: the caller checks :attr:`ended`).
 
         :returns: ``(observations (M, 5) float32, rewards (M,) float64, terminated (M,),
-            truncated (M,), infos)``, what :func:`~meso_gym.envs.peg_in_hole.step_outcomes`
+            truncated (M,), infos)``, what :func:`~meso_gym.envs.core.step_outcomes`
             gives (rewards and flags as arrays).
         """
         config = self.config
@@ -396,7 +396,7 @@ class EpisodeArrays:
     # ---- new episodes in some sub-envs --------------------------------------------------
     def reset(self, envs: Sequence[gym.Env], idx: np.ndarray):
         """A new episode in each sub-env ``idx[j]``, from its generator's stream (what
-        ``env._reset(None, None, None)`` does: :func:`~meso_gym.envs.peg_in_hole.initial`'s
+        ``env._reset(None, None, None)`` does: :func:`~meso_gym.envs.core.initial`'s
         draws, in its order).
 
         :returns: ``(observations (M, 5) float32, infos)``.

@@ -61,8 +61,8 @@ def _make_envs(num_envs: int, config: PegInHoleConfig, render_mode: str | None) 
 def step_envs(envs: Sequence[PegInHoleEnv], commands: Sequence) -> dict[int, tuple]:
     """Step the sub-envs whose command is not None together: one check that none has
     ended, the placements and the pushes in one compiled call each
-    (:func:`~meso_gym.envs.peg_in_hole.transition_batch`), the observations, rewards,
-    ends and infos for all at once (:func:`~meso_gym.envs.peg_in_hole.step_outcomes`).
+    (:func:`~meso_gym.envs.core.transition_batch`), the observations, rewards,
+    ends and infos for all at once (:func:`~meso_gym.envs.core.step_outcomes`).
     Each gets exactly what its own ``_step_command`` would give (its own generator, the
     same draws in the same order). Trajectories are kept only where something reads them
     (a render mode, or ``record_trajectory``).

@@ -1,8 +1,8 @@
 """The higher-level robust primitives of section IV-E, as environment push commands.
 
-Every primitive is a :class:`~meso_gym.envs.peg_in_hole.PushCommand` computed from a
+Every primitive is a :class:`~meso_gym.task.PushCommand` computed from a
 *sensed* pose and the *nominal* parameters only; the probes are placed exactly as the
-environment places them (:func:`~meso_gym.envs.peg_in_hole.probe_commands`), so a
+environment places them (:func:`~meso_gym.task.probe_commands`), so a
 nominal prediction here is the environment's push without noise.
 
 * :func:`t2_command` — the to-two-contact push (Lemma 3) on the long edge (near
@@ -56,7 +56,7 @@ from meso_gym.task import (
 )
 
 FAST, MEDIUM, SLOW = 0, 1, 2
-"""Indices into :data:`~meso_gym.envs.peg_in_hole.SPEEDS_UM_S`."""
+"""Indices into :data:`~meso_gym.task.SPEEDS_UM_S`."""
 MAX_PUSH_UM = 2000.0
 PROBE_RECORD_UM = 50.0
 """:func:`t2_commands`' probe push is sampled every this much probe travel (µm) and at

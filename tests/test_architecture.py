@@ -1,0 +1,96 @@
+"""The layers of the code (docs/architecture.md): no import cycle, no import against the layers.
+
+Every import counts, at module level or inside a function; an import of a package's
+``__init__`` (``from meso_gym.envs import ENV_ID``) does not make a cycle with it."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PHYSICS = ("meso_gym.model", "meso_gym.simulator", "meso_gym._kernel", "meso_gym._ode_kernel",
+           "meso_gym._batch", "meso_gym._placement", "meso_gym.lcp", "meso_gym._episode_kernel")
+"""The physics layer: the model, the integrators, batching and placement."""
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg in ("meso_gym", "agents"):
+        for path in (ROOT / pkg).rglob("*.py"):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            out[name.removesuffix(".__init__")] = path
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module → the project modules it imports anywhere in its source (packages' ``__init__``
+    left out as targets)."""
+    mods = _modules()
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    for name, path in mods.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                targets = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            graph[name] |= {t for t in targets if t in mods and t != name and mods[t].name != "__init__.py"}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_cycle_in_the_envs():
+    found = [c for c in cycles(import_graph()) if any(m.startswith("meso_gym.") for m in c)]
+    assert found == []
+
+
+@pytest.mark.parametrize("lower, upper", [
+    (PHYSICS, ("meso_gym.task", "meso_gym.envs", "meso_gym.planning", "agents")),
+    (("meso_gym.pymunk_backend",), ("meso_gym.planning", "meso_gym.envs", "agents")),
+    (("meso_gym.task",), ("meso_gym.envs", "meso_gym.planning", "agents")),
+    (("meso_gym",), ("agents",)),
+])
+def test_no_import_against_the_layers(lower, upper):
+    graph = import_graph()
+    bad = sorted(f"{m} -> {t}" for m, targets in graph.items()
+                 if m.startswith(lower) for t in targets if t.startswith(upper))
+    assert bad == []
