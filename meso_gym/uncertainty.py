@@ -18,7 +18,8 @@ Every draw consumes the same amount of the generator whatever the bounds, so two
 fed the same seed use common random numbers.
 
 The sets live in ``configs/uncertainty/*.yaml``; :func:`load_uncertainty_set` is the one
-loader. The file format (angles in degrees there, radians here)::
+loader. The file format (angles in degrees there, radians here; its schema, every key
+documented, is :class:`UncertaintySetFile`)::
 
     name: paper
     description: free text
@@ -39,9 +40,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from meso_gym.model import ModelParams
+from meso_gym.schema import ConfigError, from_mapping, read_yaml, setting
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = next((d for d in (_PACKAGE_DIR.parent / "configs" / "uncertainty",   # the repository
@@ -61,9 +62,6 @@ PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(ModelParams))
 """The :class:`ModelParams` fields a set can vary, in draw order."""
 _FILE_PARAM_KEYS = {("beta_deg" if name == "beta" else name): name for name in PARAM_FIELDS}
 """Parameter names in a set file (β in degrees there) → ModelParams field."""
-_TOP_KEYS = {"name", "description", "worst_case", "sensing", "actuation", "nominal", "bounds"}
-_SENSING_KEYS = {"position_um", "angle_deg"}
-_ACTUATION_KEYS = {"position_um", "stop_latency_frames"}
 
 
 def random_rows(rngs, n: int) -> np.ndarray:
@@ -262,76 +260,116 @@ class UncertaintySet:
         return dataclasses.replace(self, name=name, worst_case=worst_case)
 
 
-def _reject_unknown(mapping: Mapping, allowed: set[str], where: str) -> None:
-    unknown = sorted(set(mapping) - allowed)
-    if unknown:
-        raise ValueError(f"unknown key(s) {unknown} in {where}; valid keys are {sorted(allowed)}")
+# ---- the file format ------------------------------------------------------------------------
+def _parameters(section: str, pairs: bool):
+    """The check of a ``nominal`` (``pairs=False``) or ``bounds`` section: ``{ModelParams
+    field: value}`` (``(low, high)`` with ``pairs``), ``beta_deg`` read as ``beta`` in rad."""
+
+    def number(key: str, value) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ConfigError(key, f"must be a finite number, got {value!r}")
+        return float(value)
+
+    def check(values) -> dict:
+        if not isinstance(values, Mapping):
+            raise ValueError(f"must be a mapping of parameters, got {values!r}")
+        unknown = sorted(set(values) - set(_FILE_PARAM_KEYS), key=str)
+        if unknown:
+            raise ValueError(f"has unknown parameter(s) {unknown}; valid parameters are "
+                             f"{sorted(_FILE_PARAM_KEYS)}")
+        out = {}
+        for key, value in values.items():
+            where = f"{section}.{key}"
+            if pairs and not (isinstance(value, list | tuple) and len(value) == 2):
+                raise ConfigError(where, f"must be [low, high], got {value!r}")
+            read = tuple(number(where, v) for v in value) if pairs else number(where, value)
+            if key == "beta_deg":
+                read = tuple(math.radians(v) for v in read) if pairs else math.radians(read)
+            out[_FILE_PARAM_KEYS[key]] = read
+        return out
+
+    return check
 
 
-def _section(data: Mapping, key: str, where: str) -> Mapping:
-    value = data.get(key, {})
-    if value is None:
-        value = {}
-    if not isinstance(value, Mapping):
-        raise ValueError(f"'{key}' in {where} must be a mapping, got {value!r}")
-    return value
+@dataclass(frozen=True, kw_only=True)
+class SensingFile:
+    """``sensing:`` of a set file: the sensed pose's error bounds."""
+
+    position_um: float = setting("± bound on the sensed x and y (µm); the set checks it is >= 0.", 0.0)
+    angle_deg: float = setting("± bound on the sensed θ (degrees).", 0.0, ge=0.0,
+                               what="a finite number >= 0 (it is a ± half-width)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ActuationFile:
+    """``actuation:`` of a set file: the probes' placement and stopping errors."""
+
+    position_um: float = setting("± bound on each probe tip's placement, x and y (µm); the set checks it "
+                                 "is >= 0.", 0.0)
+    stop_latency_frames: float = setting(
+        f"The probe stops up to this many frames of the {CAMERA_RATE_HZ:g} Hz camera late.", 0.0, ge=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class UncertaintySetFile:
+    """A set file's keys (the format of the module docstring); the values that the
+    :class:`UncertaintySet` takes unchanged (the ± widths in µm, ``worst_case``, the
+    bounds against the nominal) it checks itself, whether made from a file or not."""
+
+    name: str = setting("The set's name (paper, 2x, ...).")
+    description: str | None = setting("Free text: where the bounds come from.", "")
+    worst_case: bool = setting("Draw at a random corner of every box instead of uniformly inside.", False)
+    sensing: SensingFile = setting("The sensing errors' bounds (SensingFile).", factory=SensingFile)
+    actuation: ActuationFile = setting("The actuation errors' bounds (ActuationFile).", factory=ActuationFile)
+    nominal: dict = setting("ModelParams fields by name (beta as beta_deg, in degrees); those omitted "
+                            "keep the model's default.", factory=dict, check=_parameters("nominal", False))
+    bounds: dict = setting("[low, high] of each parameter drawn once per episode (beta_deg in degrees); "
+                           "the others are exactly nominal.", factory=dict, check=_parameters("bounds", True))
+
+
+SCHEMAS = (UncertaintySetFile, SensingFile, ActuationFile)
+"""The set file's schemas (every field documented: a test checks)."""
 
 
 def uncertainty_set_from_dict(data: Mapping, where: str = "uncertainty set") -> UncertaintySet:
-    """Build and validate a set from the file format of the module docstring."""
+    """Build and check a set from the file format of the module docstring (its schema:
+    :class:`UncertaintySetFile`); ``where`` names it in messages.
+
+    :raises ValueError: naming the bad key, or what the set refuses.
+    """
     if not isinstance(data, Mapping):
         raise ValueError(f"{where} must be a mapping of keys, got {type(data).__name__}")
-    _reject_unknown(data, _TOP_KEYS, where)
-    if "name" not in data:
-        raise ValueError(f"{where} has no 'name'")
-    sensing = _section(data, "sensing", where)
-    actuation = _section(data, "actuation", where)
-    _reject_unknown(sensing, _SENSING_KEYS, f"{where}: sensing")
-    _reject_unknown(actuation, _ACTUATION_KEYS, f"{where}: actuation")
-    nominal_raw = _section(data, "nominal", where)
-    bounds_raw = _section(data, "bounds", where)
-    for section_name, section in (("nominal", nominal_raw), ("bounds", bounds_raw)):
-        unknown = sorted(set(section) - set(_FILE_PARAM_KEYS))
-        if unknown:
-            raise ValueError(f"unknown parameter(s) {unknown} in {where}: {section_name}; "
-                             f"valid parameters are {sorted(_FILE_PARAM_KEYS)}")
-
-    def to_field(key: str, value: float) -> float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{where}: {key} must be a number, got {value!r}")
-        return math.radians(value) if key == "beta_deg" else float(value)
-
     try:
-        nominal = ModelParams(**{_FILE_PARAM_KEYS[k]: to_field(k, v) for k, v in nominal_raw.items()})
+        spec = from_mapping(UncertaintySetFile, data)
+    except ConfigError as exc:
+        raise ValueError(f"{where}: {exc.key} {exc.problem}") from None
+    try:
+        nominal = ModelParams(**spec.nominal)
     except ValueError as err:
         raise ValueError(f"{where}: invalid nominal parameters: {err}") from None
-    bounds = {}
-    for key, pair in bounds_raw.items():
-        if not isinstance(pair, list | tuple) or len(pair) != 2:
-            raise ValueError(f"{where}: bounds of {key!r} must be [low, high], got {pair!r}")
-        bounds[_FILE_PARAM_KEYS[key]] = tuple(to_field(key, v) for v in pair)
-    angle_deg = _check_bound(sensing.get("angle_deg", 0.0), f"{where}: sensing.angle_deg")
-    frames = _check_bound(actuation.get("stop_latency_frames", 0.0),
-                          f"{where}: actuation.stop_latency_frames")
-    return UncertaintySet(
-        name=str(data["name"]),
-        sensing_position_um=sensing.get("position_um", 0.0),
-        sensing_angle_rad=math.radians(angle_deg),
-        actuation_um=actuation.get("position_um", 0.0),
-        nominal=nominal,
-        param_bounds=bounds,
-        worst_case=data.get("worst_case", False),
-        stop_latency_s=frames / CAMERA_RATE_HZ,
-        description=str(data.get("description", "") or ""),
-    )
+    try:
+        return UncertaintySet(
+            name=spec.name,
+            sensing_position_um=spec.sensing.position_um,
+            sensing_angle_rad=math.radians(spec.sensing.angle_deg),
+            actuation_um=spec.actuation.position_um,
+            nominal=nominal,
+            param_bounds=spec.bounds,
+            worst_case=spec.worst_case,
+            stop_latency_s=spec.actuation.stop_latency_frames / CAMERA_RATE_HZ,
+            description=spec.description or "",
+        )
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
 
 
 def load_uncertainty_set(name_or_path: str | Path | UncertaintySet) -> UncertaintySet:
     """The set called ``name_or_path`` (one of :data:`UNCERTAINTY_SET_NAMES`), or the one
-    in the YAML file at that path, validated; an :class:`UncertaintySet` is returned as is.
+    in the YAML file at that path, checked; an :class:`UncertaintySet` is returned as is.
 
     :raises ValueError: on an unknown name, a missing file, or an invalid set (unknown
-        key, negative bound, low > high, nominal outside its range, unknown parameter).
+        key, negative bound, low > high, nominal outside its range, unknown parameter),
+        naming the file.
     """
     if isinstance(name_or_path, UncertaintySet):
         return name_or_path
@@ -341,14 +379,8 @@ def load_uncertainty_set(name_or_path: str | Path | UncertaintySet) -> Uncertain
         Path(name_or_path).suffix in (".yaml", ".yml") or Path(name_or_path).is_file()
     ):
         path = Path(name_or_path)
-        if not path.is_file():
-            raise ValueError(f"uncertainty set file {str(path)!r} does not exist")
     else:
         raise ValueError(f"unknown uncertainty set {name_or_path!r}; expected one of "
                          f"{UNCERTAINTY_SET_NAMES} or a path to a YAML set file")
-    with open(path, encoding="utf-8") as handle:
-        try:
-            data = yaml.safe_load(handle)
-        except yaml.YAMLError as err:
-            raise ValueError(f"uncertainty set file {str(path)!r} is not valid YAML: {err}") from None
+    data = read_yaml(path, "uncertainty set file")
     return uncertainty_set_from_dict(data, where=f"uncertainty set file {path.name!r}")

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
+from meso_gym import uncertainty
 from meso_gym.model import ModelParams
+from meso_gym.schema import field_docs
 from meso_gym.uncertainty import (
     CONFIG_DIR,
     UNCERTAINTY_SET_NAMES,
@@ -102,6 +104,40 @@ def test_invalid_files_name_the_problem(tmp_path, edit, message):
     edit(data)
     with pytest.raises(ValueError, match=message):
         load_uncertainty_set(_write(tmp_path, data))
+
+
+FILE = r"uncertainty set file 'set.yaml': "
+BAD_FILES = [
+    (lambda d: d["sensing"].update(pixel_um=5.26),
+     FILE + r"sensing.pixel_um is unknown .*valid keys are \['position_um', 'angle_deg'\]"),
+    (lambda d: d["sensing"].update(angle_deg="0.3"), FILE + r"sensing.angle_deg must be a finite number"),
+    (lambda d: d["sensing"].update(angle_deg=-0.3), FILE + r"sensing.angle_deg must be .*>= 0.*got -0.3"),
+    (lambda d: d["actuation"].update(stop_latency_frames=-1), FILE + r"actuation.stop_latency_frames must"),
+    (lambda d: d["nominal"].update(mu="x"), FILE + r"nominal.mu must be a finite number, got 'x'"),
+    (lambda d: d["bounds"].update(mu=[0.3]), FILE + r"bounds.mu must be \[low, high\], got \[0.3\]"),
+    (lambda d: d.update(sensing=[5.0]), FILE + r"sensing must be a mapping with keys"),
+    (lambda d: d["actuation"].update(position_um=-5.0), FILE + r"paper: actuation_um must be >= 0"),
+]
+
+
+@pytest.mark.parametrize("edit,message", BAD_FILES)
+def test_a_bad_file_names_itself_the_key_and_what_it_must_be(tmp_path, edit, message):
+    data = _paper_dict()
+    edit(data)
+    with pytest.raises(ValueError, match=message):
+        load_uncertainty_set(_write(tmp_path, data))
+
+
+@pytest.mark.parametrize("schema", uncertainty.SCHEMAS, ids=lambda s: s.__name__)
+def test_every_key_of_the_file_format_is_documented(schema):
+    assert schema.__doc__ and all(doc.strip() for doc in field_docs(schema).values()), field_docs(schema)
+
+
+def test_null_sections_and_description_are_empty(tmp_path):
+    data = _paper_dict()
+    data.update(description=None, bounds=None)
+    unc = load_uncertainty_set(_write(tmp_path, data))
+    assert unc.description == "" and unc.param_bounds == {}
 
 
 def test_unknown_name_lists_the_valid_ones(tmp_path):
