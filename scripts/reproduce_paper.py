@@ -9,7 +9,7 @@ Run: ``.venv/bin/python scripts/reproduce_paper.py`` (a few minutes on 2 cores;
   over noisy runs through the environment;
 * ``fig9_spread.png`` — trajectory spread of robust vs non-robust t2 and of the DTP vs
   the STP over Monte Carlo draws;
-* ``lipschitz.md`` — the IV-D comparison (:mod:`meso_gym.planning.lipschitz`);
+* ``lipschitz.md`` — the IV-D comparison (``scripts/paper/lipschitz.py``);
 * ``corrections.md`` — each correction to the paper's conditions, with measured numbers;
 * ``README.md`` — the command and what each file holds.
 """
@@ -26,12 +26,13 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from paper import lipschitz as lip
+from paper import readings
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
 from agents.stats import wilson
-from meso_gym.planning import lipschitz as lip
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
 from meso_gym.planning.planner import Planner
@@ -404,7 +405,7 @@ def measured_corrections(uset, planner) -> dict:
     d2 = 300.0
     theta_star = props.sticking_loss_angle(d2, nominal)
     pole = props.eq1_pole_angle(d2, nominal)
-    printed = props.lemma1_paper_bound(d2, nominal)
+    printed = readings.lemma1_paper_bound(d2, nominal)
     setup = lip.PushSetup(d2_um=d2, travel_um=1900.0)
     r = lip.run(setup, nominal, "stp")
     slide = np.flatnonzero(r.modes[:, 0] == props.MODE_SLIDE)
@@ -429,7 +430,7 @@ def measured_corrections(uset, planner) -> dict:
     r = prim.execute(PAPER_START_POSE, cmd, prim.nominal_case(nominal), nominal)
     dev = float(props.horizontal_deviation(r.final_pose[2]))
     m["eq7"] = (f"d_v = {planner.dv_um:.1f} um: eq. 7's theta_t = "
-                f"{math.degrees(props.eq7_theta_t(planner.dv_um, nominal)):.2f} deg; the simulated "
+                f"{math.degrees(readings.eq7_theta_t(planner.dv_um, nominal)):.2f} deg; the simulated "
                 f"centred rotation ends {math.degrees(dev):.2f} deg from horizontal.")
     # eq. 5 / Lemma 2 / Lemma 3: printed vs corrected over a grid of top-tip offsets
     agree_c = agree_p = n = 0
@@ -438,7 +439,7 @@ def measured_corrections(uset, planner) -> dict:
         res = lip.run(s, nominal, "dtp")
         sim = props.is_t2(res)
         agree_c += props.lemma3_holds(0.0, float(d), nominal) == sim
-        agree_p += props.lemma3_paper_holds(float(d), nominal) == sim
+        agree_p += readings.lemma3_paper_holds(float(d), nominal) == sim
         n += 1
     m["lemma3"] = (f"top-tip offsets 20-590 um, aligned start, nominal: the corrected Lemma 3 "
                    f"agrees with the simulated t2 property at {agree_c}/{n} offsets, the printed "
@@ -453,9 +454,9 @@ def measured_corrections(uset, planner) -> dict:
 
 def write_corrections(measured: dict, out: Path) -> None:
     lines = ["# Corrections to the paper's conditions", "",
-             "Each entry: the derivation (from `meso_gym.planning.properties.CORRECTIONS`) and the "
+             "Each entry: the derivation (from `scripts/paper/readings.py`'s `CORRECTIONS`) and the "
              "numbers this script measured on the model.", ""]
-    for key, text in props.CORRECTIONS.items():
+    for key, text in readings.CORRECTIONS.items():
         lines += [f"## {key}", "", text, ""]
         if key in measured:
             lines += [f"**Measured.** {measured[key]}", ""]

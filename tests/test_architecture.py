@@ -86,7 +86,8 @@ def test_no_import_cycle_in_the_envs():
 @pytest.mark.parametrize("lower, upper", [
     (PHYSICS, ("meso_gym.task", "meso_gym.envs", "meso_gym.planning", "agents")),
     (("meso_gym.pymunk_backend",), ("meso_gym.planning", "meso_gym.envs", "agents")),
-    (("meso_gym.task",), ("meso_gym.envs", "meso_gym.planning", "agents")),
+    (("meso_gym.task", "meso_gym.uncertainty"), ("meso_gym.envs", "meso_gym.planning", "agents")),
+    (("meso_gym.planning",), ("meso_gym.envs", "agents")),
     (("meso_gym",), ("agents",)),
 ])
 def test_no_import_against_the_layers(lower, upper):

@@ -106,3 +106,10 @@ def test_relative_links_resolve(name):
         if not path.exists() or (anchor and path.suffix == ".md" and anchor not in _anchors(path)):
             broken.append(link)
     assert broken == [], f"{name}: links to nothing: {broken}"
+
+
+def test_the_paper_corrections_page_is_current():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from paper import readings
+
+    assert (ROOT / "docs" / "paper_corrections.md").read_text() == readings.corrections_markdown()

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from meso_gym.model import ModelParams
-from meso_gym.planning import lipschitz as lip
 from meso_gym.planning import properties as props
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from paper import lipschitz as lip  # noqa: E402  (paper-reproduction code, in scripts/paper/)
 
 PARAMS = ModelParams()
 

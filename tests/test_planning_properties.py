@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +13,9 @@ from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point
 from meso_gym.planning import properties as P
 from meso_gym.simulator import simulate_push
 from meso_gym.uncertainty import load_uncertainty_set
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from paper import readings  # noqa: E402  (the printed conditions, in scripts/paper/)
 
 PAPER = load_uncertainty_set("paper")
 NOM = ModelParams()
@@ -63,7 +68,7 @@ def test_paper_lemma1_proof_fails_past_the_pole():
     pole = P.eq1_pole_angle(d2, NOM)
     assert 0.5 * math.pi < pole < P.sticking_loss_angle(d2, NOM) < math.pi
     # printed bound (2) lies below the start: it cannot be where sticking ends
-    assert P.lemma1_paper_bound(d2, NOM) < 0.5 * math.pi
+    assert readings.lemma1_paper_bound(d2, NOM) < 0.5 * math.pi
     res = stp_push(START, d2, NOM, 1500.0)
     assert P.MODE_SLIDE in res.modes[:, 0]
 
@@ -165,7 +170,7 @@ def test_lemma3_monte_carlo_and_just_outside():
     pose = np.array([2000.0, 0.0, 0.5 * math.pi + delta])
     assert not P.is_t2(dtp_push(pose, aligned_dtp(pose, d2, NOM), NOM, 600.0), direction=1)
     # the printed eq. (8) is conservative: it rejects a d2 that works
-    assert not P.lemma3_paper_holds(40.0, NOM.replace(beta=math.radians(3.0)))
+    assert not readings.lemma3_paper_holds(40.0, NOM.replace(beta=math.radians(3.0)))
     assert P.lemma3_holds(0.0, 40.0, NOM.replace(beta=math.radians(3.0)))
 
 
@@ -191,7 +196,7 @@ def test_rotation_existence_bound_corrects_eq6():
 def test_rotation_final_angle_above_eq7_lower_bound():
     rng = np.random.default_rng(4)
     dv = P.existence_separation(NOM.replace(mu=0.36)) + 12.0
-    theta_t = P.eq7_theta_t(dv, NOM)
+    theta_t = readings.eq7_theta_t(dv, NOM)
     for _ in range(30):
         params = PAPER.sample_params(rng)
         res = rotation_push(params, dv + rng.uniform(-10, 10))

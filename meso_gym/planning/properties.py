@@ -9,8 +9,8 @@ Two kinds of function live here:
 
 The conditions are claims that ``tests/test_planning_properties.py`` checks against the
 simulator. Where the printed condition is wrong or garbled the function implements the
-corrected one and says so (``results/paper/corrections.md`` lists every correction;
-:data:`CORRECTIONS` holds their text).
+corrected one and says so (``docs/paper_corrections.md`` explains every correction; the
+printed forms, kept to show where they fail, are in ``scripts/paper/readings.py``).
 
 Edge frame. Every one-contact formula is written for a contact at part-frame point
 ``(d2, −h)`` on an edge at distance ``h`` (the *lever*) from the centre, with the
@@ -41,7 +41,10 @@ def _g(params: ModelParams) -> float:
     return params.e_theta_um2 / params.e_x
 
 
-def _abmn(d2: float, params: ModelParams, lever_um: float | None):
+def eq1_coefficients(d2: float, params: ModelParams, lever_um: float | None):
+    """Eq. (1)'s coefficients for a contact at ``d2`` (µm) on an edge at lever ``h`` (µm;
+    ``d1`` when ``lever_um`` is None): ``(h, g, A, B, M, N)`` with ``g = e_θ/e_x`` (µm²),
+    ``A = g + d2²``, ``B = N = h d2``, ``M = g + h²`` (per unit ``e_x``)."""
     h = params.d1 if lever_um is None else float(lever_um)
     g = _g(params)
     n_ = b_ = h * d2
@@ -63,15 +66,6 @@ def edge_frame_angle(theta_rad: float, edge: str = "long") -> float:
     raise ValueError(f"edge must be 'long' or 'short', got {edge!r}")
 
 
-def edge_lever(params: ModelParams, edge: str = "long") -> float:
-    """Distance ``h`` from the centre to the pushed edge (µm): ``d1`` or ``d3 = L/2``."""
-    if edge == "long":
-        return params.d1
-    if edge == "short":
-        return 0.5 * params.length
-    raise ValueError(f"edge must be 'long' or 'short', got {edge!r}")
-
-
 # --------------------------------------------------------------------------------------
 # Eq. (1): one-point contact, sticking
 # --------------------------------------------------------------------------------------
@@ -87,7 +81,7 @@ def one_point_sticking_rates(theta_rad, d2_um, params: ModelParams, speed_um_s=1
         (h² + d2²) e_x``, all divided through by ``e_x``). ``λ_t`` is along
         ``t = (−n_y, n_x)`` as in the simulator; only the ratio is printed in the paper.
     """
-    h, g, a_, b_, m_, n_ = _abmn(d2_um, params, lever_um)
+    h, g, a_, b_, m_, n_ = eq1_coefficients(d2_um, params, lever_um)
     c, s = np.cos(theta_rad), np.sin(theta_rad)
     vp = -float(speed_um_s)
     f_d = g + h * h + d2_um * d2_um
@@ -95,14 +89,6 @@ def one_point_sticking_rates(theta_rad, d2_um, params: ModelParams, speed_um_s=1
     lam_n = -params.e_x * vp * (n_ * c + m_ * s) / f_d
     lam_t = -params.e_x * vp * (a_ * c + b_ * s) / f_d
     return omega, lam_n, lam_t
-
-
-def sticking_ratio(theta_rad, d2_um, params: ModelParams, lever_um=None):
-    """``λ_n/λ_t`` of eq. (1): ``(N cos θ + M sin θ)/(A cos θ + B sin θ)`` with
-    ``N = B = h d2 e_x``, ``M = e_θ + h² e_x``, ``A = e_θ + d2² e_x``."""
-    _, _, a_, b_, m_, n_ = _abmn(d2_um, params, lever_um)
-    c, s = np.cos(theta_rad), np.sin(theta_rad)
-    return (n_ * c + m_ * s) / (a_ * c + b_ * s)
 
 
 def eq1_holds(theta_rad: float, d2_um: float, params: ModelParams, lever_um=None) -> bool:
@@ -124,7 +110,7 @@ def sticking_interval(d2_um: float, params: ModelParams, lever_um=None) -> tuple
 
     :returns: ``(low, high)`` in radians, ``low ≥ high`` when empty.
     """
-    h, _, a_, b_, m_, n_ = _abmn(d2_um, params, lever_um)
+    h, _, a_, b_, m_, n_ = eq1_coefficients(d2_um, params, lever_um)
     mu = params.mu
     centres = (math.atan2(mu * m_ - b_, mu * n_ - a_), math.atan2(mu * m_ + b_, mu * n_ + a_))
     ccw_low = math.atan2(h, d2_um)
@@ -149,7 +135,7 @@ def eq1_pole_angle(d2_um: float, params: ModelParams, lever_um=None) -> float:
     The ratio of eq. (1) jumps from +∞ to −∞ here, which is where the paper's proof of
     Lemma 1 ("λ_n/λ_t keeps increasing") stops being an argument for sticking.
     """
-    _, _, a_, b_, _, _ = _abmn(d2_um, params, lever_um)
+    _, _, a_, b_, _, _ = eq1_coefficients(d2_um, params, lever_um)
     return math.atan2(-a_, b_) % math.pi
 
 
@@ -160,7 +146,7 @@ def sticking_path_theta(theta0_rad, d2_um, travel_um, params: ModelParams, lever
     (``s`` the probe's travel) ``= ρ sin(θ − α)/f_d`` with ``ρ = √(h² + d2²)``,
     ``α = atan2(h, d2)``, whose solution is ``tan((θ − α)/2) = tan((θ₀ − α)/2) e^{ρ s/f_d}``.
     """
-    h, g, *_ = _abmn(d2_um, params, lever_um)
+    h, g, *_ = eq1_coefficients(d2_um, params, lever_um)
     rho = math.hypot(h, d2_um)
     alpha = math.atan2(h, d2_um)
     f_d = g + h * h + d2_um * d2_um
@@ -177,7 +163,7 @@ def sticking_travel_to(theta0_rad: float, theta1_rad: float, d2_um: float,
     a ``θ₁`` it cannot reach (behind ``θ₀``, on the other side of ``α``, or at or past
     ``α + π``) raises ``ValueError``; :func:`sticking_reach` gives the reachable range.
     """
-    h, g, *_ = _abmn(d2_um, params, lever_um)
+    h, g, *_ = eq1_coefficients(d2_um, params, lever_um)
     rho = math.hypot(h, d2_um)
     alpha = math.atan2(h, d2_um)
     f_d = g + h * h + d2_um * d2_um
@@ -203,16 +189,6 @@ def sticking_reach(theta0_rad: float, d2_um: float, params: ModelParams, lever_u
     k = math.floor((theta0_rad - alpha) / math.pi)  # θ₀ in [α + kπ, α + (k+1)π)
     base = alpha + k * math.pi
     return theta0_rad, base + math.pi if k % 2 == 0 else base
-
-
-def lemma1_paper_bound(d2_um: float, params: ModelParams) -> float:
-    """Lemma 1's bound (2) as printed: ``max{atan(d1/d2), atan(d1 d2 e_x/(e_θ + d1² e_x))}``.
-
-    Kept to show it is not the bound: for the paper's own start ``θ = π/2`` it is below
-    ``π/2`` (the part starts past it), so it cannot be where sticking ends.
-    """
-    h, _, _, _, m_, n_ = _abmn(d2_um, params, None)
-    return max(math.atan2(h, d2_um), math.atan2(n_, m_))
 
 
 def lemma1_holds(theta0_rad: float, d2_um: float, travel_um: float, params: ModelParams,
@@ -278,15 +254,6 @@ def lemma2_holds(d2_top_um: float, params: ModelParams, lever_um=None,
 # --------------------------------------------------------------------------------------
 # Eq. (8), Lemma 3: the to-two-contact motion t2
 # --------------------------------------------------------------------------------------
-
-
-def lemma3_paper_holds(d2_um: float, params: ModelParams, lever_um=None) -> bool:
-    """Eq. (8) as printed: ``|tan β| < min{μ, d2/d1, d1 d2 e_x/(e_θ + d2² e_x)}``.
-
-    (The printed second inequality ``β + θ < π/2`` is dropped: it is garbled.)
-    """
-    h, _, a_, b_, _, _ = _abmn(d2_um, params, lever_um)
-    return bool(abs(math.tan(params.beta)) < min(params.mu, d2_um / h, b_ / a_))
 
 
 def lemma3_holds(delta_rad: float, d2_um: float, params: ModelParams, lever_um=None,
@@ -434,18 +401,6 @@ def existence_separation(params: ModelParams) -> float:
     return params.width * math.sqrt(1.0 + params.mu ** 2)
 
 
-def eq7_theta_t(dv_um: float, params: ModelParams) -> float:
-    """``θ_t = asin(d_v/√(d_w² + d_l²)) − atan(d_w/d_l)`` (rad), eq. (7) reconstructed.
-
-    In the model this is a *lower* bound on the final distance to horizontal: the part
-    can span the tips only while the diagonal's vertical extent ``D sin(α + φ)`` is at
-    least ``d_v``, and it escapes as soon as the pair of contact points cannot (see
-    :func:`rotation_exit_angle`, which is the exact angle).
-    """
-    diag = math.hypot(params.width, params.length)
-    return math.asin(min(1.0, dv_um / diag)) - math.atan2(params.width, params.length)
-
-
 def rotation_exit_angle(dv_um: float, still_offset_um: float, params: ModelParams) -> float:
     """Final distance to horizontal (rad) when the DTP slips off its edge's end while the
     still STP touches the other long edge at part-frame offset ``still_offset_um``.
@@ -535,67 +490,3 @@ def horizontal_deviation(theta_rad) -> np.ndarray:
 def final_orientation_near_horizontal(result: PushResult, tol_rad: float) -> bool:
     """``Φ`` of IV-B.3: no jam, and the final orientation within ``tol_rad`` of 0 or π."""
     return bool(not result.jammed and horizontal_deviation(result.final_pose[2]) <= tol_rad)
-
-
-CORRECTIONS = {
-    "lemma1": (
-        "Lemma 1, eq. (2)-(3). The derivative (3) of λn/λt is positive wherever it exists, "
-        "but λn/λt has a pole where A cos θ + B sin θ = 0, i.e. at θ = π − atan(A/B) "
-        "(A = e_θ + d2² e_x, B = d1 d2 e_x), where λt changes sign. Past the pole the "
-        "ratio is negative and its magnitude decreases, so 'the ratio keeps increasing' "
-        "does not keep |λn/λt| above 1/μ. Writing sticking with λn > 0 as μ λn > |λt| "
-        "gives two sinusoids in θ that must be positive, (μN − A) cos θ + (μM − B) sin θ "
-        "and (μN + A) cos θ + (μM + B) sin θ, and sticking is lost at "
-        "θ* = π − atan((A + μN)/(B + μM)). The corrected Lemma 1: if the motion starts "
-        "with sticking contact and CCW rotation (d2 > 0, θ0 > atan(d1/d2)), it keeps "
-        "both until θ reaches θ*; the travel to reach any θ follows from the closed-form "
-        "path tan((θ − α)/2) = tan((θ0 − α)/2) exp(ρ s / f_d), ρ = √(d1² + d2²), "
-        "α = atan2(d1, d2). The printed bound (2), max{atan(d1/d2), atan(d1 d2 e_x/"
-        "(e_θ + d1² e_x))}, lies below π/2 for every d2 > 0, so it is garbled: it cannot "
-        "be the end of a motion that starts at θ = π/2."
-    ),
-    "eq5": (
-        "Eq. (5). With both tips sticking the part translates with the probe, so the total "
-        "contact force is e_x v_p along x; its angle to the edge normal is β, hence "
-        "sticking iff |tan β| < μ (as printed). The moment balance Σ(d2_i λn_i − d1 λt_i) = "
-        "0 fixes the normal split (the tangential split is statically indeterminate): "
-        "λn¹ = e_x v_p (d1 sin β + (d2 − d4) cos β)/d4 for the top tip at d2 and "
-        "λn² = −e_x v_p (d1 sin β + d2 cos β)/d4 for the bottom tip at d2 − d4. The "
-        "printed forms carry an extra factor cos β and 'd2 cos β − d4' for "
-        "'(d2 − d4) cos β'. Both positive means −d1 tan β < d2 < d4 − d1 tan β: the "
-        "tips must straddle the centre, a condition Lemma 2 needs and does not state."
-    ),
-    "lemma3": (
-        "Lemma 3, eq. (8). Of the printed |tan β| < min{μ, d2/d1, d1 d2 e_x/(e_θ + d2² e_x)}: "
-        "μ is eq. (5); d1 d2 e_x/(e_θ + d2² e_x) = B/A puts the two-point orientation "
-        "π/2 + β before the pole of eq. (1), which is sufficient for sticking to last but "
-        "conservative (sticking lasts to θ* past the pole); d2/d1 is the condition for CCW "
-        "rotation at the start, d2 cos δ + d1 sin δ > 0 for an edge tilted by δ, and it "
-        "concerns the start's tilt, not β (with β ≥ 0 and d2 > 0 it always holds). The "
-        "garbled 'β + θ < π/2' is read as the top tip meeting the edge first, δ < β. "
-        "Missing from the printed lemma: the tips must straddle the centre (eq. 5's "
-        "normal forces) or the part turns on past two-point contact."
-    ),
-    "eq6": (
-        "Eq. (6) remark. 'The pointed-cone assumption requires d_v ≥ d_w tan φ' is checked "
-        "at the start only. The tips are on opposite long edges, a normal distance d_w "
-        "apart; their friction cones face each other (no solution, a jam) when their "
-        "along-edge separation √(|Δ|² − d_w²) is below μ d_w, and |Δ| falls to d_v when "
-        "the DTP passes over the still STP. So the whole rotation is jam-free only if "
-        "d_v ≥ d_w √(1 + μ²); for μ = 0.36 that is 1.063 d_w = 889.6 µm, more than the "
-        "printed d_w + 2s + 2c = 857 µm."
-    ),
-    "eq7": (
-        "Eq. (7). θ_t = asin(d_v/√(d_w² + d_l²)) − atan(d_w/d_l) is the angle at which the "
-        "diagonal's vertical extent equals d_v: the part can span the tips only above it, "
-        "so it is a lower bound on the final distance to horizontal, not an upper one. "
-        "The part escapes when its pair of contact points no longer spans d_v; with the "
-        "DTP at its edge's end and the STP at offset s on the other edge that is "
-        "α = asin(d_v/ρ) − atan(W/(L/2 − s)), ρ = √((L/2 − s)² + W²), which equals θ_t "
-        "only if the STP also reaches the far corner. In the model it does not (it "
-        "sticks or slides little), so the rotation ends several degrees from π, and the "
-        "final t2 push on the short edge (step 4) must absorb it: the planner checks "
-        "that angle against the short-edge Lemma 3 instead of θ_t."
-    ),
-}
-"""Each correction to the paper's printed conditions, as prose (no measured numbers)."""
