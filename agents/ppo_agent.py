@@ -69,7 +69,8 @@ class PPOAgent:
     def __init__(self, run_dir: str | os.PathLike, which: str = "best"):
         from stable_baselines3 import PPO
 
-        from agents.training import load_config, load_normalizer, make_env
+        from agents.config import load_config
+        from agents.run_files import load_normalizer, make_env
 
         run_dir = Path(run_dir)
         model_path, norm_path = (run_dir / f for f in _run_files(run_dir, which)[1:])

@@ -1,43 +1,10 @@
-"""PPO training from RL Zoo-shaped configs: validation, the run folder, resume, evaluation.
+"""PPO training from RL Zoo-shaped configs: the run folder, resume, evaluation.
 
-A config is a YAML file in the shape of RL Zoo's ``hyperparams/ppo.yml``: one block
-keyed by the environment id with ``n_envs``, ``n_timesteps``, ``policy``, ``normalize``,
-``env_wrapper``, ``env_kwargs``, ``policy_kwargs``, ``seed`` and PPO's own keyword
-arguments, so a zoo user reads it at a glance (and ``python -m rl_zoo3.train`` can read
-the block). Beside it, blocks that only our scripts read:
-
-.. code-block:: yaml
-
-    meso_gym/PegInHole-v1:
-      seed: 0
-      n_envs: 8
-      n_timesteps: 1000000
-      policy: MlpPolicy
-      normalize: {norm_obs: true, norm_reward: false}
-      env_wrapper: [{meso_gym.action_frames.GoalFrameAction: {}}]
-      env_kwargs: {uncertainty: paper, init: paper}
-      policy_kwargs: {net_arch: [64, 64]}
-      learning_rate: 3.0e-4          # or "lin_3e-4", a linear schedule to 0
-      n_steps: 256
-      batch_size: 256
-    evaluation: {episodes: 100, seed_start: 900000000, freq: 50000}
-    checkpoint: {freq: 50000}
-
-:func:`train` writes a run folder::
-
-    config.yaml          the config as run (seed filled in)
-    tb/                  tensorboard events: rollout/*, train/* (one per update, at its
-                         step), eval/* (success_rate, ...)
-    evaluations.jsonl    one line per periodic evaluation
-    checkpoints/         the latest checkpoint (model, normalizer, state) for --resume
-    model.zip            final model;  vecnormalize.pkl   its normalizer (VecNormalize.save)
-    best_model.zip       best by eval/success_rate;  best_vecnormalize.pkl
-    summary.json         final and best evaluation, timesteps, wall time
-    curve.png            the learning curve, rendered from the event files
-
-:func:`load_config` checks every key by type and range before :func:`train` writes
-anything, and ``train(..., resume=True)`` continues a run from its last checkpoint, or
-starts it afresh when it stopped before one.
+The config is :mod:`agents.config`'s (the YAML shape and its schema, every key
+documented there): :func:`load_config` checks every key by type and range before
+:func:`train` writes anything. :func:`train` writes a run folder (its files:
+:mod:`agents.run_files`), and ``train(..., resume=True)`` continues a run from its last
+checkpoint, or starts it afresh when it stopped before one.
 
 Evaluation runs ``episodes`` single-env episodes on the fixed seeds
 ``seed_start + i`` with the deterministic policy and the normalizer frozen; those seeds
@@ -48,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import importlib
 import inspect
 import json
 import math
@@ -59,7 +25,6 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -68,448 +33,29 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
 import meso_gym  # noqa: F401  (registers the env ids)
+from agents.config import (  # noqa: F401  (the names scripts import from here)
+    ENV_BLOCK_KEYS,
+    PPO_KEYS,
+    TOP_LEVEL_KEYS,
+    TrainConfig,
+    load_config,
+    parse_schedule,
+    policy_kwargs_from,
+    ppo_arguments,
+    read_yaml,
+    wrapper_specs,
+)
+from agents.run_files import (  # noqa: F401  (the names scripts import from here)
+    NORMALIZER_FIELDS,
+    RUN_FILES,
+    load_normalizer,
+    make_env,
+    read_normalizer,
+)
 from meso_gym.task import angle_error_pi_rad
-
-ENV_BLOCK_KEYS = {
-    "seed",
-    "n_envs",
-    "n_timesteps",
-    "policy",
-    "normalize",
-    "env_wrapper",
-    "env_kwargs",
-    "policy_kwargs",
-}
-"""Keys of the env-id block besides PPO's own keyword arguments."""
-TOP_LEVEL_KEYS = {"evaluation", "checkpoint", "torch_threads", "init_from"}
-"""Top-level keys besides the env-id block."""
-EVALUATION_DEFAULTS = {"episodes": 100, "seed_start": 900_000_000, "freq": 50_000}
-CHECKPOINT_DEFAULTS = {"freq": 50_000}
-ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """A validated training config.
-
-    :param env_id: the environment id the block is keyed by.
-    :param hyperparams: the env-id block (a plain dict, as in the file).
-    :param evaluation: ``episodes``, ``seed_start``, ``freq`` (timesteps) and, optionally,
-        ``env_kwargs``: keywords of the evaluation env over the training env's.
-    :param checkpoint: ``freq`` (timesteps).
-    :param torch_threads: torch threads of the learner (one per run; run seeds in parallel).
-    :param raw: the whole config as a plain dict (what :func:`train` writes back).
-    :param init_from: a run folder whose best model's weights and observation statistics
-        start the run (RL Zoo's ``--trained-agent``), ``{seed}`` replaced by the run's
-        seed; relative paths from the working directory; None: from scratch.
-    """
-
-    env_id: str
-    hyperparams: dict
-    evaluation: dict
-    checkpoint: dict
-    torch_threads: int
-    raw: dict
-    init_from: str | None = None
-
-    @property
-    def seed(self) -> int:
-        return int(self.hyperparams.get("seed", 0))
-
-    @property
-    def n_envs(self) -> int:
-        return int(self.hyperparams.get("n_envs", 8))
-
-    @property
-    def n_timesteps(self) -> int:
-        return int(float(self.hyperparams["n_timesteps"]))
-
-    @property
-    def env_kwargs(self) -> dict:
-        return dict(self.hyperparams.get("env_kwargs") or {})
-
-    @property
-    def eval_env_kwargs(self) -> dict:
-        """The held-out evaluation env's keywords: the training env's, with
-        ``evaluation.env_kwargs`` over them (e.g. train with ``jam: penalty``, evaluate and
-        select the best model with ``jam: fail``)."""
-        return {**self.env_kwargs, **dict(self.evaluation.get("env_kwargs") or {})}
-
-
-# ---- checks of single values -----------------------------------------------------------------
-def _fail(key: str, message: str) -> None:
-    raise ValueError(f"config key {key!r}: {message}")
-
-
-def _eval_env_kwargs(env_id: str, block: Mapping, value) -> dict:
-    """``evaluation.env_kwargs``, checked by making the evaluation env it gives."""
-    if not isinstance(value, Mapping):
-        _fail("evaluation.env_kwargs", f"must be a mapping of env keywords, got {value!r}")
-    merged = {**dict(block.get("env_kwargs") or {}), **dict(value)}
-    try:
-        gym.make(env_id, **merged).close()
-    except Exception as exc:  # noqa: BLE001  (any refusal of the env is the config's error)
-        _fail("evaluation.env_kwargs", f"the evaluation env {env_id} refuses {dict(value)!r}: {exc}")
-    return dict(value)
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _yaml_hint(value) -> str:
-    """What a string that reads as a number was meant to be: YAML 1.1 (PyYAML) reads
-    ``2e3`` and ``3e-4`` as strings, and only ``2.0e3`` and ``3.0e-4`` as numbers."""
-    if not isinstance(value, str):
-        return ""
-    try:
-        number = float(value)
-    except ValueError:
-        return ""
-    if not math.isfinite(number):
-        return ""
-    meant = int(number) if number.is_integer() else number
-    return (
-        f" (YAML reads {value} as a string: did you mean {meant}? A YAML number needs a dot"
-        " and a signed exponent: 2.0e+3, 3.0e-4)"
-    )
-
-
-def _integer(key: str, value, low: int = 1) -> int:
-    """``value`` as an integer ``>= low``; an integral float such as ``1.0e6`` counts."""
-    if isinstance(value, float) and value.is_integer():
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        what = "a positive integer" if low == 1 else f"an integer >= {low}"
-        _fail(key, f"must be {what}, got {value!r}{_yaml_hint(value)}")
-    return value
-
-
-def _real(key: str, value, *, gt: float | None = None, ge: float | None = None, le: float | None = None):
-    """``value`` as a finite float with ``value > gt``, ``>= ge``, ``<= le`` (the bounds given)."""
-    bounds = [f"{op} {bound}" for op, bound in ((">", gt), (">=", ge), ("<=", le)) if bound is not None]
-    if not (
-        _is_number(value)
-        and (gt is None or value > gt)
-        and (ge is None or value >= ge)
-        and (le is None or value <= le)
-    ):
-        what = " and ".join(["a finite number", *bounds]).replace("number and", "number", 1)
-        _fail(key, f"must be {what}, got {value!r}{_yaml_hint(value)}")
-    return float(value)
-
-
-def _flag(key: str, value) -> bool:
-    if not isinstance(value, bool):
-        _fail(key, f"must be true or false, got {value!r}")
-    return value
-
-
-def _optional(check: Callable):
-    """``check``, or None for a YAML ``null`` (SB3's "off", e.g. ``target_kl``, ``clip_range_vf``)."""
-    return lambda key, value: None if value is None else check(key, value)
-
-
-def parse_schedule(key: str, value):
-    """A positive number, or ``"lin_<v>"`` (RL Zoo's linear schedule from ``v`` to 0) as a callable."""
-    if isinstance(value, str) and value.startswith("lin_"):
-        try:
-            start = float(value[4:])
-        except ValueError:
-            _fail(key, f"a schedule must be 'lin_<number>', got {value!r}")
-        if not math.isfinite(start) or start <= 0:
-            _fail(key, f"a schedule must start at a positive number, got {value!r}")
-        return _LinearSchedule(start)
-    if not _is_number(value) or value <= 0:
-        _fail(key, f"must be a positive number or 'lin_<number>', got {value!r}{_yaml_hint(value)}")
-    return float(value)
-
-
-class _LinearSchedule:
-    """``progress_remaining × start`` (picklable, so models save)."""
-
-    def __init__(self, start: float):
-        self.start = start
-
-    def __call__(self, progress_remaining: float) -> float:
-        return progress_remaining * self.start
-
-
-PPO_RULES: dict[str, Callable] = {
-    "learning_rate": parse_schedule,
-    "n_steps": _integer,
-    "batch_size": _integer,
-    "n_epochs": _integer,
-    "gamma": lambda key, value: _real(key, value, gt=0.0, le=1.0),
-    "gae_lambda": lambda key, value: _real(key, value, ge=0.0, le=1.0),
-    "clip_range": parse_schedule,
-    "clip_range_vf": _optional(parse_schedule),
-    "normalize_advantage": _flag,
-    "ent_coef": lambda key, value: _real(key, value, ge=0.0),
-    "vf_coef": lambda key, value: _real(key, value, ge=0.0),
-    "max_grad_norm": lambda key, value: _real(key, value, gt=0.0),
-    "use_sde": _flag,
-    "sde_sample_freq": lambda key, value: _integer(key, value, low=-1),
-    "target_kl": _optional(lambda key, value: _real(key, value, gt=0.0)),
-    "stats_window_size": _integer,
-}
-"""PPO's keyword arguments a config may set, each with its check ``rule(key, value) ->
-value as PPO takes it`` (a schedule as a callable); ``ValueError`` naming the key."""
-PPO_KEYS = set(PPO_RULES)
-"""PPO keyword arguments a config may set."""
-NORMALIZE_RULES: dict[str, Callable] = {
-    "norm_obs": _flag,
-    "norm_reward": _flag,
-    "clip_obs": lambda key, value: _real(key, value, gt=0.0),
-    "clip_reward": lambda key, value: _real(key, value, gt=0.0),
-    "gamma": lambda key, value: _real(key, value, gt=0.0, le=1.0),
-    "epsilon": lambda key, value: _real(key, value, gt=0.0),
-}
-"""``VecNormalize`` arguments a config's ``normalize`` mapping may set, with their checks."""
-NORMALIZE_KEYS = set(NORMALIZE_RULES)
-
-
-def _import_object(path: str, key: str):
-    module, _, name = path.rpartition(".")
-    if not module:
-        _fail(key, f"{path!r} is not an import path 'package.module.Name'")
-    try:
-        return getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError) as exc:
-        _fail(key, f"cannot import {path!r}: {exc}")
-
-
-def wrapper_specs(value, key: str = "env_wrapper") -> list[tuple[str, dict]]:
-    """``env_wrapper`` as ``[(import path, kwargs)]``: a string, a ``{path: kwargs}``
-    mapping, or a list of either (RL Zoo's forms)."""
-    if value is None:
-        return []
-    items = value if isinstance(value, list) else [value]
-    specs = []
-    for item in items:
-        if isinstance(item, str):
-            specs.append((item, {}))
-        elif isinstance(item, Mapping) and len(item) == 1:
-            ((path, kwargs),) = item.items()
-            if kwargs is None:
-                kwargs = {}
-            if not isinstance(path, str) or not isinstance(kwargs, Mapping):
-                _fail(key, f"each wrapper is 'path' or {{path: {{kwargs}}}}, got {item!r}")
-            specs.append((path, dict(kwargs)))
-        else:
-            _fail(key, f"each wrapper is 'path' or {{path: {{kwargs}}}}, got {item!r}")
-    return specs
-
-
-def _net_arch(key: str, value):
-    layers = list(value.values()) if isinstance(value, Mapping) else [value]
-    if isinstance(value, Mapping) and not (value and set(value) <= {"pi", "vf"}):
-        _fail(key, f"a mapping must have the keys 'pi' and/or 'vf', got {sorted(value)}")
-    for layer in layers:
-        if not isinstance(layer, list) or not all(
-            isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in layer
-        ):
-            _fail(key, f"must be a list of positive layer sizes (or {{pi: [...], vf: [...]}}), got {value!r}")
-    return value
-
-
-def _activation(key: str, name):
-    if name not in ACTIVATIONS:
-        _fail(key, f"must be one of {sorted(ACTIVATIONS)}, got {name!r}")
-    import torch.nn as nn
-
-    return getattr(nn, ACTIVATIONS[name])
-
-
-POLICY_RULES: dict[str, Callable] = {
-    "net_arch": _net_arch,
-    "activation_fn": _activation,
-    "ortho_init": _flag,
-    "log_std_init": _real,
-    "squash_output": _flag,
-    "share_features_extractor": _flag,
-    "full_std": _flag,
-}
-"""``MlpPolicy`` arguments a config's ``policy_kwargs`` may set, with their checks."""
-
-
-def _checked(block: Mapping, rules: Mapping[str, Callable], where: str) -> dict:
-    """``block`` with each of its keys checked and converted by its rule."""
-    unknown = sorted(set(block) - set(rules))
-    if unknown:
-        _fail(f"{where}{unknown[0]}", f"unknown key; valid keys are {sorted(rules)}")
-    return {key: rules[key](f"{where}{key}", value) for key, value in block.items()}
-
-
-def policy_kwargs_from(value, where: str = "") -> dict:
-    """``policy_kwargs`` checked, with ``activation_fn`` given by name (``tanh``, ``relu``, ...)."""
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        _fail(f"{where}policy_kwargs", f"must be a mapping, got {value!r}")
-    return _checked(value, POLICY_RULES, f"{where}policy_kwargs.")
-
-
-def read_yaml(path: str | os.PathLike, what: str):
-    """The YAML document at ``path``; ``ValueError`` saying ``what`` is missing or malformed."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{what} {str(path)!r} does not exist")
-    try:
-        return yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{what} {str(path)!r} is not valid YAML: {exc}") from None
-
-
-# ---- the config ------------------------------------------------------------------------------
-def load_config(source: str | os.PathLike | Mapping | TrainConfig) -> TrainConfig:
-    """Read and validate a training config (see the module docstring): every key by type
-    and range, PPO's and ``VecNormalize``'s arguments included, so that a bad value fails
-    here, before :func:`train` writes anything.
-
-    :param source: a YAML path, the YAML's mapping, or a :class:`TrainConfig`.
-    :raises ValueError: naming the bad key (and the file, for a path).
-    """
-    if isinstance(source, TrainConfig):
-        return source
-    if isinstance(source, str | os.PathLike):
-        raw = read_yaml(source, "config file")
-        try:
-            return _validate(raw)
-        except ValueError as exc:
-            raise ValueError(f"config file {str(source)!r}: {exc}") from None
-    if isinstance(source, Mapping):
-        return _validate(copy.deepcopy(dict(source)))
-    raise ValueError(f"a config is a YAML path or a mapping, got {type(source).__name__}")
-
-
-def _validate(raw) -> TrainConfig:
-    if not isinstance(raw, Mapping):
-        raise ValueError(f"a config must be a mapping with one environment-id block, got {raw!r}")
-    raw = dict(raw)
-    env_ids = [k for k in raw if k not in TOP_LEVEL_KEYS]
-    if len(env_ids) != 1:
-        raise ValueError(
-            f"a config needs exactly one environment-id block besides {sorted(TOP_LEVEL_KEYS)}, got {env_ids}"
-        )
-    env_id = env_ids[0]
-    try:
-        gym.spec(env_id)
-    except gym.error.Error as exc:
-        _fail(env_id, f"not a registered environment id ({exc})")
-    block = raw[env_id]
-    if not isinstance(block, Mapping):
-        _fail(env_id, f"must be a mapping of hyperparameters, got {block!r}")
-    block = dict(block)
-    _validate_env_block(env_id, block)
-    raw[env_id] = block
-    sections = {}
-    for name, defaults in (("evaluation", EVALUATION_DEFAULTS), ("checkpoint", CHECKPOINT_DEFAULTS)):
-        given = raw.get(name) or {}
-        if not isinstance(given, Mapping):
-            _fail(name, f"must be a mapping with keys {sorted(defaults)}, got {given!r}")
-        given = dict(given)
-        extra = ({"env_kwargs": given.pop("env_kwargs")}
-                 if name == "evaluation" and "env_kwargs" in given else {})
-        valid = sorted(defaults) + (["env_kwargs"] if name == "evaluation" else [])
-        bad = sorted(set(given) - set(defaults))
-        if bad:
-            _fail(f"{name}.{bad[0]}", f"unknown key; valid are {valid}")
-        sections[name] = {
-            key: _integer(f"{name}.{key}", value, low=0 if key == "seed_start" else 1)
-            for key, value in {**defaults, **given}.items()
-        }
-        if extra:
-            sections[name]["env_kwargs"] = _eval_env_kwargs(env_id, block, extra["env_kwargs"])
-    return TrainConfig(
-        env_id=env_id,
-        hyperparams=block,
-        evaluation=sections["evaluation"],
-        checkpoint=sections["checkpoint"],
-        torch_threads=_integer("torch_threads", raw.get("torch_threads", 1)),
-        raw=raw,
-        init_from=_init_from(raw.get("init_from")),
-    )
-
-
-def _init_from(value) -> str | None:
-    """``init_from``: None, or a non-empty path text (``{seed}`` its only placeholder)."""
-    if value is None:
-        return None
-    if not isinstance(value, str) or not value.strip():
-        _fail("init_from", f"must be a run folder's path, got {value!r}")
-    try:
-        value.format(seed=0)
-    except (KeyError, IndexError, ValueError) as exc:
-        _fail("init_from", f"{value!r}: only {{seed}} may be filled in ({exc!r})")
-    return value
-
-
-def _validate_env_block(env_id: str, block: dict) -> None:
-    """Check the env-id block in place (``n_timesteps`` made an int); ``ValueError`` naming the key."""
-    where = f"{env_id}."
-    unknown = sorted(set(block) - ENV_BLOCK_KEYS - PPO_KEYS)
-    if unknown:
-        _fail(f"{where}{unknown[0]}", f"unknown key; valid keys are {sorted(ENV_BLOCK_KEYS | PPO_KEYS)}")
-    if "n_timesteps" not in block:
-        _fail(f"{where}n_timesteps", "is required")
-    block["n_timesteps"] = _integer(f"{where}n_timesteps", block["n_timesteps"])
-    n_envs = _integer(f"{where}n_envs", block.get("n_envs", 8))
-    _integer(f"{where}seed", block.get("seed", 0), low=0)
-    if block.get("policy", "MlpPolicy") != "MlpPolicy":
-        _fail(f"{where}policy", f"only 'MlpPolicy' fits this env's Box observation, got {block['policy']!r}")
-    normalize = block.get("normalize", False)
-    if isinstance(normalize, Mapping):
-        _checked(normalize, NORMALIZE_RULES, f"{where}normalize.")
-    elif not isinstance(normalize, bool):
-        _fail(
-            f"{where}normalize",
-            f"must be true/false or a mapping of VecNormalize arguments, got {normalize!r}",
-        )
-    ppo = _checked({k: v for k, v in block.items() if k in PPO_KEYS}, PPO_RULES, where)
-    policy = policy_kwargs_from(block.get("policy_kwargs"), where)
-    # the checks across keys that PPO makes with an assert, or not at all
-    n_steps, batch = ppo.get("n_steps", 2048), ppo.get("batch_size", 64)
-    if n_steps * n_envs < 2:
-        _fail(f"{where}n_steps", f"the rollout n_steps × n_envs = {n_steps * n_envs} must be at least 2")
-    if batch > n_steps * n_envs:
-        _fail(f"{where}batch_size", f"{batch} exceeds the rollout size n_steps × n_envs = {n_steps * n_envs}")
-    if batch < 2 and ppo.get("normalize_advantage", True):
-        _fail(f"{where}batch_size", "must be at least 2 with normalize_advantage (a batch's std)")
-    if policy.get("squash_output") and not ppo.get("use_sde", False):
-        _fail(f"{where}policy_kwargs.squash_output", "needs use_sde: true (SB3 squashes gSDE actions only)")
-    env_kwargs = block.get("env_kwargs") or {}
-    if not isinstance(env_kwargs, Mapping):
-        _fail(f"{where}env_kwargs", f"must be a mapping, got {env_kwargs!r}")
-    # make the env once: the env and its wrappers check their own keyword arguments
-    try:
-        env = gym.make(env_id, **env_kwargs)
-    except (TypeError, ValueError) as exc:
-        _fail(f"{where}env_kwargs", str(exc))
-    try:
-        for path, kwargs in wrapper_specs(block.get("env_wrapper"), f"{where}env_wrapper"):
-            cls = _import_object(path, f"{where}env_wrapper")
-            if not (isinstance(cls, type) and issubclass(cls, gym.Wrapper)):
-                _fail(f"{where}env_wrapper", f"{path!r} is not a gymnasium Wrapper class")
-            try:
-                env = cls(env, **kwargs)
-            except (TypeError, ValueError) as exc:
-                _fail(f"{where}env_wrapper", f"{path}: {exc}")
-        if ppo.get("use_sde", False) and not isinstance(env.action_space, gym.spaces.Box):
-            _fail(f"{where}use_sde", f"gSDE needs a Box action space, the env's is {env.action_space}")
-    finally:
-        env.close()
 
 
 # ---- environments ---------------------------------------------------------------------------
-def make_env(env_id: str, env_kwargs: Mapping | None = None, env_wrapper=None) -> gym.Env:
-    """One env: ``gym.make(env_id, **env_kwargs)`` wrapped by ``env_wrapper`` in order."""
-    env = gym.make(env_id, **dict(env_kwargs or {}))
-    for path, kwargs in wrapper_specs(env_wrapper):
-        env = _import_object(path, "env_wrapper")(env, **kwargs)
-    return env
-
-
 def batched_vec_env(env_id: str, env_kwargs: Mapping | None, env_wrapper, n_envs: int):
     """The batched :class:`~meso_gym.envs.vector.PegInHoleVecEnv` (every sub-env's push in
     one compiled call per step) that steps exactly as ``DummyVecEnv`` of ``n_envs``
@@ -657,39 +203,6 @@ def signals_deferred():
                 signal.raise_signal(signum)
 
 
-NORMALIZER_FIELDS = (
-    "obs_rms",
-    "ret_rms",
-    "clip_obs",
-    "clip_reward",
-    "epsilon",
-    "norm_obs",
-    "norm_reward",
-    "gamma",
-)
-"""What a normalizer file holds that evaluation and resume need; older runs wrote a
-``vecnormalize.pkl`` of just these as a dict instead of SB3's own ``VecNormalize.save``."""
-
-
-def read_normalizer(path: str | os.PathLike) -> dict:
-    """The statistics and settings of a saved normalizer: ``obs_rms``, ``ret_rms``,
-    ``clip_obs``, ``clip_reward``, ``epsilon``, ``norm_obs``, ``norm_reward``, ``gamma``.
-
-    Reads SB3's own ``VecNormalize.save`` (what :func:`train` writes) and the plain dict
-    of those fields that older runs wrote (:func:`convert_normalizer` rewrites one).
-    """
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    path = Path(path)
-    with open(path, "rb") as fh:
-        saved = pickle.load(fh)
-    if isinstance(saved, VecNormalize):
-        return {key: getattr(saved, key) for key in NORMALIZER_FIELDS}
-    if isinstance(saved, dict) and set(NORMALIZER_FIELDS) <= set(saved):
-        return {key: saved[key] for key in NORMALIZER_FIELDS}
-    raise ValueError(f"{str(path)!r} is neither a VecNormalize save nor an older run's normalizer dict")
-
-
 def convert_normalizer(path: str | os.PathLike, config) -> bool:
     """Rewrite an older run's normalizer dict at ``path`` as SB3's own ``VecNormalize``
     save (loadable by ``VecNormalize.load(path, venv)``), the statistics unchanged bit for
@@ -715,23 +228,6 @@ def convert_normalizer(path: str | os.PathLike, config) -> bool:
     os.replace(tmp, path)
     venv.close()
     return True
-
-
-def load_normalizer(path: str | os.PathLike) -> Callable[[np.ndarray], np.ndarray] | None:
-    """The observation normalizer saved beside a model (None when the file is absent or
-    does not normalize observations); either format of :func:`read_normalizer`."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    state = read_normalizer(path)
-    if not state["norm_obs"]:
-        return None
-    rms, clip, eps = state["obs_rms"], state["clip_obs"], state["epsilon"]
-
-    def normalize(obs: np.ndarray) -> np.ndarray:
-        return np.clip((obs - rms.mean) / np.sqrt(rms.var + eps), -clip, clip).astype(np.float32)
-
-    return normalize
 
 
 class _RunCallback(BaseCallback):
@@ -882,9 +378,9 @@ class _Run:
 
 def ppo_kwargs(config: TrainConfig) -> dict:
     """PPO's keyword arguments from a config: its PPO keys, schedules parsed, the policy's
-    arguments resolved (:func:`policy_kwargs_from`)."""
+    arguments resolved (:func:`agents.config.policy_kwargs_from`)."""
     hp = config.hyperparams
-    kwargs = _checked({k: v for k, v in hp.items() if k in PPO_KEYS}, PPO_RULES, "")
+    kwargs = ppo_arguments(hp)
     kwargs["policy_kwargs"] = policy_kwargs_from(hp.get("policy_kwargs"))
     return kwargs
 
@@ -1040,28 +536,6 @@ def train(
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     plot_learning_curve(out)
     return summary
-
-
-RUN_FILES = frozenset(
-    {
-        "config.yaml",
-        "tb",
-        "evaluations.jsonl",
-        "checkpoints",
-        "model.zip",
-        "model.tmp.zip",
-        "vecnormalize.pkl",
-        "vecnormalize.pkl.tmp",
-        "best_model.zip",
-        "best_model.tmp.zip",
-        "best_vecnormalize.pkl",
-        "best_vecnormalize.pkl.tmp",
-        "best_episodes.json",
-        "summary.json",
-        "curve.png",
-    }
-)
-"""What :func:`train` writes in a run folder."""
 
 
 def _unstarted_run_files(out: Path, resume: bool) -> list[Path]:

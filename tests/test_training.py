@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ast
+import dataclasses
 import importlib.util
 import json
 import math
@@ -20,6 +22,7 @@ import pytest
 import yaml
 
 import meso_gym  # noqa: F401
+from agents import config, run_files
 from agents.ppo_agent import PPOAgent, load_ppo_agent
 from agents.training import (
     PPO_KEYS,
@@ -34,6 +37,7 @@ from agents.training import (
 )
 from meso_gym.action_frames import GoalFrameAction, GoalFrameCodec
 from meso_gym.envs import ENV_ID
+from meso_gym.schema import ConfigError, field_docs
 from meso_gym.task import OBS_POSITION_SCALE_UM
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -199,6 +203,68 @@ def test_config_needs_one_registered_env_block(tmp_path):
         load_config(bad)
     with pytest.raises(ValueError, match="does not exist"):
         load_config(tmp_path / "missing.yaml")
+
+
+def test_a_config_files_error_names_the_file_the_key_and_the_valid_keys(tmp_path):
+    for old, new, message in [
+        ("learning_rate:", "learning_rat:", r"config file '.*typo\.yaml': config key "
+         r"'meso_gym/PegInHole-v1\.learning_rat': is unknown .*valid keys are \[.*'learning_rate'"),
+        ("n_envs: 2", "n_envs: two", r"typo\.yaml.*'meso_gym/PegInHole-v1\.n_envs': must be a positive "
+         r"integer, got 'two'"),
+        ("gamma: 0.95", "gamma: 1.5", r"typo\.yaml.*'meso_gym/PegInHole-v1\.gamma': must be a finite number "
+         r"> 0\.0 and <= 1\.0, got 1\.5"),
+        ("freq: 1024}\ncheckpoint", "frequency: 1024}\ncheckpoint",
+         r"typo\.yaml.*'evaluation\.frequency': is unknown"),
+    ]:
+        text = SMOKE.read_text()
+        assert old in text, old
+        path = tmp_path / "typo.yaml"
+        path.write_text(text.replace(old, new))
+        with pytest.raises(ConfigError, match=message):
+            load_config(path)
+
+
+@pytest.mark.parametrize("schema", config.SCHEMAS, ids=lambda s: s.__name__)
+def test_every_config_key_is_documented(schema):
+    assert schema.__doc__ and all(doc.strip() for doc in field_docs(schema).values()), field_docs(schema)
+
+
+def test_the_schemas_defaults_are_sb3s():
+    """What the schemas document as defaults is what PPO, VecNormalize and the MLP policy
+    take when a config leaves a key out."""
+    import inspect
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    for schema, target in ((config.PPOArgs, PPO), (config.Normalize, VecNormalize),
+                           (config.PolicyKwargs, ActorCriticPolicy)):
+        sb3 = inspect.signature(target.__init__).parameters
+        for f in dataclasses.fields(schema):
+            if f.name != "activation_fn":  # by name here (None: SB3's tanh)
+                assert f.default == sb3[f.name].default, (schema.__name__, f.name)
+
+
+def test_agents_and_configs_do_not_import_the_trainer():
+    """The agents read run folders with agents.config and agents.run_files only."""
+    for name in ("ppo_agent", "run_files", "config", "sweep_config"):
+        imported = set()
+        for node in ast.walk(ast.parse((ROOT / "agents" / f"{name}.py").read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {alias.name for alias in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                imported |= {node.module} | {f"{node.module}.{alias.name}" for alias in node.names}
+        assert "agents.training" not in imported, name
+
+
+def test_the_old_names_stay_importable_from_the_trainer():
+    from agents import training
+
+    for name in ("TrainConfig", "load_config", "make_env", "load_normalizer", "read_normalizer",
+                 "convert_normalizer", "NORMALIZER_FIELDS", "RUN_FILES", "PPO_KEYS", "ppo_kwargs"):
+        assert hasattr(training, name), name
+    assert training.load_config is config.load_config and training.make_env is run_files.make_env
 
 
 # ---- the goal-frame codec --------------------------------------------------------------------
