@@ -43,8 +43,10 @@ from agents.benchmark import (
 from agents.registry import load_agent, parse_spec
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
-DEFAULT_AGENTS = ("planner:paper", "ppo:paper", "margin-planner", "nominal-planner", "random")
-"""The default run's agents; ``ppo:paper`` is left out, with a note, while no PPO model is committed."""
+DEFAULT_AGENTS = ("planner:paper", "ppo-v2:paper", "ppo:paper", "margin-planner", "nominal-planner", "random")
+"""The default run's agents: PPO trained on v2 (where a jam fails, as in the test) and the
+PPO trained on v1 (where a jam cost only its time); on ``--env v1`` the v1 one alone. A
+PPO agent without a committed model is left out, with a note."""
 DEFAULT_EPISODES = 300
 """Episodes per cell of the default run: Wilson 95 % intervals of at most ±5.6 points
 (±3.4 at a 90 % rate)."""
@@ -54,21 +56,22 @@ DEFAULT_SEED_START = 100_000_000
 training-time evaluation (``9e8…``) and ``scripts/evaluate_ppo.py``'s test (``8e8…``)."""
 
 
-def committed_ppo(sets, every_seed: bool = False) -> tuple[list[str], list[str]]:
-    """``ppo:<set>`` for each set with a committed model (and with ``every_seed``,
-    ``ppo:<set>:seed<k>`` for each committed training seed), and a note for each set without."""
+def committed_ppo(sets, every_seed: bool = False, kind: str = "ppo") -> tuple[list[str], list[str]]:
+    """``<kind>:<set>`` (``ppo`` or ``ppo-v2``) for each set with a committed model (and with
+    ``every_seed``, ``<kind>:<set>:seed<k>`` for each committed training seed), and a note for
+    each set without."""
+    from agents.ppo_agent import PPO_MODELS, committed_seeds
+
     found, notes = [], []
     for name in sets:
         try:
-            load_agent(f"ppo:{name}")
+            load_agent(f"{kind}:{name}")
         except FileNotFoundError as exc:
-            notes.append(f"ppo:{name} not run: {exc}")
+            notes.append(f"{kind}:{name} not run: {exc}")
             continue
-        found.append(f"ppo:{name}")
+        found.append(f"{kind}:{name}")
         if every_seed:
-            from agents.ppo_agent import committed_seeds
-
-            found += [f"ppo:{name}:seed{k}" for k in committed_seeds(name)]
+            found += [f"{kind}:{name}:seed{k}" for k in committed_seeds(name, PPO_MODELS[kind])]
     return found, notes
 
 
@@ -125,13 +128,20 @@ def main(argv=None) -> int:
             for spec in agents:
                 parse_spec(spec)
         elif args.full:
-            ppo, notes = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=True)
+            # on v2: every seed of the PPO trained on v2, and the selected v1-trained one
+            ppo, notes = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=args.env == "v1")
+            if args.env != "v1":
+                ppo2, notes2 = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=True, kind="ppo-v2")
+                ppo, notes = ppo2 + ppo, notes2 + notes
             agents = ([f"planner:{s}" for s in UNCERTAINTY_SET_NAMES] + ppo
                       + [f"margin-planner:{s}" for s in UNCERTAINTY_SET_NAMES]
                       + ["nominal-planner", "random"])
         else:
             ppo, notes = committed_ppo(["paper"])
-            agents = [a for a in DEFAULT_AGENTS if not a.startswith("ppo:")]
+            if args.env != "v1":
+                ppo2, notes2 = committed_ppo(["paper"], kind="ppo-v2")
+                ppo, notes = ppo2 + ppo, notes2 + notes
+            agents = [a for a in DEFAULT_AGENTS if not a.startswith(("ppo:", "ppo-v2:"))]
             agents[1:1] = ppo
     except ValueError as exc:
         ap.error(str(exc))

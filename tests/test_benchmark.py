@@ -600,3 +600,13 @@ def test_a_jam_ends_a_v2_episode_as_its_own_outcome_and_v1_cells_are_apart():
     assert c1.filename != c2.filename and "__v1__" in c1.filename and "__v2__" in c2.filename
     with pytest.raises(ValueError, match="unknown env 'meso_gym/PegInHole-v9'"):
         bm.make_cells(["random"], ["paper"], ["wide"], 3, 0, "meso_gym/PegInHole-v9")
+
+
+def test_committed_ppo_names_each_kind_and_its_seeds(script):
+    from agents.ppo_agent import MODELS_DIR_V2, committed_seeds
+
+    found, notes = script.committed_ppo(["paper"], every_seed=True, kind="ppo-v2")
+    seeds = committed_seeds("paper", MODELS_DIR_V2)
+    assert found == ["ppo-v2:paper"] + [f"ppo-v2:paper:seed{k}" for k in seeds]
+    assert notes == []
+    assert script.DEFAULT_AGENTS[:3] == ("planner:paper", "ppo-v2:paper", "ppo:paper")
