@@ -34,8 +34,9 @@ import pytest
 import yaml
 from optuna.trial import TrialState
 
-from agents import sweeps
+from agents import sweep_config, sweeps
 from agents.training import load_config
+from meso_gym.schema import ConfigError, field_docs
 
 REPO = Path(__file__).resolve().parents[1]
 SMOKE_BASE = REPO / "configs" / "ppo" / "smoke.yaml"
@@ -165,6 +166,31 @@ BAD = [
 def test_malformed_config_names_the_key(tmp_path, changes, key):
     with pytest.raises(ValueError, match=f"sweep config key '{key}'"):
         sweeps.load_sweep_config(sweep_dict(tmp_path, **changes))
+
+
+def test_a_sweep_files_error_names_the_file_the_key_and_what_it_must_be(tmp_path):
+    for changes, message in [
+        ({"colour": 1}, r"sweep config file '.*sweep\.yaml': sweep config key 'sweep\.colour': is unknown "
+                        r"\(unknown key\(s\) \['colour'\] in sweep; valid keys are \['base', 'study'"),
+        ({"n_trials": "four"}, r"sweep\.yaml.*'n_trials': must be a positive integer or null, got 'four'"),
+        ({"pruner": {"type": "percentile", "percentile": 150}},
+         r"sweep\.yaml.*'pruner\.percentile': must be a finite number > 0\.0 and < 100\.0, got 150"),
+        ({"heartbeat": {"interval_s": 0}}, r"sweep\.yaml.*'heartbeat\.interval_s': must be a positive int"),
+    ]:
+        with pytest.raises(ConfigError, match=message):
+            sweeps.load_sweep_config(write_sweep(tmp_path, **changes))
+
+
+@pytest.mark.parametrize("schema", sweep_config.SCHEMAS, ids=lambda s: s.__name__)
+def test_every_sweep_config_key_is_documented(schema):
+    assert schema.__doc__ and all(doc.strip() for doc in field_docs(schema).values()), field_docs(schema)
+
+
+def test_the_config_names_stay_importable_from_sweeps():
+    from agents.sweeps import Param, SweepConfig, apply_params, load_sweep_config
+
+    assert load_sweep_config is sweep_config.load_sweep_config and SweepConfig is sweep_config.SweepConfig
+    assert Param is sweep_config.Param and apply_params is sweep_config.apply_params
 
 
 def test_malformed_config_cli(tmp_path):
