@@ -25,12 +25,12 @@ import math
 import numpy as np
 
 from agents.observations import check_observations
-from agents.planner import PlannerAgent, sensed_pose_from_observation
+from agents.planner import PlannerAgent
 from meso_gym.envs import DEFAULT_MAX_PUSHES
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
 from meso_gym.planning.planner import Decision, Planner
-from meso_gym.task import is_success
+from meso_gym.task import is_success, sensed_pose_from_observation
 
 
 class FixedT2Planner(Planner):

@@ -7,21 +7,10 @@ re-planning from the sensed pose (:class:`meso_gym.planning.planner.Planner`).
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
-
 from agents.observations import check_observations
 from meso_gym.planning.planner import Decision, Planner
-from meso_gym.task import OBS_POSITION_SCALE_UM
+from meso_gym.task import sensed_pose_from_observation
 from meso_gym.uncertainty import load_uncertainty_set
-
-
-def sensed_pose_from_observation(obs) -> np.ndarray:
-    """``(x µm, y µm, θ rad)`` from ``[x/sx, y/sy, cos 2θ, sin 2θ, pushes_left]``, θ in [0, π)."""
-    o = np.asarray(obs, dtype=float)
-    theta = 0.5 * math.atan2(o[3], o[2]) % math.pi
-    return np.array([o[0] * OBS_POSITION_SCALE_UM[0], o[1] * OBS_POSITION_SCALE_UM[1], theta])
 
 
 class PlannerAgent:

@@ -136,6 +136,7 @@ from tqdm import tqdm
 from meso_gym._kernel import START_TOLERANCE_UM
 from meso_gym.model import E_THETA_UNIT_UM2, ModelParams, dtp_tips, long_edge_point, rotation
 from meso_gym.simulator import PushResult, simulate_push
+from meso_gym.task import signed_angle_errors_pi_rad
 
 FRAME_RATE_HZ = 30.0
 """Frame rate of the microscope's pose sensing (Hz)."""
@@ -628,17 +629,12 @@ def predict_poses(trial: Trial, params: ModelParams, record_um: float = SYSID_RE
     return sample_poses(simulate_trial(trial, params, record_um), trial.times_s)
 
 
-def wrap_angle_pi(angle_rad: np.ndarray) -> np.ndarray:
-    """Angle differences (rad) taken modulo π into ``[−π/2, π/2)`` (the part's symmetry)."""
-    return np.mod(np.asarray(angle_rad, dtype=float) + 0.5 * math.pi, math.pi) - 0.5 * math.pi
-
-
 def weighted_residuals(measured: np.ndarray, predicted: np.ndarray,
                        angle_length_um: float = ANGLE_LENGTH_UM) -> np.ndarray:
     """Per-frame residuals ``(Δx µm, Δy µm, L_θ·Δθ µm)``, shape (m, 3) (module docstring)."""
     m, p = np.asarray(measured, dtype=float), np.asarray(predicted, dtype=float)
     return np.column_stack([m[:, 0] - p[:, 0], m[:, 1] - p[:, 1],
-                            angle_length_um * wrap_angle_pi(m[:, 2] - p[:, 2])])
+                            angle_length_um * signed_angle_errors_pi_rad(m[:, 2] - p[:, 2])])
 
 
 @dataclass(frozen=True)
@@ -701,7 +697,7 @@ def estimate_initial_pose(times_s: np.ndarray, poses: np.ndarray, before_s: floa
     q = np.asarray(poses, dtype=float)
     n = max(1, int(np.count_nonzero(t < before_s)))
     still = q[:n]
-    theta = still[0, 2] + float(np.mean(wrap_angle_pi(still[:, 2] - still[0, 2])))
+    theta = still[0, 2] + float(np.mean(signed_angle_errors_pi_rad(still[:, 2] - still[0, 2])))
     return np.array([still[:, 0].mean(), still[:, 1].mean(), theta])
 
 

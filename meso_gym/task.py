@@ -174,6 +174,12 @@ def wrap_angles_pi(theta_rad) -> np.ndarray:
     return np.where(value >= math.pi, 0.0, value)
 
 
+def signed_angle_errors_pi_rad(theta_rad, goal_rad: float = 0.0) -> np.ndarray:
+    """:func:`signed_angle_error_pi_rad` of every element: θ minus the goal modulo π, in
+    [−π/2, π/2) (rad); what a fit's angle residual is (the part's symmetry)."""
+    return wrap_angles_pi(np.asarray(theta_rad, dtype=float) - goal_rad + 0.5 * math.pi) - 0.5 * math.pi
+
+
 def angle_errors_pi_rad(theta_rad, goal_rad: float = 0.0) -> np.ndarray:
     """:func:`angle_error_pi_rad` of every element."""
     d = wrap_angles_pi(np.asarray(theta_rad, dtype=float) - goal_rad)

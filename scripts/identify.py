@@ -37,6 +37,7 @@ import scipy
 
 from meso_gym import sysid
 from meso_gym.model import ModelParams
+from meso_gym.task import signed_angle_errors_pi_rad
 
 DEFAULT_OUT = Path("results/sysid")
 
@@ -94,7 +95,7 @@ def pick_trial(trials: list[sysid.Trial]) -> sysid.Trial | None:
     stp = [t for t in trials if t.arrangement == "stp"] or trials
     if not stp:
         return None
-    return max(stp, key=lambda t: abs(float(sysid.wrap_angle_pi(t.poses[-1, 2] - t.poses[0, 2]))))
+    return max(stp, key=lambda t: abs(float(signed_angle_errors_pi_rad(t.poses[-1, 2] - t.poses[0, 2]))))
 
 
 def plot(path: Path, rows: list[tuple[str, sysid.Trial]], fitted: ModelParams, true: ModelParams | None):
@@ -110,7 +111,7 @@ def plot(path: Path, rows: list[tuple[str, sysid.Trial]], fitted: ModelParams, t
         true_q = (sysid.sample_poses(sysid.simulate_trial(trial, true), fine_t) if true is not None
                   else None)
         theta0 = trial.poses[0, 2]
-        measured_theta = theta0 + sysid.wrap_angle_pi(trial.poses[:, 2] - theta0)
+        measured_theta = theta0 + signed_angle_errors_pi_rad(trial.poses[:, 2] - theta0)
         for c, (name, unit) in enumerate((("x", "µm"), ("y", "µm"), ("θ", "°"))):
             ax = axes[r, c]
             scale = math.degrees(1.0) if c == 2 else 1.0

@@ -8,9 +8,10 @@ import gymnasium as gym
 import numpy as np
 
 import meso_gym  # noqa: F401
-from agents.planner import PlannerAgent, sensed_pose_from_observation
+from agents.planner import PlannerAgent
 from meso_gym.planning.planner import Planner
 from meso_gym.planning.robust_search import grid, robust_search
+from meso_gym.task import sensed_pose_from_observation
 from meso_gym.uncertainty import load_uncertainty_set
 
 

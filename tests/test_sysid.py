@@ -24,6 +24,7 @@ import pytest
 from meso_gym import sysid
 from meso_gym.model import ModelParams, dtp_tips, long_edge_point
 from meso_gym.simulator import simulate_push
+from meso_gym.task import signed_angle_errors_pi_rad
 
 ROOT = Path(__file__).resolve().parents[1]
 NOMINAL = ModelParams()
@@ -61,14 +62,14 @@ DTP = dict(arrangement="dtp", pose=(2000.0, 0.0, math.pi / 2 - math.radians(6.0)
 # --- formulas ------------------------------------------------------------------------
 
 
-def test_wrap_angle_pi_against_atan2():
+def test_signed_angle_errors_pi_against_atan2():
     rng = np.random.default_rng(0)
     d = rng.uniform(-20.0, 20.0, 2000)
     # independent: half the angle of the doubled angle, atan2 in (−π, π] → (−π/2, π/2]
     expected = 0.5 * np.arctan2(np.sin(2 * d), np.cos(2 * d))
-    np.testing.assert_allclose(sysid.wrap_angle_pi(d), expected, atol=1e-12)
-    assert sysid.wrap_angle_pi(np.array([math.pi]))[0] == pytest.approx(0.0, abs=1e-15)
-    assert sysid.wrap_angle_pi(np.array([math.pi / 2]))[0] == pytest.approx(-math.pi / 2)
+    np.testing.assert_allclose(signed_angle_errors_pi_rad(d), expected, atol=1e-12)
+    assert signed_angle_errors_pi_rad(np.array([math.pi]))[0] == pytest.approx(0.0, abs=1e-15)
+    assert signed_angle_errors_pi_rad(np.array([math.pi / 2]))[0] == pytest.approx(-math.pi / 2)
 
 
 def test_rms_error_by_hand():

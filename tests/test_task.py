@@ -121,3 +121,10 @@ def test_batched_goal_view_and_observation_tests_equal_the_scalar_ones_bit_for_b
     batch = task.encode_observations(poses, left)
     assert batch.dtype == np.float32 and np.array_equal(batch, expected)
     assert task.successes(poses).any() and not task.in_views(poses).all()
+
+
+def test_signed_angle_errors_are_the_scalar_form_element_by_element():
+    theta = np.random.default_rng(5).uniform(-10.0, 10.0, 500)
+    got = task.signed_angle_errors_pi_rad(theta, 0.3)
+    assert got.tolist() == [task.signed_angle_error_pi_rad(t, 0.3) for t in theta]
+    assert np.all((got >= -0.5 * math.pi) & (got < 0.5 * math.pi))
