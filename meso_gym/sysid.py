@@ -137,13 +137,16 @@ from meso_gym._kernel import START_TOLERANCE_UM
 from meso_gym.model import E_THETA_UNIT_UM2, ModelParams, dtp_tips, long_edge_point, rotation
 from meso_gym.simulator import PushResult, simulate_push
 from meso_gym.task import signed_angle_errors_pi_rad
+from meso_gym.uncertainty import CAMERA_RATE_HZ, load_uncertainty_set
 
-FRAME_RATE_HZ = 30.0
-"""Frame rate of the microscope's pose sensing (Hz)."""
-SENSING_POSITION_UM = 5.0
-"""Bound of the sensing error on ``x`` and on ``y`` (µm), paper section II-A."""
-SENSING_ANGLE_RAD = math.radians(0.3)
-"""Bound of the sensing error on ``θ`` (rad), paper section II-A."""
+FRAME_RATE_HZ = CAMERA_RATE_HZ
+"""Frame rate of the microscope's pose sensing (Hz): the camera's
+(:data:`meso_gym.uncertainty.CAMERA_RATE_HZ`)."""
+_PAPER = load_uncertainty_set("paper")
+SENSING_POSITION_UM = _PAPER.sensing_position_um
+"""Bound of the sensing error on ``x`` and on ``y`` (µm): the ``paper`` set's (section II-A)."""
+SENSING_ANGLE_RAD = _PAPER.sensing_angle_rad
+"""Bound of the sensing error on ``θ`` (rad): the ``paper`` set's (section II-A)."""
 ANGLE_LENGTH_UM = 500.0
 """Length ``L_θ`` (µm) that weighs angle residuals (rad) against position residuals (µm)."""
 SYSID_RECORD_UM = 5.0

@@ -1,4 +1,4 @@
-# The paper's uncertainty (Cheng et al., RSS 2007, section II-A; SPEC section 2).
+# The paper's uncertainty (Cheng et al., RSS 2007, section II-A).
 # Loaded and validated by meso_gym.uncertainty.load_uncertainty_set("paper").
 name: paper
 description: >-
