@@ -65,14 +65,15 @@ def run_command(command: str, argv: list[str] | None = None) -> int:
     except FileNotFoundError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    saved = sys.argv
+    saved, saved_path = sys.argv, list(sys.path)
     sys.argv = [command, *(sys.argv[1:] if argv is None else argv)]
+    sys.path.insert(0, str(path.parent))  # as `python scripts/x.py` puts scripts/ first
     try:
         runpy.run_path(str(path), run_name="__main__")
     except SystemExit as exc:
         return _exit_status(exc.code)
     finally:
-        sys.argv = saved
+        sys.argv, sys.path[:] = saved, saved_path
     return 0
 
 
