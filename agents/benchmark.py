@@ -50,7 +50,7 @@ from scipy.stats import binomtest
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
-from agents.registry import KINDS, PPO_KINDS, load_agent, parse_spec
+from agents.registry import KINDS, PPO_KINDS, load_agent, model_files, parse_spec
 from agents.stats import wilson
 from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, INIT_REGIONS, angle_error_pi_rad
@@ -295,8 +295,6 @@ def agent_fingerprint(spec: str) -> str:
     digest = hashlib.sha256()
     _hash_paths(digest, _ENV_SOURCES)
     if kind in PPO_KINDS:
-        from agents.ppo_agent import model_files
-
         for f in model_files(spec):  # names and bytes, not paths: the same on every machine
             digest.update(f.name.encode())
             digest.update(f.read_bytes())

@@ -73,7 +73,7 @@ class PPOAgent:
         from agents.run_files import load_normalizer, make_env
 
         run_dir = Path(run_dir)
-        model_path, norm_path = (run_dir / f for f in _run_files(run_dir, which)[1:])
+        model_path, norm_path = (run_dir / f for f in run_file_names(run_dir, which)[1:])
         self.run_dir = run_dir
         self.name = f"PPOAgent({str(run_dir)!r})"
         # a run trained on v1 makes its env only to check its config and read its codec: the
@@ -119,7 +119,7 @@ class PPOAgent:
         return self._one(rows[0], deterministic), state
 
 
-def _run_files(run_dir: Path, which: str = "best") -> tuple[str, str, str]:
+def run_file_names(run_dir: Path, which: str = "best") -> tuple[str, str, str]:
     """``(config, model, normalizer)`` file names of ``which`` model in ``run_dir``, once
     the folder, its config and its model are there."""
     if which not in RUN_FILES:
@@ -197,34 +197,3 @@ def load_ppo_run(run_dir: str | os.PathLike) -> PPOAgent:
     :raises FileNotFoundError: no such folder, or no ``config.yaml`` or ``best_model.zip`` in it.
     """
     return PPOAgent(Path(run_dir).expanduser())
-
-
-def spec_run(spec: str, models_dir: str | os.PathLike | None = None) -> Path:
-    """The run folder a PPO spec loads: ``ppo:<set>``, ``ppo:<set>:seed<k>`` (committed,
-    in ``models_dir``, by default :data:`MODELS_DIR`), ``ppo-v2:<set>[:seed<k>]`` (by
-    default in :data:`MODELS_DIR_V2`), ``ppo:<run folder>`` or a bare run folder.
-
-    :raises ValueError: a spec that is not a PPO spec.
-    :raises FileNotFoundError: no such run.
-    """
-    from agents.registry import parse_spec, run_folder
-
-    kind, train_set, seed = parse_spec(spec)
-    if kind not in PPO_MODELS:
-        raise ValueError(f"agent spec {spec!r} is not a PPO spec (its kind is {kind!r})")
-    folder = run_folder(spec)
-    if folder is None:
-        return committed_run(train_set, seed, PPO_MODELS[kind] if models_dir is None else models_dir)
-    return folder.expanduser()
-
-
-def model_files(spec: str, models_dir: str | os.PathLike | None = None) -> list[Path]:
-    """The files that the agent of PPO spec ``spec`` loads, hence what decides its actions:
-    its run's ``config.yaml``, ``best_model.zip`` and ``best_vecnormalize.pkl`` (when the
-    run normalizes observations). A benchmark fingerprints them.
-
-    :raises ValueError: a spec that is not a PPO spec.
-    :raises FileNotFoundError: no such run, or a run folder without its config or model.
-    """
-    run_dir = spec_run(spec, models_dir)
-    return [run_dir / name for name in _run_files(run_dir, "best") if (run_dir / name).is_file()]

@@ -47,6 +47,7 @@ import os
 import re
 from pathlib import Path
 
+from agents import ppo_agent
 from agents.planner import PlannerAgent
 from agents.random_agent import RandomAgent
 from meso_gym.planning import primitives as prim
@@ -180,8 +181,6 @@ def _load(spec: str):
             return ablations.AblationPlannerAgent(uset, ablations.FixedT2Planner)
         return ablations.AblationPlannerAgent("paper", lambda u: ablations.PaperPlanPlanner(
             u, corrected_dv=kind == "paper-plan-corrected-dv"))
-    from agents import ppo_agent
-
     folder = run_folder(spec)
     try:
         if folder is None:
@@ -231,3 +230,35 @@ class MarginPlannerAgent(PlannerAgent):
         super().__init__(uncertainty)
         self.planner = Planner(self.uncertainty, robust=False,
                                dv_um=prim.rotation_separation(self.uncertainty))
+
+
+# ---- what a PPO spec loads ----------------------------------------------------------------------
+def spec_run(spec: str, models_dir: str | os.PathLike | None = None) -> Path:
+    """The run folder a PPO spec loads: ``ppo:<set>``, ``ppo:<set>:seed<k>`` (committed,
+    in ``models_dir``, by default :data:`MODELS_DIR`), ``ppo-v2:<set>[:seed<k>]`` (by
+    default in :data:`MODELS_DIR_V2`), ``ppo:<run folder>`` or a bare run folder.
+
+    :raises ValueError: a spec that is not a PPO spec.
+    :raises FileNotFoundError: no such run.
+    """
+    kind, train_set, seed = parse_spec(spec)
+    if kind not in PPO_KINDS:
+        raise ValueError(f"agent spec {spec!r} is not a PPO spec (its kind is {kind!r})")
+    folder = run_folder(spec)
+    if folder is None:
+        return ppo_agent.committed_run(train_set, seed, ppo_agent.PPO_MODELS[kind] if models_dir is None
+                                        else models_dir)
+    return folder.expanduser()
+
+
+def model_files(spec: str, models_dir: str | os.PathLike | None = None) -> list[Path]:
+    """The files that the agent of PPO spec ``spec`` loads, hence what decides its actions:
+    its run's ``config.yaml``, ``best_model.zip`` and ``best_vecnormalize.pkl`` (when the
+    run normalizes observations). A benchmark fingerprints them.
+
+    :raises ValueError: a spec that is not a PPO spec.
+    :raises FileNotFoundError: no such run, or a run folder without its config or model.
+    """
+    run_dir = spec_run(spec, models_dir)
+    names = ppo_agent.run_file_names(run_dir, "best")
+    return [run_dir / name for name in names if (run_dir / name).is_file()]

@@ -78,9 +78,8 @@ def test_the_cycle_finder_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": set()}) == []
 
 
-def test_no_import_cycle_in_the_envs():
-    found = [c for c in cycles(import_graph()) if any(m.startswith("meso_gym.") for m in c)]
-    assert found == []
+def test_no_import_cycle():
+    assert cycles(import_graph()) == []
 
 
 @pytest.mark.parametrize("lower, upper", [
@@ -89,6 +88,7 @@ def test_no_import_cycle_in_the_envs():
     (("meso_gym.task", "meso_gym.uncertainty"), ("meso_gym.envs", "meso_gym.planning", "agents")),
     (("meso_gym.planning",), ("meso_gym.envs", "agents")),
     (("meso_gym",), ("agents",)),
+    (("agents.ppo_agent", "agents.planner", "agents.config", "agents.run_files"), ("agents.training",)),
 ])
 def test_no_import_against_the_layers(lower, upper):
     graph = import_graph()

@@ -15,13 +15,14 @@ import pytest
 import agents
 import meso_gym  # noqa: F401
 from agents.planner import PlannerAgent
-from agents.ppo_agent import MODELS_DIR, PPOAgent, model_files
+from agents.ppo_agent import MODELS_DIR, PPOAgent
 from agents.random_agent import RandomAgent
 from agents.registry import (
     SPEC_FORMS,
     MarginPlannerAgent,
     NominalPlannerAgent,
     load_agent,
+    model_files,
     parse_spec,
     run_folder,
 )
