@@ -279,6 +279,10 @@ class RunSettings:
     checkpoint: Checkpoint = setting("Checkpoints for --resume (Checkpoint).", factory=Checkpoint)
     torch_threads: int = setting("Torch threads of the learner (one per run: run seeds in parallel).", 1,
                                  ge=1)
+    numba_threads: int = setting(
+        "Numba threads of the batched push step (the sub-envs' pushes of one step). 1: serial, "
+        "which trains fastest here, PPO's update running between steps on the same cores "
+        "(scripts/training_speed.py measures both).", 1, ge=1)
     init_from: str | None = setting(
         "A run folder whose best model's weights and observation statistics start the run (RL Zoo's "
         "--trained-agent), {seed} replaced by the run's seed, relative to the working directory; "
@@ -322,6 +326,7 @@ class TrainConfig:
         and, when the config sets them, ``env_kwargs``.
     :param checkpoint: ``freq`` (timesteps).
     :param torch_threads: torch threads of the learner (one per run; run seeds in parallel).
+    :param numba_threads: :attr:`RunSettings.numba_threads`.
     :param raw: the whole config as a plain dict (what :func:`agents.training.train` writes back).
     :param init_from: :attr:`RunSettings.init_from`.
     """
@@ -333,6 +338,7 @@ class TrainConfig:
     torch_threads: int
     raw: dict
     init_from: str | None = None
+    numba_threads: int = 1
 
     @property
     def seed(self) -> int:
@@ -406,7 +412,7 @@ def _validate(raw) -> TrainConfig:
         _check_eval_env(env_id, env, run.evaluation.env_kwargs)
     return TrainConfig(env_id=env_id, hyperparams=block, evaluation=evaluation,
                        checkpoint={"freq": run.checkpoint.freq}, torch_threads=run.torch_threads, raw=raw,
-                       init_from=run.init_from)
+                       init_from=run.init_from, numba_threads=run.numba_threads)
 
 
 def _check_env_block(env_id: str, env: EnvBlock) -> None:

@@ -28,6 +28,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import gymnasium as gym
+import numba
 import numpy as np
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
@@ -501,6 +502,8 @@ def train(
     state["t0"] = time.time()
     model.set_logger(configure(str(out / "tb"), ["tensorboard"]))
     run = _Run(cfg, out, total, on_eval, progress, state)
+    numba_threads = numba.get_num_threads()  # the push step's, for this run only
+    numba.set_num_threads(min(cfg.numba_threads, numba.config.NUMBA_NUM_THREADS))
     try:
         remaining = total - model.num_timesteps
         if remaining > 0:
@@ -514,6 +517,7 @@ def train(
             run.evaluate(model)
         run.checkpoint(model)
     finally:
+        numba.set_num_threads(numba_threads)
         run.close()
     _save_model(model, venv, out / "model.zip", out / "vecnormalize.pkl")
     venv.close()

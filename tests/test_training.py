@@ -762,3 +762,25 @@ def test_the_evaluation_env_takes_its_own_keywords(tmp_path):
     raw["evaluation"]["env_kwargs"] = ["init"]
     with pytest.raises(ValueError, match="must be a mapping of env keywords"):
         load_config(raw)
+
+
+def test_training_runs_the_push_step_on_the_configs_numba_threads(tmp_path, monkeypatch):
+    """The batched push step runs serially by default (``numba_threads: 1``), and the
+    process's own numba thread count is back after the run."""
+    import numba
+
+    import meso_gym.envs.batched as batched
+
+    seen = []
+    original = batched.use_threads
+
+    def spy(n, *args, **kwargs):
+        seen.append(numba.get_num_threads())
+        return original(n, *args, **kwargs)
+
+    monkeypatch.setattr(batched, "use_threads", spy)
+    before = numba.get_num_threads()
+    train(SMOKE, out_dir=tmp_path / "run", n_timesteps=512, progress=False)
+    assert seen and set(seen) == {1}
+    assert numba.get_num_threads() == before
+    assert load_config(SMOKE).numba_threads == 1
