@@ -298,7 +298,8 @@ def agent_fingerprint(spec: str) -> str:
         for f in model_files(spec):  # names and bytes, not paths: the same on every machine
             digest.update(f.name.encode())
             digest.update(f.read_bytes())
-        _hash_paths(digest, ("agents/ppo_agent.py", "agents/observations.py"))
+        _hash_paths(digest, ("agents/ppo_agent.py", "agents/observations.py")
+                    + (("agents/hybrid.py", "meso_gym/planning/primitives.py") if kind == "hybrid" else ()))
     elif kind == "random":
         _hash_paths(digest, ("agents/random_agent.py",))
     else:

@@ -36,7 +36,10 @@ MODELS_DIR = Path(__file__).resolve().parent.parent / "models" / "ppo"
 MODELS_DIR_V2 = MODELS_DIR.parent / "ppo_v2"
 """Where committed PPO runs trained on PegInHole-v2 (a jam fails the episode) live:
 ``models/ppo_v2/<train_set>/seed<k>/`` (``configs/ppo/<set>-v2.yaml``)."""
-PPO_MODELS = {"ppo": MODELS_DIR, "ppo-v2": MODELS_DIR_V2}
+MODELS_DIR_HYBRID = MODELS_DIR.parent / "hybrid"
+"""Where committed PPO runs over the planner's primitives live
+(``models/hybrid/<train_set>/seed<k>/``, ``configs/ppo/hybrid-<set>.yaml``, :mod:`agents.hybrid`)."""
+PPO_MODELS = {"ppo": MODELS_DIR, "ppo-v2": MODELS_DIR_V2, "hybrid": MODELS_DIR_HYBRID}
 """PPO spec kind → the folder its committed runs live in."""
 RUN_FILES = {
     "best": ("best_model.zip", "best_vecnormalize.pkl"),

@@ -17,6 +17,8 @@ spec                     agent
 ``ppo:<set>:seed<k>``    the committed PPO policy of training seed ``k``
 ``ppo-v2:<set>[:seed<k>]`` the same for the runs trained on PegInHole-v2, where a jam
                          fails the episode (``models/ppo_v2/``, ``configs/ppo/<set>-v2.yaml``)
+``hybrid:<set>[:seed<k>]`` PPO over the planner's primitives (:mod:`agents.hybrid`), trained
+                         on v2 (``models/hybrid/``, ``configs/ppo/hybrid-<set>.yaml``)
 ``ppo:<run folder>``     the best model of any run folder of ``scripts/train.py``
                          (``agents.ppo_agent.load_ppo_run``); ``<run folder>`` alone
                          says the same. A folder is written with a ``/`` in it (or
@@ -55,20 +57,22 @@ from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 SPEC_FORMS = ("planner:<set>", "nominal-planner", "margin-planner", "margin-planner:<set>", "ppo:<set>",
-              "ppo:<set>:seed<k>", "ppo-v2:<set>", "ppo-v2:<set>:seed<k>", "ppo:<run folder>",
-              "<run folder>", "random", "planner:<set>:fixed-t2",
+              "ppo:<set>:seed<k>", "ppo-v2:<set>", "ppo-v2:<set>:seed<k>", "hybrid:<set>",
+              "hybrid:<set>:seed<k>", "ppo:<run folder>", "<run folder>", "random", "planner:<set>:fixed-t2",
               "planner:<set>:open-loop", "planner:<set>:narrower", "paper-plan", "paper-plan:corrected-dv")
 """The forms :func:`load_agent` accepts."""
 PLANNER_ABLATIONS = ("fixed-t2", "open-loop", "narrower")
 """The variants of ``planner:<set>:<variant>``; their kind is ``planner-<variant>``."""
-KINDS = ("planner", "ppo", "ppo-v2", "margin-planner", "nominal-planner", "random", "planner-fixed-t2",
+KINDS = ("planner", "ppo", "ppo-v2", "hybrid", "margin-planner", "nominal-planner", "random",
+         "planner-fixed-t2",
          "planner-open-loop", "planner-narrower", "paper-plan", "paper-plan-corrected-dv")
 """The kinds :func:`parse_spec` returns."""
-PPO_KINDS = ("ppo", "ppo-v2")
-"""The kinds of committed PPO runs (``models/ppo/``, ``models/ppo_v2/``) and run folders."""
+PPO_KINDS = ("ppo", "ppo-v2", "hybrid")
+"""The kinds of committed PPO runs (``models/ppo/``, ``models/ppo_v2/``, ``models/hybrid/``)."""
 
 _PPO_SEED = re.compile(r"seed(\d+)")
-_NAMED_AGENTS = ("planner", "nominal-planner", "margin-planner", "ppo", "ppo-v2", "random", "paper-plan")
+_NAMED_AGENTS = ("planner", "nominal-planner", "margin-planner", "ppo", "ppo-v2", "hybrid", "random",
+                 "paper-plan")
 """The first words of the specs that are not a bare run folder."""
 
 

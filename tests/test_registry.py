@@ -331,3 +331,14 @@ def test_good_observations_still_pass_in_their_own_dtype():
     assert len(batch) == 1
     with pytest.raises(ValueError, match="one observation at a time, got a batch of 2"):
         open_loop.predict(np.stack([obs, obs]))
+
+
+def test_hybrid_specs_load_the_runs_over_primitives(tmp_path, monkeypatch):
+    import agents.ppo_agent
+
+    assert parse_spec("hybrid:paper:seed1") == ("hybrid", "paper", 1)
+    calls = []
+    monkeypatch.setattr(agents.ppo_agent, "load_ppo_agent",
+                        lambda s, k, d: calls.append((s, k, d.name)) or types.SimpleNamespace())
+    load_agent("hybrid:4x")
+    assert calls == [("4x", None, "hybrid")]
