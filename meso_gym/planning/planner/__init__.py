@@ -203,20 +203,18 @@ class Planner(RotationSearch, YMoves, XTranslation, YCorrections, RobustT2, Look
         return decision
 
     def _decide(self, sensed_pose) -> Decision:
+        """:meth:`decide` under this set alone: near ``θ = π/2``, the paper's rotation
+        (:meth:`_paper_rotation`) when the part is aligned and that plan ends near enough
+        the goal, else the search's push (:meth:`search`), else the aligning t2 or the
+        paper's plan (:meth:`_rotate_or_shift`); near horizontal, the x translation."""
         sensed = np.asarray(sensed_pose, float)
         theta = math.fmod(sensed[2], math.pi) % math.pi
         if abs(theta - 0.5 * math.pi) < 0.25 * math.pi:
             delta = theta - 0.5 * math.pi
             if abs(delta - self.nominal.beta) <= self.align_tol_rad:
-                # the paper's own rotation (towards π, centred set-up plus the offset) first
-                offset, _ = self.rotation_offset(sensed)
-                rot = prim.rotation_command(offset, self.dv_um, self.nominal)
-                miss = self.worst_miss_um(sensed, rot)
-                if miss <= self.paper_rotation_accept_um:
-                    what = "worst" if self.robust else "nominal"
-                    return Decision(rot, "rotation (eq. 6-7)",
-                                    f"offset {offset:.1f} µm, {what} predicted miss {miss:.1f} µm",
-                                    True if self.robust else None)
+                paper = self._paper_rotation(sensed)
+                if paper is not None:
+                    return paper
             found = self.search(sensed)
             if found is not None:
                 return found

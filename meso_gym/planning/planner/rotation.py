@@ -77,6 +77,19 @@ class RotationSearch:
         if not len(poses):
             return []
         keys = [(name, k) for k in range(len(candidates))]
+        ranked = self._nominal_rankings(poses, candidates, keys)
+        bests = self._checked_bests(poses, ranked, keys, name != "rotation")
+        for i, mine in enumerate(ranked):
+            if bests[i] is None and mine:
+                miss, direction, cmd, _ = mine[0]
+                bests[i] = RotationPlan(miss, direction, cmd, False, 0.0, name != "rotation")
+        return bests
+
+    def _nominal_rankings(self, poses, candidates, keys) -> list[list[tuple]]:
+        """For each sensed pose, its ``(nominal miss µm, direction, command, k)`` of each
+        candidate ``k`` that does not jam and ends within 12° of horizontal, then the x
+        translation, smallest miss first (the pushes from the cache of
+        :meth:`push_outcome`, all filled in one batch)."""
         self._fill_push_caches([(sensed, [(cmd, None, key) for (*_, cmd), key
                                           in zip(candidates, keys, strict=True)])
                                 for sensed in poses])
@@ -97,9 +110,17 @@ class RotationSearch:
         ranked = [[] for _ in poses]
         for (i, _, direction, cmd, k), end in zip(near, ends, strict=True):
             ranked[i].append((self.miss_um(end), direction, cmd, k))
+        for mine in ranked:
+            mine.sort(key=lambda r: r[0])
+        return ranked
+
+    def _checked_bests(self, poses, ranked, keys, fallback: bool) -> list[RotationPlan | None]:
+        """For each sensed pose, the best (:attr:`RotationPlan.key`) of its
+        :attr:`robust_top_k` nominally best plans within :attr:`search_accept_um`, each
+        checked in the set's cases (:meth:`_case_misses`, all in one batch); None where
+        none is within it."""
         checks = []  # (pose index, nominal miss, direction, command, k)
         for i, mine in enumerate(ranked):
-            mine.sort(key=lambda r: r[0])
             for miss, direction, cmd, k in mine[:self.robust_top_k]:
                 if miss > self.search_accept_um:
                     break
@@ -109,14 +130,9 @@ class RotationSearch:
         for (i, miss, direction, cmd, _), mine in zip(checks, misses, strict=True):
             worst = max(mine)
             frac = sum(m <= self.search_accept_um for m in mine) / len(mine)
-            plan = RotationPlan(max(miss, worst), direction, cmd, bool(self.robust), frac,
-                                name != "rotation")
+            plan = RotationPlan(max(miss, worst), direction, cmd, bool(self.robust), frac, fallback)
             if bests[i] is None or plan.key < bests[i].key:
                 bests[i] = plan
-        for i, mine in enumerate(ranked):
-            if bests[i] is None and mine:
-                miss, direction, cmd, _ = mine[0]
-                bests[i] = RotationPlan(miss, direction, cmd, False, 0.0, name != "rotation")
         return bests
 
     @staticmethod
@@ -152,6 +168,20 @@ class RotationSearch:
             if abs(y1) < 0.5 or o1 in (lo, hi):
                 break
         return o1, y1
+
+    def _paper_rotation(self, sensed) -> Decision | None:
+        """The paper's own rotation (towards π, the centred set-up plus the offset of
+        :meth:`rotation_offset`) when its plan ends within :attr:`paper_rotation_accept_um`
+        of the goal in every case (:meth:`worst_miss_um`), else None."""
+        offset, _ = self.rotation_offset(sensed)
+        rot = prim.rotation_command(offset, self.dv_um, self.nominal)
+        miss = self.worst_miss_um(sensed, rot)
+        if miss <= self.paper_rotation_accept_um:
+            what = "worst" if self.robust else "nominal"
+            return Decision(rot, "rotation (eq. 6-7)",
+                            f"offset {offset:.1f} µm, {what} predicted miss {miss:.1f} µm",
+                            True if self.robust else None)
+        return None
 
     def _rotate_or_shift(self, sensed) -> Decision:
         """The paper's rotation at the offset of :meth:`rotation_offset`, or, when its

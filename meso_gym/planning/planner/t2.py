@@ -16,6 +16,16 @@ from meso_gym.planning.planner.plans import Decision
 from meso_gym.planning.robust_search import robust_search_many
 
 
+def t2_offset_range(lead: str, half_um: float, d4_um: float) -> tuple[float, float]:
+    """``(low, high)``: the leading tip's usable offsets (µm) on an edge of half-length
+    ``half_um``, both tips on the edge with 5 µm to spare: the top tip at ``d`` and the
+    bottom at ``d − d4`` when the top leads, the bottom tip at ``d < 0`` and the top at
+    ``d + d4`` when the bottom leads. Empty when ``high <= low``."""
+    if lead == "top":
+        return max(0.0, d4_um - half_um) + 5.0, min(half_um, d4_um) - 5.0
+    return -min(half_um, d4_um) + 5.0, min(0.0, half_um - d4_um) - 5.0
+
+
 class RobustT2:
     """Robust t2 offsets (corrected Lemma 3) and the aligning t2."""
 
@@ -65,18 +75,34 @@ class RobustT2:
         return self._t2_cache[key]
 
     def _robust_t2_offset(self, sensed_theta: float, edge: str, preferred, fallback: bool):
+        """:meth:`robust_t2_offset` from ``sensed_theta`` (already rounded, rad), uncached."""
         delta_s = prim.edge_tilt(sensed_theta)
-        lever, half = prim.edge_geometry(self.nominal, edge)
+        _, half = prim.edge_geometry(self.nominal, edge)
         lead = prim.t2_lead(delta_s, self.nominal.beta)
-        d4 = self.nominal.d4
-        if lead == "top":  # top tip offset d, bottom at d − d4, both on the edge
-            low, high = max(0.0, d4 - half) + 5.0, min(half, d4) - 5.0
-        else:  # bottom tip offset d < 0, top at d + d4
-            low, high = -min(half, d4) + 5.0, min(0.0, half - d4) - 5.0
+        low, high = t2_offset_range(lead, half, self.nominal.d4)
         if high <= low:
             return (None, lead) if not fallback else (None, lead, False, 0.0)
-        # Lemma 3 with the bottom tip leading is the y-mirror of the top-lead case: mirror
-        # the cases once (β → −β, δ → −δ, d2 → −d2) instead of in every evaluation
+        cases, ok_all = self._lemma3_cases(sensed_theta, edge, lead)
+        pref = [0.5 * (low + high)] if preferred is None else [preferred]
+        res = robust_search_many(None, [low], [high], [self.uset.actuation_um + 1.0], cases,
+                                 preferred=pref, fallback=fallback, admissible_all=ok_all)
+        if not fallback:
+            return (None if res.input is None else float(res.input[0])), lead
+        if res.input is not None:
+            return float(res.input[0]), lead, True, 1.0
+        if res.fallback is not None:
+            return float(res.fallback[0]), lead, False, res.fallback_pass_fraction
+        return None, lead, False, 0.0
+
+    def _lemma3_cases(self, sensed_theta: float, edge: str, lead: str):
+        """``(cases, ok_all)`` of the offset search: the cases of :meth:`t2_cases` in the
+        top-lead frame, and the property ``ok_all(points)``, whether Lemma 3 holds in the
+        nominal case and every case at every offset of ``points`` (one compiled call).
+
+        Lemma 3 with the bottom tip leading is the y-mirror of the top-lead case: the cases
+        are mirrored once (β → −β, δ → −δ, d2 → −d2) instead of in every evaluation."""
+        delta_s = prim.edge_tilt(sensed_theta)
+        lever, half = prim.edge_geometry(self.nominal, edge)
         sign = 1.0 if lead == "top" else -1.0
 
         def frame(params, delta, dd):
@@ -91,16 +117,7 @@ class RobustT2:
             return props.lemma3_holds_cases(deltas, shifts, params_seq, points[:, 0], lever,
                                             half, sign)
 
-        pref = [0.5 * (low + high)] if preferred is None else [preferred]
-        res = robust_search_many(None, [low], [high], [self.uset.actuation_um + 1.0], cases,
-                                 preferred=pref, fallback=fallback, admissible_all=ok_all)
-        if not fallback:
-            return (None if res.input is None else float(res.input[0])), lead
-        if res.input is not None:
-            return float(res.input[0]), lead, True, 1.0
-        if res.fallback is not None:
-            return float(res.fallback[0]), lead, False, res.fallback_pass_fraction
-        return None, lead, False, 0.0
+        return cases, ok_all
 
     def _mirrored(self, params):
         """``params`` with ``β → −β`` (Lemma 3's bottom-lead mirror), built once each."""
