@@ -522,7 +522,7 @@ def main() -> None:
         f"`paper` set through the environment: {f10['noisy_successes']}/{f10['noisy_runs']} "
         f"(Wilson 95 % [{f10['wilson95'][0]:.3f}, {f10['wilson95'][1]:.3f}]); the paper: 3/3 "
         "experiments. Our planner replaces the paper's first y translation by the rotation's "
-        "set-up offset (see `meso_gym/planning/planner.py`).", "",
+        "set-up offset (see `meso_gym/planning/planner/`).", "",
         "## Fig. 9 spread (max pairwise trajectory difference)", "",
         "The paper's numbers are experimental; ours are the model's under the `paper` set "
         f"({a.draws} draws, 1000 um pushes from the paper's start tilted by -1 deg). The STP's spread is the "
