@@ -45,6 +45,14 @@ RUNNING trial that no worker can judge; ``--report`` lists every RUNNING trial a
 its worker is alive. Ctrl-C (or SIGTERM) marks the trial in progress FAIL and queues its
 retry at once, so running the same command again continues the study.
 
+**Workers started all at once** on a fresh database: Optuna creates its tables (and a
+study) on first use, and two processes creating them at the same moment collide in
+PostgreSQL's catalog (``duplicate key value violates unique constraint
+"pg_type_typname_nsp_index"``). On PostgreSQL, opening a storage and creating a study hold
+an advisory lock of the database (:data:`SCHEMA_LOCK_KEY`), so they happen one process at
+a time; on other databases a collision (an ``IntegrityError``, a table that "already
+exists") is retried after a short random backoff.
+
 **Run folders** belong to the study's trials: a worker refuses to start when
 ``<output_dir>/<study>/`` holds a ``trial_<n>`` folder that the study has no trial for (left
 by an earlier study of the same name whose storage was deleted), naming what to delete.
@@ -52,10 +60,12 @@ by an earlier study of the same name whose storage was deleted), naming what to 
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import math
 import os
+import random
 import socket
 import time
 import warnings
@@ -259,6 +269,66 @@ def normalize_url(url: str) -> str:
     return url
 
 
+SCHEMA_LOCK_KEY = zlib.crc32(b"meso_gym: optuna schema and studies")
+"""The PostgreSQL advisory lock (``pg_advisory_lock``, a key of the database) held while a
+process creates Optuna's tables or a study: processes started together take turns."""
+SCHEMA_RETRIES = 6
+"""Attempts at opening an RDB storage (or creating a study) that collides with another
+process creating the same tables or rows (databases without the advisory lock)."""
+
+
+def _is_creation_race(exc: BaseException) -> bool:
+    """Whether ``exc`` is two processes creating the same tables or rows at once: an
+    ``IntegrityError`` (a unique constraint of the catalog or of Optuna's tables) or a
+    table that "already exists"."""
+    from sqlalchemy import exc as sa_exc
+
+    if isinstance(exc, sa_exc.IntegrityError):
+        return True
+    return isinstance(exc, sa_exc.ProgrammingError | sa_exc.OperationalError) and "already exists" in str(exc)
+
+
+@contextlib.contextmanager
+def schema_lock(url: str):
+    """Hold :data:`SCHEMA_LOCK_KEY` on the PostgreSQL database ``url`` (on a connection of
+    its own, released when the block ends, or by the server when the process dies); on other
+    URLs, nothing."""
+    if not url.startswith("postgresql"):
+        yield
+        return
+    import sqlalchemy
+
+    engine = sqlalchemy.create_engine(
+        url, poolclass=sqlalchemy.pool.NullPool, connect_args={"connect_timeout": 10}
+    )
+    try:
+        with engine.connect() as conn:
+            conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:key)"), {"key": SCHEMA_LOCK_KEY})
+            conn.commit()
+            try:
+                yield
+            finally:
+                conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:key)"), {"key": SCHEMA_LOCK_KEY})
+                conn.commit()
+    finally:
+        engine.dispose()
+
+
+def _creating(url: str, make: Callable[[], Any]) -> Any:
+    """``make()`` under :func:`schema_lock`, retried after a short random backoff (0.1 to
+    about 3 s, doubling) while it collides with another process creating the same tables or
+    rows (:func:`_is_creation_race`), at most :data:`SCHEMA_RETRIES` times."""
+    for attempt in range(SCHEMA_RETRIES):
+        try:
+            with schema_lock(url):
+                return make()
+        except Exception as exc:
+            if attempt == SCHEMA_RETRIES - 1 or not _is_creation_race(exc):
+                raise
+        time.sleep(0.1 * 2**attempt * (1 + random.random()))
+    raise AssertionError("unreachable")
+
+
 def open_storage(url: str, heartbeat: Mapping | None = None) -> optuna.storages.BaseStorage:
     """An Optuna storage for ``url``.
 
@@ -295,10 +365,14 @@ def open_storage(url: str, heartbeat: Mapping | None = None) -> optuna.storages.
                 max_retry=heartbeat["max_retry"]
             ),
         }
-    try:
+    def make() -> optuna.storages.RDBStorage:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, **kwargs)
+
+    try:
+        # the tables are created on first use: by one process at a time (module docstring)
+        return _creating(url, make)
     except ImportError:
         raise StorageError(
             f"cannot open storage {safe_url(url)}: its database driver is not installed "
@@ -330,15 +404,21 @@ def create_study(config: SweepConfig, storage, name: str | None = None) -> optun
     :raises ValueError: when a study of that name exists already with another config.
     """
     name = name or config.name
-    study = optuna.create_study(
-        study_name=name,
-        storage=storage,
-        direction="maximize",
-        sampler=make_sampler(config),
-        pruner=make_pruner(config),
-        load_if_exists=True,
-    )
-    return _check_study(study, config)
+
+    def make() -> optuna.Study:
+        study = optuna.create_study(
+            study_name=name,
+            storage=storage,
+            direction="maximize",
+            sampler=make_sampler(config),
+            pruner=make_pruner(config),
+            load_if_exists=True,
+        )
+        return _check_study(study, config)
+
+    # several processes creating it at once take turns (module docstring)
+    url = storage.url if isinstance(storage, optuna.storages.RDBStorage) else ""
+    return _creating(url, make)
 
 
 def load_study(

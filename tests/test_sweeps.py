@@ -514,6 +514,40 @@ def test_rdb_worker_needs_the_study_created(tmp_path, postgres_url):
     assert study.user_attrs["sweep"]["n_timesteps"] == 2048 and study.trials == []
 
 
+_AT_ONCE = """
+import sys, time
+from agents import sweeps
+url, start_at, path = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+config = sweeps.load_sweep_config(path)
+while time.time() < start_at:  # every process past its imports, then all at the same moment
+    pass
+sweeps.create_study(config, sweeps.open_storage(url, config.heartbeat))
+print(f"ready {time.time() - start_at:.3f} s after the start")
+"""
+
+
+def test_storages_opened_all_at_once_on_a_fresh_database(tmp_path, postgres_url):
+    """Four processes open the storage and create the study at the same instant on an empty
+    database (without the advisory lock, most of them died with ``duplicate key value
+    violates unique constraint "pg_type_typname_nsp_index"``): all succeed, one study."""
+    path = write_sweep(tmp_path)
+    start_at = time.time() + 8.0  # past the imports of four processes on a loaded machine
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _AT_ONCE, postgres_url, str(start_at), str(path)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=tmp_path,
+        )
+        for _ in range(4)
+    ]
+    outs = [p.communicate(timeout=120)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0] * 4, outs
+    storage = sweeps.open_storage(postgres_url)
+    assert optuna.get_all_study_names(storage) == ["smoke"]
+    assert optuna.load_study(study_name="smoke", storage=storage).user_attrs["sweep"]["name"] == "smoke"
+
 # ---- workers (real training) ---------------------------------------------------------------------------
 FAST = {"n_timesteps": 1024, "evaluation": {"episodes": 3, "freq": 512}}
 """A smaller budget for the workers' tests (each trial one training run of about a second)."""
@@ -576,6 +610,29 @@ def test_two_workers_on_the_local_journal(tmp_path):
     assert "--report smoke" in (out / "best_config.yaml").read_text().splitlines()[1]
     assert len((out / "trials.csv").read_text().strip().splitlines()) == 1 + 4
     assert (out / "optimization_history.png").is_file() and (out / "param_importances.png").is_file()
+
+
+def test_four_workers_started_at_once_on_a_fresh_database_all_run(tmp_path, postgres_url):
+    """What a job array runs on each of four machines, started together on an empty
+    database: create the study (if missing), then work. Every worker runs, every trial once."""
+    # a short heartbeat: a worker at the cap polls the trials still running at its interval
+    heartbeat = {"interval_s": 1, "grace_s": 20, "max_retry": 3}
+    path = write_sweep(tmp_path, n_trials=4, heartbeat=heartbeat, **FAST)
+    sweep = f"{sys.executable} {SCRIPT} {path} --storage {postgres_url}"
+    workers = [
+        subprocess.Popen(
+            ["sh", "-c", f"{sweep} --create && {sweep} --no-progress"],
+            cwd=tmp_path,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for _ in range(4)
+    ]
+    outs = [_finish(w) for w in workers]
+    assert all("is ready in" in out for out in outs), outs
+    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(postgres_url))
+    check_exactly_once(study, 4)
 
 
 def _wait_mid_trial(study: optuna.Study, proc: subprocess.Popen, timeout: float = 120) -> int:
