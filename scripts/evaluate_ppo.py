@@ -3,6 +3,7 @@
     python scripts/evaluate_ppo.py                       # all sets, 1,000 episodes per cell
     python scripts/evaluate_ppo.py --sets paper --episodes 200 --out /tmp/ppo_eval
     python scripts/evaluate_ppo.py --kind ppo-v2 --env v2     # models/ppo_v2/ → results/ppo_v2
+    python scripts/evaluate_ppo.py --kind hybrid --env v2     # models/hybrid/ → results/hybrid
 
 For each training set with runs in ``models/ppo/<set>/seed<k>/`` (``--kind ppo-v2``: the
 runs trained on PegInHole-v2, ``models/ppo_v2/``):
@@ -48,9 +49,10 @@ from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 ROOT = Path(__file__).resolve().parents[1]
 OUT = Path("results/ppo")
 """The committed evaluation's folder (from the repository root)."""
-OUTS = {"ppo": OUT, "ppo-v2": Path("results/ppo_v2")}
+OUTS = {"ppo": OUT, "ppo-v2": Path("results/ppo_v2"), "hybrid": Path("results/hybrid")}
 """Each kind's committed evaluation folder."""
-CONFIG_SUFFIX = {"ppo": "", "ppo-v2": "-v2"}
+CONFIGS = {"ppo": "{set}.yaml", "ppo-v2": "{set}-v2.yaml", "hybrid": "hybrid-{set}.yaml"}
+"""Each kind's training config under ``configs/ppo/``."""
 SEED_START = 800_000_000
 PROFILE_TAUS = np.linspace(0.0, 1.0, 101)
 """The thresholds of the performance profile (success rate)."""
@@ -122,7 +124,7 @@ def run_info(train_set: str, seed: int, models_dir: Path = MODELS_DIR, kind: str
         "wall_s": summary["wall_s"],
         "training_eval_best": summary["best_success_rate"],
         "best_at": summary["best_timesteps"],
-        "command": f"python scripts/train.py configs/ppo/{train_set}{CONFIG_SUFFIX[kind]}.yaml "
+        "command": f"python scripts/train.py configs/ppo/{CONFIGS[kind].format(set=train_set)} "
         f"--seed {seed} --out {shown}/{train_set}/seed{seed}",
     }
 
@@ -138,7 +140,8 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--kind", choices=sorted(PPO_MODELS), default="ppo",
                         help="ppo: the runs of models/ppo/ (trained on v1); ppo-v2: those of "
-                        "models/ppo_v2/ (trained on v2, where a jam fails the episode)")
+                        "models/ppo_v2/ (trained on v2, where a jam fails the episode); hybrid: "
+                        "those of models/hybrid/ (PPO over the planner's primitives, agents/hybrid.py)")
     parser.add_argument("--out", type=Path, default=None,
                         help="default results/ppo (--kind ppo) or results/ppo_v2 (--kind ppo-v2)")
     parser.add_argument("--env", choices=sorted(ENV_IDS),
@@ -239,7 +242,7 @@ def plot_curves(train_set: str, models_dir: Path, selected: int, path: Path) -> 
             ax.plot(steps, rates, "k-o", lw=2, ms=3, label=f"seed {seed} (selected)", zorder=3)
         else:
             ax.plot(steps, rates, lw=1, alpha=0.7, label=f"seed {seed}")
-    fine_tune = " (of the fine-tune, from the v1 run)" if "v2" in models_dir.name else ""
+    fine_tune = " (of the fine-tune, from the v1 run)" if models_dir.name == "ppo_v2" else ""
     ax.set_xlabel("training steps" + fine_tune)
     ax.set_ylabel("held-out success (%)")
     ax.set_ylim(-2, 102)

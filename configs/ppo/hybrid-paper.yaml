@@ -7,7 +7,7 @@
 meso_gym/PegInHole-v2:
   seed: 0
   n_envs: 8
-  n_timesteps: 100000
+  n_timesteps: 200000
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: false}
   env_wrapper: [{agents.hybrid.PrimitiveAction: {}}]
