@@ -469,7 +469,7 @@ def test_tip_inside_the_part_is_refused_before_any_fit(tmp_path, trials_doc, mon
     message = _refuse(path, "'stp+300'", "inside the part")
     assert "dtp+300" not in message  # only the bad trial is named
     bad = dataclasses.replace(_trial(**STICK), probe_start_um=(2000.0, 0.0))
-    monkeypatch.setattr(sysid, "minimize", _no_fit)
+    monkeypatch.setattr(sysid.fit, "minimize", _no_fit)
     with pytest.raises(ValueError, match=r"'stp\+300' \(418 µm deep\)"):
         sysid.fit_parameters([bad], NOMINAL)
     script = _script()
@@ -609,7 +609,7 @@ def test_duplicate_trial_names_are_refused(tmp_path, trials_doc):
 
 def test_trials_without_information_are_not_a_success(monkeypatch):
     short = _no_contact_trial()
-    monkeypatch.setattr(sysid, "minimize", _no_fit)  # nothing to search: no search
+    monkeypatch.setattr(sysid.fit, "minimize", _no_fit)  # nothing to search: no search
     result = sysid.fit_parameters([short], NOMINAL, FAR_START)
     assert not result.success and not result.converged and result.n_evaluations == 0
     assert result.not_identifiable == sysid.FIT_PARAMETERS and result.estimates == FAR_START
