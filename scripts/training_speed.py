@@ -206,18 +206,28 @@ def _machine() -> dict:
             "load_average_at_start": list(os.getloadavg())}
 
 
+def _run_line(run: dict | None, part: str) -> str:
+    if not run or not run.get("machine"):
+        return (f"Measured by `python scripts/training_speed.py {part}`; the machine's load then "
+                "was not recorded.")
+    m = run["machine"]
+    load = ", ".join(f"{x:.2f}" for x in m["load_average_at_start"])
+    return (f"Measured by `{run['command']}` on {m['platform']} ({m['cpus']} CPUs; load average at "
+            f"start {load}).")
+
+
 def write_report(doc: dict, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(doc, indent=1) + "\n")
-    lines = ["# Training speed", "", f"Written by `{doc['command']}` on {doc['machine']['platform']} "
-             f"({doc['machine']['cpus']} CPUs; load average at start "
-             f"{', '.join(f'{x:.2f}' for x in doc['machine']['load_average_at_start'])}).", ""]
+    lines = ["# Training speed", "", "Written by `scripts/training_speed.py`; each part names the command "
+             "that measured it and the machine's load when it started (timings depend on both).", ""]
     limits = doc.get("limit") or []
     if limits:
-        lines += ["## PPO's frames/s against an env that costs nothing", ""]
+        lines += ["## PPO's frames/s against an env that costs nothing", "",
+                  _run_line(doc.get("limit_run"), "--part limit"), ""]
     for lim in limits:
         lines += [f"`{lim['config']}`'s PPO (one torch thread, {lim.get('numba_threads', '?')} numba "
-                  "thread(s) in the batched push step) for {lim['frames_per_round']:,} frames, "
+                  f"thread(s) in the batched push step) for {lim['frames_per_round']:,} frames, "
                   f"{lim['rounds']} alternating round(s) (medians), on the config's env and on a null env "
                   f"with the same spaces (fixed observation, zero reward, {lim['null_episode_length']}-step "
                   "episodes).", "",
@@ -234,7 +244,9 @@ def write_report(doc: dict, out: Path) -> None:
     if sol:
         runs = sol["runs"]
         done = [r["wall_s"] for r in runs if r["solved"]]
+        run = sol.get("run") or {"command": doc.get("command"), "machine": doc.get("machine")}
         lines += [f"## From scratch to ≥ {100 * sol['target']:.0f} % held-out success", "",
+                  _run_line(run, "--part solve"), "",
                   f"`{sol['config']}`, a fresh run per seed, stopped at the first training-time "
                   f"evaluation ({runs[0]['eval_episodes']} held-out episodes every "
                   f"{runs[0]['eval_freq']:,} steps) at or above the target; the wall time includes "
@@ -253,7 +265,8 @@ def write_report(doc: dict, out: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--part", choices=("both", "limit", "solve"), default="both")
+    ap.add_argument("--part", choices=("both", "limit", "solve", "report"), default="both",
+                    help="report: write README.md again from the stored summary.json")
     ap.add_argument("--config", type=Path, default=ROOT / "configs" / "ppo" / "paper.yaml",
                     help="the solve part's config (default configs/ppo/paper.yaml)")
     ap.add_argument("--limit-configs", default="configs/ppo/paper.yaml,configs/ppo/paper-v2.yaml",
@@ -282,13 +295,15 @@ def main(argv=None) -> int:
     previous = {}
     if (args.out / "summary.json").is_file():
         previous = json.loads((args.out / "summary.json").read_text())
+    elif args.part == "report":
+        ap.error(f"--part report: no {args.out / 'summary.json'} to write the report from")
     command = "python scripts/training_speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    doc = {"command": command.strip(), "machine": _machine(),
-           "limit": previous.get("limit"), "solve": previous.get("solve")}
+    doc = {**previous, "limit": previous.get("limit"), "solve": previous.get("solve")}
+    run = {"command": command.strip(), "machine": _machine()}
     try:
         if args.part in ("both", "limit"):
             print("timing PPO on the env and on the null env ...", flush=True)
-            doc["limit"] = []
+            doc["limit"], doc["limit_run"] = [], run
             import numba
 
             for config in limit_configs:
@@ -317,7 +332,7 @@ def main(argv=None) -> int:
             median = float(np.median(walls))
             doc["solve"] = {"config": str(args.config.relative_to(ROOT) if args.config.is_relative_to(ROOT)
                                           else args.config),
-                            "target": args.target, "runs": runs,
+                            "target": args.target, "runs": runs, "run": run,
                             "median_wall_s": None if not np.isfinite(median) else median}
     except KeyboardInterrupt:
         print("\ninterrupted; rerun the same command to continue (finished seeds are kept)", file=sys.stderr)
