@@ -16,13 +16,19 @@ Run:
   model (its selected seed and each training seed) and the baselines on every set and
   init, 1,000 episodes per cell, into ``results/benchmark_full/``;
 * or choose: ``--agents planner:paper,ppo:paper --test-sets paper,2x --init wide
-  --episodes 500 --seed-start 100000000 --workers 2 --out DIR``.
+  --episodes 500 --seed-start 100000000 --workers 2 --out DIR``;
+* ``--scheduler tcp://HOST:8786``: the episodes in shards on a Dask cluster (a ``dask
+  scheduler`` and ``dask worker ADDRESS --nthreads 1`` processes on any machines;
+  ``local:N`` for N worker processes here), the same rows as a local run; finished shards
+  are kept under ``OUT/cells/shards/`` and a rerun sends only the missing ones
+  (docs/distributed.md, :mod:`agents.distributed`).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import signal
 import sys
 import time
@@ -40,6 +46,7 @@ from agents.benchmark import (
     stored_rows,
     write_outputs,
 )
+from agents.distributed import environment_fingerprint, parse_scheduler, shard_dir
 from agents.registry import load_agent, parse_spec
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
@@ -75,6 +82,28 @@ def committed_ppo(sets, every_seed: bool = False, kind: str = "ppo") -> tuple[li
     return found, notes
 
 
+def cluster_notes(cluster: dict) -> list[str]:
+    """The report's notes on a run on a Dask cluster (:func:`agents.distributed.run_cells_distributed`'s
+    ``info``): where the episodes ran and the workers' warm-up, apart from the episodes' times."""
+    workers = cluster["workers"]
+    hosts = sorted({w["host"] for w in workers.values()})
+    warm = [w["warm_up_s"] for w in workers.values()]
+    notes = [f"Run on the Dask cluster `{cluster['scheduler']}`: {len(workers)} worker process(es) on "
+             f"{len(hosts)} host(s) ran {cluster['shards_run']} shard(s)"
+             + (f" ({cluster['shards_resumed']} more read back from an earlier run's store)"
+                if cluster["shards_resumed"] else "")
+             + (f"; {len(cluster['lost'])} worker(s) left during the run, their shards run again elsewhere"
+                if cluster["lost"] else "") + "."]
+    if warm:
+        notes.append(f"Warm-up (loading and compiling the agents, once per worker before its first shard, "
+                     f"not in the episodes' times): {sum(warm):.1f} s over the workers, at most "
+                     f"{max(warm):.1f} s on one (per worker in `summary.json`, `distributed.workers`).")
+    if cluster["refused"]:
+        notes.append(f"{len(cluster['refused'])} worker(s) refused, given no work: "
+                     + "; ".join(f"`{a}`: {r}" for a, r in cluster["refused"].items()))
+    return notes
+
+
 def _sigterm(signum, frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -99,7 +128,11 @@ def main(argv=None) -> int:
                     help=f"seed of episode 0 (default {DEFAULT_SEED_START})")
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 8),
                     help="worker processes (default: the CPU count, at most 8; 1: no subprocess)")
-    ap.add_argument("--chunk-size", type=int, help="episodes per worker task (default: automatic)")
+    ap.add_argument("--chunk-size", type=int, help="episodes per worker task, or per shard with --scheduler "
+                    "(default: automatic)")
+    ap.add_argument("--scheduler", metavar="ADDRESS", help="run the episodes on the Dask cluster of this "
+                    "scheduler (tcp://HOST:8786), or on local:N worker processes, instead of --workers "
+                    "(docs/distributed.md)")
     ap.add_argument("--out", help="output folder (default results/benchmark; --full: results/benchmark_full)")
     ap.add_argument("--full", action="store_true", help="the full run: every planner, every committed "
                     "PPO model (the selected seed and each training seed), every margin planner, "
@@ -158,24 +191,46 @@ def main(argv=None) -> int:
         ap.error(str(exc))
     if args.workers < 1:
         ap.error(f"--workers must be >= 1, got {args.workers}")
+    if args.chunk_size is not None and args.chunk_size < 1:
+        ap.error(f"--chunk-size must be >= 1, got {args.chunk_size}")
+    if args.scheduler:
+        try:
+            parse_scheduler(args.scheduler)
+        except ValueError as exc:
+            ap.error(str(exc))
     cells_dir = out / "cells"
     if args.fresh:
         for cell in cells:
             (cells_dir / cell.filename).unlink(missing_ok=True)
+            shutil.rmtree(shard_dir(cell, cells_dir), ignore_errors=True)
     print(f"{ENV_IDS[args.env]}: {len(agents)} agents ({', '.join(agents)}) x test sets "
           f"{', '.join(test_sets)} x init "
           f"{', '.join(inits)}: {len(cells)} cells of {episodes} episodes from seed {args.seed_start}, "
-          f"{args.workers} worker(s)", file=sys.stderr)
+          + (f"on the Dask cluster {args.scheduler}" if args.scheduler else f"{args.workers} worker(s)"),
+          file=sys.stderr)
     resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
-    results = run_cells_for_script(cells, cells_dir, workers=args.workers, chunk_size=args.chunk_size)
+    cluster: dict = {}
+    if args.scheduler:
+        from agents.distributed import run_cells_distributed
+
+        results = run_cells_for_script(cells, cells_dir, run=run_cells_distributed, scheduler=args.scheduler,
+                                       chunk_size=args.chunk_size, info=cluster)
+    else:
+        results = run_cells_for_script(cells, cells_dir, workers=args.workers, chunk_size=args.chunk_size)
     if isinstance(results, int):
         return results
+    if args.scheduler:
+        notes = notes + cluster_notes(cluster)
     command = " ".join([Path(sys.executable).name, "scripts/benchmark.py",
                         *(sys.argv[1:] if argv is None else argv)])
     meta = {"command": command, "env_id": ENV_IDS[args.env], "wall_s": round(time.time() - t0, 1),
-            "workers": args.workers, "cells_run": len(cells) - resumed, "cells_resumed": resumed,
+            "workers": len(cluster["workers"]) if args.scheduler else args.workers,
+            "cells_run": len(cells) - resumed, "cells_resumed": resumed,
             "agents": agents, "test_sets": test_sets, "inits": inits,
-            "episodes": episodes, "seed_start": args.seed_start, "notes": notes}
+            "episodes": episodes, "seed_start": args.seed_start, "notes": notes,
+            "env_fingerprint": cluster.get("env_fingerprint") or environment_fingerprint()}
+    if args.scheduler:
+        meta["distributed"] = {k: v for k, v in cluster.items() if k != "env_fingerprint"}
     doc = write_outputs(out, results, meta, plots=not args.no_plots,
                         gzip_episodes=args.gzip_episodes or args.full)
     print("\n".join(cell_table(doc["cells"])))

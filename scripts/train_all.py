@@ -15,6 +15,20 @@ where it stopped. Each run's output goes to its ``models/ppo/<set>/seed<k>.log``
 ``--env v2`` the runs are ``configs/ppo/<set>-v2.yaml`` into ``models/ppo_v2/<set>/seed<k>``
 (PegInHole-v2, where a jam fails the episode: the v1 run of the same seed fine-tuned). Ctrl-C,
 ``kill -INT`` and ``kill -TERM`` stop the runs (each leaves its folder resumable).
+
+On a Dask cluster (``dask scheduler`` and ``dask worker ADDRESS --nthreads 1`` processes on
+several machines; docs/distributed.md)::
+
+    python scripts/train_all.py --scheduler tcp://HOST:8786
+
+each run is one task (the first runs first), trained by a worker in a child process
+(``scripts/train.py``, one numba, torch and BLAS thread), with the same skipping and
+resuming. The shared-filesystem model: the workers see this working directory, the configs
+and the models folder at the same absolute paths as the client (an NFS home, a cluster's
+shared scratch); each task runs in this directory and writes its run folder and log where
+the client says, ``MODELS/<set>/seed<k>`` and ``seed<k>.log`` (``--models`` to choose
+MODELS). A worker whose versions or sources differ from the client's is refused; one killed
+mid-run stops its run (resumable), which Dask runs again on another worker.
 """
 
 from __future__ import annotations
@@ -79,6 +93,67 @@ def child_env(jobs: int, cores: int | None = None) -> dict[str, str]:
     return env
 
 
+def cluster_runs(runs: list[tuple[str, int]], root: Path | None = None) -> list:
+    """The runs as tasks (:class:`agents.distributed.TrainingRun`): the config relative to
+    ``root`` (the working directory, where each task runs), the run folder and log at
+    absolute paths (the shared-filesystem model)."""
+    from agents.distributed import TrainingRun
+
+    root = (root or Path.cwd()).resolve()
+    models = root / MODELS  # MODELS itself when absolute
+    return [
+        TrainingRun(name=f"{s}:{k}", config=f"configs/ppo/{s}{SUFFIX}.yaml", seed=k,
+                    out=str(models / s / f"seed{k}"), log=str(models / s / f"seed{k}.log"), root=str(root))
+        for s, k in runs
+    ]
+
+
+def train_on_cluster(scheduler: str, runs: list[tuple[str, int]]) -> int:
+    """Train ``runs`` on the Dask cluster (:func:`agents.distributed.run_training_distributed`);
+    the exit status: 0, 1 (a run failed, or the cluster: a worker, a check), 2 (a bad
+    address or config), 130 (interrupted: the runs under way stopped resumable)."""
+    import traceback
+
+    import yaml
+
+    from agents.distributed import parse_scheduler, run_training_distributed
+
+    try:
+        parse_scheduler(scheduler)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not runs:
+        return 0
+    for train_set in dict.fromkeys(s for s, _ in runs):
+        config = yaml.safe_load(Path(f"configs/ppo/{train_set}{SUFFIX}.yaml").read_text()) or {}
+        if config.get("torch_threads", 1) != 1:
+            print(f"error: configs/ppo/{train_set}{SUFFIX}.yaml sets torch_threads "
+                  f"{config['torch_threads']}; a cluster's runs train with one thread each", file=sys.stderr)
+            return 2
+    from agents.benchmark import HarnessError
+
+    tasks = cluster_runs(runs)
+    for task in tasks:
+        Path(task.out).parent.mkdir(parents=True, exist_ok=True)
+    try:
+        results = run_training_distributed(tasks, scheduler, log=lambda m: print(m, file=sys.stderr))
+    except KeyboardInterrupt:
+        print("\ninterrupted; rerun the same command to continue (runs resume from their checkpoints)")
+        return 130
+    except HarnessError as exc:
+        print("".join(traceback.format_exception(exc)), file=sys.stderr)
+        print(f"\nerror: {exc}\nThe campaign stopped; the finished runs are kept, rerun the same "
+              "command to go on.", file=sys.stderr)
+        return 1
+    failed = [f"{name} (exit {r['returncode']} on {r['host']})" for name, r in results.items()
+              if r["returncode"] not in (0, None)]
+    if failed:
+        print("failed: " + ", ".join(failed) + f" (see {MODELS}/<set>/seed<k>.log)", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _sigterm(signum, frame):
     raise KeyboardInterrupt
 
@@ -97,6 +172,17 @@ def main(argv=None) -> int:
         "--jobs", type=int, default=2, help="runs trained at once, one process and one core each"
     )
     parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="train on the Dask cluster of this scheduler (tcp://HOST:8786), or local:N worker "
+        "processes, one run per task; --jobs is then the cluster's (docs/distributed.md)",
+    )
+    parser.add_argument(
+        "--models",
+        metavar="DIR",
+        help="the models folder the runs are written to (default models/ppo; --env v2: models/ppo_v2)",
+    )
+    parser.add_argument(
         "--env",
         choices=sorted(CAMPAIGNS),
         default="v1",
@@ -106,6 +192,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     global SUFFIX, MODELS
     SUFFIX, MODELS = CAMPAIGNS[args.env]
+    if args.models:
+        MODELS = Path(args.models)
     # as scripts/train.py: SIGTERM stops the campaign as Ctrl-C does, and SIGINT works
     # even when started in the background of a non-interactive shell (`cmd &`)
     signal.signal(signal.SIGTERM, _sigterm)
@@ -117,6 +205,8 @@ def main(argv=None) -> int:
         return 2
     todo = [(s, k, c) for s, k in runs if (c := command(s, k)) is not None]
     print(f"{len(runs) - len(todo)} of {len(runs)} runs already finished; {len(todo)} to train")
+    if args.scheduler:
+        return train_on_cluster(args.scheduler, [(s, k) for s, k, _ in todo])
     running: list[tuple[str, int, subprocess.Popen]] = []
     failed = []
     bar = tqdm(total=len(todo), unit="run")
