@@ -523,21 +523,28 @@ class _Shards:
             total[0] += seconds
             total[1] += len(rows)
 
-    def shard_size(self, cell) -> int:
+    def shard_size(self, cell, workers: int = 1) -> int:
+        """``--chunk-size``, or :data:`SHARD_TARGET_S` seconds at the cell's (else its agent's)
+        mean episode time so far (:data:`FIRST_SHARD` episodes before any), at most
+        :data:`MAX_SHARD` and at most half of each worker's share of the episodes left (a
+        small run still keeps every worker busy)."""
         if self.size:
             return self.size
+        share = math.ceil(sum(len(t) for t in self.todo.values()) / (2 * max(workers, 1)))
+        size = FIRST_SHARD
         for key in ((cell.agent, cell.test_set, cell.init), cell.agent):
             seconds, n = self.cost.get(key, (0.0, 0))
             if n:
-                return max(1, min(MAX_SHARD, math.floor(SHARD_TARGET_S * n / max(seconds, 1e-6))))
-        return FIRST_SHARD
+                size = math.floor(SHARD_TARGET_S * n / max(seconds, 1e-6))
+                break
+        return max(1, min(size, MAX_SHARD, share))
 
-    def next(self):
+    def next(self, workers: int = 1):
         """``(cell, seeds)`` of the next shard (consecutive seeds of the first cell with any
-        left), or None."""
+        left) for a cluster of ``workers``, or None."""
         for cell, todo in self.todo.items():
             if todo:
-                size, start = self.shard_size(cell), todo[0]
+                size, start = self.shard_size(cell, workers), todo[0]
                 n = 1
                 while n < min(size, len(todo)) and todo[n] == start + n:
                     n += 1
@@ -640,7 +647,7 @@ def run_cells_distributed(cells: Sequence, cells_dir: Path, scheduler: str, chun
                        disable=not progress, smoothing=0.05)
             while True:
                 while len(dispatch.inflight) < max(2, 2 * len(pool.accepted)):
-                    shard = shards.next()
+                    shard = shards.next(len(pool.accepted))
                     if shard is None:
                         break
                     dispatch.submit(run_shard, (*shard, expected, warm_cells), shard)

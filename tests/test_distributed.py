@@ -198,6 +198,19 @@ def test_scheduler_addresses_and_the_training_env():
         "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
+def test_shards_aim_at_seconds_of_work_and_keep_every_worker_busy(tmp_path):
+    cells = bm.make_cells(["random", "planner:paper"], ["paper"], ["paper"], 100, 0)
+    shards = dd._Shards(cells, tmp_path, None)
+    assert shards.next(4) == (cells[0], list(range(10)))  # FIRST_SHARD before any time is known
+    shards._learn(cells[0], [{"episode_s": 0.5}] * 10)  # 0.5 s an episode: 40 episodes in 20 s
+    assert len(shards.next(1)[1]) == 40
+    assert len(shards.next(8)[1]) == 10  # 150 episodes left over 8 workers: at most 10 a shard
+    shards._learn(cells[0], [{"episode_s": 0.001}] * 10)
+    assert len(shards.next(1)[1]) == 40  # the random cell's last 40; then the planner's, unknown
+    assert shards.next(1) == (cells[1], list(range(10)))
+    assert len(dd._Shards(cells, tmp_path, 7).next(4)[1]) == 7  # --chunk-size
+
+
 class _FakeClient:
     def __init__(self, reports):
         self.reports = reports
@@ -251,6 +264,35 @@ def test_a_resumed_client_skips_its_stored_shards(cluster, script, local_run, tm
     assert (doc["distributed"]["shards_resumed"], doc["distributed"]["shards_run"]) == (1, 15)
     random_rows = bm.read_cell(out / "cells" / cells[1].filename)
     assert [r["seed"] for r in random_rows if r["episode_s"] == 123.0] == [1003, 1004, 1005]
+    _same_as_local(out, local_run)
+
+
+def test_a_client_stopped_by_sigterm_keeps_its_shards_and_goes_on(cluster, script, local_run, tmp_path,
+                                                                  capsys):
+    out = tmp_path / "bench"
+    client = subprocess.Popen([sys.executable, str(SCRIPT), *RUN, *CHUNK, "--scheduler", cluster.address,
+                               "--out", str(out)],
+                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "cells" / "shards").glob("*/*.csv")):
+            assert client.poll() is None and time.monotonic() < deadline, client.communicate()[1][-3000:]
+            time.sleep(0.02)
+        client.send_signal(signal.SIGTERM)
+        _, err = client.communicate(timeout=60)
+    finally:
+        if client.poll() is None:
+            client.kill()
+            client.communicate()
+    assert client.returncode == 130, err[-3000:]
+    assert "shard(s) of unfinished cells are stored" in err and "run the same command again" in err
+    kept = len(list((out / "cells" / "shards").glob("*/*.csv")))
+    deadline = time.monotonic() + 30
+    while any(cluster.client.processing().values()):  # its tasks cancelled, not left running
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    assert script.main([*RUN, *CHUNK, "--scheduler", cluster.address, "--out", str(out)]) == 0
+    assert kept and f"{kept} shard(s) of " in capsys.readouterr().err  # read back, not run again
     _same_as_local(out, local_run)
 
 
