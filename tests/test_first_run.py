@@ -272,3 +272,22 @@ def test_benchmark_env_smoke(first_run, tmp_path):
         for ppo in ("sb3-default", "project")}
     assert all(r["frames"] == 64 and r["frames_per_s"] > 0 for r in rows.values())
     assert "Rollouts of 64 samples" in out.with_suffix(".md").read_text()
+
+
+# ---- the redesign's safety net and the training-speed figures ---------------------------------
+def test_safety_net_is_identical(first_run, tmp_path):
+    """The outcomes the redesign must keep (scripts/safety_net.py) are those recorded."""
+    done = run_script(first_run, "safety_net.py", "--check")
+    assert "safety net: identical" in done.stdout
+
+
+def test_training_speed_smallest_run(first_run, tmp_path):
+    out = tmp_path / "speed"
+    run_script(first_run, "training_speed.py", "--limit-configs", "configs/ppo/smoke.yaml", "--frames", 64,
+               "--rounds", 1, "--config", "configs/ppo/smoke.yaml", "--seeds", 0, "--target", 0.01,
+               "--out", out)
+    doc = json.loads((out / "summary.json").read_text())
+    run = doc["solve"]["runs"][0]
+    assert run["evaluations"] and run["solved"] == (run["evaluations"][-1]["success_rate"] >= 0.01)
+    assert doc["limit"][0]["share_of_limit"] > 0
+    assert "## From scratch to" in (out / "README.md").read_text()
