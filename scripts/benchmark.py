@@ -50,10 +50,12 @@ from agents.distributed import environment_fingerprint, parse_scheduler, shard_d
 from agents.registry import load_agent, parse_spec
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
-DEFAULT_AGENTS = ("planner:paper", "ppo-v2:paper", "ppo:paper", "margin-planner", "nominal-planner", "random")
-"""The default run's agents: PPO trained on v2 (where a jam fails, as in the test) and the
-PPO trained on v1 (where a jam cost only its time); on ``--env v1`` the v1 one alone. A
-PPO agent without a committed model is left out, with a note."""
+DEFAULT_AGENTS = ("planner:paper", "hybrid:paper", "ppo-v2:paper", "ppo:paper", "margin-planner",
+                  "nominal-planner", "random")
+"""The default run's agents: PPO over the planner's primitives (``hybrid``, trained on v2),
+flat PPO trained on v2 (where a jam fails, as in the test) and flat PPO trained on v1
+(where a jam cost only its time); on ``--env v1`` the v1 one alone. A learned agent
+without a committed model is left out, with a note."""
 DEFAULT_EPISODES = 300
 """Episodes per cell of the default run: Wilson 95 % intervals of at most ±5.6 points
 (±3.4 at a 90 % rate)."""
@@ -164,17 +166,19 @@ def main(argv=None) -> int:
             # on v2: every seed of the PPO trained on v2, and the selected v1-trained one
             ppo, notes = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=args.env == "v1")
             if args.env != "v1":
-                ppo2, notes2 = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=True, kind="ppo-v2")
-                ppo, notes = ppo2 + ppo, notes2 + notes
+                for kind in ("ppo-v2", "hybrid"):
+                    more, more_notes = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=True, kind=kind)
+                    ppo, notes = more + ppo, more_notes + notes
             agents = ([f"planner:{s}" for s in UNCERTAINTY_SET_NAMES] + ppo
                       + [f"margin-planner:{s}" for s in UNCERTAINTY_SET_NAMES]
                       + ["nominal-planner", "random"])
         else:
             ppo, notes = committed_ppo(["paper"])
             if args.env != "v1":
-                ppo2, notes2 = committed_ppo(["paper"], kind="ppo-v2")
-                ppo, notes = ppo2 + ppo, notes2 + notes
-            agents = [a for a in DEFAULT_AGENTS if not a.startswith(("ppo:", "ppo-v2:"))]
+                for kind in ("ppo-v2", "hybrid"):
+                    more, more_notes = committed_ppo(["paper"], kind=kind)
+                    ppo, notes = more + ppo, more_notes + notes
+            agents = [a for a in DEFAULT_AGENTS if not a.startswith(("ppo:", "ppo-v2:", "hybrid:"))]
             agents[1:1] = ppo
     except ValueError as exc:
         ap.error(str(exc))

@@ -609,4 +609,4 @@ def test_committed_ppo_names_each_kind_and_its_seeds(script):
     seeds = committed_seeds("paper", MODELS_DIR_V2)
     assert found == ["ppo-v2:paper"] + [f"ppo-v2:paper:seed{k}" for k in seeds]
     assert notes == []
-    assert script.DEFAULT_AGENTS[:3] == ("planner:paper", "ppo-v2:paper", "ppo:paper")
+    assert script.DEFAULT_AGENTS[:4] == ("planner:paper", "hybrid:paper", "ppo-v2:paper", "ppo:paper")
