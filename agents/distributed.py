@@ -301,7 +301,10 @@ class WorkerPool:
     def refresh(self) -> bool:
         """Look at the cluster: check the workers not seen before, forget those gone.
         Returns whether the accepted workers changed."""
-        nthreads = self.client.nthreads()
+        try:
+            nthreads = self.client.nthreads()
+        except Exception as exc:  # noqa: BLE001  (the scheduler stopped, or the network to it)
+            raise _harness_error(f"lost the Dask scheduler {self.client.scheduler.address}: {exc!r}") from exc
         changed = False
         for addr in [a for a in self.accepted if a not in nthreads]:
             del self.accepted[addr]
