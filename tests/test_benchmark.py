@@ -16,6 +16,7 @@ import pytest
 from scipy.stats import binomtest
 
 import agents.benchmark as bm
+from agents.evaluation import runner
 from agents.registry import load_agent
 from agents.stats import wilson
 
@@ -186,10 +187,10 @@ def test_an_env_failure_stops_the_run_and_keeps_the_stored_cells(tmp_path, monke
         bm.run_episode(load_agent("random"), env, 5, spec="random", test_set="paper", init="paper")
     assert isinstance(caught.value.__cause__, RuntimeError)
 
-    real_make_env = bm.make_env
-    monkeypatch.setattr(bm, "make_env", lambda t, i, e: _EnvBreaksAt(real_make_env(t, i, e), 5)
+    real_make_env = runner.make_env
+    monkeypatch.setattr(runner, "make_env", lambda t, i, e: _EnvBreaksAt(real_make_env(t, i, e), 5)
                         if i == "wide" else real_make_env(t, i, e))
-    monkeypatch.setattr(bm, "_WORKER_ENVS", {})
+    monkeypatch.setattr(runner, "_WORKER_ENVS", {})
     cells = bm.make_cells(["random"], ["paper"], ["paper", "wide"], 3, 3)
     with pytest.raises(bm.HarnessError, match="wide"):
         bm.run_cells(cells, tmp_path, progress=False, chunk_size=1)
@@ -205,8 +206,8 @@ def test_warm_up_does_not_swallow_errors(monkeypatch):
     env = bm.make_env("paper", "paper")
     with pytest.raises(ImportError, match="no such model"):
         bm.warm_up(Broken(), env)
-    monkeypatch.setattr(bm, "load_agent", lambda spec: Broken())
-    monkeypatch.setattr(bm, "_WORKER_AGENTS", {})
+    monkeypatch.setattr(runner, "load_agent", lambda spec: Broken())
+    monkeypatch.setattr(runner, "_WORKER_AGENTS", {})
     with pytest.raises(bm.HarnessError, match="cell broken / paper / paper: loading the agent, making "
                        "the env or warming them up failed"):
         bm.prepare(bm.Cell("broken", "paper", "paper", 1, 0))
@@ -223,10 +224,10 @@ def test_a_cell_where_every_episode_errored_is_an_error_not_a_rate(tmp_path, mon
                 raise RuntimeError("agent broke")
             return load_agent("random").predict(obs)
 
-    real_load = bm.load_agent
-    monkeypatch.setattr(bm, "load_agent", lambda spec: FailsAfterWarmUp() if spec == "nominal-planner"
+    real_load = runner.load_agent
+    monkeypatch.setattr(runner, "load_agent", lambda spec: FailsAfterWarmUp() if spec == "nominal-planner"
                         else real_load(spec))
-    monkeypatch.setattr(bm, "_WORKER_AGENTS", {})
+    monkeypatch.setattr(runner, "_WORKER_AGENTS", {})
     out = tmp_path / "bench"
     rc = script.main(["--agents", "nominal-planner,random", "--episodes", "3", "--init", "paper",
                       "--workers", "1", "--no-plots", "--out", str(out)])
@@ -310,14 +311,14 @@ def test_a_resumed_run_equals_a_fresh_one(tmp_path, monkeypatch):
         calls.append((cell.agent, cell.test_set))
         return real_chunk(cell, seeds)
 
-    monkeypatch.setattr(bm, "run_chunk", interrupted)
+    monkeypatch.setattr(runner, "run_chunk", interrupted)
     with pytest.raises(KeyboardInterrupt):
         bm.run_cells(cells, tmp_path / "resumed" / "cells", progress=False, chunk_size=2)
     stored = sorted(p.name for p in (tmp_path / "resumed" / "cells").iterdir())
     assert stored == sorted(c.filename for c in cells if c.agent == "random")  # complete cells only
 
     calls.clear()
-    monkeypatch.setattr(bm, "run_chunk", lambda cell, seeds: (calls.append((cell.agent, cell.test_set)),
+    monkeypatch.setattr(runner, "run_chunk", lambda cell, seeds: (calls.append((cell.agent, cell.test_set)),
                                                              real_chunk(cell, seeds))[1])
     resumed = bm.run_cells(cells, tmp_path / "resumed" / "cells", progress=False, log=lambda m: None)
     assert set(calls) == {("planner:paper", "nominal"), ("planner:paper", "paper")}   # stored cells skipped
@@ -398,9 +399,9 @@ def test_cells_are_keyed_by_the_agents_fingerprint(tmp_path, monkeypatch):
     assert bm.agent_fingerprint("random") != cell.fingerprint
     source = tmp_path / "planner_source.py"
     source.write_text("x = 1\n")
-    monkeypatch.setattr(bm, "_ROOT", tmp_path)
-    monkeypatch.setattr(bm, "_ENV_SOURCES", ())
-    monkeypatch.setattr(bm, "_PLANNER_SOURCES", ("planner_source.py",))
+    monkeypatch.setattr(runner, "_ROOT", tmp_path)
+    monkeypatch.setattr(runner, "_ENV_SOURCES", ())
+    monkeypatch.setattr(runner, "_PLANNER_SOURCES", ("planner_source.py",))
     before = bm.agent_fingerprint("planner:paper")
     source.write_text("x = 2\n")
     assert bm.agent_fingerprint("planner:paper") != before
@@ -431,7 +432,7 @@ def test_pymunk_test_sets_run_the_same_episodes_on_the_second_engine():
 def test_share_cores_gives_each_worker_its_share_of_numba_threads(monkeypatch):
     import numba
 
-    monkeypatch.setattr(bm.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(runner.os, "cpu_count", lambda: 2)
     before = numba.get_num_threads()
     try:
         assert bm.share_cores(2) == 1 and numba.get_num_threads() == 1

@@ -13,7 +13,9 @@ import pytest
 
 import agents.benchmark as bm
 import agents.robustness as rb
+from agents.evaluation import runner
 from agents.registry import load_agent
+from agents.stats import wilson
 from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
 from meso_gym.uncertainty import load_uncertainty_set
 
@@ -148,7 +150,7 @@ def test_a_resume_skips_stored_cells_and_runs_the_missing_one(tmp_path, monkeypa
     first = rb.run_sweep(cells, tmp_path, progress=False, log=lambda m: None)
     (tmp_path / cells[1].filename).unlink()
     real, calls = bm.run_chunk, []
-    monkeypatch.setattr(bm, "run_chunk", lambda cell, seeds: (calls.append(cell), real(cell, seeds))[1])
+    monkeypatch.setattr(runner, "run_chunk", lambda cell, seeds: (calls.append(cell), real(cell, seeds))[1])
     logs = []
     again = rb.run_sweep(cells, tmp_path, progress=False, log=logs.append)
     assert set(calls) == {cells[1]} and "2 of 3 cells already stored" in logs[0]
@@ -168,7 +170,7 @@ def test_a_harness_failure_stops_the_run_and_keeps_the_stored_cells(tmp_path, mo
         return real(parameter, value, *args)
 
     monkeypatch.setattr(rb, "make_sweep_env", broken)
-    monkeypatch.setattr(bm, "_WORKER_ENVS", {})
+    monkeypatch.setattr(runner, "_WORKER_ENVS", {})
     cells = rb.make_sweep_cells(["random"], {"mu": [0.3, 0.5]}, "paper", 2, 0)
     with pytest.raises(bm.HarnessError, match=r"mu=0.5 / paper: loading the agent, making the env or "
                        r"warming them up failed: RuntimeError\('no such env'\)"):
@@ -184,7 +186,7 @@ def test_jam_free_successes_are_counted_from_the_rows():
             for i, (s, j) in enumerate([(1, 0), (1, 2), (0, 1), (1, 0)])]
     s = rb.summarize_cell(cell, rows)
     assert (s["successes"], s["jam_free_successes"], s["in_range"], s["env_id"]) == (3, 2, False, ENV_ID_V1)
-    assert s["ci95"] == pytest.approx(list(bm.wilson(3, 4)))
+    assert s["ci95"] == pytest.approx(list(wilson(3, 4)))
 
 
 def test_a_tiny_run_writes_the_summary(script, tmp_path, capsys):
