@@ -12,7 +12,8 @@ cells are kept under ``OUT/cells/`` and a rerun skips them (``--fresh`` runs the
 Run:
 
 * ``.venv/bin/python scripts/robustness.py``: ``planner:paper``, ``margin-planner``,
-  every committed ``ppo-v2:paper`` seed (trained on v2) and every ``ppo:paper`` seed
+  every committed ``hybrid:paper`` seed (PPO over the primitives), ``ppo-v2:paper`` seed
+  (trained on v2) and ``ppo:paper`` seed
   (v1), every parameter on its default grid, 100 episodes a
   point, into ``results/robustness/``;
 * the pymunk subset: ``--engine pymunk --parameters mu,scale`` (into
@@ -39,8 +40,8 @@ DEFAULT_EPISODES = 100
 DEFAULT_SEED_START = 100_000_000
 """The benchmark's: the ``scale = 1`` cells are the benchmark's ``paper`` cells."""
 DEFAULT_AGENTS = ("planner:paper", "margin-planner")
-"""The default agents, with every committed ``ppo-v2:paper:seed<k>`` and
-``ppo:paper:seed<k>`` after them."""
+"""The default agents, with every committed ``hybrid:paper:seed<k>``,
+``ppo-v2:paper:seed<k>`` and ``ppo:paper:seed<k>`` after them."""
 
 
 def default_agents() -> tuple[list[str], list[str]]:
@@ -48,7 +49,7 @@ def default_agents() -> tuple[list[str], list[str]]:
     from agents.ppo_agent import PPO_MODELS, committed_seeds
 
     found, notes = [], []
-    ppo = [f"{kind}:paper:seed{k}" for kind in ("ppo-v2", "ppo")
+    ppo = [f"{kind}:paper:seed{k}" for kind in ("hybrid", "ppo-v2", "ppo")
            for k in committed_seeds("paper", PPO_MODELS[kind])]
     for spec in [*DEFAULT_AGENTS, *ppo]:
         try:
@@ -57,7 +58,7 @@ def default_agents() -> tuple[list[str], list[str]]:
             notes.append(f"{spec} not run: {exc}")
             continue
         found.append(spec)
-    if not any(parse_spec(a)[0] in ("ppo", "ppo-v2") for a in found):
+    if not any(parse_spec(a)[0] in ("ppo", "ppo-v2", "hybrid") for a in found):
         notes.append("no ppo:paper seed is committed (models/ppo/paper/seed<k>/best_model.zip)")
     return found, notes
 
