@@ -17,7 +17,8 @@ and held-out trials, evaluations, true values when synthetic, the command), ``tr
 (measured against fitted x, y, θ for one fit and one held-out trial, as the paper's Fig. 8),
 ``sensitivity.md`` (which pushes identify which parameter), ``README.md``, and for a
 synthetic run ``trials.json`` (the trials, to refit with ``--trials-file``).
-The method, the file format and the weights are in ``meso_gym/sysid/`` (its package docstring) and ``docs/sysid.md``.
+The method, the file format and the weights are in ``meso_gym/sysid/`` (its package
+docstring) and ``docs/sysid.md``.
 """
 
 from __future__ import annotations
