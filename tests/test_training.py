@@ -54,11 +54,13 @@ def env_block(raw: dict) -> dict:
 
 # ---- configs ---------------------------------------------------------------------------------
 def test_every_shipped_config_validates():
-    """Every shipped config loads; those named ``*-v2`` train PegInHole-v2, the others v1
-    (the committed v1 runs)."""
+    """Every shipped config loads; those named ``*-v2`` (flat PPO fine-tuned on v2) and
+    ``hybrid-*`` (PPO over the primitives) train PegInHole-v2, the others v1 (the committed
+    v1 runs)."""
     for path in sorted((ROOT / "configs" / "ppo").glob("*.yaml")):
         cfg = load_config(path)
-        want = "meso_gym/PegInHole-v2" if path.stem.endswith("-v2") else ENV_ID
+        v2 = path.stem.endswith("-v2") or path.stem.startswith("hybrid-")
+        want = "meso_gym/PegInHole-v2" if v2 else ENV_ID
         assert cfg.env_id == want, f"{path.name} trains {cfg.env_id}, not {want}"
 
 
