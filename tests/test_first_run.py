@@ -90,17 +90,17 @@ def cells_by_key(summary: dict) -> dict[tuple[str, str], dict]:
 def test_benchmark_with_two_workers_on_an_empty_cache(first_run, tmp_path):
     assert not cached_files(first_run.cache), "the first test must start on an empty cache"
     out = tmp_path / "benchmark"
-    run_script(first_run, "benchmark.py", "--workers", 2, "--agents", "planner:paper,ppo:paper,random",
+    run_script(first_run, "benchmark.py", "--workers", 2, "--agents", "planner:paper,hybrid:paper,random",
                "--test-sets", "paper", "--init", "paper", "--episodes", 6, "--no-plots", "--out", out,
                timeout=FIRST_COMPILE_TIMEOUT_S)
     assert cached_files(first_run.cache), "the scripts did not compile into NUMBA_CACHE_DIR"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["workers"] == 2 and summary["plots"] == []
     cells = cells_by_key(summary)
-    assert set(cells) == {("planner:paper", "paper"), ("ppo:paper", "paper"), ("random", "paper")}
+    assert set(cells) == {("planner:paper", "paper"), ("hybrid:paper", "paper"), ("random", "paper")}
     assert all(c["episodes"] == 6 and c["agent_errors"] == 0 for c in cells.values())
     assert cells["planner:paper", "paper"]["rate"] >= 0.75
-    assert cells["ppo:paper", "paper"]["rate"] >= 0.5
+    assert cells["hybrid:paper", "paper"]["rate"] >= 0.5  # a learned agent (PPO, torch) in the workers
     assert cells["random", "paper"]["rate"] <= 0.5
     assert (out / "episodes.csv").is_file() and (out / "report.md").is_file()
 
