@@ -36,6 +36,14 @@ def _matrix(scores) -> np.ndarray:
     return x
 
 
+def _resamples(x: np.ndarray, reps: int, seed: int) -> np.ndarray:
+    """``reps`` stratified bootstrap resamples of ``x[run, task]``, shape (reps, runs, tasks):
+    each task's column replaced by ``runs`` draws with replacement from that column."""
+    runs, tasks = x.shape
+    picks = np.random.default_rng(seed).integers(0, runs, size=(reps, runs, tasks))
+    return np.take_along_axis(np.broadcast_to(x, (reps, runs, tasks)), picks, axis=1)
+
+
 def iqm(scores) -> float:
     """The interquartile mean of all scores of a ``[runs, tasks]`` matrix (or a vector): the
     mean of the middle 50 % once sorted, with the boundary scores weighted by the fraction
@@ -61,12 +69,7 @@ def stratified_bootstrap_ci(scores, statistic: Callable[[np.ndarray], float] = i
     """The percentile ``level`` interval of ``statistic`` over ``reps`` stratified bootstrap
     resamples of ``scores[run, task]``: in each, every task's column is replaced by ``runs``
     draws with replacement from that column. Seeded: the same scores give the same interval."""
-    x = _matrix(scores)
-    runs, tasks = x.shape
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, runs, size=(reps, runs, tasks))
-    resampled = np.take_along_axis(np.broadcast_to(x, (reps, runs, tasks)), picks, axis=1)
-    values = np.array([statistic(r) for r in resampled])
+    values = np.array([statistic(r) for r in _resamples(_matrix(scores), reps, seed)])
     alpha = (1.0 - level) / 2.0
     lo, hi = np.quantile(values, [alpha, 1.0 - alpha])
     return float(lo), float(hi)
@@ -82,11 +85,7 @@ def performance_profile(scores, taus: Sequence[float], *, reps: int = BOOTSTRAP_
     def share_above(m: np.ndarray) -> np.ndarray:
         return (m.ravel()[:, None] > taus[None, :]).mean(axis=0)
 
-    runs, tasks = x.shape
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, runs, size=(reps, runs, tasks))
-    resampled = np.take_along_axis(np.broadcast_to(x, (reps, runs, tasks)), picks, axis=1)
-    boot = np.array([share_above(r) for r in resampled])
+    boot = np.array([share_above(r) for r in _resamples(x, reps, seed)])
     return {"tau": taus.tolist(), "share": share_above(x).tolist(),
             "low": np.quantile(boot, 0.025, axis=0).tolist(),
             "high": np.quantile(boot, 0.975, axis=0).tolist()}

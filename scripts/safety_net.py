@@ -30,6 +30,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from agents.evaluation.runner import _csv_row
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "safety_net.json"
 BENCHMARK = ROOT / "results" / "benchmark"
@@ -51,12 +53,10 @@ def _digest(*arrays) -> str:
 
 
 def _rounded(value) -> str:
-    """A row value as ``episodes.csv`` writes it (7 significant digits)."""
+    """A row value as ``episodes.csv`` writes it (the benchmark's own formatting)."""
     if isinstance(value, bool):
         return str(int(value))
-    if isinstance(value, float):
-        return f"{value:.7g}"
-    return str(value)
+    return str(_csv_row({"v": value})["v"])
 
 
 def benchmark_rows(episodes: int) -> tuple[dict[str, str], list[str]]:
