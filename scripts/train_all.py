@@ -13,7 +13,9 @@ with a ``summary.json`` is skipped, one with a folder is continued with ``--resu
 its checkpoint, or afresh when it stopped before one), so an interrupted campaign restarts
 where it stopped. Each run's output goes to its ``models/ppo/<set>/seed<k>.log``. With
 ``--env v2`` the runs are ``configs/ppo/<set>-v2.yaml`` into ``models/ppo_v2/<set>/seed<k>``
-(PegInHole-v2, where a jam fails the episode: the v1 run of the same seed fine-tuned). Ctrl-C,
+(PegInHole-v2, where a jam fails the episode: the v1 run of the same seed fine-tuned); with
+``--env hybrid`` ``configs/ppo/hybrid-<set>.yaml`` into ``models/hybrid/<set>/seed<k>`` (PPO
+over the planner's primitives, docs/hybrid.md). Ctrl-C,
 ``kill -INT`` and ``kill -TERM`` stop the runs (each leaves its folder resumable).
 
 On a Dask cluster (``dask scheduler`` and ``dask worker ADDRESS --nthreads 1`` processes on
@@ -46,9 +48,18 @@ from tqdm import tqdm
 
 DEFAULT_RUNS = "paper:0-1,nominal:0,2x:0,4x:0,paper:2-4,nominal:1-2,2x:1-2,4x:1-2"
 """The committed campaign, most needed first: 5 seeds of ``paper``, 3 of each other set."""
-CAMPAIGNS = {"v1": ("", Path("models/ppo")), "v2": ("-v2", Path("models/ppo_v2"))}
-"""Env version → (config-name suffix, models folder)."""
-SUFFIX, MODELS = CAMPAIGNS["v1"]
+CAMPAIGNS = {
+    "v1": ("{set}", Path("models/ppo")),
+    "v2": ("{set}-v2", Path("models/ppo_v2")),
+    "hybrid": ("hybrid-{set}", Path("models/hybrid")),
+}
+"""Campaign → (config name under ``configs/ppo/``, ``{set}`` its placeholder; models folder)."""
+PATTERN, MODELS = CAMPAIGNS["v1"]
+
+
+def config_path(train_set: str) -> str:
+    """The config of ``train_set``'s runs in the chosen campaign."""
+    return f"configs/ppo/{PATTERN.format(set=train_set)}.yaml"
 
 
 def parse_runs(text: str) -> list[tuple[str, int]]:
@@ -59,8 +70,8 @@ def parse_runs(text: str) -> list[tuple[str, int]]:
         if not m:
             raise ValueError(f"bad run {item!r}; expected <set>:<seed> or <set>:<first>-<last>")
         first, last = int(m.group(2)), int(m.group(3) or m.group(2))
-        if not Path(f"configs/ppo/{m.group(1)}{SUFFIX}.yaml").is_file():
-            raise ValueError(f"no config configs/ppo/{m.group(1)}{SUFFIX}.yaml for run {item!r}")
+        if not Path(config_path(m.group(1))).is_file():
+            raise ValueError(f"no config {config_path(m.group(1))} for run {item!r}")
         runs += [(m.group(1), s) for s in range(first, last + 1)]
     return runs
 
@@ -72,7 +83,7 @@ def command(train_set: str, seed: int) -> list[str] | None:
     cmd = [
         sys.executable,
         "scripts/train.py",
-        f"configs/ppo/{train_set}{SUFFIX}.yaml",
+        config_path(train_set),
         "--seed",
         str(seed),
         "--out",
@@ -102,7 +113,7 @@ def cluster_runs(runs: list[tuple[str, int]], root: Path | None = None) -> list:
     root = (root or Path.cwd()).resolve()
     models = root / MODELS  # MODELS itself when absolute
     return [
-        TrainingRun(name=f"{s}:{k}", config=f"configs/ppo/{s}{SUFFIX}.yaml", seed=k,
+        TrainingRun(name=f"{s}:{k}", config=config_path(s), seed=k,
                     out=str(models / s / f"seed{k}"), log=str(models / s / f"seed{k}.log"), root=str(root))
         for s, k in runs
     ]
@@ -126,9 +137,9 @@ def train_on_cluster(scheduler: str, runs: list[tuple[str, int]]) -> int:
     if not runs:
         return 0
     for train_set in dict.fromkeys(s for s, _ in runs):
-        config = yaml.safe_load(Path(f"configs/ppo/{train_set}{SUFFIX}.yaml").read_text()) or {}
+        config = yaml.safe_load(Path(config_path(train_set)).read_text()) or {}
         if config.get("torch_threads", 1) != 1:
-            print(f"error: configs/ppo/{train_set}{SUFFIX}.yaml sets torch_threads "
+            print(f"error: {config_path(train_set)} sets torch_threads "
                   f"{config['torch_threads']}; a cluster's runs train with one thread each", file=sys.stderr)
             return 2
     from agents.benchmark import HarnessError
@@ -187,11 +198,12 @@ def main(argv=None) -> int:
         choices=sorted(CAMPAIGNS),
         default="v1",
         help="v1: configs/ppo/<set>.yaml into models/ppo/; v2: configs/ppo/<set>-v2.yaml "
-        "into models/ppo_v2/ (default v1)",
+        "into models/ppo_v2/; hybrid: configs/ppo/hybrid-<set>.yaml into models/hybrid/ "
+        "(default v1)",
     )
     args = parser.parse_args(argv)
-    global SUFFIX, MODELS
-    SUFFIX, MODELS = CAMPAIGNS[args.env]
+    global PATTERN, MODELS
+    PATTERN, MODELS = CAMPAIGNS[args.env]
     if args.models:
         MODELS = Path(args.models)
     # as scripts/train.py: SIGTERM stops the campaign as Ctrl-C does, and SIGINT works
