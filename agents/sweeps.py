@@ -1,4 +1,4 @@
-"""Training config sweeps on Optuna: objective, pruning, storage, workers, report.
+"""Training config sweeps on Optuna: objective, pruning, storage, workers.
 
 A sweep config (``configs/sweeps/<name>.yaml``) names a base training config and what to
 vary in its env-id block; its format, schema and checks are :mod:`agents.sweep_config`'s
@@ -45,13 +45,8 @@ RUNNING trial that no worker can judge; ``--report`` lists every RUNNING trial a
 its worker is alive. Ctrl-C (or SIGTERM) marks the trial in progress FAIL and queues its
 retry at once, so running the same command again continues the study.
 
-**Workers started all at once** on a fresh database: Optuna creates its tables (and a
-study) on first use, and two processes creating them at the same moment collide in
-PostgreSQL's catalog (``duplicate key value violates unique constraint
-"pg_type_typname_nsp_index"``). On PostgreSQL, opening a storage and creating a study hold
-an advisory lock of the database (:data:`SCHEMA_LOCK_KEY`), so they happen one process at
-a time; on other databases a collision (an ``IntegrityError``, a table that "already
-exists") is retried after a short random backoff.
+**Workers started all at once** on a fresh database take turns creating Optuna's tables
+and the study (:mod:`agents.sweep_storage`, where a study is stored).
 
 **Run folders** belong to the study's trials: a worker refuses to start when
 ``<output_dir>/<study>/`` holds a ``trial_<n>`` folder that the study has no trial for (left
@@ -60,23 +55,18 @@ by an earlier study of the same name whose storage was deleted), naming what to 
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import json
-import math
 import os
-import random
 import socket
 import time
 import warnings
 import zlib
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import optuna
-import yaml
 from optuna.trial import TrialState
 
 from agents.sweep_config import (  # noqa: F401  (the names scripts and tests use from here)
@@ -84,21 +74,15 @@ from agents.sweep_config import (  # noqa: F401  (the names scripts and tests us
     REPO_ROOT,
     Param,
     SweepConfig,
-    _store,
     apply_params,
     load_sweep_config,
     parse_param,
     set_dotted,
 )
+from agents.sweep_storage import _creating, is_rdb_url, open_storage, safe_url
 
-JOURNAL_NAME = "optuna.journal"
-"""The default storage: ``<output_dir>/<study>/optuna.journal`` (Optuna's JournalStorage)."""
 COUNTED_STATES = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
 """Trial states that count toward a study's cap: done, or under way."""
-
-
-class StorageError(RuntimeError):
-    """A storage URL that cannot be opened (unreachable server, bad URL, missing driver)."""
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -242,147 +226,7 @@ def make_pruner(config: SweepConfig) -> optuna.pruners.BasePruner:
     return optuna.pruners.MedianPruner(**kwargs)
 
 
-# ---- storage -----------------------------------------------------------------------------------
-def default_storage(study: str, output_dir: str = DEFAULT_OUTPUT_DIR) -> str:
-    """The one-machine default: a journal file under the study's output folder."""
-    return str(Path(output_dir) / study / JOURNAL_NAME)
-
-
-def is_rdb_url(url: str) -> bool:
-    """Whether ``url`` names an SQLAlchemy database (``dialect[+driver]://...``), not a file."""
-    return "://" in url
-
-
-def safe_url(url: str) -> str:
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:
-        return url.split("@")[-1] if "@" in url else url
-
-
-def normalize_url(url: str) -> str:
-    """``postgresql://`` gets the psycopg (3) driver, the one this project installs."""
-    if url.startswith("postgresql://") or url.startswith("postgres://"):
-        return "postgresql+psycopg://" + url.split("://", 1)[1]
-    return url
-
-
-SCHEMA_LOCK_KEY = zlib.crc32(b"meso_gym: optuna schema and studies")
-"""The PostgreSQL advisory lock (``pg_advisory_lock``, a key of the database) held while a
-process creates Optuna's tables or a study: processes started together take turns."""
-SCHEMA_RETRIES = 6
-"""Attempts at opening an RDB storage (or creating a study) that collides with another
-process creating the same tables or rows (databases without the advisory lock)."""
-
-
-def _is_creation_race(exc: BaseException) -> bool:
-    """Whether ``exc`` is two processes creating the same tables or rows at once: an
-    ``IntegrityError`` (a unique constraint of the catalog or of Optuna's tables) or a
-    table that "already exists"."""
-    from sqlalchemy import exc as sa_exc
-
-    if isinstance(exc, sa_exc.IntegrityError):
-        return True
-    return isinstance(exc, sa_exc.ProgrammingError | sa_exc.OperationalError) and "already exists" in str(exc)
-
-
-@contextlib.contextmanager
-def schema_lock(url: str):
-    """Hold :data:`SCHEMA_LOCK_KEY` on the PostgreSQL database ``url`` (on a connection of
-    its own, released when the block ends, or by the server when the process dies); on other
-    URLs, nothing."""
-    if not url.startswith("postgresql"):
-        yield
-        return
-    import sqlalchemy
-
-    engine = sqlalchemy.create_engine(
-        url, poolclass=sqlalchemy.pool.NullPool, connect_args={"connect_timeout": 10}
-    )
-    try:
-        with engine.connect() as conn:
-            conn.execute(sqlalchemy.text("SELECT pg_advisory_lock(:key)"), {"key": SCHEMA_LOCK_KEY})
-            conn.commit()
-            try:
-                yield
-            finally:
-                conn.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:key)"), {"key": SCHEMA_LOCK_KEY})
-                conn.commit()
-    finally:
-        engine.dispose()
-
-
-def _creating(url: str, make: Callable[[], Any]) -> Any:
-    """``make()`` under :func:`schema_lock`, retried after a short random backoff (0.1 to
-    about 3 s, doubling) while it collides with another process creating the same tables or
-    rows (:func:`_is_creation_race`), at most :data:`SCHEMA_RETRIES` times."""
-    for attempt in range(SCHEMA_RETRIES):
-        try:
-            with schema_lock(url):
-                return make()
-        except Exception as exc:
-            if attempt == SCHEMA_RETRIES - 1 or not _is_creation_race(exc):
-                raise
-        time.sleep(0.1 * 2**attempt * (1 + random.random()))
-    raise AssertionError("unreachable")
-
-
-def open_storage(url: str, heartbeat: Mapping | None = None) -> optuna.storages.BaseStorage:
-    """An Optuna storage for ``url``.
-
-    :param url: an SQLAlchemy URL (``postgresql+psycopg://user@host:port/db``: an
-        ``RDBStorage``), or a file path: Optuna's ``JournalStorage`` on a journal file, safe
-        for several processes on one machine.
-    :param heartbeat: ``interval_s``, ``grace_s``, ``max_retry`` for an RDB storage's
-        heartbeat and retry of stale trials (workers pass it; reports do not).
-    :raises StorageError: when the storage cannot be opened, with the reason.
-    """
-    if not is_rdb_url(url):
-        path = Path(url)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
-        except OSError as exc:
-            raise StorageError(f"cannot open the journal file {url!r}: {exc}") from None
-    url = normalize_url(url)
-    if url.startswith("sqlite"):
-        warnings.warn(
-            "SQLite is not safe under concurrent writers ('database is locked'); use the default "
-            "journal file on one machine and PostgreSQL across machines",
-            stacklevel=2,
-        )
-    engine_kwargs: dict[str, Any] = {"pool_pre_ping": True}
-    if url.startswith("postgresql"):
-        engine_kwargs["connect_args"] = {"connect_timeout": 10}
-    kwargs: dict[str, Any] = {}
-    if heartbeat is not None:
-        kwargs = {
-            "heartbeat_interval": int(heartbeat["interval_s"]),
-            "grace_period": int(heartbeat["grace_s"]),
-            "heartbeat_stale_trial_callback": optuna.storages.RetryHeartbeatStaleTrialCallback(
-                max_retry=heartbeat["max_retry"]
-            ),
-        }
-    def make() -> optuna.storages.RDBStorage:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, **kwargs)
-
-    try:
-        # the tables are created on first use: by one process at a time (module docstring)
-        return _creating(url, make)
-    except ImportError:
-        raise StorageError(
-            f"cannot open storage {safe_url(url)}: its database driver is not installed "
-            "(for PostgreSQL use postgresql+psycopg://, psycopg 3 is a dependency)"
-        ) from None
-    except Exception as exc:
-        reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
-        raise StorageError(f"cannot open storage {safe_url(url)}: {type(exc).__name__}: {reason}") from None
-
-
+# ---- studies -----------------------------------------------------------------------------------
 def _retry_callback(heartbeat: Mapping) -> optuna.storages.RetryHeartbeatStaleTrialCallback:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
@@ -416,7 +260,7 @@ def create_study(config: SweepConfig, storage, name: str | None = None) -> optun
         )
         return _check_study(study, config)
 
-    # several processes creating it at once take turns (module docstring)
+    # several processes creating it at once take turns (agents.sweep_storage)
     url = storage.url if isinstance(storage, optuna.storages.RDBStorage) else ""
     return _creating(url, make)
 
@@ -711,239 +555,3 @@ def run_worker(
     finally:
         bar.close()
     return study
-
-
-# ---- reporting -------------------------------------------------------------------------------
-def _params_of(sweep: Mapping) -> dict[str, Param]:
-    out = {}
-    for spec in sweep["params"]:
-        spec = dict(spec)
-        name = spec.pop("name")
-        if spec["type"] == "categorical":
-            stored, encoded = _store(spec["choices"], name)
-            out[name] = Param(name, "categorical", choices=stored, encoded=encoded)
-        else:
-            out[name] = Param(
-                name, spec["type"], low=spec["low"], high=spec["high"], log=spec["log"], step=spec.get("step")
-            )
-    return out
-
-
-def _markdown_table(rows: list[dict], columns: list[str]) -> str:
-    def cell(v):
-        if isinstance(v, float):
-            return "" if math.isnan(v) else f"{v:.4g}"
-        return "" if v is None else str(v).replace("|", "\\|")
-
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(cell(r.get(c)) for c in columns) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
-
-
-def trial_rows(study: optuna.Study) -> tuple[list[dict], list[str]]:
-    """One row per trial: number, state, objective, success rate, return, params, timing."""
-    sweep = study.user_attrs.get("sweep") or {"params": []}
-    params = _params_of(sweep)
-    rows = []
-    for t in study.get_trials(deepcopy=False):
-        row = {
-            "number": t.number,
-            "state": t.state.name,
-            "objective": t.value,
-            "success_rate": t.user_attrs.get("success_rate"),
-            "mean_return": t.user_attrs.get("mean_return"),
-        }
-        for name, p in params.items():
-            row[name] = (
-                json.dumps(p.decode(t.params[name])) if name in t.params and p.encoded else t.params.get(name)
-            )
-        runs = t.user_attrs.get("runs") or []
-        row["seeds_success"] = " ".join(f"{r['seed']}:{r['success_rate']:.3f}" for r in runs)
-        row["retry_of"] = t.user_attrs.get("retry_of")
-        row["pruned_at"] = json.dumps(t.user_attrs["pruned_at"]) if "pruned_at" in t.user_attrs else None
-        row["duration_s"] = t.duration.total_seconds() if t.duration is not None else None
-        row["worker"] = t.user_attrs.get("worker")
-        rows.append(row)
-    columns = [
-        "number",
-        "state",
-        "objective",
-        "success_rate",
-        "mean_return",
-        *params,
-        "seeds_success",
-        "retry_of",
-        "pruned_at",
-        "duration_s",
-        "worker",
-    ]
-    return rows, columns
-
-
-def running_trials(study: optuna.Study) -> list[str]:
-    """One line per RUNNING trial: its number, worker and whether the worker is alive."""
-    lines = []
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        state = worker_state(t)
-        record = t.user_attrs["process"] if state != "unrecorded" else None
-        worker = f"{record['host']}:{record['pid']}" if record is not None else None
-        started = f", started {t.datetime_start:%Y-%m-%d %H:%M:%S}" if t.datetime_start else ""
-        lines.append(f"trial {t.number} (worker {worker or '?'}{started}): {state}, {WORKER_STATES[state]}")
-    return lines
-
-
-def best_config(study: optuna.Study) -> tuple[dict, optuna.trial.FrozenTrial]:
-    """The base training config with the best trial's values, its own evaluation block and
-    full ``n_timesteps`` (a ready ``configs/ppo`` file), and the best trial."""
-    sweep = study.user_attrs["sweep"]
-    params = _params_of(sweep)
-    best = study.best_trial
-    values = {name: p.decode(best.params[name]) for name, p in params.items() if name in best.params}
-    raw = apply_params(sweep["base_raw"], sweep["env_id"], values)
-    if sweep.get("base_eval_raw") is None:
-        raw.pop("evaluation", None)
-    else:
-        raw["evaluation"] = copy.deepcopy(sweep["base_eval_raw"])
-    return raw, best
-
-
-def _varying_params(study: optuna.Study, complete: list) -> list[str]:
-    names = sorted({k for t in complete for k in t.params})
-    return [n for n in names if len({json.dumps(t.params.get(n)) for t in complete}) > 1]
-
-
-def write_report(
-    study_name: str,
-    storage_url: str,
-    out_root: str | os.PathLike = "results/sweeps",
-    command: str | None = None,
-    log: Callable[[str], None] | None = print,
-) -> Path:
-    """Write ``<out_root>/<study>/``: ``trials.csv``, ``trials.md``, ``best_config.yaml``,
-    ``optimization_history.png``, ``param_importances.png`` and ``README.md``.
-
-    :param log: where to say which trials are RUNNING and whether their workers are alive
-        (also written to the README).
-    :raises ValueError: when the storage has no such study (a missing journal file is not
-        created).
-    """
-    if not is_rdb_url(storage_url) and not Path(storage_url).is_file():
-        raise ValueError(
-            f"no study {study_name!r}: its storage, the journal file {storage_url!r}, does not exist "
-            "(a sweep's journal is <output_dir>/<study>/optuna.journal; name another with --storage)"
-        )
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import pandas as pd
-    from optuna.visualization import matplotlib as ovm
-
-    storage = open_storage(storage_url)
-    try:
-        study = optuna.load_study(study_name=study_name, storage=storage)
-    except KeyError:
-        names = optuna.get_all_study_names(storage)
-        raise ValueError(f"no study {study_name!r} in {safe_url(storage_url)}; it holds {names}") from None
-    out = Path(out_root) / study_name
-    out.mkdir(parents=True, exist_ok=True)
-    command = command or f"scripts/sweep.py --report {study_name} --storage {safe_url(storage_url)}"
-    header = f"Written by `{command}`."
-
-    rows, columns = trial_rows(study)
-    pd.DataFrame(rows, columns=columns).to_csv(out / "trials.csv", index=False)
-    (out / "trials.md").write_text(
-        f"# Trials of study `{study_name}`\n\n{header}\n\n" + _markdown_table(rows, columns)
-    )
-    states = {s.name: sum(r["state"] == s.name for r in rows) for s in TrialState}
-    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    sweep = study.user_attrs.get("sweep")
-    lines = [
-        f"# Sweep `{study_name}`",
-        "",
-        header,
-        "",
-        "Trials by state: " + ", ".join(f"{k} {v}" for k, v in states.items() if v) + ".",
-        "",
-    ]
-    running = running_trials(study)
-    if running:
-        lines += [f"{len(running)} trial(s) RUNNING, as of this report:", ""]
-        lines += [f"- {line}" for line in running] + [""]
-        if log is not None:
-            log(f"{len(running)} trial(s) of study {study_name!r} RUNNING:")
-            for line in running:
-                log(f"  {line}")
-    if sweep is not None:
-        seeds = sweep["train_seeds"]
-        lines += [
-            f"Base config `{sweep['base']}` ({sweep['env_id']}), {sweep['n_timesteps']} timesteps per run, "
-            f"training seeds {seeds if seeds is not None else 'searched'}, {sweep['episodes']} held-out "
-            f"evaluation episodes per run. Objective: success_rate + {sweep['return_weight']:g} · "
-            f"tanh(mean_return / {sweep['return_scale']:g}), means over the training seeds.",
-            "",
-        ]
-
-    for path in (out / "best_config.yaml", out / "optimization_history.png", out / "param_importances.png"):
-        path.unlink(missing_ok=True)
-    if complete and sweep is not None:
-        raw, best = best_config(study)
-        from agents.config import load_config
-
-        load_config(raw)  # the best config is a valid training config
-        text = (
-            f"# Best trial {best.number} of sweep {study_name!r}: objective {best.value:.4f}, mean success "
-            f"{best.user_attrs.get('success_rate', float('nan')):.3f} over training seeds "
-            f"{[r['seed'] for r in best.user_attrs.get('runs', [])]} at {sweep['n_timesteps']} timesteps.\n"
-            f"# Written by `{command}`; n_timesteps is the base config's full budget.\n"
-        )
-        (out / "best_config.yaml").write_text(text + yaml.safe_dump(raw, sort_keys=False))
-        lines += [
-            f"Best trial: {best.number}, objective {best.value:.4f}, success rate "
-            f"{best.user_attrs.get('success_rate', float('nan')):.3f}, mean return "
-            f"{best.user_attrs.get('mean_return', float('nan')):.3f}; config `best_config.yaml`.",
-            "",
-        ]
-    else:
-        lines += ["No complete trial yet: no best config.", ""]
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        if complete:
-            ax = ovm.plot_optimization_history(study)
-            ax.figure.set_size_inches(7, 4)
-            ax.figure.tight_layout()
-            ax.figure.savefig(out / "optimization_history.png", dpi=120)
-            plt.close(ax.figure)
-            lines += ["Optimization history: `optimization_history.png`.", ""]
-        varying = _varying_params(study, complete)
-        if len(complete) >= 2 and varying:
-            importances = optuna.importance.get_param_importances(study, params=varying)
-            ax = ovm.plot_param_importances(study, params=varying)
-            ax.figure.set_size_inches(7, 4)
-            ax.figure.tight_layout()
-            ax.figure.savefig(out / "param_importances.png", dpi=120)
-            plt.close(ax.figure)
-            lines += [
-                f"Parameter importances (Optuna's fANOVA over {len(complete)} complete trials; "
-                "`param_importances.png`"
-                + ("; with this few trials only a rough guide" if len(complete) < 10 else "")
-                + "):",
-                "",
-                _markdown_table(
-                    [{"param": k, "importance": v} for k, v in importances.items()], ["param", "importance"]
-                ),
-            ]
-        else:
-            lines += [
-                f"No parameter importances: they need at least 2 complete trials whose parameters vary "
-                f"({len(complete)} complete, varying: {varying or 'none'}).",
-                "",
-            ]
-    lines += [
-        "Files: `trials.csv` and `trials.md` (every trial), `best_config.yaml` (a ready `configs/ppo` "
-        "file), the plots above.",
-        "",
-    ]
-    (out / "README.md").write_text("\n".join(lines))
-    return out

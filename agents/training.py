@@ -46,6 +46,7 @@ from agents.config import (  # noqa: F401  (the names scripts import from here)
     read_yaml,
     wrapper_specs,
 )
+from agents.curves import plot_learning_curve
 from agents.run_files import (  # noqa: F401  (the names scripts import from here)
     NORMALIZER_FIELDS,
     RUN_FILES,
@@ -409,6 +410,110 @@ def _start_from(model, venv, run_dir: Path) -> None:
         venv.obs_rms, venv.ret_rms = saved["obs_rms"], saved["ret_rms"]
 
 
+def _checked_config(config, seed: int | None, n_timesteps: int | None) -> TrainConfig:
+    """``config`` loaded, with the ``seed`` and ``n_timesteps`` overrides checked and applied."""
+    cfg = load_config(config)
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        cfg.hyperparams["seed"] = seed
+    if n_timesteps is not None:
+        if isinstance(n_timesteps, bool) or not isinstance(n_timesteps, int) or n_timesteps < 1:
+            raise ValueError(f"n_timesteps must be a positive integer, got {n_timesteps!r}")
+        cfg.hyperparams["n_timesteps"] = n_timesteps
+    return cfg
+
+
+def _resumed_config(cfg: TrainConfig, out: Path, resume: bool, n_timesteps: int | None) -> TrainConfig:
+    """The config of a resumed run as it was started (its ``config.yaml``: its config and
+    seed), to the same total unless ``n_timesteps`` overrides it; else ``cfg``."""
+    if resume and (out / "config.yaml").is_file():
+        saved = load_config(out / "config.yaml")
+        if n_timesteps is not None:
+            saved.hyperparams["n_timesteps"] = n_timesteps
+        return saved
+    return cfg
+
+
+def _load_checkpoint(ck: Path, venv, seed: int):
+    """``(model, state)`` of a run resumed from its ``checkpoints/`` folder ``ck``, the
+    normalizer's statistics loaded into ``venv`` and the sub-envs seeded anew."""
+    from stable_baselines3 import PPO
+
+    state = json.loads((ck / "state.json").read_text())
+    model = PPO.load(ck / "model.zip", env=venv, device="cpu")
+    if (ck / "vecnormalize.pkl").is_file():
+        saved_norm = read_normalizer(ck / "vecnormalize.pkl")
+        venv.obs_rms, venv.ret_rms = saved_norm["obs_rms"], saved_norm["ret_rms"]
+    # new episodes after the restart: seed the sub-envs apart from the first run's
+    venv.seed(seed + 1_000_003 * (1 + state["num_timesteps"]))
+    model.set_random_seed(seed + state["num_timesteps"])
+    return model, state
+
+
+def _new_model(cfg: TrainConfig, venv, seed: int):
+    """``(model, state)`` of a run that starts afresh (from ``init_from``'s weights if set)."""
+    from stable_baselines3 import PPO
+
+    state = {"next_eval": 0, "next_checkpoint": cfg.checkpoint["freq"], "best_success_rate": -1.0,
+             "best_return": -math.inf, "best_timesteps": 0, "evaluations": [], "wall_s": 0.0,
+             "num_timesteps": 0}
+    model = PPO(cfg.hyperparams.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", verbose=0,
+                **ppo_kwargs(cfg))
+    if cfg.init_from is not None:
+        _start_from(model, venv, Path(cfg.init_from.format(seed=seed)))
+    return model, state
+
+
+def _prepare_folder(out: Path, cfg: TrainConfig, stale: list[Path]) -> None:
+    """Clear an unstarted run's ``stale`` files, create ``out`` and write its ``config.yaml``."""
+    for path in stale:
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg.raw, sort_keys=False))
+
+
+def _learn(model, run: _Run, cfg: TrainConfig, total: int, state: dict) -> None:
+    """Train ``model`` to ``total`` steps with the config's numba threads (for this run
+    only), then evaluate (unless the last evaluation is at the last step) and checkpoint."""
+    numba_threads = numba.get_num_threads()  # the push step's, for this run only
+    numba.set_num_threads(min(cfg.numba_threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        remaining = total - model.num_timesteps
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=_RunCallback(run), reset_num_timesteps=False,
+                        progress_bar=False)
+        if not state["evaluations"] or state["evaluations"][-1]["timesteps"] != model.num_timesteps:
+            run.evaluate(model)
+        run.checkpoint(model)
+    finally:
+        numba.set_num_threads(numba_threads)
+        run.close()
+
+
+def _summary(cfg: TrainConfig, seed: int, model, total: int, state: dict, out: Path) -> dict:
+    """What ``summary.json`` says of a finished run: its final and best evaluations."""
+    final = state["evaluations"][-1]
+    return {
+        "config": cfg.raw,
+        "seed": seed,
+        "timesteps": int(model.num_timesteps),
+        "n_timesteps": total,
+        "wall_s": state["wall_s"] + time.time() - state["t0"],
+        "success_rate": final["success_rate"],
+        "mean_return": final["mean_return"],
+        "final": final,
+        "best_success_rate": state["best_success_rate"],
+        "best_mean_return": state["best_return"],
+        "best_timesteps": state["best_timesteps"],
+        "evaluation": cfg.evaluation,
+        "out_dir": str(out),
+    }
+
+
 def train(
     config,
     *,
@@ -434,109 +539,29 @@ def train(
     :returns: the summary written to ``summary.json``.
     """
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
 
-    cfg = load_config(config)
-    if seed is not None:
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-        cfg.hyperparams["seed"] = seed
-    if n_timesteps is not None:
-        if isinstance(n_timesteps, bool) or not isinstance(n_timesteps, int) or n_timesteps < 1:
-            raise ValueError(f"n_timesteps must be a positive integer, got {n_timesteps!r}")
-        cfg.hyperparams["n_timesteps"] = n_timesteps
+    cfg = _checked_config(config, seed, n_timesteps)
     out = Path(out_dir)
     ck = out / "checkpoints"
     from_checkpoint = resume and (ck / "state.json").is_file()
-    if resume and (out / "config.yaml").is_file():
-        # the run as it was started (its config and seed), to the same total unless overridden
-        saved = load_config(out / "config.yaml")
-        if n_timesteps is not None:
-            saved.hyperparams["n_timesteps"] = n_timesteps
-        cfg = saved
+    cfg = _resumed_config(cfg, out, resume, n_timesteps)
     stale = [] if from_checkpoint else _unstarted_run_files(out, resume)
     seed = cfg.seed
     torch.set_num_threads(cfg.torch_threads)
 
     venv = make_vec_env(cfg, seed)
-    if from_checkpoint:
-        state = json.loads((ck / "state.json").read_text())
-        model = PPO.load(ck / "model.zip", env=venv, device="cpu")
-        if (ck / "vecnormalize.pkl").is_file():
-            saved_norm = read_normalizer(ck / "vecnormalize.pkl")
-            venv.obs_rms, venv.ret_rms = saved_norm["obs_rms"], saved_norm["ret_rms"]
-        # new episodes after the restart: seed the sub-envs apart from the first run's
-        venv.seed(seed + 1_000_003 * (1 + state["num_timesteps"]))
-        model.set_random_seed(seed + state["num_timesteps"])
-    else:
-        state = {
-            "next_eval": 0,
-            "next_checkpoint": cfg.checkpoint["freq"],
-            "best_success_rate": -1.0,
-            "best_return": -math.inf,
-            "best_timesteps": 0,
-            "evaluations": [],
-            "wall_s": 0.0,
-            "num_timesteps": 0,
-        }
-        model = PPO(
-            cfg.hyperparams.get("policy", "MlpPolicy"),
-            venv,
-            seed=seed,
-            device="cpu",
-            verbose=0,
-            **ppo_kwargs(cfg),
-        )
-        if cfg.init_from is not None:
-            _start_from(model, venv, Path(cfg.init_from.format(seed=seed)))
+    model, state = _load_checkpoint(ck, venv, seed) if from_checkpoint else _new_model(cfg, venv, seed)
     # the folder is written only once the model stands, so a config PPO refuses leaves none
-    for path in stale:
-        if path.is_dir():
-            shutil.rmtree(path)
-        else:
-            path.unlink()
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(yaml.safe_dump(cfg.raw, sort_keys=False))
+    _prepare_folder(out, cfg, stale)
     total = cfg.n_timesteps
     state["t0"] = time.time()
     model.set_logger(configure(str(out / "tb"), ["tensorboard"]))
     run = _Run(cfg, out, total, on_eval, progress, state)
-    numba_threads = numba.get_num_threads()  # the push step's, for this run only
-    numba.set_num_threads(min(cfg.numba_threads, numba.config.NUMBA_NUM_THREADS))
-    try:
-        remaining = total - model.num_timesteps
-        if remaining > 0:
-            model.learn(
-                total_timesteps=remaining,
-                callback=_RunCallback(run),
-                reset_num_timesteps=False,
-                progress_bar=False,
-            )
-        if not state["evaluations"] or state["evaluations"][-1]["timesteps"] != model.num_timesteps:
-            run.evaluate(model)
-        run.checkpoint(model)
-    finally:
-        numba.set_num_threads(numba_threads)
-        run.close()
+    _learn(model, run, cfg, total, state)
     _save_model(model, venv, out / "model.zip", out / "vecnormalize.pkl")
     venv.close()
-    final = state["evaluations"][-1]
-    summary = {
-        "config": cfg.raw,
-        "seed": seed,
-        "timesteps": int(model.num_timesteps),
-        "n_timesteps": total,
-        "wall_s": state["wall_s"] + time.time() - state["t0"],
-        "success_rate": final["success_rate"],
-        "mean_return": final["mean_return"],
-        "final": final,
-        "best_success_rate": state["best_success_rate"],
-        "best_mean_return": state["best_return"],
-        "best_timesteps": state["best_timesteps"],
-        "evaluation": cfg.evaluation,
-        "out_dir": str(out),
-    }
+    summary = _summary(cfg, seed, model, total, state, out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     plot_learning_curve(out)
     return summary
@@ -561,59 +586,6 @@ def _unstarted_run_files(out: Path, resume: bool) -> list[Path]:
             f"and it holds {foreign}, which a training run does not write; choose another folder"
         )
     return present
-
-
-# ---- the learning curve from the event files -------------------------------------------------
-def read_scalars(tb_dir: str | os.PathLike) -> dict[str, list[tuple[int, float]]]:
-    """Every scalar in the tensorboard event files under ``tb_dir``: ``{tag: [(step, value)]}``."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    scalars: dict[str, dict[int, float]] = {}
-    for events in sorted(Path(tb_dir).rglob("events.out.tfevents.*")):
-        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
-        acc.Reload()
-        for tag in acc.Tags()["scalars"]:
-            for ev in acc.Scalars(tag):
-                scalars.setdefault(tag, {})[int(ev.step)] = float(ev.value)
-    return {tag: sorted(values.items()) for tag, values in scalars.items()}
-
-
-def plot_learning_curve(run_dir: str | os.PathLike) -> Path:
-    """``curve.png``: eval success rate, episode return (train and eval) and length against steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    run_dir = Path(run_dir)
-    s = read_scalars(run_dir / "tb")
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    panels = [
-        (
-            "success rate",
-            [("eval/success_rate", "eval (held-out seeds)"), ("rollout/success_rate", "training episodes")],
-        ),
-        ("episode return", [("eval/mean_return", "eval"), ("rollout/ep_rew_mean", "training")]),
-        ("pushes per episode", [("eval/mean_length", "eval"), ("rollout/ep_len_mean", "training")]),
-    ]
-    for ax, (title, series) in zip(axes, panels, strict=True):
-        for tag, label in series:
-            if tag in s:
-                steps, values = zip(*s[tag], strict=True)
-                ax.plot(
-                    steps, values, label=label, marker="o" if tag.startswith("eval") else None, markersize=3
-                )
-        ax.set_title(title)
-        ax.set_xlabel("timesteps")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    axes[0].set_ylim(-0.03, 1.03)
-    fig.suptitle(f"{run_dir}", fontsize=9)
-    fig.tight_layout()
-    path = run_dir / "curve.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def ppo_signature_keys() -> set[str]:

@@ -21,7 +21,7 @@ Run:
   scheduler`` and ``dask worker ADDRESS --nthreads 1`` processes on any machines;
   ``local:N`` for N worker processes here), the same rows as a local run; finished shards
   are kept under ``OUT/cells/shards/`` and a rerun sends only the missing ones
-  (docs/distributed.md, :mod:`agents.distributed`).
+  (docs/distributed.md, :mod:`agents.distributed_benchmark`).
 """
 
 from __future__ import annotations
@@ -46,7 +46,8 @@ from agents.benchmark import (
     stored_rows,
     write_outputs,
 )
-from agents.distributed import environment_fingerprint, parse_scheduler, shard_dir
+from agents.distributed import environment_fingerprint, parse_scheduler
+from agents.distributed_benchmark import shard_dir
 from agents.registry import load_agent, parse_spec
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
@@ -85,8 +86,9 @@ def committed_ppo(sets, every_seed: bool = False, kind: str = "ppo") -> tuple[li
 
 
 def cluster_notes(cluster: dict) -> list[str]:
-    """The report's notes on a run on a Dask cluster (:func:`agents.distributed.run_cells_distributed`'s
-    ``info``): where the episodes ran and the workers' warm-up, apart from the episodes' times."""
+    """The report's notes on a run on a Dask cluster
+    (:func:`agents.distributed_benchmark.run_cells_distributed`'s ``info``): where the episodes
+    ran and the workers' warm-up, apart from the episodes' times."""
     workers = cluster["workers"]
     hosts = sorted({w["host"] for w in workers.values()})
     warm = [w["warm_up_s"] for w in workers.values()]
@@ -215,7 +217,7 @@ def main(argv=None) -> int:
     resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
     cluster: dict = {}
     if args.scheduler:
-        from agents.distributed import run_cells_distributed
+        from agents.distributed_benchmark import run_cells_distributed
 
         results = run_cells_for_script(cells, cells_dir, run=run_cells_distributed, scheduler=args.scheduler,
                                        chunk_size=args.chunk_size, info=cluster)

@@ -7,7 +7,7 @@
 One cell (default: ``planner:4x`` on the ``2x`` set from the paper's region, about 0.16 s an
 episode on one thread) is run from an empty store by the local serial run (``agents.benchmark.run_cells``,
 one process on one numba thread, as each worker: the reference) and then on ``local:N`` for
-each N, through ``agents.distributed.run_cells_distributed`` as ``scripts/benchmark.py
+each N, through ``agents.distributed_benchmark.run_cells_distributed`` as ``scripts/benchmark.py
 --scheduler`` runs it.
 On each cluster a first pass on other seeds warms the workers up (their compile-cache load
 and agent warm-up, timed apart); the measured pass is then the steady state: the client
@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 from agents import benchmark as bm
-from agents import distributed as dd
+from agents.distributed_benchmark import run_cells_distributed
 
 OUT = Path("results/distributed_throughput")
 SEED_START = 100_000_000
@@ -52,12 +52,12 @@ def measure_cluster(workers: int, cell, warm_cell, root: Path) -> tuple[dict, li
     try:
         quiet = lambda message: None  # noqa: E731
         warm: dict = {}
-        dd.run_cells_distributed([warm_cell], root / f"warm{workers}", cluster.scheduler_address,
-                                 progress=False, log=quiet, info=warm)
+        run_cells_distributed([warm_cell], root / f"warm{workers}", cluster.scheduler_address,
+                              progress=False, log=quiet, info=warm)
         info: dict = {}
         t0 = time.perf_counter()
-        rows = dd.run_cells_distributed([cell], root / f"run{workers}", cluster.scheduler_address,
-                                        progress=False, log=quiet, info=info)[cell]
+        rows = run_cells_distributed([cell], root / f"run{workers}", cluster.scheduler_address,
+                                     progress=False, log=quiet, info=info)[cell]
         wall_s = time.perf_counter() - t0
     finally:
         cluster.close()

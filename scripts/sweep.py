@@ -20,7 +20,8 @@ in progress is queued again, and the same command continues the study. A worker 
 outright (SIGKILL, a crash) leaves its trial RUNNING until a worker on the same machine
 starts or ends a trial: that one marks it FAIL and queues it again (on PostgreSQL the
 heartbeat does the same across machines); ``--report`` lists RUNNING trials and whether
-their workers are alive. See :mod:`agents.sweeps`.
+their workers are alive. See :mod:`agents.sweeps` (the workers), :mod:`agents.sweep_storage`
+(the storage) and :mod:`agents.sweep_report` (the report).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import sys
 
 import optuna
 
-from agents import sweeps
+from agents import sweep_report, sweep_storage, sweeps
 
 
 def _sigterm(signum, frame):
@@ -68,20 +69,20 @@ def main(argv: list[str] | None = None) -> int:
         if args.report:
             if args.config or args.create or args.n_trials is not None:
                 ap.error("--report takes only --storage and --out")
-            storage = args.storage or sweeps.default_storage(args.report)
-            out = sweeps.write_report(args.report, storage, args.out, command=command)
+            storage = args.storage or sweep_storage.default_storage(args.report)
+            out = sweep_report.write_report(args.report, storage, args.out, command=command)
             print(f"wrote {out}/")
             return 0
         if not args.config:
             ap.error("give a sweep CONFIG (or --report STUDY)")
         config = sweeps.load_sweep_config(args.config)
         name = args.study or config.name
-        storage = args.storage or sweeps.default_storage(name, config.output_dir)
-        rdb = sweeps.is_rdb_url(storage)
+        storage = args.storage or sweep_storage.default_storage(name, config.output_dir)
+        rdb = sweep_storage.is_rdb_url(storage)
         if args.create:
-            sweeps.create_study(config, sweeps.open_storage(storage), name)
+            sweeps.create_study(config, sweep_storage.open_storage(storage), name)
             print(
-                f"study {name!r} is ready in {sweeps.safe_url(storage)}; start workers with\n"
+                f"study {name!r} is ready in {sweep_storage.safe_url(storage)}; start workers with\n"
                 f"  scripts/sweep.py {args.config} --storage URL --study {name}"
             )
             return 0
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, signal.default_int_handler)
         print(
             f"sweep {name!r}: {args.n_trials or config.n_trials} trials, "
-            f"storage {sweeps.safe_url(storage)}, runs in {config.output_dir}/{name}/"
+            f"storage {sweep_storage.safe_url(storage)}, runs in {config.output_dir}/{name}/"
         )
         study = sweeps.run_worker(
             config,
@@ -102,7 +103,9 @@ def main(argv: list[str] | None = None) -> int:
             progress=not args.no_progress,
         )
         report = f"scripts/sweep.py --report {name}" + (
-            f" --storage {sweeps.safe_url(storage)}" if storage != sweeps.default_storage(name) else ""
+            f" --storage {sweep_storage.safe_url(storage)}"
+            if storage != sweep_storage.default_storage(name)
+            else ""
         )
         done = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
         if done:
@@ -117,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("\nstopped.", file=sys.stderr)
         return 130
-    except (ValueError, sweeps.StorageError) as exc:
+    except (ValueError, sweep_storage.StorageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -105,10 +105,10 @@ def child_env(jobs: int, cores: int | None = None) -> dict[str, str]:
 
 
 def cluster_runs(runs: list[tuple[str, int]], root: Path | None = None) -> list:
-    """The runs as tasks (:class:`agents.distributed.TrainingRun`): the config relative to
+    """The runs as tasks (:class:`agents.distributed_training.TrainingRun`): the config relative to
     ``root`` (the working directory, where each task runs), the run folder and log at
     absolute paths (the shared-filesystem model)."""
-    from agents.distributed import TrainingRun
+    from agents.distributed_training import TrainingRun
 
     root = (root or Path.cwd()).resolve()
     models = root / MODELS  # MODELS itself when absolute
@@ -120,14 +120,15 @@ def cluster_runs(runs: list[tuple[str, int]], root: Path | None = None) -> list:
 
 
 def train_on_cluster(scheduler: str, runs: list[tuple[str, int]]) -> int:
-    """Train ``runs`` on the Dask cluster (:func:`agents.distributed.run_training_distributed`);
+    """Train ``runs`` on the Dask cluster (:func:`agents.distributed_training.run_training_distributed`);
     the exit status: 0, 1 (a run failed, or the cluster: a worker, a check), 2 (a bad
     address or config), 130 (interrupted: the runs under way stopped resumable)."""
     import traceback
 
     import yaml
 
-    from agents.distributed import parse_scheduler, run_training_distributed
+    from agents.distributed import parse_scheduler
+    from agents.distributed_training import run_training_distributed
 
     try:
         parse_scheduler(scheduler)

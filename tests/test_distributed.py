@@ -1,4 +1,5 @@
-"""The benchmark and the training campaign on Dask (agents/distributed.py, ``--scheduler``).
+"""The benchmark and the training campaign on Dask (agents/distributed.py,
+distributed_benchmark.py, distributed_training.py; ``--scheduler``).
 
 A real cluster on 127.0.0.1: ``dask scheduler`` and two ``dask worker --nthreads 1``
 processes (no nanny, so that a SIGKILL kills the worker itself), started once for the module
@@ -27,6 +28,8 @@ pytest.importorskip("distributed", reason="dask's distributed is not installed: 
 
 import agents.benchmark as bm  # noqa: E402
 from agents import distributed as dd  # noqa: E402
+from agents import distributed_benchmark as db  # noqa: E402
+from agents import distributed_training as dt  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "scripts" / "benchmark.py"
@@ -193,14 +196,14 @@ def test_scheduler_addresses_and_the_training_env():
     for bad in ("local:0", "tcp://host", "nowhere"):
         with pytest.raises(ValueError):
             dd.parse_scheduler(bad)
-    env = dd.training_env({"PATH": "/bin", "NUMBA_NUM_THREADS": "8"})
+    env = dt.training_env({"PATH": "/bin", "NUMBA_NUM_THREADS": "8"})
     assert {k: env[k] for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")} == {
         "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def test_shards_aim_at_seconds_of_work_and_keep_every_worker_busy(tmp_path):
     cells = bm.make_cells(["random", "planner:paper"], ["paper"], ["paper"], 100, 0)
-    shards = dd._Shards(cells, tmp_path, None)
+    shards = db._Shards(cells, tmp_path, None)
     assert shards.next(4) == (cells[0], list(range(10)))  # FIRST_SHARD before any time is known
     shards._learn(cells[0], [{"episode_s": 0.5}] * 10)  # 0.5 s an episode: 40 episodes in 20 s
     assert len(shards.next(1)[1]) == 40
@@ -208,7 +211,7 @@ def test_shards_aim_at_seconds_of_work_and_keep_every_worker_busy(tmp_path):
     shards._learn(cells[0], [{"episode_s": 0.001}] * 10)
     assert len(shards.next(1)[1]) == 40  # the random cell's last 40; then the planner's, unknown
     assert shards.next(1) == (cells[1], list(range(10)))
-    assert len(dd._Shards(cells, tmp_path, 7).next(4)[1]) == 7  # --chunk-size
+    assert len(db._Shards(cells, tmp_path, 7).next(4)[1]) == 7  # --chunk-size
 
 
 class _FakeClient:
@@ -257,7 +260,7 @@ def test_a_resumed_client_skips_its_stored_shards(cluster, script, local_run, tm
     rows = bm.run_chunk(*stored)
     for row in rows:
         row["episode_s"] = 123.0  # a mark: these rows are read back, not run again
-    bm.write_rows(dd.shard_path(stored[0], out / "cells", stored[1]), rows)
+    bm.write_rows(db.shard_path(stored[0], out / "cells", stored[1]), rows)
     assert script.main([*RUN, *CHUNK, "--scheduler", cluster.address, "--out", str(out)]) == 0
     assert "1 shard(s) of 1 cell(s) already stored" in capsys.readouterr().err
     doc = json.loads((out / "summary.json").read_text())
@@ -300,7 +303,7 @@ def test_a_harness_failure_on_a_worker_stops_the_run(cluster, tmp_path):
     (cell,) = bm.make_cells(["random"], ["4x"], ["wide"], 4, 0)
     wrong = bm.Cell(**{**cell.__dict__, "fingerprint": "0123456789"})  # other model files on the workers
     with pytest.raises(bm.HarnessError, match="agent 'random' differs from the client's") as info:
-        dd.run_cells_distributed([wrong], tmp_path / "cells", cluster.address, chunk_size=2, progress=False,
+        db.run_cells_distributed([wrong], tmp_path / "cells", cluster.address, chunk_size=2, progress=False,
                                  log=lambda m: None)
     assert "run_shard" in "".join(__import__("traceback").format_exception(info.value))  # the worker's frames
     assert not (tmp_path / "cells" / wrong.filename).exists()

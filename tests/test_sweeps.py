@@ -1,4 +1,4 @@
-"""Sweeps on Optuna (agents/sweeps.py, scripts/sweep.py).
+"""Sweeps on Optuna (agents/sweeps.py, sweep_storage.py, sweep_report.py, scripts/sweep.py).
 
 The workers' tests run real training (``configs/ppo/smoke.yaml``, a few seconds per run)
 in separate processes: on the default journal file, and on a real PostgreSQL server
@@ -34,7 +34,7 @@ import pytest
 import yaml
 from optuna.trial import TrialState
 
-from agents import sweep_config, sweeps
+from agents import sweep_config, sweep_report, sweep_storage, sweeps
 from agents.training import load_config
 from meso_gym.schema import ConfigError, field_docs
 
@@ -262,7 +262,7 @@ def test_median_pruner_stops_a_poor_trial(tmp_path):
         )
     )
     storage = str(tmp_path / "j.log")
-    study = sweeps.create_study(config, sweeps.open_storage(storage))
+    study = sweeps.create_study(config, sweep_storage.open_storage(storage))
     for lr in (5e-4, 6e-4, 1e-4, 9e-4):
         study.enqueue_trial({"learning_rate": lr})
     stand_in = StandIn(lambda hp, seed: hp["learning_rate"] * 1000 / 10)  # 0.05 .. 0.09
@@ -308,7 +308,7 @@ def test_ctrl_c_requeues_the_trial_and_the_same_command_continues(tmp_path):
             progress=False,
         )
     assert info.value.requeued == 1
-    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
     assert [t.state for t in study.trials] == [TrialState.COMPLETE, TrialState.FAIL, TrialState.WAITING]
     assert study.trials[2].params == study.trials[1].params
     study = sweeps.run_worker(
@@ -324,17 +324,17 @@ def test_ctrl_c_requeues_the_trial_and_the_same_command_continues(tmp_path):
 
 def test_study_from_another_config_is_refused(tmp_path):
     storage = str(tmp_path / "j.log")
-    sweeps.create_study(sweeps.load_sweep_config(sweep_dict(tmp_path)), sweeps.open_storage(storage))
+    sweeps.create_study(sweeps.load_sweep_config(sweep_dict(tmp_path)), sweep_storage.open_storage(storage))
     other = sweeps.load_sweep_config(sweep_dict(tmp_path, n_timesteps=1024))
     with pytest.raises(ValueError, match="another sweep config.*n_timesteps"):
-        sweeps.create_study(other, sweeps.open_storage(storage))
+        sweeps.create_study(other, sweep_storage.open_storage(storage))
 
 
 def test_report_with_one_trial_has_no_importances(tmp_path):
     config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=1))
     storage = str(tmp_path / "j.log")
     sweeps.run_worker(config, storage, create=True, train_fn=StandIn(lambda hp, s: 0.25), progress=False)
-    out = sweeps.write_report("smoke", storage, tmp_path / "results", command="test")
+    out = sweep_report.write_report("smoke", storage, tmp_path / "results", command="test")
     assert "No parameter importances" in (out / "README.md").read_text()
     assert not (out / "param_importances.png").exists() and (out / "optimization_history.png").is_file()
     best = load_config(yaml.safe_load((out / "best_config.yaml").read_text()))
@@ -360,7 +360,7 @@ def _running_trial(study: optuna.Study, record: dict | None) -> optuna.trial.Fro
 
 def test_worker_state_tells_dead_reused_and_foreign_pids(tmp_path):
     config = sweeps.load_sweep_config(sweep_dict(tmp_path))
-    study = sweeps.create_study(config, sweeps.open_storage(str(tmp_path / "j.log")))
+    study = sweeps.create_study(config, sweep_storage.open_storage(str(tmp_path / "j.log")))
     me = sweeps.process_record(0)
     assert me["pid"] == os.getpid() and me["start_ticks"] is not None  # Linux: /proc
     cases = {
@@ -389,17 +389,17 @@ def test_worker_state_tells_dead_reused_and_foreign_pids(tmp_path):
 def test_lost_trial_on_the_journal_is_failed_and_retried_once(tmp_path):
     config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=2))
     storage = str(tmp_path / "j.log")
-    study = sweeps.create_study(config, sweeps.open_storage(storage))
+    study = sweeps.create_study(config, sweep_storage.open_storage(storage))
     lost = _running_trial(study, {**sweeps.process_record(0), "pid": _dead_pid(), "start_ticks": None})
     # the report flags it, and changes nothing
     said = []
-    out = sweeps.write_report("smoke", storage, tmp_path / "results", command="test", log=said.append)
+    out = sweep_report.write_report("smoke", storage, tmp_path / "results", command="test", log=said.append)
     readme = (out / "README.md").read_text()
     assert f"trial {lost.number} (worker {lost.user_attrs['worker']}" in readme and "gone" in readme
     assert said[0] == "1 trial(s) of study 'smoke' RUNNING:" and "gone" in said[1]
     assert sweeps._frozen(study, lost.number).state == TrialState.RUNNING
     # a second process's storage fails it first: this one finds nothing to do
-    other = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    other = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
     assert sweeps.recover_lost_trials(other, config.heartbeat) == [lost.number]
     assert sweeps.recover_lost_trials(study, config.heartbeat) == []
     waiting = study.get_trials(states=(TrialState.WAITING,))
@@ -424,7 +424,7 @@ def test_worker_at_the_cap_recovers_a_trial_lost_meanwhile(tmp_path):
 
     def stand_in(config, **kwargs):
         if not lost:
-            study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+            study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
             lost.append(_running_trial(study, dead).number)
         return inner(config, **kwargs)
 
@@ -473,9 +473,9 @@ def test_report_of_a_missing_study_creates_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
     # a journal that exists but holds another study: named, and nothing written
     storage = str(tmp_path / "j.log")
-    sweeps.create_study(sweeps.load_sweep_config(sweep_dict(tmp_path)), sweeps.open_storage(storage))
+    sweeps.create_study(sweeps.load_sweep_config(sweep_dict(tmp_path)), sweep_storage.open_storage(storage))
     with pytest.raises(ValueError, match=r"no study 'nosuch' in .*j\.log; it holds \['smoke'\]"):
-        sweeps.write_report("nosuch", storage, tmp_path / "results")
+        sweep_report.write_report("nosuch", storage, tmp_path / "results")
     assert not (tmp_path / "results").exists()
 
 
@@ -488,11 +488,11 @@ def _closed_port() -> int:
 
 def test_unreachable_storage_is_a_clear_error(tmp_path):
     url = f"postgresql+psycopg://sweeper:secret@127.0.0.1:{_closed_port()}/optuna"
-    with pytest.raises(sweeps.StorageError, match="cannot open storage") as info:
-        sweeps.open_storage(url)
+    with pytest.raises(sweep_storage.StorageError, match="cannot open storage") as info:
+        sweep_storage.open_storage(url)
     assert "secret" not in str(info.value)
-    with pytest.raises(sweeps.StorageError, match="driver is not installed"):
-        sweeps.open_storage("mysql+mysqldb://u@127.0.0.1/db")
+    with pytest.raises(sweep_storage.StorageError, match="driver is not installed"):
+        sweep_storage.open_storage("mysql+mysqldb://u@127.0.0.1/db")
     done = subprocess.run(
         [sys.executable, str(SCRIPT), str(write_sweep(tmp_path)), "--storage", url],
         capture_output=True,
@@ -510,18 +510,18 @@ def test_rdb_worker_needs_the_study_created(tmp_path, postgres_url):
     assert done.returncode == 2 and "does not exist" in done.stderr and "--create" in done.stderr
     done = subprocess.run(run + ["--create"], capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(postgres_url))
+    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(postgres_url))
     assert study.user_attrs["sweep"]["n_timesteps"] == 2048 and study.trials == []
 
 
 _AT_ONCE = """
 import sys, time
-from agents import sweeps
+from agents import sweep_storage, sweeps
 url, start_at, path = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 config = sweeps.load_sweep_config(path)
 while time.time() < start_at:  # every process past its imports, then all at the same moment
     pass
-sweeps.create_study(config, sweeps.open_storage(url, config.heartbeat))
+sweeps.create_study(config, sweep_storage.open_storage(url, config.heartbeat))
 print(f"ready {time.time() - start_at:.3f} s after the start")
 """
 
@@ -544,7 +544,7 @@ def test_storages_opened_all_at_once_on_a_fresh_database(tmp_path, postgres_url)
     ]
     outs = [p.communicate(timeout=120)[0] for p in procs]
     assert [p.returncode for p in procs] == [0] * 4, outs
-    storage = sweeps.open_storage(postgres_url)
+    storage = sweep_storage.open_storage(postgres_url)
     assert optuna.get_all_study_names(storage) == ["smoke"]
     assert optuna.load_study(study_name="smoke", storage=storage).user_attrs["sweep"]["name"] == "smoke"
 
@@ -575,7 +575,7 @@ def test_two_workers_on_the_local_journal(tmp_path):
     workers = [_worker(path, storage, tmp_path) for _ in range(2)]
     for w in workers:
         _finish(w)
-    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
     done = check_exactly_once(study, 4)
     assert sum(not t.user_attrs.get("over_cap") for t in study.trials) == 4
     for n, t in done.items():
@@ -631,7 +631,7 @@ def test_four_workers_started_at_once_on_a_fresh_database_all_run(tmp_path, post
     ]
     outs = [_finish(w) for w in workers]
     assert all("is ready in" in out for out in outs), outs
-    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(postgres_url))
+    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(postgres_url))
     check_exactly_once(study, 4)
 
 
@@ -664,7 +664,7 @@ def test_ctrl_c_stops_a_worker_cleanly(tmp_path, signum):
     while not Path(storage).exists():
         assert time.monotonic() < deadline and worker.poll() is None
         time.sleep(0.1)
-    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
     number = _wait_mid_trial(study, worker)
     worker.send_signal(signum)
     out, _ = worker.communicate(timeout=60)
@@ -685,7 +685,7 @@ def test_killed_worker_trial_is_retried_on_the_journal(tmp_path):
     while not Path(storage).exists():
         assert time.monotonic() < deadline and victim.poll() is None
         time.sleep(0.1)
-    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(storage))
+    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
     killed = _wait_mid_trial(study, victim)
     os.kill(victim.pid, signal.SIGKILL)
     victim.wait(timeout=30)
@@ -731,7 +731,7 @@ def test_killed_worker_trial_is_retried_on_postgres(tmp_path, postgres_url):
         capture_output=True,
         cwd=tmp_path,
     )
-    study = optuna.load_study(study_name="smoke", storage=sweeps.open_storage(postgres_url))
+    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(postgres_url))
     survivor, victim = _worker(path, postgres_url, tmp_path), _worker(path, postgres_url, tmp_path)
     killed = _wait_mid_trial(study, victim)
     os.kill(victim.pid, signal.SIGKILL)

@@ -23,6 +23,7 @@ import yaml
 
 import meso_gym  # noqa: F401
 from agents import config, run_files
+from agents.curves import read_scalars
 from agents.ppo_agent import PPOAgent, load_ppo_agent
 from agents.training import (
     PPO_KEYS,
@@ -32,7 +33,6 @@ from agents.training import (
     make_vec_env,
     ppo_signature_keys,
     read_normalizer,
-    read_scalars,
     train,
 )
 from meso_gym.action_frames import GoalFrameAction, GoalFrameCodec
@@ -577,11 +577,21 @@ def test_train_all_shares_the_cores_among_the_runs_numba_threads(monkeypatch):
 
 def test_train_all_v2_campaign_names_the_v2_configs(tmp_path, monkeypatch):
     script = load_script("train_all")
-    monkeypatch.setattr(script, "SUFFIX", "-v2")
+    monkeypatch.setattr(script, "PATTERN", script.CAMPAIGNS["v2"][0])
     monkeypatch.setattr(script, "MODELS", tmp_path)
     assert script.parse_runs("paper:0-1") == [("paper", 0), ("paper", 1)]
     assert "configs/ppo/paper-v2.yaml" in script.command("paper", 0)
     with pytest.raises(ValueError, match="smoke-v2.yaml"):
+        script.parse_runs("smoke:0")
+
+
+def test_train_all_hybrid_campaign_names_the_hybrid_configs(tmp_path, monkeypatch):
+    script = load_script("train_all")
+    monkeypatch.setattr(script, "PATTERN", script.CAMPAIGNS["hybrid"][0])
+    monkeypatch.setattr(script, "MODELS", tmp_path)
+    assert script.parse_runs("4x:0") == [("4x", 0)]
+    assert "configs/ppo/hybrid-4x.yaml" in script.command("4x", 0)
+    with pytest.raises(ValueError, match="hybrid-smoke.yaml"):
         script.parse_runs("smoke:0")
 
 

@@ -50,9 +50,9 @@ def cell_table(summary: Sequence[dict]) -> list[str]:
     return lines
 
 
-def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], matrices: dict,
-                 results: dict[Cell, list[dict]], plots: Sequence[str]) -> list[str]:
-    """The markdown report."""
+def _intro_lines(meta: dict, summary: Sequence[dict]) -> list[str]:
+    """The report's title and opening: the command, the run, the env, CPU time, notes and
+    the cells that measured nothing."""
     lines = ["# Benchmark: the planner against PPO and baselines", "",
              f"Command: `{meta['command']}`", "",
              f"Wall time {meta['wall_s']:.0f} s with {meta['workers']} worker process(es)"
@@ -80,25 +80,32 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
         lines += [f"**{len(errored)} cell(s) measured nothing: every episode ended in an agent error** "
                   "(see Agent errors below): " + ", ".join(
                       f"`{s['agent']}` on {s['test_set']}/{s['init']}" for s in errored) + ".", ""]
-    lines += ["## Success by cell", "",
-              "Rates with Wilson 95 % intervals; pushes and elapsed time over the successes; "
-              "`jams`: jammed pushes; decision time: wall time of each `predict` call, measured "
-              "in the workers (contended on a shared machine).", "", *cell_table(summary), ""]
-    lines += [f"![{p}]({p})" for p in plots if p == "rates.png"] + [""]
-    if tests:
-        lines += ["## Paired comparisons (exact McNemar)", "",
-                  "On the common seeds of a cell: `a only` episodes solved by `a` and not by "
-                  "`b`, `b only` the reverse; two-sided exact McNemar test "
-                  f"(`binomtest(a_only, a_only + b_only, 0.5)`). The {len(tests)} tests of this "
-                  "report are one family: `p (Holm)` is the Holm–Bonferroni adjusted p-value, the "
-                  "one to compare with α (the raw `p` of one test among many is not).", "",
-                  "| test set | init | a | b | pairs | both | a only | b only | neither | p | p (Holm) |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
-        for t in tests:
-            lines.append(f"| {t['test_set']} | {t['init']} | {t['a']} | {t['b']} | {t['pairs']} | "
-                         f"{t['both']} | {t['a_only']} | {t['b_only']} | {t['neither']} | "
-                         f"{t['p_value']:.3g} | {t['p_holm']:.3g} |")
-        lines.append("")
+    return lines
+
+
+def _mcnemar_lines(tests: Sequence[dict]) -> list[str]:
+    """The section of the paired comparisons (none without tests)."""
+    if not tests:
+        return []
+    lines = ["## Paired comparisons (exact McNemar)", "",
+             "On the common seeds of a cell: `a only` episodes solved by `a` and not by "
+             "`b`, `b only` the reverse; two-sided exact McNemar test "
+             f"(`binomtest(a_only, a_only + b_only, 0.5)`). The {len(tests)} tests of this "
+             "report are one family: `p (Holm)` is the Holm–Bonferroni adjusted p-value, the "
+             "one to compare with α (the raw `p` of one test among many is not).", "",
+             "| test set | init | a | b | pairs | both | a only | b only | neither | p | p (Holm) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for t in tests:
+        lines.append(f"| {t['test_set']} | {t['init']} | {t['a']} | {t['b']} | {t['pairs']} | "
+                     f"{t['both']} | {t['a_only']} | {t['b_only']} | {t['neither']} | "
+                     f"{t['p_value']:.3g} | {t['p_holm']:.3g} |")
+    lines.append("")
+    return lines
+
+
+def _matrix_lines(matrices: dict, plots: Sequence[str]) -> list[str]:
+    """The train × test sections: PPO by training set, the planner by the set it is built for."""
+    lines: list[str] = []
     for kind, title in (("ppo", "PPO by training set"),
                         ("planner", "the planner by the set it is built for")):
         m = matrices.get(kind) or {}
@@ -118,43 +125,76 @@ def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], mat
             lines.append("")
         if "train_test.png" in plots:
             lines += ["![train_test.png](train_test.png)", ""]
+    return lines
+
+
+def _seed_spread_lines(summary: Sequence[dict]) -> list[str]:
+    """The section of PPO's success across training seeds (none without several seeds)."""
     spread = seed_spread(summary)
-    if spread:
-        lines += ["## PPO across training seeds", "",
-                  "Success of each committed training seed (`ppo:<set>:seed<k>`, "
-                  "`ppo-v2:<set>:seed<k>`), with the "
-                  "median and range over seeds.", "",
-                  "| agent (trained on) | test set | init | seeds | rates | median | range |",
-                  "|---|---|---|---|---|---|---|"]
-        for g in spread:
-            lines.append(f"| {g.get('agent', 'ppo:' + g['train_set'])} | {g['test_set']} | {g['init']} | "
-                         f"{', '.join(map(str, g['seeds']))} | "
-                         f"{', '.join(f'{r:.3f}' for r in g['rates'])} | {g['median']:.3f} | "
-                         f"[{g['min']:.3f}, {g['max']:.3f}] |")
-        lines.append("")
-    lines += ["## Final errors", "",
-              "Distance of the final true centre from the slot and orientation error (mod π), "
-              "over all episodes of the cell.", "",
-              "| agent | test set | init | position µm (median / p90) | angle ° (median / p90) |",
-              "|---|---|---|---|---|"]
+    if not spread:
+        return []
+    lines = ["## PPO across training seeds", "",
+             "Success of each committed training seed (`ppo:<set>:seed<k>`, "
+             "`ppo-v2:<set>:seed<k>`), with the "
+             "median and range over seeds.", "",
+             "| agent (trained on) | test set | init | seeds | rates | median | range |",
+             "|---|---|---|---|---|---|---|"]
+    for g in spread:
+        lines.append(f"| {g.get('agent', 'ppo:' + g['train_set'])} | {g['test_set']} | {g['init']} | "
+                     f"{', '.join(map(str, g['seeds']))} | "
+                     f"{', '.join(f'{r:.3f}' for r in g['rates'])} | {g['median']:.3f} | "
+                     f"[{g['min']:.3f}, {g['max']:.3f}] |")
+    lines.append("")
+    return lines
+
+
+def _final_error_lines(summary: Sequence[dict], plots: Sequence[str]) -> list[str]:
+    """The section of the final position and angle errors."""
+    lines = ["## Final errors", "",
+             "Distance of the final true centre from the slot and orientation error (mod π), "
+             "over all episodes of the cell.", "",
+             "| agent | test set | init | position µm (median / p90) | angle ° (median / p90) |",
+             "|---|---|---|---|---|"]
     for s in summary:
         p, a = s["position_error_um"], s["angle_error_deg"]
         lines.append(f"| {s['agent']} | {s['test_set']} | {s['init']} | {_fmt(p['median'], '.1f')} / "
                      f"{_fmt(p['p90'], '.1f')} | {_fmt(a['median'], '.2f')} / {_fmt(a['p90'], '.2f')} |")
-    lines += [""] + [f"![{p}]({p})" for p in plots if p == "final_errors.png"] + [""]
+    return lines + [""] + [f"![{p}]({p})" for p in plots if p == "final_errors.png"] + [""]
+
+
+def _agent_error_lines(results: dict[Cell, list[dict]]) -> list[str]:
+    """The section of the episodes an agent's exception ended (none without any)."""
     errors = [(c, r) for c, rows in results.items() for r in rows if r["outcome"] == "agent_error"]
-    if errors:
-        lines += ["## Agent errors", "",
-                  "Episodes ended by an exception of the agent (counted as failures); the last "
-                  "line of each traceback, with the seeds (full tracebacks in `episodes.csv`):", ""]
-        grouped: dict[tuple[str, str], list[str]] = {}
-        for c, r in errors:
-            last = r["error"].strip().splitlines()[-1]
-            grouped.setdefault((c.agent, last), []).append(f"{c.test_set}/{c.init}/{r['seed']}")
-        for (agent, last), where in grouped.items():
-            shown = ", ".join(where[:12]) + (f" and {len(where) - 12} more" if len(where) > 12 else "")
-            lines.append(f"* `{agent}`: `{last}` ({len(where)}: {shown})")
-        lines.append("")
+    if not errors:
+        return []
+    lines = ["## Agent errors", "",
+             "Episodes ended by an exception of the agent (counted as failures); the last "
+             "line of each traceback, with the seeds (full tracebacks in `episodes.csv`):", ""]
+    grouped: dict[tuple[str, str], list[str]] = {}
+    for c, r in errors:
+        last = r["error"].strip().splitlines()[-1]
+        grouped.setdefault((c.agent, last), []).append(f"{c.test_set}/{c.init}/{r['seed']}")
+    for (agent, last), where in grouped.items():
+        shown = ", ".join(where[:12]) + (f" and {len(where) - 12} more" if len(where) > 12 else "")
+        lines.append(f"* `{agent}`: `{last}` ({len(where)}: {shown})")
+    lines.append("")
+    return lines
+
+
+def report_lines(meta: dict, summary: Sequence[dict], tests: Sequence[dict], matrices: dict,
+                 results: dict[Cell, list[dict]], plots: Sequence[str]) -> list[str]:
+    """The markdown report."""
+    lines = _intro_lines(meta, summary)
+    lines += ["## Success by cell", "",
+              "Rates with Wilson 95 % intervals; pushes and elapsed time over the successes; "
+              "`jams`: jammed pushes; decision time: wall time of each `predict` call, measured "
+              "in the workers (contended on a shared machine).", "", *cell_table(summary), ""]
+    lines += [f"![{p}]({p})" for p in plots if p == "rates.png"] + [""]
+    lines += _mcnemar_lines(tests)
+    lines += _matrix_lines(matrices, plots)
+    lines += _seed_spread_lines(summary)
+    lines += _final_error_lines(summary, plots)
+    lines += _agent_error_lines(results)
     return lines
 
 
