@@ -4,7 +4,7 @@
 run the single-push kernels, :func:`meso_gym._kernel.push_kernel` (fixed steps) or
 :func:`meso_gym._ode_kernel.push_kernel_ode` (the event-driven ODE integrator), for each
 push of a batch, so each result is bit for bit the single call's;
-:func:`meso_gym.simulator.simulate_pushes` is the interface.
+:func:`meso_gym.batch_simulator.simulate_pushes` is the interface.
 """
 
 from __future__ import annotations

@@ -173,7 +173,7 @@ def before_pushes(speed_index, push_um, unit, speeds_um_s, actuation_um, stop_la
     stopping overshoot, :meth:`~meso_gym.uncertainty.UncertaintySet.stop_overshoots_um`)
     and duration, the probes' placement (:func:`meso_gym._placement.place_batch` with
     the actuation errors ``actuation_um × unit[:, :4]``) and the tips of a push along −x
-    (:func:`meso_gym._batch.tips_batch`, as :func:`meso_gym.simulator.simulate_pushes`
+    (:func:`meso_gym._batch.tips_batch`, as :func:`meso_gym.batch_simulator.simulate_pushes`
     builds them).
 
     :param unit: each push's draws in [-1, 1], shape (M, 8) (``push_unit_draws``).
@@ -427,7 +427,7 @@ def push_step(idx, commands, draws, uniform, state, episode, setup, outcome):
     :param state: ``(true_pose (N, 3), sensed_pose (N, 3), elapsed_s, pushes, jams,
         ended)``, indexed by sub-env.
     :param episode: ``(param_rows (N, 6), geometry (N, 4))``: each sub-env's
-        ``simulator.param_row`` and ``(d4, β, L, W)``.
+        ``batch_simulator.param_row`` and ``(d4, β, L, W)``.
     :param setup: ``(speeds_um_s, actuation_um, stop_latency_s, nominal geometry,
         standoff_um, step_um, record_um, solver, integrator)``.
     :param outcome: :func:`after_pushes`' ``(sensing_scale, push_overhead_s, goal, fov,
@@ -478,7 +478,7 @@ def new_episodes(idx, draws, uniform, bounded, nominal_values, param_low, param_
     test (:func:`python_hypot`, ``meso_gym.task.successes``' operations), the
     observation's ``cos 2θ``, ``sin 2θ``, and the sub-envs' rows of the ``state`` and
     ``episode`` arrays written in place (pushes, time and jams 0; each episode's
-    ``simulator.param_row`` and geometry from its parameters, with ``param_row``'s
+    ``batch_simulator.param_row`` and geometry from its parameters, with ``param_row``'s
     operations).
 
     :param draws: each episode's draws (M, P + 6): the parameters' (P), the pose's (3,

@@ -345,13 +345,7 @@ def _run(pose, params: ModelParams, pusher_um, *, speed_um_s: float, duration_s:
     q0, tips0, present, velocity, dt_req = _validate(
         pose, params, pusher_um, speed_um_s, duration_s, arrangement, stp_um, direction,
         substep_s, record_um, time_constant_s)
-    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
-        raise ValueError(f"iterations must be an int >= 1, got {iterations!r}")
-    if not (math.isfinite(slot_clearance_um) and slot_clearance_um > 0.0):
-        raise ValueError(f"slot_clearance_um must be finite and > 0, got {slot_clearance_um}")
-    if speed_um_s * dt_req > MAX_SUBSTEP_TRAVEL_UM * (1.0 + 1e-9):
-        raise ValueError(f"substep_s × speed_um_s = {speed_um_s * dt_req:.3g} µm of probe travel per "
-                         f"substep; at most {MAX_SUBSTEP_TRAVEL_UM} µm is accepted")
+    _check_run_options(iterations, slot_clearance_um, speed_um_s, dt_req)
     tau = float(time_constant_s)
     n_steps = int(math.ceil(duration_s / dt_req - 1e-9)) if duration_s > 0.0 else 0
     dt = duration_s / n_steps if n_steps else dt_req
@@ -414,7 +408,28 @@ def _run(pose, params: ModelParams, pusher_um, *, speed_um_s: float, duration_s:
         if step % k_record == 0 or step == n_steps:
             samples.append(last_ok)
 
-    result = PushResult(
+    result = _samples_result(samples, tips0, present, velocity, params, arrangement, jam=jam,
+                             n_steps=step, max_pen=max_pen, step_um=travel_per_step)
+    return result, scene, max_wall_force
+
+
+def _check_run_options(iterations, slot_clearance_um: float, speed_um_s: float, dt_req: float) -> None:
+    """:func:`_run`'s checks beyond :func:`_validate`'s, with its messages."""
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
+        raise ValueError(f"iterations must be an int >= 1, got {iterations!r}")
+    if not (math.isfinite(slot_clearance_um) and slot_clearance_um > 0.0):
+        raise ValueError(f"slot_clearance_um must be finite and > 0, got {slot_clearance_um}")
+    if speed_um_s * dt_req > MAX_SUBSTEP_TRAVEL_UM * (1.0 + 1e-9):
+        raise ValueError(f"substep_s × speed_um_s = {speed_um_s * dt_req:.3g} µm of probe travel per "
+                         f"substep; at most {MAX_SUBSTEP_TRAVEL_UM} µm is accepted")
+
+
+def _samples_result(samples: list[tuple], tips0, present, velocity, params: ModelParams,
+                    arrangement: str, *, jam: Jam | None, n_steps: int, max_pen: float,
+                    step_um: float) -> PushResult:
+    """The :class:`~meso_gym.simulator.PushResult` of :func:`_run`'s samples ``(t, state,
+    (modes, pn, pt, normals))``."""
+    return PushResult(
         times_s=np.array([smp[0] for smp in samples], dtype=float),
         poses=np.array([smp[1][:3] for smp in samples], dtype=float),
         velocities=np.array([smp[1][3:] for smp in samples], dtype=float),
@@ -427,11 +442,10 @@ def _run(pose, params: ModelParams, pusher_um, *, speed_um_s: float, duration_s:
         params=params,
         arrangement=arrangement,
         jam=jam,
-        n_steps=int(step),
+        n_steps=int(n_steps),
         max_penetration_um=float(max_pen),
-        step_um=float(travel_per_step),
+        step_um=float(step_um),
     )
-    return result, scene, max_wall_force
 
 
 def simulate_push_pymunk(

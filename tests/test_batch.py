@@ -1,4 +1,4 @@
-"""The batched push (:func:`meso_gym.simulator.simulate_pushes`) against one call per push."""
+"""The batched push (:func:`meso_gym.batch_simulator.simulate_pushes`) against one call per push."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from meso_gym.batch_simulator import modes_from_mask, simulate_pushes
 from meso_gym.model import ModelParams
-from meso_gym.simulator import modes_from_mask, simulate_push, simulate_pushes
+from meso_gym.simulator import simulate_push
 
 
 def random_pushes(n: int, seed: int):
@@ -132,11 +133,11 @@ def test_default_threads_follow_numba_thread_count(monkeypatch):
     serial kernel); the pushes are the same either way."""
     import numba
 
-    from meso_gym import simulator
+    from meso_gym import batch_simulator
     from meso_gym.planning import primitives as prim
 
     launched = []
-    monkeypatch.setattr(simulator, "call_kernel",
+    monkeypatch.setattr(batch_simulator, "call_kernel",
                         lambda kernel, *a: launched.append(kernel.__name__) or kernel(*a))
     p = random_pushes(12, seed=5)
     before = numba.get_num_threads()
@@ -144,9 +145,9 @@ def test_default_threads_follow_numba_thread_count(monkeypatch):
     try:
         for threads in (1, 2) if numba.config.NUMBA_NUM_THREADS >= 2 else (1,):
             numba.set_num_threads(threads)
-            assert simulator.use_threads(12) is (threads > 1)
-            assert not simulator.use_threads(simulator.PARALLEL_MIN_PUSHES - 1)
-            assert simulator.use_threads(2, prim.PLANNER_PARALLEL_MIN_PUSHES) is (threads > 1)
+            assert batch_simulator.use_threads(12) is (threads > 1)
+            assert not batch_simulator.use_threads(batch_simulator.PARALLEL_MIN_PUSHES - 1)
+            assert batch_simulator.use_threads(2, prim.PLANNER_PARALLEL_MIN_PUSHES) is (threads > 1)
             launched.clear()
             runs[threads] = simulate_pushes(p["poses"], p["params"], p["pushers"], speed_um_s=p["speed"],
                                             duration_s=p["duration"], arrangement=p["arrangement"],

@@ -14,11 +14,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import meso_gym  # noqa: F401
 from meso_gym.action_frames import GoalFrameCodec
+from meso_gym.batch_simulator import simulate_pushes
 from meso_gym.envs import ENV_ID
 from meso_gym.envs.core import PegInHoleState, params_info
 from meso_gym.envs.vector import PegInHoleVecEnv, PegInHoleVectorEnv
 from meso_gym.model import ModelParams
-from meso_gym.simulator import simulate_pushes
 from meso_gym.task import PushCommand, PushCommands, parse_action
 from meso_gym.uncertainty import load_uncertainty_set
 from meso_gym.wrappers import CodecAction, FlatBoxAction, FlatBoxCodec, MultiDiscreteCodec
@@ -230,8 +230,9 @@ def test_before_pushes_and_run_tip_batch_equal_the_numpy_forms_and_simulate_push
     from meso_gym._episode_kernel import before_pushes
     from meso_gym._kernel import STATUS_JAMMED
     from meso_gym._placement import place_batch
+    from meso_gym.batch_simulator import param_row, run_tip_batch
     from meso_gym.envs.config import make_config
-    from meso_gym.simulator import INTEGRATORS, SOLVERS, param_row, run_tip_batch
+    from meso_gym.simulator import INTEGRATORS, SOLVERS
     from meso_gym.task import SPEEDS_UM_S
 
     config = make_config("2x")
@@ -454,11 +455,11 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update(jam):
 def test_array_reset_equals_initial(uncertainty):
     """``EpisodeArrays.reset`` (draws in one call, ``initial_arrays``) gives each
     generator's ``initial`` state, observation and info, bit for bit."""
+    from meso_gym.batch_simulator import param_row
     from meso_gym.envs.batched import EpisodeArrays
     from meso_gym.envs.config import make_config
     from meso_gym.envs.core import initial, observation, step_info
     from meso_gym.envs.peg_in_hole import PegInHoleEnv
-    from meso_gym.simulator import param_row
     from meso_gym.task import in_view, is_success
 
     uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
@@ -510,9 +511,9 @@ def test_python_hypot_equals_math_hypot():
 def _push_step_set_up(n: int, seed: int, jam: str = "free"):
     """``n`` sub-envs' state arrays and push_step's other arguments (2x set, random
     states and commands), as EpisodeArrays holds them."""
+    from meso_gym.batch_simulator import param_row
     from meso_gym.envs.batched import EpisodeArrays
     from meso_gym.envs.config import make_config
-    from meso_gym.simulator import param_row
     from meso_gym.task import FOV_X_UM, GOAL_POSE
 
     config = make_config("2x", max_pushes=3, jam=jam)
@@ -548,7 +549,8 @@ def test_push_step_equals_its_parts(integrator, jam):
 
     from meso_gym import _episode_kernel as ek
     from meso_gym._kernel import STATUS_JAMMED
-    from meso_gym.simulator import INTEGRATORS, SOLVERS, run_tip_batch
+    from meso_gym.batch_simulator import run_tip_batch
+    from meso_gym.simulator import INTEGRATORS, SOLVERS
     from meso_gym.task import SPEEDS_UM_S, goal_distances_um
 
     for step in (ek.push_step, ek.push_step_parallel):

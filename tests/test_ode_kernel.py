@@ -44,8 +44,9 @@ import pytest
 
 from meso_gym import _kernel
 from meso_gym._ode_kernel import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
+from meso_gym.batch_simulator import modes_from_mask
 from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point, rotation
-from meso_gym.simulator import modes_from_mask, simulate_push
+from meso_gym.simulator import simulate_push
 
 PI = math.pi
 TOL_UM, TOL_DEG = 1.0, 0.05

@@ -10,6 +10,7 @@ import pytest
 
 import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
+from meso_gym.planning import pair_rotation as pair
 from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import load_uncertainty_set
@@ -28,8 +29,8 @@ def test_cw_rotation_is_the_mirror_image_of_ccw(planner, pusher, stp, y0, tilt_d
     nominal = planner.nominal.replace(beta=0.0)
     start = np.array([1800.0, y0, 0.5 * math.pi + math.radians(tilt_deg)])
     mirror = np.array([start[0], -start[1], math.pi - start[2]])
-    ccw = prim.predict(start, prim.pair_rotation_command("ccw", pusher, stp, nominal), nominal)
-    cw = prim.predict(mirror, prim.pair_rotation_command("cw", -pusher, -stp, nominal), nominal)
+    ccw = prim.predict(start, pair.pair_rotation_command("ccw", pusher, stp, nominal), nominal)
+    cw = prim.predict(mirror, pair.pair_rotation_command("cw", -pusher, -stp, nominal), nominal)
     a, b = ccw.final_pose, cw.final_pose
     assert abs(a[2] - start[2]) > math.radians(60.0)  # it did rotate
     assert a[0] == pytest.approx(b[0], abs=1.0)
@@ -38,7 +39,7 @@ def test_cw_rotation_is_the_mirror_image_of_ccw(planner, pusher, stp, y0, tilt_d
 
 
 def test_rotation_candidates_respect_the_ranges(planner):
-    cands = prim.rotation_candidates(planner.dv_um, planner.nominal)
+    cands = pair.rotation_candidates(planner.dv_um, planner.nominal)
     assert {c[0] for c in cands} == {"ccw", "cw"}
     for direction, pusher, stp, cmd in cands:
         assert abs(pusher - stp) >= planner.dv_um - 1e-9
@@ -125,7 +126,7 @@ def test_dv_um_is_the_only_thing_it_sets():
     same = Planner(uset, robust=False, dv_um=default.dv_um)
     wider = Planner(uset, robust=False, dv_um=prim.rotation_separation(uset))
     assert [c[3] for c in same._rotations] == [c[3] for c in default._rotations]
-    assert [c[3] for c in wider._rotations] == [c[3] for c in prim.rotation_candidates(wider.dv_um,
+    assert [c[3] for c in wider._rotations] == [c[3] for c in pair.rotation_candidates(wider.dv_um,
                                                                                          uset.nominal)]
     assert not wider._corners and not wider._rotation_cases and not wider._fallback_rotations
     for pose in ([2060.0, 40.0, 0.5 * math.pi + uset.nominal.beta], [2400.0, -300.0, 1.9],

@@ -26,9 +26,9 @@ HOMES = {
     "meso_gym.uncertainty": ["PARAM_FIELDS"],
     "meso_gym.envs.config": ["PegInHoleConfig", "_box_corners", "make_config"],
     "meso_gym.envs.core": [
-        "PegInHoleState", "PushRecord", "PushTrajectory", "check_params", "check_pose", "initial",
-        "observation", "potential", "reward", "sense", "step_info", "terminal", "transition",
-        "truncated"],
+        "PegInHoleState", "check_params", "check_pose", "initial", "observation", "potential",
+        "reward", "sense", "step_info", "terminal", "transition", "truncated"],
+    "meso_gym.envs.records": ["PushRecord", "PushTrajectory"],
     "meso_gym.envs.spaces": ["action_space", "observation_space"],
     "meso_gym.envs.peg_in_hole": ["PegInHoleEnv", "display_available", "parse_reset_options"],
 }

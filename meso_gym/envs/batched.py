@@ -7,7 +7,7 @@ poses, pushes, episode times, jams, the parameters' kernel rows) as arrays, step
 (:meth:`EpisodeArrays.reset`) with whole-batch calls, and builds each sub-env's info
 dict directly from the arrays.
 Each sub-env's :class:`~meso_gym.envs.core.PegInHoleState` (with its
-:class:`~meso_gym.envs.core.PushRecord`) is left pending
+:class:`~meso_gym.envs.records.PushRecord`) is left pending
 (:meth:`~meso_gym.envs.peg_in_hole.PegInHoleEnv._defer_state`) and built only when
 something reads ``env.state``.
 
@@ -64,25 +64,18 @@ from meso_gym._episode_kernel import (
     push_step,
     push_step_parallel,
 )
+from meso_gym.batch_simulator import param_row, run_tip_batch, use_threads
 from meso_gym.envs.config import PARAM_KEYS, PegInHoleConfig, _to_key_units
 from meso_gym.envs.core import (
     PegInHoleState,
-    PushRecord,
-    PushSummary,
     _modes_of_mask,
     _sorted_modes,
     jam_failed,
     params_info,
 )
+from meso_gym.envs.records import PushRecord, PushSummary
 from meso_gym.model import ModelParams
-from meso_gym.simulator import (
-    INTEGRATORS,
-    SOLVERS,
-    call_kernel,
-    param_row,
-    run_tip_batch,
-    use_threads,
-)
+from meso_gym.simulator import INTEGRATORS, SOLVERS, call_kernel
 from meso_gym.task import (
     FOV_X_UM,
     FOV_Y_UM,
@@ -233,7 +226,7 @@ class EpisodeArrays:
         self.jams = np.zeros(n, dtype=np.int64)
         self.e_x = np.zeros(n)  # each episode's e_x: the kernel's forces are divided by it
         self.params: list[_EpisodeParams | None] = [None] * n
-        self.param_rows = np.zeros((n, 6))  # simulator.param_row of each sub-env's params
+        self.param_rows = np.zeros((n, 6))  # batch_simulator.param_row of each sub-env's params
         self.geometry = np.zeros((n, 4))  # d4 µm, β rad, L µm, W µm: what the placement reads
         self.params_info: list[dict[str, float] | None] = [None] * n
         self.ended = np.zeros(n, dtype=np.bool_)
@@ -377,7 +370,7 @@ class EpisodeArrays:
                 origins[i] = pending[i]
 
     def _raise_bad_start(self, idx, speed_index, push_um, dtp_height_um, stp_height_um, use_stp, unit):
-        """Raise :func:`~meso_gym.simulator.run_tip_batch`'s error for the step that
+        """Raise :func:`~meso_gym.batch_simulator.run_tip_batch`'s error for the step that
         :func:`~meso_gym._episode_kernel.push_step` refused (a tip starting inside the
         part): the same placement, then the pushes that name it."""
         config, unc = self.config, self.config.uncertainty

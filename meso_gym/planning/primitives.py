@@ -12,11 +12,10 @@ nominal prediction here is the environment's push without noise.
   half of the y translation (Fig. 7);
 * :func:`rotation_command` — the STP/DTP rotation from ``π/2`` towards ``π``
   (eq. 6–7), with the DTP's bottom tip at the upper right and the STP at the lower left,
-  both ``offset_um`` above the centred set-up of the paper;
-* :func:`pair_rotation_command` and :func:`rotation_candidates` — beyond the paper: the
-  same STP/DTP couple with free tip heights and separation, clockwise (towards ``θ = 0``)
-  as well as counter-clockwise (towards ``π``), so that the rotation's y shift becomes a
-  control (the planner's search picks among them).
+  both ``offset_um`` above the centred set-up of the paper.
+
+Beyond the paper, the same STP/DTP couple with free tip heights and separation, in both
+directions (the planner's rotation search), is :mod:`meso_gym.planning.pair_rotation`.
 """
 
 from __future__ import annotations
@@ -29,21 +28,18 @@ import numpy as np
 
 from meso_gym._ode_kernel import MAX_STEP_PER_STEP_UM
 from meso_gym._placement import place_batch
-from meso_gym.model import ModelParams, dtp_bottom_offset_um
-from meso_gym.planning import properties as props
-from meso_gym.planning._probe_kernel import probe_travels
-from meso_gym.simulator import (
+from meso_gym.batch_simulator import (
     ARRANGEMENT_CODES,
-    DEFAULT_STEP_UM,
     PushBatch,
-    PushResult,
-    call_kernel,
     param_row,
-    simulate_push,
     simulate_pushes,
     simulate_rows,
     use_threads,
 )
+from meso_gym.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.planning import properties as props
+from meso_gym.planning._probe_kernel import probe_travels
+from meso_gym.simulator import DEFAULT_STEP_UM, PushResult, call_kernel, simulate_push
 from meso_gym.task import (
     DTP_HEIGHT_RANGE_UM,
     PROBE_STANDOFF_UM,
@@ -104,7 +100,7 @@ class Case:
         not to be changed in place): ``sensing`` (3), the true ``(d4 µm, β rad, length
         µm, width µm)``, ``dtp_error_um`` (2), ``stp_error_um`` (2), ``overshoot_um``,
         then the kernel's row of the true parameters (6,
-        :func:`meso_gym.simulator.param_row`)."""
+        :func:`meso_gym.batch_simulator.param_row`)."""
         p = self.params  # the columns named by _SENSING … _PARAM_ROW
         return np.array([*np.asarray(self.sensing, float), p.d4, p.beta, p.length, p.width,
                          *np.asarray(self.dtp_error_um, float), *np.asarray(self.stp_error_um, float),
@@ -182,7 +178,7 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
                   trajectories: bool = False, records: bool = False) -> PushBatch:
     """:func:`execute` for ``N`` pushes in one call: the placement compiled
     (:func:`meso_gym._placement.place_batch`, the same operations) and the pushes
-    batched (:func:`~meso_gym.simulator.simulate_pushes`), so each final pose is
+    batched (:func:`~meso_gym.batch_simulator.simulate_pushes`), so each final pose is
     :func:`execute`'s bit for bit, and with ``trajectories`` each push's whole
     :class:`~meso_gym.simulator.PushResult` (sampled every ``record_um``) too.
 
@@ -192,11 +188,11 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
         :class:`Case`.
     :param parallel: on all cores (numba threads); None (the default): from
         :data:`PLANNER_PARALLEL_MIN_PUSHES` pushes up when the process has more than one
-        numba thread (:func:`~meso_gym.simulator.use_threads`), so serial in the
+        numba thread (:func:`~meso_gym.batch_simulator.use_threads`), so serial in the
         benchmark's and the evaluations' worker processes, which limit numba to one
         thread each (the same pushes either way).
     :param integrator: the simulator's (:data:`~meso_gym.simulator.INTEGRATORS`).
-    :param records: keep the records (:meth:`~meso_gym.simulator.PushBatch.record`)
+    :param records: keep the records (:meth:`~meso_gym.batch_simulator.PushBatch.record`)
         without building the :class:`~meso_gym.simulator.PushResult` of each push.
     """
     true = np.ascontiguousarray(true_poses, dtype=float)
@@ -360,16 +356,7 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
         after the last round)."""
     poses = np.asarray(sensed_poses, float).reshape(-1, 3)
     n = poses.shape[0]
-    leads = [None] * n if leads is None else list(leads)
-    if len(lead_offsets_um) != n or len(leads) != n:
-        raise ValueError(f"t2_commands needs one offset and one lead per pose ({n})")
-    tops = np.empty(n)
-    for j, (pose, offset, lead) in enumerate(zip(poses, lead_offsets_um, leads, strict=True)):
-        lead = lead or t2_lead(edge_tilt(pose[2]), nominal.beta)
-        tops[j] = offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta)
-    bad = np.flatnonzero(~((DTP_HEIGHT_RANGE_UM[0] <= tops) & (tops <= DTP_HEIGHT_RANGE_UM[1])))
-    if bad.size:  # make_command's error
-        _outside("dtp_height_um", float(tops[bad[0]]), DTP_HEIGHT_RANGE_UM)
+    tops = _t2_tops(poses, lead_offsets_um, leads, nominal)
     case = nominal_case(nominal)
 
     def rows(js, pushes):  # the t2 pushes of poses js as command arrays
@@ -427,6 +414,23 @@ def t2_commands(sensed_poses, lead_offsets_um, nominal: ModelParams, *, leads=No
     commands = [make_command(top, push, speed_index)
                 for top, push in zip(tops.tolist(), pushes.tolist(), strict=True)]
     return (commands, ends) if with_ends else commands
+
+
+def _t2_tops(poses: np.ndarray, lead_offsets_um, leads, nominal: ModelParams) -> np.ndarray:
+    """The DTP top tip's height of each of :func:`t2_commands`' pushes (its checks, with
+    its messages): the lead's offset, the bottom tip's raised by ``d4 cos β``."""
+    n = poses.shape[0]
+    leads = [None] * n if leads is None else list(leads)
+    if len(lead_offsets_um) != n or len(leads) != n:
+        raise ValueError(f"t2_commands needs one offset and one lead per pose ({n})")
+    tops = np.empty(n)
+    for j, (pose, offset, lead) in enumerate(zip(poses, lead_offsets_um, leads, strict=True)):
+        lead = lead or t2_lead(edge_tilt(pose[2]), nominal.beta)
+        tops[j] = offset if lead == "top" else offset + nominal.d4 * math.cos(nominal.beta)
+    bad = np.flatnonzero(~((DTP_HEIGHT_RANGE_UM[0] <= tops) & (tops <= DTP_HEIGHT_RANGE_UM[1])))
+    if bad.size:  # make_command's error
+        _outside("dtp_height_um", float(tops[bad[0]]), DTP_HEIGHT_RANGE_UM)
+    return tops
 
 
 def _clipped_push(push_um: np.ndarray) -> np.ndarray:
@@ -583,52 +587,3 @@ def step4_bounds(params: ModelParams, beta_max: float, c_p: float, d3_um=None):
     r = math.hypot(params.d1, d3)
     return (r * (math.cos(gamma - beta_max) - math.cos(gamma)) + 2 * c_p,
             r * math.sin(beta_max) + 2 * c_p)
-
-
-def pair_rotation_command(direction: str, pusher_um: float, stp_um: float, nominal: ModelParams,
-                          push_um: float = 1900.0, speed_index: int = FAST) -> PushCommand:
-    """The STP/DTP couple of eq. 6–7 with free heights, in either direction (beyond the
-    paper, which uses the counter-clockwise, centred set-up only).
-
-    ``"ccw"`` (towards ``θ = π``): the DTP's bottom tip pushes at ``pusher_um`` above the
-    sensed centre, its top tip ``d4`` higher; the STP at ``stp_um`` below it. ``"cw"``
-    (towards ``θ = 0``, the mirror image in y): the DTP's top tip pushes at ``pusher_um``
-    and its bottom tip is ``d4`` lower; the STP at ``stp_um`` above it. The heights are
-    relative to the sensed centre (µm); the separation ``|pusher − stp|`` should be at
-    least :func:`rotation_separation`.
-    """
-    if direction == "ccw":
-        top = pusher_um + nominal.d4 * math.cos(nominal.beta)
-    elif direction == "cw":
-        top = pusher_um
-    else:
-        raise ValueError(f"direction must be 'ccw' or 'cw', got {direction!r}")
-    return make_command(top, push_um, speed_index, stp_height_um=stp_um)
-
-
-ROTATION_STP_RANGE_UM = (300.0, 790.0)
-"""Distances of the STP below (ccw) or above (cw) the sensed centre that the planner's
-rotation search tries (µm): up to just inside the part's end (808 µm)."""
-ROTATION_EXTRA_SEPARATION_UM = (0.0, 150.0, 300.0)
-"""Separations beyond :func:`rotation_separation` that the search tries (µm): a wider
-couple stops the rotation earlier (a larger final tilt for the x translation to undo)."""
-
-
-def rotation_candidates(dv_um: float, nominal: ModelParams, *, stp_step_um: float = 35.0,
-                        max_pusher_um: float = 600.0) -> list[tuple[str, float, float, PushCommand]]:
-    """The rotation set-ups the planner's search tries (beyond the paper):
-    ``(direction, pusher_um, stp_um, command)`` for both directions, the STP at
-    :data:`ROTATION_STP_RANGE_UM` from the centre every ``stp_step_um``, the pusher
-    ``dv_um`` plus :data:`ROTATION_EXTRA_SEPARATION_UM` from it and at most
-    ``max_pusher_um`` from the centre (so that the DTP's other tip, ``d4`` beyond it, stays
-    within the environment's ±1200 µm)."""
-    lo, hi = ROTATION_STP_RANGE_UM
-    out = []
-    for dist in np.arange(lo, hi + 1e-9, stp_step_um):
-        for extra in ROTATION_EXTRA_SEPARATION_UM:
-            pusher = dv_um + extra - dist  # ccw: bottom tip above the centre by this
-            if pusher > max_pusher_um:
-                continue
-            out.append(("ccw", pusher, -dist, pair_rotation_command("ccw", pusher, -dist, nominal)))
-            out.append(("cw", -pusher, dist, pair_rotation_command("cw", -pusher, dist, nominal)))
-    return out

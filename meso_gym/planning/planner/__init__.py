@@ -30,7 +30,7 @@ uncertainty set's bounds and the nominal parameters:
 Beyond the paper, a look-ahead search (:meth:`Planner.search`) replaces steps 1–2
 wherever the paper's rotation does not reach the goal (large y errors, tilted starts):
 from the sensed pose it simulates, on the nominal model, every rotation set-up of
-:func:`~meso_gym.planning.primitives.rotation_candidates` (clockwise towards ``θ = 0`` as
+:func:`~meso_gym.planning.pair_rotation.rotation_candidates` (clockwise towards ``θ = 0`` as
 well as counter-clockwise towards ``π``, STP and DTP heights free) followed by the x
 translation, and, when none is robust within :attr:`Planner.search_good_um`, each of
 :meth:`Planner.pre_rotation_pushes` (the aligning t2, Lemma 1 tilts) and of
@@ -76,6 +76,7 @@ import numpy as np
 
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
+from meso_gym.planning.pair_rotation import rotation_candidates
 from meso_gym.planning.planner.caches import PushCache, XTranslationCache
 from meso_gym.planning.planner.plans import Decision, RotationPlan
 from meso_gym.planning.planner.rotation import RotationSearch
@@ -145,11 +146,11 @@ class Planner(RotationSearch, YMoves, XTranslation, YCorrections, RobustT2, Look
         self.dv_um = float(dv_um)
         """The rotation's tip separation (µm)."""
         self._beta_bounds = uset.param_bounds.get("beta", (self.nominal.beta, self.nominal.beta))
-        self._rotations = prim.rotation_candidates(self.dv_um, self.nominal)
+        self._rotations = rotation_candidates(self.dv_um, self.nominal)
         self.fallback_dv_um = props.existence_separation(self.nominal) + 2.0
         """The separation of the fallback rotations (µm): jam-free at the nominal μ only."""
         self._fallback_rotations = (
-            prim.rotation_candidates(self.fallback_dv_um, self.nominal)
+            rotation_candidates(self.fallback_dv_um, self.nominal)
             if robust and self.fallback_dv_um < self.dv_um - 10.0 else [])
         self._corners = uset.param_corners() if robust else []
         self._rotation_cases = prim.rotation_check_cases(uset) if robust else []

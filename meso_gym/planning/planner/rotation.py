@@ -1,7 +1,7 @@
 """The planner's rotation (step 2, eq. 6–7): the paper's own set-up with the common
 vertical offset chosen so that the part ends at ``y = 0`` (:meth:`RotationSearch.rotation_offset`),
 and, beyond the paper, the search over every rotation set-up of
-:func:`~meso_gym.planning.primitives.rotation_candidates` (clockwise and
+:func:`~meso_gym.planning.pair_rotation.rotation_candidates` (clockwise and
 counter-clockwise, STP and DTP heights free), each followed by the x translation and
 ranked by :attr:`~meso_gym.planning.planner.plans.RotationPlan.key` in the set's cases
 (:meth:`RotationSearch.best_rotation`).
@@ -46,7 +46,7 @@ class RotationSearch:
     with one y-move tilt, :attr:`y_move_tilts_deg`), for fewer predictions per decision."""
 
     def best_rotation(self, sensed) -> RotationPlan | None:
-        """The rotation set-up (:func:`~meso_gym.planning.primitives.rotation_candidates`)
+        """The rotation set-up (:func:`~meso_gym.planning.pair_rotation.rotation_candidates`)
         whose plan (the rotation, then the x translation) is best in the set's cases
         (:meth:`case_misses`: parameter corners, sensing and placement errors), among
         the :attr:`robust_top_k` nominally best (:class:`RotationPlan`, ordered by
