@@ -10,21 +10,18 @@ the step, and solves for the part's displacement ``Δq`` and the contact impulse
 with ``ρ_i = w_t^iᵀ Δq − t_i·Δtip_i`` the tangential slip of the part relative to tip
 ``i`` over the step, ``n_i`` the contact normal pointing into the part and ``t_i`` its
 left perpendicular. Impulses are scaled by ``1/e_x`` so they are in µm, and ``ε`` is a
-tiny contact compliance (:data:`COMPLIANCE`, relative): it makes statically
+tiny contact compliance (:data:`meso_gym.contact.COMPLIANCE`, relative): it makes statically
 indeterminate contact sets (two sticking tips on one edge) have unique, load-sharing
 forces, and changes the motion by ``ε`` relative (10⁻⁸).
 
-Two solvers for the same LCP:
+Two solvers for the same LCP (:mod:`meso_gym.contact`, shared with the event-driven
+integrator):
 
-* ``SOLVER_MODES`` (fast path): each contact is separated, sticking, or sliding one
-  way or the other; with ``k ≤ 3`` contacts that is ``4^k ≤ 64`` linear systems of size
-  ``≤ 2k``. The previous step's modes are tried first (usually right), then all others.
-  This is complete: if no mode set is consistent the LCP has no solution.
-* ``SOLVER_LEMKE`` (reference): the standard ``4k``-variable LCP in
-  ``(p_n, p_t⁺, p_t⁻, σ)`` solved by :func:`meso_gym.lcp.lemke` at every step. The
-  frictional LCP matrix is copositive but not copositive-plus, so Lemke can end on a
-  ray where a solution exists (seen with a separated contact whose tip slides past);
-  such steps fall back to the complete mode search and are counted
+* ``SOLVER_MODES`` (fast path): the complete mode search,
+  :func:`meso_gym.contact.search_modes`, the previous step's modes tried first.
+* ``SOLVER_LEMKE`` (reference): :func:`meso_gym.contact.solve_lemke` at every step. Lemke
+  can end on a ray where a solution exists (seen with a separated contact whose tip slides
+  past); such steps fall back to the complete mode search and are counted
   (``lemke_fallback_steps``), so a test can tell pure-Lemke runs from the rest.
 
 Step control: the base step is ``step_um`` of probe travel. While no tip is within
@@ -47,10 +44,19 @@ import math
 import numba
 import numpy as np
 
-from meso_gym.lcp import LCP_SOLVED, lemke
+from meso_gym import contact
+from meso_gym.contact import (
+    COMPLIANCE,
+    ROW_PN,
+    ROW_PT,
+    body_motion,
+    delassus,
+    search_modes,
+    set_step_contact,
+    solve_lemke,
+    step_mode,
+)
 
-COMPLIANCE = 1e-8
-"""Relative contact compliance ``ε`` (dimensionless, scaled impulses are in µm)."""
 JAM_PENETRATION = 1e-4
 """A step whose contact forces are so large that the compliance alone lets a tip sink
 deeper than this fraction of the probe's travel in that step (0.2 nm for 2 µm steps;
@@ -120,150 +126,6 @@ def _contact_cs(x, y, c, s, tx, ty, half_l, half_w):
     return gap, nx, ny, rx, ry
 
 
-@numba.njit(cache=True, inline="always")
-def _wdot(U, a, V, b, inv_rho2):
-    """Wrench product ``U[a]ᵀ diag(1, 1, e_x/e_θ) V[b]`` (the scaled Delassus entry)."""
-    return U[a, 0] * V[b, 0] + U[a, 1] * V[b, 1] + inv_rho2 * U[a, 2] * V[b, 2]
-
-
-# The step's solvers allocate nothing, so they are compiled without reference counting:
-# with it every call made an atomic increment and decrement of each array argument, 40 %
-# of a push's time (measured with perf).
-@numba.njit(cache=True, _nrt=False)
-def _gauss_solve(A, b, n):
-    """Solve the leading n×n system in place by Gaussian elimination with partial
-    pivoting; returns False when it is singular to working precision."""
-    for col in range(n):
-        piv = col
-        big = abs(A[col, col])
-        for r in range(col + 1, n):
-            if abs(A[r, col]) > big:
-                big = abs(A[r, col])
-                piv = r
-        if big < 1e-14:
-            return False
-        if piv != col:
-            for k in range(n):
-                A[col, k], A[piv, k] = A[piv, k], A[col, k]
-            b[col], b[piv] = b[piv], b[col]
-        for r in range(col + 1, n):
-            f = A[r, col] / A[col, col]
-            if f != 0.0:
-                for k in range(col, n):
-                    A[r, k] -= f * A[col, k]
-                b[r] -= f * b[col]
-    for col in range(n - 1, -1, -1):
-        acc = b[col]
-        for k in range(col + 1, n):
-            acc -= A[col, k] * b[k]
-        b[col] = acc / A[col, col]
-    return True
-
-
-@numba.njit(cache=True, _nrt=False)
-def _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, max_pen, idx, S, rhs):
-    """Solve the contact LCP assuming per-contact ``modes`` (0 separated, 1 stick,
-    2 slide with ρ ≥ 0 so p_t = −μ p_n, 3 slide with ρ ≤ 0 so p_t = +μ p_n).
-
-    A solution whose forces are so large that the compliance lets a tip sink deeper
-    than ``max_pen`` (µm) is no solution of the rigid model and is rejected, so that the
-    search goes on to the other mode sets before declaring a jam.
-
-    ``A`` is the 2k×2k Delassus matrix (scaled, with compliance) acting on
-    ``(p_n, p_t)``. Fills ``pn``, ``pt``; returns whether the result is consistent.
-    """
-    # unknowns: p_n of each non-separated contact, p_t of each sticking one;
-    # idx, S, rhs are work arrays: row/column in A of each unknown, the system, its rhs
-    nu = 0
-    for i in range(k):
-        if modes[i] != 0:
-            idx[nu] = i
-            nu += 1
-    for i in range(k):
-        if modes[i] == 1:
-            idx[nu] = k + i
-            nu += 1
-    for a in range(nu):
-        row = idx[a]
-        rhs[a] = -(qn[row] if row < k else qt[row - k])
-        for b in range(nu):
-            col = idx[b]
-            val = A[row, col]
-            if col < k and modes[col] >= 2:  # sliding: p_t = ∓μ p_n rides on p_n's column
-                sgn = -1.0 if modes[col] == 2 else 1.0
-                val += sgn * mu * A[row, k + col]
-            S[a, b] = val
-    if nu > 0 and not _gauss_solve(S, rhs, nu):
-        return False
-    for i in range(k):
-        pn[i] = 0.0
-        pt[i] = 0.0
-    for a in range(nu):
-        row = idx[a]
-        if row < k:
-            pn[row] = rhs[a]
-        else:
-            pt[row - k] = rhs[a]
-    for i in range(k):
-        if modes[i] == 2:
-            pt[i] = -mu * pn[i]
-        elif modes[i] == 3:
-            pt[i] = mu * pn[i]
-    # consistency: forces in the cone, gaps open where separated, slip against friction
-    for i in range(k):
-        gap = qn[i]
-        slip = qt[i]
-        for j in range(k):
-            gap += A[i, j] * pn[j] + A[i, k + j] * pt[j]
-            slip += A[k + i, j] * pn[j] + A[k + i, k + j] * pt[j]
-        m = modes[i]
-        if m == 0:
-            if gap < -tol:
-                return False
-        else:
-            if pn[i] < -tol or COMPLIANCE * pn[i] > max_pen:
-                return False
-            if m == 1 and abs(pt[i]) > mu * pn[i] + tol:
-                return False
-            if m == 2 and slip < -tol:
-                return False
-            if m == 3 and slip > tol:
-                return False
-    return True
-
-
-@numba.njit(cache=True)
-def _solve_lemke(k, A, qn, qt, mu, pn, pt):
-    """The same step LCP in the standard form ``z = (p_n, p_t⁺, p_t⁻, σ)`` by Lemke."""
-    n = 4 * k
-    M = np.zeros((n, n))
-    q = np.zeros(n)
-    for i in range(k):
-        for j in range(k):
-            M[i, j] = A[i, j]
-            M[i, k + j] = A[i, k + j]
-            M[i, 2 * k + j] = -A[i, k + j]
-            M[k + i, j] = A[k + i, j]
-            M[k + i, k + j] = A[k + i, k + j]
-            M[k + i, 2 * k + j] = -A[k + i, k + j]
-            M[2 * k + i, j] = -A[k + i, j]
-            M[2 * k + i, k + j] = -A[k + i, k + j]
-            M[2 * k + i, 2 * k + j] = A[k + i, k + j]
-        M[k + i, 3 * k + i] = 1.0
-        M[2 * k + i, 3 * k + i] = 1.0
-        M[3 * k + i, i] = mu
-        M[3 * k + i, k + i] = -1.0
-        M[3 * k + i, 2 * k + i] = -1.0
-        q[i] = qn[i]
-        q[k + i] = qt[i]
-        q[2 * k + i] = -qt[i]
-    z, status = lemke(M, q, 50 * n + 50)
-    for i in range(k):
-        pn[i] = z[i]
-        pt[i] = z[k + i] - z[2 * k + i]
-    return status == LCP_SOLVED
-
-
 @numba.njit(cache=True)
 def _record_arrays(cap):
     """A push record's arrays for ``cap`` samples: times, poses, velocities, modes, normal
@@ -292,6 +154,241 @@ def _starts_inside(q, tips0, tip_present, half_l, half_w):
             if gap < -START_TOLERANCE_UM:
                 return True
     return False
+
+
+# ---- the stages of one step of push_kernel -----------------------------------------------
+@numba.njit(cache=True)
+def _step_length(q, tips0, tip_present, tip_vel, geo, geo_valid, prev_tip_mode, vq, t0, h, grow,
+                 duration_s, hs_cap, speed, step_dt, n_steps, onset_splits, half_l, half_w):
+    """The next step's length ``hs`` (s) from ``t0``: the base step times ``grow`` (two-point
+    sticking), back to the base step before a new contact, one flight to where a tip could
+    first come within reach while none is, or cut at the instant a moving tip lands.
+    Fills ``geo`` (each tip's gap, normal and arm at ``t0``) when not ``geo_valid``.
+
+    :returns: ``(hs, reach, grow, landing, onset_splits)``: ``reach`` (µm) the gap within
+        which a tip can touch over the step, ``landing`` whether the step ends at a landing.
+    """
+    # pure translation (two-point sticking) is exact for any step: let it grow
+    hs = min(h * grow, duration_s - t0, hs_cap)
+    reach = 4.0 * speed * hs + 1.0
+    # no tip within reach: the part is still, so carry the moving tips in one step
+    # to where one could first come within reach (or to the end of the push)
+    free = True
+    newcomer = False  # a tip not yet touching comes within reach
+    nearest_moving = math.inf
+    for i in range(_MAX_TIPS):
+        if tip_present[i]:
+            if not geo_valid:  # each tip's contact geometry at the step's start
+                gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
+                                               tips0[i, 1] + tip_vel[i, 1] * t0, half_l, half_w)
+                geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
+            gap = geo[i, 0]
+            if gap < reach:
+                free = False
+                newcomer = newcomer or prev_tip_mode[i] == 0
+            if tip_vel[i, 0] != 0.0 or tip_vel[i, 1] != 0.0:
+                nearest_moving = min(nearest_moving, gap)
+    if grow > 1 and newcomer:  # back to the base step before a new contact
+        grow = 1
+        hs = min(h, duration_s - t0, hs_cap)
+        reach = 4.0 * speed * hs + 1.0
+    landing = False  # this step ends where a tip lands: store that instant
+    if free:
+        if nearest_moving == math.inf:
+            hs = duration_s - t0
+        else:
+            hs = max(hs, min(duration_s - t0, (nearest_moving - reach) / speed))
+    elif onset_splits < n_steps:
+        # a moving tip about to touch: end the step at the instant it lands, so that
+        # friction acts only from contact on (no drag over the free part of a step)
+        for i in range(_MAX_TIPS):
+            if not tip_present[i] or prev_tip_mode[i] != 0:
+                continue
+            gap, nx, ny, rx, ry = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
+            # closing speed: the tip's, less the part's at that point over the last step
+            vx = tip_vel[i, 0] - (vq[0] - vq[2] * ry)
+            vy = tip_vel[i, 1] - (vq[1] + vq[2] * rx)
+            approach = (nx * vx + ny * vy) * hs
+            if gap > 1e-6 * step_dt and approach > gap and gap / approach * hs > 0.01 * h:
+                hs = gap / approach * hs
+        if hs < min(h * grow, duration_s - t0, hs_cap):
+            onset_splits += 1
+            landing = True
+    return hs, reach, grow, landing, onset_splits
+
+
+@numba.njit(cache=True)
+def _solve_step(q, tips0, tip_present, tip_vel, geo, geo_new, geo_new_known, prev_tip_mode, t1, hs,
+                reach, cw, ci, inc_tip, nrm, lcp_M, lcp_q, lcp_T, lcp_basis, lcp_z, mu, inv_rho2, solver,
+                tol, jam_pen, half_l, half_w):
+    """The contact problem of the step to ``t1`` (:mod:`meso_gym.contact`): the tips within
+    ``reach`` first, all tips again if that let a left-out one end inside the part, whose
+    geometry at the new pose goes to ``geo_new`` (``geo_new_known``) for the next step.
+
+    :returns: ``(ok, k, attempt, dq0, dq1, dq2, c_new, s_new, lemke_fallbacks)``: whether the
+        step has a solution, its ``k`` contacts (``inc_tip``, normals ``nrm``, forces in
+        ``cw``), which try gave it, the displacement (µm, µm, rad), the cosine and sine of
+        the new angle (first try only), and the Lemke steps that fell back to the search.
+    """
+    ok = True
+    k = 0
+    attempt = 0
+    fallbacks = 0
+    dq0 = dq1 = dq2 = 0.0
+    c_new = s_new = 0.0
+    for attempt in range(2):
+        # contacts: tips near the part (all tips if the first try let a far one in)
+        k = 0
+        for i in range(_MAX_TIPS):
+            if not tip_present[i]:
+                continue
+            gap, nx, ny, rx, ry = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
+            if gap < reach or attempt == 1:
+                inc_tip[k] = i
+                nrm[k, 0], nrm[k, 1] = nx, ny
+                set_step_contact(cw, k, gap, nx, ny, rx, ry, tip_vel[i, 0] * hs, tip_vel[i, 1] * hs)
+                k += 1
+        delassus(cw, k, inv_rho2)  # of the scaled impulses (µm), with compliance
+
+        ok = k == 0
+        if k > 0:
+            if solver == SOLVER_LEMKE:
+                ok = solve_lemke(cw, k, mu, lcp_M, lcp_q, lcp_T, lcp_basis, lcp_z)
+                if ok:
+                    for a in range(k):
+                        if COMPLIANCE * cw[ROW_PN, a] > jam_pen:
+                            ok = False  # a compliant solution through a jam
+                if not ok:
+                    fallbacks += 1
+            if not ok:
+                for a in range(k):
+                    ci[contact.IROW_MODES, a] = prev_tip_mode[inc_tip[a]]
+                ok = search_modes(cw, ci, k, mu, tol, jam_pen, False)
+        if not ok:
+            break
+
+        # the step's displacement and the modes it implies
+        dq0, dq1, dq2 = body_motion(cw, k, inv_rho2)
+        if attempt == 1:
+            break
+        # a tip left out must not end the step inside the part; its geometry at the
+        # new pose is kept for the next step's start (the same operations)
+        redo = False
+        c_new, s_new = math.cos(q[2] + dq2), math.sin(q[2] + dq2)
+        for i in range(_MAX_TIPS):
+            geo_new_known[i] = False
+            if not tip_present[i]:
+                continue
+            included = False
+            for a2 in range(k):
+                if inc_tip[a2] == i:
+                    included = True
+            if not included:
+                gap, nx, ny, rx, ry = _contact_cs(q[0] + dq0, q[1] + dq1, c_new, s_new,
+                                                  tips0[i, 0] + tip_vel[i, 0] * t1,
+                                                  tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                geo_new[i, 0], geo_new[i, 1], geo_new[i, 2] = gap, nx, ny
+                geo_new[i, 3], geo_new[i, 4] = rx, ry
+                geo_new_known[i] = True
+                if gap < 0.0:
+                    redo = True
+        if not redo:
+            break
+        for i in range(_MAX_TIPS):
+            geo_new_known[i] = False
+    return ok, k, attempt, dq0, dq1, dq2, c_new, s_new, fallbacks
+
+
+@numba.njit(cache=True)
+def _classify_step(cw, k, inc_tip, prev_tip_mode, step_modes, tol):
+    """Each tip's mode over the solved step (``prev_tip_mode`` 0..3 for the next step's
+    first guess, ``step_modes`` the record's :data:`MODE_NONE`/``STICK``/``SLIDE``); returns
+    the deepest penetration (µm) the step's forces make, the compliance term being part of
+    the solved constraint row."""
+    for i in range(_MAX_TIPS):
+        step_modes[i] = MODE_NONE
+    pen = 0.0
+    for a in range(k):
+        i = inc_tip[a]
+        m, gap_new, _ = step_mode(cw, k, a, tol)
+        pen = max(pen, COMPLIANCE * cw[ROW_PN, a] - gap_new)
+        prev_tip_mode[i] = m
+        if m == 1:
+            step_modes[i] = MODE_STICK
+        elif m >= 2:
+            step_modes[i] = MODE_SLIDE
+    return pen
+
+
+@numba.njit(cache=True)
+def _advance_geometry(q, c_pose, s_pose, tips0, tip_present, tip_vel, t1, geo, geo_new, geo_new_known,
+                      max_pen, half_l, half_w):
+    """Each tip's geometry at the new pose ``q`` and time ``t1`` into ``geo`` (the next
+    step's start; ``geo_new`` where the overlap check already has it); returns the deepest
+    true (nonlinear) penetration so far (µm)."""
+    for i in range(_MAX_TIPS):
+        if tip_present[i]:
+            if geo_new_known[i]:
+                gap = geo_new[i, 0]
+                for f in range(5):
+                    geo[i, f] = geo_new[i, f]
+            else:
+                gap, nx, ny, rx, ry = _contact_cs(q[0], q[1], c_pose, s_pose,
+                                                  tips0[i, 0] + tip_vel[i, 0] * t1,
+                                                  tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
+            max_pen = max(max_pen, -gap)
+    return max_pen
+
+
+@numba.njit(cache=True)
+def _tally_modes(step_modes, last_modes, prev_tip_mode, seen, changed):
+    """Fold an accepted step's modes into ``seen`` (bit ``3 i + m``) and ``last_modes``;
+    a tip out of contact starts the next step separated. :returns: ``(seen, changed)``,
+    ``changed`` true when a tip's mode differs from the last step's (or was given true)."""
+    for i in range(_MAX_TIPS):
+        if step_modes[i] == MODE_NONE:
+            prev_tip_mode[i] = 0
+        seen |= 1 << (3 * i + step_modes[i])
+    for i in range(_MAX_TIPS):
+        if step_modes[i] != last_modes[i]:
+            changed = True
+        last_modes[i] = step_modes[i]
+    return seen, changed
+
+
+@numba.njit(cache=True)
+def _next_grow(step_modes, changed, dq2, speed, hs, grow, max_grow, k):
+    """The next step's multiple of the base step: doubled (up to ``max_grow``) while two
+    tips stick and the part translates rigidly, back to 1 after any other contact step."""
+    n_stick = 0
+    for i in range(_MAX_TIPS):
+        if step_modes[i] == MODE_STICK:
+            n_stick += 1
+        elif step_modes[i] == MODE_SLIDE:
+            n_stick = -_MAX_TIPS
+    if n_stick >= 2 and not changed and abs(dq2) <= 1e-12 * speed * hs:
+        return min(2 * grow, max_grow)  # two-point sticking: the part translates rigidly
+    if k > 0:
+        return 1
+    return grow
+
+
+@numba.njit(cache=True)
+def _store_record(r, t1, q, dq0, dq1, dq2, hs, step_modes, k, inc_tip, cw, nrm, rec_t, rec_q, rec_qdot,
+                  rec_modes, rec_pn, rec_pt, rec_normal):
+    """Record ``r``: the step's end time and pose, its velocity, modes, forces (divided by
+    ``hs``: µm/s) and contact normals."""
+    rec_t[r] = t1
+    rec_q[r] = q
+    rec_qdot[r, 0], rec_qdot[r, 1], rec_qdot[r, 2] = dq0 / hs, dq1 / hs, dq2 / hs
+    rec_modes[r] = step_modes
+    for a in range(k):
+        i = inc_tip[a]
+        rec_pn[r, i] = cw[ROW_PN, a] / hs
+        rec_pt[r, i] = cw[ROW_PT, a] / hs
+        rec_normal[r, i, 0] = nrm[a, 0]
+        rec_normal[r, i, 1] = nrm[a, 1]
 
 
 @numba.njit(cache=True)
@@ -348,28 +445,21 @@ def push_kernel(
                 rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0, _NONE_SEEN, max_force)
 
     inc_tip = np.empty(_MAX_TIPS, np.int64)
-    Wn = np.zeros((_MAX_TIPS, 3))
-    Wt = np.zeros((_MAX_TIPS, 3))
     nrm = np.zeros((_MAX_TIPS, 2))
-    qn = np.zeros(_MAX_TIPS)
-    qt = np.zeros(_MAX_TIPS)
-    A = np.zeros((2 * _MAX_TIPS, 2 * _MAX_TIPS))
-    pn = np.zeros(_MAX_TIPS)
-    pt = np.zeros(_MAX_TIPS)
-    modes = np.zeros(_MAX_TIPS, np.int64)
+    cw = np.zeros((contact.ROWS, 2 * _MAX_TIPS))  # the contact problem (meso_gym.contact)
+    ci = np.zeros((contact.INT_ROWS, 2 * _MAX_TIPS), np.int64)
+    n_lcp = 4 * _MAX_TIPS  # Lemke's work arrays
+    lcp_M, lcp_q, lcp_T = np.zeros((n_lcp, n_lcp)), np.zeros(n_lcp), np.zeros((n_lcp, 2 * n_lcp + 2))
+    lcp_basis, lcp_z = np.zeros(n_lcp, np.int64), np.zeros(n_lcp)
     geo = np.zeros((_MAX_TIPS, 5))  # per tip at the step's start: gap, normal, arm
     geo_valid = False
     geo_new = np.zeros((_MAX_TIPS, 5))  # the left-out tips' geometry at the step's end
     geo_new_known = np.zeros(_MAX_TIPS, np.bool_)
     vq = np.zeros(3)  # the part's velocity over the last step (µm/s, rad/s)
-    work_idx = np.empty(2 * _MAX_TIPS, np.int64)
-    work_S = np.zeros((2 * _MAX_TIPS, 2 * _MAX_TIPS))
-    work_rhs = np.zeros(2 * _MAX_TIPS)
     prev_tip_mode = np.zeros(_MAX_TIPS, np.int64)  # last LCP mode (0..3) of each tip
     step_modes = np.zeros(_MAX_TIPS, np.int8)
     last_modes = np.zeros(_MAX_TIPS, np.int8)
     step_dt = speed * h
-    reach = 4.0 * step_dt + 1.0  # tips farther than this cannot touch within a step
     max_grow = max(1, int(record_um / step_um))  # grown steps never outstride the record
     grow = 1
     hs_cap = math.inf  # shortened while closing in on a jam
@@ -384,150 +474,17 @@ def push_kernel(
     seen = 0
 
     while t0 < end_s:
-        # pure translation (two-point sticking) is exact for any step: let it grow
-        hs = min(h * grow, duration_s - t0, hs_cap)
-        reach = 4.0 * speed * hs + 1.0
-        # no tip within reach: the part is still, so carry the moving tips in one step
-        # to where one could first come within reach (or to the end of the push)
-        free = True
-        newcomer = False  # a tip not yet touching comes within reach
-        nearest_moving = math.inf
-        for i in range(_MAX_TIPS):
-            if tip_present[i]:
-                if not geo_valid:  # each tip's contact geometry at the step's start
-                    gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
-                                                   tips0[i, 1] + tip_vel[i, 1] * t0, half_l, half_w)
-                    geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
-                gap = geo[i, 0]
-                if gap < reach:
-                    free = False
-                    newcomer = newcomer or prev_tip_mode[i] == 0
-                if tip_vel[i, 0] != 0.0 or tip_vel[i, 1] != 0.0:
-                    nearest_moving = min(nearest_moving, gap)
-        if grow > 1 and newcomer:  # back to the base step before a new contact
-            grow = 1
-            hs = min(h, duration_s - t0, hs_cap)
-            reach = 4.0 * speed * hs + 1.0
-        landing = False  # this step ends where a tip lands: store that instant
-        if free:
-            if nearest_moving == math.inf:
-                hs = duration_s - t0
-            else:
-                hs = max(hs, min(duration_s - t0, (nearest_moving - reach) / speed))
-        elif onset_splits < n_steps:
-            # a moving tip about to touch: end the step at the instant it lands, so that
-            # friction acts only from contact on (no drag over the free part of a step)
-            for i in range(_MAX_TIPS):
-                if not tip_present[i] or prev_tip_mode[i] != 0:
-                    continue
-                gap, nx, ny, rx, ry = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
-                # closing speed: the tip's, less the part's at that point over the last step
-                vx = tip_vel[i, 0] - (vq[0] - vq[2] * ry)
-                vy = tip_vel[i, 1] - (vq[1] + vq[2] * rx)
-                approach = (nx * vx + ny * vy) * hs
-                if gap > 1e-6 * step_dt and approach > gap and gap / approach * hs > 0.01 * h:
-                    hs = gap / approach * hs
-            if hs < min(h * grow, duration_s - t0, hs_cap):
-                onset_splits += 1
-                landing = True
+        hs, reach, grow, landing, onset_splits = _step_length(
+            q, tips0, tip_present, tip_vel, geo, geo_valid, prev_tip_mode, vq, t0, h, grow, duration_s,
+            hs_cap, speed, step_dt, n_steps, onset_splits, half_l, half_w)
         t1 = t0 + hs
-        ok = True
-        for attempt in range(2):
-            # contacts: tips near the part (all tips if the first try let a far one in)
-            k = 0
-            for i in range(_MAX_TIPS):
-                if not tip_present[i]:
-                    continue
-                gap, nx, ny, rx, ry = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
-                if gap < reach or attempt == 1:
-                    inc_tip[k] = i
-                    Wn[k, 0], Wn[k, 1], Wn[k, 2] = nx, ny, rx * ny - ry * nx
-                    tgx, tgy = -ny, nx
-                    Wt[k, 0], Wt[k, 1], Wt[k, 2] = tgx, tgy, rx * tgy - ry * tgx
-                    nrm[k, 0], nrm[k, 1] = nx, ny
-                    dtx, dty = tip_vel[i, 0] * hs, tip_vel[i, 1] * hs
-                    qn[k] = gap - (nx * dtx + ny * dty)
-                    qt[k] = -(tgx * dtx + tgy * dty)
-                    k += 1
-            # Delassus matrix of the scaled impulses (µm) with compliance
-            for a in range(k):
-                for b in range(k):
-                    A[a, b] = _wdot(Wn, a, Wn, b, inv_rho2)
-                    A[a, k + b] = _wdot(Wn, a, Wt, b, inv_rho2)
-                    A[k + a, b] = _wdot(Wt, a, Wn, b, inv_rho2)
-                    A[k + a, k + b] = _wdot(Wt, a, Wt, b, inv_rho2)
-                A[a, a] += COMPLIANCE
-                A[k + a, k + a] += COMPLIANCE
-
-            ok = k == 0
-            if k > 0:
-                if solver == SOLVER_LEMKE:
-                    ok = _solve_lemke(k, A, qn, qt, mu, pn, pt)
-                    if ok:
-                        for a in range(k):
-                            if COMPLIANCE * pn[a] > jam_pen:
-                                ok = False  # a compliant solution through a jam
-                    if not ok:
-                        lemke_fallbacks += 1
-                if not ok:
-                    for a in range(k):
-                        modes[a] = prev_tip_mode[inc_tip[a]]
-                    ok = _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen,
-                                    work_idx, work_S, work_rhs)
-                    if not ok:
-                        guess0 = modes[0] + 4 * modes[1] + 16 * modes[2]
-                        total = 4 ** k
-                        for code in range(total):
-                            c = code
-                            g = 0
-                            for a in range(k):
-                                modes[a] = c % 4
-                                g += modes[a] * 4 ** a
-                                c //= 4
-                            if g == guess0 % total:
-                                continue
-                            if _try_modes(k, A, qn, qt, mu, modes, pn, pt, tol, jam_pen,
-                                          work_idx, work_S, work_rhs):
-                                ok = True
-                                break
-            if not ok:
-                break
-
-            # the step's displacement and the modes it implies
-            dq0 = 0.0
-            dq1 = 0.0
-            dq2 = 0.0
-            for a in range(k):
-                dq0 += Wn[a, 0] * pn[a] + Wt[a, 0] * pt[a]
-                dq1 += Wn[a, 1] * pn[a] + Wt[a, 1] * pt[a]
-                dq2 += (Wn[a, 2] * pn[a] + Wt[a, 2] * pt[a]) * inv_rho2
-            if attempt == 1:
-                break
-            # a tip left out must not end the step inside the part; its geometry at the
-            # new pose is kept for the next step's start (the same operations)
-            redo = False
-            c_new, s_new = math.cos(q[2] + dq2), math.sin(q[2] + dq2)
-            for i in range(_MAX_TIPS):
-                geo_new_known[i] = False
-                if not tip_present[i]:
-                    continue
-                included = False
-                for a2 in range(k):
-                    if inc_tip[a2] == i:
-                        included = True
-                if not included:
-                    gap, nx, ny, rx, ry = _contact_cs(q[0] + dq0, q[1] + dq1, c_new, s_new,
-                                                      tips0[i, 0] + tip_vel[i, 0] * t1,
-                                                      tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
-                    geo_new[i, 0], geo_new[i, 1], geo_new[i, 2] = gap, nx, ny
-                    geo_new[i, 3], geo_new[i, 4] = rx, ry
-                    geo_new_known[i] = True
-                    if gap < 0.0:
-                        redo = True
-            if not redo:
-                break
-            for i in range(_MAX_TIPS):
-                geo_new_known[i] = False
+        ok, k, attempt, dq0, dq1, dq2, c_new, s_new, fallbacks = _solve_step(
+            q, tips0, tip_present, tip_vel, geo, geo_new, geo_new_known, prev_tip_mode, t1, hs, reach,
+            cw, ci, inc_tip, nrm, lcp_M, lcp_q, lcp_T, lcp_basis, lcp_z, mu, inv_rho2, solver, tol,
+            jam_pen, half_l, half_w)
+        lemke_fallbacks += fallbacks
+        if ok and _classify_step(cw, k, inc_tip, prev_tip_mode, step_modes, tol) > jam_pen:
+            ok = False  # a solution only through the compliance: a jam
         if not ok:
             if hs > h / 64.0:  # close in on the jam: the push stops within h/64 of it
                 hs_cap = 0.5 * hs
@@ -535,94 +492,28 @@ def push_kernel(
                 continue
             status = STATUS_JAMMED
             break
-        for i in range(_MAX_TIPS):
-            step_modes[i] = MODE_NONE
-        pen = 0.0
-        for a in range(k):
-            i = inc_tip[a]
-            gap_new = qn[a]
-            slip = qt[a]
-            for b in range(k):
-                gap_new += A[a, b] * pn[b] + A[a, k + b] * pt[b]
-                slip += A[k + a, b] * pn[b] + A[k + a, k + b] * pt[b]
-            # geometric gap: the compliance term is part of the solved constraint row
-            pen = max(pen, COMPLIANCE * pn[a] - gap_new)
-            if pn[a] <= tol:
-                prev_tip_mode[i] = 0
-            elif abs(slip) <= 1e3 * tol:
-                prev_tip_mode[i] = 1
-                step_modes[i] = MODE_STICK
-            else:
-                prev_tip_mode[i] = 2 if slip > 0.0 else 3
-                step_modes[i] = MODE_SLIDE
-        if pen > jam_pen:
-            if hs > h / 64.0:
-                hs_cap = 0.5 * hs
-                grow = 1
-                continue
-            status = STATUS_JAMMED
-            break
         hs_cap = math.inf
         for a in range(k):  # the step's forces, as the record stores them
-            max_force = max(max_force, pn[a] / hs)
-        for i in range(_MAX_TIPS):
-            if step_modes[i] == MODE_NONE:
-                prev_tip_mode[i] = 0
-            seen |= 1 << (3 * i + step_modes[i])
+            max_force = max(max_force, cw[ROW_PN, a] / hs)
+        seen, changed = _tally_modes(step_modes, last_modes, prev_tip_mode, seen, step == 0)
         q[0] += dq0
         q[1] += dq1
         q[2] += dq2
         vq[0], vq[1], vq[2] = dq0 / hs, dq1 / hs, dq2 / hs
-        # the geometry at the new pose: the true (nonlinear) penetration for the report,
-        # and the next step's start
-        if attempt == 0:  # the pose's cos and sin of the overlap check above
+        if attempt == 0:  # the pose's cos and sin of the overlap check
             c_pose, s_pose = c_new, s_new
         else:
             c_pose, s_pose = math.cos(q[2]), math.sin(q[2])
-        for i in range(_MAX_TIPS):
-            if tip_present[i]:
-                if geo_new_known[i]:
-                    gap = geo_new[i, 0]
-                    for f in range(5):
-                        geo[i, f] = geo_new[i, f]
-                else:
-                    gap, nx, ny, rx, ry = _contact_cs(q[0], q[1], c_pose, s_pose,
-                                                      tips0[i, 0] + tip_vel[i, 0] * t1,
-                                                      tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
-                    geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
-                max_pen = max(max_pen, -gap)
+        max_pen = _advance_geometry(q, c_pose, s_pose, tips0, tip_present, tip_vel, t1, geo, geo_new,
+                                    geo_new_known, max_pen, half_l, half_w)
         geo_valid = True
-
         since_record += speed * hs
-        changed = step == 0
-        for i in range(_MAX_TIPS):
-            if step_modes[i] != last_modes[i]:
-                changed = True
-            last_modes[i] = step_modes[i]
-        n_stick = 0
-        for i in range(_MAX_TIPS):
-            if step_modes[i] == MODE_STICK:
-                n_stick += 1
-            elif step_modes[i] == MODE_SLIDE:
-                n_stick = -_MAX_TIPS
-        if n_stick >= 2 and not changed and abs(dq2) <= 1e-12 * speed * hs:
-            grow = min(2 * grow, max_grow)  # two-point sticking: the part translates rigidly
-        elif k > 0:
-            grow = 1
+        grow = _next_grow(step_modes, changed, dq2, speed, hs, grow, max_grow, k)
         # store before the next step would carry the record past record_um of travel
         store = changed or landing or since_record + speed * h * grow > record_um + 1e-9
         if (store and n_rec < cap - 2) or t1 >= end_s:  # two slots kept for the end
-            r = n_rec
-            rec_t[r] = t1
-            rec_q[r] = q
-            rec_qdot[r, 0], rec_qdot[r, 1], rec_qdot[r, 2] = dq0 / hs, dq1 / hs, dq2 / hs
-            rec_modes[r] = step_modes
-            for a in range(k):
-                i = inc_tip[a]
-                rec_pn[r, i] = pn[a] / hs
-                rec_pt[r, i] = pt[a] / hs
-                rec_normal[r, i, 0] = nrm[a, 0]
-                rec_normal[r, i, 1] = nrm[a, 1]
+            _store_record(n_rec, t1, q, dq0, dq1, dq2, hs, step_modes, k, inc_tip, cw, nrm, rec_t, rec_q,
+                          rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal)
             n_rec += 1
             since_record = 0.0
         if step == 0:

@@ -73,7 +73,9 @@ Implementation: the hot helpers share two workspace arrays and are compiled with
 reference counting (numba's ``_nrt=False``; an array argument otherwise costs two atomic
 operations per call, which dominated a push), so the main loop (:func:`_run`) runs
 without any; the outer function allocates, and grows the record when ``_run`` returns
-for room. The Lemke solver is an allocation-free copy of :func:`meso_gym.lcp.lemke`.
+for room. The contact problem (mode search, Lemke, Gaussian elimination) is
+:mod:`meso_gym.contact`'s, the fixed-step integrator's own, on the first rows of the
+workspace; systems of one or two unknowns are solved there in closed form.
 
 Limits: with frictionless contacts (``μ = 0``, outside the paper's 0.30–0.36) a wedge
 makes the part's velocity diverge as well as the forces, so the final pose of a jammed
@@ -92,10 +94,10 @@ import math
 import numba
 import numpy as np
 
+from meso_gym import contact
 from meso_gym._kernel import (
     _MAX_TIPS,
     _NONE_SEEN,
-    COMPLIANCE,
     JAM_PENETRATION,
     MODE_NONE,
     MODE_SLIDE,
@@ -109,7 +111,19 @@ from meso_gym._kernel import (
     _record_arrays,
     _starts_inside,
 )
-from meso_gym.lcp import LCP_SOLVED, lemke_into
+from meso_gym.contact import (
+    COMPLIANCE,
+    body_motion,
+    delassus,
+    gauss_solve,
+    residuals,
+    search_modes,
+    set_rate_wrenches,
+    set_step_contact,
+    solve_lemke,
+    solve_mode_set,
+    step_mode,
+)
 
 __all__ = [
     "EVENT_TOL_PER_STEP_UM",
@@ -158,12 +172,12 @@ _GAP_TOL_UM = 1e-9
 # The hot functions share one float and one int workspace (an array argument costs an
 # atomic reference-count increment and decrement per call from reference-counted code;
 # these are called ~100 times per push). Float rows (7 columns):
-_WA = 0  # Delassus matrix, 6 × 6
-_WS = 6  # the reduced system of a mode set, 6 × 6
-_WQN, _WQT, _WPN, _WPT, _WRB = 12, 13, 14, 15, 16  # free terms, forces, right-hand side
-_WWN = 17  # normal wrenches, one row per contact (3 columns)
-_WWT = 20  # tangential wrenches
-_WARM = 23  # arm of each tip slot (2 columns)
+# the contact problem's rows first (meso_gym.contact's layout): the Delassus matrix, the
+# reduced system, free terms, forces, right-hand side, wrenches
+_WA, _WS, _WRB = contact.ROW_A, contact.ROW_S, contact.ROW_RHS
+_WQN, _WQT, _WPN, _WPT = contact.ROW_QN, contact.ROW_QT, contact.ROW_PN, contact.ROW_PT
+_WWN, _WWT = contact.ROW_WN, contact.ROW_WT
+_WARM = contact.ROWS  # arm of each tip slot (2 columns)
 _WTIP = 26  # per tip slot: x0, y0, vx, vy, present (1/0)
 _WY = 29  # the pose at which the right-hand side is evaluated
 _WFLOOR = 30  # per tip slot: the gap below which a separated tip has landed (µm)
@@ -179,12 +193,12 @@ _WGEO = _WTAB + 15  # per tip slot, in a short LCP step: gap, normal, arm at its
 _WST = _WGEO + 3  # the integrator's float state: t, t_rec, hs_cap, h_ode, max_pen, max_force
 _WROWS = _WST + 1
 _WCOLS = 7
-# int rows (9 columns):
-_IMODE = 0  # per tip slot: 0 separated, 1 stick, 2 slide (ρ ≥ 0), 3 slide (ρ ≤ 0)
-_IEDGE = 1  # per tip slot: the edge an active contact is on (0 +x, 1 −x, 2 +y, 3 −y)
-_IKM = 2  # per contact: its mode
-_IINC = 3  # per contact: its tip slot
-_IIDX = 4  # unknowns of the reduced system
+# int rows (9 columns), the contact problem's first (per contact: its mode, the unknowns
+# of the reduced system):
+_IKM, _IIDX = contact.IROW_MODES, contact.IROW_IDX
+_IMODE = contact.INT_ROWS  # per tip slot: 0 separated, 1 stick, 2 slide (ρ ≥ 0), 3 slide (ρ ≤ 0)
+_IEDGE = _IMODE + 1  # per tip slot: the edge an active contact is on (0 +x, 1 −x, 2 +y, 3 −y)
+_IINC = _IMODE + 2  # per contact: its tip slot
 _ISM = 5  # per tip slot: MODE_* of the segment being taken
 _ILAST = 6  # per tip slot: MODE_* of the last segment
 _ISAVE = 7  # per tip slot: modes saved before a short step that may be retried
@@ -297,181 +311,6 @@ def _edge_of(x, y, th, tx, ty, half_l, half_w):
     return 2 if py >= 0.0 else 3
 
 
-@numba.njit(**_FAST_INLINE)
-def _gauss_ws(ws, n):
-    """Solve the system in rows ``_WS`` (matrix) and ``_WRB`` (right-hand side) of the
-    workspace in place, by Gaussian elimination with partial pivoting (as
-    :func:`meso_gym._kernel._gauss_solve`); False when singular."""
-    for col in range(n):
-        piv = col
-        big = abs(ws[_WS + col, col])
-        for r in range(col + 1, n):
-            if abs(ws[_WS + r, col]) > big:
-                big = abs(ws[_WS + r, col])
-                piv = r
-        if big < 1e-14:
-            return False
-        if piv != col:
-            for k in range(n):
-                ws[_WS + col, k], ws[_WS + piv, k] = ws[_WS + piv, k], ws[_WS + col, k]
-            ws[_WRB, col], ws[_WRB, piv] = ws[_WRB, piv], ws[_WRB, col]
-        for r in range(col + 1, n):
-            f = ws[_WS + r, col] / ws[_WS + col, col]
-            if f != 0.0:
-                for k in range(col, n):
-                    ws[_WS + r, k] -= f * ws[_WS + col, k]
-                ws[_WRB, r] -= f * ws[_WRB, col]
-    for col in range(n - 1, -1, -1):
-        acc = ws[_WRB, col]
-        for k in range(col + 1, n):
-            acc -= ws[_WS + col, k] * ws[_WRB, k]
-        ws[_WRB, col] = acc / ws[_WS + col, col]
-    return True
-
-
-@numba.njit(**_FAST_INLINE)
-def _mode_solve_ws(k, ws, iw, mu):
-    """The linear system of one mode set (``iw[_IKM]``), as
-    :func:`meso_gym._kernel._try_modes` without its consistency checks, on the
-    workspace: the forces go to rows ``_WPN``, ``_WPT``; False when singular."""
-    nu = 0
-    for i in range(k):
-        if iw[_IKM, i] != 0:
-            iw[_IIDX, nu] = i
-            nu += 1
-    for i in range(k):
-        if iw[_IKM, i] == 1:
-            iw[_IIDX, nu] = k + i
-            nu += 1
-    for a in range(nu):
-        row = iw[_IIDX, a]
-        ws[_WRB, a] = -(ws[_WQN, row] if row < k else ws[_WQT, row - k])
-        for b in range(nu):
-            col = iw[_IIDX, b]
-            val = ws[_WA + row, col]
-            if col < k and iw[_IKM, col] >= 2:
-                sgn = -1.0 if iw[_IKM, col] == 2 else 1.0
-                val += sgn * mu * ws[_WA + row, k + col]
-            ws[_WS + a, b] = val
-    if nu == 1:
-        if not abs(ws[_WS, 0]) >= 1e-14:
-            return False
-        ws[_WRB, 0] /= ws[_WS, 0]
-    elif nu == 2:  # Cramer: one-point sticking, two sliding contacts
-        a00, a01, a10, a11 = ws[_WS, 0], ws[_WS, 1], ws[_WS + 1, 0], ws[_WS + 1, 1]
-        det = a00 * a11 - a01 * a10
-        if not abs(det) > 1e-14 * max(abs(a00 * a11), abs(a01 * a10)):
-            return False
-        r0, r1 = ws[_WRB, 0], ws[_WRB, 1]
-        ws[_WRB, 0] = (r0 * a11 - a01 * r1) / det
-        ws[_WRB, 1] = (a00 * r1 - a10 * r0) / det
-    elif nu > 0 and not _gauss_ws(ws, nu):
-        return False
-    for i in range(k):
-        ws[_WPN, i] = 0.0
-        ws[_WPT, i] = 0.0
-    for a in range(nu):
-        row = iw[_IIDX, a]
-        if row < k:
-            ws[_WPN, row] = ws[_WRB, a]
-        else:
-            ws[_WPT, row - k] = ws[_WRB, a]
-    for i in range(k):
-        if iw[_IKM, i] == 2:
-            ws[_WPT, i] = -mu * ws[_WPN, i]
-        elif iw[_IKM, i] == 3:
-            ws[_WPT, i] = mu * ws[_WPN, i]
-    return True
-
-
-@numba.njit(**_FAST_INLINE)
-def _try_modes_ws(k, ws, iw, mu, tol, max_pen):
-    """:func:`meso_gym._kernel._try_modes` on the workspace: the mode set in
-    ``iw[_IKM]`` (0 separated, 1 stick, 2 slide with ρ ≥ 0, 3 slide with ρ ≤ 0), the
-    Delassus matrix in rows ``_WA``, the free terms in ``_WQN``/``_WQT``; fills the
-    forces and returns whether the result is consistent (same tests and tolerances)."""
-    if not _mode_solve_ws(k, ws, iw, mu):
-        return False
-    for i in range(k):
-        gap = ws[_WQN, i]
-        slip = ws[_WQT, i]
-        for j in range(k):
-            gap += ws[_WA + i, j] * ws[_WPN, j] + ws[_WA + i, k + j] * ws[_WPT, j]
-            slip += ws[_WA + k + i, j] * ws[_WPN, j] + ws[_WA + k + i, k + j] * ws[_WPT, j]
-        m = iw[_IKM, i]
-        p_n = ws[_WPN, i]
-        if m == 0:
-            if gap < -tol:
-                return False
-        else:
-            if p_n < -tol or COMPLIANCE * p_n > max_pen:
-                return False
-            if m == 1 and abs(ws[_WPT, i]) > mu * p_n + tol:
-                return False
-            if m == 2 and slip < -tol:
-                return False
-            if m == 3 and slip > tol:
-                return False
-    return True
-
-
-@numba.njit(**_FAST)
-def _search_modes(k, ws, iw, mu, tol, max_pen):
-    """The complete mode search of ``push_kernel``: the mode set in ``iw[_IKM]`` first,
-    then every other in code order; True with the forces of the first consistent one."""
-    if _try_modes_ws(k, ws, iw, mu, tol, max_pen):
-        return True
-    guess = 0
-    for a in range(k):
-        guess += iw[_IKM, a] * 4 ** a
-    total = 4 ** k
-    for code in range(total):
-        if code == guess:
-            continue
-        cc = code
-        for a in range(k):
-            iw[_IKM, a] = cc % 4
-            cc //= 4
-        if _try_modes_ws(k, ws, iw, mu, tol, max_pen):
-            return True
-    return False
-
-
-@numba.njit(**_FAST_INLINE)
-def _delassus_ws(k, ws, inv_rho2):
-    """The scaled Delassus matrix (with compliance) of the wrenches in rows
-    ``_WWN``/``_WWT`` into rows ``_WA``."""
-    for a in range(k):
-        for b in range(k):
-            ws[_WA + a, b] = (ws[_WWN + a, 0] * ws[_WWN + b, 0] + ws[_WWN + a, 1] * ws[_WWN + b, 1]
-                              + inv_rho2 * ws[_WWN + a, 2] * ws[_WWN + b, 2])
-            ws[_WA + a, k + b] = (ws[_WWN + a, 0] * ws[_WWT + b, 0] + ws[_WWN + a, 1] * ws[_WWT + b, 1]
-                                  + inv_rho2 * ws[_WWN + a, 2] * ws[_WWT + b, 2])
-            ws[_WA + k + a, b] = (ws[_WWT + a, 0] * ws[_WWN + b, 0] + ws[_WWT + a, 1] * ws[_WWN + b, 1]
-                                  + inv_rho2 * ws[_WWT + a, 2] * ws[_WWN + b, 2])
-            ws[_WA + k + a, k + b] = (ws[_WWT + a, 0] * ws[_WWT + b, 0] + ws[_WWT + a, 1] * ws[_WWT + b, 1]
-                                      + inv_rho2 * ws[_WWT + a, 2] * ws[_WWT + b, 2])
-    for a in range(k):
-        ws[_WA + a, a] += COMPLIANCE
-        ws[_WA + k + a, k + a] += COMPLIANCE
-
-
-@numba.njit(**_FAST)
-def _body_motion(k, ws, inv_rho2):
-    """The part's motion ``diag(1, 1, e_x/e_θ) Σ (W_n p_n + W_t p_t)`` of the ``k``
-    contacts' forces (or impulses) in the workspace rows ``_WPN``/``_WPT``: a velocity
-    for rates, a displacement for impulses."""
-    v0 = 0.0
-    v1 = 0.0
-    v2 = 0.0
-    for a in range(k):
-        pn, pt = ws[_WPN, a], ws[_WPT, a]
-        v0 += ws[_WWN + a, 0] * pn + ws[_WWT + a, 0] * pt
-        v1 += ws[_WWN + a, 1] * pn + ws[_WWT + a, 1] * pt
-        v2 += (ws[_WWN + a, 2] * pn + ws[_WWT + a, 2] * pt) * inv_rho2
-    return v0, v1, v2
-
-
 @numba.njit(**_FAST)
 def _rhs(t, slot, ws, iw, mu, inv_rho2, half_l, half_w):
     """The mode ODE's right-hand side at time ``t`` (s) and the pose in row ``_WY``
@@ -520,24 +359,20 @@ def _rhs(t, slot, ws, iw, mu, inv_rho2, half_l, half_w):
         if m != 0:
             iw[_IINC, k] = i
             iw[_IKM, k] = m
-            ws[_WWN + k, 0], ws[_WWN + k, 1], ws[_WWN + k, 2] = nx, ny, rx * ny - ry * nx
-            ws[_WWT + k, 0], ws[_WWT + k, 1], ws[_WWT + k, 2] = -ny, nx, rx * nx + ry * ny
+            set_rate_wrenches(ws, k, nx, ny, rx, ry)
             ws[_WQN, k] = -(nx * vx + ny * vy)
             ws[_WQT, k] = -(-ny * vx + nx * vy)
             k += 1
-    _delassus_ws(k, ws, inv_rho2)
-    if k > 0 and not _mode_solve_ws(k, ws, iw, mu):
+    delassus(ws, k, inv_rho2)
+    if k > 0 and not solve_mode_set(ws, iw, k, mu, True):
         return False
-    v0, v1, v2 = _body_motion(k, ws, inv_rho2)
+    v0, v1, v2 = body_motion(ws, k, inv_rho2)
     ws[o + _QD, 0], ws[o + _QD, 1], ws[o + _QD, 2] = v0, v1, v2
     for a in range(k):
         i = iw[_IINC, a]
         ws[o + _LN, i] = ws[_WPN, a]
         ws[o + _LT, i] = ws[_WPT, a]
-        slip = ws[_WQT, a]
-        for b in range(k):
-            slip += ws[_WA + k + a, b] * ws[_WPN, b] + ws[_WA + k + a, k + b] * ws[_WPT, b]
-        ws[o + _SLIP, i] = slip
+        _, ws[o + _SLIP, i] = residuals(ws, k, a)
     for i in range(_MAX_TIPS):
         if ws[_WTIP + i, 4] != 0.0 and iw[_IMODE, i] == 0:
             nx, ny = ws[o + _NX, i], ws[o + _NY, i]
@@ -636,16 +471,15 @@ def _rate_modes(t, ws, iw, mu, inv_rho2, half_l, half_w, speed):
         ry = s * cx + c * cy
         iw[_IINC, k] = i
         iw[_IKM, k] = iw[_IMODE, i]
-        ws[_WWN + k, 0], ws[_WWN + k, 1], ws[_WWN + k, 2] = nx, ny, rx * ny - ry * nx
-        ws[_WWT + k, 0], ws[_WWT + k, 1], ws[_WWT + k, 2] = -ny, nx, rx * nx + ry * ny
+        set_rate_wrenches(ws, k, nx, ny, rx, ry)
         ws[_WQN, k] = -(nx * vx + ny * vy)
         ws[_WQT, k] = -(-ny * vx + nx * vy)
         k += 1
     if k == 0:
         return True
-    _delassus_ws(k, ws, inv_rho2)
+    delassus(ws, k, inv_rho2)
     tol = _FORCE_TOL * speed
-    if not _search_modes(k, ws, iw, mu, tol, COMPLIANCE * JAM_FORCE_RATIO * speed):
+    if not search_modes(ws, iw, k, mu, tol, COMPLIANCE * JAM_FORCE_RATIO * speed, True):
         return False
     for a in range(k):
         iw[_IMODE, iw[_IINC, a]] = iw[_IKM, a] if ws[_WPN, a] > tol else 0
@@ -685,7 +519,7 @@ def _project(t, ws, iw, inv_rho2, half_l, half_w):
                 ws[_WS + a, b] = (ws[_WWN + a, 0] * ws[_WWN + b, 0] + ws[_WWN + a, 1] * ws[_WWN + b, 1]
                                   + inv_rho2 * ws[_WWN + a, 2] * ws[_WWN + b, 2])
             ws[_WS + a, a] += COMPLIANCE
-        if not _gauss_ws(ws, k):
+        if not gauss_solve(ws, k):
             break
         for a in range(k):
             ws[_WQ, 0] += ws[_WWN + a, 0] * ws[_WRB, a]
@@ -768,18 +602,13 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
             g, nx, ny, rx, ry = ws[r, 0], ws[r, 1], ws[r, 2], ws[r, 3], ws[r, 4]
             if g < reach or attempt == 1:
                 iw[_IINC, k] = i
-                ws[_WWN + k, 0], ws[_WWN + k, 1], ws[_WWN + k, 2] = nx, ny, rx * ny - ry * nx
-                tgx, tgy = -ny, nx
-                ws[_WWT + k, 0], ws[_WWT + k, 1], ws[_WWT + k, 2] = tgx, tgy, rx * tgy - ry * tgx
-                dtx, dty = ws[_WTIP + i, 2] * hs, ws[_WTIP + i, 3] * hs
-                ws[_WQN, k] = g - (nx * dtx + ny * dty)
-                ws[_WQT, k] = -(tgx * dtx + tgy * dty)
+                set_step_contact(ws, k, g, nx, ny, rx, ry, ws[_WTIP + i, 2] * hs, ws[_WTIP + i, 3] * hs)
                 k += 1
-        _delassus_ws(k, ws, inv_rho2)
+        delassus(ws, k, inv_rho2)
         ok = k == 0
         if k > 0:
             if solver == SOLVER_LEMKE:
-                ok = _solve_lemke_ws(k, ws, mu, M, qv, T, basis, z)
+                ok = solve_lemke(ws, k, mu, M, qv, T, basis, z)
                 if ok:
                     for a in range(k):
                         if COMPLIANCE * ws[_WPN, a] > jam_pen:
@@ -789,10 +618,10 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
             if not ok:
                 for a in range(k):
                     iw[_IKM, a] = iw[_IMODE, iw[_IINC, a]]
-                ok = _search_modes(k, ws, iw, mu, tol, jam_pen)
+                ok = search_modes(ws, iw, k, mu, tol, jam_pen, True)
         if not ok:
             break
-        dq0, dq1, dq2 = _body_motion(k, ws, inv_rho2)
+        dq0, dq1, dq2 = body_motion(ws, k, inv_rho2)
         if attempt == 1:
             break
         redo = False
@@ -815,9 +644,7 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
         return False, fallbacks
     pen = 0.0
     for a in range(k):
-        gap_new = ws[_WQN, a]
-        for b in range(k):
-            gap_new += ws[_WA + a, b] * ws[_WPN, b] + ws[_WA + a, k + b] * ws[_WPT, b]
+        _, gap_new, _ = step_mode(ws, k, a, tol)
         pen = max(pen, COMPLIANCE * ws[_WPN, a] - gap_new)
     if pen > jam_pen:
         return False, fallbacks
@@ -829,56 +656,13 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
         iw[_IMODE, i] = 0
     for a in range(k):
         i = iw[_IINC, a]
-        slip = ws[_WQT, a]
-        for b in range(k):
-            slip += ws[_WA + k + a, b] * ws[_WPN, b] + ws[_WA + k + a, k + b] * ws[_WPT, b]
-        if ws[_WPN, a] <= tol:
-            iw[_IMODE, i] = 0
-        elif abs(slip) <= 1e3 * tol:
-            iw[_IMODE, i] = 1
-        else:
-            iw[_IMODE, i] = 2 if slip > 0.0 else 3
+        iw[_IMODE, i], _, _ = step_mode(ws, k, a, tol)
         ws[o + _LN, i] = ws[_WPN, a] / hs
         ws[o + _LT, i] = ws[_WPT, a] / hs
         ws[o + _NX, i] = ws[_WWN + a, 0]
         ws[o + _NY, i] = ws[_WWN + a, 1]
     ws[o + _QD, 0], ws[o + _QD, 1], ws[o + _QD, 2] = dq0 / hs, dq1 / hs, dq2 / hs
     return True, fallbacks
-
-
-@numba.njit(**_FAST)
-def _solve_lemke_ws(k, ws, mu, M, qv, T, basis, z):
-    """:func:`meso_gym._kernel._solve_lemke` on the workspace (Delassus matrix in rows
-    ``_WA``, free terms in ``_WQN``/``_WQT``; the forces into ``_WPN``/``_WPT``)."""
-    n = 4 * k
-    for i in range(n):
-        qv[i] = 0.0
-        for j in range(n):
-            M[i, j] = 0.0
-    for i in range(k):
-        for j in range(k):
-            M[i, j] = ws[_WA + i, j]
-            M[i, k + j] = ws[_WA + i, k + j]
-            M[i, 2 * k + j] = -ws[_WA + i, k + j]
-            M[k + i, j] = ws[_WA + k + i, j]
-            M[k + i, k + j] = ws[_WA + k + i, k + j]
-            M[k + i, 2 * k + j] = -ws[_WA + k + i, k + j]
-            M[2 * k + i, j] = -ws[_WA + k + i, j]
-            M[2 * k + i, k + j] = -ws[_WA + k + i, k + j]
-            M[2 * k + i, 2 * k + j] = ws[_WA + k + i, k + j]
-        M[k + i, 3 * k + i] = 1.0
-        M[2 * k + i, 3 * k + i] = 1.0
-        M[3 * k + i, i] = mu
-        M[3 * k + i, k + i] = -1.0
-        M[3 * k + i, 2 * k + i] = -1.0
-        qv[i] = ws[_WQN, i]
-        qv[k + i] = ws[_WQT, i]
-        qv[2 * k + i] = -ws[_WQT, i]
-    status = lemke_into(M, qv, n, 50 * n + 50, T, basis, z)
-    for i in range(k):
-        ws[_WPN, i] = z[i]
-        ws[_WPT, i] = z[k + i] - z[2 * k + i]
-    return status == LCP_SOLVED
 
 
 @numba.njit(**_FAST)
@@ -1108,6 +892,245 @@ def _find_event(t, h, sig_dip, h_loc, ws, iw, mu, inv_rho2, half_l, half_w, inv_
     return sa, evals
 
 
+# ---- the stages of _run --------------------------------------------------------------------
+_ADVANCED, _AGAIN, _JAMMED = 0, 1, 2
+"""What a short LCP step did: took its segment, is to be tried again (shorter), or jammed."""
+
+
+@numba.njit(**_FAST)
+def _touching(iw):
+    """Whether any tip slot is in an active contact mode."""
+    for i in range(_MAX_TIPS):
+        if iw[_IMODE, i] != 0:
+            return True
+    return False
+
+
+@numba.njit(**_FAST)
+def _ode_segment(t, h_ode, h_max, h_micro, h_loc, ode_tol, duration_s, ws, iw, stats, mu, inv_rho2,
+                 half_l, half_w, radius, inv_speed, keep_records, t_rec, rec_dt, n_rec, rec_t, rec_q,
+                 rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal):
+    """One Dormand–Prince step from ``t`` (s) in the current mode set, cut at its first
+    event; the records due inside it stored from the dense output.
+
+    :returns: ``(advanced, t1, event_rec, h_ode, ode_ready, need_lcp, n_rec, t_rec)``:
+        whether a segment ``[t, t1]`` was taken (its end state in row ``_WQ`` and slot
+        ``_S0``), whether it ends at an event, the next step size, and the mode flags.
+    """
+    q = ws[_WQ]
+    ode_ready, need_lcp = True, False
+    h = min(h_ode, h_max, duration_s - t)
+    if duration_s - t - h < 1e-3 * h:
+        h = duration_s - t
+    good, err, sig_dip, evals = _dp5_step(t, h, ws, iw, mu, inv_rho2, half_l, half_w, radius, inv_speed)
+    stats[0] += evals
+    if not good or err > ode_tol:
+        stats[2] += 1
+        h_ode = h * (0.25 if not good else max(0.2, 0.9 * (ode_tol / err) ** 0.2))
+        if h_ode < h_micro:  # the ODE cannot resolve this: short LCP steps
+            h_ode = h_micro
+            ode_ready, need_lcp = False, True
+        return False, t, False, h_ode, ode_ready, need_lcp, n_rec, t_rec
+    # events in the step: at its end, at a stage, or a gap dipping inside it
+    sa, evals = _find_event(t, h, sig_dip, h_loc, ws, iw, mu, inv_rho2, half_l, half_w, inv_speed, radius)
+    stats[0] += evals
+    event_rec = False
+    if sa < 1.0:
+        stats[5] += 1
+        ode_ready, need_lcp = False, True
+        if sa <= 0.0:
+            return False, t, False, h_ode, ode_ready, need_lcp, n_rec, t_rec
+        t1 = t + sa * h
+        event_rec = True
+    else:
+        t1 = t + h
+    # records due inside the step, from the dense output
+    while keep_records and t_rec + rec_dt < t1 - 1e-9 * rec_dt:
+        tr = t_rec + rec_dt
+        _dense(h, (tr - t) / h, ws)
+        _rhs(tr, _SS, ws, iw, mu, inv_rho2, half_l, half_w)
+        stats[0] += 1
+        _put(n_rec, tr, ws[_WY, 0], ws[_WY, 1], ws[_WY, 2], ws, _SS, iw, rec_t, rec_q,
+             rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal)
+        n_rec += 1
+        t_rec = tr
+    if event_rec:
+        for c in range(3):
+            ws[_WQ, c] = ws[_WQA, c]
+        _copy_slot(ws, _SA, _S0)
+    else:
+        for c in range(3):
+            ws[_WQ, c] = ws[_WY5, c]
+        _copy_slot(ws, _S1, _S0)
+        h_ode = h * min(5.0, max(0.2, 0.9 * (ode_tol / max(err, 1e-300)) ** 0.2))
+        drift = _project(t1, ws, iw, inv_rho2, half_l, half_w)
+        if drift > _PROJECT_TOL_UM:
+            for c in range(3):
+                ws[_WY, c] = q[c]
+            good = _rhs(t1, _S0, ws, iw, mu, inv_rho2, half_l, half_w)
+            stats[0] += 1
+            if not good:
+                ode_ready, need_lcp = False, True
+        if ode_ready and _gmin(_S0, ws, iw, mu, inv_speed)[0] <= 0.0:
+            ode_ready, need_lcp = False, True
+    stats[1] += 1
+    return True, t1, event_rec, h_ode, ode_ready, need_lcp, n_rec, t_rec
+
+
+@numba.njit(**_FAST)
+def _flight(t, duration_s, h_micro, ws, iw, stats, half_l, half_w):
+    """Nothing touches, so the part is still: fly from ``t`` to the first landing (or the
+    end of the push). :returns: ``(advanced, t1, event_rec)``; not advanced when a tip
+    lands at once (a short LCP step is due)."""
+    t_land = _landing_time(t, ws, half_l, half_w)
+    if not t_land > t + 0.01 * h_micro:
+        return False, t, False
+    o0 = _WOUT + 9 * _S0
+    for r in range(9):
+        for i in range(_MAX_TIPS):
+            ws[o0 + r, i] = 0.0
+    for i in range(_MAX_TIPS):
+        iw[_ISM, i] = MODE_NONE
+    stats[4] += 1
+    return True, min(t_land, duration_s), t_land < duration_s
+
+
+@numba.njit(**_FAST)
+def _short_step(t, duration_s, h_micro, h_jam_min, hs_cap, step_um, ws, iw, stats, mu, inv_rho2,
+                half_l, half_w, solver, speed, inv_speed, tol, jam_pen, M, qv, T, basis, z):
+    """A short step of the fixed-step kernel's kind from ``t`` (:func:`_lcp_step`), no longer
+    than the contact forces allow near a jam, cut where a tip lands.
+
+    :returns: ``(flow, t1, event_rec, hs_cap, need_lcp, lemke_fallbacks)``, ``flow`` one of
+        :data:`_ADVANCED` (the pose in row ``_WQ`` moved to ``t1``), :data:`_AGAIN` (try
+        again with the new ``hs_cap``) and :data:`_JAMMED`.
+    """
+    o0 = _WOUT + 9 * _S0
+    q = ws[_WQ]
+    # near a jam the forces grow like 1/distance: shorten the step to match
+    lam_max = 0.0
+    for i in range(_MAX_TIPS):
+        lam_max = max(lam_max, ws[o0 + _LN, i] * inv_speed)
+    hs = h_micro * min(1.0, JAM_STEP_FORCE_RATIO / max(lam_max, 1e-300))
+    hs = min(max(hs, h_jam_min), hs_cap, duration_s - t)
+    hs_full = hs
+    for i in range(_MAX_TIPS):  # end the step where a tip lands
+        if ws[_WTIP + i, 4] == 0.0 or iw[_IMODE, i] != 0:
+            continue
+        gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t,
+                                       ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t, half_l, half_w)
+        vx = ws[_WTIP + i, 2] - (ws[o0 + _QD, 0] - ws[o0 + _QD, 2] * ry)
+        vy = ws[_WTIP + i, 3] - (ws[o0 + _QD, 1] + ws[o0 + _QD, 2] * rx)
+        approach = (nx * vx + ny * vy) * hs
+        if gap > 1e-6 * step_um and approach > gap and gap / approach * hs > 0.01 * h_micro:
+            hs = gap / approach * hs
+    for i in range(_MAX_TIPS):
+        iw[_ISAVE, i] = iw[_IMODE, i]
+    ok, fb = _lcp_step(t, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, jam_pen,
+                       M, qv, T, basis, z)
+    stats[3] += 1
+    if ok and hs > h_jam_min:
+        # the step's own forces: no longer than the step their size allows
+        lam_step = 0.0
+        for i in range(_MAX_TIPS):
+            lam_step = max(lam_step, ws[o0 + _LN, i] * inv_speed)
+        if lam_step * hs > 1.1 * JAM_STEP_FORCE_RATIO * h_micro:
+            hs_cap = max(JAM_STEP_FORCE_RATIO * h_micro / lam_step, h_jam_min)
+            for i in range(_MAX_TIPS):
+                iw[_IMODE, i] = iw[_ISAVE, i]
+            return _AGAIN, t, False, hs_cap, True, fb
+    if not ok:
+        stats[6] += 1
+        if hs > h_jam_min:  # close in on the jam
+            return _AGAIN, t, False, 0.5 * hs, True, fb
+        return _JAMMED, t, False, hs_cap, True, fb
+    q[0] += ws[o0 + _QD, 0] * hs
+    q[1] += ws[o0 + _QD, 1] * hs
+    q[2] += ws[o0 + _QD, 2] * hs
+    for i in range(_MAX_TIPS):
+        m = iw[_IMODE, i]
+        iw[_ISM, i] = MODE_NONE if m == 0 else (MODE_STICK if m == 1 else MODE_SLIDE)
+    # while the forces are past the jam threshold the ODE cannot start: go on
+    # with short steps (and skip the velocity-level search that would fail)
+    need_lcp = False
+    for i in range(_MAX_TIPS):
+        if ws[o0 + _LN, i] * inv_speed > JAM_FORCE_RATIO:
+            need_lcp = True
+    return _ADVANCED, t + hs, hs < hs_full, math.inf, need_lcp, fb  # hs < hs_full: a landing
+
+
+@numba.njit(**_FAST)
+def _start_stretch(t, ws, iw, stats, mu, inv_rho2, half_l, half_w, speed, inv_speed):
+    """Set up an ODE stretch at ``t``: the modes at velocity level, the state in slot
+    ``_S0``. :returns: ``(need_lcp, ode_ready)``; neither when every tip leaves (fly)."""
+    o0 = _WOUT + 9 * _S0
+    q = ws[_WQ]
+    for i in range(_MAX_TIPS):
+        if iw[_IMODE, i] != 0:
+            iw[_IEDGE, i] = _edge_of(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t,
+                                     ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t, half_l, half_w)
+    if not _rate_modes(t, ws, iw, mu, inv_rho2, half_l, half_w, speed):
+        return True, False
+    if not _touching(iw):
+        return False, False  # every tip leaves: fly
+    _project(t, ws, iw, inv_rho2, half_l, half_w)
+    for c in range(3):
+        ws[_WY, c] = q[c]
+    good = _rhs(t, _S0, ws, iw, mu, inv_rho2, half_l, half_w)
+    stats[0] += 1
+    for i in range(_MAX_TIPS):
+        ws[_WFLOOR, i] = min(ws[o0 + _GAP, i], 0.0) - _GAP_TOL_UM
+    if not good or _gmin(_S0, ws, iw, mu, inv_speed)[0] <= 0.0:
+        return True, False
+    for i in range(_MAX_TIPS):
+        m = iw[_IMODE, i]
+        iw[_ISM, i] = MODE_NONE if m == 0 else (MODE_STICK if m == 1 else MODE_SLIDE)
+    return False, True
+
+
+@numba.njit(**_FAST)
+def _close_segment(t1, first, event_rec, end_s, rec_dt, keep_records, ws, iw, n_steps, seen, max_force,
+                   max_pen, n_rec, t_rec, half_l, half_w, rec_t, rec_q, rec_qdot, rec_modes, rec_pn,
+                   rec_pt, rec_normal):
+    """Close the segment ending at ``t1``: count it, its modes, forces and penetration, and
+    store a record where one is due. :returns: ``(n_steps, seen, max_force, max_pen, n_rec,
+    t_rec)``."""
+    o0 = _WOUT + 9 * _S0
+    q = ws[_WQ]
+    smodes = iw[_ISM]
+    last_modes = iw[_ILAST]
+    n_steps += 1
+    for i in range(_MAX_TIPS):
+        seen |= 1 << (3 * i + smodes[i])
+        if smodes[i] != MODE_NONE:  # the segment end's forces, as _put stores them
+            max_force = max(max_force, ws[o0 + _LN, i])
+        if ws[_WTIP + i, 4] != 0.0:
+            gap, _, _, _, _ = _contact(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t1,
+                                       ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t1, half_l, half_w)
+            max_pen = max(max_pen, -gap)
+    changed = first
+    for i in range(_MAX_TIPS):
+        if smodes[i] != last_modes[i]:
+            changed = True
+        last_modes[i] = smodes[i]
+    at_end = t1 >= end_s
+    store = changed or event_rec or t1 - t_rec >= rec_dt * (1.0 - 1e-9)
+    if (store and (keep_records or n_rec < 2)) or at_end:
+        _put(n_rec, t1, q[0], q[1], q[2], ws, _S0, iw, rec_t, rec_q, rec_qdot, rec_modes,
+             rec_pn, rec_pt, rec_normal)
+        n_rec += 1
+        t_rec = t1
+        if first:  # record 0 carries the first segment's modes, forces and velocity
+            for c in range(3):
+                rec_qdot[0, c] = rec_qdot[1, c]
+                rec_modes[0, c] = rec_modes[1, c]
+                rec_pn[0, c] = rec_pn[1, c]
+                rec_pt[0, c] = rec_pt[1, c]
+                rec_normal[0, c, 0] = rec_normal[1, c, 0]
+                rec_normal[0, c, 1] = rec_normal[1, c, 1]
+    return n_steps, seen, max_force, max_pen, n_rec, t_rec
+
+
 @numba.njit(**_FAST)
 def _run(ws, iw, stats, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal, duration_s,
          step_um, record_um, mu, inv_rho2, half_l, half_w, solver, keep_records, speed, M, qv, T,
@@ -1115,7 +1138,6 @@ def _run(ws, iw, stats, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_n
     """The integrator's main loop (module docstring), from and back to the state kept in
     ``ws`` and ``iw``: returns 0 when the push has ended (done or jammed), 1 when the
     record is too full for another pass (grow it and call again)."""
-    o0 = _WOUT + 9 * _S0
     inv_speed = 1.0 / speed
     travel = speed * duration_s
     h_micro = step_um / MICRO_STEP_DIVISOR / speed
@@ -1132,10 +1154,6 @@ def _run(ws, iw, stats, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_n
     cap = rec_t.shape[0]
     # the most records one pass stores: the dense ones of a longest step, its end, a jam
     room = (int(MAX_STEP_PER_STEP_UM * step_um / record_um) + 4) if keep_records else 0
-    q = ws[_WQ]
-    smodes = iw[_ISM]
-    last_modes = iw[_ILAST]
-    saved_modes = iw[_ISAVE]
     t, t_rec, hs_cap, h_ode, max_pen = ws[_WST, 0], ws[_WST, 1], ws[_WST, 2], ws[_WST, 3], ws[_WST, 4]
     max_force = ws[_WST, 5]
     need_lcp = iw[_IST, 0] != 0  # take a short LCP step next
@@ -1156,214 +1174,37 @@ def _run(ws, iw, stats, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_n
         guard += 1
         if guard > guard_max:  # not reached: every other pass advances or halves a step
             break
-        t1 = t
-        event_rec = False  # the segment ends at a located event: store that instant
-        advanced = False  # a segment [t, t1] was taken; its end state is q and slot _S0
         if ode_ready:
-            # ---- one Dormand–Prince step in the current mode set ----
-            h = min(h_ode, h_max, duration_s - t)
-            if duration_s - t - h < 1e-3 * h:
-                h = duration_s - t
-            good, err, sig_dip, evals = _dp5_step(t, h, ws, iw, mu, inv_rho2, half_l, half_w, radius,
-                                                  inv_speed)
-            stats[0] += evals
-            if not good or err > ode_tol:
-                stats[2] += 1
-                h_ode = h * (0.25 if not good else max(0.2, 0.9 * (ode_tol / err) ** 0.2))
-                if h_ode < h_micro:  # the ODE cannot resolve this: short LCP steps
-                    h_ode = h_micro
-                    ode_ready = False
-                    need_lcp = True
+            advanced, t1, event_rec, h_ode, ode_ready, need_lcp, n_rec, t_rec = _ode_segment(
+                t, h_ode, h_max, h_micro, h_loc, ode_tol, duration_s, ws, iw, stats, mu, inv_rho2,
+                half_l, half_w, radius, inv_speed, keep_records, t_rec, rec_dt, n_rec, rec_t, rec_q,
+                rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal)
+            if not advanced:
                 continue
-            # events in the step: at its end, at a stage, or a gap dipping inside it
-            sa, evals = _find_event(t, h, sig_dip, h_loc, ws, iw, mu, inv_rho2, half_l, half_w,
-                                    inv_speed, radius)
-            stats[0] += evals
-            if sa < 1.0:
-                stats[5] += 1
-                ode_ready = False
-                need_lcp = True
-                if sa <= 0.0:
-                    continue
-                t1 = t + sa * h
-                event_rec = True
-            else:
-                t1 = t + h
-            # records due inside the step, from the dense output
-            while keep_records and t_rec + rec_dt < t1 - 1e-9 * rec_dt:
-                tr = t_rec + rec_dt
-                _dense(h, (tr - t) / h, ws)
-                _rhs(tr, _SS, ws, iw, mu, inv_rho2, half_l, half_w)
-                stats[0] += 1
-                _put(n_rec, tr, ws[_WY, 0], ws[_WY, 1], ws[_WY, 2], ws, _SS, iw, rec_t, rec_q,
-                     rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal)
-                n_rec += 1
-                t_rec = tr
-            if event_rec:
-                for c in range(3):
-                    ws[_WQ, c] = ws[_WQA, c]
-                _copy_slot(ws, _SA, _S0)
-            else:
-                for c in range(3):
-                    ws[_WQ, c] = ws[_WY5, c]
-                _copy_slot(ws, _S1, _S0)
-                h_ode = h * min(5.0, max(0.2, 0.9 * (ode_tol / max(err, 1e-300)) ** 0.2))
-                drift = _project(t1, ws, iw, inv_rho2, half_l, half_w)
-                if drift > _PROJECT_TOL_UM:
-                    for c in range(3):
-                        ws[_WY, c] = q[c]
-                    good = _rhs(t1, _S0, ws, iw, mu, inv_rho2, half_l, half_w)
-                    stats[0] += 1
-                    if not good:
-                        ode_ready = False
-                        need_lcp = True
-                if ode_ready and _gmin(_S0, ws, iw, mu, inv_speed)[0] <= 0.0:
-                    ode_ready = False
-                    need_lcp = True
-            stats[1] += 1
-            advanced = True
         else:
-            active = False
-            for i in range(_MAX_TIPS):
-                if iw[_IMODE, i] != 0:
-                    active = True
-            if not active and not need_lcp:
-                # nothing touches: the part is still; fly to the first landing
-                t_land = _landing_time(t, ws, half_l, half_w)
-                if t_land > t + 0.01 * h_micro:
-                    t1 = min(t_land, duration_s)
-                    event_rec = t_land < duration_s
-                    for r in range(9):
-                        for i in range(_MAX_TIPS):
-                            ws[o0 + r, i] = 0.0
-                    for i in range(_MAX_TIPS):
-                        smodes[i] = MODE_NONE
-                    stats[4] += 1
-                    advanced = True
-                else:
-                    need_lcp = True
+            advanced, t1, event_rec = False, t, False
+            if not need_lcp and not _touching(iw):
+                advanced, t1, event_rec = _flight(t, duration_s, h_micro, ws, iw, stats, half_l, half_w)
+                need_lcp = not advanced
             if not advanced and need_lcp:
-                # ---- a short step of the fixed-step kernel's kind ----
-                # near a jam the forces grow like 1/distance: shorten the step to match
-                lam_max = 0.0
-                for i in range(_MAX_TIPS):
-                    lam_max = max(lam_max, ws[o0 + _LN, i] * inv_speed)
-                hs = h_micro * min(1.0, JAM_STEP_FORCE_RATIO / max(lam_max, 1e-300))
-                hs = min(max(hs, h_jam_min), hs_cap, duration_s - t)
-                hs_full = hs
-                for i in range(_MAX_TIPS):  # end the step where a tip lands
-                    if ws[_WTIP + i, 4] == 0.0 or iw[_IMODE, i] != 0:
-                        continue
-                    gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2],
-                                                   ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t,
-                                                   ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t,
-                                                   half_l, half_w)
-                    vx = ws[_WTIP + i, 2] - (ws[o0 + _QD, 0] - ws[o0 + _QD, 2] * ry)
-                    vy = ws[_WTIP + i, 3] - (ws[o0 + _QD, 1] + ws[o0 + _QD, 2] * rx)
-                    approach = (nx * vx + ny * vy) * hs
-                    if gap > 1e-6 * step_um and approach > gap and gap / approach * hs > 0.01 * h_micro:
-                        hs = gap / approach * hs
-                for i in range(_MAX_TIPS):
-                    saved_modes[i] = iw[_IMODE, i]
-                ok, fb = _lcp_step(t, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed,
-                                   tol, jam_pen, M, qv, T, basis, z)
+                flow, t1, event_rec, hs_cap, need_lcp, fb = _short_step(
+                    t, duration_s, h_micro, h_jam_min, hs_cap, step_um, ws, iw, stats, mu, inv_rho2,
+                    half_l, half_w, solver, speed, inv_speed, tol, jam_pen, M, qv, T, basis, z)
                 lemke_fallbacks += fb
-                stats[3] += 1
-                if ok and hs > h_jam_min:
-                    # the step's own forces: no longer than the step their size allows
-                    lam_step = 0.0
-                    for i in range(_MAX_TIPS):
-                        lam_step = max(lam_step, ws[o0 + _LN, i] * inv_speed)
-                    if lam_step * hs > 1.1 * JAM_STEP_FORCE_RATIO * h_micro:
-                        hs_cap = max(JAM_STEP_FORCE_RATIO * h_micro / lam_step, h_jam_min)
-                        for i in range(_MAX_TIPS):
-                            iw[_IMODE, i] = saved_modes[i]
-                        continue
-                if not ok:
-                    stats[6] += 1
-                    if hs > h_jam_min:  # close in on the jam
-                        hs_cap = 0.5 * hs
-                        continue
+                if flow == _AGAIN:
+                    continue
+                if flow == _JAMMED:
                     status = STATUS_JAMMED
                     break
-                hs_cap = math.inf
-                q[0] += ws[o0 + _QD, 0] * hs
-                q[1] += ws[o0 + _QD, 1] * hs
-                q[2] += ws[o0 + _QD, 2] * hs
-                for i in range(_MAX_TIPS):
-                    m = iw[_IMODE, i]
-                    smodes[i] = MODE_NONE if m == 0 else (MODE_STICK if m == 1 else MODE_SLIDE)
-                t1 = t + hs
-                event_rec = hs < hs_full  # a landing
-                # while the forces are past the jam threshold the ODE cannot start: go on
-                # with short steps (and skip the velocity-level search that would fail)
-                need_lcp = False
-                for i in range(_MAX_TIPS):
-                    if ws[o0 + _LN, i] * inv_speed > JAM_FORCE_RATIO:
-                        need_lcp = True
                 advanced = True
             if not advanced:
-                # ---- set up an ODE stretch: modes at velocity level, state in slot _S0 ----
-                for i in range(_MAX_TIPS):
-                    if iw[_IMODE, i] != 0:
-                        iw[_IEDGE, i] = _edge_of(q[0], q[1], q[2],
-                                                 ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t,
-                                                 ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t,
-                                                 half_l, half_w)
-                if not _rate_modes(t, ws, iw, mu, inv_rho2, half_l, half_w, speed):
-                    need_lcp = True
-                    continue
-                active = False
-                for i in range(_MAX_TIPS):
-                    if iw[_IMODE, i] != 0:
-                        active = True
-                if not active:
-                    continue  # every tip leaves: fly
-                _project(t, ws, iw, inv_rho2, half_l, half_w)
-                for c in range(3):
-                    ws[_WY, c] = q[c]
-                good = _rhs(t, _S0, ws, iw, mu, inv_rho2, half_l, half_w)
-                stats[0] += 1
-                for i in range(_MAX_TIPS):
-                    ws[_WFLOOR, i] = min(ws[o0 + _GAP, i], 0.0) - _GAP_TOL_UM
-                if not good or _gmin(_S0, ws, iw, mu, inv_speed)[0] <= 0.0:
-                    need_lcp = True
-                    continue
-                for i in range(_MAX_TIPS):
-                    m = iw[_IMODE, i]
-                    smodes[i] = MODE_NONE if m == 0 else (MODE_STICK if m == 1 else MODE_SLIDE)
-                ode_ready = True
+                need_lcp, ode_ready = _start_stretch(t, ws, iw, stats, mu, inv_rho2, half_l, half_w,
+                                                     speed, inv_speed)
                 continue
-        # ---- close the segment [t, t1] ----
-        n_steps += 1
-        for i in range(_MAX_TIPS):
-            seen |= 1 << (3 * i + smodes[i])
-            if smodes[i] != MODE_NONE:  # the segment end's forces, as _put stores them
-                max_force = max(max_force, ws[o0 + _LN, i])
-            if ws[_WTIP + i, 4] != 0.0:
-                gap, _, _, _, _ = _contact(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t1,
-                                           ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t1, half_l, half_w)
-                max_pen = max(max_pen, -gap)
-        changed = first
-        for i in range(_MAX_TIPS):
-            if smodes[i] != last_modes[i]:
-                changed = True
-            last_modes[i] = smodes[i]
-        at_end = t1 >= end_s
-        store = changed or event_rec or t1 - t_rec >= rec_dt * (1.0 - 1e-9)
-        if (store and (keep_records or n_rec < 2)) or at_end:
-            _put(n_rec, t1, q[0], q[1], q[2], ws, _S0, iw, rec_t, rec_q, rec_qdot, rec_modes,
-                 rec_pn, rec_pt, rec_normal)
-            n_rec += 1
-            t_rec = t1
-            if first:  # record 0 carries the first segment's modes, forces and velocity
-                for c in range(3):
-                    rec_qdot[0, c] = rec_qdot[1, c]
-                    rec_modes[0, c] = rec_modes[1, c]
-                    rec_pn[0, c] = rec_pn[1, c]
-                    rec_pt[0, c] = rec_pt[1, c]
-                    rec_normal[0, c, 0] = rec_normal[1, c, 0]
-                    rec_normal[0, c, 1] = rec_normal[1, c, 1]
+        n_steps, seen, max_force, max_pen, n_rec, t_rec = _close_segment(
+            t1, first, event_rec, end_s, rec_dt, keep_records, ws, iw, n_steps, seen, max_force,
+            max_pen, n_rec, t_rec, half_l, half_w, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt,
+            rec_normal)
         first = False
         t = t1
     ws[_WST, 0], ws[_WST, 1], ws[_WST, 2], ws[_WST, 3], ws[_WST, 4] = t, t_rec, hs_cap, h_ode, max_pen

@@ -29,6 +29,36 @@ LCP_MAX_ITER = 2
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _ratio_test(T, n, entering, basis, tol):
+    """The pivot row for the ``entering`` column of the tableau ``T``: the least ratio of
+    right-hand side to the column's positive entries, ties broken in favour of the
+    artificial variable ``z0`` leaving, then lexicographically; -1 when the column has no
+    positive entry (a ray)."""
+    r = -1
+    for i in range(n):
+        if T[i, entering] > 1e-11:
+            if r < 0:
+                r = i
+                continue
+            ci, cr = T[i, entering], T[r, entering]
+            ri, rr = T[i, 2 * n + 1] / ci, T[r, 2 * n + 1] / cr
+            if ri < rr - tol:
+                r = i
+            elif abs(ri - rr) <= tol:
+                if basis[i] == 2 * n:
+                    r = i
+                elif basis[r] != 2 * n:
+                    for k in range(n):
+                        a, b = T[i, k] / ci, T[r, k] / cr
+                        if a < b - 1e-15:
+                            r = i
+                            break
+                        if a > b + 1e-15:
+                            break
+    return r
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def lemke_into(M, q, n, max_iter, T, basis, z):
     """Solve LCP(M[:n, :n], q[:n]) by Lemke's method with the lexicographic ratio test, in
     preallocated work arrays (no allocation, so compiled code without numba's runtime can
@@ -75,27 +105,7 @@ def lemke_into(M, q, n, max_iter, T, basis, z):
     entering = 2 * n
     for it in range(max_iter + 1):
         if it > 0:
-            r = -1
-            for i in range(n):
-                if T[i, entering] > 1e-11:
-                    if r < 0:
-                        r = i
-                        continue
-                    ci, cr = T[i, entering], T[r, entering]
-                    ri, rr = T[i, 2 * n + 1] / ci, T[r, 2 * n + 1] / cr
-                    if ri < rr - tol:
-                        r = i
-                    elif abs(ri - rr) <= tol:
-                        if basis[i] == 2 * n:
-                            r = i
-                        elif basis[r] != 2 * n:
-                            for k in range(n):
-                                a, b = T[i, k] / ci, T[r, k] / cr
-                                if a < b - 1e-15:
-                                    r = i
-                                    break
-                                if a > b + 1e-15:
-                                    break
+            r = _ratio_test(T, n, entering, basis, tol)
             if r < 0:
                 return LCP_RAY
         piv = T[r, entering]

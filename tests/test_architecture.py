@@ -11,9 +11,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PHYSICS = ("meso_gym.model", "meso_gym.simulator", "meso_gym._kernel", "meso_gym._ode_kernel",
-           "meso_gym._batch", "meso_gym._placement", "meso_gym.lcp", "meso_gym._episode_kernel")
-"""The physics layer: the model, the integrators, batching and placement."""
+PHYSICS = ("meso_gym.model", "meso_gym.simulator", "meso_gym.batch_simulator", "meso_gym._kernel",
+           "meso_gym._ode_kernel", "meso_gym._batch", "meso_gym._placement", "meso_gym.lcp",
+           "meso_gym._episode_kernel", "meso_gym.contact")
+"""The physics layer: the model, the contact problem, the integrators, batching and placement."""
 
 
 def _modules() -> dict[str, Path]:
