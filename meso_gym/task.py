@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from meso_gym._placement import BACKOFF_MARGIN_UM
-from meso_gym.model import ModelParams, dtp_bottom_offset_um
+from meso_gym._placement import BACKOFF_MARGIN_UM, back_off, commands_batch  # noqa: F401 (the task's margin)
+from meso_gym.model import ModelParams
 
 # ---- the goal, the field of view, the start ------------------------------------------------
 FOV_X_UM = (-850.0, 2520.0)
@@ -431,50 +431,24 @@ def probe_commands(sensed_pose, command: PushCommand, model: ModelParams, stando
     ``standoff_um`` to the +x side of it; if neither line crosses the part, the top tip
     starts ``standoff_um`` beyond the part's half x-extent, ``sensed_x + h_x + standoff``.
     The STP tip, at height ``sensed_y + stp_height_um``, starts ``standoff_um`` to the −x
-    side of the part on its line (or at ``sensed_x − h_x − standoff``).
+    side of the part on its line (or at ``sensed_x − h_x − standoff``). One row of
+    :func:`meso_gym._placement.commands_batch`, what the env and the planner place.
 
     :returns: ``(dtp_top_um, stp_um or None)``, each shape (2,).
     """
-    length, width = model.length, model.width
-    top_y = float(sensed_pose[1] + command.dtp_height_um)
-    bottom_dx, bottom_dy = dtp_bottom_offset_um(model)
-    xs = []
-    for dx, dy in ((0.0, 0.0), (bottom_dx, bottom_dy)):
-        span = x_extent_at_height(sensed_pose, top_y + dy, length, width)
-        if span is not None:
-            xs.append(span[1] + standoff_um - dx)
-    if xs:
-        top_x = max(xs)
-    else:
-        top_x = sensed_pose[0] + half_x_extent_um(sensed_pose[2], length, width) + standoff_um \
-            - min(0.0, bottom_dx)
-    stp = None
-    if command.use_stp:
-        stp_y = sensed_pose[1] + command.stp_height_um
-        span = x_extent_at_height(sensed_pose, stp_y, length, width)
-        if span is not None:
-            stp_x = span[0] - standoff_um
-        else:
-            stp_x = sensed_pose[0] - half_x_extent_um(sensed_pose[2], length, width) - standoff_um
-        stp = np.array([stp_x, stp_y])
-    return np.array([top_x, top_y]), stp
+    sensed = np.asarray(sensed_pose, dtype=float).reshape(1, 3)
+    dtp, stp = commands_batch(sensed, np.array([float(command.dtp_height_um)]),
+                              np.array([float(command.stp_height_um)]), np.array([bool(command.use_stp)]),
+                              np.array([model.d4, model.beta, model.length, model.width]), float(standoff_um))
+    return dtp[0], (stp[0] if command.use_stp else None)
 
 
 def back_off_um(true_pose, points, params: ModelParams, direction: float) -> float:
     """Shift (µm, along ``direction`` = +1 or −1 in x) that moves all ``points`` out of
     the true part, :data:`BACKOFF_MARGIN_UM` clear: the probe is lowered at its command
-    and slid in along x until clear, as it would stop on contact while being brought in."""
-    total = 0.0
-    points = [(float(p[0]), float(p[1])) for p in points]
-    for _ in range(4):
-        shift = 0.0
-        for point in points:
-            moved = (point[0] + direction * total, point[1])
-            if point_in_part(true_pose, moved, params.length, params.width):
-                span = x_extent_at_height(true_pose, moved[1], params.length, params.width)
-                edge = span[1] if direction > 0 else span[0]
-                shift = max(shift, direction * (edge - moved[0]) + BACKOFF_MARGIN_UM)
-        if shift == 0.0:
-            return total
-        total += shift
-    return total
+    and slid in along x until clear, as it would stop on contact while being brought in
+    (:func:`meso_gym._placement.back_off`)."""
+    pts = np.array([(float(p[0]), float(p[1])) for p in points], dtype=float).reshape(-1, 2)
+    x, y, th = (float(v) for v in true_pose)
+    return float(back_off(x, y, th, pts, pts.shape[0], float(params.length), float(params.width),
+                          float(direction)))

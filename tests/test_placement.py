@@ -1,5 +1,5 @@
-"""The compiled probe placement (:mod:`meso_gym._placement`) against the readable
-reference in :mod:`meso_gym.task`, bit for bit."""
+"""The probe placement (:mod:`meso_gym._placement`, and the task's functions over it)
+against the plain-Python oracle in ``tests/placement_oracle.py``, bit for bit."""
 
 from __future__ import annotations
 
@@ -8,10 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from placement_oracle import back_off_um, probe_commands
 
+from meso_gym import task
 from meso_gym._placement import place_batch
 from meso_gym.model import ModelParams, dtp_bottom_offset_um
-from meso_gym.task import PushCommand, back_off_um, probe_commands
+from meso_gym.task import PushCommand
 
 
 def reference(sensed, true, command, nominal, params, dtp_err, stp_err, standoff):
@@ -110,3 +112,27 @@ def test_planner_batch_execution_refuses_bad_input():
         prim.execute_batch([[1500.0, math.nan, 1.5]], [command], [case], nominal)
     with pytest.raises(ValueError, match="one true pose"):
         prim.execute_batch([[1500.0, 0.0, 1.5]] * 2, [command], [case], nominal)
+
+
+def test_the_task_functions_equal_the_oracle_bit_for_bit():
+    """``task.probe_commands`` and ``task.back_off_um`` (one row of the compiled placement)
+    give the oracle's bits, with and without the STP, where the lines miss the part and
+    where a probe lands inside it."""
+    rng = np.random.default_rng(6)
+    nominal = ModelParams()
+    backed = 0
+    for _ in range(300):
+        sensed = np.array([rng.uniform(-500, 2500), rng.uniform(-600, 600), rng.uniform(0, math.pi)])
+        command = PushCommand(int(rng.integers(3)), rng.uniform(-1200, 1200), rng.uniform(0, 2000),
+                              bool(rng.integers(2)), rng.uniform(-1200, 1200))
+        got, want = task.probe_commands(sensed, command, nominal, 20.0), probe_commands(sensed, command,
+                                                                                         nominal, 20.0)
+        assert np.array_equal(got[0], want[0])
+        assert (got[1] is None and want[1] is None) or np.array_equal(got[1], want[1])
+        true = sensed + rng.uniform(-60, 60, 3) * np.array([1.0, 1.0, 0.002])
+        points = (got[0], got[0] + rng.uniform(-30, 30, 2))
+        for direction in (1.0, -1.0):
+            shift = task.back_off_um(true, points, nominal, direction)
+            assert shift == back_off_um(true, points, nominal, direction)
+            backed += shift > 0
+    assert backed > 20

@@ -59,7 +59,7 @@ def test_planner_wrappers_and_renderer_use_the_task_not_the_env():
     from meso_gym.planning import planner, primitives
 
     assert primitives.PushCommand is task.PushCommand and planner.PushCommand is task.PushCommand
-    assert primitives.probe_commands is task.probe_commands
+    assert not hasattr(primitives, "probe_commands")  # the planner places probes as the env does
     assert wrappers.parse_action is task.parse_action and rendering.is_success is task.is_success
 
 

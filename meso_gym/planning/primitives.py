@@ -36,7 +36,7 @@ from meso_gym.batch_simulator import (
     simulate_rows,
     use_threads,
 )
-from meso_gym.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.model import ModelParams
 from meso_gym.planning import properties as props
 from meso_gym.planning._probe_kernel import probe_travels
 from meso_gym.simulator import DEFAULT_STEP_UM, PushResult, call_kernel, simulate_push
@@ -47,8 +47,6 @@ from meso_gym.task import (
     STP_HEIGHT_RANGE_UM,
     PushCommand,
     PushCommands,
-    back_off_um,
-    probe_commands,
 )
 
 FAST, MEDIUM, SLOW = 0, 1, 2
@@ -245,19 +243,19 @@ def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *
     """The push the environment makes (``meso_gym.envs.peg_in_hole``'s step): placed
     from the sensed pose with the nominal model, displaced by the case's placement
     errors, slid out along x where a tip would land inside the true part
-    (:func:`~meso_gym.task.back_off_um`), run with the case's true parameters and the
-    simulator's ``integrator`` (:data:`~meso_gym.simulator.INTEGRATORS`)."""
+    (:func:`meso_gym._placement.place_batch`, the env's own placement), run with the
+    case's true parameters and the simulator's ``integrator`` (:data:`~meso_gym.simulator.INTEGRATORS`)."""
     true_pose = np.asarray(true_pose, float)
     params = case.params
     sensed = true_pose + case.sensing
-    top, stp = probe_commands(sensed, command, nominal, PROBE_STANDOFF_UM)
-    top = top + case.dtp_error_um
-    bottom_dx, bottom_dy = dtp_bottom_offset_um(params)
-    shift = back_off_um(true_pose, (top, (top[0] + bottom_dx, top[1] + bottom_dy)), params, +1.0)
-    top = top + np.array([shift, 0.0])
-    if stp is not None:
-        stp = stp + case.stp_error_um
-        stp = stp - np.array([back_off_um(true_pose, (stp,), params, -1.0), 0.0])
+    _, tops, _, stps, _ = place_batch(
+        sensed.reshape(1, 3), true_pose.reshape(1, 3), np.array([float(command.dtp_height_um)]),
+        np.array([float(command.stp_height_um)]), np.array([bool(command.use_stp)]),
+        np.array([nominal.d4, nominal.beta, nominal.length, nominal.width]),
+        np.array([[params.d4, params.beta, params.length, params.width]]),
+        np.asarray(case.dtp_error_um, float).reshape(1, 2),
+        np.asarray(case.stp_error_um, float).reshape(1, 2), PROBE_STANDOFF_UM)
+    top, stp = tops[0], (stps[0] if command.use_stp else None)
     speed = SPEEDS_UM_S[command.speed_index]
     travel = command.push_um + case.overshoot_um
     return simulate_push(true_pose, case.params, top, speed_um_s=speed,
