@@ -121,6 +121,20 @@ class PrimitiveCodec:
                 continue
         raise AssertionError("the t2 at the edge's centre is always inside the env's range")
 
+    def warm_up(self, observation) -> list[str]:
+        """Make one push of each primitive from ``observation`` (a pose the tilt is defined
+        at, the long edge facing +x, runs all four), so that the compiled code each one
+        calls is compiled, or loaded from numba's cache, before the first timed decision;
+        returns the primitives that ran. Decisions are not changed by it."""
+        ran = []
+        for i in range(len(PRIMITIVES)):
+            action = np.zeros(self.space.shape, dtype=np.float32)
+            action[i] = 1.0
+            self.command(action, observation)
+            ran.append(self.last_choice)
+        self.last_choice = None
+        return ran
+
     def decode(self, action, observation=None) -> dict[str, Any]:
         """The native action of :meth:`command`."""
         if observation is None:

@@ -75,6 +75,19 @@ def test_a_tilt_near_upright_is_the_planners_tilt():
     assert got.push_um == pytest.approx(want.push_um, abs=0.5)
 
 
+def test_warm_up_runs_every_primitive_and_changes_no_decision():
+    """The benchmark's warm-up makes one push of each primitive (so none compiles during a
+    timed decision); it leaves the codec's decisions as they were."""
+    upright = _obs(np.array([2060.0, 0.0, 0.5 * math.pi]))
+    action = _action("t2", 0.0, 0.0, 0.3, 0.5)
+    before = CODEC.command(action, upright)
+    assert CODEC.warm_up(upright) == list(PRIMITIVES)
+    assert CODEC.last_choice is None
+    assert CODEC.command(action, upright) == before
+    short_edge = _obs((900.0, 0.0, math.pi - 0.02))
+    assert CODEC.warm_up(short_edge) == ["rotation", "t2", "x_move", "t2"]
+
+
 def test_bad_actions_are_refused_with_a_clear_error():
     with pytest.raises(ValueError, match="8 finite numbers"):
         CODEC.command(np.full(8, np.nan), _obs((0.0, 0.0, 0.0)))

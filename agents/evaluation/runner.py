@@ -196,7 +196,9 @@ def _worker_init() -> None:
 
 def warm_up(agent, env: gym.Env) -> None:
     """One untimed decision and push, so that compiling or loading compiled code (numba's
-    cache, torch) is not counted in the first episode's decision time. Agents keep no
+    cache, torch) is not counted in the first episode's decision time; an agent whose
+    codec has a ``warm_up`` (:class:`agents.hybrid.PrimitiveCodec`) also makes one push of
+    each of its primitives. Agents keep no
     hidden state between decisions (the benchmark's agents return it as ``state``), and
     every episode starts with ``env.reset(seed=...)``, so this changes no row.
 
@@ -204,6 +206,9 @@ def warm_up(agent, env: gym.Env) -> None:
     cannot take it, is a broken set-up, raised as it is."""
     obs, _ = env.reset(seed=0)
     action, _ = agent.predict(obs, deterministic=True)
+    warm_codec = getattr(getattr(agent, "codec", None), "warm_up", None)
+    if warm_codec is not None:  # an agent over several primitives: each one's code once
+        warm_codec(obs)
     env.step(action)
 
 
