@@ -32,6 +32,10 @@ from meso_gym.planning import properties as props
 from meso_gym.planning.planner import Decision, Planner
 from meso_gym.task import is_success, sensed_pose_from_observation
 
+__all__ = [
+    "FixedT2Planner", "PaperPlanPlanner", "AblationPlannerAgent", "OpenLoopPlannerAgent"
+]
+
 
 class FixedT2Planner(Planner):
     """:class:`~meso_gym.planning.planner.Planner` with fixed, unchecked t2 offsets."""

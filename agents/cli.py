@@ -26,6 +26,11 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+__all__ = [
+    "SCRIPTS_DIR", "COMMANDS", "script_path", "run_command", "train", "benchmark", "enjoy",
+    "evaluate_ppo", "sweep", "identify", "reproduce"
+]
+
 SCRIPTS_DIR = Path(__file__).resolve().parent.parent / "scripts"
 """Where the scripts are in a source checkout."""
 COMMANDS = {

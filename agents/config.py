@@ -48,6 +48,13 @@ import gymnasium as gym
 import meso_gym  # noqa: F401  (registers the env ids)
 from meso_gym.schema import ConfigError, from_mapping, read_yaml, setting, yaml_number_hint
 
+__all__ = [
+    "ACTIVATIONS", "parse_schedule", "wrapper_specs", "import_object", "PPOArgs", "Normalize",
+    "PolicyKwargs", "EnvBlock", "Evaluation", "Checkpoint", "RunSettings", "SCHEMAS", "PPO_KEYS",
+    "ENV_BLOCK_KEYS", "TOP_LEVEL_KEYS", "NORMALIZE_KEYS", "ppo_arguments", "policy_kwargs_from",
+    "TrainConfig", "load_config"
+]
+
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 """``policy_kwargs.activation_fn`` names → ``torch.nn`` classes."""
 

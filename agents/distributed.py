@@ -44,6 +44,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+__all__ = [
+    "FINGERPRINT_PACKAGES", "FINGERPRINT_SOURCES", "NO_WORKER_S", "REFRESH_S", "sources_hash",
+    "environment_fingerprint", "fingerprint_differences", "probe", "refusal", "check_worker",
+    "one_thread", "parse_scheduler", "connect", "close", "WorkerPool"
+]
+
 _ROOT = Path(__file__).resolve().parent.parent
 FINGERPRINT_PACKAGES = ("numpy", "numba", "gymnasium", "stable-baselines3", "torch", "scipy")
 """Packages whose versions must be the same on the client and every worker."""

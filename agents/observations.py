@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = [
+    "OBSERVATION_ENTRIES", "OBSERVATION_SIZE", "check_observations"
+]
+
 OBSERVATION_ENTRIES = ("x/sx", "y/sy", "cos 2θ", "sin 2θ", "pushes_left")
 """The names of the observation's entries, in order."""
 OBSERVATION_SIZE = len(OBSERVATION_ENTRIES)

@@ -12,6 +12,10 @@ from meso_gym.planning.planner import Decision, Planner
 from meso_gym.task import sensed_pose_from_observation
 from meso_gym.uncertainty import load_uncertainty_set
 
+__all__ = [
+    "PlannerAgent"
+]
+
 
 class PlannerAgent:
     """``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``.

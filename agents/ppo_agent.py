@@ -31,6 +31,11 @@ import yaml
 
 from agents.observations import check_observations
 
+__all__ = [
+    "MODELS_DIR", "MODELS_DIR_V2", "MODELS_DIR_HYBRID", "PPO_MODELS", "RUN_FILES", "PPOAgent",
+    "run_file_names", "committed_seeds", "committed_run", "load_ppo_agent", "load_ppo_run"
+]
+
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models" / "ppo"
 """Where committed PPO runs live: ``models/ppo/<train_set>/seed<k>/``."""
 MODELS_DIR_V2 = MODELS_DIR.parent / "ppo_v2"

@@ -7,6 +7,10 @@ import numpy as np
 from agents.observations import check_observations
 from meso_gym.envs.spaces import action_space
 
+__all__ = [
+    "RandomAgent"
+]
+
 
 class RandomAgent:
     """``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``

@@ -56,6 +56,11 @@ from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
+__all__ = [
+    "SPEC_FORMS", "PLANNER_ABLATIONS", "KINDS", "PPO_KINDS", "run_folder", "parse_spec", "load_agent",
+    "NominalPlannerAgent", "MarginPlannerAgent", "spec_run", "model_files"
+]
+
 SPEC_FORMS = ("planner:<set>", "nominal-planner", "margin-planner", "margin-planner:<set>", "ppo:<set>",
               "ppo:<set>:seed<k>", "ppo-v2:<set>", "ppo-v2:<set>:seed<k>", "hybrid:<set>",
               "hybrid:<set>:seed<k>", "ppo:<run folder>", "<run folder>", "random", "planner:<set>:fixed-t2",

@@ -54,6 +54,13 @@ from agents.registry import PPO_KINDS, parse_spec
 from meso_gym.envs import ENV_ID_V2
 from meso_gym.uncertainty import PARAM_FIELDS, UncertaintySet, load_uncertainty_set
 
+__all__ = [
+    "BASE_SET", "ENGINES", "Axis", "AXES", "check_axis", "sweep_uncertainty", "PinParams",
+    "make_sweep_env", "design_set", "design_range", "in_range", "value_label", "SweepCell",
+    "sweep_fingerprint", "make_sweep_cells", "run_sweep", "SUMMARY_KEYS", "summarize_cell",
+    "ppo_seed_medians", "design_ranges", "agent_order", "report_lines", "write_outputs"
+]
+
 BASE_SET = "paper"
 """The set every axis departs from: what is not on the axis is drawn as in it."""
 ENGINES = ("quasi-static", "pymunk")

@@ -30,6 +30,10 @@ import numpy as np
 
 from agents.config import import_object, wrapper_specs
 
+__all__ = [
+    "RUN_FILES", "NORMALIZER_FIELDS", "make_env", "read_normalizer", "load_normalizer"
+]
+
 RUN_FILES = frozenset(
     {
         "config.yaml",

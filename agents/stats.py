@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import math
 
+__all__ = [
+    "wilson"
+]
+
 
 def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     """Wilson score interval (95 % for the default ``z``) of a binomial proportion."""

@@ -54,6 +54,13 @@ from typing import TYPE_CHECKING, Any
 from agents.config import TrainConfig, load_config
 from meso_gym.schema import ConfigError, from_mapping, read_yaml, setting
 
+__all__ = [
+    "REPO_ROOT", "DEFAULT_OUTPUT_DIR", "LABEL", "Param", "FloatSpec", "IntSpec", "CategoricalSpec",
+    "DISTRIBUTIONS", "parse_param", "set_dotted", "apply_params", "SamplerSettings", "TPESettings",
+    "SAMPLERS", "PrunerSettings", "MedianSettings", "PercentileSettings", "PRUNERS", "Objective",
+    "Heartbeat", "SweepFile", "SCHEMAS", "SweepConfig", "load_sweep_config"
+]
+
 if TYPE_CHECKING:
     import optuna
 

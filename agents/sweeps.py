@@ -81,6 +81,12 @@ from agents.sweep_config import (  # noqa: F401  (the names scripts and tests us
 )
 from agents.sweep_storage import _creating, is_rdb_url, open_storage, safe_url
 
+__all__ = [
+    "COUNTED_STATES", "SweepInterrupted", "worker_id", "process_record", "WORKER_STATES",
+    "worker_state", "recover_lost_trials", "make_sampler", "make_pruner", "create_study", "load_study",
+    "check_run_folders", "TrainFn", "TrialObjective", "run_worker"
+]
+
 COUNTED_STATES = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
 """Trial states that count toward a study's cap: done, or under way."""
 

@@ -56,6 +56,11 @@ from agents.run_files import (  # noqa: F401  (the names scripts import from her
 )
 from meso_gym.task import angle_error_pi_rad
 
+__all__ = [
+    "batched_vec_env", "make_vec_env", "evaluate_policy_episodes", "signals_deferred",
+    "convert_normalizer", "ppo_kwargs", "train", "ppo_signature_keys"
+]
+
 
 # ---- environments ---------------------------------------------------------------------------
 def batched_vec_env(env_id: str, env_kwargs: Mapping | None, env_wrapper, n_envs: int):

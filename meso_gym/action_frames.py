@@ -46,6 +46,10 @@ from meso_gym.task import (
 )
 from meso_gym.wrappers import _REAL_HIGH, _REAL_LOW, CodecAction, FlatBoxCodec, _decode_flat_rows
 
+__all__ = [
+    "GoalFrameCodec", "GoalFrameAction"
+]
+
 
 @numba.njit(cache=True)
 def _decode_goal_rows(arr, obs, low, high, last_speed, obs_scale_x_um, standoff_um, target_scale_um,

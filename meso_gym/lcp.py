@@ -20,6 +20,10 @@ import itertools
 import numba
 import numpy as np
 
+__all__ = [
+    "LCP_SOLVED", "LCP_RAY", "LCP_MAX_ITER", "lemke_into", "lemke", "is_lcp_solution", "enumerate_lcp"
+]
+
 LCP_SOLVED = 0
 """Lemke found a solution."""
 LCP_RAY = 1

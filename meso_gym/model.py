@@ -25,6 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = [
+    "PART_LENGTH_UM", "PART_WIDTH_UM", "E_X_PAPER", "E_THETA_PAPER", "E_THETA_UNIT_UM2", "MU_PAPER",
+    "DTP_SEPARATION_UM", "DTP_MISALIGNMENT_RAD", "ModelParams", "rotation", "part_corners",
+    "world_from_part", "dtp_bottom_offset_um", "dtp_tips", "dtp_top_from_bottom", "long_edge_point"
+]
+
 PART_LENGTH_UM = 1616.0
 """Long side of the peg, ``L`` (µm)."""
 PART_WIDTH_UM = 837.0

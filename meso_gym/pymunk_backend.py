@@ -43,6 +43,15 @@ from meso_gym.model import ModelParams, dtp_tips  # noqa: E402
 from meso_gym.simulator import ARRANGEMENTS, TIP_NAMES, Jam, PushResult, probe_tips  # noqa: E402
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, angle_error_pi_rad  # noqa: E402
 
+__all__ = [
+    "PYMUNK_MAJOR", "TIME_CONSTANT_S", "DEFAULT_SUBSTEP_S", "DEFAULT_RECORD_UM", "CHECK_UM",
+    "MAX_SUBSTEP_TRAVEL_UM", "TIP_RADIUS_UM", "ITERATIONS", "COLLISION_SLOP_UM",
+    "BIAS_FRACTION_PER_SUBSTEP", "SLIP_TOLERANCE", "FORCE_TOLERANCE", "JAM_PENETRATION_UM",
+    "JAM_FORCE_RATIO", "SLOT_CLEARANCE_UM", "SLOT_WALL_RADIUS_UM", "SLOT_WALL_FRICTION",
+    "INSERTION_TOLERANCE_UM", "InsertionCheck", "tip_gap_um", "part_inertia", "slot_pocket_um", "Scene",
+    "build_scene", "simulate_push_pymunk", "insertion_check"
+]
+
 TIME_CONSTANT_S = 2.0e-3
 """Inertial time constant ``τ_i = m/e_x = I/e_θ`` of the fictitious part (s)."""
 DEFAULT_SUBSTEP_S = 0.5 * TIME_CONSTANT_S

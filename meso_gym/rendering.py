@@ -45,6 +45,12 @@ from meso_gym.task import (
     wrap_angle_pi,
 )
 
+__all__ = [
+    "PX_PER_UM", "STATUS_HEIGHT_PX", "PANEL_WIDTH_PX", "SCALE_BAR_UM", "INSET_SIZE_PX",
+    "INSET_HALF_WIDTH_UM", "GAUGE_RANGE_DEG", "render_frame", "legend_entries", "status_lines",
+    "HumanViewer"
+]
+
 PX_PER_UM = 0.2
 """Drawing scale of the field of view (pixels per µm)."""
 STATUS_HEIGHT_PX = 40

@@ -27,6 +27,10 @@ from typing import Any, Literal
 
 import yaml
 
+__all__ = [
+    "ConfigError", "setting", "field_docs", "yaml_number_hint", "read_yaml", "from_mapping"
+]
+
 _BOUNDS = (("gt", ">"), ("ge", ">="), ("le", "<="), ("lt", "<"))
 """Bound keywords of :func:`setting` and the comparison each names."""
 _NONE = type(None)

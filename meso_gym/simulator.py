@@ -31,6 +31,11 @@ import numpy as np
 from meso_gym import _batch, _kernel
 from meso_gym.model import ModelParams, dtp_tips
 
+__all__ = [
+    "ARRANGEMENTS", "SOLVERS", "INTEGRATORS", "DEFAULT_STEP_UM", "DEFAULT_RECORD_UM", "MODE_NAMES",
+    "TIP_NAMES", "Jam", "PushResult", "probe_tips", "simulate_push", "call_kernel", "step_lcp"
+]
+
 ARRANGEMENTS = ("dtp", "stp", "dtp+stp")
 """Probe arrangements :func:`simulate_push` knows."""
 SOLVERS = {"modes": _kernel.SOLVER_MODES, "lemke": _kernel.SOLVER_LEMKE}

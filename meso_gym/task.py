@@ -35,6 +35,18 @@ import numpy as np
 from meso_gym._placement import BACKOFF_MARGIN_UM, back_off, commands_batch  # noqa: F401 (the task's margin)
 from meso_gym.model import ModelParams
 
+__all__ = [
+    "BACKOFF_MARGIN_UM", "FOV_X_UM", "FOV_Y_UM", "GOAL_POSE", "GOAL_POSITION_TOL_UM", "GOAL_ANGLE_TOL_RAD",
+    "PAPER_START_POSE", "INIT_REGIONS", "SPEEDS_UM_S", "DTP_HEIGHT_RANGE_UM", "STP_HEIGHT_RANGE_UM",
+    "PUSH_RANGE_UM", "PROBE_STANDOFF_UM", "PUSH_OVERHEAD_S", "JAM_MODES", "OUTCOMES", "episode_outcome",
+    "ACTION_KEYS", "OBS_POSITION_SCALE_UM", "OBS_POSITION_LIMIT", "encode_observation",
+    "sensed_pose_from_observation", "wrap_angle_pi", "angle_error_pi_rad", "signed_angle_error_pi_rad",
+    "in_view", "is_success", "wrap_angles_pi", "signed_angle_errors_pi_rad", "angle_errors_pi_rad",
+    "goal_distances_um", "in_views", "successes", "encode_observations", "part_outline_um",
+    "x_extent_at_height", "half_x_extent_um", "point_in_part", "PushCommand", "PushCommands",
+    "real_scalar", "integer_scalar", "parse_action", "probe_commands", "back_off_um"
+]
+
 # ---- the goal, the field of view, the start ------------------------------------------------
 FOV_X_UM = (-850.0, 2520.0)
 """The microscope's field of view in x (µm, 3370 µm wide): holds the whole part both

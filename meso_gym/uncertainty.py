@@ -44,6 +44,12 @@ import numpy as np
 from meso_gym.model import ModelParams
 from meso_gym.schema import ConfigError, from_mapping, read_yaml, setting
 
+__all__ = [
+    "CONFIG_DIR", "UNCERTAINTY_SET_NAMES", "CAMERA_RATE_HZ", "PUSH_DRAW_COUNTS", "PARAM_FIELDS",
+    "random_rows", "UncertaintySet", "SensingFile", "ActuationFile", "UncertaintySetFile", "SCHEMAS",
+    "uncertainty_set_from_dict", "load_uncertainty_set"
+]
+
 _PACKAGE_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = next((d for d in (_PACKAGE_DIR.parent / "configs" / "uncertainty",   # the repository
                                _PACKAGE_DIR / "configs" / "uncertainty")         # an installed wheel

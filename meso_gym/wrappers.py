@@ -53,6 +53,11 @@ from meso_gym.task import (
     parse_action,
 )
 
+__all__ = [
+    "FlatBoxCodec", "MultiDiscreteCodec", "make_codec", "CodecAction", "FlatBoxAction",
+    "MultiDiscreteAction"
+]
+
 
 def _native(speed: int, dtp_height_um: float, push_um: float, stp: int, stp_height_um: float):
     def box(value, bounds):

@@ -18,6 +18,12 @@ from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
 from meso_gym.task import INIT_REGIONS, angle_error_pi_rad
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
+__all__ = [
+    "EPISODE_FIELDS", "TIMING_FIELDS", "OUTCOMES", "HarnessError", "PYMUNK_SUFFIX", "TEST_SET_NAMES",
+    "check_test_sets", "split_test_set", "check_inits", "ENV_IDS", "DEFAULT_ENV_ID", "make_env",
+    "run_episode"
+]
+
 EPISODE_FIELDS = (
     "agent", "test_set", "init", "seed", "success", "outcome", "pushes", "elapsed_s", "jams",
     "x0_um", "y0_um", "theta0_deg", "params",

@@ -23,6 +23,10 @@ from agents.evaluation.statistics import (
 from meso_gym.envs import ENV_ID_V2
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM
 
+__all__ = [
+    "cell_table", "report_lines", "write_outputs"
+]
+
 
 # ---- outputs -------------------------------------------------------------------------------
 def _fmt(v, spec: str = ".2f") -> str:

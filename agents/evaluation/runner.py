@@ -40,6 +40,12 @@ from agents.evaluation.episodes import (
 )
 from agents.registry import PPO_KINDS, load_agent, model_files, parse_spec
 
+__all__ = [
+    "Cell", "agent_fingerprint", "make_cells", "threads_per_worker", "share_cores", "warm_up",
+    "prepare", "run_chunk", "warm_up_agents", "read_cell", "write_rows", "stored_rows", "chunk_seeds",
+    "run_cells", "run_cells_for_script"
+]
+
 
 # ---- cells ----------------------------------------------------------------------------------
 @dataclass(frozen=True)

@@ -16,6 +16,11 @@ from agents.registry import KINDS, PPO_KINDS, load_agent, parse_spec
 from agents.stats import wilson
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
+__all__ = [
+    "mcnemar_exact", "holm", "summarize", "errored_cell", "pairwise_mcnemar", "train_test_matrix",
+    "seed_spread", "spread", "check_agents_load"
+]
+
 
 # ---- statistics ----------------------------------------------------------------------------
 def mcnemar_exact(b: int, c: int) -> float:

@@ -93,6 +93,10 @@ from meso_gym.task import (
 )
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS, random_rows
 
+__all__ = [
+    "STATES_SET", "fast_path_serves", "EpisodeArrays"
+]
+
 _SPEEDS_UM_S = np.array(SPEEDS_UM_S)
 class _StatesSet:
     """How many env states have been set so far, by every env (each

@@ -30,6 +30,10 @@ from meso_gym.task import (
 )
 from meso_gym.uncertainty import PARAM_FIELDS, UncertaintySet, load_uncertainty_set
 
+__all__ = [
+    "PARAM_KEYS", "BACKENDS", "PegInHoleConfig", "make_config"
+]
+
 PARAM_KEYS = {("beta_deg" if name == "beta" else name): name for name in PARAM_FIELDS}
 """The model parameters' names in ``reset(options={"params": ...})`` and
 ``info["params"]`` → :class:`~meso_gym.model.ModelParams` field: the names of the

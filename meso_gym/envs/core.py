@@ -44,6 +44,13 @@ from meso_gym.task import (
 )
 from meso_gym.uncertainty import PARAM_FIELDS, UncertaintySet
 
+__all__ = [
+    "PegInHoleState", "sense", "check_pose", "check_params", "initial", "PushSetup", "place_probes",
+    "place_probes_batch", "finish_push", "transition", "transition_batch", "observation", "jammed_last",
+    "jam_failed", "terminal", "truncated", "episode_over", "episodes_over", "potential", "reward",
+    "step_info", "max_tip_force", "params_info", "step_outcomes", "outcome_arrays"
+]
+
 
 @dataclass(frozen=True)
 class PegInHoleState:

@@ -21,6 +21,10 @@ from meso_gym.task import (
     real_scalar,
 )
 
+__all__ = [
+    "RealScalar", "IntegerChoice", "NativeActionSpace", "action_space", "observation_space"
+]
+
 
 # ---- spaces ----------------------------------------------------------------------------------
 class RealScalar(spaces.Box):

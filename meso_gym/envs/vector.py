@@ -51,6 +51,10 @@ from meso_gym.envs.spaces import action_space, observation_space
 from meso_gym.task import ACTION_KEYS, PushCommand, PushCommands, integer_scalar, parse_action
 from meso_gym.uncertainty import UncertaintySet
 
+__all__ = [
+    "step_envs", "PegInHoleVectorEnv", "PegInHoleVecEnv"
+]
+
 
 def _make_envs(num_envs: int, config: PegInHoleConfig, render_mode: str | None) -> list[PegInHoleEnv]:
     if integer_scalar(num_envs) is None or num_envs < 1:

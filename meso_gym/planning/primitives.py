@@ -49,6 +49,16 @@ from meso_gym.task import (
     PushCommands,
 )
 
+__all__ = [
+    "FAST", "MEDIUM", "SLOW", "MAX_PUSH_UM", "PROBE_RECORD_UM", "PROBE_CUT_EXTRA_UM", "SLOPE_RANGE",
+    "TARGET_X_TOL_UM", "Case", "nominal_case", "extreme_cases", "rotation_check_cases",
+    "PLANNER_PARALLEL_MIN_PUSHES", "execute_batch", "execute", "predict", "make_command", "pushed_edge",
+    "edge_tilt", "edge_geometry", "t2_lead", "t2_command", "t2_commands", "first_two_point_sample",
+    "tilt_travel_um", "tilt_sticks", "tilt_command", "rotation_separation", "ROTATION_OFFSET_LOW_UM",
+    "HEIGHT_MARGIN_UM", "rotation_offset_range", "rotation_command", "y_shift_estimate",
+    "y_error_bound", "step4_bounds"
+]
+
 FAST, MEDIUM, SLOW = 0, 1, 2
 """Indices into :data:`~meso_gym.task.SPEEDS_UM_S`."""
 MAX_PUSH_UM = 2000.0

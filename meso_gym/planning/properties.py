@@ -32,6 +32,16 @@ import numpy as np
 from meso_gym.model import ModelParams
 from meso_gym.simulator import PushResult
 
+__all__ = [
+    "MODE_NONE", "MODE_STICK", "MODE_SLIDE", "TOP", "BOTTOM", "STILL", "eq1_coefficients",
+    "edge_frame_angle", "one_point_sticking_rates", "eq1_holds", "sticking_interval",
+    "sticking_loss_angle", "eq1_pole_angle", "sticking_path_theta", "sticking_travel_to",
+    "sticking_reach", "lemma1_holds", "two_point_normal_forces", "eq5_holds", "lemma2_holds",
+    "lemma3_holds", "lemma3_holds_many", "lemma3_holds_cases", "eq6_separation", "existence_separation",
+    "rotation_exit_angle", "is_one_point_sticking_ccw", "is_two_point_sticking", "is_t2",
+    "horizontal_deviation", "final_orientation_near_horizontal"
+]
+
 MODE_NONE, MODE_STICK, MODE_SLIDE = 0, 1, 2
 TOP, BOTTOM, STILL = 0, 1, 2
 

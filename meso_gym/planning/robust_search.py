@@ -17,6 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+__all__ = [
+    "SearchResult", "grid", "robust_search", "robust_search_many"
+]
+
 
 @dataclass(frozen=True)
 class SearchResult:

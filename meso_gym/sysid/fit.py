@@ -28,6 +28,10 @@ from meso_gym.sysid.settings import (
 # --- the fit --------------------------------------------------------------------------
 from meso_gym.sysid.trials import Trial, check_trials, starts_inside
 
+__all__ = [
+    "FitResult", "at_bounds", "make_objective", "fit_parameters"
+]
+
 
 @dataclass(frozen=True)
 class FitResult:

@@ -22,6 +22,11 @@ from meso_gym.sysid.settings import (
 )
 from meso_gym.sysid.trials import Trial
 
+__all__ = [
+    "trajectory_change_um", "push_kind", "trial_sensitivity", "information_um", "noise_rms_um",
+    "sensitivity_table", "summarize_sensitivity"
+]
+
 # --- identifiability ------------------------------------------------------------------
 
 

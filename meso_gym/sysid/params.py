@@ -11,6 +11,10 @@ import numpy as np
 from meso_gym.model import E_THETA_UNIT_UM2, ModelParams
 from meso_gym.sysid.settings import FIT_PARAMETERS, TRUE_KEYS
 
+__all__ = [
+    "Kinematics", "parse_assignments", "parse_true_params", "parse_kinematics"
+]
+
 # --- parameters ----------------------------------------------------------------------
 
 

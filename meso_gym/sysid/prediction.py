@@ -14,6 +14,10 @@ from meso_gym.sysid.settings import ANGLE_LENGTH_UM, SYSID_RECORD_UM
 from meso_gym.sysid.trials import Trial
 from meso_gym.task import signed_angle_errors_pi_rad
 
+__all__ = [
+    "simulate_trial", "sample_poses", "predict_poses", "weighted_residuals", "RmsError", "rms_error"
+]
+
 # --- prediction and error --------------------------------------------------------------
 
 

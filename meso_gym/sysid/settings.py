@@ -6,6 +6,13 @@ import math
 
 from meso_gym.uncertainty import CAMERA_RATE_HZ, load_uncertainty_set
 
+__all__ = [
+    "FRAME_RATE_HZ", "SENSING_POSITION_UM", "SENSING_ANGLE_RAD", "ANGLE_LENGTH_UM", "SYSID_RECORD_UM",
+    "PENALTY_UM", "TRIALS_FORMAT", "TRIALS_VERSION", "TRIAL_ARRANGEMENTS", "TRIAL_UNITS", "MODEL_KEYS",
+    "FRAME_TIME_TOLERANCE_S", "NO_INFORMATION_UM", "AT_BOUND_FRACTION", "FIT_PARAMETERS",
+    "DEFAULT_BOUNDS", "TRUE_KEYS", "SIMPLEX_STEPS", "STANDOFF_UM", "PUSH_DESIGNS", "SENSITIVITY_STEPS"
+]
+
 FRAME_RATE_HZ = CAMERA_RATE_HZ
 """Frame rate of the microscope's pose sensing (Hz): the camera's
 (:data:`meso_gym.uncertainty.CAMERA_RATE_HZ`)."""

@@ -23,6 +23,11 @@ from meso_gym.sysid.settings import (
 from meso_gym.sysid.trials import Trial, TrialSet
 from meso_gym.task import signed_angle_errors_pi_rad
 
+__all__ = [
+    "sensing_noise", "frame_times", "estimate_initial_pose", "travel_to_long_edge_um", "place_probe",
+    "design_push", "synthesize_trials", "split_trials"
+]
+
 # --- synthetic trials -------------------------------------------------------------------
 
 

@@ -23,6 +23,10 @@ from meso_gym.sysid.settings import (
     TRUE_KEYS,
 )
 
+__all__ = [
+    "Trial", "TrialSet", "save_trials", "load_trials", "check_trials", "starts_inside"
+]
+
 # --- trials ----------------------------------------------------------------------------
 
 

@@ -22,6 +22,10 @@ import numpy as np
 
 from meso_gym.planning import primitives as prim
 
+__all__ = [
+    "CacheBound", "PushCache", "XTranslationCache"
+]
+
 _EXACT = object()
 """The x translation cache's answer where a pose needs the exact prediction."""
 _MISSING = object()

@@ -9,6 +9,10 @@ from dataclasses import dataclass
 
 from meso_gym.task import GOAL_POSITION_TOL_UM, PushCommand
 
+__all__ = [
+    "best_first", "Decision", "RotationPlan"
+]
+
 
 def best_first(score: tuple[float, float]) -> tuple[float, float]:
     """Sort key of a ``(fraction of the cases ending in the goal, worst miss µm)`` score:

@@ -21,6 +21,10 @@ from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner.plans import Decision, RotationPlan
 from meso_gym.task import GOAL_POSITION_TOL_UM
 
+__all__ = [
+    "RotationSearch"
+]
+
 
 class RotationSearch:
     """The paper's rotation with its offset, and the look-ahead search over set-ups."""

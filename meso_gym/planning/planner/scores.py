@@ -15,6 +15,10 @@ import numpy as np
 from meso_gym.planning import primitives as prim
 from meso_gym.task import GOAL_POSITION_TOL_UM, is_success
 
+__all__ = [
+    "Lookahead"
+]
+
 
 class Lookahead:
     """Plans' misses (µm) and pass fractions in the set's cases."""

@@ -15,6 +15,10 @@ from meso_gym.planning import properties as props
 from meso_gym.planning.planner.plans import Decision
 from meso_gym.planning.robust_search import robust_search_many
 
+__all__ = [
+    "t2_offset_range", "RobustT2"
+]
+
 
 def t2_offset_range(lead: str, half_um: float, d4_um: float) -> tuple[float, float]:
     """``(low, high)``: the leading tip's usable offsets (µm) on an edge of half-length

@@ -16,6 +16,10 @@ from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner.plans import Decision, best_first
 from meso_gym.planning.planner.t2 import t2_offset_range
 
+__all__ = [
+    "XTranslation"
+]
+
 
 class XTranslation:
     """Step 4, the x translation, and its least-bad choice by simulation."""

@@ -21,6 +21,10 @@ from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner.plans import Decision, best_first
 from meso_gym.task import GOAL_POSITION_TOL_UM
 
+__all__ = [
+    "YCorrections"
+]
+
 
 class YCorrections:
     """y corrections on a part near horizontal, planned by look-ahead."""

@@ -13,6 +13,10 @@ import math
 from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner.plans import Decision
 
+__all__ = [
+    "YMoves"
+]
+
 
 class YMoves:
     """Tilts and y translations before the rotation, planned by look-ahead."""
