@@ -14,18 +14,7 @@ from meso_gym.task import PushCommand, half_x_extent_um, point_in_part, x_extent
 
 
 def probe_commands(sensed_pose, command: PushCommand, model: ModelParams, standoff_um: float):
-    """Where the controller places the probes, from the sensed pose (µm).
-
-    The DTP's tips lie on its tilted line (``model``'s ``d4`` and ``β``, the controller's
-    nominal model), the top tip at height ``sensed_y + dtp_height_um``. Its x is the
-    smallest that leaves every tip whose horizontal line crosses the sensed part
-    ``standoff_um`` to the +x side of it; if neither line crosses the part, the top tip
-    starts ``standoff_um`` beyond the part's half x-extent, ``sensed_x + h_x + standoff``.
-    The STP tip, at height ``sensed_y + stp_height_um``, starts ``standoff_um`` to the −x
-    side of the part on its line (or at ``sensed_x − h_x − standoff``).
-
-    :returns: ``(dtp_top_um, stp_um or None)``, each shape (2,).
-    """
+    """:func:`meso_gym.task.probe_commands` in plain Python: ``(dtp_top_um, stp_um or None)``."""
     length, width = model.length, model.width
     top_y = float(sensed_pose[1] + command.dtp_height_um)
     bottom_dx, bottom_dy = dtp_bottom_offset_um(model)
@@ -52,9 +41,7 @@ def probe_commands(sensed_pose, command: PushCommand, model: ModelParams, stando
 
 
 def back_off_um(true_pose, points, params: ModelParams, direction: float) -> float:
-    """Shift (µm, along ``direction`` = +1 or −1 in x) that moves all ``points`` out of
-    the true part, :data:`BACKOFF_MARGIN_UM` clear: the probe is lowered at its command
-    and slid in along x until clear, as it would stop on contact while being brought in."""
+    """:func:`meso_gym.task.back_off_um` in plain Python (µm)."""
     total = 0.0
     points = [(float(p[0]), float(p[1])) for p in points]
     for _ in range(4):
