@@ -57,7 +57,7 @@ from agents.run_files import (  # noqa: F401  (the names scripts import from her
 from meso_gym.task import angle_error_pi_rad
 
 __all__ = [
-    "batched_vec_env", "make_vec_env", "evaluate_policy_episodes", "signals_deferred",
+    "batched_vec_env", "make_vec_env", "evaluate_policy_episodes", "signals_deferred", "stop_run",
     "convert_normalizer", "ppo_kwargs", "train", "ppo_signature_keys"
 ]
 
@@ -210,6 +210,21 @@ def signals_deferred():
                 signal.raise_signal(signum)
 
 
+_STOP_REQUESTED = threading.Event()
+
+
+def stop_run(signum, frame):
+    """The SIGINT/SIGTERM handler of a training script: raise ``KeyboardInterrupt``, and
+    remember that a stop was asked for.
+
+    Python runs a handler at the next bytecode of the main thread; if that bytecode
+    belongs to a finalizer (a ``__del__``, a weakref callback, such as numba's while it
+    loads its cache), the interpreter prints the exception and drops it, and the run would
+    go on. The remembered request stops it at the next env step instead."""
+    _STOP_REQUESTED.set()
+    raise KeyboardInterrupt
+
+
 def convert_normalizer(path: str | os.PathLike, config) -> bool:
     """Rewrite an older run's normalizer dict at ``path`` as SB3's own ``VecNormalize``
     save (loadable by ``VecNormalize.load(path, venv)``), the statistics unchanged bit for
@@ -254,6 +269,8 @@ class _RunCallback(BaseCallback):
         self.logger.dump(self.model.num_timesteps)  # the last update's train/*
 
     def _on_step(self) -> bool:
+        if _STOP_REQUESTED.is_set():  # a stop whose KeyboardInterrupt a finalizer swallowed
+            raise KeyboardInterrupt
         self.run.on_step(self.locals)
         return True
 
@@ -546,6 +563,7 @@ def train(
     import torch
     from stable_baselines3.common.logger import configure
 
+    _STOP_REQUESTED.clear()  # a stop asked of an earlier run in this process is not this one's
     cfg = _checked_config(config, seed, n_timesteps)
     out = Path(out_dir)
     ck = out / "checkpoints"

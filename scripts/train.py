@@ -23,7 +23,7 @@ import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from agents.training import load_config, train
+from agents.training import load_config, stop_run, train
 
 
 @dataclass
@@ -75,17 +75,13 @@ def parse_args(argv=None) -> Args:
     return Args(**vars(parser.parse_args(argv)))
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(argv=None) -> int:
     args = parse_args(argv)
     # SIGTERM (kill, a scheduler's stop) stops a run as Ctrl-C does; and a run started in
     # the background of a non-interactive shell (`cmd &`) inherits SIGINT ignored, so
     # restore Python's handler for Ctrl-C and `kill -INT` (as scripts/sweep.py does)
-    signal.signal(signal.SIGTERM, _sigterm)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, stop_run)
+    signal.signal(signal.SIGINT, stop_run)
     try:
         config = load_config(args.config)
     except ValueError as exc:

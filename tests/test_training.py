@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import yaml
 
+import agents.training
 import meso_gym  # noqa: F401
 from agents import config, run_files
 from agents.curves import read_scalars
@@ -33,6 +34,7 @@ from agents.training import (
     make_vec_env,
     ppo_signature_keys,
     read_normalizer,
+    stop_run,
     train,
 )
 from meso_gym.action_frames import GoalFrameAction, GoalFrameCodec
@@ -500,6 +502,37 @@ def test_a_signal_during_a_checkpoint_lands_after_it():
         assert written == ["state.json"]
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def test_a_stop_that_a_finalizer_swallowed_still_stops_the_run(tmp_path, monkeypatch):
+    """Python drops an exception raised in a ``__del__`` (it prints "Exception ignored");
+    a Ctrl-C whose handler ran there must still stop the run, at its next env step."""
+
+    class Finalized:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here, inside the finalizer
+
+    steps = []
+    on_step = agents.training._Run.on_step
+
+    def on_step_with_a_finalizer(self, local_vars):
+        steps.append(1)
+        if len(steps) == 20:
+            Finalized()  # dropped at once: its KeyboardInterrupt goes nowhere
+        on_step(self, local_vars)
+
+    monkeypatch.setattr(agents.training._Run, "on_step", on_step_with_a_finalizer)
+    dropped = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda unraisable: dropped.append(unraisable.exc_type))
+    previous = signal.signal(signal.SIGINT, stop_run)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train(SMOKE, out_dir=tmp_path / "run", n_timesteps=4096, progress=False)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert dropped == [KeyboardInterrupt]  # the finalizer's interrupt went nowhere ...
+    assert len(steps) == 20  # ... and the next step's callback stopped the run
 
 
 # ---- scripts/train.py ------------------------------------------------------------------------
