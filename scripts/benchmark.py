@@ -12,9 +12,11 @@ Run:
 * ``.venv/bin/python scripts/benchmark.py``: the small default (the README's main
   command): the planner, the committed PPO model, the margin and nominal planners and
   random on the ``paper`` set, both inits, 300 episodes per cell;
-* ``.venv/bin/python scripts/benchmark.py --full``: every planner, every committed PPO
-  model (its selected seed and each training seed) and the baselines on every set and
-  init, 1,000 episodes per cell, into ``results/benchmark_full/``;
+* ``.venv/bin/python scripts/benchmark.py --full``: every planner, every committed learned
+  agent (flat PPO trained on v1 and on v2, the hybrid: each one's selected seed) and the
+  baselines on every set and init, and each training seed of the v2-trained agents on its
+  own set, 1,000 episodes per cell, into ``results/benchmark_full_v2/`` (``--env v1``:
+  every seed of the v1 PPO on every set, into ``results/benchmark_full/``);
 * or choose: ``--agents planner:paper,ppo:paper --test-sets paper,2x --init wide
   --episodes 500 --seed-start 100000000 --workers 2 --out DIR``;
 * ``--scheduler tcp://HOST:8786``: the episodes in shards on a Dask cluster (a ``dask
@@ -137,11 +139,12 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", metavar="ADDRESS", help="run the episodes on the Dask cluster of this "
                     "scheduler (tcp://HOST:8786), or on local:N worker processes, instead of --workers "
                     "(docs/distributed.md)")
-    ap.add_argument("--out", help="output folder (default results/benchmark; --full: results/benchmark_full)")
+    ap.add_argument("--out", help="output folder (default results/benchmark; --full: "
+                    "results/benchmark_full_v2, with --env v1 results/benchmark_full)")
     ap.add_argument("--full", action="store_true", help="the full run: every planner, every committed "
-                    "PPO model (the selected seed and each training seed), every margin planner, "
-                    "nominal-planner and random, "
-                    f"on every set and init, {FULL_EPISODES} episodes")
+                    "learned agent (its selected seed), every margin planner, nominal-planner and "
+                    "random on every set and init, and each training seed of the v2-trained agents "
+                    f"on its own set (v1: every seed on every set), {FULL_EPISODES} episodes")
     ap.add_argument("--env", choices=sorted(ENV_IDS), default=next(k for k, v in ENV_IDS.items()
                                                                    if v == DEFAULT_ENV_ID),
                     help="the env version: v2 (default: a jammed push ends the episode as a failure, "
@@ -154,6 +157,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     t0 = time.time()
     notes: list[str] = []
+    own_set_seeds: list[str] = []  # agents that play only the set they were trained on
     try:
         test_sets = check_test_sets(args.test_sets.split(",") if args.test_sets else
                                     (UNCERTAINTY_SET_NAMES if args.full else ["paper"]))
@@ -165,12 +169,15 @@ def main(argv=None) -> int:
             for spec in agents:
                 parse_spec(spec)
         elif args.full:
-            # on v2: every seed of the PPO trained on v2, and the selected v1-trained one
+            # v1: every seed of the v1 PPO on every set. v2: the selected seed of each
+            # learned agent on every set, and each of its training seeds on its own set
             ppo, notes = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=args.env == "v1")
             if args.env != "v1":
                 for kind in ("ppo-v2", "hybrid"):
                     more, more_notes = committed_ppo(UNCERTAINTY_SET_NAMES, every_seed=True, kind=kind)
-                    ppo, notes = more + ppo, more_notes + notes
+                    own_set_seeds += [a for a in more if parse_spec(a)[2] is not None]
+                    ppo = [a for a in more if parse_spec(a)[2] is None] + ppo
+                    notes = more_notes + notes
             agents = ([f"planner:{s}" for s in UNCERTAINTY_SET_NAMES] + ppo
                       + [f"margin-planner:{s}" for s in UNCERTAINTY_SET_NAMES]
                       + ["nominal-planner", "random"])
@@ -190,9 +197,14 @@ def main(argv=None) -> int:
         print(f"note: {note}", file=sys.stderr)
     episodes = args.episodes if args.episodes is not None else (FULL_EPISODES if args.full
                                                                 else DEFAULT_EPISODES)
-    out = Path(args.out or ("results/benchmark_full" if args.full else "results/benchmark"))
+    full_out = "results/benchmark_full" if args.env == "v1" else "results/benchmark_full_v2"
+    out = Path(args.out or (full_out if args.full else "results/benchmark"))
     try:
         cells = make_cells(agents, test_sets, inits, episodes, args.seed_start, ENV_IDS[args.env])
+        for spec in own_set_seeds:
+            if parse_spec(spec)[1] in test_sets:
+                cells += make_cells([spec], [parse_spec(spec)[1]], inits, episodes, args.seed_start,
+                                    ENV_IDS[args.env])
     except ValueError as exc:
         ap.error(str(exc))
     if args.workers < 1:
@@ -210,8 +222,9 @@ def main(argv=None) -> int:
             (cells_dir / cell.filename).unlink(missing_ok=True)
             shutil.rmtree(shard_dir(cell, cells_dir), ignore_errors=True)
     print(f"{ENV_IDS[args.env]}: {len(agents)} agents ({', '.join(agents)}) x test sets "
-          f"{', '.join(test_sets)} x init "
-          f"{', '.join(inits)}: {len(cells)} cells of {episodes} episodes from seed {args.seed_start}, "
+          f"{', '.join(test_sets)} x init {', '.join(inits)}"
+          + (f", and {len(own_set_seeds)} training seeds on their own set" if own_set_seeds else "")
+          + f": {len(cells)} cells of {episodes} episodes from seed {args.seed_start}, "
           + (f"on the Dask cluster {args.scheduler}" if args.scheduler else f"{args.workers} worker(s)"),
           file=sys.stderr)
     resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
@@ -232,7 +245,7 @@ def main(argv=None) -> int:
     meta = {"command": command, "env_id": ENV_IDS[args.env], "wall_s": round(time.time() - t0, 1),
             "workers": len(cluster["workers"]) if args.scheduler else args.workers,
             "cells_run": len(cells) - resumed, "cells_resumed": resumed,
-            "agents": agents, "test_sets": test_sets, "inits": inits,
+            "agents": agents + own_set_seeds, "test_sets": test_sets, "inits": inits,
             "episodes": episodes, "seed_start": args.seed_start, "notes": notes,
             "env_fingerprint": cluster.get("env_fingerprint") or environment_fingerprint()}
     if args.scheduler:

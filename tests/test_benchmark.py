@@ -17,7 +17,7 @@ from scipy.stats import binomtest
 
 import agents.benchmark as bm
 from agents.evaluation import runner
-from agents.registry import load_agent
+from agents.registry import load_agent, parse_spec
 from agents.stats import wilson
 
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
@@ -601,6 +601,36 @@ def test_a_jam_ends_a_v2_episode_as_its_own_outcome_and_v1_cells_are_apart():
     assert c1.filename != c2.filename and "__v1__" in c1.filename and "__v2__" in c2.filename
     with pytest.raises(ValueError, match="unknown env 'meso_gym/PegInHole-v9'"):
         bm.make_cells(["random"], ["paper"], ["wide"], 3, 0, "meso_gym/PegInHole-v9")
+
+
+def test_the_full_v2_run_plays_each_training_seed_on_its_own_set(script, monkeypatch, tmp_path):
+    seen = {}
+
+    def run_cells(cells, cells_dir, **kwargs):
+        seen["cells"], seen["dir"] = cells, cells_dir
+        return 130  # stop before any episode, as an interrupt would
+
+    monkeypatch.setattr(script, "run_cells_for_script", run_cells)
+    assert script.main(["--full"]) == 130
+    assert seen["dir"] == Path("results/benchmark_full_v2/cells")
+    by_agent: dict[str, set] = {}
+    for cell in seen["cells"]:
+        by_agent.setdefault(cell.agent, set()).add((cell.test_set, cell.init))
+        assert (cell.episodes, cell.env_id) == (1000, bm.ENV_IDS["v2"])
+    every = {(t, i) for t in bm.TEST_SET_NAMES if "@" not in t for i in ("paper", "wide")}
+    seeds = [a for a in by_agent if parse_spec(a)[2] is not None]
+    assert seeds and {parse_spec(a)[0] for a in seeds} <= {"ppo-v2", "hybrid"}
+    for agent, where in by_agent.items():
+        kind, trained_on, seed = parse_spec(agent)
+        assert where == ({(trained_on, "paper"), (trained_on, "wide")} if seed is not None else every), agent
+    assert {"planner:4x", "margin-planner:4x", "ppo-v2:paper", "ppo:paper", "random"} <= set(by_agent)
+
+
+def test_training_seeds_take_part_in_no_paired_test():
+    rows = {a: [_row(s, int(s < k), 2, agent=a) for s in range(6)]
+            for a, k in (("planner:paper", 6), ("ppo-v2:paper", 3), ("ppo-v2:paper:seed1", 1))}
+    tests = bm.pairwise_mcnemar({bm.Cell(a, "paper", "paper", 6, 0): r for a, r in rows.items()})
+    assert [(t["a"], t["b"]) for t in tests] == [("planner:paper", "ppo-v2:paper")]
 
 
 def test_committed_ppo_names_each_kind_and_its_seeds(script):

@@ -110,11 +110,14 @@ def pairwise_mcnemar(results: dict[Cell, list[dict]]) -> list[dict]:
     agent order (planners first): ``a_only`` episodes ``a`` solved and ``b`` did not,
     ``b_only`` the reverse. Cells that only errored take part in no test.
 
-    The tests of one call are one family: ``p_holm`` is each test's Holm–Bonferroni
-    adjusted p-value over all of them (:func:`holm`), which is what to compare with α."""
+    Training seeds (``<kind>:<set>:seed<k>``) take part in no test: they are samples of one
+    agent, whose spread :func:`seed_spread` reports; pairing each with every other agent
+    would only grow the family. The tests of one call are one family: ``p_holm`` is each
+    test's Holm–Bonferroni adjusted p-value over all of them (:func:`holm`), which is what
+    to compare with α."""
     by_key: dict[tuple[str, str], dict[str, list[dict]]] = {}
     for cell, rows in results.items():
-        if not errored_cell(rows):
+        if not errored_cell(rows) and parse_spec(cell.agent)[2] is None:
             by_key.setdefault((cell.test_set, cell.init), {})[cell.agent] = rows
     tests = []
     for (test_set, init), agents in by_key.items():
