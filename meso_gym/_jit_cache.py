@@ -2,8 +2,8 @@
 
 numba checks a cached function against its own file only. A cached function that calls a
 compiled function of another file keeps the callee's machine code from when it was
-compiled: after an edit to :mod:`meso_gym._kernel`, the cached
-:func:`meso_gym._batch.push_batch` went on running the old ``push_kernel``, so timings
+compiled: after an edit to :mod:`meso_gym.physics.fixed_step`, the cached
+:func:`meso_gym.physics.batch.push_batch` went on running the old ``push_kernel``, so timings
 and bit-for-bit checks ran the old kernel. :func:`refresh` hashes the sources of every
 module of the package that compiles with numba and, when the hash is not the one stored
 beside the cache, removes the package's cache files so that everything compiles afresh.

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from meso_gym.model import PART_LENGTH_UM, PART_WIDTH_UM
+from meso_gym.physics.model import PART_LENGTH_UM, PART_WIDTH_UM
 from meso_gym.task import (
     FOV_X_UM,
     FOV_Y_UM,

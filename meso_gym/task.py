@@ -1,6 +1,6 @@
 """The peg-in-hole task itself, independent of Gymnasium: goal, field of view, controls.
 
-Everything here is plain Python and NumPy over the model (:mod:`meso_gym.model`); the
+Everything here is plain Python and NumPy over the model (:mod:`meso_gym.physics.model`); the
 Gym environment (:mod:`meso_gym.envs.peg_in_hole`), the planner
 (:mod:`meso_gym.planning`, :mod:`agents.planner`), the action codecs
 (:mod:`meso_gym.wrappers`) and the renderer (:mod:`meso_gym.rendering`) all import it,
@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from meso_gym._placement import BACKOFF_MARGIN_UM, back_off, commands_batch  # noqa: F401 (the task's margin)
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.placement import BACKOFF_MARGIN_UM, back_off, commands_batch  # noqa: F401 (the task's margin)
 
 __all__ = [
     "BACKOFF_MARGIN_UM", "FOV_X_UM", "FOV_Y_UM", "GOAL_POSE", "GOAL_POSITION_TOL_UM", "GOAL_ANGLE_TOL_RAD",
@@ -444,7 +444,7 @@ def probe_commands(sensed_pose, command: PushCommand, model: ModelParams, stando
     starts ``standoff_um`` beyond the part's half x-extent, ``sensed_x + h_x + standoff``.
     The STP tip, at height ``sensed_y + stp_height_um``, starts ``standoff_um`` to the −x
     side of the part on its line (or at ``sensed_x − h_x − standoff``). One row of
-    :func:`meso_gym._placement.commands_batch`, what the env and the planner place.
+    :func:`meso_gym.physics.placement.commands_batch`, what the env and the planner place.
 
     :returns: ``(dtp_top_um, stp_um or None)``, each shape (2,).
     """
@@ -459,7 +459,7 @@ def back_off_um(true_pose, points, params: ModelParams, direction: float) -> flo
     """Shift (µm, along ``direction`` = +1 or −1 in x) that moves all ``points`` out of
     the true part, :data:`BACKOFF_MARGIN_UM` clear: the probe is lowered at its command
     and slid in along x until clear, as it would stop on contact while being brought in
-    (:func:`meso_gym._placement.back_off`)."""
+    (:func:`meso_gym.physics.placement.back_off`)."""
     pts = np.array([(float(p[0]), float(p[1])) for p in points], dtype=float).reshape(-1, 2)
     x, y, th = (float(v) for v in true_pose)
     return float(back_off(x, y, th, pts, pts.shape[0], float(params.length), float(params.width),

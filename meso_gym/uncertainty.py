@@ -8,7 +8,7 @@ An :class:`UncertaintySet` bounds
   the command (one draw per probe per push: the DTP's two tips move as one rigid body),
   and the probe stops up to ``stop_latency_s`` late (the 30 Hz camera loop, see
   :meth:`UncertaintySet.sample_stop_overshoot_um`);
-* **parameters**: each :class:`~meso_gym.model.ModelParams` field named in
+* **parameters**: each :class:`~meso_gym.physics.model.ModelParams` field named in
   ``param_bounds`` is drawn in its ``(low, high)`` range once per episode; the others
   are exactly ``nominal``.
 
@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
 from meso_gym.schema import ConfigError, from_mapping, read_yaml, setting
 
 __all__ = [

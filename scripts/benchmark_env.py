@@ -2,7 +2,7 @@
 
 Writes ``results/benchmark_env.json`` and ``results/benchmark_env.md`` (with the command
 that produced them). Targets: one env step costs no more than stable-baselines3's PPO
-update costs per sample; batched pushes (:func:`meso_gym.batch_simulator.simulate_pushes`)
+update costs per sample; batched pushes (:func:`meso_gym.physics.batch_simulator.simulate_pushes`)
 reach 30,000/s with random actions and 10,000/s contact-rich at N = 256; the env takes
 under 10 % of PPO's training wall time over the batched ``PegInHoleVecEnv``.
 
@@ -56,11 +56,11 @@ from tqdm import tqdm
 import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
 from meso_gym.action_frames import GoalFrameCodec
-from meso_gym.batch_simulator import modes_from_mask, simulate_pushes
 from meso_gym.envs import ENV_ID
 from meso_gym.envs.core import place_probes
 from meso_gym.envs.vector import PegInHoleVecEnv
-from meso_gym.simulator import simulate_push
+from meso_gym.physics.batch_simulator import modes_from_mask, simulate_pushes
+from meso_gym.physics.simulator import simulate_push
 from meso_gym.task import parse_action
 from meso_gym.wrappers import FlatBoxAction
 

@@ -7,8 +7,8 @@ Usage::
 
 For each push set (the paper's primitives, random pushes of every arrangement, and
 contact-rich pushes between the DTP and a still STP) it runs
-:func:`meso_gym._ode_kernel.push_kernel_ode` at the default step (2 µm) and
-:func:`meso_gym._kernel.push_kernel` at the default step and at the fine step 0.25 µm
+:func:`meso_gym.physics.event_driven.push_kernel_ode` at the default step (2 µm) and
+:func:`meso_gym.physics.fixed_step.push_kernel` at the default step and at the fine step 0.25 µm
 (the reference), and reports
 
 * accuracy: the final pose and the largest deviation along the path (at the ODE
@@ -38,10 +38,10 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from meso_gym import _kernel
-from meso_gym._ode_kernel import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
-from meso_gym.model import ModelParams, dtp_tips, dtp_top_from_bottom, long_edge_point
-from meso_gym.simulator import probe_tips
+from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics.event_driven import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
+from meso_gym.physics.model import ModelParams, dtp_tips, dtp_top_from_bottom, long_edge_point
+from meso_gym.physics.simulator import probe_tips
 
 DEFAULT_STEP_UM = 2.0
 FINE_STEP_UM = 0.25
@@ -52,7 +52,7 @@ TOL_DEG = 0.05
 
 def kernel_args(pose, params: ModelParams, pusher_um, *, speed_um_s: float, duration_s: float,
                 arrangement: str = "dtp", stp_um=None, direction=(-1.0, 0.0)) -> tuple:
-    """The kernel's arguments (before ``step_um``) as :func:`meso_gym.simulator.simulate_push`
+    """The kernel's arguments (before ``step_um``) as :func:`meso_gym.physics.simulator.simulate_push`
     builds them: ``(q0, tips0, tip_present, tip_vel, duration_s)`` and ``(mu, inv_rho2,
     half_l, half_w)``."""
     tips, present, velocity = probe_tips(pusher_um, params, arrangement, stp_um, direction,

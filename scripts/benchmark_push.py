@@ -6,7 +6,7 @@ Usage::
 
 For each of three typical pushes (one-point sticking that turns to sliding, a
 to-two-contact push, the STP+DTP rotation) from randomised starts, it times
-:func:`meso_gym.simulator.simulate_push` at the default step, with both solvers, and
+:func:`meso_gym.physics.simulator.simulate_push` at the default step, with both solvers, and
 measures the accuracy of that step (final-pose change when the step is halved). It then
 splits one push's time into input checks, the compiled kernel and building the result,
 and prints a cProfile of the Python side. Figures go to stdout and to ``--out``.
@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from meso_gym import _kernel
-from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point
-from meso_gym.simulator import DEFAULT_STEP_UM, simulate_push
+from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point
+from meso_gym.physics.simulator import DEFAULT_STEP_UM, simulate_push
 
 TARGET_MS = 2.0
 PUSH_UM = 1000.0

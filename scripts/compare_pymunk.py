@@ -4,10 +4,10 @@ Usage::
 
     .venv/bin/python scripts/compare_pymunk.py [--out results/pymunk] [--record-um 5]
 
-For each primitive of :func:`meso_gym.pymunk_backend.agreement_primitives` and each of the
+For each primitive of :func:`meso_gym.backends.pymunk.agreement_primitives` and each of the
 paper's slow and fast speeds (7.4 and 140 µm/s) it runs
-:func:`meso_gym.simulator.simulate_push` (the reference, at a fine 0.5 µm step) and
-:func:`meso_gym.pymunk_backend.simulate_push_pymunk` (its defaults) and measures the
+:func:`meso_gym.physics.simulator.simulate_push` (the reference, at a fine 0.5 µm step) and
+:func:`meso_gym.backends.pymunk.simulate_push_pymunk` (its defaults) and measures the
 final-pose and largest path deviations, the contact-mode agreement at the samples and
 the wall time per push. It then checks the jams at the paper's minimum rotation
 separation, how the agreement moves with the substep, the inertial time constant and
@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from meso_gym import pymunk_backend as pb
-from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point
+from meso_gym.backends import pymunk as pb
+from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point
+from meso_gym.physics.simulator import PushResult, simulate_push
 from meso_gym.planning.primitives import rotation_separation
-from meso_gym.simulator import PushResult, simulate_push
 from meso_gym.uncertainty import load_uncertainty_set
 
 SPEEDS_UM_S = (7.4, 140.0)
@@ -51,7 +51,7 @@ SENSING_UM = CONTROL_UM = 5.0
 # ---- the compared cases -------------------------------------------------------------------
 def agreement_primitives(params: ModelParams | None = None) -> dict[str, dict[str, Any]]:
     """The paper's primitives the two engines are compared on (here and in
-    ``tests/test_pymunk_backend.py``): keyword arguments of :func:`simulate_push` (less the
+    ``tests/test_pymunk.py``): keyword arguments of :func:`simulate_push` (less the
     speed and duration) and the probe travel ``travel_um`` (µm).
 
     * ``stp_stick``: one-point STP push that sticks throughout (eq. 1–4, Lemma 1), θ = π/2,

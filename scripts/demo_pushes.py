@@ -28,8 +28,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
-from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point, part_corners  # noqa: E402
-from meso_gym.simulator import TIP_NAMES, PushResult, simulate_push  # noqa: E402
+from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point, part_corners  # noqa: E402
+from meso_gym.physics.simulator import TIP_NAMES, PushResult, simulate_push  # noqa: E402
 
 SPEED_UM_S = 140.0
 

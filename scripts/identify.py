@@ -37,7 +37,7 @@ import numpy as np
 import scipy
 
 from meso_gym import sysid
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
 from meso_gym.task import signed_angle_errors_pi_rad
 
 DEFAULT_OUT = Path("results/sysid")

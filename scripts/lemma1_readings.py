@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from meso_gym.model import long_edge_point
+from meso_gym.physics.model import long_edge_point
+from meso_gym.physics.simulator import simulate_push
 from meso_gym.planning import properties as props
-from meso_gym.simulator import simulate_push
 from meso_gym.uncertainty import load_uncertainty_set
 
 D2_UM = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0)

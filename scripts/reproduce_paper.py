@@ -289,7 +289,7 @@ def spread_runs(uset, rng, draws, kind: str, offset: float):
     start = np.array(FIG9_START)
     grid = np.linspace(0.0, 1000.0, 201)
     trajs = []
-    from meso_gym.simulator import simulate_push
+    from meso_gym.physics.simulator import simulate_push
     from meso_gym.task import PROBE_STANDOFF_UM, probe_commands
     for _ in range(draws):
         case = random_case(uset, rng, SPEEDS_UM_S[prim.FAST])

@@ -1,4 +1,4 @@
-"""A plain-Python form of the probe placement (:mod:`meso_gym._placement`), the oracle
+"""A plain-Python form of the probe placement (:mod:`meso_gym.physics.placement`), the oracle
 its tests compare the compiled one with: where the controller places the probes from the
 sensed pose, and how a probe that would land inside the true part is slid out along x,
 written from the task's geometry (:func:`meso_gym.task.x_extent_at_height`,
@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from meso_gym._placement import BACKOFF_MARGIN_UM
-from meso_gym.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.physics.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.physics.placement import BACKOFF_MARGIN_UM
 from meso_gym.task import PushCommand, half_x_extent_um, point_in_part, x_extent_at_height
 
 

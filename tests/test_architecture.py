@@ -11,10 +11,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PHYSICS = ("meso_gym.model", "meso_gym.simulator", "meso_gym.batch_simulator", "meso_gym._kernel",
-           "meso_gym._ode_kernel", "meso_gym._batch", "meso_gym._placement", "meso_gym.lcp",
-           "meso_gym._episode_kernel", "meso_gym.contact")
-"""The physics layer: the model, the contact problem, the integrators, batching and placement."""
+PHYSICS = ("meso_gym.physics", "meso_gym.envs.step_kernel")
+"""The physics layer (the model, the contact problem, the integrators, batching and
+placement) and the env's compiled step, which is arithmetic over them."""
 
 
 def _modules() -> dict[str, Path]:
@@ -85,7 +84,7 @@ def test_no_import_cycle():
 
 @pytest.mark.parametrize("lower, upper", [
     (PHYSICS, ("meso_gym.task", "meso_gym.envs", "meso_gym.planning", "agents")),
-    (("meso_gym.pymunk_backend",), ("meso_gym.planning", "meso_gym.envs", "agents")),
+    (("meso_gym.backends.pymunk",), ("meso_gym.planning", "meso_gym.envs", "agents")),
     (("meso_gym.task", "meso_gym.uncertainty"), ("meso_gym.envs", "meso_gym.planning", "agents")),
     (("meso_gym.planning",), ("meso_gym.envs", "agents")),
     (("meso_gym",), ("agents",)),
@@ -96,3 +95,14 @@ def test_no_import_against_the_layers(lower, upper):
     bad = sorted(f"{m} -> {t}" for m, targets in graph.items()
                  if m.startswith(lower) for t in targets if t.startswith(upper))
     assert bad == []
+
+
+def test_the_wheel_ships_every_package():
+    """``pyproject.toml`` lists its packages by hand: a package missing there is missing from
+    a non-editable install (``pip install .``), though an editable one still finds it."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    present = {".".join(p.parent.relative_to(ROOT).parts)
+               for pkg in ("meso_gym", "agents") for p in (ROOT / pkg).rglob("__init__.py")}
+    assert present <= listed, sorted(present - listed)

@@ -1,4 +1,4 @@
-"""The batched push (:func:`meso_gym.batch_simulator.simulate_pushes`) against one call per push."""
+"""The batched push (:func:`meso_gym.physics.batch_simulator.simulate_pushes`) against one call per push."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from meso_gym.batch_simulator import modes_from_mask, simulate_pushes
-from meso_gym.model import ModelParams
-from meso_gym.simulator import simulate_push
+from meso_gym.physics.batch_simulator import modes_from_mask, simulate_pushes
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.simulator import simulate_push
 
 
 def random_pushes(n: int, seed: int):
@@ -133,7 +133,7 @@ def test_default_threads_follow_numba_thread_count(monkeypatch):
     serial kernel); the pushes are the same either way."""
     import numba
 
-    from meso_gym import batch_simulator
+    from meso_gym.physics import batch_simulator
     from meso_gym.planning import primitives as prim
 
     launched = []
@@ -180,10 +180,10 @@ def test_records_are_the_trajectories_samples(integrator):
 
 
 def test_contact_travel_is_the_travel_past_the_nearest_moving_gap():
-    """The threads' cost estimate (:func:`~meso_gym._batch.contact_travel_um`) against the
+    """The threads' cost estimate (:func:`~meso_gym.physics.batch.contact_travel_um`) against the
     geometry worked by hand: an upright 1000 × 500 µm part (half-sizes 500, 250) at the
     origin, probes moving in -x at 100 µm/s for 3 s (300 µm of travel)."""
-    from meso_gym._batch import contact_travel_um, longest_first
+    from meso_gym.physics.batch import contact_travel_um, longest_first
 
     q0 = np.zeros((5, 3))
     tips = np.zeros((5, 3, 2))
@@ -210,7 +210,7 @@ def test_contact_travel_is_the_travel_past_the_nearest_moving_gap():
 
 @pytest.mark.parametrize("n", [1, 2, 3, 17])
 def test_threads_take_every_push_once(n):
-    """The threads share a batch push by push (:func:`~meso_gym._batch.claim_next`): for
+    """The threads share a batch push by push (:func:`~meso_gym.physics.batch.claim_next`): for
     batches smaller and larger than the thread count, every push is simulated once, into
     its own row (the serial kernel's outputs, bit for bit; rows left unwritten would hold
     whatever the uninitialised outputs held)."""

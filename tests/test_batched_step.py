@@ -14,11 +14,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import meso_gym  # noqa: F401
 from meso_gym.action_frames import GoalFrameCodec
-from meso_gym.batch_simulator import simulate_pushes
 from meso_gym.envs import ENV_ID
 from meso_gym.envs.core import PegInHoleState, params_info
 from meso_gym.envs.vector import PegInHoleVecEnv, PegInHoleVectorEnv
-from meso_gym.model import ModelParams
+from meso_gym.physics.batch_simulator import simulate_pushes
+from meso_gym.physics.model import ModelParams
 from meso_gym.task import PushCommand, PushCommands, parse_action
 from meso_gym.uncertainty import load_uncertainty_set
 from meso_gym.wrappers import CodecAction, FlatBoxAction, FlatBoxCodec, MultiDiscreteCodec
@@ -227,12 +227,12 @@ def test_before_pushes_and_run_tip_batch_equal_the_numpy_forms_and_simulate_push
     """The array step's compiled set-up of the pushes equals the numpy forms it replaces
     (the travel, the actuation errors into ``place_batch``), and its pushes
     (``run_tip_batch`` of those tips) equal ``simulate_pushes`` of the same probes."""
-    from meso_gym._episode_kernel import before_pushes
-    from meso_gym._kernel import STATUS_JAMMED
-    from meso_gym._placement import place_batch
-    from meso_gym.batch_simulator import param_row, run_tip_batch
     from meso_gym.envs.config import make_config
-    from meso_gym.simulator import INTEGRATORS, SOLVERS
+    from meso_gym.envs.step_kernel import before_pushes
+    from meso_gym.physics.batch_simulator import param_row, run_tip_batch
+    from meso_gym.physics.fixed_step import STATUS_JAMMED
+    from meso_gym.physics.placement import place_batch
+    from meso_gym.physics.simulator import INTEGRATORS, SOLVERS
     from meso_gym.task import SPEEDS_UM_S
 
     config = make_config("2x")
@@ -385,10 +385,10 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update(jam):
     """The compiled outcomes of the array step against ``outcome_arrays`` and the numpy
     update they replace, on poses at the goal, out of view and in between, jammed or
     not, in each jam mode."""
-    from meso_gym._episode_kernel import after_pushes
     from meso_gym.envs.batched import _JAM_CODES
     from meso_gym.envs.config import make_config
     from meso_gym.envs.core import outcome_arrays
+    from meso_gym.envs.step_kernel import after_pushes
     from meso_gym.task import (
         FOV_X_UM,
         FOV_Y_UM,
@@ -455,11 +455,11 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update(jam):
 def test_array_reset_equals_initial(uncertainty):
     """``EpisodeArrays.reset`` (draws in one call, ``initial_arrays``) gives each
     generator's ``initial`` state, observation and info, bit for bit."""
-    from meso_gym.batch_simulator import param_row
     from meso_gym.envs.batched import EpisodeArrays
     from meso_gym.envs.config import make_config
     from meso_gym.envs.core import initial, observation, step_info
     from meso_gym.envs.peg_in_hole import PegInHoleEnv
+    from meso_gym.physics.batch_simulator import param_row
     from meso_gym.task import in_view, is_success
 
     uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
@@ -493,7 +493,7 @@ def test_python_hypot_equals_math_hypot():
     scales (ratios up to 1e8), zeros, subnormals, the largest doubles, infinities, NaN."""
     import math
 
-    from meso_gym._episode_kernel import python_hypot
+    from meso_gym.envs.step_kernel import python_hypot
 
     rng = np.random.default_rng(5)
     pairs = [(float(x), float(y)) for scale in (1e-3, 1.0, 1e3, 4e3, 1e6, 1e-300, 1e300)
@@ -511,9 +511,9 @@ def test_python_hypot_equals_math_hypot():
 def _push_step_set_up(n: int, seed: int, jam: str = "free"):
     """``n`` sub-envs' state arrays and push_step's other arguments (2x set, random
     states and commands), as EpisodeArrays holds them."""
-    from meso_gym.batch_simulator import param_row
     from meso_gym.envs.batched import EpisodeArrays
     from meso_gym.envs.config import make_config
+    from meso_gym.physics.batch_simulator import param_row
     from meso_gym.task import FOV_X_UM, GOAL_POSE
 
     config = make_config("2x", max_pushes=3, jam=jam)
@@ -547,10 +547,10 @@ def test_push_step_equals_its_parts(integrator, jam):
     for bit, on a subset of the sub-envs (the others untouched)."""
     import math
 
-    from meso_gym import _episode_kernel as ek
-    from meso_gym._kernel import STATUS_JAMMED
-    from meso_gym.batch_simulator import run_tip_batch
-    from meso_gym.simulator import INTEGRATORS, SOLVERS
+    from meso_gym.envs import step_kernel as ek
+    from meso_gym.physics.batch_simulator import run_tip_batch
+    from meso_gym.physics.fixed_step import STATUS_JAMMED
+    from meso_gym.physics.simulator import INTEGRATORS, SOLVERS
     from meso_gym.task import SPEEDS_UM_S, goal_distances_um
 
     for step in (ek.push_step, ek.push_step_parallel):
@@ -616,7 +616,7 @@ def test_push_step_refuses_bad_starts_and_poses_not_finite_without_writing():
     part is larger than the one the placement backs off from), gives push_step's code
     and leaves the state arrays as they were; EpisodeArrays raises the errors of the
     unfused forms."""
-    from meso_gym._episode_kernel import STEP_BAD_START, STEP_NOT_FINITE, push_step
+    from meso_gym.envs.step_kernel import STEP_BAD_START, STEP_NOT_FINITE, push_step
 
     for broken, code, message in (("nan", STEP_NOT_FINITE, "must be finite"),
                                   ("larger part", STEP_BAD_START, "inside the part")):

@@ -1,4 +1,4 @@
-"""The contact problem (meso_gym.contact) against independent computations: numpy's
+"""The contact problem (meso_gym.physics.contact) against independent computations: numpy's
 linear algebra for the Delassus matrix and the linear solves, the frictional LCP's
 conditions checked directly, and the brute-force enumeration of its solutions."""
 
@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from meso_gym import contact
-from meso_gym.contact import (
+from meso_gym.physics import contact
+from meso_gym.physics.contact import (
     COMPLIANCE,
     ROW_A,
     ROW_PN,
@@ -20,7 +20,7 @@ from meso_gym.contact import (
     ROW_WN,
     ROW_WT,
 )
-from meso_gym.lcp import enumerate_lcp
+from meso_gym.physics.lcp import enumerate_lcp
 
 
 def _problem(rng, k, mu=0.33, inv_rho2=None):

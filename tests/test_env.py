@@ -13,8 +13,8 @@ from gymnasium.utils.env_checker import check_env
 import meso_gym  # noqa: F401  (registers the env)
 from meso_gym.envs import ENV_ID
 from meso_gym.envs.peg_in_hole import PegInHoleEnv, display_available
-from meso_gym.model import ModelParams
-from meso_gym.simulator import simulate_push
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.simulator import simulate_push
 from meso_gym.task import FOV_X_UM, PAPER_START_POSE, PUSH_OVERHEAD_S, SPEEDS_UM_S, x_extent_at_height
 from meso_gym.uncertainty import load_uncertainty_set
 

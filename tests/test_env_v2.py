@@ -13,11 +13,11 @@ from reference_env import reference
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import meso_gym  # noqa: F401
-from meso_gym.batch_simulator import simulate_pushes
 from meso_gym.envs import ENV_DEFAULTS, ENV_ID, ENV_ID_V1, ENV_ID_V2
 from meso_gym.envs.vector import PegInHoleVecEnv, PegInHoleVectorEnv
-from meso_gym.model import ModelParams
-from meso_gym.simulator import simulate_push
+from meso_gym.physics.batch_simulator import simulate_pushes
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.simulator import simulate_push
 from meso_gym.task import FOV_X_UM, OUTCOMES, PAPER_START_POSE, half_x_extent_um
 from meso_gym.wrappers import FlatBoxAction, FlatBoxCodec
 

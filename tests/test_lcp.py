@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from meso_gym.lcp import LCP_RAY, LCP_SOLVED, enumerate_lcp, is_lcp_solution, lemke
+from meso_gym.physics.lcp import LCP_RAY, LCP_SOLVED, enumerate_lcp, is_lcp_solution, lemke
 
 
 def _random_p_matrix(rng, n):
@@ -81,8 +81,8 @@ def test_lemke_on_frictional_contact_lcps():
     """Random contact LCPs of the stepper's own form: Lemke's answer is a solution; with
     one contact the motion is unique and Lemke's equals the enumeration's. (With two,
     frictional LCPs can have several solutions; those are checked for validity only.)"""
-    from meso_gym.model import ModelParams
-    from meso_gym.simulator import step_lcp
+    from meso_gym.physics.model import ModelParams
+    from meso_gym.physics.simulator import step_lcp
 
     rng = np.random.default_rng(3)
     params = ModelParams()

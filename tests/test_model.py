@@ -8,8 +8,8 @@ import numpy as np
 import pymunk
 import pytest
 
-from meso_gym import _kernel
-from meso_gym.model import (
+from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics.model import (
     ModelParams,
     dtp_tips,
     dtp_top_from_bottom,

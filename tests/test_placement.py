@@ -1,4 +1,4 @@
-"""The probe placement (:mod:`meso_gym._placement`, and the task's functions over it)
+"""The probe placement (:mod:`meso_gym.physics.placement`, and the task's functions over it)
 against the plain-Python oracle in ``tests/placement_oracle.py``, bit for bit."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import pytest
 from placement_oracle import back_off_um, probe_commands
 
 from meso_gym import task
-from meso_gym._placement import place_batch
-from meso_gym.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.physics.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.physics.placement import place_batch
 from meso_gym.task import PushCommand
 
 

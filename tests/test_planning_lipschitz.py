@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
 from meso_gym.planning import properties as props
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point
+from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point
+from meso_gym.physics.simulator import simulate_push
 from meso_gym.planning import properties as P
-from meso_gym.simulator import simulate_push
 from meso_gym.uncertainty import load_uncertainty_set
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))

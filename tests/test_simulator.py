@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from meso_gym.lcp import LCP_RAY, enumerate_lcp, lemke
-from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point, rotation
-from meso_gym.simulator import simulate_push, step_lcp
+from meso_gym.physics.lcp import LCP_RAY, enumerate_lcp, lemke
+from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point, rotation
+from meso_gym.physics.simulator import simulate_push, step_lcp
 
 PI = math.pi
 SENSING_UM, CONTROL_UM = 5.0, 5.0
@@ -460,8 +460,8 @@ def test_an_interrupt_during_a_push_stays_a_keyboard_interrupt(monkeypatch):
     handler) while numba's dispatcher runs the kernel comes out of the dispatcher as
     ``SystemError: ... returned a result with an exception set`` (seen killing a sweep
     worker); simulate_push hands on the KeyboardInterrupt itself, so workers stop cleanly."""
-    from meso_gym import _kernel
-    from meso_gym.model import ModelParams, long_edge_point
+    from meso_gym.physics import fixed_step as _kernel
+    from meso_gym.physics.model import ModelParams, long_edge_point
 
     def interrupted_kernel(*args):
         try:

@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from meso_gym import sysid
-from meso_gym.model import ModelParams, dtp_tips, long_edge_point
-from meso_gym.simulator import simulate_push
+from meso_gym.physics.model import ModelParams, dtp_tips, long_edge_point
+from meso_gym.physics.simulator import simulate_push
 from meso_gym.task import signed_angle_errors_pi_rad
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -81,7 +81,7 @@ def test_observation_round_trip():
 
 
 def test_probe_placement_at_the_paper_start():
-    from meso_gym.model import ModelParams
+    from meso_gym.physics.model import ModelParams
 
     pose = np.array([2060.4, -9.2, 0.5 * math.pi])
     command = task.PushCommand(0, 200.0, 1000.0, True, -300.0)

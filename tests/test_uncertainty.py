@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from meso_gym import uncertainty
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
 from meso_gym.schema import field_docs
 from meso_gym.uncertainty import (
     CONFIG_DIR,

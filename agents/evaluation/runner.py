@@ -89,12 +89,9 @@ class Cell:
 
 
 _ROOT = Path(__file__).resolve().parents[2]
-_ENV_SOURCES = ("meso_gym/envs", "meso_gym/_kernel.py", "meso_gym/_ode_kernel.py", "meso_gym/_batch.py",
-                "meso_gym/_placement.py", "meso_gym/lcp.py", "meso_gym/contact.py",
-                "meso_gym/_episode_kernel.py", "meso_gym/simulator.py", "meso_gym/batch_simulator.py",
-                "meso_gym/pymunk_backend.py", "meso_gym/task.py",
-                "meso_gym/model.py", "meso_gym/uncertainty.py", "meso_gym/wrappers.py",
-                "meso_gym/action_frames.py", "meso_gym/configs")
+_ENV_SOURCES = ("meso_gym/envs", "meso_gym/physics", "meso_gym/backends", "meso_gym/task.py",
+                "meso_gym/uncertainty.py", "meso_gym/wrappers.py", "meso_gym/action_frames.py",
+                "meso_gym/configs")
 _PLANNER_SOURCES = ("meso_gym/planning", "agents/planner.py", "agents/ablations.py",
                     "agents/registry.py")
 
@@ -165,7 +162,7 @@ def threads_per_worker(processes: int) -> int:
 
 def share_cores(processes: int) -> int:
     """Limit numba's threads (the simulator's batched pushes,
-    :func:`~meso_gym.batch_simulator.use_threads`) to this process's share of the cores when
+    :func:`~meso_gym.physics.batch_simulator.use_threads`) to this process's share of the cores when
     ``processes`` worker processes run at once (:func:`threads_per_worker`, which is
     returned). The pushes are the same with any number of threads; only contention
     changes."""

@@ -3,7 +3,7 @@
 :class:`EpisodeArrays` holds what the pushes of ``N`` sub-envs read (true and sensed
 poses, pushes, episode times, jams, the parameters' kernel rows) as arrays, steps them
 (:meth:`EpisodeArrays.step`, one compiled call:
-:func:`~meso_gym._episode_kernel.push_step`) and autoresets them
+:func:`~meso_gym.envs.step_kernel.push_step`) and autoresets them
 (:meth:`EpisodeArrays.reset`) with whole-batch calls, and builds each sub-env's info
 dict directly from the arrays.
 Each sub-env's :class:`~meso_gym.envs.core.PegInHoleState` (with its
@@ -31,7 +31,16 @@ from collections.abc import Sequence
 import gymnasium as gym
 import numpy as np
 
-from meso_gym._episode_kernel import (
+from meso_gym.envs.config import PARAM_KEYS, PegInHoleConfig, _to_key_units
+from meso_gym.envs.core import (
+    PegInHoleState,
+    _modes_of_mask,
+    _sorted_modes,
+    jam_failed,
+    params_info,
+)
+from meso_gym.envs.records import PushRecord, PushSummary
+from meso_gym.envs.step_kernel import (
     BACKOFF,
     DTP_COMMAND,
     DTP_TOP,
@@ -64,18 +73,9 @@ from meso_gym._episode_kernel import (
     push_step,
     push_step_parallel,
 )
-from meso_gym.batch_simulator import param_row, run_tip_batch, use_threads
-from meso_gym.envs.config import PARAM_KEYS, PegInHoleConfig, _to_key_units
-from meso_gym.envs.core import (
-    PegInHoleState,
-    _modes_of_mask,
-    _sorted_modes,
-    jam_failed,
-    params_info,
-)
-from meso_gym.envs.records import PushRecord, PushSummary
-from meso_gym.model import ModelParams
-from meso_gym.simulator import INTEGRATORS, SOLVERS, call_kernel
+from meso_gym.physics.batch_simulator import param_row, run_tip_batch, use_threads
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.simulator import INTEGRATORS, SOLVERS, call_kernel
 from meso_gym.task import (
     FOV_X_UM,
     FOV_Y_UM,
@@ -155,7 +155,7 @@ class _Latest:
 
 class _StepRecord:
     """One batched step's outcomes for the sub-envs it stepped, as
-    :func:`~meso_gym._episode_kernel.push_step`'s tables; row ``j``'s state is what
+    :func:`~meso_gym.envs.step_kernel.push_step`'s tables; row ``j``'s state is what
     :func:`~meso_gym.envs.core.transition_batch` gives (its ``_finish`` without
     trajectories)."""
 
@@ -199,7 +199,7 @@ class _ResetRecord:
 
 
 class _EpisodeParams:
-    """One episode's :class:`~meso_gym.model.ModelParams`, made from its field values
+    """One episode's :class:`~meso_gym.physics.model.ModelParams`, made from its field values
     the first time a state reads them (one object per episode, as a single env has)."""
 
     __slots__ = ("_params", "_values")
@@ -374,8 +374,8 @@ class EpisodeArrays:
                 origins[i] = pending[i]
 
     def _raise_bad_start(self, idx, speed_index, push_um, dtp_height_um, stp_height_um, use_stp, unit):
-        """Raise :func:`~meso_gym.batch_simulator.run_tip_batch`'s error for the step that
-        :func:`~meso_gym._episode_kernel.push_step` refused (a tip starting inside the
+        """Raise :func:`~meso_gym.physics.batch_simulator.run_tip_batch`'s error for the step that
+        :func:`~meso_gym.envs.step_kernel.push_step` refused (a tip starting inside the
         part): the same placement, then the pushes that name it."""
         config, unc = self.config, self.config.uncertainty
         true0, rows = self.true_pose[idx], self.param_rows[idx]

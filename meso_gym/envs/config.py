@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from meso_gym.envs import DEFAULT_MAX_PUSHES
-from meso_gym.simulator import (
+from meso_gym.physics.simulator import (
     DEFAULT_RECORD_UM,
     DEFAULT_STEP_UM,
     INTEGRATORS,
@@ -36,7 +36,7 @@ __all__ = [
 
 PARAM_KEYS = {("beta_deg" if name == "beta" else name): name for name in PARAM_FIELDS}
 """The model parameters' names in ``reset(options={"params": ...})`` and
-``info["params"]`` → :class:`~meso_gym.model.ModelParams` field: the names of the
+``info["params"]`` → :class:`~meso_gym.physics.model.ModelParams` field: the names of the
 uncertainty set files, so β is ``beta_deg``, in degrees; the others keep their field's
 name and unit."""
 
@@ -70,10 +70,11 @@ class PegInHoleConfig:
     :param record_um: simulator recording interval of probe travel (µm), > 0.
     :param record_trajectory: put the push's trajectory in ``info`` (a bool).
     :param backend: the push engine, one of :data:`BACKENDS`: ``"quasi-static"`` (the
-        package's time-stepper, :func:`~meso_gym.simulator.simulate_push`) or
-        ``"pymunk"`` (:func:`meso_gym.pymunk_backend.simulate_push_pymunk`, the same
+        package's time-stepper, :func:`~meso_gym.physics.simulator.simulate_push`) or
+        ``"pymunk"`` (:func:`meso_gym.backends.pymunk.simulate_push_pymunk`, the same
         scene as overdamped rigid-body dynamics; ``step_um`` does not apply to it).
-    :param integrator: the quasi-static stepper's integrator (:data:`~meso_gym.simulator.INTEGRATORS`):
+    :param integrator: the quasi-static stepper's integrator
+        (:data:`~meso_gym.physics.simulator.INTEGRATORS`):
         ``"fixed"`` (first-order steps of ``step_um``, this env version's physics) or
         ``"ode"`` (the event-driven ODE integrator: 3–8× faster pushes, within 0.34 µm and
         0.05° of a fine-step reference, so episodes differ slightly from ``"fixed"``).

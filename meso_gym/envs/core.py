@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from meso_gym._placement import place_batch
-from meso_gym.batch_simulator import modes_from_mask, simulate_pushes
 from meso_gym.envs.config import PARAM_KEYS, PegInHoleConfig, _from_key_units, _to_key_units
 from meso_gym.envs.records import PushRecord, PushSummary, PushTrajectory, _freeze
-from meso_gym.model import ModelParams
-from meso_gym.simulator import PushResult, call_kernel, simulate_push
+from meso_gym.physics.batch_simulator import modes_from_mask, simulate_pushes
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.placement import place_batch
+from meso_gym.physics.simulator import PushResult, call_kernel, simulate_push
 from meso_gym.task import (
     FOV_X_UM,
     FOV_Y_UM,
@@ -224,7 +224,7 @@ def place_probes_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState]
                        commands: Sequence[PushCommand],
                        rngs: Sequence[np.random.Generator]) -> list[PushSetup]:
     """:func:`place_probes` for several episodes, each with its own generator, the
-    geometry in one compiled call (:func:`meso_gym._placement.place_batch`, the
+    geometry in one compiled call (:func:`meso_gym.physics.placement.place_batch`, the
     same operations as :func:`~meso_gym.task.probe_commands` and
     :func:`~meso_gym.task.back_off_um`)."""
     unit = np.array([config.uncertainty.push_unit_draws(rng, sensing=False) for rng in rngs])
@@ -297,7 +297,7 @@ def transition(config: PegInHoleConfig, state: PegInHoleState, command: PushComm
               "arrangement": setup.arrangement, "stp_um": setup.stp_um,
               "record_um": config.record_um}
     if config.backend == "pymunk":
-        from meso_gym.pymunk_backend import simulate_push_pymunk
+        from meso_gym.backends.pymunk import simulate_push_pymunk
 
         result = simulate_push_pymunk(state.true_pose, state.params, setup.dtp_top_um, **kwargs)
     else:
@@ -310,7 +310,7 @@ def transition_batch(config: PegInHoleConfig, states: Sequence[PegInHoleState],
                      commands: Sequence[PushCommand], rngs: Sequence[np.random.Generator],
                      trajectories: bool = True) -> list[PegInHoleState]:
     """:func:`transition` for several episodes of one config, their pushes simulated in
-    one parallel call (:func:`~meso_gym.batch_simulator.simulate_pushes`); each state is what
+    one parallel call (:func:`~meso_gym.physics.batch_simulator.simulate_pushes`); each state is what
     :func:`transition` gives with its own generator, the same draws (each episode's in
     one call, :meth:`~meso_gym.uncertainty.UncertaintySet.push_unit_draws`). With
     ``trajectories=False`` the pushes keep no trajectory (:class:`PushSummary`)."""
@@ -457,7 +457,7 @@ def _info(config: PegInHoleConfig, state: PegInHoleState, success: bool, view: b
 
 def max_tip_force(result: PushResult | PushSummary) -> float:
     """``info["max_tip_force"]``: the push's largest tip normal force (the unit of
-    :attr:`~meso_gym.simulator.PushResult.normal_force_uN`), the simulator's, or where an
+    :attr:`~meso_gym.physics.simulator.PushResult.normal_force_uN`), the simulator's, or where an
     engine reports none (pymunk) the largest in its record."""
     value = result.max_normal_force_uN
     if value is None:

@@ -138,7 +138,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     pushed by probes into a slot at the origin (Cheng, Cappelleri, Gavrea and Kumar,
     *Planning and Control of Meso-scale Manipulation Tasks with Uncertainties*, RSS 2007).
     One step is one push, simulated by the quasi-static complementarity model of
-    :func:`meso_gym.simulator.simulate_push`. Three bounded sources of uncertainty are
+    :func:`meso_gym.physics.simulator.simulate_push`. Three bounded sources of uncertainty are
     drawn from a named set (:mod:`meso_gym.uncertainty`, ``configs/uncertainty``): the
     model parameters per episode, the sensing error per observation, the probes'
     placement error (and stopping overshoot) per push. The task's definitions (goal,
@@ -228,7 +228,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     any model parameter exactly. The parameters go by the names and units of the
     uncertainty set files (:data:`PARAM_KEYS`: ``mu``, ``e_x``, ``e_theta``,
     ``beta_deg`` **in degrees**, ``d4``, ``length``, ``width``), the same as in
-    ``info["params"]``; ``beta`` is refused. A :class:`~meso_gym.model.ModelParams` is
+    ``info["params"]``; ``beta`` is refused. A :class:`~meso_gym.physics.model.ModelParams` is
     accepted too (its own fields, β in rad). A value outside the episode's uncertainty
     bounds (outside the set's range, or different from its nominal value for a
     parameter the set does not vary) is used as given, with a ``UserWarning``: agents and
@@ -281,7 +281,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     nothing in ``info`` shares memory with the env's state.
 
     ``max_tip_force`` is in the model's force unit, that of
-    :attr:`~meso_gym.simulator.PushResult.normal_force_uN`: ``e_x`` (the paper's 160.89)
+    :attr:`~meso_gym.physics.simulator.PushResult.normal_force_uN`: ``e_x`` (the paper's 160.89)
     × µm/s, the balance ``E q̇ = Σ w λ`` with ``q̇`` in µm/s (the paper's units of
     ``E`` are not consistent, so read it as relative, not as µN). It is the largest over
     the simulator's steps (the ``"ode"`` integrator's segment ends), with or without a

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym.simulator import PushResult
+from meso_gym.physics.simulator import PushResult
 from meso_gym.task import PushCommand
 
 __all__ = ["PushRecord", "PushSummary", "PushTrajectory"]
@@ -104,7 +104,7 @@ class PushRecord:
 @dataclass(frozen=True)
 class PushSummary:
     """What a push did without its trajectory (a batched step that keeps none): the
-    attributes of :class:`~meso_gym.simulator.PushResult` the env reads.
+    attributes of :class:`~meso_gym.physics.simulator.PushResult` the env reads.
 
     :param final_pose: the part's pose at the end of the push or its jam (µm, µm, rad).
     :param duration_s: time actually pushed (s).
@@ -112,7 +112,7 @@ class PushSummary:
     :param modes_seen: names of the contact modes that occurred.
     :param n_steps: time steps taken.
     :param max_normal_force_uN: the largest tip normal force of the push
-        (:attr:`~meso_gym.simulator.PushResult.max_normal_force_uN`).
+        (:attr:`~meso_gym.physics.simulator.PushResult.max_normal_force_uN`).
     """
 
     final_pose: np.ndarray

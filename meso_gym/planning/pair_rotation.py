@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
 from meso_gym.planning.primitives import FAST, make_command
 from meso_gym.task import PushCommand
 

@@ -26,9 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym._ode_kernel import MAX_STEP_PER_STEP_UM
-from meso_gym._placement import place_batch
-from meso_gym.batch_simulator import (
+from meso_gym.physics.batch_simulator import (
     ARRANGEMENT_CODES,
     PushBatch,
     param_row,
@@ -36,10 +34,12 @@ from meso_gym.batch_simulator import (
     simulate_rows,
     use_threads,
 )
-from meso_gym.model import ModelParams
+from meso_gym.physics.event_driven import MAX_STEP_PER_STEP_UM
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.placement import place_batch
+from meso_gym.physics.simulator import DEFAULT_STEP_UM, PushResult, call_kernel, simulate_push
 from meso_gym.planning import properties as props
 from meso_gym.planning._probe_kernel import probe_travels
-from meso_gym.simulator import DEFAULT_STEP_UM, PushResult, call_kernel, simulate_push
 from meso_gym.task import (
     DTP_HEIGHT_RANGE_UM,
     PROBE_STANDOFF_UM,
@@ -108,7 +108,7 @@ class Case:
         not to be changed in place): ``sensing`` (3), the true ``(d4 µm, β rad, length
         µm, width µm)``, ``dtp_error_um`` (2), ``stp_error_um`` (2), ``overshoot_um``,
         then the kernel's row of the true parameters (6,
-        :func:`meso_gym.batch_simulator.param_row`)."""
+        :func:`meso_gym.physics.batch_simulator.param_row`)."""
         p = self.params  # the columns named by _SENSING … _PARAM_ROW
         return np.array([*np.asarray(self.sensing, float), p.d4, p.beta, p.length, p.width,
                          *np.asarray(self.dtp_error_um, float), *np.asarray(self.stp_error_um, float),
@@ -185,10 +185,10 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
                   parallel: bool | None = None, integrator: str = "fixed", record_um: float = 25.0,
                   trajectories: bool = False, records: bool = False) -> PushBatch:
     """:func:`execute` for ``N`` pushes in one call: the placement compiled
-    (:func:`meso_gym._placement.place_batch`, the same operations) and the pushes
-    batched (:func:`~meso_gym.batch_simulator.simulate_pushes`), so each final pose is
+    (:func:`meso_gym.physics.placement.place_batch`, the same operations) and the pushes
+    batched (:func:`~meso_gym.physics.batch_simulator.simulate_pushes`), so each final pose is
     :func:`execute`'s bit for bit, and with ``trajectories`` each push's whole
-    :class:`~meso_gym.simulator.PushResult` (sampled every ``record_um``) too.
+    :class:`~meso_gym.physics.simulator.PushResult` (sampled every ``record_um``) too.
 
     :param true_poses: true poses ``(x µm, y µm, θ rad)``, shape (N, 3).
     :param commands: N :class:`~meso_gym.task.PushCommand`, or their rows as a
@@ -196,12 +196,12 @@ def execute_batch(true_poses, commands, cases, nominal: ModelParams, *,
         :class:`Case`.
     :param parallel: on all cores (numba threads); None (the default): from
         :data:`PLANNER_PARALLEL_MIN_PUSHES` pushes up when the process has more than one
-        numba thread (:func:`~meso_gym.batch_simulator.use_threads`), so serial in the
+        numba thread (:func:`~meso_gym.physics.batch_simulator.use_threads`), so serial in the
         benchmark's and the evaluations' worker processes, which limit numba to one
         thread each (the same pushes either way).
-    :param integrator: the simulator's (:data:`~meso_gym.simulator.INTEGRATORS`).
-    :param records: keep the records (:meth:`~meso_gym.batch_simulator.PushBatch.record`)
-        without building the :class:`~meso_gym.simulator.PushResult` of each push.
+    :param integrator: the simulator's (:data:`~meso_gym.physics.simulator.INTEGRATORS`).
+    :param records: keep the records (:meth:`~meso_gym.physics.batch_simulator.PushBatch.record`)
+        without building the :class:`~meso_gym.physics.simulator.PushResult` of each push.
     """
     true = np.ascontiguousarray(true_poses, dtype=float)
     n = len(commands)
@@ -253,8 +253,9 @@ def execute(true_pose, command: PushCommand, case: Case, nominal: ModelParams, *
     """The push the environment makes (``meso_gym.envs.peg_in_hole``'s step): placed
     from the sensed pose with the nominal model, displaced by the case's placement
     errors, slid out along x where a tip would land inside the true part
-    (:func:`meso_gym._placement.place_batch`, the env's own placement), run with the
-    case's true parameters and the simulator's ``integrator`` (:data:`~meso_gym.simulator.INTEGRATORS`)."""
+    (:func:`meso_gym.physics.placement.place_batch`, the env's own placement), run with the
+    case's true parameters and the simulator's ``integrator``
+    (:data:`~meso_gym.physics.simulator.INTEGRATORS`)."""
     true_pose = np.asarray(true_pose, float)
     params = case.params
     sensed = true_pose + case.sensing

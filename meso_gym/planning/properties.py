@@ -3,7 +3,7 @@
 Two kinds of function live here:
 
 * **properties of a trajectory** (the paper's characteristic functions ``Φ``): they read
-  a simulated :class:`~meso_gym.simulator.PushResult` and answer yes or no;
+  a simulated :class:`~meso_gym.physics.simulator.PushResult` and answer yes or no;
 * **sufficient conditions** for each property, functions of the state, the input and the
   parameters only (eq. 1–8, Lemmas 1–3), which never simulate.
 
@@ -19,7 +19,7 @@ part's angle (the paper's eq. 1); for the short edge that faces +x when the part
 near ``θ = π`` (the x translation, step 4), ``h = L/2`` and the edge frame's angle is
 ``θ − π/2`` (see :func:`edge_frame_angle`). At edge angle ``π/2`` the edge faces +x
 and ``d2`` is the contact's world-y offset from the centre. The probe moves along −x
-(``v_p < 0``). Damping enters only as ``g = e_θ/e_x`` (µm², see :mod:`meso_gym.model`).
+(``v_p < 0``). Damping enters only as ``g = e_θ/e_x`` (µm², see :mod:`meso_gym.physics.model`).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ import math
 import numba
 import numpy as np
 
-from meso_gym.model import ModelParams
-from meso_gym.simulator import PushResult
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.simulator import PushResult
 
 __all__ = [
     "MODE_NONE", "MODE_STICK", "MODE_SLIDE", "TOP", "BOTTOM", "STILL", "eq1_coefficients",

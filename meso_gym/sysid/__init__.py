@@ -3,7 +3,7 @@
 The paper fits the support's damping and the probe–part friction to experiments with the
 single-tip probe (STP) by Nelder–Mead on a root-mean-square error between measured and
 predicted pose trajectories (its Fig. 8). This module does the same against
-:func:`meso_gym.simulator.simulate_push`, and says what such a fit can and cannot find.
+:func:`meso_gym.physics.simulator.simulate_push`, and says what such a fit can and cannot find.
 
 What kinematics identify
 ------------------------
@@ -87,7 +87,7 @@ Trials file (JSON)
       "noise": {...},                       # optional description of synthetic noise
       "trials": [
         {"name": "t00",
-         "arrangement": "stp",              # "stp" or "dtp" (see meso_gym.simulator)
+         "arrangement": "stp",              # "stp" or "dtp" (see meso_gym.physics.simulator)
          "pose0": [x_um, y_um, theta_rad],  # initial pose the simulation starts from
          "probe_start_um": [x, y],          # STP tip, or the DTP's top tip, at t = 0
          "speed_um_s": 75.0,

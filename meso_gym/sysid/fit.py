@@ -11,7 +11,7 @@ import numpy as np
 from scipy.optimize import minimize
 from tqdm import tqdm
 
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
 from meso_gym.sysid.identifiability import information_um
 from meso_gym.sysid.params import Kinematics
 from meso_gym.sysid.prediction import RmsError, rms_error

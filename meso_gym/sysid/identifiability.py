@@ -8,8 +8,8 @@ from collections.abc import Sequence
 import numpy as np
 from tqdm import tqdm
 
-from meso_gym.model import ModelParams
-from meso_gym.simulator import PushResult
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.simulator import PushResult
 from meso_gym.sysid.params import Kinematics
 from meso_gym.sysid.prediction import RmsError, predict_poses, simulate_trial, weighted_residuals
 from meso_gym.sysid.settings import (

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym.model import E_THETA_UNIT_UM2, ModelParams
+from meso_gym.physics.model import E_THETA_UNIT_UM2, ModelParams
 from meso_gym.sysid.settings import FIT_PARAMETERS, TRUE_KEYS
 
 __all__ = [

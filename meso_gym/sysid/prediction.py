@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym.model import ModelParams
-from meso_gym.simulator import PushResult, simulate_push
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.simulator import PushResult, simulate_push
 from meso_gym.sysid.settings import ANGLE_LENGTH_UM, SYSID_RECORD_UM
 from meso_gym.sysid.trials import Trial
 from meso_gym.task import signed_angle_errors_pi_rad

@@ -62,7 +62,7 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
 in degrees (the paper's probe is aligned to well under a degree)."""
 TRUE_KEYS = ("mu", "e_theta", "e_x", "beta_deg", "d4")
 """Keys of a ``--true`` string (:func:`parse_true_params`); ``e_theta`` in the paper's
-number (see :mod:`meso_gym.model`), ``e_x`` in N·s/m, ``d4`` in µm."""
+number (see :mod:`meso_gym.physics.model`), ``e_x`` in N·s/m, ``d4`` in µm."""
 SIMPLEX_STEPS = (0.05, 0.2, 0.3)
 """Initial Nelder–Mead simplex steps in ``u = (μ, ln ratio, β°)``."""
 STANDOFF_UM = 30.0

@@ -8,8 +8,8 @@ from collections.abc import Sequence
 import numpy as np
 from tqdm import tqdm
 
-from meso_gym.model import ModelParams, dtp_tips, long_edge_point, rotation
-from meso_gym.simulator import PushResult, simulate_push
+from meso_gym.physics.model import ModelParams, dtp_tips, long_edge_point, rotation
+from meso_gym.physics.simulator import PushResult, simulate_push
 from meso_gym.sysid.prediction import sample_poses
 from meso_gym.sysid.settings import (
     FRAME_RATE_HZ,

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from meso_gym._kernel import START_TOLERANCE_UM
-from meso_gym.model import ModelParams, dtp_tips, rotation
+from meso_gym.physics.fixed_step import START_TOLERANCE_UM
+from meso_gym.physics.model import ModelParams, dtp_tips, rotation
 from meso_gym.sysid.settings import (
     FRAME_RATE_HZ,
     FRAME_TIME_TOLERANCE_S,

@@ -23,7 +23,7 @@ step-size check says so instead of returning a number that grows as ``1/h``.
 
 Units: positions in µm, angles in rad. ``e_x`` and ``e_θ`` are perturbed *relatively*
 (``h`` is a fraction of their value, derivatives are per unit of ``ln e``): only their
-ratio changes the motion (:mod:`meso_gym.model`), so ``e_x ∂q/∂e_x = −e_θ ∂q/∂e_θ``,
+ratio changes the motion (:mod:`meso_gym.physics.model`), so ``e_x ∂q/∂e_x = −e_θ ∂q/∂e_θ``,
 which the tests check. A pose's size combines position and angle as
 ``|(Δx, Δy, (L/2) Δθ)|``, ``L/2 = 808`` µm being how far the part's end moves per radian.
 """
@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
+from meso_gym.physics.simulator import PushResult, simulate_push
 from meso_gym.planning import properties as props
-from meso_gym.simulator import PushResult, simulate_push
 
 INPUTS = ("x", "y", "theta", "d2", "e_x", "e_theta", "mu")
 """The perturbed inputs: initial pose, contact offset, damping, friction."""

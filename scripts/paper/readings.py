@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from meso_gym.model import ModelParams
+from meso_gym.physics.model import ModelParams
 from meso_gym.planning.properties import eq1_coefficients
 
 

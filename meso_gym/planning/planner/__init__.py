@@ -74,6 +74,7 @@ import math
 
 import numpy as np
 
+from meso_gym.physics.simulator import INTEGRATORS
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
 from meso_gym.planning.pair_rotation import rotation_candidates
@@ -85,7 +86,6 @@ from meso_gym.planning.planner.t2 import RobustT2
 from meso_gym.planning.planner.x_translation import XTranslation
 from meso_gym.planning.planner.y_corrections import YCorrections
 from meso_gym.planning.planner.y_moves import YMoves
-from meso_gym.simulator import INTEGRATORS
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, PushCommand
 
 __all__ = ["Decision", "Planner", "PushCommand", "RotationPlan"]
@@ -101,7 +101,7 @@ class Planner(RotationSearch, YMoves, XTranslation, YCorrections, RobustT2, Look
         ranked by their nominal miss with no parameter-corner check, and the rotation
         separation from the nominal μ without the placement-error margins.
     :param integrator: the simulator's integrator for the look-ahead predictions
-        (:data:`~meso_gym.simulator.INTEGRATORS`): ``"ode"`` (the default) is faster than
+        (:data:`~meso_gym.physics.simulator.INTEGRATORS`): ``"ode"`` (the default) is faster than
         the fixed steps and closer to a fine-step reference
         (``results/benchmark_ode.md``); ``"fixed"`` predicts with the env's default
         stepper.

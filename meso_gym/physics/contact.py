@@ -17,10 +17,10 @@ with ``A`` the scaled Delassus matrix plus the compliance ``ε`` on its diagonal
   (:func:`solve_mode_set`) checked for consistency (:func:`consistent`). With ``4^k ≤ 64``
   sets this is complete: if none is consistent the LCP has no solution (a jam).
 * :func:`solve_lemke` (the reference): the standard ``4k``-variable LCP in
-  ``(p_n, p_t⁺, p_t⁻, σ)`` by :func:`meso_gym.lcp.lemke_into`.
+  ``(p_n, p_t⁺, p_t⁻, σ)`` by :func:`meso_gym.physics.lcp.lemke_into`.
 
-The fixed-step integrator (:mod:`meso_gym._kernel`) calls them once per step with the
-impulses of the step; the event-driven one (:mod:`meso_gym._ode_kernel`) with the force
+The fixed-step integrator (:mod:`meso_gym.physics.fixed_step`) calls them once per step with the
+impulses of the step; the event-driven one (:mod:`meso_gym.physics.event_driven`) with the force
 rates of its right-hand side and for its short LCP steps.
 
 Everything works on one float workspace ``cw`` (:data:`ROWS` rows of at least ``2k``
@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numba
 
-from meso_gym.lcp import LCP_SOLVED, lemke_into
+from meso_gym.physics.lcp import LCP_SOLVED, lemke_into
 
 __all__ = [
     "COMPLIANCE", "ROW_A", "ROW_S", "ROW_QN", "ROW_QT", "ROW_PN", "ROW_PT", "ROW_RHS", "ROW_WN",

@@ -1,8 +1,8 @@
 """A second engine for one push: overdamped rigid-body dynamics in pymunk (Chipmunk2D).
 
-:func:`simulate_push_pymunk` takes the arguments of :func:`meso_gym.simulator.simulate_push`
+:func:`simulate_push_pymunk` takes the arguments of :func:`meso_gym.physics.simulator.simulate_push`
 (less its ``step_um`` and ``solver``, plus ``substep_s`` and the options below) and returns
-the same :class:`~meso_gym.simulator.PushResult`, so a caller can swap engines. It is an
+the same :class:`~meso_gym.physics.simulator.PushResult`, so a caller can swap engines. It is an
 independent check of the quasi-static complementarity model: the same scene, built from a
 general-purpose game physics engine instead of our own LCP.
 
@@ -28,19 +28,19 @@ try:
     import pymunk
 except ImportError as exc:  # pragma: no cover - exercised only without pymunk
     raise ImportError(
-        "meso_gym.pymunk_backend needs pymunk 7.x (pip install 'pymunk>=7,<8'); "
+        "meso_gym.backends.pymunk needs pymunk 7.x (pip install 'pymunk>=7,<8'); "
         "it is not installed"
     ) from exc
 
 PYMUNK_MAJOR = int(str(pymunk.version).split(".")[0])
 if PYMUNK_MAJOR != 7:  # pragma: no cover - exercised only with another pymunk
     raise ImportError(
-        f"meso_gym.pymunk_backend needs pymunk 7.x (Space.on_collision, damping semantics "
+        f"meso_gym.backends.pymunk needs pymunk 7.x (Space.on_collision, damping semantics "
         f"of Chipmunk 7); found pymunk {pymunk.version}. Install 'pymunk>=7,<8'."
     )
 
-from meso_gym.model import ModelParams, dtp_tips  # noqa: E402
-from meso_gym.simulator import ARRANGEMENTS, TIP_NAMES, Jam, PushResult, probe_tips  # noqa: E402
+from meso_gym.physics.model import ModelParams, dtp_tips  # noqa: E402
+from meso_gym.physics.simulator import ARRANGEMENTS, TIP_NAMES, Jam, PushResult, probe_tips  # noqa: E402
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, angle_error_pi_rad  # noqa: E402
 
 __all__ = [
@@ -91,7 +91,7 @@ INSERTION_TOLERANCE_UM = 1.0
 """How far (µm) a corner may sit outside the slot's pocket and still count as inside."""
 
 _PART, _TIP, _WALL = 1, 2, 3  # collision types
-_MODE_STICK, _MODE_SLIDE = 1, 2  # codes of meso_gym.simulator.MODE_NAMES (0 is none)
+_MODE_STICK, _MODE_SLIDE = 1, 2  # codes of meso_gym.physics.simulator.MODE_NAMES (0 is none)
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ def tip_gap_um(pose, tip_um, params: ModelParams) -> float:
 
 def _validate(pose, params, pusher_um, speed_um_s, duration_s, arrangement, stp_um, direction,
               substep_s, record_um, time_constant_s):
-    """The checks of :func:`meso_gym.simulator.simulate_push`, with its messages; returns
+    """The checks of :func:`meso_gym.physics.simulator.simulate_push`, with its messages; returns
     ``(q0, tips (3, 2), present (3,), velocity (3, 2), substep_s)``."""
     q0 = np.array(pose, dtype=float)
     if q0.shape != (3,) or not np.all(np.isfinite(q0)):
@@ -436,7 +436,7 @@ def _check_run_options(iterations, slot_clearance_um: float, speed_um_s: float, 
 def _samples_result(samples: list[tuple], tips0, present, velocity, params: ModelParams,
                     arrangement: str, *, jam: Jam | None, n_steps: int, max_pen: float,
                     step_um: float) -> PushResult:
-    """The :class:`~meso_gym.simulator.PushResult` of :func:`_run`'s samples ``(t, state,
+    """The :class:`~meso_gym.physics.simulator.PushResult` of :func:`_run`'s samples ``(t, state,
     (modes, pn, pt, normals))``."""
     return PushResult(
         times_s=np.array([smp[0] for smp in samples], dtype=float),
@@ -475,14 +475,14 @@ def simulate_push_pymunk(
     iterations: int = ITERATIONS,
 ) -> PushResult:
     """Push the part from ``pose`` in pymunk and return the whole trajectory, as
-    :func:`meso_gym.simulator.simulate_push` does.
+    :func:`meso_gym.physics.simulator.simulate_push` does.
 
     :param pose: initial part pose ``(x µm, y µm, θ rad)``.
     :param params: the model's parameters.
     :param pusher_um: start of the pushing probe: the DTP's top tip, or the STP's tip (µm).
     :param speed_um_s: probe speed ``|v_p|`` (µm/s), > 0.
     :param duration_s: push duration ``p_t`` (s), ≥ 0.
-    :param arrangement: one of :data:`meso_gym.simulator.ARRANGEMENTS`.
+    :param arrangement: one of :data:`meso_gym.physics.simulator.ARRANGEMENTS`.
     :param stp_um: the still STP's tip for ``"dtp+stp"`` (µm).
     :param direction: push direction in the world (normalised); the paper pushes along −x.
     :param substep_s: pymunk time step (s); default ``τ_i/2`` (:data:`DEFAULT_SUBSTEP_S` for
@@ -498,13 +498,13 @@ def simulate_push_pymunk(
     :param slot_clearance_um: the slot's clearance per side (µm).
     :param time_constant_s: inertial time constant ``τ_i = m/e_x = I/e_θ`` (s), ≥ 1/700 s.
     :param iterations: solver iterations per substep.
-    :returns: a :class:`~meso_gym.simulator.PushResult`. ``n_steps`` counts pymunk substeps,
+    :returns: a :class:`~meso_gym.physics.simulator.PushResult`. ``n_steps`` counts pymunk substeps,
         ``step_um`` is the probe travel per substep, ``max_penetration_um`` the deepest tip
         inside the true rectangle at a check, and ``jam`` is set by the rule of the module
         docstring; ``lemke_fallback_steps`` is 0.
     :raises ValueError: on non-finite or out-of-range input, an unknown arrangement, a
         misplaced ``stp_um``, a tip that starts inside the part (the messages of
-        :func:`~meso_gym.simulator.simulate_push`), or a part that starts in the walls.
+        :func:`~meso_gym.physics.simulator.simulate_push`), or a part that starts in the walls.
     :raises TypeError: when ``params`` is not a :class:`ModelParams`.
     """
     result, _, _ = _run(pose, params, pusher_um, speed_um_s=speed_um_s, duration_s=duration_s,

@@ -1,7 +1,7 @@
-"""The event-driven ODE push integrator (:mod:`meso_gym._ode_kernel`) against the
+"""The event-driven ODE push integrator (:mod:`meso_gym.physics.event_driven`) against the
 fixed-step kernel at a fine step, the paper's closed forms and its own invariants.
 
-Accuracy is judged against :func:`meso_gym._kernel.push_kernel` at ``step_um = 0.25``
+Accuracy is judged against :func:`meso_gym.physics.fixed_step.push_kernel` at ``step_um = 0.25``
 (the fine reference), with the ODE kernel at the default ``step_um = 2``: within 1 µm and
 0.05° on the final pose and along the path (at the ODE kernel's sample times). Worst
 cases found by ``scripts/benchmark_ode.py`` (its default sets, seed 7, see
@@ -42,11 +42,11 @@ from unittest.mock import patch
 import numpy as np
 import pytest
 
-from meso_gym import _kernel
-from meso_gym._ode_kernel import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
-from meso_gym.batch_simulator import modes_from_mask
-from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point, rotation
-from meso_gym.simulator import simulate_push
+from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics.batch_simulator import modes_from_mask
+from meso_gym.physics.event_driven import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
+from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point, rotation
+from meso_gym.physics.simulator import simulate_push
 
 PI = math.pi
 TOL_UM, TOL_DEG = 1.0, 0.05

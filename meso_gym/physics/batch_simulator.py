@@ -1,7 +1,7 @@
-"""Many pushes in one compiled call: the batched form of :mod:`meso_gym.simulator`.
+"""Many pushes in one compiled call: the batched form of :mod:`meso_gym.physics.simulator`.
 
 :func:`simulate_pushes` runs ``N`` pushes through the compiled batch kernels of
-:mod:`meso_gym._batch`, each exactly :func:`~meso_gym.simulator.simulate_push`'s push (the
+:mod:`meso_gym.physics.batch`, each exactly :func:`~meso_gym.physics.simulator.simulate_push`'s push (the
 same kernel, bit for bit), and returns a :class:`PushBatch`; :func:`simulate_rows` and
 :func:`run_tip_batch` are its forms for inputs already built as arrays (the planner's
 look-ahead, the vector envs' step). It lives beside the one-push simulator, which it
@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from meso_gym import _batch, _kernel
-from meso_gym.model import ModelParams, dtp_bottom_offset_um
-from meso_gym.simulator import (
+from meso_gym.physics import batch as _batch
+from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics.model import ModelParams, dtp_bottom_offset_um
+from meso_gym.physics.simulator import (
     ARRANGEMENTS,
     DEFAULT_RECORD_UM,
     DEFAULT_STEP_UM,
@@ -40,7 +41,7 @@ __all__ = ["ARRANGEMENT_CODES", "PARALLEL_MIN_PUSHES", "PushBatch", "modes_from_
 PARALLEL_MIN_PUSHES = 4
 """Batches of at least this many pushes run on all cores by default (:func:`simulate_pushes`,
 the vector envs' step). The threads share a batch push by push
-(:func:`meso_gym._batch.push_batch`), and from 4 up that pays: the training set-up's
+(:func:`meso_gym.physics.batch.push_batch`), and from 4 up that pays: the training set-up's
 vector env alone (the goal-frame codec, actions drawn with PPO's initial spread, 2
 threads, best of 3 at 12c939e) stepped 4 sub-envs in 32.6 µs per frame with threads
 against 39.8 serial, 8 in 23.9 against 34.8, and 2 in 48.8 against 48.3; with
@@ -71,12 +72,12 @@ class PushBatch:
     :param n_steps: time steps taken, shape (N,).
     :param max_penetration_um: deepest tip penetration after any step (µm), shape (N,).
     :param modes_seen_mask: bit ``3 i + m`` set when tip slot ``i``
-        (:data:`~meso_gym.simulator.TIP_NAMES`) was in mode ``m``
-        (:data:`~meso_gym.simulator.MODE_NAMES`) during the push, shape (N,).
+        (:data:`~meso_gym.physics.simulator.TIP_NAMES`) was in mode ``m``
+        (:data:`~meso_gym.physics.simulator.MODE_NAMES`) during the push, shape (N,).
     :param max_normal_force_uN: each push's largest tip normal force
-        (:attr:`~meso_gym.simulator.PushResult.max_normal_force_uN`), shape (N,); None from
+        (:attr:`~meso_gym.physics.simulator.PushResult.max_normal_force_uN`), shape (N,); None from
         :func:`simulate_rows`, whose parameter rows do not carry ``e_x``.
-    :param results: each push's whole :class:`~meso_gym.simulator.PushResult` when asked for
+    :param results: each push's whole :class:`~meso_gym.physics.simulator.PushResult` when asked for
         (``trajectories=True``), else None.
     :param records: with ``records=True``, the kernel's records ``(times s, poses,
         modes, offsets, counts)`` behind :meth:`record`, else None.
@@ -97,7 +98,7 @@ class PushBatch:
 
     def record(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(times_s, poses, modes)`` of push ``index``'s record, the arrays of its
-        :class:`~meso_gym.simulator.PushResult` (the same values; read-only views, nothing
+        :class:`~meso_gym.physics.simulator.PushResult` (the same values; read-only views, nothing
         else built), for a batch simulated with ``records=True``."""
         if self.records is None:
             raise ValueError("this batch kept no records: simulate it with records=True")
@@ -107,12 +108,12 @@ class PushBatch:
 
     def modes_seen(self, index: int) -> set[str]:
         """Names of the contact modes push ``index`` went through, as
-        :attr:`~meso_gym.simulator.PushResult.modes_seen`."""
+        :attr:`~meso_gym.physics.simulator.PushResult.modes_seen`."""
         return modes_from_mask(int(self.modes_seen_mask[index]))
 
 
 def modes_from_mask(mask: int) -> set[str]:
-    """The mode names (:data:`~meso_gym.simulator.MODE_NAMES`) of a ``modes_seen`` bit
+    """The mode names (:data:`~meso_gym.physics.simulator.MODE_NAMES`) of a ``modes_seen`` bit
     mask (any tip)."""
     return {name for code, name in MODE_NAMES.items()
             if any(mask >> (3 * slot + code) & 1 for slot in range(3))}
@@ -126,8 +127,8 @@ ARRANGEMENT_CODES = {"dtp": _batch.ARRANGEMENT_DTP, "dtp+stp": _batch.ARRANGEMEN
 def param_row(params: ModelParams) -> tuple[float, ...]:
     """What the batched kernel reads of one push's parameters: ``(μ, e_x/e_θ (1/µm²),
     L/2 µm, W/2 µm, the DTP's bottom tip offset x, y µm)``. The offset comes from
-    :func:`~meso_gym.model.dtp_bottom_offset_um` (``math.sin``/``cos``, the same bits as
-    :func:`~meso_gym.simulator.simulate_push`; numpy's vector sine may differ by an ulp)."""
+    :func:`~meso_gym.physics.model.dtp_bottom_offset_um` (``math.sin``/``cos``, the same bits as
+    :func:`~meso_gym.physics.simulator.simulate_push`; numpy's vector sine may differ by an ulp)."""
     return (params.mu, params.e_x / params.e_theta_um2, 0.5 * params.length, 0.5 * params.width,
             *dtp_bottom_offset_um(params))
 
@@ -166,28 +167,28 @@ def simulate_pushes(
     kernel, bit for bit), without the per-call Python cost.
 
     :param poses: initial part poses ``(x µm, y µm, θ rad)``, shape (N, 3).
-    :param params: one :class:`~meso_gym.model.ModelParams` for every push, or a
+    :param params: one :class:`~meso_gym.physics.model.ModelParams` for every push, or a
         sequence of N.
     :param pushers_um: each pushing probe's start (µm), shape (N, 2); see
-        :func:`~meso_gym.simulator.simulate_push`.
+        :func:`~meso_gym.physics.simulator.simulate_push`.
     :param speed_um_s: probe speed (µm/s), > 0: a number or shape (N,).
     :param duration_s: push duration (s), ≥ 0: a number or shape (N,).
-    :param arrangement: one of :data:`~meso_gym.simulator.ARRANGEMENTS`, or one per push.
+    :param arrangement: one of :data:`~meso_gym.physics.simulator.ARRANGEMENTS`, or one per push.
     :param stp_um: the still STP's tip (µm), shape (N, 2), for the pushes with
         ``"dtp+stp"`` (rows of the others are ignored and may be NaN).
     :param direction: unit push direction, shape (2,) or (N, 2).
     :param trajectories: also return every push's whole
-        :class:`~meso_gym.simulator.PushResult`.
+        :class:`~meso_gym.physics.simulator.PushResult`.
     :param records: keep the records without building a
-        :class:`~meso_gym.simulator.PushResult` per push (read them with
+        :class:`~meso_gym.physics.simulator.PushResult` per push (read them with
         :meth:`PushBatch.record`; the same samples as ``trajectories``, for callers that
         need only times, poses and modes).
     :param parallel: spread the pushes over the cores (numba threads); None: when
         :func:`use_threads` says so (at least :data:`PARALLEL_MIN_PUSHES` of them and
         more than one numba thread). Threads only contend in a process that shares the
         cores with others (a benchmark's workers): limit numba to one thread there.
-    :param integrator: ``"fixed"`` or ``"ode"`` (:data:`~meso_gym.simulator.INTEGRATORS`).
-    :raises ValueError: as :func:`~meso_gym.simulator.simulate_push`, naming the push.
+    :param integrator: ``"fixed"`` or ``"ode"`` (:data:`~meso_gym.physics.simulator.INTEGRATORS`).
+    :raises ValueError: as :func:`~meso_gym.physics.simulator.simulate_push`, naming the push.
     """
     q0, plist, pushers, arrangements = _checked_batch(poses, params, pushers_um, arrangement, solver,
                                                       integrator)
@@ -283,7 +284,7 @@ def _param_rows(plist: list[ModelParams]) -> np.ndarray:
 
 def _push_results(out, tips, present, velocity, offsets, plist: list[ModelParams],
                   arrangements: list[str], step_um: float, max_force) -> list[PushResult]:
-    """Each push's whole :class:`~meso_gym.simulator.PushResult` from the kernel's
+    """Each push's whole :class:`~meso_gym.physics.simulator.PushResult` from the kernel's
     outputs (:func:`simulate_pushes` with ``trajectories``)."""
     jammed = out[1] == _kernel.STATUS_JAMMED
     n_steps, max_pen, n_rec = out[3], out[4], out[6]
@@ -344,7 +345,7 @@ def _push_arrays(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y,
     """The compiled pushes of :func:`simulate_pushes` and :func:`simulate_rows`, with the
     records' row offsets (room for every push's records when ``keep_records``).
 
-    The tips are placed (:func:`meso_gym._batch.tips_batch`), then pushed
+    The tips are placed (:func:`meso_gym.physics.batch.tips_batch`), then pushed
     (:func:`run_tip_batch`); a push whose tip starts inside the part raises
     ``ValueError`` naming it.
 
@@ -383,7 +384,7 @@ def _push_batch(out, offsets, records: bool, results, max_force) -> PushBatch:
 
 def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,
                   offsets, integrator_code, parallel):
-    """The compiled pushes of checked tips (:func:`meso_gym._batch.tips_batch`'s arrays),
+    """The compiled pushes of checked tips (:func:`meso_gym.physics.batch.tips_batch`'s arrays),
     on all cores when ``parallel`` is None and :func:`use_threads` says so; a push
     whose tip starts inside the part raises ``ValueError`` naming it.
 

@@ -1,10 +1,10 @@
 """Batched pushes: many pushes of either integrator in one compiled call.
 
 :func:`push_batch` (threads over the cores) and :func:`push_batch_serial` (one thread)
-run the single-push kernels, :func:`meso_gym._kernel.push_kernel` (fixed steps) or
-:func:`meso_gym._ode_kernel.push_kernel_ode` (the event-driven ODE integrator), for each
+run the single-push kernels, :func:`meso_gym.physics.fixed_step.push_kernel` (fixed steps) or
+:func:`meso_gym.physics.event_driven.push_kernel_ode` (the event-driven ODE integrator), for each
 push of a batch, so each result is bit for bit the single call's;
-:func:`meso_gym.batch_simulator.simulate_pushes` is the interface.
+:func:`meso_gym.physics.batch_simulator.simulate_pushes` is the interface.
 """
 
 from __future__ import annotations
@@ -16,16 +16,16 @@ import numpy as np
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from meso_gym._kernel import _MAX_TIPS, _contact_cs, push_kernel
-from meso_gym._ode_kernel import push_kernel_ode
+from meso_gym.physics.event_driven import push_kernel_ode
+from meso_gym.physics.fixed_step import _MAX_TIPS, _contact_cs, push_kernel
 
 INTEGRATOR_FIXED = None
-"""The fixed-step kernel, :func:`~meso_gym._kernel.push_kernel`. It is ``None``, not a
+"""The fixed-step kernel, :func:`~meso_gym.physics.fixed_step.push_kernel`. It is ``None``, not a
 number, so that numba prunes :func:`_batch_one`'s ODE branch by the argument's type
 before typing it: a fixed-step caller never compiles the ODE kernel (about half of an
 empty cache's first compile)."""
 INTEGRATOR_ODE = 1
-"""The event-driven ODE kernel, :func:`~meso_gym._ode_kernel.push_kernel_ode`."""
+"""The event-driven ODE kernel, :func:`~meso_gym.physics.event_driven.push_kernel_ode`."""
 
 
 ARRANGEMENT_DTP, ARRANGEMENT_DTP_STP, ARRANGEMENT_STP = 0, 1, 2
@@ -34,8 +34,8 @@ ARRANGEMENT_DTP, ARRANGEMENT_DTP_STP, ARRANGEMENT_STP = 0, 1, 2
 
 @numba.njit(cache=True)
 def tips_batch(pushers, bottom_offsets, arrangements, stp, unit_velocity):
-    """The tips of ``N`` pushes in the slots of :data:`~meso_gym.simulator.TIP_NAMES`
-    (DTP top, DTP bottom, STP), as :func:`~meso_gym.simulator.probe_tips` builds one:
+    """The tips of ``N`` pushes in the slots of :data:`~meso_gym.physics.simulator.TIP_NAMES`
+    (DTP top, DTP bottom, STP), as :func:`~meso_gym.physics.simulator.probe_tips` builds one:
     the pushing probe at ``pushers`` (N, 2) µm, the DTP's bottom tip ``bottom_offsets``
     (N, 2) µm from its top (absent for ``"stp"``), the still STP at ``stp`` (N, 2) for
     ``"dtp+stp"``; ``arrangements`` (N,) codes; the moving tips at ``unit_velocity`` (N, 2)
@@ -175,8 +175,8 @@ def take_pushes(taken, order, out, q0, tips0, tip_present, tip_vel, duration_s, 
 @numba.njit(cache=True, parallel=True)
 def push_batch(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
                half_l, half_w, solver, rec_offsets, integrator):
-    """:func:`~meso_gym._kernel.push_kernel` (or, with ``integrator`` =
-    :data:`INTEGRATOR_ODE`, :func:`~meso_gym._ode_kernel.push_kernel_ode`) for ``N``
+    """:func:`~meso_gym.physics.fixed_step.push_kernel` (or, with ``integrator`` =
+    :data:`INTEGRATOR_ODE`, :func:`~meso_gym.physics.event_driven.push_kernel_ode`) for ``N``
     pushes in one call, in parallel over the cores (``numba.prange``); each push is
     exactly the single call's (the same function).
 

@@ -13,12 +13,12 @@ import pytest
 
 pymunk = pytest.importorskip("pymunk")  # a declared dependency; pymunk has no __version__
 if not str(pymunk.version).startswith("7."):
-    pytest.skip(f"meso_gym.pymunk_backend needs pymunk 7.x, found {pymunk.version}",
+    pytest.skip(f"meso_gym.backends.pymunk needs pymunk 7.x, found {pymunk.version}",
                 allow_module_level=True)
 
-from meso_gym import pymunk_backend as pb  # noqa: E402
-from meso_gym.model import ModelParams, dtp_top_from_bottom, long_edge_point  # noqa: E402
-from meso_gym.simulator import PushResult, simulate_push  # noqa: E402
+from meso_gym.backends import pymunk as pb  # noqa: E402
+from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point  # noqa: E402
+from meso_gym.physics.simulator import PushResult, simulate_push  # noqa: E402
 
 _SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "compare_pymunk.py"
 _spec = importlib.util.spec_from_file_location("compare_pymunk", _SCRIPT)

@@ -22,7 +22,7 @@ import math
 import numba
 import numpy as np
 
-from meso_gym._batch import (
+from meso_gym.physics.batch import (
     ARRANGEMENT_DTP,
     ARRANGEMENT_DTP_STP,
     _batch_arrays,
@@ -31,9 +31,9 @@ from meso_gym._batch import (
     take_pushes,
     tips_batch,
 )
-from meso_gym._kernel import STATUS_BAD_START, STATUS_JAMMED
-from meso_gym._placement import place_batch
-from meso_gym.model import E_THETA_UNIT_UM2
+from meso_gym.physics.fixed_step import STATUS_BAD_START, STATUS_JAMMED
+from meso_gym.physics.model import E_THETA_UNIT_UM2
+from meso_gym.physics.placement import place_batch
 
 JAM_FREE, JAM_PENALTY, JAM_FAIL = 0, 1, 2
 """The codes of the env's ``jam`` modes (:data:`meso_gym.task.JAM_MODES`, in its order)."""
@@ -171,9 +171,9 @@ def before_pushes(speed_index, push_um, unit, speeds_um_s, actuation_um, stop_la
                   bottom_offsets_um):
     """What the pushes start from: each push's probe speed, travel (the command plus the
     stopping overshoot, :meth:`~meso_gym.uncertainty.UncertaintySet.stop_overshoots_um`)
-    and duration, the probes' placement (:func:`meso_gym._placement.place_batch` with
+    and duration, the probes' placement (:func:`meso_gym.physics.placement.place_batch` with
     the actuation errors ``actuation_um × unit[:, :4]``) and the tips of a push along −x
-    (:func:`meso_gym._batch.tips_batch`, as :func:`meso_gym.batch_simulator.simulate_pushes`
+    (:func:`meso_gym.physics.batch.tips_batch`, as :func:`meso_gym.physics.batch_simulator.simulate_pushes`
     builds them).
 
     :param unit: each push's draws in [-1, 1], shape (M, 8) (``push_unit_draws``).
@@ -412,7 +412,7 @@ def _step_finish(idx, unit, state, outcome, true0, elapsed0, pushes0, jams0, pla
 @numba.njit(cache=True)
 def push_step(idx, commands, draws, uniform, state, episode, setup, outcome):
     """One push in each sub-env ``idx[j]`` with command row ``j``, in one call:
-    :func:`before_pushes`, the pushes (:func:`~meso_gym._batch.push_batch_serial`; see
+    :func:`before_pushes`, the pushes (:func:`~meso_gym.physics.batch.push_batch_serial`; see
     :func:`push_step_parallel`), the goal distances (:func:`python_hypot`),
     :func:`after_pushes` and the observation's ``cos 2θ``, ``sin 2θ``; then the
     sub-envs' rows of the ``state`` arrays are updated in place. Nothing is written
@@ -450,7 +450,7 @@ def push_step(idx, commands, draws, uniform, state, episode, setup, outcome):
 
 @numba.njit(cache=True, parallel=True)
 def push_step_parallel(idx, commands, draws, uniform, state, episode, setup, outcome):
-    """:func:`push_step` with the pushes on all cores (:func:`~meso_gym._batch.push_batch`'s
+    """:func:`push_step` with the pushes on all cores (:func:`~meso_gym.physics.batch.push_batch`'s
     loop and schedule: a cached function may not call a parallel one)."""
     finite, unit, true0, rows, elapsed0, pushes0, jams0, placed = _step_start(
         idx, commands, draws, uniform, state, episode, setup)

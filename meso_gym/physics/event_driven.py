@@ -1,7 +1,7 @@
-"""Event-driven ODE integrator of a push: a drop-in for :func:`meso_gym._kernel.push_kernel`.
+"""Event-driven ODE integrator of a push: a drop-in for :func:`meso_gym.physics.fixed_step.push_kernel`.
 
 :func:`push_kernel_ode` has the signature and the 14-element return of
-:func:`meso_gym._kernel.push_kernel` and simulates the same quasi-static model, but
+:func:`meso_gym.physics.fixed_step.push_kernel` and simulates the same quasi-static model, but
 takes large, high-order steps where the motion is smooth (about 7 steps instead of 300
 for a typical push; ``scripts/benchmark_ode.py`` measures it).
 
@@ -10,7 +10,7 @@ The method
 Between contact-mode changes the motion is an ODE. For a fixed mode set (each tip
 separated, sticking, or sliding one way or the other) the part's velocity
 ``q̇ = (ẋ µm/s, ẏ µm/s, θ̇ rad/s)`` solves the velocity-level version of the step LCP of
-:mod:`meso_gym._kernel` (the same scaled Delassus matrix, with the same tiny compliance
+:mod:`meso_gym.physics.fixed_step` (the same scaled Delassus matrix, with the same tiny compliance
 ``ε``):
 
     E q̇ = Σ_i (w_n^i λ_n^i + w_t^i λ_t^i)                  (quasi-static balance)
@@ -44,7 +44,7 @@ probe travel, keeping the bracket's valid end), never a step late:
 
 At an event (and at the start of a push, and wherever the ODE's mode set is not
 consistent) the integrator takes a short step of the existing first-order LCP kind
-(:func:`meso_gym._kernel.push_kernel`'s step: ``step_um /`` :data:`MICRO_STEP_DIVISOR`
+(:func:`meso_gym.physics.fixed_step.push_kernel`'s step: ``step_um /`` :data:`MICRO_STEP_DIVISOR`
 of travel, the same solvers, mode order, tolerances and jam test), which decides the new
 modes as the fixed-step kernel does; then it chooses the modes at velocity level at the
 new instant (the same complete mode search) and goes on with the ODE. While no tip
@@ -74,7 +74,7 @@ reference counting (numba's ``_nrt=False``; an array argument otherwise costs tw
 operations per call, which dominated a push), so the main loop (:func:`_run`) runs
 without any; the outer function allocates, and grows the record when ``_run`` returns
 for room. The contact problem (mode search, Lemke, Gaussian elimination) is
-:mod:`meso_gym.contact`'s, the fixed-step integrator's own, on the first rows of the
+:mod:`meso_gym.physics.contact`'s, the fixed-step integrator's own, on the first rows of the
 workspace; systems of one or two unknowns are solved there in closed form.
 
 Limits: with frictionless contacts (``μ = 0``, outside the paper's 0.30–0.36) a wedge
@@ -94,8 +94,21 @@ import math
 import numba
 import numpy as np
 
-from meso_gym import contact
-from meso_gym._kernel import (
+from meso_gym.physics import contact
+from meso_gym.physics.contact import (
+    COMPLIANCE,
+    body_motion,
+    delassus,
+    gauss_solve,
+    residuals,
+    search_modes,
+    set_rate_wrenches,
+    set_step_contact,
+    solve_lemke,
+    solve_mode_set,
+    step_mode,
+)
+from meso_gym.physics.fixed_step import (
     _MAX_TIPS,
     _NONE_SEEN,
     JAM_PENETRATION,
@@ -110,19 +123,6 @@ from meso_gym._kernel import (
     _max_tip_speed,
     _record_arrays,
     _starts_inside,
-)
-from meso_gym.contact import (
-    COMPLIANCE,
-    body_motion,
-    delassus,
-    gauss_solve,
-    residuals,
-    search_modes,
-    set_rate_wrenches,
-    set_step_contact,
-    solve_lemke,
-    solve_mode_set,
-    step_mode,
 )
 
 __all__ = [
@@ -172,7 +172,7 @@ _GAP_TOL_UM = 1e-9
 # The hot functions share one float and one int workspace (an array argument costs an
 # atomic reference-count increment and decrement per call from reference-counted code;
 # these are called ~100 times per push). Float rows (7 columns):
-# the contact problem's rows first (meso_gym.contact's layout): the Delassus matrix, the
+# the contact problem's rows first (meso_gym.physics.contact's layout): the Delassus matrix, the
 # reduced system, free terms, forces, right-hand side, wrenches
 _WA, _WS, _WRB = contact.ROW_A, contact.ROW_S, contact.ROW_RHS
 _WQN, _WQT, _WPN, _WPT = contact.ROW_QN, contact.ROW_QT, contact.ROW_PN, contact.ROW_PT
@@ -261,7 +261,7 @@ def _tableau():
 
 @numba.njit(**_FAST_INLINE)
 def _closest_local(px, py, half_l, half_w):
-    """:func:`meso_gym._kernel._contact` in the part frame: ``(gap, olx, oly, cx, cy)``,
+    """:func:`meso_gym.physics.fixed_step._contact` in the part frame: ``(gap, olx, oly, cx, cy)``,
     the signed distance (µm), the outward normal and the closest point (part frame)."""
     cx = min(max(px, -half_l), half_l)
     cy = min(max(py, -half_w), half_w)
@@ -568,7 +568,7 @@ def _landing_time(t, ws, half_l, half_w):
 @numba.njit(**_FAST)
 def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, jam_pen, M, qv, T,
               basis, z):
-    """One step of :func:`meso_gym._kernel.push_kernel`'s kind over ``hs`` (s) from
+    """One step of :func:`meso_gym.physics.fixed_step.push_kernel`'s kind over ``hs`` (s) from
     ``t0`` and the pose in row ``_WQ``: contacts of the tips within reach, the step LCP
     (the same solvers, mode order and tolerances), the same jam test.
 
@@ -1315,7 +1315,7 @@ def _push_ode(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, m
 def push_kernel_ode(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
                     half_l, half_w, solver, keep_records=True):
     """Simulate one push by the event-driven ODE method (module docstring); a drop-in
-    for :func:`meso_gym._kernel.push_kernel`, with the same arguments and return.
+    for :func:`meso_gym.physics.fixed_step.push_kernel`, with the same arguments and return.
 
     :param q0: initial pose ``(x µm, y µm, θ rad)``, shape (3,).
     :param tips0: tip positions at t = 0 (µm), shape (3, 2); rows of absent tips unused.
@@ -1331,7 +1331,7 @@ def push_kernel_ode(q0, tips0, tip_present, tip_vel, duration_s, step_um, record
     :param keep_records: ``False`` keeps only the first two samples and the last.
     :returns: ``(n_rec, rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal,
         status, n_steps, max_penetration_um, lemke_fallbacks, modes_seen, max_normal_force)``
-        as :func:`meso_gym._kernel.push_kernel`; ``n_steps`` counts ODE steps, short LCP
+        as :func:`meso_gym.physics.fixed_step.push_kernel`; ``n_steps`` counts ODE steps, short LCP
         steps and flights, the record's velocities and forces are instantaneous, and
         ``max_normal_force`` (divided by ``e_x``, µm/s) is taken at the segments' ends
         (module docstring).

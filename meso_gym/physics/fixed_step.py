@@ -10,16 +10,16 @@ the step, and solves for the part's displacement ``Δq`` and the contact impulse
 with ``ρ_i = w_t^iᵀ Δq − t_i·Δtip_i`` the tangential slip of the part relative to tip
 ``i`` over the step, ``n_i`` the contact normal pointing into the part and ``t_i`` its
 left perpendicular. Impulses are scaled by ``1/e_x`` so they are in µm, and ``ε`` is a
-tiny contact compliance (:data:`meso_gym.contact.COMPLIANCE`, relative): it makes statically
+tiny contact compliance (:data:`meso_gym.physics.contact.COMPLIANCE`, relative): it makes statically
 indeterminate contact sets (two sticking tips on one edge) have unique, load-sharing
 forces, and changes the motion by ``ε`` relative (10⁻⁸).
 
-Two solvers for the same LCP (:mod:`meso_gym.contact`, shared with the event-driven
+Two solvers for the same LCP (:mod:`meso_gym.physics.contact`, shared with the event-driven
 integrator):
 
 * ``SOLVER_MODES`` (fast path): the complete mode search,
-  :func:`meso_gym.contact.search_modes`, the previous step's modes tried first.
-* ``SOLVER_LEMKE`` (reference): :func:`meso_gym.contact.solve_lemke` at every step. Lemke
+  :func:`meso_gym.physics.contact.search_modes`, the previous step's modes tried first.
+* ``SOLVER_LEMKE`` (reference): :func:`meso_gym.physics.contact.solve_lemke` at every step. Lemke
   can end on a ray where a solution exists (seen with a separated contact whose tip slides
   past); such steps fall back to the complete mode search and are counted
   (``lemke_fallback_steps``), so a test can tell pure-Lemke runs from the rest.
@@ -44,8 +44,8 @@ import math
 import numba
 import numpy as np
 
-from meso_gym import contact
-from meso_gym.contact import (
+from meso_gym.physics import contact
+from meso_gym.physics.contact import (
     COMPLIANCE,
     ROW_PN,
     ROW_PT,
@@ -221,7 +221,7 @@ def _step_length(q, tips0, tip_present, tip_vel, geo, geo_valid, prev_tip_mode, 
 def _solve_step(q, tips0, tip_present, tip_vel, geo, geo_new, geo_new_known, prev_tip_mode, t1, hs,
                 reach, cw, ci, inc_tip, nrm, lcp_M, lcp_q, lcp_T, lcp_basis, lcp_z, mu, inv_rho2, solver,
                 tol, jam_pen, half_l, half_w):
-    """The contact problem of the step to ``t1`` (:mod:`meso_gym.contact`): the tips within
+    """The contact problem of the step to ``t1`` (:mod:`meso_gym.physics.contact`): the tips within
     ``reach`` first, all tips again if that let a left-out one end inside the part, whose
     geometry at the new pose goes to ``geo_new`` (``geo_new_known``) for the next step.
 
@@ -446,7 +446,7 @@ def push_kernel(
 
     inc_tip = np.empty(_MAX_TIPS, np.int64)
     nrm = np.zeros((_MAX_TIPS, 2))
-    cw = np.zeros((contact.ROWS, 2 * _MAX_TIPS))  # the contact problem (meso_gym.contact)
+    cw = np.zeros((contact.ROWS, 2 * _MAX_TIPS))  # the contact problem (meso_gym.physics.contact)
     ci = np.zeros((contact.INT_ROWS, 2 * _MAX_TIPS), np.int64)
     n_lcp = 4 * _MAX_TIPS  # Lemke's work arrays
     lcp_M, lcp_q, lcp_T = np.zeros((n_lcp, n_lcp)), np.zeros(n_lcp), np.zeros((n_lcp, 2 * n_lcp + 2))

@@ -2,15 +2,15 @@
 
 :func:`simulate_push` is the single entry point that the environment, the planner and
 system identification call. It validates its input, runs the compiled time-stepper of
-:mod:`meso_gym._kernel` and returns a :class:`PushResult`, a small record of the whole
+:mod:`meso_gym.physics.fixed_step` and returns a :class:`PushResult`, a small record of the whole
 trajectory that later code reads without re-simulating. Many pushes in one compiled call:
-:mod:`meso_gym.batch_simulator`.
+:mod:`meso_gym.physics.batch_simulator`.
 
 Probe arrangements (``arrangement``):
 
 ``"dtp"``
     The dual-tip probe pushes; ``pusher_um`` is its top tip, the bottom tip is
-    ``d4`` below it on a line tilted by ``β`` (:func:`meso_gym.model.dtp_tips`).
+    ``d4`` below it on a line tilted by ``β`` (:func:`meso_gym.physics.model.dtp_tips`).
 ``"stp"``
     The single-tip probe pushes; ``pusher_um`` is its tip (the paper's system
     identification and its STP-versus-DTP comparison push with it).
@@ -28,8 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym import _batch, _kernel
-from meso_gym.model import ModelParams, dtp_tips
+from meso_gym.physics import batch as _batch
+from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics.model import ModelParams, dtp_tips
 
 __all__ = [
     "ARRANGEMENTS", "SOLVERS", "INTEGRATORS", "DEFAULT_STEP_UM", "DEFAULT_RECORD_UM", "MODE_NAMES",
@@ -42,9 +43,9 @@ SOLVERS = {"modes": _kernel.SOLVER_MODES, "lemke": _kernel.SOLVER_LEMKE}
 """Step solvers: the fast contact-mode solver and the reference Lemke solver."""
 INTEGRATORS = {"fixed": _batch.INTEGRATOR_FIXED, "ode": _batch.INTEGRATOR_ODE}
 """Push integrators: ``"fixed"``, first-order LCP steps of ``step_um``
-(:func:`meso_gym._kernel.push_kernel`, the default and the env's), and ``"ode"``, each
+(:func:`meso_gym.physics.fixed_step.push_kernel`, the default and the env's), and ``"ode"``, each
 contact mode's ODE integrated by Dormand–Prince 5(4) between mode events located by root
-finding (:func:`meso_gym._ode_kernel.push_kernel_ode`): 3–8× faster and closer to a fine
+finding (:func:`meso_gym.physics.event_driven.push_kernel_ode`): 3–8× faster and closer to a fine
 reference (``results/benchmark_ode.md``)."""
 
 DEFAULT_STEP_UM = 2.0
