@@ -1,5 +1,5 @@
 # No uncertainty: exact sensing, exact probe placement and stopping, nominal parameters.
-# With it an environment push equals meso_gym.simulator.simulate_push exactly.
+# With it an environment push equals meso_gym.physics.simulator.simulate_push exactly.
 name: nominal
 description: No error of any kind; the paper's nominal parameters.
 worst_case: false
