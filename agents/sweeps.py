@@ -402,7 +402,7 @@ class TrialObjective:
         retried = _frozen(trial.study, trial.number).system_attrs.get("failed_trial")
         if retried is not None:
             trial.set_user_attr("retry_of", int(retried))
-        from agents.training import signals_deferred
+        from agents.signals import signals_deferred
 
         train = self.train_fn
         if train is None:

@@ -13,7 +13,6 @@ are far from the training seeds (``seed + i`` per sub-env) and from the benchmar
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import inspect
 import json
@@ -21,8 +20,6 @@ import math
 import os
 import pickle
 import shutil
-import signal
-import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -54,10 +51,11 @@ from agents.run_files import (  # noqa: F401  (the names scripts import from her
     make_env,
     read_normalizer,
 )
+from agents.signals import clear_stop, signals_deferred, stop_requested
 from meso_gym.task import angle_error_pi_rad
 
 __all__ = [
-    "batched_vec_env", "make_vec_env", "evaluate_policy_episodes", "signals_deferred", "stop_run",
+    "batched_vec_env", "make_vec_env", "evaluate_policy_episodes",
     "convert_normalizer", "ppo_kwargs", "train", "ppo_signature_keys"
 ]
 
@@ -182,49 +180,6 @@ def _save_model(model, venv, model_path: Path, norm_path: Path) -> None:
             os.replace(tmp, norm_path)
 
 
-@contextlib.contextmanager
-def signals_deferred():
-    """Hold SIGINT and SIGTERM back while a checkpoint's files (or a sweep's record in its
-    storage) are written, so that an interrupt never leaves a model beside the state of an
-    older one, or a storage lock held: a signal that arrives meanwhile is handled, by the
-    handler it would have met, once the block is done.
-
-    (Blocking them with ``pthread_sigmask`` would not do: the kernel hands a process's
-    signal to any thread not blocking it, such as TensorBoard's writer.)"""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # only the main thread may set handlers, and only it runs them
-        return
-    caught: list[int] = []
-    held = (signal.SIGINT, signal.SIGTERM)
-    previous = {signum: signal.signal(signum, lambda signum, frame: caught.append(signum)) for signum in held}
-    try:
-        yield
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-        for signum in caught[:1]:
-            handler = previous[signum]
-            if callable(handler):
-                handler(signum, None)
-            elif handler == signal.SIG_DFL:
-                signal.raise_signal(signum)
-
-
-_STOP_REQUESTED = threading.Event()
-
-
-def stop_run(signum, frame):
-    """The SIGINT/SIGTERM handler of a training script: raise ``KeyboardInterrupt``, and
-    remember that a stop was asked for.
-
-    Python runs a handler at the next bytecode of the main thread; if that bytecode
-    belongs to a finalizer (a ``__del__``, a weakref callback, such as numba's while it
-    loads its cache), the interpreter prints the exception and drops it, and the run would
-    go on. The remembered request stops it at the next env step instead."""
-    _STOP_REQUESTED.set()
-    raise KeyboardInterrupt
-
-
 def convert_normalizer(path: str | os.PathLike, config) -> bool:
     """Rewrite an older run's normalizer dict at ``path`` as SB3's own ``VecNormalize``
     save (loadable by ``VecNormalize.load(path, venv)``), the statistics unchanged bit for
@@ -269,7 +224,7 @@ class _RunCallback(BaseCallback):
         self.logger.dump(self.model.num_timesteps)  # the last update's train/*
 
     def _on_step(self) -> bool:
-        if _STOP_REQUESTED.is_set():  # a stop whose KeyboardInterrupt a finalizer swallowed
+        if stop_requested():  # a stop whose KeyboardInterrupt a finalizer swallowed
             raise KeyboardInterrupt
         self.run.on_step(self.locals)
         return True
@@ -563,7 +518,7 @@ def train(
     import torch
     from stable_baselines3.common.logger import configure
 
-    _STOP_REQUESTED.clear()  # a stop asked of an earlier run in this process is not this one's
+    clear_stop()  # a stop asked of an earlier run in this process is not this one's
     cfg = _checked_config(config, seed, n_timesteps)
     out = Path(out_dir)
     ck = out / "checkpoints"

@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import signal
 import sys
 import time
 from pathlib import Path
@@ -51,6 +50,7 @@ from agents.benchmark import (
 from agents.distributed import environment_fingerprint, parse_scheduler
 from agents.distributed_benchmark import shard_dir
 from agents.registry import load_agent, parse_spec
+from agents.signals import handle_stop_signals
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 DEFAULT_AGENTS = ("planner:paper", "hybrid:paper", "ppo-v2:paper", "ppo:paper", "margin-planner",
@@ -110,16 +110,9 @@ def cluster_notes(cluster: dict) -> list[str]:
     return notes
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
-
 
 def main(argv=None) -> int:
-    # SIGTERM (timeout, kill, a CI cancel) stops the run as Ctrl-C does: the workers are
-    # stopped and the stored cells kept. A run started in the background of a
-    # non-interactive shell (`cmd &`) inherits SIGINT ignored: restore Ctrl-C and kill -INT.
-    signal.signal(signal.SIGTERM, _sigterm)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    handle_stop_signals()  # Ctrl-C, kill -INT, kill -TERM: workers stopped, stored cells kept
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--agents", help="comma-separated agent specs: planner:<set>, margin-planner[:<set>], "
                     "nominal-planner, ppo:<set>, ppo:<set>:seed<k>, ppo:<run folder>, random (default: "

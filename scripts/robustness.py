@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -34,6 +33,7 @@ from pathlib import Path
 from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, check_agents_load, run_cells_for_script, stored_rows
 from agents.registry import load_agent, parse_spec
 from agents.robustness import AXES, ENGINES, check_axis, make_sweep_cells, run_sweep, write_outputs
+from agents.signals import handle_stop_signals
 
 DEFAULT_EPISODES = 100
 """Episodes per cell: Wilson 95 % intervals of at most ±9.6 points."""
@@ -80,15 +80,9 @@ def parse_values(items: list[str] | None) -> dict[str, list[float]]:
     return out
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
-
 
 def main(argv=None) -> int:
-    # SIGTERM stops the run as Ctrl-C does (workers stopped, stored cells kept); restore
-    # Ctrl-C in a run started in the background of a non-interactive shell
-    signal.signal(signal.SIGTERM, _sigterm)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    handle_stop_signals()  # Ctrl-C, kill -INT, kill -TERM: workers stopped, stored cells kept
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--agents", help="comma-separated agent specs (default: " + ", ".join(DEFAULT_AGENTS)
                     + " and every committed ppo:paper:seed<k>)")

@@ -28,16 +28,12 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import signal
 import sys
 
 import optuna
 
 from agents import sweep_report, sweep_storage, sweeps
-
-
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt
+from agents.signals import handle_stop_signals
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,10 +82,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"  scripts/sweep.py {args.config} --storage URL --study {name}"
             )
             return 0
-        signal.signal(signal.SIGTERM, _sigterm)
-        # a worker started in the background of a non-interactive shell (`cmd &` in a
-        # script) inherits SIGINT ignored; a Ctrl-C or `kill -INT` must still stop it cleanly
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        handle_stop_signals()  # Ctrl-C, kill -INT and kill -TERM stop the worker cleanly
         print(
             f"sweep {name!r}: {args.n_trials or config.n_trials} trials, "
             f"storage {sweep_storage.safe_url(storage)}, runs in {config.output_dir}/{name}/"

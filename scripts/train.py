@@ -18,12 +18,12 @@ import argparse
 import ast
 import inspect
 import json
-import signal
 import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from agents.training import load_config, stop_run, train
+from agents.signals import handle_stop_signals
+from agents.training import load_config, train
 
 
 @dataclass
@@ -77,11 +77,7 @@ def parse_args(argv=None) -> Args:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    # SIGTERM (kill, a scheduler's stop) stops a run as Ctrl-C does; and a run started in
-    # the background of a non-interactive shell (`cmd &`) inherits SIGINT ignored, so
-    # restore Python's handler for Ctrl-C and `kill -INT` (as scripts/sweep.py does)
-    signal.signal(signal.SIGTERM, stop_run)
-    signal.signal(signal.SIGINT, stop_run)
+    handle_stop_signals()  # Ctrl-C, kill -INT and kill -TERM stop the run, resumable
     try:
         config = load_config(args.config)
     except ValueError as exc:

@@ -38,13 +38,14 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from tqdm import tqdm
+
+from agents.signals import handle_stop_signals
 
 DEFAULT_RUNS = "paper:0-1,nominal:0,2x:0,4x:0,paper:2-4,nominal:1-2,2x:1-2,4x:1-2"
 """The committed campaign, most needed first: 5 seeds of ``paper``, 3 of each other set."""
@@ -166,9 +167,6 @@ def train_on_cluster(scheduler: str, runs: list[tuple[str, int]]) -> int:
     return 0
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt
-
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
@@ -207,10 +205,7 @@ def main(argv=None) -> int:
     PATTERN, MODELS = CAMPAIGNS[args.env]
     if args.models:
         MODELS = Path(args.models)
-    # as scripts/train.py: SIGTERM stops the campaign as Ctrl-C does, and SIGINT works
-    # even when started in the background of a non-interactive shell (`cmd &`)
-    signal.signal(signal.SIGTERM, _sigterm)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    handle_stop_signals()  # as scripts/train.py: Ctrl-C, kill -INT and kill -TERM stop the campaign
     try:
         runs = parse_runs(args.runs)
     except ValueError as exc:

@@ -26,6 +26,7 @@ import meso_gym  # noqa: F401
 from agents import config, run_files
 from agents.curves import read_scalars
 from agents.ppo_agent import PPOAgent, load_ppo_agent
+from agents.signals import stop_run
 from agents.training import (
     PPO_KEYS,
     convert_normalizer,
@@ -34,7 +35,6 @@ from agents.training import (
     make_vec_env,
     ppo_signature_keys,
     read_normalizer,
-    stop_run,
     train,
 )
 from meso_gym.action_frames import GoalFrameAction, GoalFrameCodec
@@ -486,7 +486,7 @@ def test_resume_before_the_first_checkpoint_starts_afresh(tmp_path):
 
 
 def test_a_signal_during_a_checkpoint_lands_after_it():
-    from agents.training import signals_deferred
+    from agents.signals import signals_deferred
 
     def raise_interrupt(signum, frame):
         raise KeyboardInterrupt
