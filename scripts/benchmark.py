@@ -247,10 +247,10 @@ def main(argv=None) -> int:
                         gzip_episodes=args.gzip_episodes or args.full)
     print("\n".join(cell_table(doc["cells"])))
     shown = [t for t in doc["mcnemar"] if t["a"].startswith("planner:")
-             and t["b"].startswith(("ppo:", "nominal-planner", "margin-planner"))]
+             and t["b"].startswith(("hybrid:", "ppo-v2:", "ppo:", "nominal-planner", "margin-planner"))]
     if shown:
-        print("\nexact McNemar on common seeds, each planner (a) against PPO and the margin and nominal "
-              "planners (b); every pair in report.md:")
+        print("\nexact McNemar on common seeds, each planner (a) against the learned agents and the margin "
+              "and nominal planners (b); every pair in report.md:")
         for t in shown:
             print(f"  {t['test_set']}/{t['init']}: {t['a']} vs {t['b']}: a only {t['a_only']}, "
                   f"b only {t['b_only']}, p = {t['p_value']:.3g} (Holm over the report's "
