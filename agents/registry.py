@@ -57,8 +57,8 @@ from meso_gym.planning.planner import Planner
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 __all__ = [
-    "SPEC_FORMS", "PLANNER_ABLATIONS", "KINDS", "PPO_KINDS", "run_folder", "parse_spec", "load_agent",
-    "NominalPlannerAgent", "MarginPlannerAgent", "spec_run", "model_files"
+    "SPEC_FORMS", "PLANNER_ABLATIONS", "KINDS", "PPO_KINDS", "run_folder", "parse_spec", "parse_specs",
+    "load_agent", "NominalPlannerAgent", "MarginPlannerAgent", "spec_run", "model_files"
 ]
 
 SPEC_FORMS = ("planner:<set>", "nominal-planner", "margin-planner", "margin-planner:<set>", "ppo:<set>",
@@ -102,6 +102,20 @@ def run_folder(spec: str) -> Path | None:
     if text.split(":")[0] not in _NAMED_AGENTS and _is_path(text):
         return Path(text)
     return None
+
+
+def parse_specs(text: str) -> list[str]:
+    """The agent specs of a comma-separated list (a script's ``--agents``), each checked
+    by :func:`parse_spec`.
+
+    :raises ValueError: a list that names no agent, or a spec that is not one.
+    """
+    specs = [a.strip() for a in text.split(",") if a.strip()]
+    if not specs:
+        raise ValueError(f"--agents {text!r} names no agent")
+    for spec in specs:
+        parse_spec(spec)
+    return specs
 
 
 def parse_spec(spec: str) -> tuple[str, str | None, int | None]:

@@ -49,7 +49,7 @@ from agents.benchmark import (
 )
 from agents.distributed import environment_fingerprint, parse_scheduler
 from agents.distributed_benchmark import shard_dir
-from agents.registry import load_agent, parse_spec
+from agents.registry import load_agent, parse_spec, parse_specs
 from agents.signals import handle_stop_signals
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
@@ -110,7 +110,6 @@ def cluster_notes(cluster: dict) -> list[str]:
     return notes
 
 
-
 def main(argv=None) -> int:
     handle_stop_signals()  # Ctrl-C, kill -INT, kill -TERM: workers stopped, stored cells kept
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -156,11 +155,7 @@ def main(argv=None) -> int:
                                     (UNCERTAINTY_SET_NAMES if args.full else ["paper"]))
         inits = check_inits(args.init.split(",") if args.init else ["paper", "wide"])
         if args.agents is not None:
-            agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-            if not agents:
-                raise ValueError(f"--agents {args.agents!r} names no agent")
-            for spec in agents:
-                parse_spec(spec)
+            agents = parse_specs(args.agents)
         elif args.full:
             # v1: every seed of the v1 PPO on every set. v2: the selected seed of each
             # learned agent on every set, and each of its training seeds on its own set

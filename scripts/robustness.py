@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, check_agents_load, run_cells_for_script, stored_rows
-from agents.registry import load_agent, parse_spec
+from agents.registry import load_agent, parse_spec, parse_specs
 from agents.robustness import AXES, ENGINES, check_axis, make_sweep_cells, run_sweep, write_outputs
 from agents.signals import handle_stop_signals
 
@@ -80,7 +80,6 @@ def parse_values(items: list[str] | None) -> dict[str, list[float]]:
     return out
 
 
-
 def main(argv=None) -> int:
     handle_stop_signals()  # Ctrl-C, kill -INT, kill -TERM: workers stopped, stored cells kept
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -123,11 +122,7 @@ def main(argv=None) -> int:
             raise ValueError(f"--values given for {', '.join(extra)}, which --parameters leaves out")
         grid = {p: values.get(p, list(AXES[p].values)) for p in parameters}
         if args.agents is not None:
-            agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-            if not agents:
-                raise ValueError(f"--agents {args.agents!r} names no agent")
-            for spec in agents:
-                parse_spec(spec)
+            agents = parse_specs(args.agents)
         else:
             agents, notes = default_agents()
         if args.workers < 1:

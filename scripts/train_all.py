@@ -167,7 +167,6 @@ def train_on_cluster(scheduler: str, runs: list[tuple[str, int]]) -> int:
     return 0
 
 
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

@@ -104,7 +104,23 @@ def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
     return seeds
 
 
-class PegInHoleVectorEnv(VectorEnv):
+class _SubEnvs:
+    """What both vector forms say of their sub-envs (``self.envs``, and ``self._episodes``,
+    their :class:`~meso_gym.envs.batched.EpisodeArrays` or None)."""
+
+    @property
+    def states(self) -> list[PegInHoleState | None]:
+        """The sub-envs' states (read only)."""
+        return [env.state for env in self.envs]
+
+    @property
+    def fast_path(self) -> bool:
+        """Whether the steps go through :class:`~meso_gym.envs.batched.EpisodeArrays` (the
+        quasi-static backend, no trajectories kept, no render mode), not :func:`step_envs`."""
+        return self._episodes is not None
+
+
+class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
     """``num_envs`` peg-in-hole episodes as one Gymnasium ``VectorEnv``.
 
     Takes :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv`'s arguments, with
@@ -146,17 +162,6 @@ class PegInHoleVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
-
-    @property
-    def states(self) -> list[PegInHoleState | None]:
-        """The sub-envs' states (read only)."""
-        return [env.state for env in self.envs]
-
-    @property
-    def fast_path(self) -> bool:
-        """Whether the steps go through :class:`~meso_gym.envs.batched.EpisodeArrays` (the
-        quasi-static backend, no trajectories kept, no render mode), not :func:`step_envs`."""
-        return self._episodes is not None
 
     def _reset_mask(self, mask) -> np.ndarray:
         if mask is None:
@@ -301,7 +306,7 @@ class PegInHoleVectorEnv(VectorEnv):
             env.close()
 
 
-class PegInHoleVecEnv(VecEnv):
+class PegInHoleVecEnv(_SubEnvs, VecEnv):
     """``num_envs`` peg-in-hole episodes as a stable-baselines3 ``VecEnv``.
 
     :param num_envs: number of sub-envs.
@@ -361,17 +366,6 @@ class PegInHoleVecEnv(VecEnv):
         self._t_start = time.time()
         self._episode_returns = np.zeros(self.num_envs, dtype=np.float32)
         self._episode_lengths = np.zeros(self.num_envs, dtype=np.int32)
-
-    @property
-    def states(self) -> list[PegInHoleState | None]:
-        """The sub-envs' states (read only)."""
-        return [env.state for env in self.envs]
-
-    @property
-    def fast_path(self) -> bool:
-        """Whether the steps go through :class:`~meso_gym.envs.batched.EpisodeArrays` (the
-        quasi-static backend, no trajectories kept, no render mode), not :func:`step_envs`."""
-        return self._episodes is not None
 
     def reset(self) -> np.ndarray:
         """Reset every sub-env (with the seeds of :meth:`seed` and options of
