@@ -220,13 +220,18 @@ def _finite_number(value, what: str) -> float:
     return float(value)
 
 
+def _check_block(block, name: str, keys) -> None:
+    """A ValueError unless ``block`` is a dict whose keys are all in ``keys``."""
+    if not isinstance(block, dict):
+        raise ValueError(f"\"{name}\" must be an object with keys from {list(keys)}, got {block!r}")
+    unknown = sorted(set(block) - set(keys))
+    if unknown:
+        raise ValueError(f"\"{name}\" has unknown key(s) {unknown}; expected keys from {list(keys)}")
+
+
 def _unit_factors(units) -> dict[str, float]:
     """Factors to µm, rad, s, µm/s for a ``units`` block (a quantity left out has its default)."""
-    if not isinstance(units, dict):
-        raise ValueError(f"\"units\" must be an object with keys from {list(TRIAL_UNITS)}, got {units!r}")
-    unknown = sorted(set(units) - set(TRIAL_UNITS))
-    if unknown:
-        raise ValueError(f"\"units\" has unknown key(s) {unknown}; expected keys from {list(TRIAL_UNITS)}")
+    _check_block(units, "units", TRIAL_UNITS)
     factors = {}
     for quantity, accepted in TRIAL_UNITS.items():
         unit = units.get(quantity, next(iter(accepted)))
@@ -239,11 +244,7 @@ def _unit_factors(units) -> dict[str, float]:
 
 def _model_params(model) -> ModelParams:
     """The nominal model with a ``model`` block's geometry."""
-    if not isinstance(model, dict):
-        raise ValueError(f"\"model\" must be an object with keys from {list(MODEL_KEYS)}, got {model!r}")
-    unknown = sorted(set(model) - set(MODEL_KEYS))
-    if unknown:
-        raise ValueError(f"\"model\" has unknown key(s) {unknown}; expected keys from {list(MODEL_KEYS)}")
+    _check_block(model, "model", MODEL_KEYS)
     changes = {}
     for key, value in model.items():
         number = _finite_number(value, f"\"model\" {key}")
