@@ -10,6 +10,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from script_module import load_script
 
 import meso_gym  # noqa: F401  (registers the env)
 from agents.planner import PlannerAgent
@@ -473,13 +474,7 @@ def test_tilt_labels_follow_lemma1():
 
 
 def test_the_evaluation_script_records_an_agent_that_raises(tmp_path):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "evaluate_planner.py"
-    spec = importlib.util.spec_from_file_location("evaluate_planner", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("evaluate_planner", "evaluate_planner")
 
     class Raising(PlannerAgent):
         calls = 0
@@ -567,10 +562,12 @@ def test_first_two_point_sample_finds_both_dtp_tips_sticking():
 @pytest.mark.parametrize("integrator", ["fixed", "ode"])
 def test_probe_travels_equal_the_readable_probe_reading(integrator):
     """The compiled reading of ``t2_commands``' probes (``_probe_kernel.probe_travels``)
-    gives, bit for bit, the travel and slope of ``_push_to_x_um`` where the probe's centre
+    gives, bit for bit, the travel and slope of ``probe_oracle.push_to_x_um`` where the probe's centre
     crosses the target, and else the travel to two-point contact
     (``first_two_point_sample``) plus the extra (400 µm when there is none), on probes
     that cross, that never reach the target and that start past it."""
+    from probe_oracle import push_to_x_um
+
     from meso_gym.planning._probe_kernel import probe_travels
 
     rng = np.random.default_rng(11)
@@ -590,7 +587,7 @@ def test_probe_travels_equal_the_readable_probe_reading(integrator):
                                       *prim.SLOPE_RANGE)
         for j in range(n):
             times_s, rec_poses, modes = probes.record(j)
-            at = None if target is None else prim._push_to_x_um(times_s, rec_poses[:, 0], target, speed)
+            at = None if target is None else push_to_x_um(times_s, rec_poses[:, 0], target, speed)
             if at is None:
                 both = prim.first_two_point_sample(modes)
                 want = ((times_s[both] * speed if both is not None else 400.0) + 30.0, -1.0)

@@ -1,10 +1,9 @@
 """Compiled reading of :func:`meso_gym.planning.primitives.t2_commands`' probe pushes:
 for each recorded probe, the travel at which the part's centre first reaches a target x
-(:func:`meso_gym.planning.primitives._push_to_x_um`) or, without one, the travel to
-two-point contact (:func:`meso_gym.planning.primitives.first_two_point_sample`), with
-the same floating point operations in the same order, so the same bits
-(``tests/test_planning_robustness.py`` checks them against those functions). Lengths in
-µm, times in s."""
+or, without one, the travel to two-point contact
+(:func:`meso_gym.planning.primitives.first_two_point_sample`); ``tests/probe_oracle.py``
+is its readable form, which ``tests/test_planning_robustness.py`` checks it against, bit
+for bit. Lengths in µm, times in s."""
 
 from __future__ import annotations
 
