@@ -7,6 +7,9 @@ import itertools
 import pytest
 from postgres import PostgresServer, PostgresUnavailable
 
+# the shared helpers' own asserts report their values, as the tests' do
+pytest.register_assert_rewrite("closed_forms", "episodes", "lockstep", "script_module")
+
 
 @pytest.fixture(scope="session")
 def postgres_server():

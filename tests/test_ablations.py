@@ -7,6 +7,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from episodes import play_episode
 
 import meso_gym  # noqa: F401  (registers the env)
 from agents.registry import load_agent
@@ -104,12 +105,7 @@ def test_margin_planner_succeeds_where_the_nominal_planner_jams():
     env = gym.make(ENV_ID, uncertainty="paper", init="paper")
 
     def play(agent, seed):
-        obs, info = env.reset(seed=seed)
-        done = False
-        while not done:
-            action, _ = agent.predict(obs)
-            obs, _, term, trunc, info = env.step(action)
-            done = term or trunc
+        info = play_episode(env, agent, seed)
         return bool(info["is_success"]), int(info["jams"]), float(info["params"]["mu"])
 
     margin, nominal = load_agent("margin-planner"), load_agent("nominal-planner")

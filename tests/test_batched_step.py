@@ -8,6 +8,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from lockstep import lockstep, same_start, sampled
 from recording_codec import RecordingCodec
 from reference_env import reference
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
@@ -86,17 +87,16 @@ def test_array_step_equals_single_envs_bit_for_bit(uncertainty, integrator, init
     assert ours._episodes is not None  # the array step serves this config
     ref = VecMonitor(DummyVecEnv([lambda: reference(CodecAction(gym.make(ENV_ID, **kwargs), make_codec()))
                                   for _ in range(n)]))
-    ours.seed(3)
-    ref.seed(3)
-    assert _same(ours.reset(), ref.reset())
+    same_start(ours, ref, 3, _same)
     rng = np.random.default_rng(4)
+
+    def actions():
+        batch = rng.uniform(-1.0, 1.0, size=(n, 5)).astype(np.float32)
+        batch[: n // 2, 2] = rng.uniform(-1.0, -0.5, size=n // 2)  # short pushes: longer episodes
+        return batch
+
     ends = 0
-    for step in range(25):
-        actions = rng.uniform(-1.0, 1.0, size=(n, 5)).astype(np.float32)
-        actions[: n // 2, 2] = rng.uniform(-1.0, -0.5, size=n // 2)  # short pushes: longer episodes
-        o1, r1, d1, i1 = ours.step(actions)
-        o2, r2, d2, i2 = ref.step(actions)
-        assert _same(o1, o2) and _same(r1, r2) and _same(d1, d2)
+    for step, d1, i1, i2 in lockstep(ours, ref, 25, actions, _same):
         for a, b in zip(i1, i2, strict=True):
             assert _same(_untimed(a), _untimed(b)), (step, [k for k in b if not _same(a.get(k), b[k])])
         ends += int(d1.sum())
@@ -127,10 +127,7 @@ def test_a_state_set_from_outside_is_read_back_before_the_next_step():
     ref.env_method("reset", options={"pose": (1500.0, 100.0, 1.5)}, indices=[1])
     ours.set_attr("state", ours.envs[3].state, indices=[2])
     _inner(ref.envs[2]).state = _inner(ref.envs[3]).state  # set_attr would set the wrapper's
-    for _ in range(3):
-        o1, r1, d1, i1 = ours.step(actions)
-        o2, r2, d2, i2 = ref.step(actions)
-        assert _same(o1, o2) and _same(r1, r2) and _same(d1, d2)
+    for _, _, i1, i2 in lockstep(ours, ref, 3, lambda: actions, _same):
         assert all(_same(_untimed(a), _untimed(b)) for a, b in zip(i1, i2, strict=True))
 
 
@@ -173,16 +170,10 @@ def test_every_action_format_takes_the_fast_path_by_default_with_single_envs_bit
     assert ours.fast_path
     ref = VecMonitor(DummyVecEnv([lambda: reference(CodecAction(
         gym.make(ENV_ID, record_trajectory=False, **kwargs), codec())) for _ in range(n)]))
-    ours.seed(6)
-    ref.seed(6)
-    assert _same(ours.reset(), ref.reset())
+    same_start(ours, ref, 6, _same)
     ours.action_space.seed(2)
     ends = 0
-    for step in range(10):
-        actions = np.stack([ours.action_space.sample() for _ in range(n)])
-        o1, r1, d1, i1 = ours.step(actions)
-        o2, r2, d2, i2 = ref.step(actions)
-        assert _same(o1, o2) and _same(r1, r2) and _same(d1, d2)
+    for step, d1, i1, i2 in lockstep(ours, ref, 10, sampled(ours), _same):
         for a, b in zip(i1, i2, strict=True):
             assert "trajectory" not in a
             assert _same(_untimed(a), _untimed(b)), (step, [k for k in b if not _same(a.get(k), b[k])])

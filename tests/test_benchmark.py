@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import gzip
-import importlib.util
 import json
 import math
 import os
@@ -14,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from scipy.stats import binomtest
+from script_module import load_script, usage_error
 
 import agents.benchmark as bm
 from agents.evaluation import runner
@@ -28,10 +28,7 @@ REQUIRED_CELL_KEYS = {"agent", "test_set", "init", "episodes", "seed_start", "su
 @pytest.fixture(scope="module")
 def script():
     """scripts/benchmark.py as a module."""
-    spec = importlib.util.spec_from_file_location("benchmark_script", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmark")
 
 
 class Recorder:
@@ -265,10 +262,7 @@ def test_paired_tests_cover_every_pair_of_agents():
     (["--agents", " "], "names no agent"),
 ])
 def test_script_rejects_empty_runs(script, argv, message, capsys, tmp_path):
-    with pytest.raises(SystemExit) as exit_:
-        script.main([*argv, "--out", str(tmp_path / "out")])
-    assert exit_.value.code == 2
-    assert message in capsys.readouterr().err
+    assert message in usage_error(script, [*argv, "--out", str(tmp_path / "out")], capsys)
     assert not (tmp_path / "out").exists()
 
 
@@ -379,10 +373,7 @@ def test_script_writes_the_outputs(script, tmp_path, capsys):
     (["--agents", "planner:3x"], "bad agent spec 'planner:3x'"),
 ])
 def test_script_rejects_bad_names(script, argv, message, capsys, tmp_path):
-    with pytest.raises(SystemExit) as exit_:
-        script.main([*argv, "--out", str(tmp_path)])
-    assert exit_.value.code == 2
-    assert message in capsys.readouterr().err
+    assert message in usage_error(script, [*argv, "--out", str(tmp_path)], capsys)
 
 
 def test_script_explicit_ppo_without_a_model_is_an_error(script, capsys, tmp_path):

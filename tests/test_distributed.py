@@ -13,16 +13,18 @@ SIGKILL mid-run loses no row.
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from script_module import load_script
 
 pytest.importorskip("distributed", reason="dask's distributed is not installed: pip install '.[distributed]'")
 
@@ -54,13 +56,6 @@ elif os.environ.get("BREAK_WORKER") == "import":   # the project not installed
                 raise ModuleNotFoundError(f"No module named {name!r}")
     sys.meta_path.insert(0, _NoProject())
 '''
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"{name}_script", REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 class Cluster:
@@ -144,7 +139,7 @@ def cluster(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def script():
-    return _load("benchmark")
+    return load_script("benchmark")
 
 
 @pytest.fixture(scope="module")
@@ -153,6 +148,20 @@ def local_run(script, tmp_path_factory):
     out = tmp_path_factory.mktemp("local") / "bench"
     assert script.main([*RUN, "--workers", "1", "--out", str(out)]) == 0
     return out
+
+
+@contextmanager
+def _benchmark_client(*args: str) -> Iterator[subprocess.Popen]:
+    """``scripts/benchmark.py ARGS`` running in the repository (its stdout and stderr piped),
+    killed on the way out if it still runs."""
+    client = subprocess.Popen([sys.executable, str(SCRIPT), *args],
+                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        yield client
+    finally:
+        if client.poll() is None:
+            client.kill()
+            client.communicate()
 
 
 def _episodes(out: Path) -> list[dict]:
@@ -273,20 +282,13 @@ def test_a_resumed_client_skips_its_stored_shards(cluster, script, local_run, tm
 def test_a_client_stopped_by_sigterm_keeps_its_shards_and_goes_on(cluster, script, local_run, tmp_path,
                                                                   capsys):
     out = tmp_path / "bench"
-    client = subprocess.Popen([sys.executable, str(SCRIPT), *RUN, *CHUNK, "--scheduler", cluster.address,
-                               "--out", str(out)],
-                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with _benchmark_client(*RUN, *CHUNK, "--scheduler", cluster.address, "--out", str(out)) as client:
         deadline = time.monotonic() + 120
         while not list((out / "cells" / "shards").glob("*/*.csv")):
             assert client.poll() is None and time.monotonic() < deadline, client.communicate()[1][-3000:]
             time.sleep(0.02)
         client.send_signal(signal.SIGTERM)
         _, err = client.communicate(timeout=60)
-    finally:
-        if client.poll() is None:
-            client.kill()
-            client.communicate()
     assert client.returncode == 130, err[-3000:]
     assert "shard(s) of unfinished cells are stored" in err and "run the same command again" in err
     kept = len(list((out / "cells" / "shards").glob("*/*.csv")))
@@ -339,7 +341,7 @@ def test_mismatching_workers_are_refused(cluster, script, local_run, tmp_path, c
 
 def test_train_all_on_the_cluster_trains_each_run_once(cluster, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(REPO)  # the campaign's configs/ppo/, as in the local mode
-    train_all = _load("train_all")
+    train_all = load_script("train_all")
     models = tmp_path / "models"
     argv = ["--runs", "smoke:0", "--scheduler", cluster.address, "--models", str(models)]
     assert train_all.main(argv) == 0
@@ -356,10 +358,8 @@ def test_a_worker_killed_mid_run_loses_no_row(cluster, local_run, tmp_path):
     successes, each seed once (this test runs last: it leaves the cluster one worker)."""
     out = tmp_path / "bench"
     victim = cluster.address_of("w1")
-    client = subprocess.Popen([sys.executable, str(SCRIPT), *RUN, "--chunk-size", "6", "--scheduler",
-                               cluster.address, "--out", str(out)],
-                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with _benchmark_client(*RUN, "--chunk-size", "6", "--scheduler", cluster.address,
+                           "--out", str(out)) as client:
         deadline = time.monotonic() + 120
         while True:
             assert client.poll() is None and time.monotonic() < deadline, client.communicate()[1][-3000:]
@@ -371,10 +371,6 @@ def test_a_worker_killed_mid_run_loses_no_row(cluster, local_run, tmp_path):
         cluster.workers["w1"].send_signal(signal.SIGKILL)  # mid-shard
         cluster.workers["w1"].wait(timeout=30)
         _, err = client.communicate(timeout=180)
-    finally:
-        if client.poll() is None:
-            client.kill()
-            client.communicate()
     assert client.returncode == 0, err[-3000:]
     assert f"worker {victim} left the cluster" in err
     assert json.loads((out / "summary.json").read_text())["distributed"]["lost"] == [victim]

@@ -2,42 +2,30 @@
 
 from __future__ import annotations
 
-import importlib.util
 import sys
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from episodes import play_episode
 from PIL import Image
+from script_module import load_script
 
 import meso_gym  # noqa: F401
 from agents.registry import load_agent
 from meso_gym.envs import ENV_ID
 
-ROOT = Path(__file__).resolve().parent.parent
-
 
 @pytest.fixture(scope="module")
 def enjoy():
     """scripts/enjoy.py as a module."""
-    spec = importlib.util.spec_from_file_location("enjoy_script", ROOT / "scripts" / "enjoy.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module   # its dataclass looks its module up there
-    spec.loader.exec_module(module)
-    return module
+    return load_script("enjoy")
 
 
 def pushes_of_episode(spec: str, uncertainty: str, init: str, seed: int) -> int:
     """The pushes of the episode, played without rendering."""
     agent, env = load_agent(spec), gym.make(ENV_ID, uncertainty=uncertainty, init=init)
-    obs, info = env.reset(seed=seed)
-    done = False
-    while not done:
-        action, _ = agent.predict(obs)
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    return int(info["pushes"])
+    return int(play_episode(env, agent, seed)["pushes"])
 
 
 def test_a_planner_episode_becomes_a_gif_of_one_frame_per_push_and_the_start(enjoy, tmp_path, capsys):

@@ -9,6 +9,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from lockstep import lockstep, same_start
 from reference_env import reference
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -278,16 +279,14 @@ def test_sb3_vecenv_agrees_with_dummy_vec_env_in_each_jam_mode(jam):
     ours = PegInHoleVecEnv(num_envs=n, action_format="box", **{**ENV_DEFAULTS[ENV_ID_V2], **kwargs})
     ref = DummyVecEnv([lambda: reference(FlatBoxAction(gym.make(ENV_ID_V2, **kwargs))) for _ in range(n)])
     assert ours.fast_path
-    ours.seed(8)
-    ref.seed(8)
-    assert np.array_equal(ours.reset(), ref.reset())
+    same_start(ours, ref, 8)
     codec, rng = FlatBoxCodec(), np.random.default_rng(9)
     outcomes = []
-    for _ in range(12):
-        actions = np.stack([codec.encode(a) for a in _actions(rng, gym.make(ENV_ID_V2).action_space, n)])
-        o1, r1, d1, i1 = ours.step(actions)
-        o2, r2, d2, i2 = ref.step(actions)
-        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+
+    def actions():
+        return np.stack([codec.encode(a) for a in _actions(rng, gym.make(ENV_ID_V2).action_space, n)])
+
+    for _, _, i1, i2 in lockstep(ours, ref, 12, actions):
         for a, b in zip(i1, i2, strict=True):
             for key in ("outcome", "jammed", "max_tip_force", "is_success", "TimeLimit.truncated"):
                 assert a[key] == b[key], key

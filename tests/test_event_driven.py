@@ -34,13 +34,13 @@ step and the fine reference is not.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 from unittest.mock import patch
 
 import numpy as np
 import pytest
+from closed_forms import eq1, one_point_contacts
+from script_module import load_script
 
 from meso_gym.physics import fixed_step as _kernel
 from meso_gym.physics.batch_simulator import modes_from_mask
@@ -50,16 +50,12 @@ from meso_gym.physics.simulator import simulate_push
 
 PI = math.pi
 TOL_UM, TOL_DEG = 1.0, 0.05
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "benchmark_ode.py"
 
 
 @pytest.fixture(scope="module")
 def bench():
     """scripts/benchmark_ode.py as a module: the push generators and the comparison."""
-    spec = importlib.util.spec_from_file_location("benchmark_ode_script", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmark_ode")
 
 
 def push_of(bench, pose, params, pusher, *, travel_um, speed=140.0, arrangement="stp", stp=None):
@@ -110,30 +106,13 @@ def test_random_and_contact_rich_pushes_match_the_fine_reference(bench):
     assert direct >= len(pushes) - 3  # the rest: the fine reference is unconverged
 
 
-def eq1(theta, d2, p: ModelParams, vp=-140.0):
-    """The paper's eq. (1) for sticking contact at part-frame (d2, −d1) (as in
-    tests/test_simulator.py): ``(ω rad/s, λn/λt, λn µN)``."""
-    d1, ex, eth = p.d1, p.e_x, p.e_theta_um2
-    fd = eth + (d1**2 + d2**2) * ex
-    omega = ex * vp * (d1 * math.cos(theta) - d2 * math.sin(theta)) / fd
-    num = d1 * d2 * ex * math.cos(theta) + (eth + d1**2 * ex) * math.sin(theta)
-    den = (eth + d2**2 * ex) * math.cos(theta) + d1 * d2 * ex * math.sin(theta)
-    return omega, num / den, -ex * vp * num / fd
-
-
 def test_angular_velocity_matches_eq1_at_the_start_and_along_sticking(bench):
     """Record 0 holds the first (short LCP) step's velocity; the record at the end of a
     sticking push holds the ODE's instantaneous velocity, which is eq. (1) at the final
     angle exactly (the contact point stays put on the part while it sticks)."""
-    rng = np.random.default_rng(1)
     p = ModelParams(mu=0.33)
     counts = {"stick": 0, "slide": 0}
-    for _ in range(250):
-        theta = rng.uniform(0.05, PI - 0.05)
-        d2 = rng.uniform(-700.0, 700.0)
-        omega, ratio, lam_n = eq1(theta, d2, p)
-        if lam_n <= 1.0:
-            continue
+    for theta, d2, omega, ratio, _ in one_point_contacts(p, 250):
         pose = np.array([0.0, 0.0, theta])
         push = push_of(bench, pose, p, long_edge_point(pose, d2, p), travel_um=0.01)
         out = bench.call(push_kernel_ode, push, 0.01)

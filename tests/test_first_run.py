@@ -31,6 +31,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from script_module import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 FIRST_COMPILE_TIMEOUT_S = 900
@@ -146,11 +147,7 @@ def test_evaluate_ppo_on_the_committed_models(first_run, tmp_path):
 
 def test_evaluate_ppo_writes_the_selection_into_out_and_the_committed_one_only_when_told(tmp_path):
     """In-process, no episodes: where ``scripts/evaluate_ppo.py`` writes each set's ``best.json``."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("evaluate_ppo", ROOT / "scripts" / "evaluate_ppo.py")
-    evaluate_ppo = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(evaluate_ppo)
+    evaluate_ppo = load_script("evaluate_ppo", "evaluate_ppo")
     models, out = tmp_path / "models", tmp_path / "out"
     for seed, rate in ((0, 0.9), (1, 0.95)):
         (models / "paper" / f"seed{seed}").mkdir(parents=True)

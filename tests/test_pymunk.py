@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
 import inspect
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from script_module import load_script
 
 pymunk = pytest.importorskip("pymunk")  # a declared dependency; pymunk has no __version__
 if not str(pymunk.version).startswith("7."):
@@ -20,11 +18,8 @@ from meso_gym.backends import pymunk as pb  # noqa: E402
 from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point  # noqa: E402
 from meso_gym.physics.simulator import PushResult, simulate_push  # noqa: E402
 
-_SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "compare_pymunk.py"
-_spec = importlib.util.spec_from_file_location("compare_pymunk", _SCRIPT)
-compare = importlib.util.module_from_spec(_spec)
-sys.modules["compare_pymunk"] = compare  # its dataclasses look their module up there
-_spec.loader.exec_module(compare)  # the compared cases live with the comparison, not the engine
+# the compared cases live with the comparison, not the engine
+compare = load_script("compare_pymunk", "compare_pymunk")
 
 PI = math.pi
 SLOW, FAST = 7.4, 140.0

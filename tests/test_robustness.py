@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from script_module import load_script, usage_error
 
 import agents.benchmark as bm
 import agents.robustness as rb
@@ -19,7 +18,6 @@ from agents.stats import wilson
 from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
 from meso_gym.uncertainty import load_uncertainty_set
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "robustness.py"
 REQUIRED_CELL_KEYS = {"agent", "parameter", "value", "in_range", "episodes", "successes",
                       "jam_free_successes", "ci95"}
 
@@ -27,10 +25,7 @@ REQUIRED_CELL_KEYS = {"agent", "parameter", "value", "in_range", "episodes", "su
 @pytest.fixture(scope="module")
 def script():
     """scripts/robustness.py as a module."""
-    spec = importlib.util.spec_from_file_location("robustness_script", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("robustness")
 
 
 def _without_timing(rows):
@@ -220,9 +215,7 @@ def test_a_tiny_run_writes_the_summary(script, tmp_path, capsys):
     (["--agents", " , "], "names no agent"),
 ])
 def test_script_rejects_bad_options(script, argv, message, capsys, tmp_path):
-    with pytest.raises(SystemExit) as exit_info:
-        script.main([*argv, "--out", str(tmp_path)])
-    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert message in usage_error(script, [*argv, "--out", str(tmp_path)], capsys)
 
 
 def test_an_interrupt_exits_130_and_a_harness_error_1(script, tmp_path, monkeypatch, capsys):

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from closed_forms import eq1, one_point_contacts
 
 from meso_gym.physics.lcp import LCP_RAY, enumerate_lcp, lemke
 from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point, rotation
@@ -13,17 +14,6 @@ from meso_gym.physics.simulator import simulate_push, step_lcp
 
 PI = math.pi
 SENSING_UM, CONTROL_UM = 5.0, 5.0
-
-
-def eq1(theta, d2, p: ModelParams, vp=-1.0):
-    """The paper's eq. (1) for sticking contact at part-frame (d2, −d1)."""
-    d1, ex, eth = p.d1, p.e_x, p.e_theta_um2
-    fd = eth + (d1**2 + d2**2) * ex
-    omega = ex * vp * (d1 * math.cos(theta) - d2 * math.sin(theta)) / fd
-    num = d1 * d2 * ex * math.cos(theta) + (eth + d1**2 * ex) * math.sin(theta)
-    den = (eth + d2**2 * ex) * math.cos(theta) + d1 * d2 * ex * math.sin(theta)
-    lam_n = -ex * vp * num / fd
-    return omega, num / den, lam_n
 
 
 def one_point_push(theta, d2, p, travel_um, speed=140.0, **kw):
@@ -43,15 +33,9 @@ def rotation_setup(dv_um, p, travel_um=2000.0, **kw):
 
 
 def test_eq1_one_point_contact_matches_closed_form():
-    rng = np.random.default_rng(1)
     p = ModelParams(mu=0.33)
     counts = {"stick": 0, "slide": 0}
-    for _ in range(300):
-        theta = rng.uniform(0.05, PI - 0.05)
-        d2 = rng.uniform(-700.0, 700.0)
-        omega, ratio, lam_n = eq1(theta, d2, p, vp=-140.0)
-        if lam_n <= 1.0:  # the tip would leave the edge; eq. (1) does not apply
-            continue
+    for theta, d2, omega, ratio, lam_n in one_point_contacts(p, 300):
         r = one_point_push(theta, d2, p, travel_um=0.01, step_um=0.01)
         mode = int(r.modes[0, 0])
         if abs(ratio) > 1.0 / p.mu * 1.001:

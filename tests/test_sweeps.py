@@ -42,6 +42,12 @@ REPO = Path(__file__).resolve().parents[1]
 SMOKE_BASE = REPO / "configs" / "ppo" / "smoke.yaml"
 SCRIPT = REPO / "scripts" / "sweep.py"
 
+
+def _report(storage: str, out: Path, cwd: Path) -> subprocess.CompletedProcess:
+    """``scripts/sweep.py --report smoke`` on ``storage`` into ``out``, as a user runs it."""
+    return subprocess.run([sys.executable, str(SCRIPT), "--report", "smoke", "--storage", storage,
+                           "--out", str(out)], capture_output=True, text=True, cwd=cwd)
+
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 
@@ -584,21 +590,7 @@ def test_two_workers_on_the_local_journal(tmp_path):
             json.loads((run_dir / "summary.json").read_text())["success_rate"] == t.user_attrs["success_rate"]
         )
         assert list((run_dir / "tb").rglob("events.out.tfevents.*"))
-    done_report = subprocess.run(
-        [
-            sys.executable,
-            str(SCRIPT),
-            "--report",
-            "smoke",
-            "--storage",
-            storage,
-            "--out",
-            str(tmp_path / "results"),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
+    done_report = _report(storage, tmp_path / "results", tmp_path)
     assert done_report.returncode == 0, done_report.stderr
     out = tmp_path / "results" / "smoke"
     best = max(done.values(), key=lambda t: t.value)
@@ -635,6 +627,15 @@ def test_four_workers_started_at_once_on_a_fresh_database_all_run(tmp_path, post
     check_exactly_once(study, 4)
 
 
+def _journal_study(storage: str, proc: subprocess.Popen, timeout: float) -> optuna.Study:
+    """The study on the journal file ``storage``, once the worker ``proc`` has created it."""
+    deadline = time.monotonic() + timeout
+    while not Path(storage).exists():
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.1)
+    return optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
+
+
 def _wait_mid_trial(study: optuna.Study, proc: subprocess.Popen, timeout: float = 120) -> int:
     """The number of a trial that ``proc`` runs, once its training evaluated at least once
     and has not finished."""
@@ -660,11 +661,7 @@ def test_ctrl_c_stops_a_worker_cleanly(tmp_path, signum):
     path = write_sweep(tmp_path, n_trials=2, n_timesteps=16384, evaluation={"episodes": 3, "freq": 512})
     storage = str(tmp_path / "j.log")
     worker = _worker(path, storage, tmp_path)
-    deadline = time.monotonic() + 60
-    while not Path(storage).exists():
-        assert time.monotonic() < deadline and worker.poll() is None
-        time.sleep(0.1)
-    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
+    study = _journal_study(storage, worker, timeout=60)
     number = _wait_mid_trial(study, worker)
     worker.send_signal(signum)
     out, _ = worker.communicate(timeout=60)
@@ -681,31 +678,13 @@ def test_killed_worker_trial_is_retried_on_the_journal(tmp_path):
     path = write_sweep(tmp_path, n_trials=2, **FAST)
     storage = str(tmp_path / "runs" / "smoke" / "optuna.journal")
     victim = _worker(path, storage, tmp_path)
-    deadline = time.monotonic() + 120
-    while not Path(storage).exists():
-        assert time.monotonic() < deadline and victim.poll() is None
-        time.sleep(0.1)
-    study = optuna.load_study(study_name="smoke", storage=sweep_storage.open_storage(storage))
+    study = _journal_study(storage, victim, timeout=120)
     killed = _wait_mid_trial(study, victim)
     os.kill(victim.pid, signal.SIGKILL)
     victim.wait(timeout=30)
     assert victim.returncode == -signal.SIGKILL
     # the report flags the trial left RUNNING, and its worker gone
-    report = subprocess.run(
-        [
-            sys.executable,
-            str(SCRIPT),
-            "--report",
-            "smoke",
-            "--storage",
-            storage,
-            "--out",
-            str(tmp_path / "r"),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
+    report = _report(storage, tmp_path / "r", tmp_path)
     assert report.returncode == 0, report.stderr
     assert f"trial {killed} (worker {socket.gethostname()}:{victim.pid}" in report.stdout
     assert "gone" in report.stdout and "RUNNING" in (tmp_path / "r" / "smoke" / "README.md").read_text()

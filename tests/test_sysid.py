@@ -12,7 +12,6 @@ Stated tolerances (also in docs/sysid.md):
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import math
 import re
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from script_module import load_script
 
 from meso_gym import sysid
 from meso_gym.physics.model import ModelParams, dtp_tips, long_edge_point
@@ -33,10 +33,7 @@ FAR_START = sysid.Kinematics(mu=0.25, e_theta_over_e_x=5.0e5, beta_deg=-0.3)
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("identify_script", ROOT / "scripts" / "identify.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("identify")
 
 
 def _trial(arrangement: str, pose, d2_um: float, travel_um: float, speed: float = 140.0,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ast
 import dataclasses
-import importlib.util
 import json
 import math
 import os
@@ -20,6 +19,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
+from lockstep import lockstep
+from script_module import load_script
 
 import agents.training
 import meso_gym  # noqa: F401
@@ -536,16 +537,8 @@ def test_a_stop_that_a_finalizer_swallowed_still_stops_the_run(tmp_path, monkeyp
 
 
 # ---- scripts/train.py ------------------------------------------------------------------------
-def load_script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # a dataclass looks its module up there
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_train_help_describes_each_option(capsys):
-    script = load_script("train")
+    script = load_script("train", "train")
     with pytest.raises(SystemExit):
         script.main(["--help"])
     text = " ".join(capsys.readouterr().out.split())
@@ -587,7 +580,7 @@ def test_train_script_stops_on_sigterm_and_on_sigint_ignored_by_its_shell(signum
 
 
 def test_train_all_resumes_every_started_run(tmp_path, monkeypatch):
-    script = load_script("train_all")
+    script = load_script("train_all", "train_all")
     monkeypatch.setattr(script, "MODELS", tmp_path)
     assert "--resume" not in script.command("smoke", 0)
     (tmp_path / "smoke" / "seed0").mkdir(parents=True)
@@ -599,7 +592,7 @@ def test_train_all_resumes_every_started_run(tmp_path, monkeypatch):
 
 
 def test_train_all_shares_the_cores_among_the_runs_numba_threads(monkeypatch):
-    script = load_script("train_all")
+    script = load_script("train_all", "train_all")
     monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
     assert script.child_env(2, cores=2)["NUMBA_NUM_THREADS"] == "1"
     assert script.child_env(1, cores=2)["NUMBA_NUM_THREADS"] == "2"
@@ -609,7 +602,7 @@ def test_train_all_shares_the_cores_among_the_runs_numba_threads(monkeypatch):
 
 
 def test_train_all_v2_campaign_names_the_v2_configs(tmp_path, monkeypatch):
-    script = load_script("train_all")
+    script = load_script("train_all", "train_all")
     monkeypatch.setattr(script, "PATTERN", script.CAMPAIGNS["v2"][0])
     monkeypatch.setattr(script, "MODELS", tmp_path)
     assert script.parse_runs("paper:0-1") == [("paper", 0), ("paper", 1)]
@@ -619,7 +612,7 @@ def test_train_all_v2_campaign_names_the_v2_configs(tmp_path, monkeypatch):
 
 
 def test_train_all_hybrid_campaign_names_the_hybrid_configs(tmp_path, monkeypatch):
-    script = load_script("train_all")
+    script = load_script("train_all", "train_all")
     monkeypatch.setattr(script, "PATTERN", script.CAMPAIGNS["hybrid"][0])
     monkeypatch.setattr(script, "MODELS", tmp_path)
     assert script.parse_runs("4x:0") == [("4x", 0)]
@@ -697,11 +690,7 @@ def test_committed_normalizers_are_vecnormalize_saves_that_normalize_as_before()
 def test_best_seed_is_chosen_by_the_training_time_evaluation_only(tmp_path):
     """scripts/evaluate_ppo.py picks ``ppo:<set>`` from the runs' own held-out evaluation
     (success rate, then mean return), never from its test episodes."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("evaluate_ppo", ROOT / "scripts" / "evaluate_ppo.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("evaluate_ppo", "evaluate_ppo")
     for seed, rate, ret in ((0, 0.97, 12.0), (1, 0.99, 11.0), (2, 0.99, 11.5), (3, 0.50, 20.0)):
         run = tmp_path / "paper" / f"seed{seed}"
         run.mkdir(parents=True)
@@ -736,11 +725,7 @@ def test_training_vec_env_is_the_batched_one_and_steps_as_dummy_vec_env():
     assert np.array_equal(ours.reset(), ref.reset())
     rng = np.random.default_rng(0)
     ends = 0
-    for _ in range(25):
-        actions = rng.uniform(-1, 1, (n, 5)).astype(np.float32)
-        o1, r1, d1, i1 = ours.step(actions)
-        o2, r2, d2, i2 = ref.step(actions)
-        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+    for _, d1, i1, i2 in lockstep(ours, ref, 25, lambda: rng.uniform(-1, 1, (n, 5)).astype(np.float32)):
         assert [i["is_success"] for i in i1] == [i["is_success"] for i in i2]
         ends += int(d1.sum())
     assert ends > 0

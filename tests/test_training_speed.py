@@ -1,16 +1,14 @@
 """scripts/training_speed.py: the null env is a VecEnv of the same spaces that does no work,
 and a run stops at its first evaluation at or above the target."""
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
+from script_module import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("training_speed", ROOT / "scripts" / "training_speed.py")
-ts = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ts)
+ts = load_script("training_speed", "training_speed")
 
 
 def test_seeds_are_parsed_and_bad_ones_refused():

@@ -7,6 +7,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from lockstep import lockstep, same_start, sampled
 from recording_codec import RecordingCodec
 from reference_env import reference
 from stable_baselines3 import PPO
@@ -93,16 +94,10 @@ def test_sb3_vecenv_matches_dummy_vec_env(wrapper, fmt):
     ours = PegInHoleVecEnv(num_envs=n, action_format=fmt, **KWARGS)
     ref = DummyVecEnv([lambda: reference(wrapper(gym.make(ENV_ID, max_episode_steps=3, **KWARGS)))
                        for _ in range(n)])
-    ours.seed(21)
-    ref.seed(21)
-    assert np.array_equal(ours.reset(), ref.reset())
+    same_start(ours, ref, 21)
     ours.action_space.seed(0)
     ends = 0
-    for _ in range(12):
-        actions = np.stack([ours.action_space.sample() for _ in range(n)])
-        o1, r1, d1, i1 = ours.step(actions)
-        o2, r2, d2, i2 = ref.step(actions)
-        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+    for _, _, i1, i2 in lockstep(ours, ref, 12, sampled(ours)):
         for a, b in zip(i1, i2, strict=True):
             assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"]
             assert np.array_equal(a["true_pose"], b["true_pose"])
@@ -404,16 +399,10 @@ def test_batched_step_of_many_sub_envs_equals_single_envs(record, uncertainty, i
               "integrator": integrator}
     ours = PegInHoleVecEnv(num_envs=n, action_format="box", **kwargs)
     ref = DummyVecEnv([lambda: reference(FlatBoxAction(gym.make(ENV_ID, **kwargs))) for _ in range(n)])
-    ours.seed(5)
-    ref.seed(5)
-    assert np.array_equal(ours.reset(), ref.reset())
+    same_start(ours, ref, 5)
     ours.action_space.seed(1)
     modes = set()
-    for _ in range(6):
-        actions = np.stack([ours.action_space.sample() for _ in range(n)])
-        o1, r1, d1, i1 = ours.step(actions)
-        o2, r2, d2, i2 = ref.step(actions)
-        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+    for _, _, i1, i2 in lockstep(ours, ref, 6, sampled(ours)):
         for a, b in zip(i1, i2, strict=True):
             assert np.array_equal(a["true_pose"], b["true_pose"])
             assert a["contact_modes"] == b["contact_modes"] and a["jammed"] == b["jammed"]
