@@ -179,10 +179,8 @@ def main(argv=None) -> int:
             agents[1:1] = ppo
     except ValueError as exc:
         ap.error(str(exc))
-    if args.agents and not check_agents_load(agents):
+    if not check_agents_load(agents, notes, explicit=bool(args.agents)):
         return 2
-    for note in notes:
-        print(f"note: {note}", file=sys.stderr)
     episodes = args.episodes if args.episodes is not None else (FULL_EPISODES if args.full
                                                                 else DEFAULT_EPISODES)
     full_out = "results/benchmark_full" if args.env == "v1" else "results/benchmark_full_v2"

@@ -131,10 +131,8 @@ def main(argv=None) -> int:
                                  args.engine)
     except ValueError as exc:
         ap.error(str(exc))
-    if args.agents and not check_agents_load(agents):
+    if not check_agents_load(agents, notes, explicit=bool(args.agents)):
         return 2
-    for note in notes:
-        print(f"note: {note}", file=sys.stderr)
     out = Path(args.out or ("results/robustness/pymunk" if args.engine == "pymunk" else "results/robustness"))
     cells_dir = out / "cells"
     if args.fresh:

@@ -184,15 +184,19 @@ def spread(rates: dict[int, float]) -> dict:
             "min": float(values.min()), "max": float(values.max())}
 
 
-def check_agents_load(agents: Sequence[str]) -> bool:
-    """Load each of ``agents`` once (an explicit agent that cannot load is an error before
-    any work): False, with the error printed to stderr, when one cannot."""
-    for spec in agents:
+def check_agents_load(agents: Sequence[str], notes: Sequence[str] = (), explicit: bool = True) -> bool:
+    """A script's agents before any work: with ``explicit`` (named by the user), load each
+    once, an agent that cannot load being an error: False, with the error printed to
+    stderr, when one cannot. Then each of ``notes`` (on agents left out) is printed to
+    stderr."""
+    for spec in agents if explicit else ():
         try:
             load_agent(spec)
         except FileNotFoundError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return False
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
     return True
 
 
