@@ -38,7 +38,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics import fixed_step
 from meso_gym.physics.event_driven import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
 from meso_gym.physics.model import ModelParams, dtp_tips, dtp_top_from_bottom, long_edge_point
 from meso_gym.physics.simulator import probe_tips
@@ -62,7 +62,7 @@ def kernel_args(pose, params: ModelParams, pusher_um, *, speed_um_s: float, dura
 
 
 def call(kernel, push: dict, step_um: float, record_um: float = RECORD_UM,
-         solver: int = _kernel.SOLVER_MODES, keep_records: bool = True):
+         solver: int = fixed_step.SOLVER_MODES, keep_records: bool = True):
     """Run ``kernel`` (either kernel, or :func:`push_kernel_ode_stats`) on ``push``."""
     (q0, tips, present, vel, duration), (mu, inv_rho2, half_l, half_w) = push["args"]
     return kernel(q0, tips, present, vel, duration, step_um, record_um, mu, inv_rho2, half_l, half_w,
@@ -76,7 +76,7 @@ def _push(kind: str, pose, params, pusher, speed, travel_um, arrangement, stp=No
 
 
 def _gap(pose, params: ModelParams, point) -> float:
-    return _kernel._contact(pose[0], pose[1], pose[2], point[0], point[1], 0.5 * params.length,
+    return fixed_step._contact(pose[0], pose[1], pose[2], point[0], point[1], 0.5 * params.length,
                             0.5 * params.width)[0]
 
 
@@ -178,7 +178,8 @@ def contact_rich_pushes(n: int, seed: int) -> list[dict]:
 
 
 def _start_ok(push: dict) -> bool:
-    return call(_kernel.push_kernel, push, DEFAULT_STEP_UM, keep_records=False)[8] != _kernel.STATUS_BAD_START
+    out = call(fixed_step.push_kernel, push, DEFAULT_STEP_UM, keep_records=False)
+    return out[8] != fixed_step.STATUS_BAD_START
 
 
 def deviation(out, ref, speed_um_s: float) -> dict:
@@ -197,7 +198,8 @@ def deviation(out, ref, speed_um_s: float) -> dict:
     return {"final_um": float(np.hypot(fo[0] - fr[0], fo[1] - fr[1])),
             "final_deg": float(math.degrees(abs(fo[2] - fr[2]))),
             "path_um": path_um, "path_deg": path_deg,
-            "jam": bool(out[8] == _kernel.STATUS_JAMMED), "ref_jam": bool(ref[8] == _kernel.STATUS_JAMMED),
+            "jam": bool(out[8] == fixed_step.STATUS_JAMMED),
+            "ref_jam": bool(ref[8] == fixed_step.STATUS_JAMMED),
             "end_um": float(t_o[-1] * speed_um_s), "ref_end_um": float(t_r[-1] * speed_um_s)}
 
 
@@ -212,10 +214,10 @@ def finer_references(push: dict, ode_out) -> list[dict]:
     push where it is off the fine reference (is the reference converged there?). The
     last row also holds ``fine_vs_finest``: the fine reference against the finest."""
     rows = []
-    fine_ref = prev = call(_kernel.push_kernel, push, FINE_STEP_UM, record_um=FINE_STEP_UM)
+    fine_ref = prev = call(fixed_step.push_kernel, push, FINE_STEP_UM, record_um=FINE_STEP_UM)
     for div in (4, 16, 64):
         step = FINE_STEP_UM / div
-        ref = call(_kernel.push_kernel, push, step, record_um=FINE_STEP_UM)
+        ref = call(fixed_step.push_kernel, push, step, record_um=FINE_STEP_UM)
         d = deviation(ode_out, ref, push["speed"])
         d["ref_step_um"] = step
         d["ref_change_um"] = float(np.hypot(*(ref[2][-1][:2] - prev[2][-1][:2])))
@@ -241,10 +243,10 @@ def accuracy(name: str, pushes: list[dict]) -> dict:
     jam_mismatch = {"ode": 0, "fixed_step": 0}
     outside = []
     for j, push in enumerate(pushes):
-        ref = call(_kernel.push_kernel, push, FINE_STEP_UM, record_um=FINE_STEP_UM)
+        ref = call(fixed_step.push_kernel, push, FINE_STEP_UM, record_um=FINE_STEP_UM)
         ode = call(push_kernel_ode, push, DEFAULT_STEP_UM)
-        fixed = call(_kernel.push_kernel, push, DEFAULT_STEP_UM)
-        jams["reference"] += int(ref[8] == _kernel.STATUS_JAMMED)
+        fixed = call(fixed_step.push_kernel, push, DEFAULT_STEP_UM)
+        jams["reference"] += int(ref[8] == fixed_step.STATUS_JAMMED)
         for key, out in (("ode", ode), ("fixed_step", fixed)):
             d = deviation(out, ref, push["speed"])
             for m in worst[key]:
@@ -274,7 +276,7 @@ def _loop_fixed(q0, tips, present, vel, duration, mu, inv_rho2, half_l, half_w, 
     acc = 0.0
     steps = 0
     for j in range(q0.shape[0]):
-        out = _kernel.push_kernel(q0[j], tips[j], present[j], vel[j], duration[j], step_um, record_um,
+        out = fixed_step.push_kernel(q0[j], tips[j], present[j], vel[j], duration[j], step_um, record_um,
                                   mu[j], inv_rho2[j], half_l[j], half_w[j], 0, keep)
         acc += out[2][out[0] - 1, 0]
         steps += out[9]

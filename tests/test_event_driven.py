@@ -42,7 +42,7 @@ import pytest
 from closed_forms import eq1, one_point_contacts
 from script_module import load_script
 
-from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics import fixed_step
 from meso_gym.physics.batch_simulator import modes_from_mask
 from meso_gym.physics.event_driven import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
 from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point, rotation
@@ -63,7 +63,7 @@ def push_of(bench, pose, params, pusher, *, travel_um, speed=140.0, arrangement=
 
 
 def fine(bench, push, step_um=0.25):
-    return bench.call(_kernel.push_kernel, push, step_um, record_um=0.25)
+    return bench.call(fixed_step.push_kernel, push, step_um, record_um=0.25)
 
 
 def check_against_reference(bench, push) -> tuple[bool, dict]:
@@ -200,7 +200,7 @@ def test_rotation_at_the_paper_separation_jams_like_the_reference(bench, mu):
                    arrangement="dtp+stp", stp=stp)
     ode = bench.call(push_kernel_ode, push, 2.0)
     ref = fine(bench, push)
-    assert ode[8] == ref[8] == _kernel.STATUS_JAMMED
+    assert ode[8] == ref[8] == fixed_step.STATUS_JAMMED
     assert PI / 2 + 0.5 < ode[2][-1, 2] < PI - 0.3
     assert ode[10] < 0.01
     assert bench.within(bench.deviation(ode, ref, 140.0), TOL_UM, TOL_DEG)
@@ -218,7 +218,7 @@ def test_a_squeeze_jams_the_moment_the_part_touches_the_still_probe(bench):
     push = push_of(bench, np.array([0.0, 0.0, PI / 2]), p, top, travel_um=200.0, arrangement="dtp+stp",
                    stp=stp)
     out = bench.call(push_kernel_ode, push, 2.0)
-    assert out[8] == _kernel.STATUS_JAMMED
+    assert out[8] == fixed_step.STATUS_JAMMED
     assert out[2][-1, 0] == pytest.approx(-20.0, abs=2.0 / 64)
     assert out[1][-1] * 140.0 == pytest.approx(30.0, abs=2.0 / 64)
 
@@ -243,10 +243,10 @@ def test_records_are_well_formed(bench):
         duration = push["args"][0][4]
         assert n_rec == len(t) == len(q) == len(modes)
         assert t[0] == 0.0 and np.all(np.diff(t) > 0.0), j
-        if status == _kernel.STATUS_DONE:
+        if status == fixed_step.STATUS_DONE:
             assert t[-1] == pytest.approx(duration, rel=1e-12, abs=1e-12)
         else:
-            assert status == _kernel.STATUS_JAMMED and t[-1] < duration
+            assert status == fixed_step.STATUS_JAMMED and t[-1] < duration
         gaps = np.diff(t) * push["speed"]
         flight = np.all(modes[1:] == 0, axis=1) & np.all(np.diff(q, axis=0) == 0.0, axis=1)
         assert np.all((gaps <= 25.0 * (1 + 1e-9)) | flight), j
@@ -287,12 +287,12 @@ def test_zero_length_and_missing_pushes(bench):
     p = ModelParams()
     pose = np.array([2000.0, 0.0, PI / 2])
     out = bench.call(push_kernel_ode, push_of(bench, pose, p, [3000.0, 0.0], travel_um=0.0), 2.0)
-    assert out[0] == 1 and out[8] == _kernel.STATUS_DONE and out[9] == 0
-    assert out[12] == _kernel._NONE_SEEN and np.array_equal(out[2][0], pose)
+    assert out[0] == 1 and out[8] == fixed_step.STATUS_DONE and out[9] == 0
+    assert out[12] == fixed_step._NONE_SEEN and np.array_equal(out[2][0], pose)
     # a probe passing above the part: one flight, the part still
     out = bench.call(push_kernel_ode, push_of(bench, pose, p, [3000.0, 900.0], travel_um=420.0,
                                               arrangement="dtp"), 2.0)
-    assert out[8] == _kernel.STATUS_DONE and out[9] == 1 and np.array_equal(out[2][-1], pose)
+    assert out[8] == fixed_step.STATUS_DONE and out[9] == 1 and np.array_equal(out[2][-1], pose)
     assert modes_from_mask(out[12]) == {"none"} and out[1][-1] == pytest.approx(3.0)
 
 
@@ -300,7 +300,7 @@ def test_a_tip_starting_inside_the_part_is_a_bad_start(bench):
     p = ModelParams()
     pose = np.array([0.0, 0.0, PI / 2])
     out = bench.call(push_kernel_ode, push_of(bench, pose, p, [100.0, 0.0], travel_um=100.0), 2.0)
-    assert out[8] == _kernel.STATUS_BAD_START and out[0] == 1 and out[9] == 0
+    assert out[8] == fixed_step.STATUS_BAD_START and out[0] == 1 and out[9] == 0
 
 
 def test_the_landing_instant_is_stored(bench):
@@ -316,7 +316,7 @@ def test_the_landing_instant_is_stored(bench):
 def test_far_fewer_steps_than_the_fixed_step_kernel(bench):
     pushes = [p for p in bench.paper_primitives(6, seed=2) if bench._start_ok(p)]
     ode = np.mean([bench.call(push_kernel_ode, p, 2.0, keep_records=False)[9] for p in pushes])
-    fixed = np.mean([bench.call(_kernel.push_kernel, p, 2.0, keep_records=False)[9] for p in pushes])
+    fixed = np.mean([bench.call(fixed_step.push_kernel, p, 2.0, keep_records=False)[9] for p in pushes])
     assert ode * 10 < fixed
 
 
@@ -324,7 +324,7 @@ def test_the_lemke_solver_gives_the_same_pushes(bench):
     pushes = [p for p in bench.paper_primitives(2, seed=4) if bench._start_ok(p)]
     for push in pushes:
         a = bench.call(push_kernel_ode, push, 2.0)
-        b = bench.call(push_kernel_ode, push, 2.0, solver=_kernel.SOLVER_LEMKE)
+        b = bench.call(push_kernel_ode, push, 2.0, solver=fixed_step.SOLVER_LEMKE)
         assert a[8] == b[8]
         np.testing.assert_allclose(b[2][-1], a[2][-1], atol=1e-6)
 
@@ -342,7 +342,7 @@ def test_drop_in_for_push_kernel_in_simulate_push():
                   stp_um=np.array([-p.width / 2, -450.0]))]
     for kw in cases:
         ref = simulate_push(params=p, speed_um_s=140.0, duration_s=1000.0 / 140.0, step_um=0.25, **kw)
-        with patch.object(_kernel, "push_kernel", push_kernel_ode):
+        with patch.object(fixed_step, "push_kernel", push_kernel_ode):
             r = simulate_push(params=p, speed_um_s=140.0, duration_s=1000.0 / 140.0, **kw)
         assert not r.jammed and r.n_steps < ref.n_steps / 50
         assert np.linalg.norm(r.final_pose[:2] - ref.final_pose[:2]) < TOL_UM

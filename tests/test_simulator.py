@@ -444,7 +444,7 @@ def test_an_interrupt_during_a_push_stays_a_keyboard_interrupt(monkeypatch):
     handler) while numba's dispatcher runs the kernel comes out of the dispatcher as
     ``SystemError: ... returned a result with an exception set`` (seen killing a sweep
     worker); simulate_push hands on the KeyboardInterrupt itself, so workers stop cleanly."""
-    from meso_gym.physics import fixed_step as _kernel
+    from meso_gym.physics import fixed_step
     from meso_gym.physics.model import ModelParams, long_edge_point
 
     def interrupted_kernel(*args):
@@ -459,9 +459,9 @@ def test_an_interrupt_during_a_push_stays_a_keyboard_interrupt(monkeypatch):
     params = ModelParams()
     pose = (2060.4, -9.2, math.pi / 2)
     tip = long_edge_point(pose, 300.0, params)
-    monkeypatch.setattr(_kernel, "push_kernel", interrupted_kernel)
+    monkeypatch.setattr(fixed_step, "push_kernel", interrupted_kernel)
     with pytest.raises(KeyboardInterrupt):
         simulate_push(pose, params, tip, speed_um_s=140.0, duration_s=1.0, arrangement="stp")
-    monkeypatch.setattr(_kernel, "push_kernel", failing_kernel)
+    monkeypatch.setattr(fixed_step, "push_kernel", failing_kernel)
     with pytest.raises(SystemError, match="some other failure"):
         simulate_push(pose, params, tip, speed_um_s=140.0, duration_s=1.0, arrangement="stp")

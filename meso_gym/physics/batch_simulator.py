@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from meso_gym.physics import batch as _batch
-from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics import batch, fixed_step
 from meso_gym.physics.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.physics.simulator import (
     ARRANGEMENTS,
@@ -119,8 +118,8 @@ def modes_from_mask(mask: int) -> set[str]:
             if any(mask >> (3 * slot + code) & 1 for slot in range(3))}
 
 
-ARRANGEMENT_CODES = {"dtp": _batch.ARRANGEMENT_DTP, "dtp+stp": _batch.ARRANGEMENT_DTP_STP,
-                      "stp": _batch.ARRANGEMENT_STP}
+ARRANGEMENT_CODES = {"dtp": batch.ARRANGEMENT_DTP, "dtp+stp": batch.ARRANGEMENT_DTP_STP,
+                      "stp": batch.ARRANGEMENT_STP}
 
 
 @functools.lru_cache(maxsize=4096)
@@ -264,7 +263,7 @@ def _arrangement_codes(arrangements: list[str], stp_um, n: int) -> tuple[np.ndar
     """Each push's arrangement code (:data:`ARRANGEMENT_CODES`) and the still STP's tips
     (zeros without any ``"dtp+stp"`` push), checked as :func:`simulate_pushes` does."""
     codes = np.array([ARRANGEMENT_CODES[a] for a in arrangements], dtype=np.int64)
-    use_stp = codes == _batch.ARRANGEMENT_DTP_STP
+    use_stp = codes == batch.ARRANGEMENT_DTP_STP
     stp = np.zeros((n, 2))
     if use_stp.any():
         if stp_um is None:
@@ -286,7 +285,7 @@ def _push_results(out, tips, present, velocity, offsets, plist: list[ModelParams
                   arrangements: list[str], step_um: float, max_force) -> list[PushResult]:
     """Each push's whole :class:`~meso_gym.physics.simulator.PushResult` from the kernel's
     outputs (:func:`simulate_pushes` with ``trajectories``)."""
-    jammed = out[1] == _kernel.STATUS_JAMMED
+    jammed = out[1] == fixed_step.STATUS_JAMMED
     n_steps, max_pen, n_rec = out[3], out[4], out[6]
     rec_t, rec_q, rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal = out[7:14]
     max_force_list = max_force.tolist()
@@ -330,7 +329,7 @@ def simulate_rows(poses, param_rows, pushers_um, codes, stp_um, speed_um_s, dura
     out, _, _, _, offsets = _push_arrays(
         q0, np.ascontiguousarray(param_rows, dtype=float), np.ascontiguousarray(pushers_um, dtype=float),
         codes, np.ascontiguousarray(stp_um, dtype=float), speed_um_s, duration_s, _MINUS_X[0],
-        _MINUS_X[1], _MINUS_X_NORM, step_um, record_um, _kernel.SOLVER_MODES,
+        _MINUS_X[1], _MINUS_X_NORM, step_um, record_um, fixed_step.SOLVER_MODES,
         INTEGRATORS[integrator], parallel, records)
     return _push_batch(out, offsets, records, None, None)
 
@@ -360,7 +359,7 @@ def _push_arrays(q0, rows, pushers, codes, stp, speed, duration, dirs_x, dirs_y,
     unit = np.empty((n, 2))
     unit[:, 0] = speed * dirs_x / norm
     unit[:, 1] = speed * dirs_y / norm
-    tips, present, velocity = _batch.tips_batch(pushers, np.ascontiguousarray(rows[:, 4:6]), codes,
+    tips, present, velocity = batch.tips_batch(pushers, np.ascontiguousarray(rows[:, 4:6]), codes,
                                                 stp, unit)
     out = run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_um, solver_code,
                         offsets, integrator_code, parallel)
@@ -377,7 +376,7 @@ def _push_batch(out, offsets, records: bool, results, max_force) -> PushBatch:
         for arr in (rec_t, rec_q, rec_modes):
             arr.flags.writeable = False
         kept = (rec_t, rec_q, rec_modes, offsets, n_rec)
-    return PushBatch(final_poses=final_q, jammed=status == _kernel.STATUS_JAMMED,
+    return PushBatch(final_poses=final_q, jammed=status == fixed_step.STATUS_JAMMED,
                      duration_s=elapsed, n_steps=n_steps, max_penetration_um=max_pen,
                      modes_seen_mask=seen, results=results, records=kept, max_normal_force_uN=max_force)
 
@@ -395,16 +394,16 @@ def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_u
     mu, inv_rho2, half_l, half_w = (np.ascontiguousarray(rows[:, k]) for k in range(4))
     if parallel is None:
         parallel = use_threads(n)
-    kernel = _batch.push_batch if parallel else _batch.push_batch_serial
+    kernel = batch.push_batch if parallel else batch.push_batch_serial
     out = call_kernel(kernel, q0, tips, present, velocity, duration, float(step_um),
                       float(record_um), mu, inv_rho2, half_l, half_w, solver_code, offsets,
                       integrator_code)
     status = out[1]
-    for j in np.flatnonzero(status == _kernel.STATUS_BAD_START):  # nothing ran for it
+    for j in np.flatnonzero(status == fixed_step.STATUS_BAD_START):  # nothing ran for it
         for slot in np.flatnonzero(present[j]):
-            gap = _kernel._contact(q0[j, 0], q0[j, 1], q0[j, 2], tips[j, slot, 0], tips[j, slot, 1],
+            gap = fixed_step._contact(q0[j, 0], q0[j, 1], q0[j, 2], tips[j, slot, 0], tips[j, slot, 1],
                                    half_l[j], half_w[j])[0]
-            if gap < -_kernel.START_TOLERANCE_UM:
+            if gap < -fixed_step.START_TOLERANCE_UM:
                 raise ValueError(f"push {j}: tip {TIP_NAMES[slot]} at {tips[j, slot].tolist()} µm "
                                  f"starts {-gap:.3g} µm inside the part")
     return out

@@ -28,8 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym.physics import batch as _batch
-from meso_gym.physics import fixed_step as _kernel
+from meso_gym.physics import batch, fixed_step
 from meso_gym.physics.model import ModelParams, dtp_tips
 
 __all__ = [
@@ -39,9 +38,9 @@ __all__ = [
 
 ARRANGEMENTS = ("dtp", "stp", "dtp+stp")
 """Probe arrangements :func:`simulate_push` knows."""
-SOLVERS = {"modes": _kernel.SOLVER_MODES, "lemke": _kernel.SOLVER_LEMKE}
+SOLVERS = {"modes": fixed_step.SOLVER_MODES, "lemke": fixed_step.SOLVER_LEMKE}
 """Step solvers: the fast contact-mode solver and the reference Lemke solver."""
-INTEGRATORS = {"fixed": _batch.INTEGRATOR_FIXED, "ode": _batch.INTEGRATOR_ODE}
+INTEGRATORS = {"fixed": batch.INTEGRATOR_FIXED, "ode": batch.INTEGRATOR_ODE}
 """Push integrators: ``"fixed"``, first-order LCP steps of ``step_um``
 (:func:`meso_gym.physics.fixed_step.push_kernel`, the default and the env's), and ``"ode"``, each
 contact mode's ODE integrated by Dormand–Prince 5(4) between mode events located by root
@@ -54,7 +53,7 @@ pose by well under 1 µm and 0.05° (``scripts/benchmark_push.py`` measures it).
 DEFAULT_RECORD_UM = 25.0
 """Default probe travel between stored samples (µm); mode changes are always stored."""
 
-MODE_NAMES = {_kernel.MODE_NONE: "none", _kernel.MODE_STICK: "stick", _kernel.MODE_SLIDE: "slide"}
+MODE_NAMES = {fixed_step.MODE_NONE: "none", fixed_step.MODE_STICK: "stick", fixed_step.MODE_SLIDE: "slide"}
 TIP_NAMES = ("dtp_top", "dtp_bottom", "stp")
 
 
@@ -242,13 +241,13 @@ def simulate_push(
                                          speed_um_s)
 
     half_l, half_w = 0.5 * params.length, 0.5 * params.width
-    kernel = _batch.push_kernel_ode if integrator == "ode" else _kernel.push_kernel
+    kernel = batch.push_kernel_ode if integrator == "ode" else fixed_step.push_kernel
     out = call_kernel(
         kernel, q0, tips, present, velocity, float(duration_s), float(step_um),
         float(record_um), float(params.mu), params.e_x / params.e_theta_um2, half_l, half_w,
         SOLVERS[solver],
     )
-    if out[8] == _kernel.STATUS_BAD_START:
+    if out[8] == fixed_step.STATUS_BAD_START:
         _check_start(q0, tips, present, half_l, half_w)
     return _push_result(out, tips, present, velocity, params, arrangement, step_um)
 
@@ -285,8 +284,8 @@ def _check_start(q0: np.ndarray, tips: np.ndarray, present: np.ndarray, half_l: 
                  half_w: float) -> None:
     """Raise ``ValueError`` naming the first present tip that starts inside the part."""
     for slot in np.flatnonzero(present):
-        gap = _kernel._contact(q0[0], q0[1], q0[2], tips[slot, 0], tips[slot, 1], half_l, half_w)[0]
-        if gap < -_kernel.START_TOLERANCE_UM:
+        gap = fixed_step._contact(q0[0], q0[1], q0[2], tips[slot, 0], tips[slot, 1], half_l, half_w)[0]
+        if gap < -fixed_step.START_TOLERANCE_UM:
             raise ValueError(f"tip {TIP_NAMES[slot]} at {tips[slot].tolist()} µm starts "
                              f"{-gap:.3g} µm inside the part")
 
@@ -297,7 +296,7 @@ def _push_result(out, tips: np.ndarray, present: np.ndarray, velocity: np.ndarra
     tips0 = np.where(present[:, None], tips, np.nan)
     n_rec, t, q, qdot, modes, pn, pt, normals, status, n_steps, max_pen, fallbacks, _, max_force = out
     jam = None
-    if status == _kernel.STATUS_JAMMED:
+    if status == fixed_step.STATUS_JAMMED:
         jam = Jam(time_s=float(t[-1]), pose=q[-1].copy(),
                   tips_um=tips0 + t[-1] * velocity)
     return PushResult(
