@@ -21,8 +21,9 @@ def stop_run(signum, frame):
     Python runs a handler at the next bytecode of the main thread; if that bytecode
     belongs to a finalizer (a ``__del__``, a weakref callback, such as numba's while it
     loads its cache), the interpreter prints the exception and drops it, and the run would
-    go on. A loop that checks :func:`stop_requested` (PPO training does, at every env step)
-    stops anyway."""
+    go on. A loop that checks :func:`stop_requested` stops anyway: PPO training does at
+    every env step, the benchmark's and the robustness sweep's runner after every chunk of
+    episodes."""
     _STOP_REQUESTED.set()
     raise KeyboardInterrupt(f"signal {signum}")
 

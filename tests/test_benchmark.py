@@ -632,3 +632,42 @@ def test_committed_ppo_names_each_kind_and_its_seeds(script):
     assert found == ["ppo-v2:paper"] + [f"ppo-v2:paper:seed{k}" for k in seeds]
     assert notes == []
     assert script.DEFAULT_AGENTS[:4] == ("planner:paper", "hybrid:paper", "ppo-v2:paper", "ppo:paper")
+
+
+def test_a_stop_that_a_finalizer_swallowed_still_stops_the_run(tmp_path, monkeypatch):
+    """A Ctrl-C whose handler ran inside a ``__del__`` (Python drops the exception there)
+    stops the run after the chunk it landed in; nothing of the unfinished cell is stored."""
+    import signal
+    import sys
+    import time
+
+    from agents.signals import stop_run
+
+    class Finalized:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here, inside the finalizer
+
+    chunks = []
+    run_chunk = runner.run_chunk
+
+    def run_chunk_with_a_finalizer(cell, seeds):
+        chunks.append(seeds)
+        if len(chunks) == 1:
+            Finalized()  # dropped at once: its KeyboardInterrupt goes nowhere
+        return run_chunk(cell, seeds)
+
+    monkeypatch.setattr(runner, "run_chunk", run_chunk_with_a_finalizer)
+    dropped = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda unraisable: dropped.append(unraisable.exc_type))
+    cells = bm.make_cells(["random"], ["paper"], ["paper"], 4, 0, bm.ENV_IDS["v2"])
+    previous = signal.signal(signal.SIGINT, stop_run)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            runner.run_cells(cells, tmp_path / "cells", chunk_size=2, progress=False, log=lambda m: None)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert dropped == [KeyboardInterrupt] and len(chunks) == 1  # stopped after the first chunk
+    assert not list((tmp_path / "cells").glob("*.csv"))
+    # the request does not outlive the run: the next one in this process completes
+    assert len(runner.run_cells(cells, tmp_path / "cells", progress=False, log=lambda m: None)[cells[0]]) == 4

@@ -48,6 +48,7 @@ def _report(storage: str, out: Path, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(SCRIPT), "--report", "smoke", "--storage", storage,
                            "--out", str(out)], capture_output=True, text=True, cwd=cwd)
 
+
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 

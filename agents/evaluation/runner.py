@@ -39,6 +39,7 @@ from agents.evaluation.episodes import (
     run_episode,
 )
 from agents.registry import PPO_KINDS, load_agent, model_files, parse_spec
+from agents.signals import clear_stop, stop_requested
 
 __all__ = [
     "Cell", "agent_fingerprint", "make_cells", "threads_per_worker", "share_cores", "warm_up",
@@ -348,6 +349,7 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
     :param chunk_size: episodes per task (default: about four tasks per worker and cell,
         at most 25 episodes).
     """
+    clear_stop()  # a stop asked of an earlier run in this process is not this one's
     cells_dir = Path(cells_dir)
     results: dict[Cell, list[dict]] = {}
     pending: list[Cell] = []
@@ -372,6 +374,8 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
     done: dict[Cell, list[dict]] = {cell: [] for cell in pending}
 
     def finish(cell: Cell, rows: list[dict]) -> None:
+        if stop_requested():  # a Ctrl-C whose KeyboardInterrupt a finalizer swallowed
+            raise KeyboardInterrupt
         done[cell].extend(rows)
         bar.update(len(rows))
         if len(done[cell]) == cell.episodes:
