@@ -135,3 +135,26 @@ def test_dv_um_is_the_only_thing_it_sets():
     for bad in (0.0, -5.0, math.nan, math.inf):
         with pytest.raises(ValueError, match="dv_um must be a positive finite separation"):
             Planner(uset, dv_um=bad)
+
+
+def test_the_nominal_planner_checks_its_x_translation_by_its_nominal_prediction():
+    """The non-robust planner's only case is the nominal one: where the plain Lemma 3 x
+    translation, simulated directly on the nominal model, ends in the goal it is made; where
+    it cannot (the part left 250 µm off in y), the planner chooses the offset by simulation
+    or a y correction instead of repeating a push that cannot reach the goal."""
+    from meso_gym.task import is_success
+
+    uset = load_uncertainty_set("paper")
+    planner = Planner(uset, robust=False)
+    for y_um, lands in ((5.0, True), (-250.0, False)):
+        pose = np.array([600.0, y_um, math.pi - 0.05])
+        offset, lead, _, _ = planner._t2_offset_or_fallback(pose, "short", 300.0)
+        plain = prim.t2_command(pose, offset, uset.nominal, lead=lead, target_x_um=0.0,
+                                speed_index=prim.SLOW, integrator=planner.integrator)
+        end = prim.predict(pose, plain, uset.nominal, integrator=planner.integrator)
+        assert (not end.jammed and is_success(end.final_pose)) is lands
+        decision = planner.decide(pose)
+        if lands:
+            assert decision.command == plain and decision.robust is True
+        else:
+            assert decision.robust is False and "least-bad by simulation" in decision.note

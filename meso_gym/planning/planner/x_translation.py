@@ -15,6 +15,7 @@ import numpy as np
 from meso_gym.planning import primitives as prim
 from meso_gym.planning.planner.plans import Decision, best_first
 from meso_gym.planning.planner.t2 import t2_offset_range
+from meso_gym.task import is_success
 
 __all__ = [
     "XTranslation"
@@ -42,11 +43,23 @@ class XTranslation:
         a y correction whose plan does better is taken instead; predictions of the x
         translation pass False."""
         offset, lead, robust, note = self._t2_offset_or_fallback(sensed, "short", 300.0)
-        if self.robust and robust is False and simulate_fallback:
+        if simulate_fallback and not self._x_translation_checks(sensed, robust):
             return self._least_bad_x_translation(sensed, y_corrections)
         cmd = prim.t2_command(sensed, offset, self.nominal, lead=lead, target_x_um=0.0,
                               speed_index=prim.SLOW, integrator=self.integrator)
         return Decision(cmd, "x translation (t2, short edge)", note, robust)
+
+    def _x_translation_checks(self, sensed, robust: bool) -> bool:
+        """Whether the x translation planned by Lemma 3 passes its check: for the robust
+        planner, an offset robust in every case of :meth:`t2_cases` (``robust``); for the
+        non-robust planner, whose only case is the nominal one, that its nominal
+        prediction (:meth:`x_translation_outcome`) ends in the goal. A part the rotation
+        left far off in y fails it, and the planner weighs the y corrections instead of
+        repeating an x translation that cannot reach the goal."""
+        if self.robust:
+            return robust is not False
+        end = self.x_translation_outcome(sensed, self.nominal)
+        return end is not None and is_success(end)
 
     def _least_bad_x_translation(self, sensed, y_corrections: bool) -> Decision:
         """The x translation at the offset that reaches the goal in the most of the set's
