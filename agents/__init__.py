@@ -7,7 +7,8 @@ __all__ = ["load_agent"]
 
 
 def __getattr__(name: str):
-    # lazy, so that ``import agents.stats`` does not load the planner and the simulator
+    # lazy, so that ``import agents.distributed`` (a Dask worker's check) does not load the planner
+    # and the simulator
     if name == "load_agent":
         from agents.registry import load_agent
 

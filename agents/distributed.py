@@ -16,14 +16,14 @@ than one thread (the benchmark's agents and envs are cached per process, one epi
 time) is refused with the reason printed, and no task may run on it: every task is
 restricted to the accepted workers. A worker that joins later is checked when it appears.
 Each task checks its worker again (:func:`check_worker`), and a shard also checks its
-cell's :func:`agents.benchmark.agent_fingerprint` there (a PPO model's files on that
-machine), so a mismatch stops the run as a :class:`~agents.benchmark.HarnessError`; it is
+cell's :func:`agents.evaluation.runner.agent_fingerprint` there (a PPO model's files on that
+machine), so a mismatch stops the run as a :class:`~agents.evaluation.episodes.HarnessError`; it is
 never mixed into the results.
 
 **The work** goes through :class:`WorkerPool` and :class:`_Dispatch` from the modules on
-top of this one: the benchmark's shards (:mod:`agents.distributed_benchmark`) and the
-training campaign's runs (:mod:`agents.distributed_training`), each task a function of its
-module (Dask pickles it by name). Either stops with a :class:`~agents.benchmark.HarnessError`
+top of this one: the benchmark's shards (:mod:`agents.evaluation.distributed`) and the
+training campaign's runs (:mod:`agents.training.distributed`), each task a function of its
+module (Dask pickles it by name). Either stops with a :class:`~agents.evaluation.episodes.HarnessError`
 when no accepted worker is left for :data:`NO_WORKER_S` seconds.
 """
 
@@ -62,16 +62,16 @@ REFRESH_S = 2.0
 """Seconds between the client's looks at the cluster's workers (joins, departures)."""
 
 
-def _bm():
-    """:mod:`agents.benchmark`, imported when first needed: a worker's check (run in its
-    event loop) imports only this module, not the simulator."""
-    from agents import benchmark
+def _harness_error_type() -> type[Exception]:
+    """:class:`agents.evaluation.episodes.HarnessError`, imported when first needed: a
+    worker's check (run in its event loop) imports only this module, not the simulator."""
+    from agents.evaluation.episodes import HarnessError
 
-    return benchmark
+    return HarnessError
 
 
 def _harness_error(message: str) -> Exception:
-    return _bm().HarnessError(message)
+    return _harness_error_type()(message)
 
 
 # ---- the environment fingerprint ------------------------------------------------------------
@@ -175,7 +175,7 @@ def _worker_address() -> str:
 
 
 def check_worker(expected: dict) -> None:
-    """Raise :class:`~agents.benchmark.HarnessError` in a task whose worker's fingerprint
+    """Raise :class:`~agents.evaluation.episodes.HarnessError` in a task whose worker's fingerprint
     differs from the client's ``expected`` (computed once per worker process)."""
     key = json.dumps(expected, sort_keys=True)
     if key not in _CHECKED:
@@ -376,18 +376,18 @@ def _task_error(future, where: str) -> Exception:
     traceback) chained as the cause."""
     from distributed import KilledWorker
 
-    bm = _bm()
+    HarnessError = _harness_error_type()
     if future.status == "cancelled":
-        return bm.HarnessError(f"{where}: the scheduler dropped the task (restarted or lost?)")
+        return HarnessError(f"{where}: the scheduler dropped the task (restarted or lost?)")
     try:
         future.result(timeout=30)
     except KilledWorker as exc:
-        err, cause = bm.HarnessError(f"{where}: every worker that ran it died ({exc}); out of memory?"), exc
-    except bm.HarnessError as exc:
-        err, cause = bm.HarnessError(f"{where}: {exc}"), exc
+        err, cause = HarnessError(f"{where}: every worker that ran it died ({exc}); out of memory?"), exc
+    except HarnessError as exc:
+        err, cause = HarnessError(f"{where}: {exc}"), exc
     except Exception as exc:  # noqa: BLE001  (a worker's error outside any episode)
-        err, cause = bm.HarnessError(f"{where}: {exc!r}"), exc
+        err, cause = HarnessError(f"{where}: {exc!r}"), exc
     else:
-        return bm.HarnessError(f"{where}: the task ended as {future.status!r} without an exception")
+        return HarnessError(f"{where}: the task ended as {future.status!r} without an exception")
     err.__cause__ = cause
     return err

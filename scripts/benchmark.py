@@ -23,7 +23,7 @@ Run:
   scheduler`` and ``dask worker ADDRESS --nthreads 1`` processes on any machines;
   ``local:N`` for N worker processes here), the same rows as a local run; finished shards
   are kept under ``OUT/cells/shards/`` and a rerun sends only the missing ones
-  (docs/distributed.md, :mod:`agents.distributed_benchmark`).
+  (docs/distributed.md, :mod:`agents.evaluation.distributed`).
 """
 
 from __future__ import annotations
@@ -35,20 +35,12 @@ import sys
 import time
 from pathlib import Path
 
-from agents.benchmark import (
-    DEFAULT_ENV_ID,
-    ENV_IDS,
-    cell_table,
-    check_agents_load,
-    check_inits,
-    check_test_sets,
-    make_cells,
-    run_cells_for_script,
-    stored_rows,
-    write_outputs,
-)
 from agents.distributed import environment_fingerprint, parse_scheduler
-from agents.distributed_benchmark import shard_dir
+from agents.evaluation.distributed import shard_dir
+from agents.evaluation.episodes import DEFAULT_ENV_ID, ENV_IDS, check_inits, check_test_sets
+from agents.evaluation.report import cell_table, write_outputs
+from agents.evaluation.runner import make_cells, run_cells_for_script, stored_rows
+from agents.evaluation.statistics import check_agents_load
 from agents.registry import load_agent, parse_spec, parse_specs
 from agents.signals import handle_stop_signals
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
@@ -89,7 +81,7 @@ def committed_ppo(sets, every_seed: bool = False, kind: str = "ppo") -> tuple[li
 
 def cluster_notes(cluster: dict) -> list[str]:
     """The report's notes on a run on a Dask cluster
-    (:func:`agents.distributed_benchmark.run_cells_distributed`'s ``info``): where the episodes
+    (:func:`agents.evaluation.distributed.run_cells_distributed`'s ``info``): where the episodes
     ran and the workers' warm-up, apart from the episodes' times."""
     workers = cluster["workers"]
     hosts = sorted({w["host"] for w in workers.values()})
@@ -216,7 +208,7 @@ def main(argv=None) -> int:
     resumed = sum(stored_rows(cell, cells_dir) is not None for cell in cells)
     cluster: dict = {}
     if args.scheduler:
-        from agents.distributed_benchmark import run_cells_distributed
+        from agents.evaluation.distributed import run_cells_distributed
 
         results = run_cells_for_script(cells, cells_dir, run=run_cells_distributed, scheduler=args.scheduler,
                                        chunk_size=args.chunk_size, info=cluster)

@@ -29,9 +29,9 @@ import numpy as np
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401
-from agents.curves import read_scalars
 from agents.planner import PlannerAgent
 from agents.ppo_agent import PPOAgent
+from agents.training.curves import read_scalars
 from meso_gym.action_frames import GoalFrameAction
 from meso_gym.envs import ENV_ID
 from meso_gym.task import PUSH_RANGE_UM, angle_error_pi_rad

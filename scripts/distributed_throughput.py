@@ -5,10 +5,11 @@
         --init wide --episodes 1000 --workers 1,2,4,8
 
 One cell (default: ``planner:4x`` on the ``2x`` set from the paper's region, about 0.16 s an
-episode on one thread) is run from an empty store by the local serial run (``agents.benchmark.run_cells``,
-one process on one numba thread, as each worker: the reference) and then on ``local:N`` for
-each N, through ``agents.distributed_benchmark.run_cells_distributed`` as ``scripts/benchmark.py
---scheduler`` runs it.
+episode on one thread) is run from an empty store by the local serial run
+(``agents.evaluation.runner.run_cells``, one process on one numba thread, as each worker: the
+reference) and then on ``local:N`` for each N, through
+``agents.evaluation.distributed.run_cells_distributed`` as ``scripts/benchmark.py --scheduler``
+runs it.
 On each cluster a first pass on other seeds warms the workers up (their compile-cache load
 and agent warm-up, timed apart); the measured pass is then the steady state: the client
 connecting and checking its workers, the shards sent, run, sent back and stored, the cell
@@ -30,8 +31,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from agents import benchmark as bm
-from agents.distributed_benchmark import run_cells_distributed
+from agents.evaluation.distributed import run_cells_distributed
+from agents.evaluation.episodes import TIMING_FIELDS
+from agents.evaluation.runner import make_cells, run_cells
 
 OUT = Path("results/distributed_throughput")
 SEED_START = 100_000_000
@@ -39,7 +41,7 @@ SEED_START = 100_000_000
 
 
 def _without_timing(rows):
-    return [{k: v for k, v in r.items() if k not in bm.TIMING_FIELDS} for r in rows]
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
 
 
 def measure_cluster(workers: int, cell, warm_cell, root: Path) -> tuple[dict, list[dict]]:
@@ -79,8 +81,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(OUT), help=f"output path without suffix (default {OUT})")
     args = ap.parse_args(argv)
     sizes = [int(n) for n in args.workers.split(",")]
-    (cell,) = bm.make_cells([args.agent], [args.test_set], [args.init], args.episodes, SEED_START)
-    (warm_cell,) = bm.make_cells([args.agent], [args.test_set], [args.init], 2 * max(sizes), 0)
+    (cell,) = make_cells([args.agent], [args.test_set], [args.init], args.episodes, SEED_START)
+    (warm_cell,) = make_cells([args.agent], [args.test_set], [args.init], 2 * max(sizes), 0)
     command = " ".join([Path(sys.executable).name, "scripts/distributed_throughput.py",
                         *map(shlex.quote, sys.argv[1:] if argv is None else argv)])
     load_before = os.getloadavg()
@@ -89,9 +91,9 @@ def main(argv=None) -> int:
     numba.set_num_threads(1)  # the serial reference on one thread, as each worker runs
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        bm.run_cells([warm_cell], root / "serial_warm", progress=False, log=lambda m: None)
+        run_cells([warm_cell], root / "serial_warm", progress=False, log=lambda m: None)
         t0 = time.perf_counter()
-        serial = bm.run_cells([cell], root / "serial", progress=False, log=lambda m: None)[cell]
+        serial = run_cells([cell], root / "serial", progress=False, log=lambda m: None)[cell]
         serial_s = time.perf_counter() - t0
         points = []
         for n in sizes:

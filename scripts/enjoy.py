@@ -8,7 +8,7 @@ too). The file holds the frame after ``reset`` and one after each push, so ``pus
 frames (:mod:`meso_gym.rendering` draws them), at ``--fps`` frames a second (the env's
 ``render_fps`` by default). A ``.gif`` needs only Pillow; an ``.mp4`` needs imageio with
 ffmpeg (``pip install -e '.[video]'``). The episode is played as the benchmark plays it
-(``agents.benchmark.run_episode``): the agent re-seeded by the episode seed where it
+(``agents.evaluation.episodes.run_episode``): the agent re-seeded by the episode seed where it
 can be, ``episode_start`` at the first push, the deterministic policy.
 """
 

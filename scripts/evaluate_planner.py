@@ -28,9 +28,9 @@ import numpy as np
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
-from agents.benchmark import share_cores, threads_per_worker, warm_up
+from agents.evaluation.runner import share_cores, threads_per_worker, warm_up
+from agents.evaluation.statistics import wilson
 from agents.planner import PlannerAgent
-from agents.stats import wilson
 from meso_gym.task import GOAL_ANGLE_TOL_RAD, GOAL_POSITION_TOL_UM, INIT_REGIONS
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 

@@ -18,10 +18,10 @@ runs trained on PegInHole-v2, ``models/ppo_v2/``):
 * **test**: every seed on its own training set, ``init="paper"`` and ``init="wide"``,
   ``--episodes`` episodes on seeds ``--seed-start + i`` (apart from training, seeds
   ``0…``, and from the training evaluation, ``9e8…``), through the benchmark's episode
-  runner (:mod:`agents.benchmark`) on ``--env`` (v2 by default, where a jam fails the
+  runner (:mod:`agents.evaluation`) on ``--env`` (v2 by default, where a jam fails the
   episode): success rates with Wilson 95 % intervals, and the median over seeds beside
   the best;
-* **aggregate over seeds** (:mod:`agents.seed_stats`, Agarwal et al. 2021): the IQM and
+* **aggregate over seeds** (:mod:`agents.evaluation.seed_stats`, Agarwal et al. 2021): the IQM and
   the mean of the seeds' test rates over both starts, with stratified-bootstrap 95 %
   intervals, the worst and the best seed, a performance profile (``profile.png``) and the
   learning curves of every seed in one plot per set (``curves_<set>.png``). The selected
@@ -41,8 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
-from agents import seed_stats
-from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, make_cells, run_cells, summarize
+from agents.evaluation import seed_stats
+from agents.evaluation.episodes import DEFAULT_ENV_ID, ENV_IDS
+from agents.evaluation.runner import make_cells, run_cells
+from agents.evaluation.statistics import summarize
 from agents.ppo_agent import MODELS_DIR, PPO_MODELS, committed_seeds
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
@@ -291,7 +293,7 @@ def aggregate_lines(report: dict, inits: list[str]) -> list[str]:
         "Aggregates of the seeds' test rates over both starts (each seed × start one score), as "
         "Agarwal et al. (2021) recommend for few runs: the interquartile mean (IQM) and the mean, "
         "each with its stratified-bootstrap 95 % interval (seeds resampled within each start, "
-        f"{seed_stats.BOOTSTRAP_REPS} resamples, percentile interval; `agents/seed_stats.py`). "
+        f"{seed_stats.BOOTSTRAP_REPS} resamples, percentile interval; `agents/evaluation/seed_stats.py`). "
         "Worst and best: the seeds with the lowest and highest mean over the starts. The selected "
         "seed (what `load_agent('<kind>:<set>')` loads, chosen on training-time evaluations only) "
         "is shown apart: it is one sample, not the set's result.",

@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
-from agents.benchmark import share_cores, threads_per_worker
+from agents.evaluation.runner import share_cores, threads_per_worker
 from agents.planner import PlannerAgent
 from meso_gym.envs import ENV_ID
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES

@@ -31,8 +31,8 @@ from paper import readings
 from tqdm import tqdm
 
 import meso_gym  # noqa: F401  (registers the env)
+from agents.evaluation.statistics import wilson
 from agents.planner import PlannerAgent
-from agents.stats import wilson
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
 from meso_gym.planning.planner import Planner

@@ -3,7 +3,7 @@
 Each agent (unchanged: built or trained for its own set) plays episodes whose true μ,
 β or e_θ/e_x is pinned at a value, or whose sensing bound, placement bound or every
 bound at once is set to a multiple of the ``paper`` set's, everything else drawn as in
-the ``paper`` set (``agents/robustness.py`` says how each value is built). It writes
+the ``paper`` set (``agents/evaluation/robustness.py`` says how each value is built). It writes
 ``summary.json`` (one entry per agent and value: ``agent``, ``parameter``, ``value``,
 ``in_range``, ``episodes``, ``successes``, ``jam_free_successes``, ``ci95``, ...),
 ``episodes.csv.gz``, ``report.md`` and one plot per parameter into ``--out``. Finished
@@ -30,9 +30,11 @@ import sys
 import time
 from pathlib import Path
 
-from agents.benchmark import DEFAULT_ENV_ID, ENV_IDS, check_agents_load, run_cells_for_script, stored_rows
+from agents.evaluation.episodes import DEFAULT_ENV_ID, ENV_IDS
+from agents.evaluation.robustness import AXES, ENGINES, check_axis, make_sweep_cells, run_sweep, write_outputs
+from agents.evaluation.runner import run_cells_for_script, stored_rows
+from agents.evaluation.statistics import check_agents_load
 from agents.registry import load_agent, parse_spec, parse_specs
-from agents.robustness import AXES, ENGINES, check_axis, make_sweep_cells, run_sweep, write_outputs
 from agents.signals import handle_stop_signals
 
 DEFAULT_EPISODES = 100
@@ -89,7 +91,7 @@ def main(argv=None) -> int:
                     + " (default: all)")
     ap.add_argument("--values", action="append", metavar="PARAM=v1,v2,...",
                     help="the values of one parameter (repeatable; default: its grid in "
-                    "agents/robustness.py)")
+                    "agents/evaluation/robustness.py)")
     ap.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
                     help=f"episodes per cell (default {DEFAULT_EPISODES})")
     ap.add_argument("--seed-start", type=int, default=DEFAULT_SEED_START,

@@ -62,7 +62,8 @@ def _rounded(value) -> str:
 def benchmark_rows(episodes: int) -> tuple[dict[str, str], list[str]]:
     """Each committed main-benchmark cell's first ``episodes`` episodes, rerun: their hash,
     and the differences from the committed CSV."""
-    from agents.benchmark import ENV_IDS, Cell, run_chunk
+    from agents.evaluation.episodes import ENV_IDS
+    from agents.evaluation.runner import Cell, run_chunk
 
     meta = json.loads((BENCHMARK / "summary.json").read_text())
     env_id = meta.get("env_id", ENV_IDS["v2"])

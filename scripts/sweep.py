@@ -20,8 +20,8 @@ in progress is queued again, and the same command continues the study. A worker 
 outright (SIGKILL, a crash) leaves its trial RUNNING until a worker on the same machine
 starts or ends a trial: that one marks it FAIL and queues it again (on PostgreSQL the
 heartbeat does the same across machines); ``--report`` lists RUNNING trials and whether
-their workers are alive. See :mod:`agents.sweeps` (the workers), :mod:`agents.sweep_storage`
-(the storage) and :mod:`agents.sweep_report` (the report).
+their workers are alive. See :mod:`agents.tuning.sweeps` (the workers), :mod:`agents.tuning.storage`
+(the storage) and :mod:`agents.tuning.report` (the report).
 """
 
 from __future__ import annotations
@@ -32,8 +32,11 @@ import sys
 
 import optuna
 
-from agents import sweep_report, sweep_storage, sweeps
 from agents.signals import handle_stop_signals
+from agents.tuning import config as sweep_config
+from agents.tuning import report as sweep_report
+from agents.tuning import storage as sweep_storage
+from agents.tuning import sweeps
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if not args.config:
             ap.error("give a sweep CONFIG (or --report STUDY)")
-        config = sweeps.load_sweep_config(args.config)
+        config = sweep_config.load_sweep_config(args.config)
         name = args.study or config.name
         storage = args.storage or sweep_storage.default_storage(name, config.output_dir)
         rdb = sweep_storage.is_rdb_url(storage)

@@ -1,4 +1,4 @@
-"""Train PPO on meso_gym from an RL Zoo-shaped config (see ``agents/training.py``).
+"""Train PPO on meso_gym from an RL Zoo-shaped config (see ``agents/training/__init__.py``).
 
     python scripts/train.py configs/ppo/paper.yaml --seed 0 --out models/ppo/paper/seed0
     python scripts/train.py configs/ppo/paper.yaml --seed 0 --out models/ppo/paper/seed0 --resume

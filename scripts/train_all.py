@@ -106,10 +106,10 @@ def child_env(jobs: int, cores: int | None = None) -> dict[str, str]:
 
 
 def cluster_runs(runs: list[tuple[str, int]], root: Path | None = None) -> list:
-    """The runs as tasks (:class:`agents.distributed_training.TrainingRun`): the config relative to
+    """The runs as tasks (:class:`agents.training.distributed.TrainingRun`): the config relative to
     ``root`` (the working directory, where each task runs), the run folder and log at
     absolute paths (the shared-filesystem model)."""
-    from agents.distributed_training import TrainingRun
+    from agents.training.distributed import TrainingRun
 
     root = (root or Path.cwd()).resolve()
     models = root / MODELS  # MODELS itself when absolute
@@ -121,7 +121,7 @@ def cluster_runs(runs: list[tuple[str, int]], root: Path | None = None) -> list:
 
 
 def train_on_cluster(scheduler: str, runs: list[tuple[str, int]]) -> int:
-    """Train ``runs`` on the Dask cluster (:func:`agents.distributed_training.run_training_distributed`);
+    """Train ``runs`` on the Dask cluster (:func:`agents.training.distributed.run_training_distributed`);
     the exit status: 0, 1 (a run failed, or the cluster: a worker, a check), 2 (a bad
     address or config), 130 (interrupted: the runs under way stopped resumable)."""
     import traceback
@@ -129,7 +129,7 @@ def train_on_cluster(scheduler: str, runs: list[tuple[str, int]]) -> int:
     import yaml
 
     from agents.distributed import parse_scheduler
-    from agents.distributed_training import run_training_distributed
+    from agents.training.distributed import run_training_distributed
 
     try:
         parse_scheduler(scheduler)
@@ -144,7 +144,7 @@ def train_on_cluster(scheduler: str, runs: list[tuple[str, int]]) -> int:
             print(f"error: {config_path(train_set)} sets torch_threads "
                   f"{config['torch_threads']}; a cluster's runs train with one thread each", file=sys.stderr)
             return 2
-    from agents.benchmark import HarnessError
+    from agents.evaluation.episodes import HarnessError
 
     tasks = cluster_runs(runs)
     for task in tasks:

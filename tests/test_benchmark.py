@@ -15,10 +15,41 @@ import pytest
 from scipy.stats import binomtest
 from script_module import load_script, usage_error
 
-import agents.benchmark as bm
 from agents.evaluation import runner
+from agents.evaluation.episodes import (
+    DEFAULT_ENV_ID,
+    ENV_IDS,
+    TEST_SET_NAMES,
+    TIMING_FIELDS,
+    HarnessError,
+    make_env,
+    run_episode,
+)
+from agents.evaluation.report import write_outputs
+from agents.evaluation.runner import (
+    _WORKER_AGENTS,
+    Cell,
+    agent_fingerprint,
+    make_cells,
+    prepare,
+    run_cells,
+    run_chunk,
+    share_cores,
+    stored_rows,
+    threads_per_worker,
+    warm_up,
+    write_rows,
+)
+from agents.evaluation.statistics import (
+    holm,
+    mcnemar_exact,
+    pairwise_mcnemar,
+    seed_spread,
+    summarize,
+    train_test_matrix,
+    wilson,
+)
 from agents.registry import load_agent, parse_spec
-from agents.stats import wilson
 
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
 REQUIRED_CELL_KEYS = {"agent", "test_set", "init", "episodes", "seed_start", "successes", "rate", "ci95",
@@ -48,17 +79,17 @@ class Recorder:
 
 
 def _without_timing(rows):
-    return [{k: v for k, v in r.items() if k not in bm.TIMING_FIELDS} for r in rows]
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
 
 
 @pytest.mark.parametrize("init", ["paper", "wide"])
 def test_common_seeds_are_common(init):
     planner, rand = Recorder(load_agent("planner:paper")), Recorder(load_agent("random"))
-    env_a, env_b = bm.make_env("2x", init), bm.make_env("2x", init)  # as two workers would
+    env_a, env_b = make_env("2x", init), make_env("2x", init)  # as two workers would
     params_a, params_b = [], []
     for seed in (5, 6):
         for agent, env, params in ((planner, env_a, params_a), (rand, env_b, params_b)):
-            row = bm.run_episode(agent, env, seed, spec="x", test_set="2x", init=init)
+            row = run_episode(agent, env, seed, spec="x", test_set="2x", init=init)
             params.append(json.loads(row["params"]) | {k: row[k] for k in ("x0_um", "y0_um", "theta0_deg")})
     for o_a, o_b in zip(planner.first_obs, rand.first_obs, strict=True):
         np.testing.assert_array_equal(o_a, o_b)
@@ -81,9 +112,9 @@ def test_wilson_matches_scipy(k, n):
 def test_mcnemar_matches_scipy_and_the_binomial_sum(b, c):
     n = b + c
     exact = min(1.0, 2.0 * sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2 ** n)
-    assert bm.mcnemar_exact(b, c) == pytest.approx(binomtest(b, n, 0.5).pvalue, abs=1e-12)
-    assert bm.mcnemar_exact(b, c) == pytest.approx(exact, rel=1e-9)
-    assert bm.mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(b, c) == pytest.approx(binomtest(b, n, 0.5).pvalue, abs=1e-12)
+    assert mcnemar_exact(b, c) == pytest.approx(exact, rel=1e-9)
+    assert mcnemar_exact(0, 0) == 1.0
 
 
 def _row(seed, success, pushes=2, jams=0, outcome=None, agent="a"):
@@ -95,23 +126,23 @@ def _row(seed, success, pushes=2, jams=0, outcome=None, agent="a"):
 
 
 def test_summary_and_pairs_on_known_rows():
-    cell_a = bm.Cell("planner:paper", "paper", "wide", 5, 10)
-    cell_b = bm.Cell("random", "paper", "wide", 5, 10)
+    cell_a = Cell("planner:paper", "paper", "wide", 5, 10)
+    cell_b = Cell("random", "paper", "wide", 5, 10)
     rows_a = [_row(10, 1, 2), _row(11, 1, 4), _row(12, 0, jams=2), _row(13, 1, 3),
               _row(14, 0, outcome="fov_exit")]
     rows_b = [_row(10, 0), _row(11, 1, 2), _row(12, 1, 2), _row(13, 0, jams=1), _row(14, 0)]
-    s = bm.summarize(cell_a, rows_a)
+    s = summarize(cell_a, rows_a)
     assert REQUIRED_CELL_KEYS <= set(s)
     assert (s["episodes"], s["seed_start"], s["successes"], s["rate"]) == (5, 10, 3, 0.6)
     assert s["ci95"] == list(wilson(3, 5))
     assert s["mean_pushes"] == 3.0 and s["median_pushes"] == 3.0     # of the successes
     assert (s["jams"], s["jammed_episodes"], s["fov_exits"], s["out_of_pushes"]) == (2, 1, 1, 1)
     assert s["decisions"] == 10 and s["decision_ms"]["median"] == 2.0
-    (t,) = bm.pairwise_mcnemar({cell_a: rows_a, cell_b: rows_b})
+    (t,) = pairwise_mcnemar({cell_a: rows_a, cell_b: rows_b})
     assert (t["a"], t["b"], t["pairs"], t["both"], t["a_only"], t["b_only"], t["neither"]) == (
         "planner:paper", "random", 5, 1, 2, 1, 1)
     assert t["p_value"] == pytest.approx(binomtest(2, 3, 0.5).pvalue)
-    matrix = bm.train_test_matrix([s, bm.summarize(cell_b, rows_b)], "planner")
+    matrix = train_test_matrix([s, summarize(cell_b, rows_b)], "planner")
     assert matrix == {"wide": {"planner:paper": {"paper": {"rate": 0.6, "ci95": s["ci95"], "episodes": 5}}}}
 
 
@@ -123,13 +154,13 @@ def test_ppo_matrix_and_seed_spread():
     summary = [cell("ppo:paper:seed0", "paper", 2), cell("ppo:paper:seed1", "paper", 6),
                cell("ppo:paper:seed2", "paper", 5), cell("ppo:2x:seed0", "paper", 1),
                cell("ppo:paper:seed0", "2x", 1)]
-    (g,) = bm.seed_spread(summary)          # only groups of two seeds or more
+    (g,) = seed_spread(summary)          # only groups of two seeds or more
     assert (g["train_set"], g["test_set"], g["seeds"]) == ("paper", "paper", [0, 1, 2])
     assert (g["rates"], g["median"], g["min"], g["max"]) == ([0.2, 0.6, 0.5], 0.5, 0.2, 0.6)
     # per-seed rows while no selected-seed agent ran, the selected seeds alone once one did
-    assert set(bm.train_test_matrix(summary, "ppo")["paper"]) == {"ppo:paper:seed0", "ppo:paper:seed1",
-                                                                  "ppo:paper:seed2", "ppo:2x:seed0"}
-    matrix = bm.train_test_matrix([*summary, cell("ppo:paper", "paper", 6)], "ppo")
+    assert set(train_test_matrix(summary, "ppo")["paper"]) == {"ppo:paper:seed0", "ppo:paper:seed1",
+                                                               "ppo:paper:seed2", "ppo:2x:seed0"}
+    matrix = train_test_matrix([*summary, cell("ppo:paper", "paper", 6)], "ppo")
     assert matrix == {"paper": {"ppo:paper": {"paper": {"rate": 0.6, "ci95": list(wilson(6, 10)),
                                                         "episodes": 10}}}}
 
@@ -149,12 +180,12 @@ def test_agent_exceptions_are_failed_episodes_with_their_traceback():
             action = {"speed": 0, "dtp_height_um": np.nan, "push_um": 10.0, "stp": 0, "stp_height_um": 0.0}
             return action, None
 
-    env = bm.make_env("paper", "paper")
-    row = bm.run_episode(Fails(), env, 0)
+    env = make_env("paper", "paper")
+    row = run_episode(Fails(), env, 0)
     assert (row["outcome"], row["success"], row["decisions"]) == ("agent_error", 0, 2)
     assert "Traceback" in row["error"] and "ZeroDivisionError: planner divided by zero" in row["error"]
     assert row["pushes"] == 1
-    row = bm.run_episode(BadAction(), env, 0)
+    row = run_episode(BadAction(), env, 0)
     assert row["outcome"] == "agent_error" and "outside the action space" in row["error"]
     assert "'dtp_height_um': nan" in row["error"] and row["pushes"] == 0
 
@@ -178,21 +209,21 @@ class _EnvBreaksAt(gym.Wrapper):
 
 
 def test_an_env_failure_stops_the_run_and_keeps_the_stored_cells(tmp_path, monkeypatch):
-    env = _EnvBreaksAt(bm.make_env("paper", "paper"), bad_seed=5)
-    with pytest.raises(bm.HarnessError, match=r"env.step failed on a valid action of 'random' in "
+    env = _EnvBreaksAt(make_env("paper", "paper"), bad_seed=5)
+    with pytest.raises(HarnessError, match=r"env.step failed on a valid action of 'random' in "
                        r"paper/paper, seed 5: RuntimeError\('the env broke'\)") as caught:
-        bm.run_episode(load_agent("random"), env, 5, spec="random", test_set="paper", init="paper")
+        run_episode(load_agent("random"), env, 5, spec="random", test_set="paper", init="paper")
     assert isinstance(caught.value.__cause__, RuntimeError)
 
     real_make_env = runner.make_env
     monkeypatch.setattr(runner, "make_env", lambda t, i, e: _EnvBreaksAt(real_make_env(t, i, e), 5)
                         if i == "wide" else real_make_env(t, i, e))
     monkeypatch.setattr(runner, "_WORKER_ENVS", {})
-    cells = bm.make_cells(["random"], ["paper"], ["paper", "wide"], 3, 3)
-    with pytest.raises(bm.HarnessError, match="wide"):
-        bm.run_cells(cells, tmp_path, progress=False, chunk_size=1)
+    cells = make_cells(["random"], ["paper"], ["paper", "wide"], 3, 3)
+    with pytest.raises(HarnessError, match="wide"):
+        run_cells(cells, tmp_path, progress=False, chunk_size=1)
     assert [p.name for p in tmp_path.iterdir()] == [cells[0].filename]  # the complete cell only
-    assert bm.stored_rows(cells[0], tmp_path) is not None
+    assert stored_rows(cells[0], tmp_path) is not None
 
 
 def test_warm_up_does_not_swallow_errors(monkeypatch):
@@ -200,15 +231,15 @@ def test_warm_up_does_not_swallow_errors(monkeypatch):
         def predict(self, obs, state=None, episode_start=None, deterministic=True):
             raise ImportError("no such model")
 
-    env = bm.make_env("paper", "paper")
+    env = make_env("paper", "paper")
     with pytest.raises(ImportError, match="no such model"):
-        bm.warm_up(Broken(), env)
+        warm_up(Broken(), env)
     monkeypatch.setattr(runner, "load_agent", lambda spec: Broken())
     monkeypatch.setattr(runner, "_WORKER_AGENTS", {})
-    with pytest.raises(bm.HarnessError, match="cell broken / paper / paper: loading the agent, making "
+    with pytest.raises(HarnessError, match="cell broken / paper / paper: loading the agent, making "
                        "the env or warming them up failed"):
-        bm.prepare(bm.Cell("broken", "paper", "paper", 1, 0))
-    assert "broken" not in bm._WORKER_AGENTS  # a later try loads it again
+        prepare(Cell("broken", "paper", "paper", 1, 0))
+    assert "broken" not in _WORKER_AGENTS  # a later try loads it again
 
 
 def test_a_cell_where_every_episode_errored_is_an_error_not_a_rate(tmp_path, monkeypatch, script, capsys):
@@ -247,8 +278,8 @@ def test_paired_tests_cover_every_pair_of_agents():
         "nominal-planner": [_row(s, int(s < 5), 2, agent="nominal-planner") for s in range(6)],
         "ppo:paper": [_row(s, int(s % 2 == 0), 2, agent="ppo:paper") for s in range(6)],
     }
-    results = {bm.Cell(a, "paper", "paper", 6, 0): r for a, r in rows.items()}
-    tests = {(t["a"], t["b"]): t for t in bm.pairwise_mcnemar(results)}
+    results = {Cell(a, "paper", "paper", 6, 0): r for a, r in rows.items()}
+    tests = {(t["a"], t["b"]): t for t in pairwise_mcnemar(results)}
     assert set(tests) == {("ppo:paper", "nominal-planner"), ("ppo:paper", "random"),
                           ("nominal-planner", "random")}
     t = tests[("nominal-planner", "random")]
@@ -276,28 +307,28 @@ def test_script_rejects_empty_runs(script, argv, message, capsys, tmp_path):
 def test_bad_cells_are_clear_errors(kwargs, message):
     args = {"agents": ["random"], "test_sets": ["paper"], "inits": ["paper"], "episodes": 3, "seed_start": 0}
     with pytest.raises(ValueError, match=message):
-        bm.make_cells(**(args | kwargs))
+        make_cells(**(args | kwargs))
 
 
 def _grid():
-    return bm.make_cells(["random", "planner:paper"], ["nominal", "paper"], ["paper"], 4, 20)
+    return make_cells(["random", "planner:paper"], ["nominal", "paper"], ["paper"], 4, 20)
 
 
 def _outputs(out, results):
-    doc = bm.write_outputs(out, results, {"command": "test", "wall_s": 0.0, "workers": 1}, plots=False)
+    doc = write_outputs(out, results, {"command": "test", "wall_s": 0.0, "workers": 1}, plots=False)
     for cell in doc["cells"]:
-        for key in bm.TIMING_FIELDS:
+        for key in TIMING_FIELDS:
             cell.pop(key)
     with open(out / "episodes.csv", newline="") as f:
-        episodes = [{k: v for k, v in r.items() if k not in bm.TIMING_FIELDS} for r in csv.DictReader(f)]
+        episodes = [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in csv.DictReader(f)]
     return doc, episodes
 
 
 def test_a_resumed_run_equals_a_fresh_one(tmp_path, monkeypatch):
     cells = _grid()
-    fresh = bm.run_cells(cells, tmp_path / "fresh" / "cells", progress=False)
+    fresh = run_cells(cells, tmp_path / "fresh" / "cells", progress=False)
 
-    real_chunk, calls = bm.run_chunk, []
+    real_chunk, calls = run_chunk, []
 
     def interrupted(cell, seeds):
         if (cell.agent, cell.test_set) == ("planner:paper", "nominal"):
@@ -307,14 +338,14 @@ def test_a_resumed_run_equals_a_fresh_one(tmp_path, monkeypatch):
 
     monkeypatch.setattr(runner, "run_chunk", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        bm.run_cells(cells, tmp_path / "resumed" / "cells", progress=False, chunk_size=2)
+        run_cells(cells, tmp_path / "resumed" / "cells", progress=False, chunk_size=2)
     stored = sorted(p.name for p in (tmp_path / "resumed" / "cells").iterdir())
     assert stored == sorted(c.filename for c in cells if c.agent == "random")  # complete cells only
 
     calls.clear()
     monkeypatch.setattr(runner, "run_chunk", lambda cell, seeds: (calls.append((cell.agent, cell.test_set)),
                                                              real_chunk(cell, seeds))[1])
-    resumed = bm.run_cells(cells, tmp_path / "resumed" / "cells", progress=False, log=lambda m: None)
+    resumed = run_cells(cells, tmp_path / "resumed" / "cells", progress=False, log=lambda m: None)
     assert set(calls) == {("planner:paper", "nominal"), ("planner:paper", "paper")}   # stored cells skipped
     assert list(resumed) == cells
     for cell in cells:
@@ -323,20 +354,20 @@ def test_a_resumed_run_equals_a_fresh_one(tmp_path, monkeypatch):
 
 
 def test_workers_give_the_rows_of_a_serial_run(tmp_path):
-    cells = bm.make_cells(["random"], ["paper"], ["paper", "wide"], 6, 3)
-    serial = bm.run_cells(cells, tmp_path / "serial", progress=False)
-    parallel = bm.run_cells(cells, tmp_path / "parallel", workers=2, chunk_size=2, progress=False)
+    cells = make_cells(["random"], ["paper"], ["paper", "wide"], 6, 3)
+    serial = run_cells(cells, tmp_path / "serial", progress=False)
+    parallel = run_cells(cells, tmp_path / "parallel", workers=2, chunk_size=2, progress=False)
     for cell in cells:
         assert [r["seed"] for r in parallel[cell]] == list(cell.seeds)
         assert _without_timing(parallel[cell]) == _without_timing(serial[cell])
 
 
 def test_a_cell_file_with_other_seeds_runs_again(tmp_path):
-    (cell,) = bm.make_cells(["random"], ["paper"], ["paper"], 3, 0)
-    rows = bm.run_cells([cell], tmp_path, progress=False)[cell]
-    bm.write_rows(tmp_path / cell.filename, rows[:2])       # a damaged file
-    assert bm.stored_rows(cell, tmp_path) is None
-    again = bm.run_cells([cell], tmp_path, progress=False)[cell]
+    (cell,) = make_cells(["random"], ["paper"], ["paper"], 3, 0)
+    rows = run_cells([cell], tmp_path, progress=False)[cell]
+    write_rows(tmp_path / cell.filename, rows[:2])       # a damaged file
+    assert stored_rows(cell, tmp_path) is None
+    again = run_cells([cell], tmp_path, progress=False)[cell]
     assert _without_timing(again) == _without_timing(rows)
 
 
@@ -385,29 +416,29 @@ def test_script_explicit_ppo_without_a_model_is_an_error(script, capsys, tmp_pat
 
 def test_cells_are_keyed_by_the_agents_fingerprint(tmp_path, monkeypatch):
     # a stored cell made by other agent code is not resumed: its file name differs
-    (cell,) = bm.make_cells(["planner:paper"], ["paper"], ["wide"], 3, 0)
-    assert cell.fingerprint == bm.agent_fingerprint("planner:paper") and cell.fingerprint in cell.filename
-    assert bm.agent_fingerprint("random") != cell.fingerprint
+    (cell,) = make_cells(["planner:paper"], ["paper"], ["wide"], 3, 0)
+    assert cell.fingerprint == agent_fingerprint("planner:paper") and cell.fingerprint in cell.filename
+    assert agent_fingerprint("random") != cell.fingerprint
     source = tmp_path / "planner_source.py"
     source.write_text("x = 1\n")
     monkeypatch.setattr(runner, "_ROOT", tmp_path)
     monkeypatch.setattr(runner, "_ENV_SOURCES", ())
     monkeypatch.setattr(runner, "_PLANNER_SOURCES", ("planner_source.py",))
-    before = bm.agent_fingerprint("planner:paper")
+    before = agent_fingerprint("planner:paper")
     source.write_text("x = 2\n")
-    assert bm.agent_fingerprint("planner:paper") != before
+    assert agent_fingerprint("planner:paper") != before
     cells_dir = tmp_path / "cells"
-    old = bm.Cell("planner:paper", "paper", "wide", 3, 0, before)
-    bm.write_rows(cells_dir / old.filename, [_row(s, 1, 2, agent="planner:paper") for s in range(3)])
-    new = bm.Cell("planner:paper", "paper", "wide", 3, 0, bm.agent_fingerprint("planner:paper"))
+    old = Cell("planner:paper", "paper", "wide", 3, 0, before)
+    write_rows(cells_dir / old.filename, [_row(s, 1, 2, agent="planner:paper") for s in range(3)])
+    new = Cell("planner:paper", "paper", "wide", 3, 0, agent_fingerprint("planner:paper"))
     assert (cells_dir / old.filename).exists() and new.filename != old.filename
-    assert bm.stored_rows(new, cells_dir) is None
+    assert stored_rows(new, cells_dir) is None
 
 
 def test_pymunk_test_sets_run_the_same_episodes_on_the_second_engine():
     """``paper@pymunk``: a valid test set whose env runs on pymunk, with the draws of
     ``paper`` on common seeds (the same first observation and parameters)."""
-    from agents.benchmark import check_test_sets, make_env, split_test_set
+    from agents.evaluation.episodes import check_test_sets, make_env, split_test_set
 
     assert check_test_sets(["paper", "4x@pymunk"]) == ["paper", "4x@pymunk"]
     assert split_test_set("4x@pymunk") == ("4x", "pymunk") and split_test_set("2x") == ("2x", "quasi-static")
@@ -426,12 +457,12 @@ def test_share_cores_gives_each_worker_its_share_of_numba_threads(monkeypatch):
     monkeypatch.setattr(runner.os, "cpu_count", lambda: 2)
     before = numba.get_num_threads()
     try:
-        assert bm.share_cores(2) == 1 and numba.get_num_threads() == 1
-        assert bm.threads_per_worker(2) == 1
-        assert bm.threads_per_worker(1) == min(2, numba.config.NUMBA_NUM_THREADS)
-        assert bm.share_cores(5) == 1
+        assert share_cores(2) == 1 and numba.get_num_threads() == 1
+        assert threads_per_worker(2) == 1
+        assert threads_per_worker(1) == min(2, numba.config.NUMBA_NUM_THREADS)
+        assert share_cores(5) == 1
         expect = min(2, numba.config.NUMBA_NUM_THREADS)
-        assert bm.share_cores(1) == expect and numba.get_num_threads() == expect
+        assert share_cores(1) == expect and numba.get_num_threads() == expect
     finally:
         numba.set_num_threads(before)
 
@@ -561,37 +592,37 @@ def _holm_rejections(p_values, alpha):
 def test_holm_adjusted_p_values_reject_what_holms_procedure_rejects(seed):
     rng = np.random.default_rng(seed)
     p = list(rng.uniform(0, 0.2, size=int(rng.integers(1, 12))) ** 2)
-    adjusted = bm.holm(p)
+    adjusted = holm(p)
     assert all(a >= q for a, q in zip(adjusted, p, strict=True)) and max(adjusted) <= 1.0
     for alpha in np.linspace(0.001, 0.2, 60):
         assert {i for i, a in enumerate(adjusted) if a <= alpha} == _holm_rejections(p, alpha)
-    assert bm.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])  # worked by hand
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])  # worked by hand
 
 
 def test_the_paired_tests_carry_their_holm_adjusted_p_values():
     rows = {a: [_row(s, int(s < k), 2, agent=a) for s in range(20)]
             for a, k in (("planner:paper", 19), ("nominal-planner", 8), ("random", 1))}
-    tests = bm.pairwise_mcnemar({bm.Cell(a, "paper", "paper", 20, 0): r for a, r in rows.items()})
-    assert [t["p_holm"] for t in tests] == pytest.approx(bm.holm([t["p_value"] for t in tests]))
+    tests = pairwise_mcnemar({Cell(a, "paper", "paper", 20, 0): r for a, r in rows.items()})
+    assert [t["p_holm"] for t in tests] == pytest.approx(holm([t["p_value"] for t in tests]))
 
 
 def test_a_jam_ends_a_v2_episode_as_its_own_outcome_and_v1_cells_are_apart():
-    v2 = bm.make_env("paper", "wide")
-    assert v2.spec.id == bm.ENV_IDS["v2"] == bm.DEFAULT_ENV_ID
+    v2 = make_env("paper", "wide")
+    assert v2.spec.id == ENV_IDS["v2"] == DEFAULT_ENV_ID
     agent = load_agent("random")
-    rows = [bm.run_episode(agent, v2, s, spec="random", test_set="paper", init="wide") for s in range(6)]
+    rows = [run_episode(agent, v2, s, spec="random", test_set="paper", init="wide") for s in range(6)]
     jammed = [r for r in rows if r["outcome"] == "jammed"]
     assert jammed, "random pushes jam often; none did in 6 episodes"
     assert all(r["jams"] == 1 and r["success"] == 0 for r in jammed)
-    summary = bm.summarize(bm.Cell("random", "paper", "wide", 6, 0), rows)
+    summary = summarize(Cell("random", "paper", "wide", 6, 0), rows)
     assert summary["jam_failures"] == len(jammed)
-    v1 = bm.make_env("paper", "wide", bm.ENV_IDS["v1"])
-    row = bm.run_episode(agent, v1, jammed[0]["seed"], spec="random", test_set="paper", init="wide")
+    v1 = make_env("paper", "wide", ENV_IDS["v1"])
+    row = run_episode(agent, v1, jammed[0]["seed"], spec="random", test_set="paper", init="wide")
     assert row["outcome"] != "jammed"  # v1: a jam costs only its time
-    (c1,), (c2,) = (bm.make_cells(["random"], ["paper"], ["wide"], 3, 0, bm.ENV_IDS[v]) for v in ("v1", "v2"))
+    (c1,), (c2,) = (make_cells(["random"], ["paper"], ["wide"], 3, 0, ENV_IDS[v]) for v in ("v1", "v2"))
     assert c1.filename != c2.filename and "__v1__" in c1.filename and "__v2__" in c2.filename
     with pytest.raises(ValueError, match="unknown env 'meso_gym/PegInHole-v9'"):
-        bm.make_cells(["random"], ["paper"], ["wide"], 3, 0, "meso_gym/PegInHole-v9")
+        make_cells(["random"], ["paper"], ["wide"], 3, 0, "meso_gym/PegInHole-v9")
 
 
 def test_the_full_v2_run_plays_each_training_seed_on_its_own_set(script, monkeypatch, tmp_path):
@@ -607,8 +638,8 @@ def test_the_full_v2_run_plays_each_training_seed_on_its_own_set(script, monkeyp
     by_agent: dict[str, set] = {}
     for cell in seen["cells"]:
         by_agent.setdefault(cell.agent, set()).add((cell.test_set, cell.init))
-        assert (cell.episodes, cell.env_id) == (1000, bm.ENV_IDS["v2"])
-    every = {(t, i) for t in bm.TEST_SET_NAMES if "@" not in t for i in ("paper", "wide")}
+        assert (cell.episodes, cell.env_id) == (1000, ENV_IDS["v2"])
+    every = {(t, i) for t in TEST_SET_NAMES if "@" not in t for i in ("paper", "wide")}
     seeds = [a for a in by_agent if parse_spec(a)[2] is not None]
     assert seeds and {parse_spec(a)[0] for a in seeds} <= {"ppo-v2", "hybrid"}
     for agent, where in by_agent.items():
@@ -620,7 +651,7 @@ def test_the_full_v2_run_plays_each_training_seed_on_its_own_set(script, monkeyp
 def test_training_seeds_take_part_in_no_paired_test():
     rows = {a: [_row(s, int(s < k), 2, agent=a) for s in range(6)]
             for a, k in (("planner:paper", 6), ("ppo-v2:paper", 3), ("ppo-v2:paper:seed1", 1))}
-    tests = bm.pairwise_mcnemar({bm.Cell(a, "paper", "paper", 6, 0): r for a, r in rows.items()})
+    tests = pairwise_mcnemar({Cell(a, "paper", "paper", 6, 0): r for a, r in rows.items()})
     assert [(t["a"], t["b"]) for t in tests] == [("planner:paper", "ppo-v2:paper")]
 
 
@@ -660,7 +691,7 @@ def test_a_stop_that_a_finalizer_swallowed_still_stops_the_run(tmp_path, monkeyp
     monkeypatch.setattr(runner, "run_chunk", run_chunk_with_a_finalizer)
     dropped = []
     monkeypatch.setattr(sys, "unraisablehook", lambda unraisable: dropped.append(unraisable.exc_type))
-    cells = bm.make_cells(["random"], ["paper"], ["paper"], 4, 0, bm.ENV_IDS["v2"])
+    cells = make_cells(["random"], ["paper"], ["paper"], 4, 0, ENV_IDS["v2"])
     previous = signal.signal(signal.SIGINT, stop_run)
     try:
         with pytest.raises(KeyboardInterrupt):

@@ -1,5 +1,5 @@
 """The benchmark and the training campaign on Dask (agents/distributed.py,
-distributed_benchmark.py, distributed_training.py; ``--scheduler``).
+agents/evaluation/distributed.py, agents/training/distributed.py; ``--scheduler``).
 
 A real cluster on 127.0.0.1: ``dask scheduler`` and two ``dask worker --nthreads 1``
 processes (no nanny, so that a SIGKILL kills the worker itself), started once for the module
@@ -28,10 +28,11 @@ from script_module import load_script
 
 pytest.importorskip("distributed", reason="dask's distributed is not installed: pip install '.[distributed]'")
 
-import agents.benchmark as bm  # noqa: E402
 from agents import distributed as dd  # noqa: E402
-from agents import distributed_benchmark as db  # noqa: E402
-from agents import distributed_training as dt  # noqa: E402
+from agents.evaluation import distributed as db  # noqa: E402
+from agents.evaluation.episodes import TIMING_FIELDS, HarnessError  # noqa: E402
+from agents.evaluation.runner import Cell, make_cells, read_cell, run_chunk, write_rows  # noqa: E402
+from agents.training import distributed as dt  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "scripts" / "benchmark.py"
@@ -167,7 +168,7 @@ def _benchmark_client(*args: str) -> Iterator[subprocess.Popen]:
 def _episodes(out: Path) -> list[dict]:
     """The rows of ``episodes.csv`` as written (strings), timing columns left out."""
     with open(out / "episodes.csv", newline="") as f:
-        return [{k: v for k, v in r.items() if k not in bm.TIMING_FIELDS} for r in csv.DictReader(f)]
+        return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in csv.DictReader(f)]
 
 
 def _successes(out: Path) -> list[tuple]:
@@ -211,7 +212,7 @@ def test_scheduler_addresses_and_the_training_env():
 
 
 def test_shards_aim_at_seconds_of_work_and_keep_every_worker_busy(tmp_path):
-    cells = bm.make_cells(["random", "planner:paper"], ["paper"], ["paper"], 100, 0)
+    cells = make_cells(["random", "planner:paper"], ["paper"], ["paper"], 100, 0)
     shards = db._Shards(cells, tmp_path, None)
     assert shards.next(4) == (cells[0], list(range(10)))  # FIRST_SHARD before any time is known
     shards._learn(cells[0], [{"episode_s": 0.5}] * 10)  # 0.5 s an episode: 40 episodes in 20 s
@@ -237,7 +238,7 @@ class _FakeClient:
 def test_a_cluster_of_refused_workers_is_a_harness_error():
     pool = dd.WorkerPool(_FakeClient({"tcp://a:1": ModuleNotFoundError("No module named 'agents'")}),
                          log=lambda m: None)
-    with pytest.raises(bm.HarnessError, match="every worker was refused.*cannot import the project"):
+    with pytest.raises(HarnessError, match="every worker was refused.*cannot import the project"):
         pool.wait(5)
 
 
@@ -264,17 +265,17 @@ def test_a_cluster_run_gives_the_rows_of_a_local_run(cluster, script, local_run,
 
 def test_a_resumed_client_skips_its_stored_shards(cluster, script, local_run, tmp_path, capsys):
     out = tmp_path / "bench"
-    cells = bm.make_cells(["planner:paper", "random"], ["4x"], ["wide"], 24, 1000)
+    cells = make_cells(["planner:paper", "random"], ["4x"], ["wide"], 24, 1000)
     stored = cells[1], [1003, 1004, 1005]  # one shard of the random cell, as an earlier client stored it
-    rows = bm.run_chunk(*stored)
+    rows = run_chunk(*stored)
     for row in rows:
         row["episode_s"] = 123.0  # a mark: these rows are read back, not run again
-    bm.write_rows(db.shard_path(stored[0], out / "cells", stored[1]), rows)
+    write_rows(db.shard_path(stored[0], out / "cells", stored[1]), rows)
     assert script.main([*RUN, *CHUNK, "--scheduler", cluster.address, "--out", str(out)]) == 0
     assert "1 shard(s) of 1 cell(s) already stored" in capsys.readouterr().err
     doc = json.loads((out / "summary.json").read_text())
     assert (doc["distributed"]["shards_resumed"], doc["distributed"]["shards_run"]) == (1, 15)
-    random_rows = bm.read_cell(out / "cells" / cells[1].filename)
+    random_rows = read_cell(out / "cells" / cells[1].filename)
     assert [r["seed"] for r in random_rows if r["episode_s"] == 123.0] == [1003, 1004, 1005]
     _same_as_local(out, local_run)
 
@@ -302,9 +303,9 @@ def test_a_client_stopped_by_sigterm_keeps_its_shards_and_goes_on(cluster, scrip
 
 
 def test_a_harness_failure_on_a_worker_stops_the_run(cluster, tmp_path):
-    (cell,) = bm.make_cells(["random"], ["4x"], ["wide"], 4, 0)
-    wrong = bm.Cell(**{**cell.__dict__, "fingerprint": "0123456789"})  # other model files on the workers
-    with pytest.raises(bm.HarnessError, match="agent 'random' differs from the client's") as info:
+    (cell,) = make_cells(["random"], ["4x"], ["wide"], 4, 0)
+    wrong = Cell(**{**cell.__dict__, "fingerprint": "0123456789"})  # other model files on the workers
+    with pytest.raises(HarnessError, match="agent 'random' differs from the client's") as info:
         db.run_cells_distributed([wrong], tmp_path / "cells", cluster.address, chunk_size=2, progress=False,
                                  log=lambda m: None)
     assert "run_shard" in "".join(__import__("traceback").format_exception(info.value))  # the worker's frames
@@ -375,5 +376,5 @@ def test_a_worker_killed_mid_run_loses_no_row(cluster, local_run, tmp_path):
     assert f"worker {victim} left the cluster" in err
     assert json.loads((out / "summary.json").read_text())["distributed"]["lost"] == [victim]
     _same_as_local(out, local_run)
-    for cell in bm.make_cells(["planner:paper", "random"], ["4x"], ["wide"], 24, 1000):
-        assert [r["seed"] for r in bm.read_cell(out / "cells" / cell.filename)] == list(cell.seeds)
+    for cell in make_cells(["planner:paper", "random"], ["4x"], ["wide"], 24, 1000):
+        assert [r["seed"] for r in read_cell(out / "cells" / cell.filename)] == list(cell.seeds)

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 from script_module import load_script, usage_error
 
-import agents.benchmark as bm
-import agents.robustness as rb
+import agents.evaluation.robustness as rb
 from agents.evaluation import runner
+from agents.evaluation.episodes import TIMING_FIELDS, HarnessError, run_episode
+from agents.evaluation.runner import Cell, read_cell, run_chunk, write_rows
+from agents.evaluation.statistics import wilson
 from agents.registry import load_agent
-from agents.stats import wilson
 from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
 from meso_gym.uncertainty import load_uncertainty_set
 
@@ -29,7 +30,7 @@ def script():
 
 
 def _without_timing(rows):
-    return [{k: v for k, v in r.items() if k not in bm.TIMING_FIELDS} for r in rows]
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
 
 
 def _paper_env(init="paper"):
@@ -54,7 +55,7 @@ def test_a_pinned_parameter_is_the_episodes_true_one_and_the_rest_is_drawn_as_in
             {k: v for k, v in info_paper["params"].items() if k not in pinned}
         np.testing.assert_array_equal(obs, obs_paper)
         np.testing.assert_array_equal(info["true_pose"], info_paper["true_pose"])
-    row = bm.run_episode(load_agent("random"), env, 3)
+    row = run_episode(load_agent("random"), env, 3)
     for key, expected in pinned.items():
         assert json.loads(row["params"])[key] == pytest.approx(expected, rel=1e-6)
     if parameter == "e_ratio":
@@ -113,7 +114,7 @@ def test_bad_values_and_names_are_clear_errors():
 
 
 def test_the_rows_are_the_benchmarks_on_an_equivalently_built_env(tmp_path):
-    """A cell's rows are :func:`agents.benchmark.run_episode`'s on the paper env with the
+    """A cell's rows are :func:`agents.evaluation.episodes.run_episode`'s on the paper env with the
     parameter set at each reset; ``scale = 1`` rows are the benchmark's ``paper`` cell's."""
     seeds = range(7, 10)
     cells = rb.make_sweep_cells(["random", "margin-planner"], {"mu": [0.45], "scale": [1.0]}, "paper",
@@ -126,17 +127,17 @@ def test_the_rows_are_the_benchmarks_on_an_equivalently_built_env(tmp_path):
             expected = []
             for s in seeds:
                 env_pinned = rb.PinParams(env, {"mu": 0.45})
-                expected.append(bm.run_episode(agent, env_pinned, s, spec=cell.agent, test_set="mu=0.45",
-                                               init="paper"))
+                expected.append(run_episode(agent, env_pinned, s, spec=cell.agent, test_set="mu=0.45",
+                                            init="paper"))
         else:
-            benchmark = bm.run_chunk(bm.Cell(cell.agent, "paper", "paper", len(seeds), seeds[0]), seeds)
+            benchmark = run_chunk(Cell(cell.agent, "paper", "paper", len(seeds), seeds[0]), seeds)
             expected = [dict(r, test_set="scale=1") for r in benchmark]
-        assert _without_timing(results[cell]) == _without_timing(bm.read_cell(_store(tmp_path, expected)))
+        assert _without_timing(results[cell]) == _without_timing(read_cell(_store(tmp_path, expected)))
 
 
 def _store(tmp_path, rows):
     path = tmp_path / "expected.csv"
-    bm.write_rows(path, rows)  # typed and rounded as a stored cell is
+    write_rows(path, rows)  # typed and rounded as a stored cell is
     return path
 
 
@@ -144,7 +145,7 @@ def test_a_resume_skips_stored_cells_and_runs_the_missing_one(tmp_path, monkeypa
     cells = rb.make_sweep_cells(["random"], {"mu": [0.3, 0.5], "placement": [2.0]}, "wide", 3, 50)
     first = rb.run_sweep(cells, tmp_path, progress=False, log=lambda m: None)
     (tmp_path / cells[1].filename).unlink()
-    real, calls = bm.run_chunk, []
+    real, calls = run_chunk, []
     monkeypatch.setattr(runner, "run_chunk", lambda cell, seeds: (calls.append(cell), real(cell, seeds))[1])
     logs = []
     again = rb.run_sweep(cells, tmp_path, progress=False, log=logs.append)
@@ -167,7 +168,7 @@ def test_a_harness_failure_stops_the_run_and_keeps_the_stored_cells(tmp_path, mo
     monkeypatch.setattr(rb, "make_sweep_env", broken)
     monkeypatch.setattr(runner, "_WORKER_ENVS", {})
     cells = rb.make_sweep_cells(["random"], {"mu": [0.3, 0.5]}, "paper", 2, 0)
-    with pytest.raises(bm.HarnessError, match=r"mu=0.5 / paper: loading the agent, making the env or "
+    with pytest.raises(HarnessError, match=r"mu=0.5 / paper: loading the agent, making the env or "
                        r"warming them up failed: RuntimeError\('no such env'\)"):
         rb.run_sweep(cells, tmp_path, progress=False, log=lambda m: None)
     assert [p.name for p in tmp_path.iterdir()] == [cells[0].filename]
@@ -229,7 +230,7 @@ def test_an_interrupt_exits_130_and_a_harness_error_1(script, tmp_path, monkeypa
     assert script.main(argv) == 130 and "interrupted: 0 of 1 cells are stored" in capsys.readouterr().err
 
     def broken(*args, **kwargs):
-        raise bm.HarnessError("the env broke")
+        raise HarnessError("the env broke")
 
     monkeypatch.setattr(script, "run_sweep", broken)
     assert script.main(argv) == 1 and "error: the env broke" in capsys.readouterr().err

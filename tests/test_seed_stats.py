@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from agents import seed_stats
+from agents.evaluation import seed_stats
 
 
 def test_iqm_is_scipys_trimmed_mean_when_the_count_divides_by_four():

@@ -1,4 +1,4 @@
-"""Sweeps on Optuna (agents/sweeps.py, sweep_storage.py, sweep_report.py, scripts/sweep.py).
+"""Sweeps on Optuna (agents/tuning/: sweeps.py, storage.py, report.py; scripts/sweep.py).
 
 The workers' tests run real training (``configs/ppo/smoke.yaml``, a few seconds per run)
 in separate processes: on the default journal file, and on a real PostgreSQL server
@@ -13,7 +13,7 @@ behind, which are FAIL; each FAIL trial has exactly one retry (a trial whose
 trials, each identified by its original number (the retried one's for a retry), are
 distinct and as many as the study's cap. One exception is allowed, and none is expected:
 when two workers ask for a trial within the same few milliseconds as the cap fills, the
-later trial is marked FAIL with ``over_cap`` before it trains anything (agents/sweeps.py,
+later trial is marked FAIL with ``over_cap`` before it trains anything (agents/tuning/sweeps.py,
 "The cap"); such a trial must have no run folder and no retry.
 """
 
@@ -34,8 +34,11 @@ import pytest
 import yaml
 from optuna.trial import TrialState
 
-from agents import sweep_config, sweep_report, sweep_storage, sweeps
 from agents.training import load_config
+from agents.tuning import config as sweep_config
+from agents.tuning import report as sweep_report
+from agents.tuning import storage as sweep_storage
+from agents.tuning import sweeps
 from meso_gym.schema import ConfigError, field_docs
 
 REPO = Path(__file__).resolve().parents[1]
@@ -125,7 +128,7 @@ def check_exactly_once(study: optuna.Study, n_trials: int) -> dict[int, optuna.t
 
 # ---- config --------------------------------------------------------------------------------------
 def test_smoke_config_loads():
-    config = sweeps.load_sweep_config(REPO / "configs" / "sweeps" / "smoke.yaml")
+    config = sweep_config.load_sweep_config(REPO / "configs" / "sweeps" / "smoke.yaml")
     assert config.name == "smoke" and config.n_trials == 4 and config.train_seeds == (0,)
     assert config.env_id == load_config(SMOKE_BASE).env_id
     arch = next(p for p in config.params if p.name == "policy_kwargs.net_arch")
@@ -135,7 +138,7 @@ def test_smoke_config_loads():
 
 def test_paper_config_loads():
     paper = REPO / "configs" / "sweeps" / "paper.yaml"
-    config = sweeps.load_sweep_config(paper)
+    config = sweep_config.load_sweep_config(paper)
     assert len(config.train_seeds) >= 2
     assert config.base_raw[config.env_id]["env_kwargs"]["uncertainty"] == "paper"
 
@@ -172,7 +175,7 @@ BAD = [
 @pytest.mark.parametrize(("changes", "key"), BAD, ids=[k for _, k in BAD])
 def test_malformed_config_names_the_key(tmp_path, changes, key):
     with pytest.raises(ValueError, match=f"sweep config key '{key}'"):
-        sweeps.load_sweep_config(sweep_dict(tmp_path, **changes))
+        sweep_config.load_sweep_config(sweep_dict(tmp_path, **changes))
 
 
 def test_a_sweep_files_error_names_the_file_the_key_and_what_it_must_be(tmp_path):
@@ -185,7 +188,7 @@ def test_a_sweep_files_error_names_the_file_the_key_and_what_it_must_be(tmp_path
         ({"heartbeat": {"interval_s": 0}}, r"sweep\.yaml.*'heartbeat\.interval_s': must be a positive int"),
     ]:
         with pytest.raises(ConfigError, match=message):
-            sweeps.load_sweep_config(write_sweep(tmp_path, **changes))
+            sweep_config.load_sweep_config(write_sweep(tmp_path, **changes))
 
 
 @pytest.mark.parametrize("schema", sweep_config.SCHEMAS, ids=lambda s: s.__name__)
@@ -194,7 +197,7 @@ def test_every_sweep_config_key_is_documented(schema):
 
 
 def test_the_config_names_stay_importable_from_sweeps():
-    from agents.sweeps import Param, SweepConfig, apply_params, load_sweep_config
+    from agents.tuning.config import Param, SweepConfig, apply_params, load_sweep_config
 
     assert load_sweep_config is sweep_config.load_sweep_config and SweepConfig is sweep_config.SweepConfig
     assert Param is sweep_config.Param and apply_params is sweep_config.apply_params
@@ -210,7 +213,7 @@ def test_malformed_config_cli(tmp_path):
 
 
 def test_objective_success_first_return_breaks_ties(tmp_path):
-    config = sweeps.load_sweep_config(sweep_dict(tmp_path))
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path))
     one_episode = 1.0 / (config.episodes * len(config.train_seeds))
     assert config.objective_value(one_episode, -1e9) > config.objective_value(0.0, 1e9)
     assert config.objective_value(0.4, 5.0) > config.objective_value(0.4, 4.0)
@@ -218,8 +221,8 @@ def test_objective_success_first_return_breaks_ties(tmp_path):
 
 
 def test_apply_params_sets_dotted_paths(tmp_path):
-    config = sweeps.load_sweep_config(sweep_dict(tmp_path))
-    raw = sweeps.apply_params(
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path))
+    raw = sweep_config.apply_params(
         config.base_raw,
         config.env_id,
         {"env_kwargs.success_reward": 3.0, "policy_kwargs.net_arch": [8], "gamma": 0.9},
@@ -229,12 +232,12 @@ def test_apply_params_sets_dotted_paths(tmp_path):
     assert block["policy_kwargs"]["net_arch"] == [8] and block["gamma"] == 0.9
     assert config.base_raw[config.env_id]["gamma"] == 0.95  # the base is not changed
     with pytest.raises(ValueError, match="gamma"):
-        sweeps.apply_params(config.base_raw, config.env_id, {"gamma.x": 1})
+        sweep_config.apply_params(config.base_raw, config.env_id, {"gamma.x": 1})
 
 
 # ---- the objective, pruning, grid, Ctrl-C (stand-in train) -------------------------------------------
 def test_trial_averages_its_training_seeds(tmp_path):
-    config = sweeps.load_sweep_config(
+    config = sweep_config.load_sweep_config(
         sweep_dict(
             tmp_path, train_seeds=[0, 1], n_trials=2, objective={"return_weight": 1e-3, "return_scale": 10.0}
         )
@@ -260,7 +263,7 @@ def test_trial_averages_its_training_seeds(tmp_path):
 
 
 def test_median_pruner_stops_a_poor_trial(tmp_path):
-    config = sweeps.load_sweep_config(
+    config = sweep_config.load_sweep_config(
         sweep_dict(
             tmp_path,
             n_trials=4,
@@ -283,7 +286,7 @@ def test_median_pruner_stops_a_poor_trial(tmp_path):
 
 def test_grid_runs_each_combination_once(tmp_path):
     grid = {"env_kwargs.uncertainty": ["nominal", "paper"], "seed": [0, 1]}
-    config = sweeps.load_sweep_config(
+    config = sweep_config.load_sweep_config(
         sweep_dict(
             tmp_path,
             search_space=None,
@@ -304,7 +307,7 @@ def test_grid_runs_each_combination_once(tmp_path):
 
 
 def test_ctrl_c_requeues_the_trial_and_the_same_command_continues(tmp_path):
-    config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=3))
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path, n_trials=3))
     storage = str(tmp_path / "j.log")
     with pytest.raises(sweeps.SweepInterrupted) as info:
         sweeps.run_worker(
@@ -331,14 +334,15 @@ def test_ctrl_c_requeues_the_trial_and_the_same_command_continues(tmp_path):
 
 def test_study_from_another_config_is_refused(tmp_path):
     storage = str(tmp_path / "j.log")
-    sweeps.create_study(sweeps.load_sweep_config(sweep_dict(tmp_path)), sweep_storage.open_storage(storage))
-    other = sweeps.load_sweep_config(sweep_dict(tmp_path, n_timesteps=1024))
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path))
+    sweeps.create_study(config, sweep_storage.open_storage(storage))
+    other = sweep_config.load_sweep_config(sweep_dict(tmp_path, n_timesteps=1024))
     with pytest.raises(ValueError, match="another sweep config.*n_timesteps"):
         sweeps.create_study(other, sweep_storage.open_storage(storage))
 
 
 def test_report_with_one_trial_has_no_importances(tmp_path):
-    config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=1))
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path, n_trials=1))
     storage = str(tmp_path / "j.log")
     sweeps.run_worker(config, storage, create=True, train_fn=StandIn(lambda hp, s: 0.25), progress=False)
     out = sweep_report.write_report("smoke", storage, tmp_path / "results", command="test")
@@ -366,7 +370,7 @@ def _running_trial(study: optuna.Study, record: dict | None) -> optuna.trial.Fro
 
 
 def test_worker_state_tells_dead_reused_and_foreign_pids(tmp_path):
-    config = sweeps.load_sweep_config(sweep_dict(tmp_path))
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path))
     study = sweeps.create_study(config, sweep_storage.open_storage(str(tmp_path / "j.log")))
     me = sweeps.process_record(0)
     assert me["pid"] == os.getpid() and me["start_ticks"] is not None  # Linux: /proc
@@ -394,7 +398,7 @@ def test_worker_state_tells_dead_reused_and_foreign_pids(tmp_path):
 
 
 def test_lost_trial_on_the_journal_is_failed_and_retried_once(tmp_path):
-    config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=2))
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path, n_trials=2))
     storage = str(tmp_path / "j.log")
     study = sweeps.create_study(config, sweep_storage.open_storage(storage))
     lost = _running_trial(study, {**sweeps.process_record(0), "pid": _dead_pid(), "start_ticks": None})
@@ -423,7 +427,7 @@ def test_lost_trial_on_the_journal_is_failed_and_retried_once(tmp_path):
 def test_worker_at_the_cap_recovers_a_trial_lost_meanwhile(tmp_path):
     # a stand-in whose first call leaves a RUNNING trial of a dead worker behind, as a worker
     # killed beside this one does: this worker must retry it, not stop at the cap
-    config = sweeps.load_sweep_config(sweep_dict(tmp_path, n_trials=2))
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path, n_trials=2))
     storage = str(tmp_path / "j.log")
     dead = {**sweeps.process_record(0), "pid": _dead_pid(), "start_ticks": None}
     lost = []
@@ -442,7 +446,7 @@ def test_worker_at_the_cap_recovers_a_trial_lost_meanwhile(tmp_path):
 
 def test_restarted_study_with_old_run_folders_is_one_clear_error(tmp_path):
     path = write_sweep(tmp_path, n_trials=1)
-    config = sweeps.load_sweep_config(path)
+    config = sweep_config.load_sweep_config(path)
     storage = tmp_path / "runs" / "smoke" / "optuna.journal"
     sweeps.run_worker(config, str(storage), create=True, train_fn=StandIn(lambda hp, s: 0.5), progress=False)
     storage.unlink()  # the study is deleted, its run folders stay
@@ -480,7 +484,8 @@ def test_report_of_a_missing_study_creates_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
     # a journal that exists but holds another study: named, and nothing written
     storage = str(tmp_path / "j.log")
-    sweeps.create_study(sweeps.load_sweep_config(sweep_dict(tmp_path)), sweep_storage.open_storage(storage))
+    config = sweep_config.load_sweep_config(sweep_dict(tmp_path))
+    sweeps.create_study(config, sweep_storage.open_storage(storage))
     with pytest.raises(ValueError, match=r"no study 'nosuch' in .*j\.log; it holds \['smoke'\]"):
         sweep_report.write_report("nosuch", storage, tmp_path / "results")
     assert not (tmp_path / "results").exists()
@@ -523,9 +528,11 @@ def test_rdb_worker_needs_the_study_created(tmp_path, postgres_url):
 
 _AT_ONCE = """
 import sys, time
-from agents import sweep_storage, sweeps
+from agents.tuning import config as sweep_config
+from agents.tuning import storage as sweep_storage
+from agents.tuning import sweeps
 url, start_at, path = sys.argv[1], float(sys.argv[2]), sys.argv[3]
-config = sweeps.load_sweep_config(path)
+config = sweep_config.load_sweep_config(path)
 while time.time() < start_at:  # every process past its imports, then all at the same moment
     pass
 sweeps.create_study(config, sweep_storage.open_storage(url, config.heartbeat))

@@ -25,7 +25,6 @@ from script_module import load_script
 import agents.training
 import meso_gym  # noqa: F401
 from agents import config, run_files
-from agents.curves import read_scalars
 from agents.ppo_agent import PPOAgent, load_ppo_agent
 from agents.signals import stop_run
 from agents.training import (
@@ -38,6 +37,7 @@ from agents.training import (
     read_normalizer,
     train,
 )
+from agents.training.curves import read_scalars
 from meso_gym.action_frames import GoalFrameAction, GoalFrameCodec
 from meso_gym.envs import ENV_ID
 from meso_gym.schema import ConfigError, field_docs
@@ -252,15 +252,16 @@ def test_the_schemas_defaults_are_sb3s():
 
 
 def test_agents_and_configs_do_not_import_the_trainer():
-    """The agents read run folders with agents.config and agents.run_files only."""
-    for name in ("ppo_agent", "run_files", "config", "sweep_config"):
+    """The agents read run folders with agents.config and agents.run_files only (a module of
+    agents/training/ would load the trainer, its package)."""
+    for name in ("ppo_agent", "run_files", "config", "tuning/config"):
         imported = set()
         for node in ast.walk(ast.parse((ROOT / "agents" / f"{name}.py").read_text())):
             if isinstance(node, ast.Import):
                 imported |= {alias.name for alias in node.names}
             elif isinstance(node, ast.ImportFrom):
                 imported |= {node.module} | {f"{node.module}.{alias.name}" for alias in node.names}
-        assert "agents.training" not in imported, name
+        assert not {m for m in imported if m == "agents.training" or m.startswith("agents.training.")}, name
 
 
 def test_the_old_names_stay_importable_from_the_trainer():

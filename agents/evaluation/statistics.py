@@ -1,9 +1,10 @@
 """The benchmark's statistics: each cell's summary (:func:`summarize`), exact McNemar
 tests with Holm–Bonferroni (:func:`pairwise_mcnemar`), the train × test matrix and the
-spread over training seeds."""
+spread over training seeds; the Wilson interval (:func:`wilson`) of the evaluation scripts."""
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Sequence
 
@@ -13,16 +14,26 @@ from scipy.stats import binomtest
 import meso_gym  # noqa: F401  (registers the env)
 from agents.evaluation.runner import Cell
 from agents.registry import KINDS, PPO_KINDS, load_agent, parse_spec
-from agents.stats import wilson
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
 
 __all__ = [
-    "mcnemar_exact", "holm", "summarize", "errored_cell", "pairwise_mcnemar", "train_test_matrix",
+    "wilson", "mcnemar_exact", "holm", "summarize", "errored_cell", "pairwise_mcnemar", "train_test_matrix",
     "seed_spread", "spread", "check_agents_load"
 ]
 
 
 # ---- statistics ----------------------------------------------------------------------------
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval (95 % for the default ``z``) of a binomial proportion."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
 def mcnemar_exact(b: int, c: int) -> float:
     """Two-sided exact McNemar p-value of ``b`` and ``c`` discordant pairs
     (``binomtest(b, b + c, 0.5)``); 1 when there are none."""

@@ -2,10 +2,10 @@
 
 The cluster, its checked workers and the sending of tasks are :mod:`agents.distributed`'s
 (split from it so that each module is one concern; the training campaign is
-:mod:`agents.distributed_training`'s).
+:mod:`agents.training.distributed`'s).
 
 **The benchmark** (:func:`run_cells_distributed`): the cells' episodes go out in *shards*, a
-seed range of one cell each, which a worker runs with :func:`agents.benchmark.run_chunk`,
+seed range of one cell each, which a worker runs with :func:`agents.evaluation.runner.run_chunk`,
 the function the local process pool runs, so a seed gives the same row either way. A
 shard's size is ``--chunk-size`` episodes, or by default aims at :data:`SHARD_TARGET_S`
 seconds of work from the episode times of the cell's (else its agent's) finished shards,
@@ -14,7 +14,7 @@ arrives, one CSV per shard under ``CELLS/shards/<cell>/`` (written atomically, a
 file is); a client that stops, by an error, a signal or a crash, starts again from the
 stored shards and sends only the seeds still missing. When every seed of a cell is in, its
 rows are assembled in seed order into ``CELLS/<cell file>`` exactly as the local run stores
-them (:func:`agents.benchmark.write_rows`), and its shards are deleted.
+them (:func:`agents.evaluation.runner.write_rows`), and its shards are deleted.
 
 **Faults.** A worker that dies while it runs a shard (killed, its machine gone) loses
 nothing: the scheduler runs the shard again on another accepted worker, and the client
@@ -22,10 +22,10 @@ stores each shard once, when its result arrives. A shard whose workers died more
 Dask's ``distributed.scheduler.allowed-failures`` times (3) in a row, an exception in a
 worker outside an agent's episode (the env, the warm-up, the check), or no accepted worker
 for :data:`agents.distributed.NO_WORKER_S` seconds is a
-:class:`~agents.benchmark.HarnessError`: the run stops, the stored shards and cells kept.
+:class:`~agents.evaluation.episodes.HarnessError`: the run stops, the stored shards and cells kept.
 
 **Warm-up.** Before its first shard a worker loads and warms up every agent of the run
-(:func:`agents.benchmark.warm_up_agents`, with one numba thread: the compile, or the load of
+(:func:`agents.evaluation.runner.warm_up_agents`, with one numba thread: the compile, or the load of
 numba's on-disk cache, and torch's start), once per worker process; its seconds come back
 with that shard and are reported per worker, apart from the episodes' own times.
 """
@@ -44,7 +44,6 @@ from typing import Any
 from agents.distributed import (
     NO_WORKER_S,
     WorkerPool,
-    _bm,
     _Dispatch,
     _task_error,
     _worker_address,
@@ -76,33 +75,34 @@ MAX_SHARD = 250
 _WARMED: set[str] = set()
 """Per worker process: the agents warmed up (:func:`run_shard`)."""
 _AGENT_PRINTS: dict[str, str] = {}
-"""Per worker process: :func:`agents.benchmark.agent_fingerprint` by spec."""
+"""Per worker process: :func:`agents.evaluation.runner.agent_fingerprint` by spec."""
 
 
 def run_shard(cell, seeds: Sequence[int], expected: dict, warm_cells: Sequence) -> dict:
     """The task of one shard on a worker: check the worker (:func:`check_worker`) and the
     cell's agent fingerprint there, warm up the run's agents the first time
-    (``warm_cells``: one cell per agent), then :func:`agents.benchmark.run_chunk`, with one
+    (``warm_cells``: one cell per agent), then :func:`agents.evaluation.runner.run_chunk`, with one
     thread. Returns ``rows``, ``worker``, ``host``, ``warm_up_s`` (0 after the first
     shard) and ``run_s`` (the episodes' wall time)."""
-    bm = _bm()
+    from agents.evaluation.episodes import HarnessError
+    from agents.evaluation.runner import agent_fingerprint, run_chunk, warm_up_agents
     check_worker(expected)
     if cell.fingerprint:
         if cell.agent not in _AGENT_PRINTS:
-            _AGENT_PRINTS[cell.agent] = bm.agent_fingerprint(cell.agent)
+            _AGENT_PRINTS[cell.agent] = agent_fingerprint(cell.agent)
         if _AGENT_PRINTS[cell.agent] != cell.fingerprint:
-            raise bm.HarnessError(f"worker {_worker_address()}: agent {cell.agent!r} differs from the "
-                                  f"client's (fingerprint {_AGENT_PRINTS[cell.agent]}, the client's "
-                                  f"{cell.fingerprint}: other model files on that machine?)")
+            raise HarnessError(f"worker {_worker_address()}: agent {cell.agent!r} differs from the "
+                               f"client's (fingerprint {_AGENT_PRINTS[cell.agent]}, the client's "
+                               f"{cell.fingerprint}: other model files on that machine?)")
     one_thread()
     warm_up_s = 0.0
     todo = [c for c in warm_cells if c.agent not in _WARMED]
     if todo:
-        warm_up_s = bm.warm_up_agents(todo, log=lambda message: None, threads=1)
+        warm_up_s = warm_up_agents(todo, log=lambda message: None, threads=1)
         _WARMED.update(c.agent for c in todo)
         one_thread()  # torch, loaded by a PPO agent's warm-up
     t0 = time.perf_counter()
-    rows = bm.run_chunk(cell, list(seeds))
+    rows = run_chunk(cell, list(seeds))
     return {"rows": rows, "worker": _worker_address(), "host": socket.gethostname(),
             "warm_up_s": warm_up_s, "run_s": time.perf_counter() - t0}
 
@@ -124,7 +124,7 @@ def stored_shards(cell, cells_dir: Path) -> dict[int, list[dict]]:
     """The stored shards of ``cell`` by first seed, each one that holds exactly the seeds its
     name says, of this cell, not overlapping one before it (others are left out: their
     seeds run again)."""
-    bm = _bm()
+    from agents.evaluation.runner import read_cell
     folder = shard_dir(cell, cells_dir)
     if not folder.is_dir():
         return {}
@@ -139,7 +139,7 @@ def stored_shards(cell, cells_dir: Path) -> dict[int, list[dict]]:
     for first, n, path in sorted(found):
         span = range(first, first + n)
         try:
-            rows = bm.read_cell(path)
+            rows = read_cell(path)
         except (OSError, ValueError, KeyError):
             continue
         if (n < 1 or [r["seed"] for r in rows] != list(span) or not seeds.issuperset(span)
@@ -206,16 +206,17 @@ class _Shards:
     def store(self, cell, seeds: Sequence[int], rows: list[dict]) -> bool:
         """Store a shard's rows (its file written atomically); returns whether every seed of
         the cell is now stored."""
-        bm = _bm()
+        from agents.evaluation.episodes import HarnessError
+        from agents.evaluation.runner import write_rows
         if [r["seed"] for r in rows] != list(seeds):
-            raise bm.HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: a worker returned "
-                                  f"the rows of seeds {[r['seed'] for r in rows][:5]}... for {seeds[0]}-"
-                                  f"{seeds[-1]}")
+            raise HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: a worker returned "
+                               f"the rows of seeds {[r['seed'] for r in rows][:5]}... for {seeds[0]}-"
+                               f"{seeds[-1]}")
         try:
-            bm.write_rows(shard_path(cell, self.cells_dir, seeds), rows)
+            write_rows(shard_path(cell, self.cells_dir, seeds), rows)
         except OSError as exc:
-            raise bm.HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: storing its shard "
-                                  f"in {self.cells_dir} failed: {exc!r}") from exc
+            raise HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: storing its shard "
+                               f"in {self.cells_dir} failed: {exc!r}") from exc
         self.stored[cell][seeds[0]] = rows
         self._learn(cell, rows)
         return self.complete(cell)
@@ -226,18 +227,19 @@ class _Shards:
     def assemble(self, cell) -> list[dict]:
         """Write the cell's file from its shards, in seed order, as the local run writes
         it, and read it back as a resumed run would; delete the shards."""
-        bm = _bm()
+        from agents.evaluation.episodes import EPISODE_FIELDS, HarnessError
+        from agents.evaluation.runner import stored_rows, write_rows
         rows = sorted((r for rows in self.stored[cell].values() for r in rows), key=lambda r: r["seed"])
         try:
-            bm.write_rows(self.cells_dir / cell.filename,
-                          [{k: r[k] for k in bm.EPISODE_FIELDS} for r in rows])
-            stored = bm.stored_rows(cell, self.cells_dir)
+            write_rows(self.cells_dir / cell.filename,
+                       [{k: r[k] for k in EPISODE_FIELDS} for r in rows])
+            stored = stored_rows(cell, self.cells_dir)
         except OSError as exc:
-            raise bm.HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: storing it in "
-                                  f"{self.cells_dir} failed: {exc!r}") from exc
+            raise HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: storing it in "
+                               f"{self.cells_dir} failed: {exc!r}") from exc
         if stored is None:
-            raise bm.HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: its assembled file "
-                                  "does not hold exactly its seeds")
+            raise HarnessError(f"cell {cell.agent} / {cell.test_set} / {cell.init}: its assembled file "
+                               "does not hold exactly its seeds")
         shutil.rmtree(shard_dir(cell, self.cells_dir), ignore_errors=True)
         del self.stored[cell]
         return stored
@@ -246,11 +248,11 @@ class _Shards:
 def _stored_cells(cells: Sequence, cells_dir: Path, log: Callable[[str], None]) -> tuple[dict, list]:
     """The rows of the cells already stored in ``cells_dir`` (by cell) and the other cells,
     to run; a stored cell's shards, left by a stop after the cell, are deleted."""
-    bm = _bm()
+    from agents.evaluation.runner import stored_rows
     results: dict = {}
     pending = []
     for cell in cells:
-        rows = bm.stored_rows(cell, cells_dir)
+        rows = stored_rows(cell, cells_dir)
         if rows is None:
             pending.append(cell)
         else:
@@ -276,7 +278,7 @@ def run_cells_distributed(cells: Sequence, cells_dir: Path, scheduler: str, chun
                           progress: bool = True, log: Callable[[str], None] = print, desc: str = "benchmark",
                           info: dict | None = None, wait_workers_s: float = 60.0,
                           no_worker_s: float = NO_WORKER_S) -> dict:
-    """Rows of every cell, as :func:`agents.benchmark.run_cells` returns them: stored cells
+    """Rows of every cell, as :func:`agents.evaluation.runner.run_cells` returns them: stored cells
     read back, the others run in shards on the Dask cluster at ``scheduler`` (an address,
     or ``local:N``) and stored (module docstring).
 

@@ -35,7 +35,7 @@ Each key is a field of a schema (:mod:`meso_gym.schema`) that documents it:
 and pruners' settings by ``type`` (:data:`SAMPLERS`, :data:`PRUNERS`) and the
 distributions of ``search_space`` (:data:`DISTRIBUTIONS`). :func:`load_sweep_config`
 checks every key, then what holds across keys and the base with each searched key at the
-ends of its range; how a study runs on the result is :mod:`agents.sweeps`'.
+ends of its range; how a study runs on the result is :mod:`agents.tuning.sweeps`'.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ __all__ = [
 if TYPE_CHECKING:
     import optuna
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUTPUT_DIR = "runs/sweeps"
 """Where trials write their run folders, and the default journal file's folder."""
 LABEL = "sweep config key"

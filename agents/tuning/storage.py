@@ -9,8 +9,8 @@ an advisory lock of the database (:data:`SCHEMA_LOCK_KEY`), so they happen one p
 a time; on other databases a collision (an ``IntegrityError``, a table that "already
 exists") is retried after a short random backoff.
 
-Split from :mod:`agents.sweeps` (the study, its workers and trials) so that each module is
-one concern: the workers, the report (:mod:`agents.sweep_report`) and ``scripts/sweep.py``
+Split from :mod:`agents.tuning.sweeps` (the study, its workers and trials) so that each module is
+one concern: the workers, the report (:mod:`agents.tuning.report`) and ``scripts/sweep.py``
 open their storage here.
 """
 
@@ -27,7 +27,7 @@ from typing import Any
 
 import optuna
 
-from agents.sweep_config import DEFAULT_OUTPUT_DIR
+from agents.tuning.config import DEFAULT_OUTPUT_DIR
 
 __all__ = [
     "JOURNAL_NAME",

@@ -9,6 +9,9 @@ checkpoint, or starts it afresh when it stopped before one.
 Evaluation runs ``episodes`` single-env episodes on the fixed seeds
 ``seed_start + i`` with the deterministic policy and the normalizer frozen; those seeds
 are far from the training seeds (``seed + i`` per sub-env) and from the benchmark's.
+
+Beside the trainer, this package holds its learning curve (:mod:`agents.training.curves`)
+and the training campaign on a Dask cluster (:mod:`agents.training.distributed`).
 """
 
 from __future__ import annotations
@@ -43,7 +46,6 @@ from agents.config import (  # noqa: F401  (the names scripts import from here)
     read_yaml,
     wrapper_specs,
 )
-from agents.curves import plot_learning_curve
 from agents.run_files import (  # noqa: F401  (the names scripts import from here)
     NORMALIZER_FIELDS,
     RUN_FILES,
@@ -52,6 +54,7 @@ from agents.run_files import (  # noqa: F401  (the names scripts import from her
     read_normalizer,
 )
 from agents.signals import clear_stop, signals_deferred, stop_requested
+from agents.training.curves import plot_learning_curve
 from meso_gym.task import angle_error_pi_rad
 
 __all__ = [

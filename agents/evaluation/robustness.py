@@ -25,11 +25,11 @@ its cells are the benchmark's ``paper`` cells.
 ``in_range`` (:func:`in_range`) says whether ``value`` lies in the agent's design set
 (:func:`design_range`: its training set for PPO, the set a planner is built for).
 
-The machinery is the benchmark's (:mod:`agents.benchmark`): :func:`~agents.benchmark.run_episode`
-plays each episode, :class:`~agents.benchmark.Cell` names and stores cells (one CSV per
+The machinery is the benchmark's (:mod:`agents.evaluation`): :func:`~agents.evaluation.episodes.run_episode`
+plays each episode, :class:`~agents.evaluation.runner.Cell` names and stores cells (one CSV per
 cell under ``DIR/cells/``; a rerun skips stored cells), agents are loaded and warmed up
-by :func:`~agents.benchmark.prepare`, worker processes start with the benchmark's
-initializer, and a :class:`~agents.benchmark.HarnessError` stops the run. Only the env
+by :func:`~agents.evaluation.runner.prepare`, worker processes start with the benchmark's
+initializer, and a :class:`~agents.evaluation.episodes.HarnessError` stops the run. Only the env
 of a cell is built here (:func:`make_sweep_env`), as the benchmark's ``make_env`` knows
 named test sets only.
 """
@@ -49,7 +49,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-import agents.benchmark as bm
+from agents.evaluation.episodes import ENV_IDS, PYMUNK_SUFFIX, check_inits
+from agents.evaluation.runner import Cell, agent_fingerprint, run_cells, write_rows
+from agents.evaluation.statistics import _agent_order, spread, summarize
 from agents.registry import PPO_KINDS, parse_spec
 from meso_gym.envs import ENV_ID_V2
 from meso_gym.uncertainty import PARAM_FIELDS, UncertaintySet, load_uncertainty_set
@@ -163,7 +165,7 @@ class PinParams(gym.Wrapper):
 
 def make_sweep_env(parameter: str, value: float, init: str = "paper", env_id: str = ENV_ID_V2,
                    engine: str = "quasi-static") -> gym.Env:
-    """The env of one axis value (as :func:`agents.benchmark.make_env` builds a test set's:
+    """The env of one axis value (as :func:`agents.evaluation.episodes.make_env` builds a test set's:
     no trajectories recorded), wrapped in :class:`PinParams` where the axis pins a parameter."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; valid are {', '.join(ENGINES)}")
@@ -249,11 +251,11 @@ def in_range(spec: str, parameter: str, value: float) -> bool | None:
 # ---- cells --------------------------------------------------------------------------------------
 def value_label(parameter: str, value: float, engine: str = "quasi-static") -> str:
     """A cell's ``test_set`` name: ``mu=0.4``, ``scale=2@pymunk``."""
-    return f"{parameter}={value:g}" + (bm.PYMUNK_SUFFIX if engine == "pymunk" else "")
+    return f"{parameter}={value:g}" + (PYMUNK_SUFFIX if engine == "pymunk" else "")
 
 
 @dataclass(frozen=True)
-class SweepCell(bm.Cell):
+class SweepCell(Cell):
     """A benchmark cell whose test set is one axis value (``test_set`` is its
     :func:`value_label`)."""
 
@@ -264,7 +266,7 @@ class SweepCell(bm.Cell):
     @property
     def base_test_set(self) -> str:
         """The benchmark's test set this value's env varies."""
-        return BASE_SET + (bm.PYMUNK_SUFFIX if self.engine == "pymunk" else "")
+        return BASE_SET + (PYMUNK_SUFFIX if self.engine == "pymunk" else "")
 
     def env_key(self) -> tuple:
         return (self.env_id, self.parameter, self.value, self.init, self.engine)
@@ -275,23 +277,23 @@ class SweepCell(bm.Cell):
 
 
 def sweep_fingerprint(spec: str) -> str:
-    """:func:`agents.benchmark.agent_fingerprint` with the source of the code that builds a
+    """:func:`agents.evaluation.runner.agent_fingerprint` with the source of the code that builds a
     value's env and plays its episodes here: a stored cell is reused only while neither the
     agent, the env nor the way a value is built changed (the report's code may)."""
     source = "".join(inspect.getsource(f) for f in (_check_value, sweep_uncertainty, PinParams,
                                                      make_sweep_env, SweepCell))
-    return hashlib.sha256(bm.agent_fingerprint(spec).encode() + source.encode()).hexdigest()[:10]
+    return hashlib.sha256(agent_fingerprint(spec).encode() + source.encode()).hexdigest()[:10]
 
 
 def make_sweep_cells(agents: Sequence[str], grid: Mapping[str, Sequence[float]], init: str, episodes: int,
                      seed_start: int, env_id: str = ENV_ID_V2, engine: str = "quasi-static",
                      ) -> list[SweepCell]:
     """Every axis value × agent, in that order (names and values checked)."""
-    if env_id not in bm.ENV_IDS.values():
-        raise ValueError(f"unknown env {env_id!r}; valid are {', '.join(bm.ENV_IDS.values())}")
+    if env_id not in ENV_IDS.values():
+        raise ValueError(f"unknown env {env_id!r}; valid are {', '.join(ENV_IDS.values())}")
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; valid are {', '.join(ENGINES)}")
-    (init,) = bm.check_inits([init])
+    (init,) = check_inits([init])
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if seed_start < 0:
@@ -312,11 +314,11 @@ def make_sweep_cells(agents: Sequence[str], grid: Mapping[str, Sequence[float]],
 
 def run_sweep(cells: Sequence[SweepCell], cells_dir: Path, workers: int = 1, chunk_size: int | None = None,
               progress: bool = True, log: Callable[[str], None] = print) -> dict[SweepCell, list[dict]]:
-    """Rows of every cell: :func:`agents.benchmark.run_cells` itself (stored cells read back,
+    """Rows of every cell: :func:`agents.evaluation.runner.run_cells` itself (stored cells read back,
     the others run by chunks of episodes, in ``workers`` spawned processes when more than
     one, and stored when complete), each cell on its own env (:meth:`SweepCell.make_env`)."""
-    return bm.run_cells(cells, cells_dir, workers=workers, chunk_size=chunk_size, progress=progress,
-                        log=log, desc="robustness")
+    return run_cells(cells, cells_dir, workers=workers, chunk_size=chunk_size, progress=progress,
+                     log=log, desc="robustness")
 
 
 # ---- statistics and outputs -------------------------------------------------------------------
@@ -328,9 +330,9 @@ SUMMARY_KEYS = ("agent", "parameter", "value", "in_range", "design_set", "engine
 
 
 def summarize_cell(cell: SweepCell, rows: Sequence[dict]) -> dict:
-    """A cell's entry (:data:`SUMMARY_KEYS`): :func:`agents.benchmark.summarize`'s counts,
+    """A cell's entry (:data:`SUMMARY_KEYS`): :func:`agents.evaluation.statistics.summarize`'s counts,
     the axis value and whether it lies in the agent's design set."""
-    s = {**bm.summarize(cell, rows), "parameter": cell.parameter, "value": cell.value,
+    s = {**summarize(cell, rows), "parameter": cell.parameter, "value": cell.value,
          "in_range": in_range(cell.agent, cell.parameter, cell.value), "design_set": design_set(cell.agent),
          "engine": cell.engine, "env_id": cell.env_id}
     return {k: s[k] for k in SUMMARY_KEYS}
@@ -352,7 +354,7 @@ def ppo_seed_medians(summary: Sequence[dict]) -> list[dict]:
         if len(seeds_per_set[kind, train]) < 2:
             continue
         out.append({"agent": f"{kind}:{train}", "train_set": train, "parameter": parameter,
-                    "value": value, **bm.spread(rates)})
+                    "value": value, **spread(rates)})
     return out
 
 
@@ -375,7 +377,7 @@ def design_ranges(agents: Sequence[str], parameters: Sequence[str]) -> dict[str,
 
 def agent_order(agent: str) -> tuple:
     """The report's order: the planners and baselines, then PPO (the benchmark's order within)."""
-    return (parse_spec(agent)[0] in PPO_KINDS, bm._agent_order(agent))
+    return (parse_spec(agent)[0] in PPO_KINDS, _agent_order(agent))
 
 
 def _pct(s: dict, v1: bool) -> str:
@@ -505,6 +507,6 @@ def write_outputs(out: Path, results: Mapping[SweepCell, list[dict]], meta: dict
             _plot_axis(doc, p, out / f"{p}.png")
             doc["plots"].append(f"{p}.png")
     (out / "summary.json").write_text(json.dumps(doc, indent=1) + "\n")
-    bm.write_rows(out / "episodes.csv.gz", [row for rows in results.values() for row in rows])
+    write_rows(out / "episodes.csv.gz", [row for rows in results.values() for row in rows])
     (out / "report.md").write_text("\n".join(report_lines(doc)) + "\n")
     return doc

@@ -2,8 +2,8 @@
 
 What :func:`write_report` writes (``trials.csv``, ``trials.md``, ``best_config.yaml``, the
 plots and ``README.md``) is read from the study alone, from any machine that reaches its
-storage; running the study (the objective, pruning, workers) is :mod:`agents.sweeps`',
-opening its storage :mod:`agents.sweep_storage`'. Split from them so that each module is
+storage; running the study (the objective, pruning, workers) is :mod:`agents.tuning.sweeps`',
+opening its storage :mod:`agents.tuning.storage`'. Split from them so that each module is
 one concern.
 """
 
@@ -21,9 +21,9 @@ import optuna
 import yaml
 from optuna.trial import TrialState
 
-from agents.sweep_config import Param, _store, apply_params
-from agents.sweep_storage import is_rdb_url, open_storage, safe_url
-from agents.sweeps import WORKER_STATES, worker_state
+from agents.tuning.config import Param, _store, apply_params
+from agents.tuning.storage import is_rdb_url, open_storage, safe_url
+from agents.tuning.sweeps import WORKER_STATES, worker_state
 
 __all__ = ["trial_rows", "running_trials", "best_config", "write_report"]
 

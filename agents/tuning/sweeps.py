@@ -1,8 +1,8 @@
 """Training config sweeps on Optuna: objective, pruning, storage, workers.
 
 A sweep config (``configs/sweeps/<name>.yaml``) names a base training config and what to
-vary in its env-id block; its format, schema and checks are :mod:`agents.sweep_config`'s
-(:func:`load_sweep_config`, imported here).
+vary in its env-id block; its format, schema and checks are :mod:`agents.tuning.config`'s
+(:func:`~agents.tuning.config.load_sweep_config`).
 
 **The objective** of a trial (maximized) is
 
@@ -46,7 +46,7 @@ its worker is alive. Ctrl-C (or SIGTERM) marks the trial in progress FAIL and qu
 retry at once, so running the same command again continues the study.
 
 **Workers started all at once** on a fresh database take turns creating Optuna's tables
-and the study (:mod:`agents.sweep_storage`, where a study is stored).
+and the study (:mod:`agents.tuning.storage`, where a study is stored).
 
 **Run folders** belong to the study's trials: a worker refuses to start when
 ``<output_dir>/<study>/`` holds a ``trial_<n>`` folder that the study has no trial for (left
@@ -69,17 +69,8 @@ import numpy as np
 import optuna
 from optuna.trial import TrialState
 
-from agents.sweep_config import (  # noqa: F401  (the names scripts and tests use from here)
-    DEFAULT_OUTPUT_DIR,
-    REPO_ROOT,
-    Param,
-    SweepConfig,
-    apply_params,
-    load_sweep_config,
-    parse_param,
-    set_dotted,
-)
-from agents.sweep_storage import _creating, is_rdb_url, open_storage, safe_url
+from agents.tuning.config import SweepConfig, apply_params
+from agents.tuning.storage import _creating, is_rdb_url, open_storage, safe_url
 
 __all__ = [
     "COUNTED_STATES", "SweepInterrupted", "worker_id", "process_record", "WORKER_STATES",
@@ -266,7 +257,7 @@ def create_study(config: SweepConfig, storage, name: str | None = None) -> optun
         )
         return _check_study(study, config)
 
-    # several processes creating it at once take turns (agents.sweep_storage)
+    # several processes creating it at once take turns (agents.tuning.storage)
     url = storage.url if isinstance(storage, optuna.storages.RDBStorage) else ""
     return _creating(url, make)
 

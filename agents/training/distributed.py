@@ -2,7 +2,7 @@
 
 The cluster, its checked workers and the sending of tasks are :mod:`agents.distributed`'s
 (split from it so that each module is one concern; the benchmark is
-:mod:`agents.distributed_benchmark`'s).
+:mod:`agents.evaluation.distributed`'s).
 
 **Training** (:func:`run_training_distributed`): each run (set, seed) is one task, which runs
 ``scripts/train.py`` in a child process of the worker (one numba thread, one torch thread,
