@@ -38,7 +38,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from meso_gym.physics import fixed_step
+from meso_gym.physics import contact, fixed_step
 from meso_gym.physics.event_driven import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
 from meso_gym.physics.model import ModelParams, dtp_tips, dtp_top_from_bottom, long_edge_point
 from meso_gym.physics.simulator import probe_tips
@@ -62,7 +62,7 @@ def kernel_args(pose, params: ModelParams, pusher_um, *, speed_um_s: float, dura
 
 
 def call(kernel, push: dict, step_um: float, record_um: float = RECORD_UM,
-         solver: int = fixed_step.SOLVER_MODES, keep_records: bool = True):
+         solver: int = contact.SOLVER_MODES, keep_records: bool = True):
     """Run ``kernel`` (either kernel, or :func:`push_kernel_ode_stats`) on ``push``."""
     (q0, tips, present, vel, duration), (mu, inv_rho2, half_l, half_w) = push["args"]
     return kernel(q0, tips, present, vel, duration, step_um, record_um, mu, inv_rho2, half_l, half_w,
@@ -76,7 +76,7 @@ def _push(kind: str, pose, params, pusher, speed, travel_um, arrangement, stp=No
 
 
 def _gap(pose, params: ModelParams, point) -> float:
-    return fixed_step._contact(pose[0], pose[1], pose[2], point[0], point[1], 0.5 * params.length,
+    return contact.tip_geometry(pose[0], pose[1], pose[2], point[0], point[1], 0.5 * params.length,
                             0.5 * params.width)[0]
 
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from meso_gym.physics import fixed_step
+from meso_gym.physics import contact, fixed_step
 from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point
 from meso_gym.physics.simulator import DEFAULT_STEP_UM, simulate_push
 
@@ -105,7 +105,7 @@ def breakdown(p: ModelParams, rng: np.random.Generator, n: int = 2000):
     vel = np.zeros((3, 2))
     vel[0] = (-SPEED_UM_S, 0.0)
     args = (np.asarray(kw["pose"]), tips0, present, vel, PUSH_UM / SPEED_UM_S, DEFAULT_STEP_UM, 25.0,
-            p.mu, p.e_x / p.e_theta_um2, p.length / 2, p.width / 2, fixed_step.SOLVER_MODES)
+            p.mu, p.e_x / p.e_theta_um2, p.length / 2, p.width / 2, contact.SOLVER_MODES)
     t0 = time.perf_counter()
     for _ in range(n):
         fixed_step.push_kernel(*args)

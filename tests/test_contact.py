@@ -186,3 +186,96 @@ def test_rate_wrenches_equal_the_step_wrenches_to_rounding():
         np.testing.assert_array_equal(a[ROW_WN], b[ROW_WN])
         np.testing.assert_allclose(a[ROW_WT, :3], b[ROW_WT, :3], rtol=0, atol=1e-12 * 800)
         assert b[ROW_WT, 2] == pytest.approx(rx * nx + ry * ny, abs=1e-9)
+
+
+# ---- a tip against the part ---------------------------------------------------------------
+def _segment_oracle(part, tip, half_l, half_w):
+    """The signed distance, normal into the part and contact arm of a tip against the
+    rectangle, from its four edges as segments (numpy projections, world frame)."""
+    x, y, th = part
+    c, s = np.cos(th), np.sin(th)
+    R = np.array([[c, -s], [s, c]])
+    corners = [R @ np.array(v) + (x, y) for v in
+               ((half_l, half_w), (-half_l, half_w), (-half_l, -half_w), (half_l, -half_w))]
+    best = None
+    for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
+        t = np.clip(np.dot(tip - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        foot = a + t * (b - a)
+        d = np.linalg.norm(tip - foot)
+        if best is None or d < best[0]:
+            best = (d, foot)
+    local = R.T @ (tip - (x, y))
+    inside = abs(local[0]) < half_l and abs(local[1]) < half_w
+    d, foot = best
+    normal = (foot - tip) / d if not inside else (tip - foot) / d  # into the part
+    return (-d if inside else d), normal, foot - (x, y)
+
+
+def test_tip_geometry_matches_the_edges_as_segments():
+    rng = np.random.default_rng(7)
+    half_l, half_w = 600.0, 250.0
+    for _ in range(300):
+        part = (rng.uniform(-500, 500), rng.uniform(-500, 500), rng.uniform(-np.pi, np.pi))
+        tip = np.array(part[:2]) + rng.uniform(-900, 900, 2)
+        gap, nx, ny, rx, ry = contact.tip_geometry(*part, *tip, half_l, half_w)
+        want_gap, want_n, want_r = _segment_oracle(part, tip, half_l, half_w)
+        assert gap == pytest.approx(want_gap, abs=1e-9)
+        if abs(gap) > 1e-6:
+            np.testing.assert_allclose([nx, ny], want_n, atol=1e-9)
+            np.testing.assert_allclose([rx, ry], want_r, atol=1e-8)
+        c, s = np.cos(part[2]), np.sin(part[2])
+        assert contact.tip_geometry_cs(part[0], part[1], c, s, *tip, half_l, half_w) == (gap, nx, ny, rx, ry)
+
+
+# ---- the contact problem of one time step -----------------------------------------------
+_GEO, _TIP = contact.ROWS, contact.ROWS + contact.MAX_CONTACTS  # the test's workspace rows
+_INC, _MODE = contact.INT_ROWS, contact.INT_ROWS + 1
+
+
+def _step_workspace(rng, present):
+    """Three tip slots on a 1200 × 500 µm part at the origin: each on a random boundary
+    point, 0–3 µm off it, moving 2 µm/s towards the part's centre with some spread."""
+    cw = np.zeros((_TIP + contact.MAX_CONTACTS, 2 * contact.MAX_CONTACTS))
+    ci = np.zeros((_MODE + 1, 2 * contact.MAX_CONTACTS), np.int64)
+    for i in range(contact.MAX_CONTACTS):
+        ang = rng.uniform(-np.pi, np.pi)
+        foot = np.array([600.0 * np.cos(ang), 250.0 * np.sin(ang)])
+        foot = np.clip(foot * 2.0, [-600, -250], [600, 250])
+        out = foot / np.linalg.norm(foot)
+        tip = foot + out * rng.uniform(0.0, 3.0)
+        vel = -out * 2.0 + rng.uniform(-0.5, 0.5, 2)
+        cw[_GEO + i, :5] = contact.tip_geometry(0.0, 0.0, 0.0, *tip, 600.0, 250.0)
+        cw[_TIP + i, :5] = (*tip, *vel, 1.0 if present[i] else 0.0)
+        ci[_MODE, i] = rng.integers(0, 4)
+    return cw, ci
+
+
+@pytest.mark.parametrize("solver", [contact.SOLVER_MODES, contact.SOLVER_LEMKE])
+def test_step_contacts_take_the_tips_in_reach_and_solve_their_lcp(solver):
+    """The contacts of a step are the present tips within reach (every present tip with
+    ``all_tips``), in slot order; its forces satisfy the frictional contact conditions,
+    and it finds a solution exactly when the brute-force enumeration of the assembled
+    LCP does."""
+    rng = np.random.default_rng(40 + solver)
+    n = 4 * contact.MAX_CONTACTS
+    work = (np.zeros((n, n)), np.zeros(n), np.zeros((n, 2 * n + 2)), np.zeros(n, np.int64), np.zeros(n))
+    mu, inv_rho2, hs, tol = 0.33, 4e-6, 1.0, 1e-10
+    solved = 0
+    for trial in range(60):
+        present = rng.random(contact.MAX_CONTACTS) < 0.8
+        cw, ci = _step_workspace(rng, present)
+        reach = rng.uniform(0.5, 3.5)
+        all_tips = trial % 4 == 0
+        ok, k, failed = contact.solve_step_contacts(cw, ci, _GEO, _TIP, _INC, _MODE, all_tips, hs, reach,
+                                                    mu, inv_rho2, solver, tol, np.inf, *work,
+                                                    trial % 2 == 0)
+        want = [i for i in range(contact.MAX_CONTACTS)
+                if present[i] and (all_tips or cw[_GEO + i, 0] < reach)]
+        assert list(ci[_INC, :k]) == want
+        assert failed in (0, 1) and (failed == 0 or solver == contact.SOLVER_LEMKE)
+        M, q = _standard_lcp(cw, k, mu)
+        assert ok == (k == 0 or bool(enumerate_lcp(M, q)))
+        if ok and k:
+            solved += 1
+            _conditions_hold(cw, k, mu, 1e-8)
+    assert solved > 20

@@ -42,7 +42,7 @@ import pytest
 from closed_forms import eq1, one_point_contacts
 from script_module import load_script
 
-from meso_gym.physics import fixed_step
+from meso_gym.physics import contact, fixed_step
 from meso_gym.physics.batch_simulator import modes_from_mask
 from meso_gym.physics.event_driven import STAT_NAMES, push_kernel_ode, push_kernel_ode_stats
 from meso_gym.physics.model import ModelParams, dtp_top_from_bottom, long_edge_point, rotation
@@ -324,7 +324,7 @@ def test_the_lemke_solver_gives_the_same_pushes(bench):
     pushes = [p for p in bench.paper_primitives(2, seed=4) if bench._start_ok(p)]
     for push in pushes:
         a = bench.call(push_kernel_ode, push, 2.0)
-        b = bench.call(push_kernel_ode, push, 2.0, solver=fixed_step.SOLVER_LEMKE)
+        b = bench.call(push_kernel_ode, push, 2.0, solver=contact.SOLVER_LEMKE)
         assert a[8] == b[8]
         np.testing.assert_allclose(b[2][-1], a[2][-1], atol=1e-6)
 

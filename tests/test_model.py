@@ -8,7 +8,7 @@ import numpy as np
 import pymunk
 import pytest
 
-from meso_gym.physics import fixed_step
+from meso_gym.physics import contact
 from meso_gym.physics.model import (
     ModelParams,
     dtp_tips,
@@ -65,7 +65,7 @@ def test_long_edge_point_lies_on_the_edge():
     p = ModelParams()
     pose = np.array([10.0, -20.0, 1.1])
     point = long_edge_point(pose, 200.0, p)
-    gap = fixed_step._contact(*pose, *point, p.length / 2, p.width / 2)[0]
+    gap = contact.tip_geometry(*pose, *point, p.length / 2, p.width / 2)[0]
     assert abs(gap) < 1e-9
 
 
@@ -80,7 +80,7 @@ def test_contact_geometry_against_pymunk():
         shape = pymunk.Poly(body, [tuple(c) for c in corners])
         shape.cache_bb()  # a shape outside a space needs its world geometry computed
         tip = pose[:2] + rng.uniform(-1200, 1200, size=2)
-        gap, nx, ny, rx, ry = fixed_step._contact(*pose, *tip, p.length / 2, p.width / 2)
+        gap, nx, ny, rx, ry = contact.tip_geometry(*pose, *tip, p.length / 2, p.width / 2)
         info = shape.point_query(tuple(tip))
         assert gap == pytest.approx(info.distance, abs=1e-6)
         np.testing.assert_allclose(pose[:2] + np.array([rx, ry]), np.array(info.point), atol=1e-6)

@@ -16,8 +16,9 @@ import numpy as np
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
+from meso_gym.physics.contact import tip_geometry_cs
 from meso_gym.physics.event_driven import push_kernel_ode
-from meso_gym.physics.fixed_step import _MAX_TIPS, _contact_cs, push_kernel
+from meso_gym.physics.fixed_step import _MAX_TIPS, push_kernel
 
 INTEGRATOR_FIXED = None
 """The fixed-step kernel, :func:`~meso_gym.physics.fixed_step.push_kernel`. It is ``None``, not a
@@ -143,7 +144,7 @@ def contact_travel_um(q0, tips0, tip_present, tip_vel, duration_s, half_l, half_
                 tip_speed = math.hypot(tip_vel[j, i, 0], tip_vel[j, i, 1])
                 speed = max(speed, tip_speed)
                 if tip_speed > 0.0:
-                    gap = _contact_cs(q0[j, 0], q0[j, 1], c, s, tips0[j, i, 0], tips0[j, i, 1],
+                    gap = tip_geometry_cs(q0[j, 0], q0[j, 1], c, s, tips0[j, i, 0], tips0[j, i, 1],
                                       half_l[j], half_w[j])[0]
                     nearest = min(nearest, gap)
         travel[j] = max(0.0, speed * duration_s[j] - max(nearest, 0.0))

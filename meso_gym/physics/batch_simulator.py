@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from meso_gym.physics import batch, fixed_step
+from meso_gym.physics import batch, contact, fixed_step
 from meso_gym.physics.model import ModelParams, dtp_bottom_offset_um
 from meso_gym.physics.simulator import (
     ARRANGEMENTS,
@@ -329,7 +329,7 @@ def simulate_rows(poses, param_rows, pushers_um, codes, stp_um, speed_um_s, dura
     out, _, _, _, offsets = _push_arrays(
         q0, np.ascontiguousarray(param_rows, dtype=float), np.ascontiguousarray(pushers_um, dtype=float),
         codes, np.ascontiguousarray(stp_um, dtype=float), speed_um_s, duration_s, _MINUS_X[0],
-        _MINUS_X[1], _MINUS_X_NORM, step_um, record_um, fixed_step.SOLVER_MODES,
+        _MINUS_X[1], _MINUS_X_NORM, step_um, record_um, contact.SOLVER_MODES,
         INTEGRATORS[integrator], parallel, records)
     return _push_batch(out, offsets, records, None, None)
 
@@ -401,7 +401,7 @@ def run_tip_batch(q0, rows, tips, present, velocity, duration, step_um, record_u
     status = out[1]
     for j in np.flatnonzero(status == fixed_step.STATUS_BAD_START):  # nothing ran for it
         for slot in np.flatnonzero(present[j]):
-            gap = fixed_step._contact(q0[j, 0], q0[j, 1], q0[j, 2], tips[j, slot, 0], tips[j, slot, 1],
+            gap = contact.tip_geometry(q0[j, 0], q0[j, 1], q0[j, 2], tips[j, slot, 0], tips[j, slot, 1],
                                    half_l[j], half_w[j])[0]
             if gap < -fixed_step.START_TOLERANCE_UM:
                 raise ValueError(f"push {j}: tip {TIP_NAMES[slot]} at {tips[j, slot].tolist()} µm "

@@ -32,17 +32,26 @@ event-driven integrator keeps these rows at the top of its own workspace.
 
 from __future__ import annotations
 
+import math
+
 import numba
 
 from meso_gym.physics.lcp import LCP_SOLVED, lemke_into
 
 __all__ = [
     "COMPLIANCE", "ROW_A", "ROW_S", "ROW_QN", "ROW_QT", "ROW_PN", "ROW_PT", "ROW_RHS", "ROW_WN",
-    "ROW_WT", "ROWS", "IROW_MODES", "IROW_IDX", "INT_ROWS", "MAX_CONTACTS", "set_wrenches",
+    "ROW_WT", "ROWS", "IROW_MODES", "IROW_IDX", "INT_ROWS", "MAX_CONTACTS", "SOLVER_MODES",
+    "SOLVER_LEMKE", "closest_local", "tip_geometry_cs", "tip_geometry", "set_wrenches",
     "set_rate_wrenches", "set_step_contact", "step_mode", "delassus", "gauss_solve",
     "solve_mode_set", "residuals", "consistent", "try_modes", "search_modes", "solve_lemke",
-    "body_motion",
+    "body_motion", "solve_step_contacts",
 ]
+
+SOLVER_MODES = 0
+"""The step solver: the complete mode search (:func:`search_modes`), the fast path."""
+SOLVER_LEMKE = 1
+"""The step solver: Lemke (:func:`solve_lemke`), the reference, falling back to the mode
+search where it fails or solves only through the compliance."""
 
 COMPLIANCE = 1e-8
 """Relative contact compliance ``ε`` (dimensionless; scaled impulses are in µm): it makes
@@ -76,6 +85,45 @@ INT_ROWS = 2
 
 _JIT = dict(cache=True, error_model="numpy", _nrt=False)
 _INLINE = dict(cache=True, error_model="numpy", _nrt=False, inline="always")
+
+
+# ---- a tip against the part ---------------------------------------------------------------
+@numba.njit(**_INLINE)
+def closest_local(px, py, half_l, half_w):
+    """The rectangle ``|x| ≤ half_l, |y| ≤ half_w`` (µm) against a tip at part-frame
+    ``(px, py)``: ``(gap, olx, oly, cx, cy)``, the signed distance (µm, negative inside),
+    the outward normal of the nearest feature and the closest point on the boundary
+    (part frame). Inside, the nearest face (the long one on a tie)."""
+    cx = min(max(px, -half_l), half_l)
+    cy = min(max(py, -half_w), half_w)
+    ex, ey = px - cx, py - cy
+    d = math.sqrt(ex * ex + ey * ey)
+    if d > 0.0:
+        return d, ex / d, ey / d, cx, cy
+    mx, my = half_l - abs(px), half_w - abs(py)
+    if mx < my:
+        olx = 1.0 if px >= 0.0 else -1.0
+        return -mx, olx, 0.0, half_l * olx, cy
+    oly = 1.0 if py >= 0.0 else -1.0
+    return -my, 0.0, oly, cx, half_w * oly
+
+
+@numba.njit(**_INLINE)
+def tip_geometry_cs(x, y, c, s, tx, ty, half_l, half_w):
+    """A tip at ``(tx, ty)`` against the part at ``(x, y)`` (µm) with ``cos θ = c``,
+    ``sin θ = s``: ``(gap_um, nx, ny, rx, ry)``, the signed distance (negative inside),
+    the contact normal from the tip into the part and the contact point relative to the
+    part's centre, in world coordinates (:func:`closest_local` turned into the world).
+    One ``(c, s)`` pair serves every tip at a pose, so every tip sees the same bits."""
+    dx, dy = tx - x, ty - y
+    gap, olx, oly, cx, cy = closest_local(c * dx + s * dy, -s * dx + c * dy, half_l, half_w)
+    return gap, -(c * olx - s * oly), -(s * olx + c * oly), c * cx - s * cy, s * cx + c * cy
+
+
+@numba.njit(**_INLINE)
+def tip_geometry(x, y, th, tx, ty, half_l, half_w):
+    """:func:`tip_geometry_cs` of the part at angle ``th`` (rad)."""
+    return tip_geometry_cs(x, y, math.cos(th), math.sin(th), tx, ty, half_l, half_w)
 
 
 @numba.njit(**_INLINE)
@@ -367,3 +415,54 @@ def body_motion(cw, k, inv_rho2):
         v1 += cw[ROW_WN + a, 1] * pn + cw[ROW_WT + a, 1] * pt
         v2 += (cw[ROW_WN + a, 2] * pn + cw[ROW_WT + a, 2] * pt) * inv_rho2
     return v0, v1, v2
+
+
+# ---- the contact problem of one time step -----------------------------------------------
+@numba.njit(**_INLINE)
+def solve_step_contacts(cw, ci, geo_row, tip_row, inc_irow, mode_irow, all_tips, hs, reach,
+                        mu, inv_rho2, solver, tol, jam_pen, M, qv, T, basis, z, closed_form):
+    """The contact problem of one time step of ``hs`` (s), as both integrators pose it.
+
+    The tips are :data:`MAX_CONTACTS` slots in the caller's workspace rows: tip slot ``i``
+    has its geometry at the step's start in ``cw[geo_row + i, :5]`` (gap µm, normal into
+    the part, contact arm, as :func:`tip_geometry` gives), its velocity (µm/s) in
+    ``cw[tip_row + i, 2:4]`` and its presence in ``cw[tip_row + i, 4]`` (0: absent), and
+    its mode of the last step in ``ci[mode_irow, i]``. The contacts are the present tips
+    within ``reach`` (µm) of the part, or all present tips with ``all_tips``; contact
+    ``a``'s tip slot goes to ``ci[inc_irow, a]``. With ``solver`` :data:`SOLVER_LEMKE`,
+    Lemke first (``M``, ``qv``, ``T``, ``basis``, ``z`` its work arrays), a solution whose
+    compliance alone sinks a tip deeper than ``jam_pen`` (µm) rejected; then, or with
+    :data:`SOLVER_MODES`, the mode search from the last modes (``closed_form``: see
+    :func:`solve_mode_set`).
+
+    :returns: ``(ok, k, lemke_failed)``: whether the step has a solution (the forces in
+        ``cw``'s ``ROW_PN``/``ROW_PT``), its ``k`` contacts, and 1 when Lemke failed and
+        the search was used (0 otherwise).
+    """
+    k = 0
+    for i in range(MAX_CONTACTS):
+        if cw[tip_row + i, 4] == 0.0:
+            continue
+        g = cw[geo_row + i, 0]
+        if g < reach or all_tips:
+            ci[inc_irow, k] = i
+            set_step_contact(cw, k, g, cw[geo_row + i, 1], cw[geo_row + i, 2], cw[geo_row + i, 3],
+                             cw[geo_row + i, 4], cw[tip_row + i, 2] * hs, cw[tip_row + i, 3] * hs)
+            k += 1
+    delassus(cw, k, inv_rho2)  # of the scaled impulses (µm), with compliance
+    ok = k == 0
+    lemke_failed = 0
+    if k > 0:
+        if solver == SOLVER_LEMKE:
+            ok = solve_lemke(cw, k, mu, M, qv, T, basis, z)
+            if ok:
+                for a in range(k):
+                    if COMPLIANCE * cw[ROW_PN, a] > jam_pen:
+                        ok = False  # a compliant solution through a jam
+            if not ok:
+                lemke_failed = 1
+        if not ok:
+            for a in range(k):
+                ci[IROW_MODES, a] = ci[mode_irow, ci[inc_irow, a]]
+            ok = search_modes(cw, ci, k, mu, tol, jam_pen, closed_form)
+    return ok, k, lemke_failed

@@ -98,15 +98,16 @@ from meso_gym.physics import contact
 from meso_gym.physics.contact import (
     COMPLIANCE,
     body_motion,
+    closest_local,
     delassus,
     gauss_solve,
     residuals,
     search_modes,
     set_rate_wrenches,
-    set_step_contact,
-    solve_lemke,
     solve_mode_set,
+    solve_step_contacts,
     step_mode,
+    tip_geometry,
 )
 from meso_gym.physics.fixed_step import (
     _MAX_TIPS,
@@ -115,11 +116,9 @@ from meso_gym.physics.fixed_step import (
     MODE_NONE,
     MODE_SLIDE,
     MODE_STICK,
-    SOLVER_LEMKE,
     STATUS_BAD_START,
     STATUS_DONE,
     STATUS_JAMMED,
-    _contact,
     _max_tip_speed,
     _record_arrays,
     _starts_inside,
@@ -260,24 +259,6 @@ def _tableau():
 
 
 @numba.njit(**_FAST_INLINE)
-def _closest_local(px, py, half_l, half_w):
-    """:func:`meso_gym.physics.fixed_step._contact` in the part frame: ``(gap, olx, oly, cx, cy)``,
-    the signed distance (µm), the outward normal and the closest point (part frame)."""
-    cx = min(max(px, -half_l), half_l)
-    cy = min(max(py, -half_w), half_w)
-    ex, ey = px - cx, py - cy
-    d = math.sqrt(ex * ex + ey * ey)
-    if d > 0.0:
-        return d, ex / d, ey / d, cx, cy
-    mx, my = half_l - abs(px), half_w - abs(py)
-    if mx < my:
-        olx = 1.0 if px >= 0.0 else -1.0
-        return -mx, olx, 0.0, half_l * olx, cy
-    oly = 1.0 if py >= 0.0 else -1.0
-    return -my, 0.0, oly, cx, half_w * oly
-
-
-@numba.njit(**_FAST_INLINE)
 def _edge_local(px, py, half_l, half_w, edge):
     """A tip at part-frame ``(px, py)`` against one edge of the rectangle, extended as a
     line (``edge`` 0 +x, 1 −x, 2 +y, 3 −y): ``(gap, olx, oly, cx, cy, margin)``, the
@@ -346,7 +327,7 @@ def _rhs(t, slot, ws, iw, mu, inv_rho2, half_l, half_w):
             gap, olx, oly, cx, cy, marg = _edge_local(px, py, half_l, half_w, iw[_IEDGE, i])
             ws[o + _MARG, i] = marg
         else:
-            gap, olx, oly, cx, cy = _closest_local(px, py, half_l, half_w)
+            gap, olx, oly, cx, cy = closest_local(px, py, half_l, half_w)
         nx = -(c * olx - s * oly)
         ny = -(s * olx + c * oly)
         rx = c * cx - s * cy
@@ -458,7 +439,7 @@ def _rate_modes(t, ws, iw, mu, inv_rho2, half_l, half_w, speed):
         tx = ws[_WTIP + i, 0] + vx * t
         ty = ws[_WTIP + i, 1] + vy * t
         if iw[_IMODE, i] == 0:
-            gap, _, _, _, _ = _contact(ws[_WQ, 0], ws[_WQ, 1], ws[_WQ, 2], tx, ty, half_l, half_w)
+            gap, _, _, _, _ = tip_geometry(ws[_WQ, 0], ws[_WQ, 1], ws[_WQ, 2], tx, ty, half_l, half_w)
             if gap >= TOUCH_TOL_UM:
                 continue
             iw[_IEDGE, i] = _edge_of(ws[_WQ, 0], ws[_WQ, 1], ws[_WQ, 2], tx, ty, half_l, half_w)
@@ -583,9 +564,9 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
     reach = 4.0 * speed * hs + 1.0
     for i in range(_MAX_TIPS):
         if ws[_WTIP + i, 4] != 0.0:
-            g, nx, ny, rx, ry = _contact(ws[_WQ, 0], ws[_WQ, 1], ws[_WQ, 2],
-                                         ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t0,
-                                         ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t0, half_l, half_w)
+            g, nx, ny, rx, ry = tip_geometry(ws[_WQ, 0], ws[_WQ, 1], ws[_WQ, 2],
+                                             ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t0,
+                                             ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t0, half_l, half_w)
             r = _WGEO + i
             ws[r, 0], ws[r, 1], ws[r, 2], ws[r, 3], ws[r, 4] = g, nx, ny, rx, ry
     ok = True
@@ -594,31 +575,10 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
     dq1 = 0.0
     dq2 = 0.0
     for attempt in range(2):
-        k = 0
-        for i in range(_MAX_TIPS):
-            if ws[_WTIP + i, 4] == 0.0:
-                continue
-            r = _WGEO + i
-            g, nx, ny, rx, ry = ws[r, 0], ws[r, 1], ws[r, 2], ws[r, 3], ws[r, 4]
-            if g < reach or attempt == 1:
-                iw[_IINC, k] = i
-                set_step_contact(ws, k, g, nx, ny, rx, ry, ws[_WTIP + i, 2] * hs, ws[_WTIP + i, 3] * hs)
-                k += 1
-        delassus(ws, k, inv_rho2)
-        ok = k == 0
-        if k > 0:
-            if solver == SOLVER_LEMKE:
-                ok = solve_lemke(ws, k, mu, M, qv, T, basis, z)
-                if ok:
-                    for a in range(k):
-                        if COMPLIANCE * ws[_WPN, a] > jam_pen:
-                            ok = False
-                if not ok:
-                    fallbacks += 1
-            if not ok:
-                for a in range(k):
-                    iw[_IKM, a] = iw[_IMODE, iw[_IINC, a]]
-                ok = search_modes(ws, iw, k, mu, tol, jam_pen, True)
+        ok, k, failed = solve_step_contacts(ws, iw, _WGEO, _WTIP, _IINC, _IMODE, attempt == 1, hs,
+                                            reach, mu, inv_rho2, solver, tol, jam_pen, M, qv, T,
+                                            basis, z, True)
+        fallbacks += failed
         if not ok:
             break
         dq0, dq1, dq2 = body_motion(ws, k, inv_rho2)
@@ -633,9 +593,9 @@ def _lcp_step(t0, hs, ws, iw, mu, inv_rho2, half_l, half_w, solver, speed, tol, 
                 if iw[_IINC, a2] == i:
                     included = True
             if not included:
-                g, _, _, _, _ = _contact(ws[_WQ, 0] + dq0, ws[_WQ, 1] + dq1, ws[_WQ, 2] + dq2,
-                                         ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t1,
-                                         ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t1, half_l, half_w)
+                g, _, _, _, _ = tip_geometry(ws[_WQ, 0] + dq0, ws[_WQ, 1] + dq1, ws[_WQ, 2] + dq2,
+                                             ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t1,
+                                             ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t1, half_l, half_w)
                 if g < 0.0:
                     redo = True
         if not redo:
@@ -795,7 +755,7 @@ def _gap_dip(t, h, radius, speed, ws, iw, half_l, half_w):
                 break
             _dense(h, sg, ws)
             tt = t + sg * h
-            gap, _, _, _, _ = _contact(ws[_WY, 0], ws[_WY, 1], ws[_WY, 2],
+            gap, _, _, _, _ = tip_geometry(ws[_WY, 0], ws[_WY, 1], ws[_WY, 2],
                                        ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * tt,
                                        ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * tt, half_l, half_w)
             g = gap - floor
@@ -1017,7 +977,7 @@ def _short_step(t, duration_s, h_micro, h_jam_min, hs_cap, step_um, ws, iw, stat
     for i in range(_MAX_TIPS):  # end the step where a tip lands
         if ws[_WTIP + i, 4] == 0.0 or iw[_IMODE, i] != 0:
             continue
-        gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t,
+        gap, nx, ny, rx, ry = tip_geometry(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t,
                                        ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t, half_l, half_w)
         vx = ws[_WTIP + i, 2] - (ws[o0 + _QD, 0] - ws[o0 + _QD, 2] * ry)
         vy = ws[_WTIP + i, 3] - (ws[o0 + _QD, 1] + ws[o0 + _QD, 2] * rx)
@@ -1105,7 +1065,7 @@ def _close_segment(t1, first, event_rec, end_s, rec_dt, keep_records, ws, iw, n_
         if smodes[i] != MODE_NONE:  # the segment end's forces, as _put stores them
             max_force = max(max_force, ws[o0 + _LN, i])
         if ws[_WTIP + i, 4] != 0.0:
-            gap, _, _, _, _ = _contact(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t1,
+            gap, _, _, _, _ = tip_geometry(q[0], q[1], q[2], ws[_WTIP + i, 0] + ws[_WTIP + i, 2] * t1,
                                        ws[_WTIP + i, 1] + ws[_WTIP + i, 3] * t1, half_l, half_w)
             max_pen = max(max_pen, -gap)
     changed = first

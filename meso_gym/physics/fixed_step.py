@@ -17,9 +17,10 @@ forces, and changes the motion by ``ε`` relative (10⁻⁸).
 Two solvers for the same LCP (:mod:`meso_gym.physics.contact`, shared with the event-driven
 integrator):
 
-* ``SOLVER_MODES`` (fast path): the complete mode search,
+* :data:`~meso_gym.physics.contact.SOLVER_MODES` (fast path): the complete mode search,
   :func:`meso_gym.physics.contact.search_modes`, the previous step's modes tried first.
-* ``SOLVER_LEMKE`` (reference): :func:`meso_gym.physics.contact.solve_lemke` at every step. Lemke
+* :data:`~meso_gym.physics.contact.SOLVER_LEMKE` (reference):
+  :func:`meso_gym.physics.contact.solve_lemke` at every step. Lemke
   can end on a ray where a solution exists (seen with a separated contact whose tip slides
   past); such steps fall back to the complete mode search and are counted
   (``lemke_fallback_steps``), so a test can tell pure-Lemke runs from the rest.
@@ -50,11 +51,10 @@ from meso_gym.physics.contact import (
     ROW_PN,
     ROW_PT,
     body_motion,
-    delassus,
-    search_modes,
-    set_step_contact,
-    solve_lemke,
+    solve_step_contacts,
     step_mode,
+    tip_geometry,
+    tip_geometry_cs,
 )
 
 JAM_PENETRATION = 1e-4
@@ -62,8 +62,6 @@ JAM_PENETRATION = 1e-4
 deeper than this fraction of the probe's travel in that step (0.2 nm for 2 µm steps;
 ordinary pushes sink ~1e-8 of it) is a jam, not a solution of the rigid model."""
 
-SOLVER_MODES = 0
-SOLVER_LEMKE = 1
 
 MODE_NONE = 0
 """Tip not touching the part (separated, or absent)."""
@@ -78,52 +76,18 @@ STATUS_BAD_START = 2
 """A tip starts inside the part (deeper than :data:`START_TOLERANCE_UM`); nothing ran."""
 START_TOLERANCE_UM = 1e-6
 
-_MAX_TIPS = 3
+_MAX_TIPS = contact.MAX_CONTACTS
+"""Tip slots: the DTP's top and bottom tips and the STP."""
+_GEO_ROW = contact.ROWS
+"""Float workspace rows ``_GEO_ROW + i``: tip slot ``i``'s geometry at the step's start
+(gap, normal, arm), the rows :func:`~meso_gym.physics.contact.solve_step_contacts` reads."""
+_TIP_ROW = _GEO_ROW + _MAX_TIPS
+"""Float workspace rows ``_TIP_ROW + i``: tip slot ``i``'s start (µm), velocity (µm/s)
+and presence (1/0)."""
+_INC_IROW, _MODE_IROW = contact.INT_ROWS, contact.INT_ROWS + 1
+"""Int workspace rows: each contact's tip slot, and each tip slot's mode of the last step."""
 _NONE_SEEN = (1 << 0) | (1 << 3) | (1 << 6)
 """``modes_seen`` of a push with no step: every tip slot in :data:`MODE_NONE`."""
-
-
-@numba.njit(cache=True, inline="always")
-def _contact(x, y, th, tx, ty, half_l, half_w):
-    """Closest feature of the rectangle to tip (tx, ty).
-
-    Returns ``(gap_um, nx, ny, rx, ry)``: signed distance (negative inside), the contact
-    normal pointing from the tip into the part, and the contact point on the part
-    relative to its centre, all in world coordinates.
-    """
-    return _contact_cs(x, y, math.cos(th), math.sin(th), tx, ty, half_l, half_w)
-
-
-@numba.njit(cache=True, inline="always")
-def _contact_cs(x, y, c, s, tx, ty, half_l, half_w):
-    """:func:`_contact` with the part's ``cos θ`` and ``sin θ`` given: one pair serves
-    every tip at a pose (the same values, so the same bits)."""
-    dx, dy = tx - x, ty - y
-    px = c * dx + s * dy
-    py = -s * dx + c * dy
-    cx = min(max(px, -half_l), half_l)
-    cy = min(max(py, -half_w), half_w)
-    ex, ey = px - cx, py - cy
-    d = math.sqrt(ex * ex + ey * ey)
-    if d > 0.0:
-        gap = d
-        olx, oly = ex / d, ey / d
-    else:
-        mx, my = half_l - abs(px), half_w - abs(py)
-        if mx < my:
-            gap = -mx
-            olx, oly = (1.0 if px >= 0.0 else -1.0), 0.0
-            cx = half_l * olx
-        else:
-            gap = -my
-            olx, oly = 0.0, (1.0 if py >= 0.0 else -1.0)
-            cy = half_w * oly
-    # outward normal in world, contact normal into the part is its negative
-    nx = -(c * olx - s * oly)
-    ny = -(s * olx + c * oly)
-    rx = c * cx - s * cy
-    ry = s * cx + c * cy
-    return gap, nx, ny, rx, ry
 
 
 @numba.njit(cache=True)
@@ -150,7 +114,7 @@ def _starts_inside(q, tips0, tip_present, half_l, half_w):
     """Whether a present tip starts deeper than :data:`START_TOLERANCE_UM` inside the part."""
     for i in range(_MAX_TIPS):
         if tip_present[i]:
-            gap, _, _, _, _ = _contact(q[0], q[1], q[2], tips0[i, 0], tips0[i, 1], half_l, half_w)
+            gap, _, _, _, _ = tip_geometry(q[0], q[1], q[2], tips0[i, 0], tips0[i, 1], half_l, half_w)
             if gap < -START_TOLERANCE_UM:
                 return True
     return False
@@ -179,7 +143,7 @@ def _step_length(q, tips0, tip_present, tip_vel, geo, geo_valid, prev_tip_mode, 
     for i in range(_MAX_TIPS):
         if tip_present[i]:
             if not geo_valid:  # each tip's contact geometry at the step's start
-                gap, nx, ny, rx, ry = _contact(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
+                gap, nx, ny, rx, ry = tip_geometry(q[0], q[1], q[2], tips0[i, 0] + tip_vel[i, 0] * t0,
                                                tips0[i, 1] + tip_vel[i, 1] * t0, half_l, half_w)
                 geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
             gap = geo[i, 0]
@@ -238,32 +202,12 @@ def _solve_step(q, tips0, tip_present, tip_vel, geo, geo_new, geo_new_known, pre
     c_new = s_new = 0.0
     for attempt in range(2):
         # contacts: tips near the part (all tips if the first try let a far one in)
-        k = 0
-        for i in range(_MAX_TIPS):
-            if not tip_present[i]:
-                continue
-            gap, nx, ny, rx, ry = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
-            if gap < reach or attempt == 1:
-                inc_tip[k] = i
-                nrm[k, 0], nrm[k, 1] = nx, ny
-                set_step_contact(cw, k, gap, nx, ny, rx, ry, tip_vel[i, 0] * hs, tip_vel[i, 1] * hs)
-                k += 1
-        delassus(cw, k, inv_rho2)  # of the scaled impulses (µm), with compliance
-
-        ok = k == 0
-        if k > 0:
-            if solver == SOLVER_LEMKE:
-                ok = solve_lemke(cw, k, mu, lcp_M, lcp_q, lcp_T, lcp_basis, lcp_z)
-                if ok:
-                    for a in range(k):
-                        if COMPLIANCE * cw[ROW_PN, a] > jam_pen:
-                            ok = False  # a compliant solution through a jam
-                if not ok:
-                    fallbacks += 1
-            if not ok:
-                for a in range(k):
-                    ci[contact.IROW_MODES, a] = prev_tip_mode[inc_tip[a]]
-                ok = search_modes(cw, ci, k, mu, tol, jam_pen, False)
+        ok, k, failed = solve_step_contacts(cw, ci, _GEO_ROW, _TIP_ROW, _INC_IROW, _MODE_IROW,
+                                            attempt == 1, hs, reach, mu, inv_rho2, solver, tol,
+                                            jam_pen, lcp_M, lcp_q, lcp_T, lcp_basis, lcp_z, False)
+        fallbacks += failed
+        for a in range(k):
+            nrm[a, 0], nrm[a, 1] = geo[inc_tip[a], 1], geo[inc_tip[a], 2]
         if not ok:
             break
 
@@ -284,9 +228,9 @@ def _solve_step(q, tips0, tip_present, tip_vel, geo, geo_new, geo_new_known, pre
                 if inc_tip[a2] == i:
                     included = True
             if not included:
-                gap, nx, ny, rx, ry = _contact_cs(q[0] + dq0, q[1] + dq1, c_new, s_new,
-                                                  tips0[i, 0] + tip_vel[i, 0] * t1,
-                                                  tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
+                gap, nx, ny, rx, ry = tip_geometry_cs(q[0] + dq0, q[1] + dq1, c_new, s_new,
+                                                      tips0[i, 0] + tip_vel[i, 0] * t1,
+                                                      tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
                 geo_new[i, 0], geo_new[i, 1], geo_new[i, 2] = gap, nx, ny
                 geo_new[i, 3], geo_new[i, 4] = rx, ry
                 geo_new_known[i] = True
@@ -333,7 +277,7 @@ def _advance_geometry(q, c_pose, s_pose, tips0, tip_present, tip_vel, t1, geo, g
                 for f in range(5):
                     geo[i, f] = geo_new[i, f]
             else:
-                gap, nx, ny, rx, ry = _contact_cs(q[0], q[1], c_pose, s_pose,
+                gap, nx, ny, rx, ry = tip_geometry_cs(q[0], q[1], c_pose, s_pose,
                                                   tips0[i, 0] + tip_vel[i, 0] * t1,
                                                   tips0[i, 1] + tip_vel[i, 1] * t1, half_l, half_w)
                 geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = gap, nx, ny, rx, ry
@@ -392,21 +336,47 @@ def _store_record(r, t1, q, dq0, dq1, dq2, hs, step_modes, k, inc_tip, cw, nrm, 
 
 
 @numba.njit(cache=True)
-def push_kernel(
-    q0,
-    tips0,
-    tip_present,
-    tip_vel,
-    duration_s,
-    step_um,
-    record_um,
-    mu,
-    inv_rho2,
-    half_l,
-    half_w,
-    solver,
-    keep_records=True,
-):
+def _workspace(tips0, tip_present, tip_vel):
+    """A push's work arrays: the float and int workspaces of the contact problem
+    (:mod:`meso_gym.physics.contact`'s rows, then the tips' geometry rows
+    :data:`_GEO_ROW` and rows :data:`_TIP_ROW` filled from ``tips0``, ``tip_vel`` and
+    ``tip_present``; the int rows :data:`_INC_IROW` and :data:`_MODE_IROW`), the contact
+    normals and Lemke's work arrays ``(M, q, T, basis, z)``."""
+    cw = np.zeros((_TIP_ROW + _MAX_TIPS, 2 * _MAX_TIPS))
+    ci = np.zeros((_MODE_IROW + 1, 2 * _MAX_TIPS), np.int64)
+    for i in range(_MAX_TIPS):
+        cw[_TIP_ROW + i, 0], cw[_TIP_ROW + i, 1] = tips0[i, 0], tips0[i, 1]
+        cw[_TIP_ROW + i, 2], cw[_TIP_ROW + i, 3] = tip_vel[i, 0], tip_vel[i, 1]
+        cw[_TIP_ROW + i, 4] = 1.0 if tip_present[i] else 0.0
+    n_lcp = 4 * _MAX_TIPS
+    return (cw, ci, np.zeros((_MAX_TIPS, 2)), np.zeros((n_lcp, n_lcp)), np.zeros(n_lcp),
+            np.zeros((n_lcp, 2 * n_lcp + 2)), np.zeros(n_lcp, np.int64), np.zeros(n_lcp))
+
+
+@numba.njit(cache=True)
+def _first_step_at_start(rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal):
+    """Record 0 (t = 0) carries the first step's modes, forces and velocity, which record 1
+    holds."""
+    rec_qdot[0] = rec_qdot[1]
+    rec_modes[0] = rec_modes[1]
+    rec_pn[0] = rec_pn[1]
+    rec_pt[0] = rec_pt[1]
+    rec_normal[0] = rec_normal[1]
+
+
+@numba.njit(cache=True)
+def _close_at_jam(n_rec, t0, q, last_modes, rec_t, rec_q, rec_modes):
+    """Close the record at a jam: the last valid pose at ``t0`` (s) and the modes that
+    led there; returns the record's new length."""
+    rec_t[n_rec] = t0
+    rec_q[n_rec] = q
+    rec_modes[n_rec] = last_modes
+    return n_rec + 1
+
+
+@numba.njit(cache=True)
+def push_kernel(q0, tips0, tip_present, tip_vel, duration_s, step_um, record_um, mu, inv_rho2,
+                half_l, half_w, solver, keep_records=True):
     """Simulate one push; see the module docstring. Arrays are µm, s, rad.
 
     ``keep_records=False`` stores only the first two samples and the last (the end, or
@@ -444,19 +414,14 @@ def push_kernel(
         return (n_rec, rec_t[:1], rec_q[:1], rec_qdot[:1], rec_modes[:1], rec_pn[:1],
                 rec_pt[:1], rec_normal[:1], status, 0, max_pen, 0, _NONE_SEEN, max_force)
 
-    inc_tip = np.empty(_MAX_TIPS, np.int64)
-    nrm = np.zeros((_MAX_TIPS, 2))
-    cw = np.zeros((contact.ROWS, 2 * _MAX_TIPS))  # the contact problem (meso_gym.physics.contact)
-    ci = np.zeros((contact.INT_ROWS, 2 * _MAX_TIPS), np.int64)
-    n_lcp = 4 * _MAX_TIPS  # Lemke's work arrays
-    lcp_M, lcp_q, lcp_T = np.zeros((n_lcp, n_lcp)), np.zeros(n_lcp), np.zeros((n_lcp, 2 * n_lcp + 2))
-    lcp_basis, lcp_z = np.zeros(n_lcp, np.int64), np.zeros(n_lcp)
-    geo = np.zeros((_MAX_TIPS, 5))  # per tip at the step's start: gap, normal, arm
+    cw, ci, nrm, lcp_M, lcp_q, lcp_T, lcp_basis, lcp_z = _workspace(tips0, tip_present, tip_vel)
+    geo = cw[_GEO_ROW:_GEO_ROW + _MAX_TIPS]  # per tip at the step's start: gap, normal, arm
+    inc_tip = ci[_INC_IROW]  # each contact's tip slot
+    prev_tip_mode = ci[_MODE_IROW]  # last LCP mode (0..3) of each tip
     geo_valid = False
     geo_new = np.zeros((_MAX_TIPS, 5))  # the left-out tips' geometry at the step's end
     geo_new_known = np.zeros(_MAX_TIPS, np.bool_)
     vq = np.zeros(3)  # the part's velocity over the last step (µm/s, rad/s)
-    prev_tip_mode = np.zeros(_MAX_TIPS, np.int64)  # last LCP mode (0..3) of each tip
     step_modes = np.zeros(_MAX_TIPS, np.int8)
     last_modes = np.zeros(_MAX_TIPS, np.int8)
     step_dt = speed * h
@@ -516,23 +481,13 @@ def push_kernel(
                           rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal)
             n_rec += 1
             since_record = 0.0
-        if step == 0:
-            # record 0 (t = 0) carries the first step's modes, forces and velocity,
-            # stored just above as record 1 (step 0 is always stored)
-            rec_qdot[0] = rec_qdot[1]
-            rec_modes[0] = rec_modes[1]
-            rec_pn[0] = rec_pn[1]
-            rec_pt[0] = rec_pt[1]
-            rec_normal[0] = rec_normal[1]
+        if step == 0:  # step 0 is always stored, as record 1
+            _first_step_at_start(rec_qdot, rec_modes, rec_pn, rec_pt, rec_normal)
         t0 = t1
         step += 1
     steps_done = step
     if status == STATUS_JAMMED and rec_t[n_rec - 1] < t0:
-        # close the record at the jam: the last valid pose, the modes that led there
-        rec_t[n_rec] = t0
-        rec_q[n_rec] = q
-        rec_modes[n_rec] = last_modes
-        n_rec += 1
+        n_rec = _close_at_jam(n_rec, t0, q, last_modes, rec_t, rec_q, rec_modes)
     if seen == 0:  # jammed before any step: the record holds only "none"
         seen = _NONE_SEEN
     return (n_rec, rec_t[:n_rec], rec_q[:n_rec], rec_qdot[:n_rec], rec_modes[:n_rec],

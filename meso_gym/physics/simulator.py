@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meso_gym.physics import batch, fixed_step
+from meso_gym.physics import batch, contact, fixed_step
 from meso_gym.physics.model import ModelParams, dtp_tips
 
 __all__ = [
@@ -38,7 +38,7 @@ __all__ = [
 
 ARRANGEMENTS = ("dtp", "stp", "dtp+stp")
 """Probe arrangements :func:`simulate_push` knows."""
-SOLVERS = {"modes": fixed_step.SOLVER_MODES, "lemke": fixed_step.SOLVER_LEMKE}
+SOLVERS = {"modes": contact.SOLVER_MODES, "lemke": contact.SOLVER_LEMKE}
 """Step solvers: the fast contact-mode solver and the reference Lemke solver."""
 INTEGRATORS = {"fixed": batch.INTEGRATOR_FIXED, "ode": batch.INTEGRATOR_ODE}
 """Push integrators: ``"fixed"``, first-order LCP steps of ``step_um``
@@ -284,7 +284,7 @@ def _check_start(q0: np.ndarray, tips: np.ndarray, present: np.ndarray, half_l: 
                  half_w: float) -> None:
     """Raise ``ValueError`` naming the first present tip that starts inside the part."""
     for slot in np.flatnonzero(present):
-        gap = fixed_step._contact(q0[0], q0[1], q0[2], tips[slot, 0], tips[slot, 1], half_l, half_w)[0]
+        gap = contact.tip_geometry(q0[0], q0[1], q0[2], tips[slot, 0], tips[slot, 1], half_l, half_w)[0]
         if gap < -fixed_step.START_TOLERANCE_UM:
             raise ValueError(f"tip {TIP_NAMES[slot]} at {tips[slot].tolist()} µm starts "
                              f"{-gap:.3g} µm inside the part")
