@@ -1,7 +1,7 @@
 """Pushes per second of the vector envs in every action format, by default and with trajectories.
 
 Issue 26: the vector forms keep no trajectories by default (``record_trajectory=False``),
-and then step through the batched array step (``fast_path``) whatever the action format.
+and then step through the batched array step (``compiled_pushes``) whatever the action format.
 This times, for each vector form and action format, the sub-env pushes per second with
 the default arguments and with ``record_trajectory=True`` (the default before issue 26),
 under uniform random actions, autoresets included. It prints a Markdown table; nothing
@@ -71,7 +71,7 @@ def time_sb3(action_format, record_trajectory: bool | None, args: Args) -> tuple
     def sample():
         return np.stack([vec.action_space.sample() for _ in range(args.num_envs)])
 
-    return time_steps(step, sample, args), vec.fast_path
+    return time_steps(step, sample, args), vec.compiled_pushes
 
 
 def time_gymnasium(record_trajectory: bool | None, args: Args) -> tuple[float, bool]:
@@ -80,7 +80,7 @@ def time_gymnasium(record_trajectory: bool | None, args: Args) -> tuple[float, b
     vec = PegInHoleVectorEnv(num_envs=args.num_envs, uncertainty=args.uncertainty, **kwargs)
     vec.reset(seed=args.seed)
     vec.action_space.seed(args.seed)
-    return time_steps(vec.step, vec.action_space.sample, args), vec.fast_path
+    return time_steps(vec.step, vec.action_space.sample, args), vec.compiled_pushes
 
 
 def main() -> None:

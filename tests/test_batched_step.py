@@ -8,9 +8,9 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from env_oracle import reference
 from lockstep import lockstep, same_start, sampled
 from recording_codec import RecordingCodec
-from reference_env import reference
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import meso_gym  # noqa: F401
@@ -145,14 +145,14 @@ def test_stepping_an_ended_state_set_from_outside_raises_reset_needed():
         fresh.step(np.zeros((2, 5), dtype=np.float32))
 
 
-def test_array_step_leaves_trajectories_and_render_modes_to_the_state_step():
+def test_the_vector_envs_push_in_python_only_with_trajectories_renders_or_pymunk():
     for vector_env in (PegInHoleVecEnv, PegInHoleVectorEnv):
-        assert vector_env(num_envs=2).fast_path  # issue 26: record_trajectory=False by default
+        assert vector_env(num_envs=2).compiled_pushes  # issue 26: record_trajectory=False by default
         assert vector_env(num_envs=2)._episodes is not None
         assert not vector_env(num_envs=2).config.record_trajectory
-        assert not vector_env(num_envs=2, record_trajectory=True).fast_path
-        assert not vector_env(num_envs=2, render_mode="rgb_array").fast_path
-        assert not vector_env(num_envs=2, backend="pymunk").fast_path
+        assert not vector_env(num_envs=2, record_trajectory=True).compiled_pushes
+        assert not vector_env(num_envs=2, render_mode="rgb_array").compiled_pushes
+        assert not vector_env(num_envs=2, backend="pymunk").compiled_pushes
 
 
 @pytest.mark.parametrize("action_format", ["box", "multidiscrete", "goal", "needs-observation"])
@@ -167,7 +167,7 @@ def test_every_action_format_takes_the_fast_path_by_default_with_single_envs_bit
     kwargs = {"uncertainty": "paper", "init": "wide", "max_pushes": 4}
     named = action_format in ("box", "multidiscrete")  # make_codec's names
     ours = PegInHoleVecEnv(num_envs=n, action_format=action_format if named else codec(), **kwargs)
-    assert ours.fast_path
+    assert ours.compiled_pushes
     ref = VecMonitor(DummyVecEnv([lambda: reference(CodecAction(
         gym.make(ENV_ID, record_trajectory=False, **kwargs), codec())) for _ in range(n)]))
     same_start(ours, ref, 6, _same)
@@ -188,7 +188,7 @@ def test_the_gymnasium_vector_env_takes_the_fast_path_by_default_with_single_env
     n = 4
     kwargs = {"uncertainty": "paper", "init": "wide", "max_pushes": 3}
     ours = gym.make_vec(ENV_ID, num_envs=n, **kwargs)
-    assert ours.unwrapped.fast_path
+    assert ours.unwrapped.compiled_pushes
     singles = [reference(gym.make(ENV_ID, record_trajectory=False, **kwargs)) for _ in range(n)]
     obs, infos = ours.reset(seed=9)
     for i, env in enumerate(singles):
@@ -376,9 +376,10 @@ def test_after_pushes_equals_outcome_arrays_and_the_state_update(jam):
     """The compiled outcomes of the array step against ``outcome_arrays`` and the numpy
     update they replace, on poses at the goal, out of view and in between, jammed or
     not, in each jam mode."""
+    from env_oracle import outcome_arrays
+
     from meso_gym.envs.batched import _JAM_CODES
     from meso_gym.envs.config import make_config
-    from meso_gym.envs.core import outcome_arrays
     from meso_gym.envs.step_kernel import after_pushes
     from meso_gym.task import (
         FOV_X_UM,
@@ -507,7 +508,7 @@ def _push_step_set_up(n: int, seed: int, jam: str = "free"):
     from meso_gym.physics.batch_simulator import param_row
     from meso_gym.task import FOV_X_UM, GOAL_POSE
 
-    config = make_config("2x", max_pushes=3, jam=jam)
+    config = make_config("2x", max_pushes=3, jam=jam, record_trajectory=False)
     arrays = EpisodeArrays(config, n)
     rng = np.random.default_rng(seed)
     arrays.true_pose[:] = np.column_stack([rng.uniform(-300, 2000, n), rng.uniform(-600, 600, n),
@@ -662,25 +663,30 @@ def test_a_pending_state_is_built_once_per_step_and_moves_on_with_the_steps():
     assert venv.envs[1].state.pushes == 3 and venv.envs[0].state.pushes == 3
 
 
-@pytest.mark.parametrize("uncertainty, integrator, codec", [
-    ("paper", "fixed", "box"), ("worst", "ode", "goal"), ("4x", "fixed", "goal")])
-def test_single_env_array_step_equals_the_state_functions(uncertainty, integrator, codec):
-    """A single env on its own one-row arrays (what ``gym.make`` gives for the
-    quasi-static backend without trajectories) equals the state functions' path step for
-    step: observations, rewards and flags (types included), infos, states, the
-    generator's position; across episode ends, resets with and without options, a state
-    set from outside, and a step after the end (refused by both)."""
+@pytest.mark.parametrize("uncertainty, integrator, codec, pushes", [
+    ("paper", "fixed", "box", "compiled"), ("worst", "ode", "goal", "compiled"),
+    ("4x", "fixed", "goal", "compiled"), ("4x", "ode", "box", "trajectories"),
+    ("paper", "fixed", "box", "pymunk")])
+def test_single_env_array_step_equals_the_state_functions(uncertainty, integrator, codec, pushes):
+    """A single env on its own one-row arrays equals the state functions' path
+    (``tests/env_oracle.py``) step for step: observations, rewards and flags (types
+    included), infos (the trajectories too, where kept), states, the generator's
+    position; across episode ends, resets with and without options, a state set from
+    outside, and a step after the end (refused by both). The pushes in the one compiled
+    call (quasi-static, no trajectories), or made in Python between its compiled stages
+    (trajectories kept, or the pymunk engine)."""
     uset = load_uncertainty_set("paper").as_worst_case() if uncertainty == "worst" else uncertainty
-    kwargs = {"uncertainty": uset, "init": "wide", "max_pushes": 4, "record_trajectory": False,
-              "integrator": integrator}
+    kwargs = {"uncertainty": uset, "init": "wide", "max_pushes": 4,
+              "record_trajectory": pushes == "trajectories", "integrator": integrator,
+              "backend": "pymunk" if pushes == "pymunk" else "quasi-static"}
     make_codec = GoalFrameCodec if codec == "goal" else FlatBoxCodec
     ours = CodecAction(gym.make(ENV_ID, **kwargs), make_codec())
     ref = reference(CodecAction(gym.make(ENV_ID, **kwargs), make_codec()))
-    assert ours.unwrapped._own_arrays() is not None and ref.unwrapped._own_arrays() is None
+    assert ours.unwrapped._own_arrays().compiled is (pushes == "compiled")
     assert _same(ours.reset(seed=11), ref.reset(seed=11))
     rng = np.random.default_rng(12)
     ends = 0
-    for step in range(60):
+    for step in range(60 if pushes != "pymunk" else 16):
         action = rng.uniform(-1.0, 1.0, size=5).astype(np.float32)
         if step % 2:
             action[2] = rng.uniform(-1.0, -0.5)  # a short push: longer episodes
@@ -708,7 +714,7 @@ def test_single_env_array_step_equals_the_state_functions(uncertainty, integrato
                                                      params=state.params)
         else:
             assert _same(ours.reset(seed=ends), ref.reset(seed=ends))
-    assert ends >= 6
+    assert ends >= (6 if pushes != "pymunk" else 2)
 
 
 def test_a_sub_env_stepped_by_itself_and_by_its_vector_env_keeps_one_state():
@@ -742,10 +748,10 @@ def test_a_sub_env_stepped_by_itself_and_by_its_vector_env_keeps_one_state():
         assert _same_state(env.state, wrapped.unwrapped.state)
 
 
-def test_the_single_env_array_step_serves_only_the_quasi_static_env_without_records():
+def test_the_single_env_pushes_run_compiled_only_without_records():
     from meso_gym.envs.peg_in_hole import PegInHoleEnv
 
-    assert PegInHoleEnv(record_trajectory=False)._own_arrays() is not None
-    assert PegInHoleEnv()._own_arrays() is None  # record_trajectory=True by default
-    assert PegInHoleEnv(record_trajectory=False, render_mode="rgb_array")._own_arrays() is None
-    assert PegInHoleEnv(record_trajectory=False, backend="pymunk")._own_arrays() is None
+    assert PegInHoleEnv(record_trajectory=False)._own_arrays().compiled
+    assert not PegInHoleEnv()._own_arrays().compiled  # record_trajectory=True by default
+    assert not PegInHoleEnv(record_trajectory=False, render_mode="rgb_array")._own_arrays().compiled
+    assert not PegInHoleEnv(record_trajectory=False, backend="pymunk")._own_arrays().compiled

@@ -9,8 +9,8 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from env_oracle import reference
 from lockstep import lockstep, same_start
-from reference_env import reference
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import meso_gym  # noqa: F401
@@ -233,7 +233,7 @@ def test_gymnasium_forms_agree_step_for_step_in_each_jam_mode(jam):
     fast = [gym.make(ENV_ID_V2, record_trajectory=False, **kwargs) for _ in range(n)]
     vectors = [gym.make_vec(ENV_ID_V2, num_envs=n, **kwargs),
                gym.make_vec(ENV_ID_V2, num_envs=n, record_trajectory=True, **kwargs)]
-    assert vectors[0].unwrapped.fast_path and not vectors[1].unwrapped.fast_path
+    assert vectors[0].unwrapped.compiled_pushes and not vectors[1].unwrapped.compiled_pushes
     for i in range(n):
         slow[i].reset(seed=30 + i)
         fast[i].reset(seed=30 + i)
@@ -278,7 +278,7 @@ def test_sb3_vecenv_agrees_with_dummy_vec_env_in_each_jam_mode(jam):
     kwargs = {**KWARGS, "jam": jam, "jam_penalty": 0.5}
     ours = PegInHoleVecEnv(num_envs=n, action_format="box", **{**ENV_DEFAULTS[ENV_ID_V2], **kwargs})
     ref = DummyVecEnv([lambda: reference(FlatBoxAction(gym.make(ENV_ID_V2, **kwargs))) for _ in range(n)])
-    assert ours.fast_path
+    assert ours.compiled_pushes
     same_start(ours, ref, 8)
     codec, rng = FlatBoxCodec(), np.random.default_rng(9)
     outcomes = []

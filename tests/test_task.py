@@ -27,7 +27,7 @@ HOMES = {
     "meso_gym.envs.config": ["PegInHoleConfig", "_box_corners", "make_config"],
     "meso_gym.envs.core": [
         "PegInHoleState", "check_params", "check_pose", "initial", "observation", "potential",
-        "reward", "sense", "step_info", "terminal", "transition", "truncated"],
+        "reward", "sense", "step_info", "terminal", "truncated"],
     "meso_gym.envs.records": ["PushRecord", "PushTrajectory"],
     "meso_gym.envs.spaces": ["action_space", "observation_space"],
     "meso_gym.envs.peg_in_hole": ["PegInHoleEnv", "display_available", "parse_reset_options"],

@@ -7,9 +7,9 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from env_oracle import reference
 from lockstep import lockstep, same_start, sampled
 from recording_codec import RecordingCodec
-from reference_env import reference
 from stable_baselines3 import PPO
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure

@@ -1,26 +1,29 @@
-"""The batched vector step's fast path: the sub-envs' states kept as arrays.
+"""The env step: the states of ``N`` episodes kept as arrays, the one form every env steps.
 
 :class:`EpisodeArrays` holds what the pushes of ``N`` sub-envs read (true and sensed
 poses, pushes, episode times, jams, the parameters' kernel rows) as arrays, steps them
-(:meth:`EpisodeArrays.step`, one compiled call:
-:func:`~meso_gym.envs.step_kernel.push_step`) and autoresets them
-(:meth:`EpisodeArrays.reset`) with whole-batch calls, and builds each sub-env's info
-dict directly from the arrays.
+(:meth:`EpisodeArrays.step`) and autoresets them (:meth:`EpisodeArrays.reset`) with
+whole-batch calls, and builds each sub-env's info dict directly from the arrays. A single
+env is its one-row case; both vector envs hold one for all their sub-envs.
+
+A step is :func:`~meso_gym.envs.step_kernel.push_step`, one compiled call, where the pushes
+are the quasi-static engine's and keep no trajectory (no render mode, no
+``record_trajectory``: the vector envs' defaults). Otherwise (the pymunk engine, or the
+trajectories kept) the same placement (``step_kernel._step_start``) and outcome
+(``step_kernel._step_finish``) stages run around pushes made in Python
+(:func:`~meso_gym.physics.batch_simulator.simulate_pushes` with trajectories, or
+:func:`~meso_gym.backends.pymunk.simulate_push_pymunk`), whose full
+:class:`~meso_gym.physics.simulator.PushResult` the state's push record keeps.
+
 Each sub-env's :class:`~meso_gym.envs.core.PegInHoleState` (with its
 :class:`~meso_gym.envs.records.PushRecord`) is left pending
 (:meth:`~meso_gym.envs.peg_in_hole.PegInHoleEnv._defer_state`) and built only when
-something reads ``env.state``.
-
-It is :func:`~meso_gym.envs.core.transition_batch`,
-:func:`~meso_gym.envs.core.step_outcomes` and
-:func:`~meso_gym.envs.core.initial` with the same operations on the same
-numbers, so every observation, reward, flag, info and state has the same bits (tested
-against single envs), and every sub-env draws from its own generator in the same
-order. It serves the quasi-static backend without trajectories (no render mode, no
-``record_trajectory``: the vector envs' defaults, in every action format, their
-``fast_path``); the vector envs step the others through ``transition_batch``.
-A sub-env whose state was set from outside (its own ``reset`` or ``step``, ``set_attr``)
-is read back into the arrays before the next step (:meth:`EpisodeArrays.sync`).
+something reads ``env.state``. Every observation, reward, flag, info and state has the
+bits of the state functions that ``tests/env_oracle.py`` keeps as the oracle
+(``transition`` and ``step_outcomes``, tested), and every sub-env draws from its own
+generator in the same order. A sub-env whose state was set from outside (its reset with
+options, ``set_attr``) is read back into the arrays before the next step
+(:meth:`EpisodeArrays.sync`).
 """
 
 from __future__ import annotations
@@ -37,9 +40,10 @@ from meso_gym.envs.core import (
     _modes_of_mask,
     _sorted_modes,
     jam_failed,
+    max_tip_force,
     params_info,
 )
-from meso_gym.envs.records import PushRecord, PushSummary
+from meso_gym.envs.records import PushRecord, PushSummary, PushTrajectory
 from meso_gym.envs.step_kernel import (
     BACKOFF,
     DTP_COMMAND,
@@ -68,12 +72,16 @@ from meso_gym.envs.step_kernel import (
     TRAVEL,
     TRUE,
     TRUNCATED,
+    _step_finish,
+    _step_start,
     before_pushes,
     new_episodes,
     push_step,
     push_step_parallel,
 )
-from meso_gym.physics.batch_simulator import param_row, run_tip_batch, use_threads
+from meso_gym.physics.batch import _batch_arrays
+from meso_gym.physics.batch_simulator import param_row, run_tip_batch, simulate_pushes, use_threads
+from meso_gym.physics.fixed_step import STATUS_DONE, STATUS_JAMMED
 from meso_gym.physics.model import ModelParams
 from meso_gym.physics.simulator import INTEGRATORS, SOLVERS, call_kernel
 from meso_gym.task import (
@@ -94,7 +102,7 @@ from meso_gym.task import (
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS, random_rows
 
 __all__ = [
-    "STATES_SET", "fast_path_serves", "EpisodeArrays"
+    "STATES_SET", "compiled_pushes", "EpisodeArrays"
 ]
 
 _SPEEDS_UM_S = np.array(SPEEDS_UM_S)
@@ -120,9 +128,10 @@ _BETA_FIELD = PARAM_FIELDS.index("beta")
 """info["params"]'s one key in other units than its field's (params_info), and the field's index."""
 
 
-def fast_path_serves(config: PegInHoleConfig, render_mode: str | None) -> bool:
-    """Whether :class:`EpisodeArrays` steps sub-envs of ``config`` (quasi-static, no
-    trajectories kept)."""
+def compiled_pushes(config: PegInHoleConfig, render_mode: str | None) -> bool:
+    """Whether :meth:`EpisodeArrays.step` makes the pushes of envs of ``config`` in its one
+    compiled call (the quasi-static engine, no trajectories kept: no ``record_trajectory``
+    and no render mode), rather than in Python with their trajectories."""
     return config.backend == "quasi-static" and not config.record_trajectory and render_mode is None
 
 
@@ -156,13 +165,17 @@ class _Latest:
 class _StepRecord:
     """One batched step's outcomes for the sub-envs it stepped, as
     :func:`~meso_gym.envs.step_kernel.push_step`'s tables; row ``j``'s state is what
-    :func:`~meso_gym.envs.core.transition_batch` gives (its ``_finish`` without
-    trajectories)."""
+    ``tests/env_oracle.py``'s ``transition_batch`` gives."""
 
     def __init__(self, commands: PushCommands, floats: np.ndarray, ints: np.ndarray,
-                 jammed: np.ndarray, params: list[_EpisodeParams], max_forces: list[float]):
+                 jammed: np.ndarray, params: list[_EpisodeParams], max_forces: list[float],
+                 results: list | None = None):
         self.commands, self.floats, self.ints = commands, floats, ints
         self.jammed, self.params, self.max_forces = jammed, params, max_forces
+        self.results = results
+        """The pushes' full :class:`~meso_gym.physics.simulator.PushResult` where they were
+        made in Python (trajectories kept), else None (a :class:`PushSummary` from the
+        tables)."""
         self._lists = None
 
     def state(self, j: int) -> PegInHoleState:
@@ -171,9 +184,10 @@ class _StepRecord:
         floats, ints, jammed = self._lists
         row, counts, table = floats[j], ints[j], self.floats[j]
         command = self.commands.command(j)
-        summary = PushSummary(final_pose=table[FINAL:FINAL + 3], duration_s=row[DURATION],
-                              jammed=jammed[j], modes_seen=_modes_of_mask(counts[MODES_SEEN]),
-                              n_steps=counts[N_STEPS], max_normal_force_uN=self.max_forces[j])
+        summary = (self.results[j] if self.results is not None else
+                   PushSummary(final_pose=table[FINAL:FINAL + 3], duration_s=row[DURATION],
+                               jammed=jammed[j], modes_seen=_modes_of_mask(counts[MODES_SEEN]),
+                               n_steps=counts[N_STEPS], max_normal_force_uN=self.max_forces[j]))
         use_stp = command.use_stp
         record = PushRecord(result=summary, command=command, travel_um=row[TRAVEL],
                             dtp_top_command_um=table[DTP_COMMAND:DTP_COMMAND + 2],
@@ -216,12 +230,17 @@ class _EpisodeParams:
 class EpisodeArrays:
     """The states of ``num_envs`` sub-envs of one config as arrays (see the module doc).
 
-    :param config: the sub-envs' config (served by :func:`fast_path_serves`).
+    :param config: the sub-envs' config.
     :param num_envs: number of sub-envs.
+    :param render_mode: the sub-envs' render mode: with one (or ``record_trajectory``, or
+        the pymunk engine) the pushes are made in Python and keep their trajectories
+        (:func:`compiled_pushes`).
     """
 
-    def __init__(self, config: PegInHoleConfig, num_envs: int):
+    def __init__(self, config: PegInHoleConfig, num_envs: int, render_mode: str | None = None):
         self.config = config
+        self.compiled = compiled_pushes(config, render_mode)
+        """Whether the pushes run inside the one compiled call of a step."""
         n = num_envs
         self.true_pose = np.zeros((n, 3))
         self.sensed_pose = np.zeros((n, 3))
@@ -316,7 +335,7 @@ class EpisodeArrays:
         none of them may have ended: the caller checks :attr:`ended`).
 
         :returns: ``(observations (M, 5) float32, rewards (M,) float64, terminated (M,),
-            truncated (M,), infos)``, what :func:`~meso_gym.envs.core.step_outcomes`
+            truncated (M,), infos)``, what ``tests/env_oracle.py``'s ``step_outcomes``
             gives (rewards and flags as arrays).
         """
         config = self.config
@@ -325,19 +344,28 @@ class EpisodeArrays:
         rngs = [envs[i].np_random for i in rows]
         uniform = not unc.worst_case
         draws = random_rows(rngs, 8) if uniform else unc.unit_draws_rows(rngs, 8, PUSH_DRAW_COUNTS)
-        step = push_step_parallel if use_threads(len(rows)) else push_step
         commands_arrays = (commands.speed_index, commands.push_um, commands.dtp_height_um,
                            commands.stp_height_um, commands.use_stp)
-        code, obs, rewards, flags, floats, ints, true, sensed, backoff = call_kernel(
-            step, idx, commands_arrays, draws, uniform, self._state_arrays, self._episode_arrays,
-            self._setup, self._outcome)
+        results = None
+        if self.compiled:
+            step = push_step_parallel if use_threads(len(rows)) else push_step
+            code, obs, rewards, flags, floats, ints, true, sensed, backoff = call_kernel(
+                step, idx, commands_arrays, draws, uniform, self._state_arrays, self._episode_arrays,
+                self._setup, self._outcome)
+        else:
+            (code, obs, rewards, flags, floats, ints, true, sensed, backoff), results = self._python_pushes(
+                idx, commands_arrays, draws, uniform)
         if code == STEP_NOT_FINITE:
             raise ValueError("poses must be finite")
         if code == STEP_BAD_START:
             self._raise_bad_start(idx, *commands_arrays, -1.0 + 2.0 * draws if uniform else draws)
         params = self.params
-        max_forces = (floats[:, MAX_FORCE] * self.e_x[idx]).tolist()  # simulate_push's product
-        record = _StepRecord(commands, floats, ints, flags[:, JAMMED], [params[i] for i in rows], max_forces)
+        if results is None:
+            max_forces = (floats[:, MAX_FORCE] * self.e_x[idx]).tolist()  # simulate_push's product
+        else:
+            max_forces = [max_tip_force(result) for result in results]
+        record = _StepRecord(commands, floats, ints, flags[:, JAMMED], [params[i] for i in rows], max_forces,
+                             results)
         pinfo = self.params_info
         flag, count = flags.T.tolist(), ints.T.tolist()
         fails = self._jam_fails
@@ -351,8 +379,56 @@ class EpisodeArrays:
                   "pushes": pu, "jams": ja, "params": pi.copy(), "jammed": jm, "max_tip_force": mf,
                   "contact_modes": _contact_modes(mask), "push_time_s": pt, "travel_um": tr, "backoff_um": b}
                  for t, s, ok, seen, tc, el, pu, ja, pi, jm, mf, mask, pt, tr, b in columns]
+        if results is not None:
+            for info, result in zip(infos, results, strict=True):
+                info["contact_modes"] = _sorted_modes(frozenset(result.modes_seen))
+                if config.record_trajectory:
+                    info["trajectory"] = PushTrajectory(result)
         self._defer(envs, rows, record)
         return obs, rewards, flags[:, TERMINATED], flags[:, TRUNCATED], infos
+
+    def _python_pushes(self, idx: np.ndarray, commands_arrays: tuple, draws: np.ndarray, uniform: bool):
+        """:func:`~meso_gym.envs.step_kernel.push_step` with its pushes made in Python, each
+        keeping its trajectory: the placement stage (``_step_start``), the pushes from the
+        placed probes (the quasi-static engine's in one batched call,
+        :func:`~meso_gym.physics.batch_simulator.simulate_pushes`, or pymunk's one by one),
+        then the outcome stage (``_step_finish``) on their final poses, durations and
+        jams. Returns ``(push_step's outputs, the PushResults)``; a bad start raises the
+        engine's error."""
+        config = self.config
+        finite, unit, true0, _, elapsed0, pushes0, jams0, placed = call_kernel(
+            _step_start, idx, commands_arrays, draws, uniform, self._state_arrays, self._episode_arrays,
+            self._setup)
+        m = len(idx)
+        if not finite:
+            return (STEP_NOT_FINITE, *([None] * 8)), None
+        speeds, duration, dtp_top, stp = placed[0].tolist(), placed[2].tolist(), placed[4], placed[6]
+        use_stp = commands_arrays[4].tolist()
+        params = [self.params[i].get() for i in idx.tolist()]
+        arrangements = ["dtp+stp" if u else "dtp" for u in use_stp]
+        if config.backend == "pymunk":
+            from meso_gym.backends.pymunk import simulate_push_pymunk
+
+            results = [simulate_push_pymunk(true0[j], params[j], dtp_top[j], speed_um_s=speeds[j],
+                                            duration_s=duration[j], arrangement=arrangements[j],
+                                            stp_um=stp[j] if use_stp[j] else None,
+                                            record_um=config.record_um) for j in range(m)]
+        else:
+            results = simulate_pushes(
+                true0, params, dtp_top, speed_um_s=placed[0], duration_s=placed[2],
+                arrangement=arrangements, stp_um=np.where(np.array(use_stp)[:, None], stp, np.nan),
+                step_um=config.step_um, record_um=config.record_um, trajectories=True,
+                integrator=config.integrator).results
+        pushed = _batch_arrays(m, 0)
+        for j, result in enumerate(results):
+            pushed[0][j] = result.final_pose
+            pushed[1][j] = STATUS_JAMMED if result.jammed else STATUS_DONE
+            pushed[2][j] = result.duration_s
+            pushed[3][j] = result.n_steps
+            pushed[5][j] = 0  # the modes and the largest force come from the results
+            pushed[14][j] = 0.0
+        return call_kernel(_step_finish, idx, unit, self._state_arrays, self._outcome, true0, elapsed0,
+                           pushes0, jams0, placed, pushed), results
 
     def _defer(self, envs: Sequence[gym.Env], rows: list[int], record) -> None:
         """Make row ``j`` of ``record`` sub-env ``rows[j]``'s state, built when read (its

@@ -25,8 +25,6 @@ from meso_gym.envs.core import (
     initial,
     observation,
     step_info,
-    step_outcomes,
-    transition,
 )
 from meso_gym.envs.spaces import action_space, observation_space
 from meso_gym.task import (
@@ -335,7 +333,7 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     :class:`meso_gym.envs.vector.PegInHoleVecEnv` is a stable-baselines3 ``VecEnv``; both
     step ``PegInHoleEnv`` instances seeded like single envs. They keep no trajectories
     unless asked (``record_trajectory=False`` by default) and then step all sub-envs in
-    one compiled call, in every action format (``fast_path``). With ``wrappers=[...]``,
+    one compiled call, in every action format (``compiled_pushes``). With ``wrappers=[...]``,
     ``make_vec`` needs ``vectorization_mode="sync"``.
 
     ## Version History
@@ -474,10 +472,11 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
             unknown parameter name or an invalid value; the env is then left as it was.
         """
         pose, params = parse_reset_options(options, self.config.uncertainty)
-        arrays = self._own_arrays() if pose is None and params is None else None
-        if arrays is not None:  # initial()'s draws and state, as arrays (the same bits, tested)
+        if pose is None and params is None:  # initial()'s draws and state, as arrays (tested)
             super().reset(seed=seed)
-            obs, infos = arrays.reset((self,), _FIRST_ROW)
+            obs, infos = self._own_arrays().reset((self,), _FIRST_ROW)
+            if self.render_mode == "human":
+                self.render()
             return obs[0], infos[0]
         return self._reset(seed, pose, params)
 
@@ -510,39 +509,27 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
             raise gym.error.ResetNeeded(f"the episode has ended ({ended} after {self.state.pushes} "
                                         "pushes); call reset() before step()")
 
-    def _own_arrays(self):
+    def _own_arrays(self) -> batched.EpisodeArrays:
         """The env's own one-row :class:`~meso_gym.envs.batched.EpisodeArrays`, which
-        steps and resets it in one compiled call each where it serves the env (the
-        quasi-static backend, no trajectories kept, no render mode); else None."""
+        step it (and reset it without options), made at the first use."""
         if self._arrays is None:
-            if not batched.fast_path_serves(self.config, self.render_mode):
-                self._arrays = False
-            else:
-                self._arrays = batched.EpisodeArrays(self.config, 1)
-        return self._arrays or None
+            self._arrays = batched.EpisodeArrays(self.config, 1, self.render_mode)
+        return self._arrays
 
     def _step_command(self, command: PushCommand):
-        """:meth:`step` with a parsed command. Where the env's own
-        :class:`~meso_gym.envs.batched.EpisodeArrays` serves it, the push goes through
-        them (the same bits as :func:`transition` and :func:`step_outcomes`, tested), and
-        the state is built only when read."""
+        """:meth:`step` with a parsed command: the push through the env's own
+        :class:`~meso_gym.envs.batched.EpisodeArrays` (their one-row step); the state is
+        built only when read."""
         arrays = self._own_arrays()
-        if arrays is not None:
-            envs = (self,)
-            arrays.sync(envs)  # raises ResetNeeded before the first reset
-            if arrays.ended[0]:
-                self._check_steppable()  # raises the episode's end
-            obs, rewards, terminated, truncated_, infos = arrays.step(
-                envs, _FIRST_ROW, PushCommands.from_commands((command,)))
-            return obs[0], rewards.item(), terminated.item(), truncated_.item(), infos[0]
-        self._check_steppable()
-        state = self.state
-        next_state = transition(self.config, state, command, self.np_random)
-        self.state = next_state
+        envs = (self,)
+        arrays.sync(envs)  # raises ResetNeeded before the first reset
+        if arrays.ended[0]:
+            self._check_steppable()  # raises the episode's end
+        obs, rewards, terminated, truncated_, infos = arrays.step(
+            envs, _FIRST_ROW, PushCommands.from_commands((command,)))
         if self.render_mode == "human":
             self.render()
-        obs, rewards, terminated, truncated_, infos = step_outcomes(self.config, (state,), (next_state,))
-        return obs[0], rewards[0], terminated[0], truncated_[0], infos[0]
+        return obs[0], rewards.item(), terminated.item(), truncated_.item(), infos[0]
 
     def render(self):
         """A picture of the current state.

@@ -21,11 +21,12 @@ the vector env's one config) reset with seed ``s + i`` by ``reset(seed=s)``, as 
 ``SyncVectorEnv`` and ``DummyVecEnv``, so a vector env agrees step for step with ``N``
 single envs. Both take the single env's arguments, with one default changed:
 **``record_trajectory=False``** (the single env's is True), so that a vector env keeps no
-push's trajectory unless asked. Both then step the quasi-static backend through
-:class:`~meso_gym.envs.batched.EpisodeArrays`, whatever the action format (``fast_path``
-is True): the sub-envs' states kept as arrays, the same bits, each sub-env's state
-object built only when read; with ``record_trajectory=True`` (or a render mode, or
-pymunk) they step through :func:`step_envs`. ``max_pushes`` sets the episode length, or
+push's trajectory unless asked. Both step all sub-envs through one
+:class:`~meso_gym.envs.batched.EpisodeArrays`, whatever the action format: the sub-envs'
+states kept as arrays, each sub-env's state object built only when read, the same bits as
+``N`` single envs; the quasi-static pushes without trajectories in one compiled call, the
+others (``record_trajectory=True``, a render mode, pymunk) made in Python around the same
+compiled placement and outcome stages. ``max_pushes`` sets the episode length, or
 ``max_episode_steps`` (which ``make_vec`` passes on) where ``max_pushes`` is not given;
 given both, ``max_episode_steps`` may not be shorter
 (:func:`~meso_gym.envs.peg_in_hole.episode_length`).
@@ -43,16 +44,16 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env import VecEnv
 
-from meso_gym.envs.batched import EpisodeArrays, fast_path_serves
+from meso_gym.envs.batched import EpisodeArrays
 from meso_gym.envs.config import PegInHoleConfig, make_config
-from meso_gym.envs.core import PegInHoleState, episodes_over, step_outcomes, transition_batch
+from meso_gym.envs.core import PegInHoleState
 from meso_gym.envs.peg_in_hole import PegInHoleEnv, episode_length, parse_reset_options
 from meso_gym.envs.spaces import action_space, observation_space
 from meso_gym.task import ACTION_KEYS, PushCommand, PushCommands, integer_scalar, parse_action
 from meso_gym.uncertainty import UncertaintySet
 
 __all__ = [
-    "step_envs", "PegInHoleVectorEnv", "PegInHoleVecEnv"
+    "PegInHoleVectorEnv", "PegInHoleVecEnv"
 ]
 
 
@@ -60,36 +61,6 @@ def _make_envs(num_envs: int, config: PegInHoleConfig, render_mode: str | None) 
     if integer_scalar(num_envs) is None or num_envs < 1:
         raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
     return [PegInHoleEnv.from_config(config, render_mode) for _ in range(int(num_envs))]
-
-
-def step_envs(envs: Sequence[PegInHoleEnv], commands: Sequence) -> dict[int, tuple]:
-    """Step the sub-envs whose command is not None together: one check that none has
-    ended, the placements and the pushes in one compiled call each
-    (:func:`~meso_gym.envs.core.transition_batch`), the observations, rewards,
-    ends and infos for all at once (:func:`~meso_gym.envs.core.step_outcomes`).
-    Each gets exactly what its own ``_step_command`` would give (its own generator, the
-    same draws in the same order). Trajectories are kept only where something reads them
-    (a render mode, or ``record_trajectory``).
-
-    :returns: ``{i: (observation, reward, terminated, truncated, info)}``.
-    """
-    idx = [i for i, c in enumerate(commands) if c is not None]
-    if not idx:
-        return {}
-    config = envs[idx[0]].config
-    if any(envs[i].config is not config for i in idx):
-        raise ValueError("step_envs needs sub-envs of one config")
-    states = [envs[i].state for i in idx]
-    if any(s is None for s in states) or episodes_over(config, states).any():
-        for i in idx:
-            envs[i]._check_steppable()  # raises the single env's error
-    keep = config.record_trajectory or any(envs[i].render_mode is not None for i in idx)
-    new = transition_batch(config, states, [commands[i] for i in idx],
-                           [envs[i].np_random for i in idx], trajectories=keep)
-    for i, next_state in zip(idx, new, strict=True):
-        envs[i].state = next_state
-    obs, rewards, terminated, truncated, infos = step_outcomes(config, states, new)
-    return {i: (obs[j], rewards[j], terminated[j], truncated[j], infos[j]) for j, i in enumerate(idx)}
 
 
 def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
@@ -106,7 +77,7 @@ def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
 
 class _SubEnvs:
     """What both vector forms say of their sub-envs (``self.envs``, and ``self._episodes``,
-    their :class:`~meso_gym.envs.batched.EpisodeArrays` or None)."""
+    their :class:`~meso_gym.envs.batched.EpisodeArrays`)."""
 
     @property
     def states(self) -> list[PegInHoleState | None]:
@@ -114,10 +85,10 @@ class _SubEnvs:
         return [env.state for env in self.envs]
 
     @property
-    def fast_path(self) -> bool:
-        """Whether the steps go through :class:`~meso_gym.envs.batched.EpisodeArrays` (the
-        quasi-static backend, no trajectories kept, no render mode), not :func:`step_envs`."""
-        return self._episodes is not None
+    def compiled_pushes(self) -> bool:
+        """Whether each step's pushes run in its one compiled call (the quasi-static engine,
+        no trajectories kept, no render mode), not in Python with their trajectories."""
+        return self._episodes.compiled
 
 
 class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
@@ -153,8 +124,7 @@ class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
         self.envs = _make_envs(num_envs, config, render_mode)
         self.config = config
         self.num_envs = len(self.envs)
-        self._episodes = (EpisodeArrays(config, self.num_envs) if fast_path_serves(config, render_mode)
-                          else None)
+        self._episodes = EpisodeArrays(config, self.num_envs, render_mode)
         self.render_mode = render_mode
         self.single_action_space = action_space()
         self.single_observation_space = observation_space()
@@ -218,10 +188,7 @@ class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
             ..."``); no sub-env is stepped then.
         """
         batched = self._batched_actions(actions)
-        if self._episodes is not None:
-            self._episodes.sync(self.envs)  # raises ResetNeeded before the first reset
-        elif any(env.state is None for env in self.envs):
-            raise gym.error.ResetNeeded("call reset() before step()")
+        self._episodes.sync(self.envs)  # raises ResetNeeded before the first reset
         commands = []
         for i in range(self.num_envs):
             try:
@@ -233,13 +200,10 @@ class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
         terminations = np.zeros(self.num_envs, dtype=np.bool_)
         truncations = np.zeros(self.num_envs, dtype=np.bool_)
         infos: dict[str, Any] = {}
-        if self._episodes is not None:
-            stepped, resets = self._step_arrays(commands)
-        else:
-            stepped, resets = step_envs(self.envs, commands), {}
+        stepped, resets = self._step_arrays(commands)
         for i, command in enumerate(commands):
             if command is None:
-                self._obs[i], info = resets[i] if resets else self.envs[i]._reset(None, None, None)
+                self._obs[i], info = resets[i]
             else:
                 self._obs[i], rewards[i], terminations[i], truncations[i], info = stepped[i]
             infos = self._add_info(infos, info, i)
@@ -247,8 +211,8 @@ class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
         return self._obs.copy(), rewards, terminations, truncations, infos
 
     def _step_arrays(self, commands) -> tuple[dict[int, tuple], dict[int, tuple]]:
-        """:func:`step_envs` of the sub-envs with a command, and the autoresets of the
-        others, through :class:`~meso_gym.envs.batched.EpisodeArrays` (the same bits).
+        """The pushes of the sub-envs with a command, and the autoresets of the others,
+        through :class:`~meso_gym.envs.batched.EpisodeArrays`.
 
         :returns: ``({i: (observation, reward, terminated, truncated, info)},
             {i: (observation, info)})``.
@@ -319,8 +283,9 @@ class PegInHoleVecEnv(_SubEnvs, VecEnv):
         ``"rgb_array"``), ...), with ``record_trajectory=False`` by default, and
         ``max_episode_steps`` as :class:`PegInHoleVectorEnv` takes it.
 
-    Every action format steps through :class:`~meso_gym.envs.batched.EpisodeArrays`
-    (``fast_path``) unless trajectories are kept or frames rendered: ``"box"`` decodes
+    Every action format steps through :class:`~meso_gym.envs.batched.EpisodeArrays`, the
+    pushes in its one compiled call unless trajectories are kept or frames rendered
+    (``compiled_pushes``): ``"box"`` decodes
     its batch as one array, a codec with ``decode_command_arrays`` (or, needing the
     observation, ``decode_command_arrays_at``) likewise, any other codec row by row
     with ``decode`` into the same batched step.
@@ -354,8 +319,7 @@ class PegInHoleVecEnv(_SubEnvs, VecEnv):
                              max_pushes=max_pushes)
         self.config = config
         self.envs = _make_envs(num_envs, config, render_mode)
-        self._episodes = (EpisodeArrays(config, len(self.envs)) if fast_path_serves(config, render_mode)
-                          else None)
+        self._episodes = EpisodeArrays(config, len(self.envs), render_mode)
         self._all = np.arange(len(self.envs))
         self._actions: np.ndarray | None = None
         super().__init__(len(self.envs), observation_space(), self.codec.space)
@@ -427,21 +391,11 @@ class PegInHoleVecEnv(_SubEnvs, VecEnv):
                 self.envs[i]._check_steppable()  # raises the single env's error
         return episodes.step(self.envs, self._all, commands)
 
-    def _step_states(self, actions):
-        """Every sub-env's push through :func:`step_envs` (trajectories, other backends)."""
-        if any(env.state is None for env in self.envs):
-            raise gym.error.ResetNeeded("call reset() before step()")
-        stepped = step_envs(self.envs, self._commands(actions))
-        outcomes = [stepped[i] for i in range(self.num_envs)]
-        return (np.stack([o[0] for o in outcomes]), [o[1] for o in outcomes],
-                [o[2] for o in outcomes], [o[3] for o in outcomes], [o[4] for o in outcomes])
-
     def step_wait(self):
         actions, self._actions = self._actions, None
         if actions is None:
             raise ValueError("call step_async(actions) before step_wait()")
-        step = self._step_states if self._episodes is None else self._step_arrays
-        obs, rewards, terminated, truncated, infos = step(actions)
+        obs, rewards, terminated, truncated, infos = self._step_arrays(actions)
         rewards = np.asarray(rewards, dtype=np.float32)
         terminated = np.asarray(terminated, dtype=bool)
         truncated = np.asarray(truncated, dtype=bool)
@@ -458,13 +412,10 @@ class PegInHoleVecEnv(_SubEnvs, VecEnv):
                                "t": round(time.time() - self._t_start, 6)}
             self._episode_returns[i] = 0.0
             self._episode_lengths[i] = 0
-        if len(ended) and self._episodes is not None:
+        if len(ended):
             obs[ended], reset_infos = self._episodes.reset(self.envs, ended)
             for i, info in zip(ended.tolist(), reset_infos, strict=True):
                 self.reset_infos[i] = info
-        else:
-            for i in ended.tolist():
-                obs[i], self.reset_infos[i] = self.envs[i]._reset(None, None, None)
         self._obs = obs.copy()
         return obs, rewards, dones, infos
 
