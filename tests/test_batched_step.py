@@ -463,12 +463,13 @@ def test_array_reset_equals_initial(uncertainty):
     for rng in rngs:  # where env.reset left the generators
         initial(config, rng)
     arrays = EpisodeArrays(config, 40)
-    arrays.sync(envs)
+    for i, env in enumerate(envs):
+        arrays.set_state(i, env.state)
     idx = np.arange(0, 40, 3)
-    obs, infos = arrays.reset(envs, idx)
+    obs, infos = arrays.reset([envs[i].np_random for i in idx.tolist()], idx)
     for j, i in enumerate(idx.tolist()):
         state = initial(config, rngs[i])
-        assert _same_state(envs[i].state, state)
+        assert _same_state(arrays.state(i), state)
         assert _same(obs[j], observation(config, state)) and _same(infos[j], step_info(config, state))
         assert envs[i].np_random.bit_generator.state == rngs[i].bit_generator.state
         # the kernel's rows of the new episode (new_episodes), as _load would write them
@@ -626,10 +627,8 @@ def test_push_step_refuses_bad_starts_and_poses_not_finite_without_writing():
                         arrays._outcome)
         assert got[0] == code
         assert all(_same(a, b) for a, b in zip(arrays._state_arrays, before, strict=True))
-        envs = [type("Env", (), {"np_random": np.random.default_rng(i), "_defer_state": None})()
-                for i in range(6)]
         with pytest.raises(ValueError, match=message):
-            arrays.step(envs, idx, c)
+            arrays.step([np.random.default_rng(i) for i in range(6)], idx, c)
 
 
 def test_random_rows_are_each_generators_random_draws():
@@ -682,7 +681,7 @@ def test_single_env_array_step_equals_the_state_functions(uncertainty, integrato
     make_codec = GoalFrameCodec if codec == "goal" else FlatBoxCodec
     ours = CodecAction(gym.make(ENV_ID, **kwargs), make_codec())
     ref = reference(CodecAction(gym.make(ENV_ID, **kwargs), make_codec()))
-    assert ours.unwrapped._own_arrays().compiled is (pushes == "compiled")
+    assert ours.unwrapped._arrays_row()[0].compiled is (pushes == "compiled")
     assert _same(ours.reset(seed=11), ref.reset(seed=11))
     rng = np.random.default_rng(12)
     ends = 0
@@ -718,10 +717,9 @@ def test_single_env_array_step_equals_the_state_functions(uncertainty, integrato
 
 
 def test_a_sub_env_stepped_by_itself_and_by_its_vector_env_keeps_one_state():
-    """A vector env's sub-env stepped directly (on its own arrays) between the vector
-    env's steps: each steps from the state the other left, as single envs do. (The two
-    runs go one after the other: the reference's state updates would otherwise tell the
-    array steps that some state was set.)"""
+    """A vector env's sub-env stepped directly (on its row of the vector env's arrays)
+    between the vector env's steps: each steps from the state the other left, as single
+    envs do."""
     kwargs = {"uncertainty": "paper", "init": "wide", "max_pushes": 50, "record_trajectory": False}
     rng = np.random.default_rng(2)
     batches = [rng.uniform(-1.0, 1.0, size=(2, 5)).astype(np.float32) for _ in range(4)]
@@ -739,7 +737,7 @@ def test_a_sub_env_stepped_by_itself_and_by_its_vector_env_keeps_one_state():
 
     ours = PegInHoleVecEnv(num_envs=2, **kwargs)
     got = run(ours, ours.envs[0].step)
-    assert ours.envs[0]._own_arrays() is not None
+    assert ours.envs[0]._arrays_row() == (ours._episodes, 0)
     ref = DummyVecEnv([lambda: reference(FlatBoxAction(gym.make(ENV_ID, **kwargs))) for _ in range(2)])
     want = run(ref, ref.envs[0].unwrapped.step)
     assert all(_same(a, b) for a, b in zip(got, want, strict=True))
@@ -751,7 +749,7 @@ def test_a_sub_env_stepped_by_itself_and_by_its_vector_env_keeps_one_state():
 def test_the_single_env_pushes_run_compiled_only_without_records():
     from meso_gym.envs.peg_in_hole import PegInHoleEnv
 
-    assert PegInHoleEnv(record_trajectory=False)._own_arrays().compiled
-    assert not PegInHoleEnv()._own_arrays().compiled  # record_trajectory=True by default
-    assert not PegInHoleEnv(record_trajectory=False, render_mode="rgb_array")._own_arrays().compiled
-    assert not PegInHoleEnv(record_trajectory=False, backend="pymunk")._own_arrays().compiled
+    assert PegInHoleEnv(record_trajectory=False)._arrays_row()[0].compiled
+    assert not PegInHoleEnv()._arrays_row()[0].compiled  # record_trajectory=True by default
+    assert not PegInHoleEnv(record_trajectory=False, render_mode="rgb_array")._arrays_row()[0].compiled
+    assert not PegInHoleEnv(record_trajectory=False, backend="pymunk")._arrays_row()[0].compiled

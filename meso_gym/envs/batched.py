@@ -15,15 +15,16 @@ trajectories kept) the same placement (``step_kernel._step_start``) and outcome
 :func:`~meso_gym.backends.pymunk.simulate_push_pymunk`), whose full
 :class:`~meso_gym.physics.simulator.PushResult` the state's push record keeps.
 
-Each sub-env's :class:`~meso_gym.envs.core.PegInHoleState` (with its
-:class:`~meso_gym.envs.records.PushRecord`) is left pending
-(:meth:`~meso_gym.envs.peg_in_hole.PegInHoleEnv._defer_state`) and built only when
-something reads ``env.state``. Every observation, reward, flag, info and state has the
-bits of the state functions that ``tests/env_oracle.py`` keeps as the oracle
+The arrays are where the envs' states live: a
+:class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv` reads and sets its state through its row
+(:meth:`EpisodeArrays.state`, :meth:`EpisodeArrays.set_state`). The state object of a row
+(a :class:`~meso_gym.envs.core.PegInHoleState` with its
+:class:`~meso_gym.envs.records.PushRecord`) is built from the row's latest record only
+when something reads it; a state set from outside (a reset with options, ``set_attr``) is
+loaded into the arrays at once. Every observation, reward, flag, info and state has the
+bits of the plain numpy step that ``tests/env_oracle.py`` keeps as the oracle
 (``transition`` and ``step_outcomes``, tested), and every sub-env draws from its own
-generator in the same order. A sub-env whose state was set from outside (its reset with
-options, ``set_attr``) is read back into the arrays before the next step
-(:meth:`EpisodeArrays.sync`).
+generator in the same order.
 """
 
 from __future__ import annotations
@@ -102,25 +103,10 @@ from meso_gym.task import (
 from meso_gym.uncertainty import PARAM_FIELDS, PUSH_DRAW_COUNTS, random_rows
 
 __all__ = [
-    "STATES_SET", "compiled_pushes", "EpisodeArrays"
+    "compiled_pushes", "EpisodeArrays"
 ]
 
 _SPEEDS_UM_S = np.array(SPEEDS_UM_S)
-class _StatesSet:
-    """How many env states have been set so far, by every env (each
-    :class:`~meso_gym.envs.peg_in_hole.PegInHoleEnv` state assignment or deferral bumps
-    it): a batched step whose count is unchanged since it last looked knows that it left
-    every state (:meth:`EpisodeArrays.sync`)."""
-
-    count = 0
-
-    def bump(self) -> None:
-        self.count += 1
-
-
-STATES_SET = _StatesSet()
-"""The process's one count of states set (:class:`_StatesSet`)."""
-
 _JAM_CODES = dict(zip(JAM_MODES, (JAM_FREE, JAM_PENALTY, JAM_FAIL), strict=True))
 _E_X_FIELD = PARAM_FIELDS.index("e_x")
 _BETA_KEY = next(key for key, name in PARAM_KEYS.items() if name == "beta")
@@ -141,25 +127,17 @@ def _contact_modes(mask: int) -> tuple[str, ...]:
     return _sorted_modes(_modes_of_mask(mask))
 
 
-class _Latest:
-    """Sub-env ``i``'s pending state: its row of the latest batched step's or reset's
-    record (:attr:`EpisodeArrays._latest_record`), built when first read and kept until
-    the next. One per sub-env, its pending state from step to step until a state is set
-    from outside."""
+class _GivenState:
+    """A state set from outside (a reset with options, ``env.state = ...``): the record
+    whose row 0 is that very object."""
 
-    __slots__ = ("_built", "_built_from", "arrays", "i")
+    __slots__ = ("given",)
 
-    def __init__(self, arrays: EpisodeArrays, i: int):
-        self.arrays = arrays
-        self.i = i
-        self._built_from = self._built = None
+    def __init__(self, state: PegInHoleState):
+        self.given = state
 
-    def build(self) -> PegInHoleState:
-        record = self.arrays._latest_record[self.i]
-        if record is not self._built_from:
-            self._built = record.state(self.arrays._latest_row[self.i])
-            self._built_from = record
-        return self._built
+    def state(self, j: int) -> PegInHoleState:
+        return self.given
 
 
 class _StepRecord:
@@ -253,13 +231,13 @@ class EpisodeArrays:
         self.geometry = np.zeros((n, 4))  # d4 µm, β rad, L µm, W µm: what the placement reads
         self.params_info: list[dict[str, float] | None] = [None] * n
         self.ended = np.zeros(n, dtype=np.bool_)
-        self._origins: list[object | None] = [None] * n
-        # each sub-env's latest record and its row there (the rows of a step of all: range(n))
+        # each row's latest record and its row there (the rows of a step of all: range(n)),
+        # and the state last built from it
         self._latest_record: list[object | None] = [None] * n
         self._all_rows = list(range(n))
         self._latest_row = self._all_rows.copy()
-        self._pending = [_Latest(self, i) for i in range(n)]
-        self._states_set = -1  # STATES_SET.count when sync last found every state its own
+        self._built: list[PegInHoleState | None] = [None] * n
+        self._built_from: list[object | None] = [None] * n
         nom = config.uncertainty.nominal
         self._nominal_geometry = np.array([nom.d4, nom.beta, nom.length, nom.width])
         self._init_low = np.asarray(config.init_low)
@@ -291,27 +269,38 @@ class EpisodeArrays:
                          self._obs_scale_um, float(OBS_POSITION_LIMIT), self._reward_terms,
                          config.max_pushes, _JAM_CODES[config.jam])
 
-    # ---- keeping the arrays in step with the sub-envs -----------------------------------
-    def sync(self, envs: Sequence[gym.Env]) -> None:
-        """Read back into the arrays the state of every sub-env whose state is not the one
-        this object left (set from outside since).
+    # ---- the states, as objects --------------------------------------------------------
+    @property
+    def num_envs(self) -> int:
+        """The number of rows (sub-envs)."""
+        return len(self._all_rows)
 
-        :raises gymnasium.error.ResetNeeded: when a sub-env was never reset.
-        """
-        states_set = STATES_SET.count
-        if states_set == self._states_set:  # no state set anywhere since the last look
+    def state(self, i: int) -> PegInHoleState | None:
+        """Row ``i``'s state (None before its first reset), built from its latest step's or
+        reset's record when first read, then the same object until the row moves on."""
+        record = self._latest_record[i]
+        if record is None:
+            return None
+        if record is not self._built_from[i]:
+            self._built[i] = record.state(self._latest_row[i])
+            self._built_from[i] = record
+        return self._built[i]
+
+    def set_state(self, i: int, state: PegInHoleState | None) -> None:
+        """Make ``state`` row ``i``'s state (the arrays read it; :meth:`state` gives this
+        object back); None: no state, as before the first reset."""
+        if state is None:
+            self._record([i], None)
             return
-        origins = self._origins
-        for i, (env, origin) in enumerate(zip(envs, origins, strict=True)):
-            if env._state_origin is not origin or origin is None:
-                state = env.state
-                if state is None:
-                    raise gym.error.ResetNeeded("call reset() before step()")
-                self._load(i, state)
-                origin = object()
-                env._state_origin = origin
-                origins[i] = origin
-        self._states_set = states_set
+        self._load(i, state)
+        self._record([i], _GivenState(state))
+
+    def check_ready(self, idx) -> None:
+        """:raises gymnasium.error.ResetNeeded: when a row of ``idx`` has no state (never
+        reset)."""
+        records = self._latest_record
+        if any(records[i] is None for i in np.atleast_1d(idx).tolist()):
+            raise gym.error.ResetNeeded("call reset() before step()")
 
     def _load(self, i: int, state: PegInHoleState) -> None:
         self.true_pose[i] = state.true_pose
@@ -330,9 +319,10 @@ class EpisodeArrays:
                              or state.pushes >= self.config.max_pushes or jam_failed(self.config, state))
 
     # ---- one push in some sub-envs -----------------------------------------------------
-    def step(self, envs: Sequence[gym.Env], idx: np.ndarray, commands: PushCommands):
-        """One push in each sub-env ``idx[j]`` with command row ``j`` (after :meth:`sync`;
-        none of them may have ended: the caller checks :attr:`ended`).
+    def step(self, rngs: Sequence[np.random.Generator], idx: np.ndarray, commands: PushCommands):
+        """One push in each row ``idx[j]`` with command row ``j``, drawing from generator
+        ``rngs[j]`` (each row must have a state, :meth:`check_ready`, and none may have
+        ended: the caller checks :attr:`ended`).
 
         :returns: ``(observations (M, 5) float32, rewards (M,) float64, terminated (M,),
             truncated (M,), infos)``, what ``tests/env_oracle.py``'s ``step_outcomes``
@@ -341,7 +331,6 @@ class EpisodeArrays:
         config = self.config
         unc = config.uncertainty
         rows = idx.tolist()
-        rngs = [envs[i].np_random for i in rows]
         uniform = not unc.worst_case
         draws = random_rows(rngs, 8) if uniform else unc.unit_draws_rows(rngs, 8, PUSH_DRAW_COUNTS)
         commands_arrays = (commands.speed_index, commands.push_um, commands.dtp_height_um,
@@ -384,7 +373,7 @@ class EpisodeArrays:
                 info["contact_modes"] = _sorted_modes(frozenset(result.modes_seen))
                 if config.record_trajectory:
                     info["trajectory"] = PushTrajectory(result)
-        self._defer(envs, rows, record)
+        self._record(rows, record)
         return obs, rewards, flags[:, TERMINATED], flags[:, TRUNCATED], infos
 
     def _python_pushes(self, idx: np.ndarray, commands_arrays: tuple, draws: np.ndarray, uniform: bool):
@@ -430,24 +419,18 @@ class EpisodeArrays:
         return call_kernel(_step_finish, idx, unit, self._state_arrays, self._outcome, true0, elapsed0,
                            pushes0, jams0, placed, pushed), results
 
-    def _defer(self, envs: Sequence[gym.Env], rows: list[int], record) -> None:
-        """Make row ``j`` of ``record`` sub-env ``rows[j]``'s state, built when read (its
-        :class:`_Latest`, made its pending state where a state was set since)."""
+    def _record(self, rows: list[int], record) -> None:
+        """Make row ``j`` of ``record`` row ``rows[j]``'s state, built when read."""
         if rows == self._all_rows:
             self._latest_record = [record] * len(rows)
             self._latest_row = self._all_rows
-        else:
-            if self._latest_row is self._all_rows:
-                self._latest_row = self._all_rows.copy()
-            latest_record, latest_row = self._latest_record, self._latest_row
-            for j, i in enumerate(rows):
-                latest_record[i] = record
-                latest_row[i] = j
-        pending, origins = self._pending, self._origins
-        for i in rows:  # one whose state is not its _Latest (read back, or never held) takes it on
-            if envs[i]._state_origin is not pending[i]:
-                envs[i]._defer_state(pending[i])
-                origins[i] = pending[i]
+            return
+        if self._latest_row is self._all_rows:
+            self._latest_row = self._all_rows.copy()
+        latest_record, latest_row = self._latest_record, self._latest_row
+        for j, i in enumerate(rows):
+            latest_record[i] = record
+            latest_row[i] = j
 
     def _raise_bad_start(self, idx, speed_index, push_um, dtp_height_um, stp_height_um, use_stp, unit):
         """Raise :func:`~meso_gym.physics.batch_simulator.run_tip_batch`'s error for the step that
@@ -467,8 +450,8 @@ class EpisodeArrays:
         raise AssertionError("push_step found a bad start that run_tip_batch does not")
 
     # ---- new episodes in some sub-envs --------------------------------------------------
-    def reset(self, envs: Sequence[gym.Env], idx: np.ndarray):
-        """A new episode in each sub-env ``idx[j]``, from its generator's stream (what
+    def reset(self, rngs: Sequence[np.random.Generator], idx: np.ndarray):
+        """A new episode in each row ``idx[j]``, from generator ``rngs[j]``'s stream (what
         ``env._reset(None, None, None)`` does: :func:`~meso_gym.envs.core.initial`'s
         draws, in its order).
 
@@ -477,7 +460,6 @@ class EpisodeArrays:
         unc = self.config.uncertainty
         rows = idx.tolist()
         n_params = len(PARAM_FIELDS)
-        rngs = [envs[i].np_random for i in rows]
         if unc.worst_case:
             draws = np.array([np.concatenate([unc._unit_draws(rng, n_params), rng.random(3),
                                               unc._unit_draws(rng, 3)]) for rng in rngs])
@@ -504,6 +486,6 @@ class EpisodeArrays:
             infos.append({"true_pose": t, "sensed_pose": s, "is_success": ok, "in_view": seen,
                           "outcome": episode_outcome(ok, seen, False, False), "elapsed_s": 0.0,
                           "pushes": 0, "jams": 0, "params": dict(info_params)})
-        self._defer(envs, rows, record)
+        self._record(rows, record)
         return obs, infos
 

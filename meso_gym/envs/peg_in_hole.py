@@ -37,7 +37,6 @@ from meso_gym.uncertainty import UncertaintySet
 
 __all__ = ["PegInHoleEnv", "display_available", "episode_length", "parse_reset_options", "render_state"]
 
-_FIRST_ROW = np.zeros(1, dtype=np.int64)
 """The one row of an env's own :class:`~meso_gym.envs.batched.EpisodeArrays`."""
 
 
@@ -403,35 +402,38 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         self.render_mode = render_mode
         self.action_space = action_space()
         self.observation_space = observation_space()
-        self.state = None
         self._viewer = None
-        self._arrays = None  # the env's own one-row EpisodeArrays, made at its first step there
+        self._home: tuple[batched.EpisodeArrays, int] | None = None
+        """The arrays and row where the env's state lives (:meth:`_arrays_row`)."""
 
     @property
     def state(self) -> PegInHoleState | None:
-        """The current state (None before the first reset). A batched vector step leaves
-        a pending state (:mod:`meso_gym.envs.batched`), built on read (and kept by it)."""
-        pending = self._pending_state
-        if pending is not None:
-            return pending.build()
-        return self._state
+        """The current state (None before the first reset), read from the env's row of its
+        :class:`~meso_gym.envs.batched.EpisodeArrays` (built there when first read after a
+        step, then the same object)."""
+        arrays, row = self._arrays_row()
+        return arrays.state(row)
 
     @state.setter
     def state(self, value: PegInHoleState | None) -> None:
-        self._state = value
-        self._pending_state = None
-        self._state_origin = None
-        batched.STATES_SET.bump()
+        arrays, row = self._arrays_row()
+        arrays.set_state(row, value)
 
-    def _defer_state(self, pending) -> None:
-        """Make ``pending`` (an object whose ``build()`` returns the state, the same
-        object until the batched step moves on) the state, until a state is set;
-        ``pending`` is also kept as the state's origin, which tells the batched step
-        whether the state is still the one it left."""
-        self._state = None
-        self._pending_state = pending
-        self._state_origin = pending
-        batched.STATES_SET.bump()  # another batched step that held this env must look again
+    def _arrays_row(self) -> tuple[batched.EpisodeArrays, int]:
+        """The :class:`~meso_gym.envs.batched.EpisodeArrays` and the row that hold the env's
+        state and step it: a vector env's, for its sub-envs (:meth:`_bind`), else the env's
+        own one-row arrays, made at the first use."""
+        if self._home is None:
+            self._home = (batched.EpisodeArrays(self.config, 1, self.render_mode), 0)
+        return self._home
+
+    def _bind(self, arrays: batched.EpisodeArrays, row: int) -> None:
+        """Make row ``row`` of ``arrays`` (a vector env's, of this env's config and render
+        mode) where the env's state lives, the state it had moved there."""
+        state = self.state if self._home is not None else None
+        self._home = (arrays, row)
+        if state is not None:
+            self.state = state
 
     _spec = None
 
@@ -448,8 +450,11 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         if limit is not None and spec is not None:
             length = episode_length(spec.kwargs.get("max_pushes"), limit)
             if length != self.config.max_pushes:
+                state = self.state if self._home is not None else None
                 self.config = dataclasses.replace(self.config, max_pushes=length)
-                self._arrays = None
+                self._home = None  # arrays of the new config, the state moved there
+                if state is not None:
+                    self.state = state
             spec = dataclasses.replace(spec, kwargs={**spec.kwargs, "max_pushes": self.config.max_pushes})
         self._spec = spec
 
@@ -474,7 +479,8 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         pose, params = parse_reset_options(options, self.config.uncertainty)
         if pose is None and params is None:  # initial()'s draws and state, as arrays (tested)
             super().reset(seed=seed)
-            obs, infos = self._own_arrays().reset((self,), _FIRST_ROW)
+            arrays, row = self._arrays_row()
+            obs, infos = arrays.reset((self.np_random,), np.array([row]))
             if self.render_mode == "human":
                 self.render()
             return obs[0], infos[0]
@@ -509,24 +515,16 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
             raise gym.error.ResetNeeded(f"the episode has ended ({ended} after {self.state.pushes} "
                                         "pushes); call reset() before step()")
 
-    def _own_arrays(self) -> batched.EpisodeArrays:
-        """The env's own one-row :class:`~meso_gym.envs.batched.EpisodeArrays`, which
-        step it (and reset it without options), made at the first use."""
-        if self._arrays is None:
-            self._arrays = batched.EpisodeArrays(self.config, 1, self.render_mode)
-        return self._arrays
-
     def _step_command(self, command: PushCommand):
-        """:meth:`step` with a parsed command: the push through the env's own
-        :class:`~meso_gym.envs.batched.EpisodeArrays` (their one-row step); the state is
-        built only when read."""
-        arrays = self._own_arrays()
-        envs = (self,)
-        arrays.sync(envs)  # raises ResetNeeded before the first reset
-        if arrays.ended[0]:
+        """:meth:`step` with a parsed command: the push through the env's row of its
+        :class:`~meso_gym.envs.batched.EpisodeArrays`; the state is built only when read."""
+        arrays, row = self._arrays_row()
+        idx = np.array([row])
+        arrays.check_ready(idx)  # raises ResetNeeded before the first reset
+        if arrays.ended[row]:
             self._check_steppable()  # raises the episode's end
         obs, rewards, terminated, truncated_, infos = arrays.step(
-            envs, _FIRST_ROW, PushCommands.from_commands((command,)))
+            (self.np_random,), idx, PushCommands.from_commands((command,)))
         if self.render_mode == "human":
             self.render()
         return obs[0], rewards.item(), terminated.item(), truncated_.item(), infos[0]

@@ -125,6 +125,8 @@ class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
         self.config = config
         self.num_envs = len(self.envs)
         self._episodes = EpisodeArrays(config, self.num_envs, render_mode)
+        for i, env in enumerate(self.envs):  # the sub-envs' states live in its rows
+            env._bind(self._episodes, i)
         self.render_mode = render_mode
         self.single_action_space = action_space()
         self.single_observation_space = observation_space()
@@ -188,7 +190,7 @@ class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
             ..."``); no sub-env is stepped then.
         """
         batched = self._batched_actions(actions)
-        self._episodes.sync(self.envs)  # raises ResetNeeded before the first reset
+        self._episodes.check_ready(range(self.num_envs))  # raises ResetNeeded before the first reset
         commands = []
         for i in range(self.num_envs):
             try:
@@ -224,14 +226,15 @@ class PegInHoleVectorEnv(_SubEnvs, VectorEnv):
             for i in idx[episodes.ended[idx]].tolist():
                 self.envs[i]._check_steppable()  # raises the single env's error
             obs, rewards, terminated, truncated, infos = episodes.step(
-                self.envs, idx, PushCommands.from_commands([commands[i] for i in idx.tolist()]))
+                [self.envs[i].np_random for i in idx.tolist()], idx,
+                PushCommands.from_commands([commands[i] for i in idx.tolist()]))
             stepped = {i: row for i, row in zip(idx.tolist(), zip(obs, rewards.tolist(), terminated.tolist(),
                                                                   truncated.tolist(), infos, strict=True),
                                                 strict=True)}
         resets: dict[int, tuple] = {}
         reset_idx = np.array([i for i, c in enumerate(commands) if c is None], dtype=np.int64)
         if len(reset_idx):
-            obs, infos = episodes.reset(self.envs, reset_idx)
+            obs, infos = episodes.reset([self.envs[i].np_random for i in reset_idx.tolist()], reset_idx)
             resets = dict(zip(reset_idx.tolist(), zip(obs, infos, strict=True), strict=True))
         return stepped, resets
 
@@ -320,6 +323,8 @@ class PegInHoleVecEnv(_SubEnvs, VecEnv):
         self.config = config
         self.envs = _make_envs(num_envs, config, render_mode)
         self._episodes = EpisodeArrays(config, len(self.envs), render_mode)
+        for i, env in enumerate(self.envs):  # the sub-envs' states live in its rows
+            env._bind(self._episodes, i)
         self._all = np.arange(len(self.envs))
         self._actions: np.ndarray | None = None
         super().__init__(len(self.envs), observation_space(), self.codec.space)
@@ -379,7 +384,7 @@ class PegInHoleVecEnv(_SubEnvs, VecEnv):
     def _step_arrays(self, actions):
         """Every sub-env's push through :class:`~meso_gym.envs.batched.EpisodeArrays`."""
         episodes = self._episodes
-        episodes.sync(self.envs)
+        episodes.check_ready(self._all)  # raises ResetNeeded before the first reset
         if self._batch_decode_arrays is not None:
             commands = self._batch_decode_arrays(actions)
         elif self._batch_decode_at is not None:
@@ -389,7 +394,7 @@ class PegInHoleVecEnv(_SubEnvs, VecEnv):
         if episodes.ended.any():
             for i in np.flatnonzero(episodes.ended).tolist():
                 self.envs[i]._check_steppable()  # raises the single env's error
-        return episodes.step(self.envs, self._all, commands)
+        return episodes.step([env.np_random for env in self.envs], self._all, commands)
 
     def step_wait(self):
         actions, self._actions = self._actions, None
@@ -413,7 +418,8 @@ class PegInHoleVecEnv(_SubEnvs, VecEnv):
             self._episode_returns[i] = 0.0
             self._episode_lengths[i] = 0
         if len(ended):
-            obs[ended], reset_infos = self._episodes.reset(self.envs, ended)
+            obs[ended], reset_infos = self._episodes.reset([self.envs[i].np_random for i in ended.tolist()],
+                                                           ended)
             for i, info in zip(ended.tolist(), reset_infos, strict=True):
                 self.reset_infos[i] = info
         self._obs = obs.copy()
