@@ -197,10 +197,15 @@ def reference(env):
 
 
 def _oracle_reset(base, seed, options):
+    import gymnasium as gym
+
+    from meso_gym.envs.core import initial, observation, step_info
     from meso_gym.envs.peg_in_hole import parse_reset_options
 
     pose, params = parse_reset_options(options, base.config.uncertainty)
-    return base._reset(seed, pose, params)
+    gym.Env.reset(base, seed=seed)
+    base.state = initial(base.config, base.np_random, pose=pose, params=params)
+    return observation(base.config, base.state), step_info(base.config, base.state)
 
 
 def _oracle_step(base, command: PushCommand):

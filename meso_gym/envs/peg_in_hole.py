@@ -477,22 +477,24 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
             unknown parameter name or an invalid value; the env is then left as it was.
         """
         pose, params = parse_reset_options(options, self.config.uncertainty)
-        if pose is None and params is None:  # initial()'s draws and state, as arrays (tested)
-            super().reset(seed=seed)
-            arrays, row = self._arrays_row()
-            obs, infos = arrays.reset((self.np_random,), np.array([row]))
-            if self.render_mode == "human":
-                self.render()
-            return obs[0], infos[0]
         return self._reset(seed, pose, params)
 
     def _reset(self, seed: int | None, pose, params):
-        """:meth:`reset` with options already parsed (the vector envs' entry)."""
+        """:meth:`reset` with options already parsed (the vector envs' entry): without
+        options the new episode is drawn in the env's row of its arrays
+        (:meth:`~meso_gym.envs.batched.EpisodeArrays.reset`, :func:`initial`'s draws and
+        bits, tested); with a pose or parameters, :func:`initial` makes the state."""
         super().reset(seed=seed)
-        self.state = initial(self.config, self.np_random, pose=pose, params=params)
+        if pose is None and params is None:
+            arrays, row = self._arrays_row()
+            obs, infos = arrays.reset((self.np_random,), np.array([row]))
+            obs, info = obs[0], infos[0]
+        else:
+            self.state = initial(self.config, self.np_random, pose=pose, params=params)
+            obs, info = observation(self.config, self.state), step_info(self.config, self.state)
         if self.render_mode == "human":
             self.render()
-        return observation(self.config, self.state), step_info(self.config, self.state)
+        return obs, info
 
     def step(self, action):
         """One push.
