@@ -11,7 +11,7 @@ from episodes import play_episode
 
 import meso_gym  # noqa: F401  (registers the env)
 from agents.registry import load_agent
-from meso_gym.envs import ENV_ID
+from meso_gym.envs import ENV_ID, ENV_ID_V2
 from meso_gym.planning import primitives as prim
 from meso_gym.planning import properties as props
 
@@ -101,8 +101,11 @@ def test_margin_planner_differs_from_the_nominal_planner_only_in_its_separation(
 
 def test_margin_planner_succeeds_where_the_nominal_planner_jams():
     """Seeds of the ``paper`` set whose true μ is high enough to jam the nominal planner's
-    rotation (found by running both): the margin planner solves each without a jam."""
-    env = gym.make(ENV_ID, uncertainty="paper", init="paper")
+    rotation (found by running both): on v2, where the jam ends the episode as a failure,
+    the margin planner solves each without a jam. (On v1 the nominal planner can go on
+    after the jam and, since it checks its x translation by its nominal prediction, it
+    corrects the y the jam left and succeeds on some of them.)"""
+    env = gym.make(ENV_ID_V2, uncertainty="paper", init="paper")
 
     def play(agent, seed):
         info = play_episode(env, agent, seed)
