@@ -9,7 +9,7 @@ the wrong type or out of range. A field whose type is a schema is a nested block
 ``null`` for a block (a schema, mapping or list field with a default) means its default.
 
 The training, sweep and uncertainty-set configs are schemas (:mod:`agents.config`,
-:mod:`agents.sweep_config`, :mod:`meso_gym.uncertainty`).
+:mod:`agents.tuning.config`, :mod:`meso_gym.uncertainty`).
 """
 
 from __future__ import annotations
