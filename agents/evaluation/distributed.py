@@ -248,16 +248,10 @@ class _Shards:
 def _stored_cells(cells: Sequence, cells_dir: Path, log: Callable[[str], None]) -> tuple[dict, list]:
     """The rows of the cells already stored in ``cells_dir`` (by cell) and the other cells,
     to run; a stored cell's shards, left by a stop after the cell, are deleted."""
-    from agents.evaluation.runner import stored_rows
-    results: dict = {}
-    pending = []
-    for cell in cells:
-        rows = stored_rows(cell, cells_dir)
-        if rows is None:
-            pending.append(cell)
-        else:
-            results[cell] = rows
-            shutil.rmtree(shard_dir(cell, cells_dir), ignore_errors=True)  # left by a stop after the cell
+    from agents.evaluation.runner import split_stored
+    results, pending = split_stored(cells, cells_dir)
+    for cell in results:
+        shutil.rmtree(shard_dir(cell, cells_dir), ignore_errors=True)  # left by a stop after the cell
     if results:
         log(f"{len(results)} of {len(cells)} cells already stored in {cells_dir}, skipped")
     return results, pending

@@ -43,7 +43,8 @@ from agents.signals import clear_stop, stop_requested
 
 __all__ = [
     "Cell", "agent_fingerprint", "make_cells", "threads_per_worker", "share_cores", "warm_up",
-    "prepare", "run_chunk", "warm_up_agents", "read_cell", "write_rows", "stored_rows", "chunk_seeds",
+    "prepare", "run_chunk", "warm_up_agents", "read_cell", "write_rows", "stored_rows", "split_stored",
+    "chunk_seeds",
     "run_cells", "run_cells_for_script"
 ]
 
@@ -333,6 +334,20 @@ def stored_rows(cell: Cell, cells_dir: Path) -> list[dict] | None:
     return rows
 
 
+def split_stored(cells: Sequence[Cell], cells_dir: Path) -> tuple[dict[Cell, list[dict]], list[Cell]]:
+    """The rows of the cells already stored in ``cells_dir`` (:func:`stored_rows`, by
+    cell), and the other cells, to run, in their order."""
+    results: dict[Cell, list[dict]] = {}
+    pending: list[Cell] = []
+    for cell in cells:
+        rows = stored_rows(cell, cells_dir)
+        if rows is None:
+            pending.append(cell)
+        else:
+            results[cell] = rows
+    return results, pending
+
+
 def chunk_seeds(seeds: Sequence[int], size: int) -> list[list[int]]:
     """``seeds`` in consecutive chunks of at most ``size``."""
     seeds = list(seeds)
@@ -351,14 +366,7 @@ def run_cells(cells: Sequence[Cell], cells_dir: Path, workers: int = 1, chunk_si
     """
     clear_stop()  # a stop asked of an earlier run in this process is not this one's
     cells_dir = Path(cells_dir)
-    results: dict[Cell, list[dict]] = {}
-    pending: list[Cell] = []
-    for cell in cells:
-        rows = stored_rows(cell, cells_dir)
-        if rows is None:
-            pending.append(cell)
-        else:
-            results[cell] = rows
+    results, pending = split_stored(cells, cells_dir)
     if results:
         log(f"{len(results)} of {len(cells)} cells already stored in {cells_dir}, skipped")
     if not pending:
