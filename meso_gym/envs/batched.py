@@ -84,7 +84,7 @@ from meso_gym.physics.batch import _batch_arrays
 from meso_gym.physics.batch_simulator import param_row, run_tip_batch, simulate_pushes, use_threads
 from meso_gym.physics.fixed_step import STATUS_DONE, STATUS_JAMMED
 from meso_gym.physics.model import ModelParams
-from meso_gym.physics.simulator import INTEGRATORS, SOLVERS, call_kernel
+from meso_gym.physics.simulator import INTEGRATORS, SOLVERS, call_kernel, simulate_push
 from meso_gym.task import (
     FOV_X_UM,
     FOV_Y_UM,
@@ -402,6 +402,11 @@ class EpisodeArrays:
                                             duration_s=duration[j], arrangement=arrangements[j],
                                             stp_um=stp[j] if use_stp[j] else None,
                                             record_um=config.record_um) for j in range(m)]
+        elif m == 1:  # simulate_pushes' bits, without its batch's set-up
+            results = [simulate_push(true0[0], params[0], dtp_top[0], speed_um_s=speeds[0],
+                                     duration_s=duration[0], arrangement=arrangements[0],
+                                     stp_um=stp[0] if use_stp[0] else None, step_um=config.step_um,
+                                     record_um=config.record_um, integrator=config.integrator)]
         else:
             results = simulate_pushes(
                 true0, params, dtp_top, speed_um_s=placed[0], duration_s=placed[2],

@@ -506,7 +506,10 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         :raises gymnasium.error.ResetNeeded: before the first ``reset``, and after the
             episode has ended (terminated or truncated) until the next ``reset``.
         """
-        self._check_steppable()
+        arrays, row = self._arrays_row()
+        arrays.check_ready((row,))  # raises ResetNeeded before the first reset
+        if arrays.ended[row]:
+            self._check_steppable()  # raises the episode's end
         return self._step_command(parse_action(action))
 
     def _check_steppable(self) -> None:
