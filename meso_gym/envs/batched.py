@@ -270,11 +270,6 @@ class EpisodeArrays:
                          config.max_pushes, _JAM_CODES[config.jam])
 
     # ---- the states, as objects --------------------------------------------------------
-    @property
-    def num_envs(self) -> int:
-        """The number of rows (sub-envs)."""
-        return len(self._all_rows)
-
     def state(self, i: int) -> PegInHoleState | None:
         """Row ``i``'s state (None before its first reset), built from its latest step's or
         reset's record when first read, then the same object until the row moves on."""

@@ -506,11 +506,19 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
         :raises gymnasium.error.ResetNeeded: before the first ``reset``, and after the
             episode has ended (terminated or truncated) until the next ``reset``.
         """
+        self._steppable_row()
+        return self._step_command(parse_action(action))
+
+    def _steppable_row(self) -> tuple[batched.EpisodeArrays, int]:
+        """:meth:`_arrays_row`, after checking in the arrays that the row's episode can be
+        stepped (no state object is built unless it has ended).
+
+        :raises gymnasium.error.ResetNeeded: before the first reset, or after the end."""
         arrays, row = self._arrays_row()
-        arrays.check_ready((row,))  # raises ResetNeeded before the first reset
+        arrays.check_ready((row,))
         if arrays.ended[row]:
             self._check_steppable()  # raises the episode's end
-        return self._step_command(parse_action(action))
+        return arrays, row
 
     def _check_steppable(self) -> None:
         if self.state is None:
@@ -523,13 +531,9 @@ class PegInHoleEnv(gym.Env[np.ndarray, dict]):
     def _step_command(self, command: PushCommand):
         """:meth:`step` with a parsed command: the push through the env's row of its
         :class:`~meso_gym.envs.batched.EpisodeArrays`; the state is built only when read."""
-        arrays, row = self._arrays_row()
-        idx = np.array([row])
-        arrays.check_ready(idx)  # raises ResetNeeded before the first reset
-        if arrays.ended[row]:
-            self._check_steppable()  # raises the episode's end
+        arrays, row = self._steppable_row()
         obs, rewards, terminated, truncated_, infos = arrays.step(
-            (self.np_random,), idx, PushCommands.from_commands((command,)))
+            (self.np_random,), np.array([row]), PushCommands.from_commands((command,)))
         if self.render_mode == "human":
             self.render()
         return obs[0], rewards.item(), terminated.item(), truncated_.item(), infos[0]
