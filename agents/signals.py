@@ -9,7 +9,8 @@ import contextlib
 import signal
 import threading
 
-__all__ = ["handle_stop_signals", "stop_run", "stop_requested", "clear_stop", "signals_deferred"]
+__all__ = ["handle_stop_signals", "stop_run", "stop_requested", "clear_stop", "signals_deferred",
+           "reraise_interrupt"]
 
 _STOP_REQUESTED = threading.Event()
 
@@ -71,3 +72,14 @@ def signals_deferred():
                 handler(signum, None)
             elif handler == signal.SIG_DFL:
                 signal.raise_signal(signum)
+
+
+def reraise_interrupt(exc: BaseException) -> None:
+    """Raise the ``KeyboardInterrupt`` behind ``exc``, if any (an interrupt that landed
+    inside compiled code can surface wrapped in other exceptions, numba's ``SystemError``):
+    a Ctrl-C is never an agent's failure, nor a training run's error."""
+    seen = 0
+    while exc is not None and seen < 20:
+        if isinstance(exc, KeyboardInterrupt):
+            raise exc
+        exc, seen = exc.__context__ or exc.__cause__, seen + 1

@@ -815,3 +815,27 @@ def test_training_runs_the_push_step_on_the_configs_numba_threads(tmp_path, monk
     assert seen and set(seen) == {1}
     assert numba.get_num_threads() == before
     assert load_config(SMOKE).numba_threads == 1
+
+
+def test_an_interrupt_wrapped_by_compiled_code_stops_training_as_a_ctrl_c():
+    """numba hands an interrupt that lands in one of its calls on as a ``SystemError``
+    with the ``KeyboardInterrupt`` behind it: ``_learn`` raises the interrupt itself (the
+    clean stop), not the ``SystemError`` (a crash)."""
+    import agents.training as tr
+
+    class Model:
+        num_timesteps = 0
+
+        def learn(self, **_):
+            try:
+                raise KeyboardInterrupt("signal 2")
+            except KeyboardInterrupt as exc:
+                raise SystemError("returned a result with an exception set") from exc
+
+    class Run:
+        def close(self):
+            pass
+
+    cfg = type("Cfg", (), {"numba_threads": 1})()
+    with pytest.raises(KeyboardInterrupt, match="signal 2"):
+        tr._learn(Model(), Run(), cfg, 10, {"evaluations": []})

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 import meso_gym  # noqa: F401  (registers the env)
+from agents.signals import reraise_interrupt
 from meso_gym.envs import ENV_ID_V1, ENV_ID_V2
 from meso_gym.task import INIT_REGIONS, angle_error_pi_rad
 from meso_gym.uncertainty import UNCERTAINTY_SET_NAMES
@@ -91,17 +92,6 @@ def _traceback() -> str:
     return "\n".join(line for line in traceback.format_exc().splitlines() if line.strip(" ^~"))
 
 
-def _reraise_interrupt(exc: BaseException) -> None:
-    """Raise the ``KeyboardInterrupt`` behind ``exc``, if any (an interrupt that landed
-    inside compiled code can surface wrapped in other exceptions): a Ctrl-C is never an
-    agent's failure."""
-    seen = 0
-    while exc is not None and seen < 20:
-        if isinstance(exc, KeyboardInterrupt):
-            raise exc
-        exc, seen = exc.__context__ or exc.__cause__, seen + 1
-
-
 def _in_space(space: gym.Space, action) -> bool:
     """Whether ``action`` is an element of ``space`` (a malformed action that ``contains``
     cannot even compare counts as outside)."""
@@ -136,7 +126,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
     try:
         obs, info = env.reset(seed=seed)
     except Exception as exc:
-        _reraise_interrupt(exc)
+        reraise_interrupt(exc)
         raise HarnessError(f"env.reset failed in {test_set}/{init}, seed {seed}: {exc!r}") from exc
     x0, y0, theta0 = (float(v) for v in info["true_pose"])
     params = dict(info["params"])
@@ -149,7 +139,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
             action, state = agent.predict(obs, state=state, episode_start=np.array([first]),
                                           deterministic=True)
         except Exception as exc:  # noqa: BLE001  (the agent's failure is the episode's outcome)
-            _reraise_interrupt(exc)
+            reraise_interrupt(exc)
             error = "agent.predict: " + _traceback()
             break
         finally:
@@ -161,7 +151,7 @@ def run_episode(agent, env: gym.Env, seed: int, *, spec: str = "", test_set: str
         try:
             obs, _, terminated, truncated, info = env.step(action)
         except Exception as exc:
-            _reraise_interrupt(exc)
+            reraise_interrupt(exc)
             raise HarnessError(f"env.step failed on a valid action of {spec!r} in {test_set}/{init}, "
                                f"seed {seed}: {exc!r}") from exc
     x, y, theta = (float(v) for v in info["true_pose"])  # the last state the env reached

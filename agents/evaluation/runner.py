@@ -32,14 +32,13 @@ from agents.evaluation.episodes import (
     ENV_IDS,
     EPISODE_FIELDS,
     HarnessError,
-    _reraise_interrupt,
     check_inits,
     check_test_sets,
     make_env,
     run_episode,
 )
 from agents.registry import PPO_KINDS, load_agent, model_files, parse_spec
-from agents.signals import clear_stop, stop_requested
+from agents.signals import clear_stop, reraise_interrupt, stop_requested
 
 __all__ = [
     "Cell", "agent_fingerprint", "make_cells", "threads_per_worker", "share_cores", "warm_up",
@@ -239,7 +238,7 @@ def prepare(cell: Cell) -> tuple[object, gym.Env]:
             env = _WORKER_ENVS[key] = cell.make_env()
         warm_up(agent, env)
     except Exception as exc:
-        _reraise_interrupt(exc)
+        reraise_interrupt(exc)
         _WORKER_AGENTS.pop(spec, None)
         raise HarnessError(f"{_cell_name(spec, cell.test_set, cell.init)}: loading the agent, making the env "
                            f"or warming them up failed: {exc!r}") from exc

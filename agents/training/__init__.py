@@ -53,7 +53,7 @@ from agents.run_files import (  # noqa: F401  (the names scripts import from her
     make_env,
     read_normalizer,
 )
-from agents.signals import clear_stop, signals_deferred, stop_requested
+from agents.signals import clear_stop, reraise_interrupt, signals_deferred, stop_requested
 from agents.training.curves import plot_learning_curve
 from meso_gym.task import angle_error_pi_rad
 
@@ -464,8 +464,12 @@ def _learn(model, run: _Run, cfg: TrainConfig, total: int, state: dict) -> None:
     try:
         remaining = total - model.num_timesteps
         if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=_RunCallback(run), reset_num_timesteps=False,
-                        progress_bar=False)
+            try:
+                model.learn(total_timesteps=remaining, callback=_RunCallback(run),
+                            reset_num_timesteps=False, progress_bar=False)
+            except Exception as exc:  # an interrupt inside compiled code surfaces wrapped
+                reraise_interrupt(exc)
+                raise
         if not state["evaluations"] or state["evaluations"][-1]["timesteps"] != model.num_timesteps:
             run.evaluate(model)
         run.checkpoint(model)
